@@ -1,0 +1,139 @@
+//! The Python exception hierarchy and the mapping from `spikemap::Error`.
+//!
+//! ```text
+//! SpikemapError (Exception)
+//! +-- InvalidInputError (SpikemapError, ValueError)
+//! |   +-- InvalidParameterError      bad parameter values
+//! |   +-- ShapeError                 wrong shapes / lengths
+//! |   +-- NonFiniteError             NaN / inf coordinates
+//! |   +-- InvalidLabelError          labels other than 0 / 1
+//! |   +-- IndexOutOfRangeError       neuron / population / cell index
+//! |   +-- StateFileError             corrupt or mismatched saved state
+//! ```
+//! I/O failures become the built-in `OSError`.
+
+use pyo3::create_exception;
+use pyo3::exceptions::{PyException, PyOSError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyTuple;
+
+create_exception!(
+    spikemap,
+    SpikemapError,
+    PyException,
+    "Base class of all spikemap errors."
+);
+
+/// Creates `InvalidInputError(SpikemapError, ValueError)` and its children at
+/// module init (pyo3's `create_exception!` supports one base only).
+fn make_class<'py>(
+    py: Python<'py>,
+    name: &str,
+    bases: &[Bound<'py, PyAny>],
+    doc: &str,
+) -> PyResult<Bound<'py, PyAny>> {
+    let builtins = py.import("builtins")?;
+    let type_fn = builtins.getattr("type")?;
+    let dict = pyo3::types::PyDict::new(py);
+    dict.set_item("__doc__", doc)?;
+    dict.set_item("__module__", "spikemap")?;
+    type_fn.call1((name, PyTuple::new(py, bases)?, dict))
+}
+
+static CLASSES: pyo3::sync::PyOnceLock<Vec<Py<PyAny>>> = pyo3::sync::PyOnceLock::new();
+
+const CHILDREN: [(&str, &str); 6] = [
+    (
+        "InvalidParameterError",
+        "A parameter is out of its valid range.",
+    ),
+    (
+        "ShapeError",
+        "An array has the wrong shape, or lengths differ.",
+    ),
+    (
+        "NonFiniteError",
+        "Coordinates contain NaN or infinite values.",
+    ),
+    (
+        "InvalidLabelError",
+        "A label other than 0 (free) or 1 (occupied).",
+    ),
+    ("IndexOutOfRangeError", "An index is out of range."),
+    (
+        "StateFileError",
+        "A saved state file is corrupt, truncated or of another kind or version.",
+    ),
+];
+
+fn classes(py: Python<'_>) -> PyResult<&Vec<Py<PyAny>>> {
+    CLASSES.get_or_try_init(py, || {
+        let base = py.get_type::<SpikemapError>().into_any();
+        let value_error = py.get_type::<PyValueError>().into_any();
+        let invalid = make_class(
+            py,
+            "InvalidInputError",
+            &[base, value_error],
+            "Bad input: a ValueError subclass naming the problem.",
+        )?;
+        let mut out = vec![invalid.clone().unbind()];
+        for (name, doc) in CHILDREN {
+            out.push(make_class(py, name, std::slice::from_ref(&invalid), doc)?.unbind());
+        }
+        Ok(out)
+    })
+}
+
+fn raise(py: Python<'_>, index: usize, msg: String) -> PyErr {
+    match classes(py) {
+        Ok(c) => match c[index].bind(py).call1((msg.clone(),)) {
+            Ok(inst) => PyErr::from_value(inst),
+            Err(e) => e,
+        },
+        Err(e) => e,
+    }
+}
+
+/// Converts a core error to the matching Python exception.
+pub fn to_py(err: spikemap::Error) -> PyErr {
+    use spikemap::Error as E;
+    Python::attach(|py| {
+        let msg = err.to_string();
+        match err {
+            E::InvalidParameter { .. } => raise(py, 1, msg),
+            E::Shape(_) => raise(py, 2, msg),
+            E::NonFinite { .. } => raise(py, 3, msg),
+            E::InvalidLabel { .. } => raise(py, 4, msg),
+            E::IndexOutOfRange(_) => raise(py, 5, msg),
+            E::StateFormat(_) => raise(py, 6, msg),
+            E::Io(e) => PyOSError::new_err(e.to_string()),
+            _ => SpikemapError::new_err(msg),
+        }
+    })
+}
+
+/// Raises `InvalidParameterError` (and friends) from binding code.
+pub fn invalid_parameter(msg: impl Into<String>) -> PyErr {
+    Python::attach(|py| raise(py, 1, msg.into()))
+}
+
+/// Raises `ShapeError` from binding code.
+pub fn shape_error(msg: impl Into<String>) -> PyErr {
+    Python::attach(|py| raise(py, 2, msg.into()))
+}
+
+/// Raises `InvalidLabelError` from binding code.
+pub fn label_error(msg: impl Into<String>) -> PyErr {
+    Python::attach(|py| raise(py, 4, msg.into()))
+}
+
+/// Adds the exception classes to the module.
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    let py = m.py();
+    m.add("SpikemapError", py.get_type::<SpikemapError>())?;
+    m.add("InvalidInputError", classes(py)?[0].bind(py))?;
+    for (i, (name, _)) in CHILDREN.iter().enumerate() {
+        m.add(*name, classes(py)?[i + 1].bind(py))?;
+    }
+    Ok(())
+}

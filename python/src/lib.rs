@@ -1,0 +1,14 @@
+//! Python bindings of spikemap: conversions, error mapping and pyclasses.
+//! The logic lives in the `spikemap` crate; this crate stays thin.
+
+use pyo3::prelude::*;
+
+mod errors;
+
+/// The compiled core of the `spikemap` Python package.
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    errors::register(m)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

@@ -1,0 +1,1 @@
+//! FHRR / spatial-semantic-pointer algebra (placeholder).
