@@ -136,7 +136,27 @@ impl Scene {
         noise_frac: f64,
         rng: &mut Rng,
     ) -> Result<Scan> {
-        let angles = full_circle_angles(n_rays);
+        self.simulate_scan_at(
+            pose,
+            &full_circle_angles(n_rays),
+            max_range_m,
+            interpolation,
+            noise_frac,
+            rng,
+        )
+    }
+
+    /// Like [`Scene::simulate_scan`] with explicit ray angles (sensor frame,
+    /// [`AngleConvention::Standard`]).
+    pub fn simulate_scan_at(
+        &self,
+        pose: Pose,
+        angles: &[f64],
+        max_range_m: f64,
+        interpolation: usize,
+        noise_frac: f64,
+        rng: &mut Rng,
+    ) -> Result<Scan> {
         let ranges: Vec<f64> = angles
             .iter()
             .map(|&a| {
@@ -183,6 +203,58 @@ impl Scene {
     }
 }
 
+/// The two benchmark workloads of the paper, shared by benches and tests so
+/// that every mapper is timed on the same input.
+pub mod workloads {
+    use super::{Rect, Scene};
+    use crate::geometry::{fov_angles, GridSpec, Pose, Scan};
+    use crate::rng::Rng;
+
+    /// MarsExplorer: 40 x 40 cells of 1 m, 32 rays over 360 degrees, range
+    /// 6 m, M = 1 (64 points), from a pose near the standard scene's boxes.
+    pub fn mars_explorer() -> (GridSpec, Scan) {
+        let scene = Scene::standard();
+        let spec = GridSpec::new(scene.bounds, 1.0).expect("valid grid");
+        let scan = scene
+            .simulate_scan(Pose::new(11.5, 7.5, 0.3), 32, 6.0, 1, 0.0, &mut Rng::new(0))
+            .expect("valid scan");
+        (spec, scan)
+    }
+
+    /// Race car: 1080 beams over 4.71 rad (clockwise from the left-rear beam
+    /// at +2.36 rad, as racecar_gym's LiDAR), range 15 m, M = 20 (22680
+    /// points), in a 100 m x 100 m world at 1 m with a corridor of walls.
+    pub fn race_car() -> (GridSpec, Scan) {
+        let w = 100.0;
+        let scene = Scene {
+            bounds: [0.0, w, 0.0, w],
+            obstacles: vec![
+                Rect::new(0.0, 0.0, w, 1.0),
+                Rect::new(0.0, w - 1.0, w, w),
+                Rect::new(0.0, 0.0, 1.0, w),
+                Rect::new(w - 1.0, 0.0, w, w),
+                Rect::new(30.0, 45.0, 70.0, 46.0),
+                Rect::new(30.0, 55.0, 62.0, 56.0),
+                Rect::new(66.0, 52.0, 68.0, 54.0),
+                Rect::new(42.0, 49.0, 43.0, 51.0),
+            ],
+        };
+        let spec = GridSpec::new(scene.bounds, 1.0).expect("valid grid");
+        let angles = fov_angles(1080, 2.36, 4.71, true);
+        let scan = scene
+            .simulate_scan_at(
+                Pose::new(50.0, 50.0, 0.05),
+                &angles,
+                15.0,
+                20,
+                0.05,
+                &mut Rng::new(0),
+            )
+            .expect("valid scan");
+        (spec, scan)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -196,6 +268,15 @@ mod tests {
         assert!((s.cast(4.0, 7.5, 0.0, 20.0) - 2.0).abs() < 1e-12);
         // Capped at max range.
         assert_eq!(s.cast(4.0, 20.0, 0.0, 5.0), 5.0);
+    }
+
+    #[test]
+    fn workloads_have_the_paper_sizes() {
+        let (spec, scan) = workloads::mars_explorer();
+        assert_eq!((spec.shape(), scan.points().0.nrows()), ((40, 40), 64));
+        let (spec, scan) = workloads::race_car();
+        assert_eq!((spec.shape(), scan.points().0.nrows()), ((100, 100), 22680));
+        assert!(scan.end_labels.iter().filter(|&&l| l == 1).count() > 500);
     }
 
     #[test]
