@@ -18,6 +18,7 @@ pub mod geometry;
 pub mod mapper;
 pub mod metrics;
 pub mod persist;
+pub mod racecar;
 pub mod rng;
 pub mod scene;
 pub mod vsa;

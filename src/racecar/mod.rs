@@ -1,0 +1,483 @@
+//! A fast 2-D F1TENTH-style race-car simulator (the paper's RaceCarGym
+//! experiment, rebuilt without PyBullet).
+//!
+//! * [`track`]: the drivable raster, distance transform and progress field.
+//! * [`mapfile`]: ROS map_server maps (YAML + PNG/PGM).
+//! * [`procedural`]: the seeded track generator (the default track).
+//! * [`vehicle`]: the calibrated bicycle model and footprint.
+//! * [`lidar`]: the 1080-beam LiDAR.
+//! * [`render`]: an RGB top view.
+//! * [`RaceCar`]: one episode's state, the step, the paper's reward.
+//!
+//! # Reward (paper, RaceCarGym section), per step
+//!
+//! * `r_velocity = v / 3.5` if `v > 0.1` else `-1`, with `v` the speed, the
+//!   norm of the body velocity `(v_x, v_y)`.
+//! * `r_steering = 0.1` if `|delta / 5| < 0.08` else `-|delta| / 15`, with
+//!   `delta` the normalised steering command in [-1, 1]. The paper prints
+//!   `-delta / 15`, which would reward steering one way; the magnitude is
+//!   used so both directions are penalised alike.
+//! * `r_obstacle = d - 0.4`, `d` the distance (m) from the centre of mass to
+//!   the nearest wall (distance transform, noise-free).
+//! * `r_collision = -100` on the step the footprint touches a wall.
+//!
+//! `r = r_velocity + r_steering + r_obstacle + r_collision`.
+//!
+//! # Episode
+//!
+//! Terminates on a collision (configurable) or once the net progress along
+//! the track reaches `laps` laps; truncates at `time_limit_s` (120 s).
+//! Laps are counted from the progress field: the per-step change in
+//! progress is unwrapped (a jump of more than half a lap means the start line
+//! was crossed), so laps count correctly at any step length below half a lap,
+//! and driving backwards over the line takes progress away.
+//!
+//! Observations describe the state after the step (racecar_gym returns the
+//! state before it, a one-step delay that is not reproduced).
+
+pub mod lidar;
+pub mod mapfile;
+pub mod procedural;
+pub mod render;
+pub mod track;
+pub mod vehicle;
+
+pub use lidar::{Lidar, LidarParams};
+pub use procedural::ProceduralParams;
+pub use track::Track;
+pub use vehicle::{Vehicle, VehicleParams, VehicleState};
+
+use crate::error::{require_non_negative, require_positive, Error, Result};
+use crate::geometry::Pose;
+use crate::rng::Rng;
+
+/// Episode and sensor settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RaceCarConfig {
+    /// Physics step (s).
+    pub dt_s: f64,
+    /// Episode time limit (s); reaching it truncates.
+    pub time_limit_s: f64,
+    /// Laps to finish an episode.
+    pub laps: f64,
+    /// End the episode on a wall collision (else the car stops at the wall).
+    pub terminate_on_collision: bool,
+    /// Scan every this many steps, holding the scan between (racecar_gym: 4).
+    pub lidar_every_n_steps: usize,
+    /// Cast beams in parallel on rayon's current pool.
+    pub lidar_parallel: bool,
+    /// Gaussian noise on the observed position (m) and yaw (rad).
+    pub pose_noise_std: f64,
+    /// Gaussian noise on the observed velocity (m/s, rad/s).
+    pub velocity_noise_std: f64,
+    /// Minimum wall clearance (m) of a random start.
+    pub random_start_clearance_m: f64,
+    /// Reward: `lambda_0` (speed scale).
+    pub reward_speed_scale: f64,
+    /// Reward: `lambda_1` (minimum speed).
+    pub reward_min_speed: f64,
+    /// Reward: subtracted from the wall distance.
+    pub reward_obstacle_offset_m: f64,
+    /// Reward: collision penalty (positive number, subtracted).
+    pub reward_collision_penalty: f64,
+}
+
+impl Default for RaceCarConfig {
+    fn default() -> Self {
+        RaceCarConfig {
+            dt_s: 0.01,
+            time_limit_s: 120.0,
+            laps: 1.0,
+            terminate_on_collision: true,
+            lidar_every_n_steps: 1,
+            lidar_parallel: false,
+            pose_noise_std: 0.0,
+            velocity_noise_std: 0.0,
+            random_start_clearance_m: 0.5,
+            reward_speed_scale: 3.5,
+            reward_min_speed: 0.1,
+            reward_obstacle_offset_m: 0.4,
+            reward_collision_penalty: 100.0,
+        }
+    }
+}
+
+impl RaceCarConfig {
+    fn validate(&self) -> Result<()> {
+        require_positive("dt_s", self.dt_s)?;
+        require_positive("time_limit_s", self.time_limit_s)?;
+        require_positive("laps", self.laps)?;
+        require_non_negative("pose_noise_std", self.pose_noise_std)?;
+        require_non_negative("velocity_noise_std", self.velocity_noise_std)?;
+        require_non_negative("random_start_clearance_m", self.random_start_clearance_m)?;
+        require_positive("reward_speed_scale", self.reward_speed_scale)?;
+        if self.lidar_every_n_steps == 0 {
+            return Err(Error::param("lidar_every_n_steps", "must be at least 1"));
+        }
+        if self.dt_s > 0.05 {
+            return Err(Error::param(
+                "dt_s",
+                "must be at most 0.05 s (the calibration is for 0.01 s)",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The reward terms of one step.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RewardTerms {
+    /// `r_velocity`.
+    pub velocity: f64,
+    /// `r_steering`.
+    pub steering: f64,
+    /// `r_obstacle`.
+    pub obstacle: f64,
+    /// `r_collision`.
+    pub collision: f64,
+}
+
+impl RewardTerms {
+    /// The sum `r`.
+    pub fn total(&self) -> f64 {
+        self.velocity + self.steering + self.obstacle + self.collision
+    }
+}
+
+/// The outcome of one step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepOutcome {
+    /// Reward terms (sum: [`RewardTerms::total`]).
+    pub reward: RewardTerms,
+    /// Episode over (collision or laps done).
+    pub terminated: bool,
+    /// Time limit reached.
+    pub truncated: bool,
+    /// The footprint touched a wall this step.
+    pub collision: bool,
+}
+
+/// How [`RaceCar::reset`] places the car.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StartMode {
+    /// At the track's start pose.
+    Grid,
+    /// At a random drivable cell with enough clearance, facing along the
+    /// track (the direction in which progress grows).
+    Random,
+}
+
+/// The race-car environment core: one car on one track.
+#[derive(Debug, Clone)]
+pub struct RaceCar {
+    track: Track,
+    vehicle: Vehicle,
+    lidar: Lidar,
+    config: RaceCarConfig,
+    rng: Rng,
+    state: VehicleState,
+    ranges: Vec<f64>,
+    steps: u64,
+    last_progress_m: f64,
+    net_progress_m: f64,
+    collided: bool,
+    last_reward: RewardTerms,
+    footprint_buf: Vec<[f64; 2]>,
+}
+
+impl RaceCar {
+    /// A car on `track`, reset to the start pose with noise seeded by `seed`.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] for invalid settings.
+    pub fn new(
+        track: Track,
+        vehicle: VehicleParams,
+        lidar: LidarParams,
+        config: RaceCarConfig,
+        seed: u64,
+    ) -> Result<RaceCar> {
+        config.validate()?;
+        let vehicle = Vehicle::new(vehicle)?;
+        let lidar = Lidar::new(lidar)?;
+        let mut car = RaceCar {
+            track,
+            vehicle,
+            lidar,
+            config,
+            rng: Rng::new(seed),
+            state: VehicleState::default(),
+            ranges: Vec::new(),
+            steps: 0,
+            last_progress_m: 0.0,
+            net_progress_m: 0.0,
+            collided: false,
+            last_reward: RewardTerms::default(),
+            footprint_buf: Vec::new(),
+        };
+        car.reset(Some(seed), StartMode::Grid)?;
+        Ok(car)
+    }
+
+    /// Starts a new episode. `seed` reseeds the noise and random starts.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] if a random start finds no cell with the
+    /// required clearance.
+    pub fn reset(&mut self, seed: Option<u64>, mode: StartMode) -> Result<()> {
+        if let Some(s) = seed {
+            self.rng = Rng::new(s);
+        }
+        let start = match mode {
+            StartMode::Grid => self.track.start(),
+            StartMode::Random => self.random_start()?,
+        };
+        self.state = VehicleState {
+            x_m: start.x_m,
+            y_m: start.y_m,
+            yaw_rad: vehicle::wrap_angle(start.yaw_rad),
+            ..Default::default()
+        };
+        self.steps = 0;
+        self.last_progress_m = self.track.progress_at_m(start.x_m, start.y_m).unwrap_or(0.0);
+        self.net_progress_m = 0.0;
+        self.collided = false;
+        self.last_reward = RewardTerms::default();
+        self.scan();
+        Ok(())
+    }
+
+    fn random_start(&mut self) -> Result<Pose> {
+        let t = &self.track;
+        let need = self.config.random_start_clearance_m;
+        let candidates: Vec<usize> = (0..t.width() * t.height())
+            .filter(|&i| {
+                t.wall_cells()[i] == 0
+                    && (t.clearance_cells()[i] as f64 - 0.5) * t.resolution_m() >= need
+            })
+            .collect();
+        if candidates.is_empty() {
+            return Err(Error::param(
+                "random_start_clearance_m",
+                "no drivable cell has that much clearance",
+            ));
+        }
+        let i = candidates[self.rng.below(candidates.len() as u64) as usize];
+        let (ix, iy) = (i % t.width(), i / t.width());
+        let (x, y) = t.cell_centre(ix, iy);
+        // Face along the progress gradient: towards the neighbour (within
+        // 0.5 m) with the largest increase of progress, without wrapping.
+        let here = t.progress_at_m(x, y).unwrap_or(0.0);
+        let mut best = (f64::NEG_INFINITY, 0.0);
+        for k in 0..32 {
+            let a = k as f64 * std::f64::consts::TAU / 32.0;
+            let (px, py) = (x + 0.5 * a.cos(), y + 0.5 * a.sin());
+            if let Some(p) = t.progress_at_m(px, py) {
+                let d = p - here;
+                if d.abs() < t.lap_length_m() / 2.0 && d > best.0 {
+                    best = (d, a);
+                }
+            }
+        }
+        Ok(Pose::new(x, y, best.1))
+    }
+
+    fn scan(&mut self) {
+        let sensor = self.lidar.sensor_pose(self.pose());
+        let mut ranges = std::mem::take(&mut self.ranges);
+        self.lidar.cast_exact(
+            &self.track,
+            sensor,
+            self.config.lidar_parallel,
+            &mut ranges,
+        );
+        self.lidar.add_noise(&mut ranges, &mut self.rng);
+        self.ranges = ranges;
+    }
+
+    fn footprint_hits_wall(&mut self) -> bool {
+        let s = &self.state;
+        // Fast path: the whole footprint is inside the clearance disc.
+        if self.track.clearance_m(s.x_m, s.y_m)
+            > self.vehicle.footprint_radius_m() + self.track.resolution_m()
+        {
+            return false;
+        }
+        let mut buf = std::mem::take(&mut self.footprint_buf);
+        self.vehicle
+            .footprint_points(s, self.track.resolution_m() / 2.0, &mut buf);
+        let hit = buf.iter().any(|p| !self.track.is_drivable(p[0], p[1]));
+        self.footprint_buf = buf;
+        hit
+    }
+
+    /// Advances one `dt` with normalised `steering` (+1 = right) and `motor`
+    /// (+1 = full throttle, < 0 brakes).
+    ///
+    /// # Errors
+    /// [`Error::NonFinite`] for NaN or infinite commands (the state is
+    /// unchanged).
+    pub fn step(&mut self, steering: f64, motor: f64) -> Result<StepOutcome> {
+        let bad = [steering, motor].iter().filter(|v| !v.is_finite()).count();
+        if bad > 0 {
+            return Err(Error::NonFinite {
+                name: "action",
+                count: bad,
+            });
+        }
+        let steering = steering.clamp(-1.0, 1.0);
+        let motor = motor.clamp(-1.0, 1.0);
+        let before = self.state;
+        self.vehicle
+            .step(&mut self.state, steering, motor, self.config.dt_s);
+        self.steps += 1;
+        let collision = self.footprint_hits_wall();
+        if collision && !self.config.terminate_on_collision {
+            // Stop at the wall: back to the last free pose, speed lost.
+            self.state = VehicleState {
+                speed_mps: 0.0,
+                yaw_rate_radps: 0.0,
+                slip_rad: 0.0,
+                ..before
+            };
+        }
+        self.collided |= collision;
+        // Progress, unwrapped across the start line.
+        if let Some(p) = self.track.progress_at_m(self.state.x_m, self.state.y_m) {
+            let lap = self.track.lap_length_m();
+            let mut d = p - self.last_progress_m;
+            if d < -lap / 2.0 {
+                d += lap;
+            } else if d > lap / 2.0 {
+                d -= lap;
+            }
+            self.net_progress_m += d;
+            self.last_progress_m = p;
+        }
+        if self.steps % self.config.lidar_every_n_steps as u64 == 0 {
+            self.scan();
+        }
+        let cfg = &self.config;
+        let (vx, vy) = self.state.body_velocity();
+        let v = (vx * vx + vy * vy).sqrt();
+        let reward = RewardTerms {
+            velocity: if v > cfg.reward_min_speed {
+                v / cfg.reward_speed_scale
+            } else {
+                -1.0
+            },
+            steering: if (steering / 5.0).abs() < 0.08 {
+                0.1
+            } else {
+                -steering.abs() / 15.0
+            },
+            obstacle: self.track.clearance_m(self.state.x_m, self.state.y_m)
+                - cfg.reward_obstacle_offset_m,
+            collision: if collision {
+                -cfg.reward_collision_penalty
+            } else {
+                0.0
+            },
+        };
+        self.last_reward = reward;
+        let laps_done = self.laps() >= cfg.laps;
+        let terminated = (collision && cfg.terminate_on_collision) || laps_done;
+        let truncated = !terminated && self.time_s() >= cfg.time_limit_s - 1e-9;
+        Ok(StepOutcome {
+            reward,
+            terminated,
+            truncated,
+            collision,
+        })
+    }
+
+    /// The track.
+    pub fn track(&self) -> &Track {
+        &self.track
+    }
+    /// The vehicle model.
+    pub fn vehicle(&self) -> &Vehicle {
+        &self.vehicle
+    }
+    /// The LiDAR.
+    pub fn lidar(&self) -> &Lidar {
+        &self.lidar
+    }
+    /// The settings.
+    pub fn config(&self) -> &RaceCarConfig {
+        &self.config
+    }
+    /// The true vehicle state.
+    pub fn state(&self) -> &VehicleState {
+        &self.state
+    }
+    /// The true centre-of-mass pose.
+    pub fn pose(&self) -> Pose {
+        Pose::new(self.state.x_m, self.state.y_m, self.state.yaw_rad)
+    }
+    /// The latest scan (m, noisy as configured), beam order of
+    /// [`Lidar::angles`].
+    pub fn ranges(&self) -> &[f64] {
+        &self.ranges
+    }
+    /// Sensor pose of the latest scan's car pose.
+    pub fn sensor_pose(&self) -> Pose {
+        self.lidar.sensor_pose(self.pose())
+    }
+    /// Observed pose `(x, y, yaw)` with the configured noise (draws from
+    /// the env's generator).
+    pub fn observed_pose(&mut self) -> [f64; 3] {
+        let s = self.config.pose_noise_std;
+        let p = self.pose();
+        if s == 0.0 {
+            return [p.x_m, p.y_m, p.yaw_rad];
+        }
+        [
+            p.x_m + s * self.rng.normal(),
+            p.y_m + s * self.rng.normal(),
+            vehicle::wrap_angle(p.yaw_rad + s * self.rng.normal()),
+        ]
+    }
+    /// Observed body velocity `(v_x, v_y, yaw rate)` with the configured noise.
+    pub fn observed_velocity(&mut self) -> [f64; 3] {
+        let (vx, vy) = self.state.body_velocity();
+        let w = self.state.yaw_rate_radps;
+        let s = self.config.velocity_noise_std;
+        if s == 0.0 {
+            return [vx, vy, w];
+        }
+        [
+            vx + s * self.rng.normal(),
+            vy + s * self.rng.normal(),
+            w + s * self.rng.normal(),
+        ]
+    }
+    /// Steps since reset.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+    /// Simulated time since reset (s).
+    pub fn time_s(&self) -> f64 {
+        self.steps as f64 * self.config.dt_s
+    }
+    /// Net progress along the track since reset (m; negative when backwards).
+    pub fn net_progress_m(&self) -> f64 {
+        self.net_progress_m
+    }
+    /// Net laps since reset (net progress / lap length).
+    pub fn laps(&self) -> f64 {
+        self.net_progress_m / self.track.lap_length_m()
+    }
+    /// Whether any collision happened since reset.
+    pub fn collided(&self) -> bool {
+        self.collided
+    }
+    /// Distance from the centre of mass to the nearest wall (m).
+    pub fn clearance_m(&self) -> f64 {
+        self.track.clearance_m(self.state.x_m, self.state.y_m)
+    }
+    /// The last step's reward terms.
+    pub fn last_reward(&self) -> RewardTerms {
+        self.last_reward
+    }
+}
