@@ -1,0 +1,289 @@
+"""Race car on a 2-D track: the paper's RaceCarGym experiment without PyBullet.
+
+The dynamics, LiDAR, collision check, lap counting and reward run in Rust
+(:class:`spikemap._core.RaceCarSim`, docs in ``spikemap::racecar``); this
+module adds the gymnasium interface and the :class:`~spikemap.envs.base.LidarEnv`
+protocol, so :class:`spikemap.wrappers.OccupancyGridObservation` can add an
+``"ogm"`` key to the observation.
+
+Tracks:
+
+* ``track=None`` or ``"procedural"`` (default): a seeded, generated closed
+  track (``track_seed``), about 1.8 m wide; no files needed.
+* a path to a ROS map_server YAML (PNG or PGM image), e.g. the F1TENTH maps;
+* a bare name such as ``"austria"``: looked up as ``<name>.yaml`` in
+  ``tracks_dir`` or in the folders listed in ``$SPIKEMAP_TRACKS_DIR``
+  (``os.pathsep``-separated). The racecar_gym tracks start at world (0, 0)
+  facing +x, except ``circle_ccw`` which faces -x.
+
+Spaces:
+
+* action ``Box(-1, 1, (2,))``: ``[steering, motor]``; steering +1 turns right
+  (racecar_gym's sign), motor < 0 brakes (never reverses).
+* observation ``Dict``: ``lidar`` (1080 ranges, m, float32), ``pose``
+  ``(x, y, yaw)`` and ``velocity`` ``(vx, vy, yaw_rate)`` in the body frame.
+
+Reward per step (paper): ``v/3.5`` (or -1 below 0.1 m/s) + (0.1 if
+``|steer/5| < 0.08`` else ``-|steer|/15``) + (wall distance - 0.4) + (-100 on a
+collision). The paper prints ``-steer/15``, which would reward steering one
+way; the magnitude is used. Episodes end on a collision or after one lap
+(``terminated``) or after 120 s (``truncated``).
+
+Example:
+    >>> import gymnasium as gym
+    >>> import spikemap.envs
+    >>> env = gym.make("spikemap/RaceCar-v0")
+    >>> obs, info = env.reset(seed=0)
+    >>> obs["lidar"].shape, obs["pose"].shape
+    ((1080,), (3,))
+    >>> obs, reward, terminated, truncated, info = env.step([0.0, 1.0])
+    >>> bool(info["speed_mps"] > 0)
+    True
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any, Optional, Union
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from spikemap._core import InvalidParameterError, RaceCarSim
+from spikemap.envs.base import LidarScan
+
+#: Start yaw of racecar_gym tracks that do not face +x.
+KNOWN_START_YAW = {"circle_ccw": math.pi}
+#: Offset of the LiDAR ahead of the centre of mass (m), as in the Rust model.
+LIDAR_FORWARD_OFFSET_M = 0.065
+
+PathLike = Union[str, os.PathLike]
+
+
+def find_track(name: str, tracks_dir: Optional[PathLike] = None) -> Path:
+    """Resolves a track name or path to a map YAML file.
+
+    Args:
+        name: a path to a ``.yaml``/``.yml`` file, or a bare track name.
+        tracks_dir: folder to search for ``<name>.yaml``; else the folders in
+            ``$SPIKEMAP_TRACKS_DIR``.
+
+    Raises:
+        FileNotFoundError: when nothing matches.
+
+    Example:
+        >>> find_track("/no/such/map.yaml")
+        Traceback (most recent call last):
+        ...
+        FileNotFoundError: map file /no/such/map.yaml does not exist
+    """
+    p = Path(name)
+    if p.suffix in (".yaml", ".yml") or p.parent != Path("."):
+        if not p.is_file():
+            raise FileNotFoundError(f"map file {p} does not exist")
+        return p
+    dirs = [Path(tracks_dir)] if tracks_dir is not None else []
+    dirs += [Path(d) for d in os.environ.get("SPIKEMAP_TRACKS_DIR", "").split(os.pathsep) if d]
+    for d in dirs:
+        for ext in (".yaml", ".yml"):
+            cand = d / f"{name}{ext}"
+            if cand.is_file():
+                return cand
+    raise FileNotFoundError(
+        f"track {name!r} not found in {[str(d) for d in dirs] or 'no folder'}; pass tracks_dir=, "
+        "set SPIKEMAP_TRACKS_DIR, give a map YAML path, or use track='procedural'"
+    )
+
+
+class RaceCarEnv(gym.Env):
+    """Gymnasium race-car env (``spikemap/RaceCar-v0``); see the module docs.
+
+    Args:
+        track: ``None``/``"procedural"``, a track name or a map YAML path.
+        tracks_dir: where bare track names are looked up.
+        track_seed: seed of the procedural track.
+        start_pose: ``(x, y, yaw)`` start for map tracks (default (0, 0, 0),
+            or the racecar_gym yaw of known tracks).
+        reset_mode: ``"grid"`` (the start pose) or ``"random"`` (a random
+            spot facing along the track); ``options={"mode": ...}`` overrides.
+        lidar_noise: uniform relative range noise half-width (paper: 0.05).
+        lidar_every_n_steps: scan period in steps (racecar_gym: 4; default 1).
+        pose_noise_std, velocity_noise_std: Gaussian observation noise
+            (default 0, as in the paper).
+        time_limit_s: truncation time; laps: laps to finish.
+        terminate_on_collision: end on a wall hit (else the car stops there).
+        map_resolution: cell size (m) of the occupancy grid the wrappers build.
+        lidar_interpolation: free points per ray for the mappers (paper: 20).
+        render_mode: ``None`` or ``"rgb_array"``.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 100}
+
+    def __init__(
+        self,
+        track: Optional[str] = None,
+        *,
+        tracks_dir: Optional[PathLike] = None,
+        track_seed: int = 0,
+        start_pose: Optional[tuple[float, float, float]] = None,
+        reset_mode: str = "grid",
+        lidar_noise: float = 0.05,
+        lidar_every_n_steps: int = 1,
+        pose_noise_std: float = 0.0,
+        velocity_noise_std: float = 0.0,
+        time_limit_s: float = 120.0,
+        laps: float = 1.0,
+        terminate_on_collision: bool = True,
+        map_resolution: float = 1.0,
+        lidar_interpolation: int = 20,
+        render_mode: Optional[str] = None,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise InvalidParameterError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        if reset_mode not in ("grid", "random"):
+            raise InvalidParameterError(f"reset_mode must be 'grid' or 'random', got {reset_mode!r}")
+        if not (map_resolution > 0 and math.isfinite(map_resolution)):
+            raise InvalidParameterError(f"map_resolution must be > 0, got {map_resolution}")
+        if int(lidar_interpolation) < 0:
+            raise InvalidParameterError(f"lidar_interpolation must be >= 0, got {lidar_interpolation}")
+        common = dict(
+            lidar_noise=float(lidar_noise),
+            lidar_every_n_steps=int(lidar_every_n_steps),
+            pose_noise_std=float(pose_noise_std),
+            velocity_noise_std=float(velocity_noise_std),
+            time_limit_s=float(time_limit_s),
+            laps=float(laps),
+            terminate_on_collision=bool(terminate_on_collision),
+        )
+        if track is None or track == "procedural":
+            if start_pose is not None:
+                raise InvalidParameterError("start_pose applies to map tracks, not the procedural one")
+            self._sim = RaceCarSim(None, procedural_seed=int(track_seed), **common)
+        else:
+            path = find_track(track, tracks_dir)
+            if start_pose is None:
+                start_pose = (0.0, 0.0, KNOWN_START_YAW.get(path.stem, 0.0))
+            self._sim = RaceCarSim(str(path), start_pose=tuple(map(float, start_pose)), **common)
+        self.track_name: str = self._sim.track_name
+        self.render_mode = render_mode
+        self.reset_mode = reset_mode
+
+        # LidarEnv protocol: the grid covers the drivable area plus 1 m,
+        # snapped outwards to whole multiples of the cell size.
+        x0, x1, y0, y1 = self._sim.drivable_bounds
+        r = float(map_resolution)
+        self.world_bounds: tuple[float, float, float, float] = (
+            math.floor((x0 - 1.0) / r) * r,
+            math.ceil((x1 + 1.0) / r) * r,
+            math.floor((y0 - 1.0) / r) * r,
+            math.ceil((y1 + 1.0) / r) * r,
+        )
+        self.map_resolution: float = r
+        self.lidar_interpolation: int = int(lidar_interpolation)
+        self._angles = self._sim.angles()
+        self._max_range = float(self._sim.max_range_m)
+        n = self._sim.n_beams
+
+        bx0, bx1, by0, by1 = self.world_bounds
+        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.observation_space = spaces.Dict(
+            {
+                "lidar": spaces.Box(0.0, self._max_range, (n,), np.float32),
+                "pose": spaces.Box(
+                    np.array([bx0, by0, -math.pi], np.float32),
+                    np.array([bx1, by1, math.pi], np.float32),
+                    dtype=np.float32,
+                ),
+                "velocity": spaces.Box(
+                    np.array([-5.0, -5.0, -10.0], np.float32),
+                    np.array([5.0, 5.0, 10.0], np.float32),
+                    dtype=np.float32,
+                ),
+            }
+        )
+        self._obs_pose = (0.0, 0.0, 0.0)
+
+    # -- gymnasium API -------------------------------------------------------
+
+    def reset(
+        self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Starts an episode; ``options={"mode": "grid" | "random"}``."""
+        super().reset(seed=seed)
+        mode = (options or {}).get("mode", self.reset_mode)
+        if mode not in ("grid", "random"):
+            raise InvalidParameterError(f"options['mode'] must be 'grid' or 'random', got {mode!r}")
+        rust_seed = None if seed is None else int(seed) % (1 << 64)
+        self._sim.reset(seed=rust_seed, random_start=(mode == "random"))
+        obs = self._observe()
+        return obs, self._info(collision=False)
+
+    def step(
+        self, action: Any
+    ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        """Applies ``[steering, motor]`` for one 10 ms step."""
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != (2,):
+            raise InvalidParameterError(f"action must have 2 entries (steering, motor), got shape {a.shape}")
+        reward, terminated, truncated, collision = self._sim.step(float(a[0]), float(a[1]))
+        obs = self._observe()
+        return obs, float(reward), bool(terminated), bool(truncated), self._info(collision)
+
+    def render(self) -> Optional[np.ndarray]:
+        """An ``(H, W, 3)`` uint8 top view (track, beams, car) in ``rgb_array`` mode."""
+        if self.render_mode != "rgb_array":
+            return None
+        return self._sim.render(600, 1)
+
+    # -- LidarEnv protocol ---------------------------------------------------
+
+    def lidar_scan(self) -> LidarScan:
+        """The current scan, posed at the (observed) sensor position."""
+        x, y, yaw = self._obs_pose
+        pose = (
+            x + LIDAR_FORWARD_OFFSET_M * math.cos(yaw),
+            y + LIDAR_FORWARD_OFFSET_M * math.sin(yaw),
+            yaw,
+        )
+        return LidarScan(self._sim.ranges(), self._angles, self._max_range, pose)
+
+    def agent_cell(self) -> tuple[int, int]:
+        """The car's cell ``(ix, iy)`` in the occupancy grid (true pose)."""
+        x, y, _ = self._sim.pose()
+        x0, x1, y0, y1 = self.world_bounds
+        r = self.map_resolution
+        nx = int(round((x1 - x0) / r))
+        ny = int(round((y1 - y0) / r))
+        ix = min(max(int(math.floor((x - x0) / r)), 0), nx - 1)
+        iy = min(max(int(math.floor((y - y0) / r)), 0), ny - 1)
+        return ix, iy
+
+    # -- helpers -------------------------------------------------------------
+
+    @property
+    def lap_length_m(self) -> float:
+        """Lap length along the track's progress field (m)."""
+        return float(self._sim.lap_length_m)
+
+    def true_pose(self) -> tuple[float, float, float]:
+        """Noise-free centre-of-mass pose ``(x, y, yaw)``."""
+        return tuple(self._sim.pose())  # type: ignore[return-value]
+
+    def _observe(self) -> dict[str, np.ndarray]:
+        self._obs_pose = self._sim.observed_pose()
+        pose_space = self.observation_space["pose"]
+        vel_space = self.observation_space["velocity"]
+        pose = np.clip(np.asarray(self._obs_pose, np.float32), pose_space.low, pose_space.high)
+        vel = np.clip(
+            np.asarray(self._sim.observed_velocity(), np.float32), vel_space.low, vel_space.high
+        )
+        return {"lidar": self._sim.lidar(), "pose": pose, "velocity": vel}
+
+    def _info(self, collision: bool) -> dict[str, Any]:
+        info = self._sim.info()
+        info["collision"] = bool(collision)
+        info["track"] = self.track_name
+        return info

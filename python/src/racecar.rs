@@ -1,0 +1,257 @@
+//! Bindings of `spikemap::racecar`: the Rust simulator behind the gymnasium
+//! class `spikemap.envs.racecar.RaceCarEnv` (which adds spaces, seeding and
+//! rendering).
+
+use crate::errors::{invalid_parameter, to_py};
+use numpy::{IntoPyArray, PyArray1, PyArray3};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use spikemap::geometry::Pose;
+use spikemap::racecar::{
+    mapfile, procedural, render, LidarParams, ProceduralParams, RaceCar, RaceCarConfig,
+    StartMode, VehicleParams,
+};
+use std::path::Path;
+
+/// Race-car simulator (see the Rust docs of `spikemap::racecar`).
+///
+/// `map_yaml=None` generates the procedural track `procedural_seed`.
+#[pyclass(name = "RaceCarSim", module = "spikemap._core")]
+pub struct PyRaceCar {
+    inner: RaceCar,
+}
+
+fn finite(name: &str, v: f64) -> PyResult<f64> {
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(invalid_parameter(format!("`{name}` must be finite, got {v}")))
+    }
+}
+
+#[pymethods]
+impl PyRaceCar {
+    #[new]
+    #[pyo3(signature = (map_yaml=None, *, procedural_seed=0, track_width_m=1.8, start_pose=None,
+                        seed=0, lidar_beams=1080, lidar_range_m=15.0, lidar_noise=0.05,
+                        lidar_every_n_steps=1, pose_noise_std=0.0, velocity_noise_std=0.0,
+                        time_limit_s=120.0, laps=1.0, terminate_on_collision=true,
+                        random_start_clearance_m=0.5))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        map_yaml: Option<&str>,
+        procedural_seed: u64,
+        track_width_m: f64,
+        start_pose: Option<(f64, f64, f64)>,
+        seed: u64,
+        lidar_beams: i64,
+        lidar_range_m: f64,
+        lidar_noise: f64,
+        lidar_every_n_steps: i64,
+        pose_noise_std: f64,
+        velocity_noise_std: f64,
+        time_limit_s: f64,
+        laps: f64,
+        terminate_on_collision: bool,
+        random_start_clearance_m: f64,
+    ) -> PyResult<Self> {
+        let start = match start_pose {
+            Some((x, y, yaw)) => Pose::new(finite("start_pose", x)?, finite("start_pose", y)?, finite("start_pose", yaw)?),
+            None => Pose::default(),
+        };
+        let track = match map_yaml {
+            Some(path) => mapfile::load_map_yaml(Path::new(path), start).map_err(to_py)?,
+            None => {
+                if start_pose.is_some() {
+                    return Err(invalid_parameter(
+                        "`start_pose` applies to map files; a procedural track starts at its own start",
+                    ));
+                }
+                let p = ProceduralParams {
+                    width_m: track_width_m,
+                    ..Default::default()
+                };
+                procedural::generate(procedural_seed, &p).map_err(to_py)?
+            }
+        };
+        let n_beams = usize::try_from(lidar_beams)
+            .map_err(|_| invalid_parameter(format!("`lidar_beams` must be >= 1, got {lidar_beams}")))?;
+        let every = usize::try_from(lidar_every_n_steps).map_err(|_| {
+            invalid_parameter(format!(
+                "`lidar_every_n_steps` must be >= 1, got {lidar_every_n_steps}"
+            ))
+        })?;
+        let lidar = LidarParams {
+            n_beams,
+            max_range_m: lidar_range_m,
+            noise_frac: lidar_noise,
+            ..Default::default()
+        };
+        let config = RaceCarConfig {
+            time_limit_s,
+            laps,
+            terminate_on_collision,
+            lidar_every_n_steps: every,
+            pose_noise_std,
+            velocity_noise_std,
+            random_start_clearance_m,
+            ..Default::default()
+        };
+        let inner =
+            RaceCar::new(track, VehicleParams::default(), lidar, config, seed).map_err(to_py)?;
+        Ok(PyRaceCar { inner })
+    }
+
+    /// Starts a new episode; `seed` reseeds noise and random starts.
+    #[pyo3(signature = (seed=None, random_start=false))]
+    fn reset(&mut self, seed: Option<u64>, random_start: bool) -> PyResult<()> {
+        let mode = if random_start {
+            StartMode::Random
+        } else {
+            StartMode::Grid
+        };
+        self.inner.reset(seed, mode).map_err(to_py)
+    }
+
+    /// One 10 ms step; returns `(reward, terminated, truncated, collision)`.
+    fn step(&mut self, steering: f64, motor: f64) -> PyResult<(f64, bool, bool, bool)> {
+        let o = self.inner.step(steering, motor).map_err(to_py)?;
+        Ok((o.reward.total(), o.terminated, o.truncated, o.collision))
+    }
+
+    /// Steps `n` times with constant commands, resetting (grid start) when an
+    /// episode ends; returns the number of episodes ended. For benchmarks.
+    fn run(&mut self, n: u64, steering: f64, motor: f64) -> PyResult<u64> {
+        let mut ended = 0;
+        for _ in 0..n {
+            let o = self.inner.step(steering, motor).map_err(to_py)?;
+            if o.terminated || o.truncated {
+                ended += 1;
+                self.inner.reset(None, StartMode::Grid).map_err(to_py)?;
+            }
+        }
+        Ok(ended)
+    }
+
+    /// The latest scan (m), float32, beam order of `angles()`.
+    fn lidar<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
+        let v: Vec<f32> = self.inner.ranges().iter().map(|&r| r as f32).collect();
+        v.into_pyarray(py)
+    }
+
+    /// The latest scan (m), float64.
+    fn ranges<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        self.inner.ranges().to_vec().into_pyarray(py)
+    }
+
+    /// Beam angles in the car frame (rad, CCW from forward).
+    fn angles<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        self.inner.lidar().angles().to_vec().into_pyarray(py)
+    }
+
+    /// Observed `(x, y, yaw)` (configured noise).
+    fn observed_pose(&mut self) -> (f64, f64, f64) {
+        let p = self.inner.observed_pose();
+        (p[0], p[1], p[2])
+    }
+
+    /// Observed body velocity `(vx, vy, yaw_rate)` (configured noise).
+    fn observed_velocity(&mut self) -> (f64, f64, f64) {
+        let v = self.inner.observed_velocity();
+        (v[0], v[1], v[2])
+    }
+
+    /// True centre-of-mass pose `(x, y, yaw)`.
+    fn pose(&self) -> (f64, f64, f64) {
+        let p = self.inner.pose();
+        (p.x_m, p.y_m, p.yaw_rad)
+    }
+
+    /// True sensor pose `(x, y, yaw)`.
+    fn sensor_pose(&self) -> (f64, f64, f64) {
+        let p = self.inner.sensor_pose();
+        (p.x_m, p.y_m, p.yaw_rad)
+    }
+
+    /// Ground-truth episode state and the last reward terms.
+    fn info<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        let c = &self.inner;
+        let s = c.state();
+        let r = c.last_reward();
+        d.set_item("laps", c.laps())?;
+        d.set_item("progress_m", c.net_progress_m())?;
+        d.set_item("lap_length_m", c.track().lap_length_m())?;
+        d.set_item("time_s", c.time_s())?;
+        d.set_item("steps", c.steps())?;
+        d.set_item("collided", c.collided())?;
+        d.set_item("clearance_m", c.clearance_m())?;
+        d.set_item("speed_mps", s.speed_mps)?;
+        d.set_item("steering_rad", s.steering_rad)?;
+        d.set_item("r_velocity", r.velocity)?;
+        d.set_item("r_steering", r.steering)?;
+        d.set_item("r_obstacle", r.obstacle)?;
+        d.set_item("r_collision", r.collision)?;
+        Ok(d)
+    }
+
+    /// RGB top view `(H, W, 3)` uint8: track, beams (every `beam_stride`-th), car.
+    #[pyo3(signature = (max_side_px=600, beam_stride=1))]
+    fn render<'py>(
+        &self,
+        py: Python<'py>,
+        max_side_px: usize,
+        beam_stride: usize,
+    ) -> PyResult<Bound<'py, PyArray3<u8>>> {
+        if !(16..=8192).contains(&max_side_px) {
+            return Err(invalid_parameter("`max_side_px` must be in [16, 8192]"));
+        }
+        let img = render::render(&self.inner, max_side_px, beam_stride);
+        let arr = ndarray::Array3::from_shape_vec((img.height, img.width, 3), img.data)
+            .map_err(|e| invalid_parameter(e.to_string()))?;
+        Ok(arr.into_pyarray(py))
+    }
+
+    /// `(x_min, x_max, y_min, y_max)` of the drivable area (m).
+    #[getter]
+    fn drivable_bounds(&self) -> (f64, f64, f64, f64) {
+        let b = self.inner.track().drivable_bounds_m();
+        (b[0], b[1], b[2], b[3])
+    }
+    /// Lap length along the progress field (m).
+    #[getter]
+    fn lap_length_m(&self) -> f64 {
+        self.inner.track().lap_length_m()
+    }
+    /// Track name.
+    #[getter]
+    fn track_name(&self) -> String {
+        self.inner.track().name().to_string()
+    }
+    /// LiDAR range (m).
+    #[getter]
+    fn max_range_m(&self) -> f64 {
+        self.inner.lidar().params().max_range_m
+    }
+    /// Number of beams.
+    #[getter]
+    fn n_beams(&self) -> usize {
+        self.inner.lidar().params().n_beams
+    }
+    /// Track start pose `(x, y, yaw)`.
+    #[getter]
+    fn start_pose(&self) -> (f64, f64, f64) {
+        let p = self.inner.track().start();
+        (p.x_m, p.y_m, p.yaw_rad)
+    }
+    /// Time limit (s).
+    #[getter]
+    fn time_limit_s(&self) -> f64 {
+        self.inner.config().time_limit_s
+    }
+}
+
+/// Adds the class to the module.
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyRaceCar>()
+}
