@@ -80,12 +80,7 @@ impl Lidar {
         if !params.forward_offset_m.is_finite() {
             return Err(Error::param("forward_offset_m", "must be finite"));
         }
-        let angles = fov_angles(
-            params.n_beams,
-            params.start_angle_rad,
-            params.fov_rad,
-            true,
-        );
+        let angles = fov_angles(params.n_beams, params.start_angle_rad, params.fov_rad, true);
         let dirs = angles.iter().map(|a| (a.cos(), a.sin())).collect();
         Ok(Lidar {
             params,

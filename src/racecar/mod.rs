@@ -239,7 +239,10 @@ impl RaceCar {
             ..Default::default()
         };
         self.steps = 0;
-        self.last_progress_m = self.track.progress_at_m(start.x_m, start.y_m).unwrap_or(0.0);
+        self.last_progress_m = self
+            .track
+            .progress_at_m(start.x_m, start.y_m)
+            .unwrap_or(0.0);
         self.net_progress_m = 0.0;
         self.collided = false;
         self.last_reward = RewardTerms::default();
@@ -285,12 +288,8 @@ impl RaceCar {
     fn scan(&mut self) {
         let sensor = self.lidar.sensor_pose(self.pose());
         let mut ranges = std::mem::take(&mut self.ranges);
-        self.lidar.cast_exact(
-            &self.track,
-            sensor,
-            self.config.lidar_parallel,
-            &mut ranges,
-        );
+        self.lidar
+            .cast_exact(&self.track, sensor, self.config.lidar_parallel, &mut ranges);
         self.lidar.add_noise(&mut ranges, &mut self.rng);
         self.ranges = ranges;
     }
@@ -342,18 +341,7 @@ impl RaceCar {
             };
         }
         self.collided |= collision;
-        // Progress, unwrapped across the start line.
-        if let Some(p) = self.track.progress_at_m(self.state.x_m, self.state.y_m) {
-            let lap = self.track.lap_length_m();
-            let mut d = p - self.last_progress_m;
-            if d < -lap / 2.0 {
-                d += lap;
-            } else if d > lap / 2.0 {
-                d -= lap;
-            }
-            self.net_progress_m += d;
-            self.last_progress_m = p;
-        }
+        self.update_progress();
         if self.steps % self.config.lidar_every_n_steps as u64 == 0 {
             self.scan();
         }
@@ -389,6 +377,50 @@ impl RaceCar {
             truncated,
             collision,
         })
+    }
+
+    /// Progress along the track, unwrapped across the start line: a change
+    /// of more than half a lap means the line was crossed.
+    fn update_progress(&mut self) {
+        if let Some(p) = self.track.progress_at_m(self.state.x_m, self.state.y_m) {
+            let lap = self.track.lap_length_m();
+            let mut d = p - self.last_progress_m;
+            if d < -lap / 2.0 {
+                d += lap;
+            } else if d > lap / 2.0 {
+                d -= lap;
+            }
+            self.net_progress_m += d;
+            self.last_progress_m = p;
+        }
+    }
+
+    /// Moves the car to `pose` at rest (as if it had driven there: progress
+    /// and laps are updated, and a fresh scan is taken). For scripted runs
+    /// and tests; the collision flag is not changed.
+    ///
+    /// # Errors
+    /// [`Error::NonFinite`] for a non-finite pose.
+    pub fn teleport(&mut self, pose: Pose) -> Result<()> {
+        let bad = [pose.x_m, pose.y_m, pose.yaw_rad]
+            .iter()
+            .filter(|v| !v.is_finite())
+            .count();
+        if bad > 0 {
+            return Err(Error::NonFinite {
+                name: "pose",
+                count: bad,
+            });
+        }
+        self.state = VehicleState {
+            x_m: pose.x_m,
+            y_m: pose.y_m,
+            yaw_rad: vehicle::wrap_angle(pose.yaw_rad),
+            ..Default::default()
+        };
+        self.update_progress();
+        self.scan();
+        Ok(())
     }
 
     /// The track.

@@ -82,7 +82,8 @@ pub fn render(car: &RaceCar, max_side_px: usize, beam_stride: usize) -> RgbImage
     // Car footprint.
     let mut pts = Vec::new();
     let spacing = 0.5 / px_per_m;
-    car.vehicle().footprint_points(car.state(), spacing, &mut pts);
+    car.vehicle()
+        .footprint_points(car.state(), spacing, &mut pts);
     let yaw = car.state().yaw_rad;
     let front = car.vehicle().params().footprint_m[1];
     for p in &pts {

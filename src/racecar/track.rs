@@ -554,9 +554,25 @@ mod tests {
                 mask[iy * w + ix] = true;
             }
         }
-        let r = Track::from_mask("bar", &mask, w, h, 0.1, [0.0, 0.0], Pose::new(1.5, 0.5, 0.0));
+        let r = Track::from_mask(
+            "bar",
+            &mask,
+            w,
+            h,
+            0.1,
+            [0.0, 0.0],
+            Pose::new(1.5, 0.5, 0.0),
+        );
         assert!(matches!(r, Err(Error::InvalidParameter { .. })));
-        let r = Track::from_mask("bar", &mask, w, h, 0.1, [0.0, 0.0], Pose::new(1.5, 0.05, 0.0));
+        let r = Track::from_mask(
+            "bar",
+            &mask,
+            w,
+            h,
+            0.1,
+            [0.0, 0.0],
+            Pose::new(1.5, 0.05, 0.0),
+        );
         assert!(matches!(r, Err(Error::InvalidParameter { .. })));
         let r = Track::from_mask("bar", &mask[1..], w, h, 0.1, [0.0, 0.0], Pose::default());
         assert!(matches!(r, Err(Error::Shape(_))));

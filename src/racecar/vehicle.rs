@@ -53,13 +53,30 @@ pub mod calibration {
         (4.0, 3.78),
     ];
     /// Coasting (`u = 0`) from top speed.
-    pub const COAST: [(f64, f64); 5] = [(0.0, 3.78), (0.5, 2.74), (1.0, 1.75), (2.0, 0.70), (4.0, 0.20)];
+    pub const COAST: [(f64, f64); 5] = [
+        (0.0, 3.78),
+        (0.5, 2.74),
+        (1.0, 1.75),
+        (2.0, 0.70),
+        (4.0, 0.20),
+    ];
     /// Full brake (`u = -1`) from top speed.
-    pub const BRAKE: [(f64, f64); 5] = [(0.0, 3.78), (0.2, 3.06), (0.5, 1.96), (1.0, 0.77), (2.0, 0.0)];
+    pub const BRAKE: [(f64, f64); 5] = [
+        (0.0, 3.78),
+        (0.2, 3.06),
+        (0.5, 1.96),
+        (1.0, 0.77),
+        (2.0, 0.0),
+    ];
     /// Partial throttle: `(u, terminal speed m/s, speed after 1 s m/s)`.
-    pub const PARTIAL: [(f64, f64, f64); 3] = [(0.25, 3.29, 2.0), (0.5, 3.49, 2.2), (0.75, 3.66, 2.5)];
+    pub const PARTIAL: [(f64, f64, f64); 3] =
+        [(0.25, 3.29, 2.0), (0.5, 3.49, 2.2), (0.75, 3.66, 2.5)];
     /// Steady turns: `(steering, motor, speed m/s, radius m)`.
-    pub const TURNS: [(f64, f64, f64, f64); 3] = [(1.0, 0.2, 2.84, 2.45), (1.0, 1.0, 3.4, 3.35), (0.5, 1.0, 3.6, 4.0)];
+    pub const TURNS: [(f64, f64, f64, f64); 3] = [
+        (1.0, 0.2, 2.84, 2.45),
+        (1.0, 1.0, 3.4, 3.35),
+        (0.5, 1.0, 3.6, 4.0),
+    ];
 }
 
 /// Vehicle parameters (defaults: racecar_gym's car).
