@@ -3,22 +3,43 @@
 The compiled core is :mod:`spikemap._core`; this package re-exports its
 classes and adds the pure-Python parts (geometry helpers, envs, wrappers,
 training, plots).
+
+Example:
+    >>> import spikemap
+    >>> m = spikemap.VsaOgm(world_bounds=(0.0, 10.0, 0.0, 10.0), resolution=1.0, dim=256, tiles=2)
+    >>> m.shape
+    (10, 10)
 """
 
 from spikemap._core import (
-    __version__,
-    SpikemapError,
-    InvalidInputError,
-    InvalidParameterError,
-    ShapeError,
-    NonFiniteError,
-    InvalidLabelError,
+    Bhm,
     IndexOutOfRangeError,
+    InvalidInputError,
+    InvalidLabelError,
+    InvalidParameterError,
+    NonFiniteError,
+    Scene,
+    ShapeError,
+    SpikemapError,
     StateFileError,
+    VsaOgm,
+    __version__,
+    roc_auc,
+    workload,
 )
+from spikemap import geometry
+from spikemap.mappers import MAPPERS, make_mapper
 
 __all__ = [
     "__version__",
+    "VsaOgm",
+    "Bhm",
+    "make_mapper",
+    "MAPPERS",
+    "Scene",
+    "workload",
+    "roc_auc",
+    "geometry",
     "SpikemapError",
     "InvalidInputError",
     "InvalidParameterError",

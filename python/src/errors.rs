@@ -117,6 +117,11 @@ pub fn invalid_parameter(msg: impl Into<String>) -> PyErr {
     Python::attach(|py| raise(py, 1, msg.into()))
 }
 
+/// Raises the base `InvalidInputError` from binding code.
+pub fn invalid_input(msg: impl Into<String>) -> PyErr {
+    Python::attach(|py| raise(py, 0, msg.into()))
+}
+
 /// Raises `ShapeError` from binding code.
 pub fn shape_error(msg: impl Into<String>) -> PyErr {
     Python::attach(|py| raise(py, 2, msg.into()))

@@ -3,12 +3,17 @@
 
 use pyo3::prelude::*;
 
+mod convert;
 mod errors;
+mod geometry;
+mod scene;
 
 /// The compiled core of the `spikemap` Python package.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     errors::register(m)?;
+    geometry::register(m)?;
+    scene::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

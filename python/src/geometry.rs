@@ -1,0 +1,80 @@
+//! Bindings of `spikemap::geometry` and the synthetic scenes.
+
+use crate::convert;
+use crate::errors::{invalid_parameter, to_py};
+use numpy::{IntoPyArray, PyArray1, PyArray2};
+use pyo3::prelude::*;
+use spikemap::geometry::{self, AngleConvention};
+
+pub fn convention(name: &str) -> PyResult<AngleConvention> {
+    match name {
+        "standard" => Ok(AngleConvention::Standard),
+        "paper" => Ok(AngleConvention::Paper),
+        other => Err(invalid_parameter(format!(
+            "convention must be \"standard\" or \"paper\", got {other:?}"
+        ))),
+    }
+}
+
+type PointsAndLabels<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<u8>>);
+
+/// Converts a scan to world-frame labelled points; see `spikemap.geometry`.
+#[pyfunction]
+#[pyo3(signature = (ranges, angles, max_range, interpolation=1, pose=None, convention="standard"))]
+pub fn scan_to_points<'py>(
+    py: Python<'py>,
+    ranges: &Bound<'py, PyAny>,
+    angles: &Bound<'py, PyAny>,
+    max_range: f64,
+    interpolation: i64,
+    pose: Option<&Bound<'py, PyAny>>,
+    convention: &str,
+) -> PyResult<PointsAndLabels<'py>> {
+    let ranges = convert::vector(ranges, "ranges", None)?;
+    let angles = convert::vector(angles, "angles", None)?;
+    let pose = match pose {
+        Some(p) => convert::pose(p)?,
+        None => geometry::Pose::default(),
+    };
+    if interpolation < 0 {
+        return Err(invalid_parameter(format!("interpolation must be >= 0, got {interpolation}")));
+    }
+    let conv = self::convention(convention)?;
+    let scan = geometry::scan_to_points(
+        ranges.as_slice().unwrap_or(&ranges.to_vec()),
+        angles.as_slice().unwrap_or(&angles.to_vec()),
+        max_range,
+        interpolation as usize,
+        pose,
+        conv,
+    )
+    .map_err(to_py)?;
+    let (p, l) = scan.points();
+    Ok((p.into_pyarray(py), l.into_pyarray(py)))
+}
+
+/// `n` ray angles evenly over the full circle.
+#[pyfunction]
+pub fn full_circle_angles<'py>(py: Python<'py>, n_rays: usize) -> Bound<'py, PyArray1<f64>> {
+    geometry::full_circle_angles(n_rays).into_pyarray(py)
+}
+
+/// `n` ray angles over a limited field of view.
+#[pyfunction]
+#[pyo3(signature = (n_rays, start, span, clockwise=false))]
+pub fn fov_angles<'py>(
+    py: Python<'py>,
+    n_rays: usize,
+    start: f64,
+    span: f64,
+    clockwise: bool,
+) -> Bound<'py, PyArray1<f64>> {
+    geometry::fov_angles(n_rays, start, span, clockwise).into_pyarray(py)
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(scan_to_points, m)?)?;
+    m.add_function(wrap_pyfunction!(full_circle_angles, m)?)?;
+    m.add_function(wrap_pyfunction!(fov_angles, m)?)?;
+    Ok(())
+}

@@ -1,0 +1,346 @@
+//! The mapper pyclasses. Every mapper gets the same Python surface from
+//! [`py_mapper!`]; only constructors and parameter getters differ.
+
+use crate::convert;
+use crate::errors::{invalid_parameter, to_py};
+use numpy::{IntoPyArray, PyArray2};
+use pyo3::prelude::*;
+use pyo3::types::{PyBytes, PyType};
+use spikemap::geometry::GridSpec;
+use spikemap::mapper::{Bhm, BhmConfig, Mapper, VsaOgm, VsaOgmConfig};
+use std::io::Write;
+use std::path::PathBuf;
+
+/// A non-negative integer parameter (Python ints may be negative or huge;
+/// that is a bad value, not a type error).
+pub fn count(name: &str, v: i64) -> PyResult<usize> {
+    usize::try_from(v).map_err(|_| invalid_parameter(format!("`{name}` must be >= 0, got {v}")))
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename, so that a
+/// failed save never destroys an existing file.
+pub fn write_atomically(path: &PathBuf, bytes: &[u8]) -> PyResult<()> {
+    let tmp = path.with_extension(format!(
+        "{}.tmp{}",
+        path.extension().and_then(|e| e.to_str()).unwrap_or(""),
+        std::process::id()
+    ));
+    let result = (|| -> std::io::Result<()> {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result.map_err(|e| to_py(spikemap::Error::Io(e)))
+}
+
+fn spec(world_bounds: &Bound<'_, PyAny>, resolution: f64) -> PyResult<GridSpec> {
+    GridSpec::new(convert::bounds(world_bounds)?, resolution).map_err(to_py)
+}
+
+type Grid<'py> = Bound<'py, PyArray2<f64>>;
+
+/// The methods shared by every mapper pyclass. `$py` must have a field
+/// `inner: $inner` where `$inner: Mapper` and has `fn load(&mut dyn Read)`.
+macro_rules! py_mapper {
+    ($py:ident, $inner:ty, { $($extra:tt)* }) => {
+        #[pymethods]
+        impl $py {
+            $($extra)*
+
+            /// Adds a labelled point cloud (`points` (N, 2) in metres, `labels`
+            /// 0 = free, 1 = occupied). Points outside the world are dropped
+            /// and counted in `dropped_points`. Returns the number of points
+            /// that entered the map. On error nothing changes.
+            fn update(&mut self, py: Python<'_>, points: &Bound<'_, PyAny>, labels: &Bound<'_, PyAny>) -> PyResult<usize> {
+                let p = convert::points(points)?;
+                let l = convert::labels(labels)?;
+                let inner = &mut self.inner;
+                let report = py.detach(|| inner.update(p.view(), l.view())).map_err(to_py)?;
+                Ok(report.accepted)
+            }
+
+            /// Adds a LiDAR scan (ranges and angles in the sensor frame, the
+            /// sensor pose `(x, y, yaw)`), as `geometry.scan_to_points` would
+            /// build it, through the mapper's exact ray shortcut where it has one.
+            #[pyo3(signature = (ranges, angles, max_range, interpolation=1, pose=None, convention="standard"))]
+            #[allow(clippy::too_many_arguments)]
+            fn update_scan(
+                &mut self,
+                py: Python<'_>,
+                ranges: &Bound<'_, PyAny>,
+                angles: &Bound<'_, PyAny>,
+                max_range: f64,
+                interpolation: i64,
+                pose: Option<&Bound<'_, PyAny>>,
+                convention: &str,
+            ) -> PyResult<usize> {
+                let r = convert::vector(ranges, "ranges", None)?;
+                let a = convert::vector(angles, "angles", None)?;
+                let pose = match pose {
+                    Some(p) => convert::pose(p)?,
+                    None => spikemap::geometry::Pose::default(),
+                };
+                let m = count("interpolation", interpolation)?;
+                let conv = crate::geometry::convention(convention)?;
+                let scan = spikemap::geometry::scan_to_points(&r.to_vec(), &a.to_vec(), max_range, m, pose, conv)
+                    .map_err(to_py)?;
+                let inner = &mut self.inner;
+                let report = py.detach(|| inner.update_scan(&scan)).map_err(to_py)?;
+                Ok(report.accepted)
+            }
+
+            /// Occupancy probability per cell in [0, 1], shape (nx, ny),
+            /// indexed [ix, iy]; 0.5 where nothing is known.
+            fn grid<'py>(&mut self, py: Python<'py>) -> Grid<'py> {
+                let inner = &mut self.inner;
+                py.detach(|| inner.grid()).into_pyarray(py)
+            }
+
+            /// The raw per-class heatmaps `(occupied, empty)`, each (nx, ny).
+            fn heatmaps<'py>(&mut self, py: Python<'py>) -> (Grid<'py>, Grid<'py>) {
+                let inner = &mut self.inner;
+                let h = py.detach(|| inner.heatmaps());
+                (h.occupied.into_pyarray(py), h.empty.into_pyarray(py))
+            }
+
+            /// Forgets the map; parameters are kept.
+            fn reset(&mut self) {
+                self.inner.reset();
+            }
+
+            /// Bytes of map state.
+            fn memory_bytes(&self) -> usize {
+                self.inner.memory_bytes()
+            }
+
+            /// Points dropped as outside the world since the last reset.
+            #[getter]
+            fn dropped_points(&self) -> u64 {
+                self.inner.dropped_points()
+            }
+
+            /// `(x_min, x_max, y_min, y_max)` in metres.
+            #[getter]
+            fn world_bounds(&self) -> (f64, f64, f64, f64) {
+                let b = self.inner.grid_spec().bounds();
+                (b[0], b[1], b[2], b[3])
+            }
+
+            /// Cell side in metres.
+            #[getter]
+            fn resolution(&self) -> f64 {
+                self.inner.grid_spec().resolution_m()
+            }
+
+            /// Grid shape `(nx, ny)`.
+            #[getter]
+            fn shape(&self) -> (usize, usize) {
+                self.inner.grid_spec().shape()
+            }
+
+            /// Short name of the algorithm.
+            #[getter]
+            fn name(&self) -> &'static str {
+                self.inner.name()
+            }
+
+            /// The full state (parameters and map) as bytes.
+            fn to_bytes<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyBytes>> {
+                let mut buf = Vec::new();
+                self.inner.save(&mut buf).map_err(to_py)?;
+                Ok(PyBytes::new(py, &buf))
+            }
+
+            /// Rebuilds a mapper from `to_bytes()` output.
+            #[classmethod]
+            fn from_bytes(_cls: &Bound<'_, PyType>, data: &[u8]) -> PyResult<Self> {
+                let inner = <$inner>::load(&mut &data[..]).map_err(to_py)?;
+                Ok($py { inner })
+            }
+
+            /// Saves the state to `path` (atomically: an existing file is only
+            /// replaced once the new one is complete).
+            fn save(&self, path: PathBuf) -> PyResult<()> {
+                let mut buf = Vec::new();
+                self.inner.save(&mut buf).map_err(to_py)?;
+                write_atomically(&path, &buf)
+            }
+
+            /// Loads a mapper saved with `save`. A corrupt, truncated or
+            /// mismatched file raises `StateFileError`.
+            #[classmethod]
+            fn load(_cls: &Bound<'_, PyType>, path: PathBuf) -> PyResult<Self> {
+                let bytes = std::fs::read(&path).map_err(|e| to_py(spikemap::Error::Io(e)))?;
+                let inner = <$inner>::load(&mut &bytes[..]).map_err(to_py)?;
+                Ok($py { inner })
+            }
+
+            fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
+                let bytes = slf.borrow().to_bytes(slf.py())?;
+                Ok((slf.getattr("from_bytes")?, (bytes,)))
+            }
+        }
+    };
+}
+
+/// Exact VSA-OGM (see `spikemap.VsaOgm`).
+#[pyclass(name = "VsaOgm", module = "spikemap._core")]
+pub struct PyVsaOgm {
+    inner: VsaOgm,
+}
+
+py_mapper!(PyVsaOgm, VsaOgm, {
+    #[new]
+    #[pyo3(signature = (world_bounds, resolution=1.0, dim=4096, length_scale=3.0, tiles=4, entropy_radius=(1, 1), seed=0))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        world_bounds: &Bound<'_, PyAny>,
+        resolution: f64,
+        dim: i64,
+        length_scale: f64,
+        tiles: i64,
+        entropy_radius: (i64, i64),
+        seed: i64,
+    ) -> PyResult<Self> {
+        let config = VsaOgmConfig {
+            dim: count("dim", dim)?,
+            length_scale_m: length_scale,
+            tiles: count("tiles", tiles)?,
+            entropy_radius_cells: [
+                count("entropy_radius", entropy_radius.0)?,
+                count("entropy_radius", entropy_radius.1)?,
+            ],
+            seed: count("seed", seed)? as u64,
+        };
+        let inner = VsaOgm::new(spec(world_bounds, resolution)?, config).map_err(to_py)?;
+        Ok(PyVsaOgm { inner })
+    }
+
+    /// Hypervector dimension D.
+    #[getter]
+    fn dim(&self) -> usize {
+        self.inner.config().dim
+    }
+    /// Kernel length scale (m): the first zero of the sinc kernel.
+    #[getter]
+    fn length_scale(&self) -> f64 {
+        self.inner.config().length_scale_m
+    }
+    /// Tiles per axis.
+    #[getter]
+    fn tiles(&self) -> usize {
+        self.inner.config().tiles
+    }
+    /// Entropy disk radii `(occupied, empty)` in cells.
+    #[getter]
+    fn entropy_radius(&self) -> (usize, usize) {
+        let r = self.inner.config().entropy_radius_cells;
+        (r[0], r[1])
+    }
+    /// Seed of the axis vectors.
+    #[getter]
+    fn seed(&self) -> u64 {
+        self.inner.config().seed
+    }
+    fn __repr__(&self) -> String {
+        let c = self.inner.config();
+        format!(
+            "VsaOgm(world_bounds={:?}, resolution={}, dim={}, length_scale={}, tiles={}, entropy_radius=({}, {}), seed={})",
+            self.inner.grid_spec().bounds(), self.inner.grid_spec().resolution_m(), c.dim, c.length_scale_m,
+            c.tiles, c.entropy_radius_cells[0], c.entropy_radius_cells[1], c.seed
+        )
+    }
+});
+
+/// Bayesian Hilbert Maps (see `spikemap.Bhm`).
+#[pyclass(name = "Bhm", module = "spikemap._core")]
+pub struct PyBhm {
+    inner: Bhm,
+}
+
+py_mapper!(PyBhm, Bhm, {
+    #[new]
+    #[pyo3(signature = (world_bounds, resolution=1.0, gamma=None, hinge_spacing=None, prior_variance=None, iterations=None, full_covariance=false, length_scale=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        world_bounds: &Bound<'_, PyAny>,
+        resolution: f64,
+        gamma: Option<f64>,
+        hinge_spacing: Option<f64>,
+        prior_variance: Option<f64>,
+        iterations: Option<i64>,
+        full_covariance: bool,
+        length_scale: Option<f64>,
+    ) -> PyResult<Self> {
+        let mut config = BhmConfig::default();
+        match (gamma, length_scale) {
+            (Some(_), Some(_)) => {
+                return Err(invalid_parameter("give either `gamma` or `length_scale`, not both"))
+            }
+            (Some(g), None) => config.gamma_per_m2 = g,
+            (None, Some(l)) => {
+                if !(l.is_finite() && l > 0.0) {
+                    return Err(invalid_parameter(format!("`length_scale` must be finite and > 0, got {l}")));
+                }
+                config.gamma_per_m2 = 1.0 / (2.0 * l * l)
+            }
+            (None, None) => {}
+        }
+        if let Some(h) = hinge_spacing {
+            config.hinge_spacing_m = h;
+        }
+        if let Some(v) = prior_variance {
+            config.prior_variance = v;
+        }
+        if let Some(i) = iterations {
+            config.iterations = count("iterations", i)?;
+        }
+        config.full_covariance = full_covariance;
+        let inner = Bhm::new(spec(world_bounds, resolution)?, config).map_err(to_py)?;
+        Ok(PyBhm { inner })
+    }
+
+    /// RBF bandwidth gamma (1/m^2): features exp(-gamma |x - h|^2).
+    #[getter]
+    fn gamma(&self) -> f64 {
+        self.inner.config().gamma_per_m2
+    }
+    /// Hinge grid spacing (m).
+    #[getter]
+    fn hinge_spacing(&self) -> f64 {
+        self.inner.config().hinge_spacing_m
+    }
+    /// Prior variance of the weights.
+    #[getter]
+    fn prior_variance(&self) -> f64 {
+        self.inner.config().prior_variance
+    }
+    /// EM iterations per update.
+    #[getter]
+    fn iterations(&self) -> usize {
+        self.inner.config().iterations
+    }
+    /// Whether the full posterior covariance is kept.
+    #[getter]
+    fn full_covariance(&self) -> bool {
+        self.inner.config().full_covariance
+    }
+    fn __repr__(&self) -> String {
+        let c = self.inner.config();
+        format!(
+            "Bhm(world_bounds={:?}, resolution={}, gamma={}, hinge_spacing={}, prior_variance={}, iterations={}, full_covariance={})",
+            self.inner.grid_spec().bounds(), self.inner.grid_spec().resolution_m(), c.gamma_per_m2,
+            c.hinge_spacing_m, c.prior_variance, c.iterations, if c.full_covariance { "True" } else { "False" }
+        )
+    }
+});
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyVsaOgm>()?;
+    m.add_class::<PyBhm>()?;
+    Ok(())
+}

@@ -1,0 +1,77 @@
+"""spikemap.geometry from Python: Algorithm 1, interpolation, pose, errors."""
+
+import math
+
+import numpy as np
+import pytest
+
+import spikemap
+from spikemap.geometry import cell_of, fov_angles, full_circle_angles, scan_to_points
+
+
+def test_points_labels_and_pose_transform_match_hand_computation() -> None:
+    ranges = np.array([2.0, 5.0], dtype=np.float32)
+    angles = [0.0, math.pi / 2]
+    pts, lab = scan_to_points(ranges, angles, max_range=5.0, interpolation=2, pose=(1.0, 2.0, math.pi / 2))
+    assert pts.shape == (6, 2) and pts.dtype == np.float64
+    assert lab.tolist() == [1, 0, 0, 0, 0, 0]
+    expected = np.array(
+        [
+            [1.0, 4.0],  # ray 0 forward -> world +y after 90 deg yaw
+            [-4.0, 2.0],  # ray 1 left -> world -x, max range (free)
+            [1.0, 2.0 + 2.0 / 3.0],
+            [1.0, 2.0 + 4.0 / 3.0],
+            [1.0 - 5.0 / 3.0, 2.0],
+            [1.0 - 10.0 / 3.0, 2.0],
+        ]
+    )
+    np.testing.assert_allclose(pts, expected, atol=1e-12)
+
+
+def test_paper_convention_swaps_sin_and_cos() -> None:
+    pts, _ = scan_to_points([1.0], [0.0], 10.0, 0, convention="paper")
+    np.testing.assert_allclose(pts, [[0.0, 1.0]], atol=1e-15)
+    with pytest.raises(spikemap.InvalidParameterError):
+        scan_to_points([1.0], [0.0], 10.0, 0, convention="polar")
+
+
+def test_angle_vectors() -> None:
+    a = full_circle_angles(32)
+    assert a.shape == (32,) and a[1] == pytest.approx(2 * math.pi / 32)
+    f = fov_angles(1080, 2.36, 4.71, clockwise=True)
+    assert f[0] == pytest.approx(2.36) and f[-1] == pytest.approx(2.36 - 1079 * 4.71 / 1080)
+
+
+def test_bad_scans_raise_value_error_subclasses() -> None:
+    with pytest.raises(spikemap.ShapeError):
+        scan_to_points([1.0, 2.0], [0.0], 5.0)
+    with pytest.raises(spikemap.NonFiniteError, match="2 non-finite"):
+        scan_to_points([np.nan, np.inf], [0.0, 1.0], 5.0)
+    with pytest.raises(spikemap.InvalidParameterError):
+        scan_to_points([-1.0], [0.0], 5.0)
+    with pytest.raises(spikemap.InvalidParameterError):
+        scan_to_points([1.0], [0.0], 5.0, interpolation=-1)
+    with pytest.raises(spikemap.ShapeError):
+        scan_to_points([1.0], [0.0], 5.0, pose=(0.0, 0.0))
+    with pytest.raises(spikemap.InvalidInputError):
+        scan_to_points(["a"], [0.0], 5.0)
+    with pytest.raises(ValueError):
+        scan_to_points(np.array([1 + 1j]), [0.0], 5.0)
+
+
+def test_cell_of_follows_the_grid_convention() -> None:
+    assert cell_of(0.0, 0.0, (0.0, 4.0, 0.0, 4.0), 1.0) == (0, 0)
+    assert cell_of(3.99, 1.5, (0.0, 4.0, 0.0, 4.0), 1.0) == (3, 1)
+    assert cell_of(4.0, 1.5, (0.0, 4.0, 0.0, 4.0), 1.0) is None
+
+
+def test_scene_ground_truth_and_scan_agree() -> None:
+    scene = spikemap.Scene.standard()
+    gt = scene.ground_truth(1.0)
+    assert gt.shape == (40, 40) and gt[0, 5] == 1 and gt[3, 3] == 0
+    pts, lab = scene.simulate_scan((4.0, 4.0, 0.0), n_rays=90, max_range=30.0, interpolation=0)
+    hits = pts[lab == 1]
+    # Every hit lies on an obstacle face: its cell, or a neighbour, is occupied.
+    for x, y in hits:
+        ix, iy = int(x), int(y)
+        assert gt[max(ix - 1, 0) : ix + 2, max(iy - 1, 0) : iy + 2].any()
