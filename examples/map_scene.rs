@@ -22,7 +22,13 @@ fn main() -> spikemap::Result<()> {
     let truth = scene.ground_truth(&spec);
     let seen = Scene::observed_cells(&spec, &scans);
 
-    let vsa = VsaOgm::new(spec, VsaOgmConfig { length_scale_m: 1.0, ..VsaOgmConfig::default() })?;
+    let vsa = VsaOgm::new(
+        spec,
+        VsaOgmConfig {
+            length_scale_m: 1.0,
+            ..VsaOgmConfig::default()
+        },
+    )?;
     let bhm = Bhm::new(spec, BhmConfig::default())?;
     let mappers: Vec<Box<dyn Mapper>> = vec![Box::new(vsa), Box::new(bhm)];
     for mut mapper in mappers {

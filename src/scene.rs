@@ -7,6 +7,9 @@ use crate::geometry::{full_circle_angles, scan_to_points, AngleConvention, GridS
 use crate::rng::Rng;
 use ndarray::Array2;
 
+/// How far past the surface a simulated beam ends (m).
+pub const HIT_DEPTH_M: f64 = 1e-6;
+
 /// An axis-aligned solid rectangle `[x0, x1] x [y0, y1]` (m).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Rect {
@@ -160,7 +163,12 @@ impl Scene {
         let ranges: Vec<f64> = angles
             .iter()
             .map(|&a| {
-                let r = self.cast(pose.x_m, pose.y_m, a + pose.yaw_rad, max_range_m);
+                let mut r = self.cast(pose.x_m, pose.y_m, a + pose.yaw_rad, max_range_m);
+                if r < max_range_m {
+                    // Faces lie on cell boundaries; end the beam just inside
+                    // the surface so the hit falls in the obstacle's cell.
+                    r = (r + HIT_DEPTH_M).min(max_range_m);
+                }
                 if r < max_range_m && noise_frac > 0.0 {
                     (r * (1.0 + rng.uniform_range(-noise_frac, noise_frac))).min(max_range_m)
                 } else {

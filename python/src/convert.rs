@@ -22,9 +22,17 @@ fn as_f64_array<'py>(obj: &Bound<'py, PyAny>, what: &str) -> PyResult<Bound<'py,
     let empty = raw.getattr("size")?.extract::<usize>()? == 0;
     if !"biuf".contains(kind.as_str()) && !empty {
         let dtype = raw.getattr("dtype")?.str()?.to_string();
-        return Err(invalid_input(format!("`{what}` must hold real numbers, got dtype {dtype}")));
+        return Err(invalid_input(format!(
+            "`{what}` must hold real numbers, got dtype {dtype}"
+        )));
     }
-    let arr = raw
+    // An empty input of another dtype is just empty (no lossy cast warning).
+    let source = if empty && kind != "f" {
+        np.getattr("zeros")?.call1((raw.getattr("shape")?,))?
+    } else {
+        raw
+    };
+    let arr = source
         .call_method1("astype", (np.getattr("float64")?,))
         .map_err(|e| shape_error(format!("`{what}` is not a numeric array: {e}")))?;
     arr.cast_into::<PyArrayDyn<f64>>()
@@ -40,7 +48,9 @@ pub fn points(obj: &Bound<'_, PyAny>) -> PyResult<Array2<f64>> {
     }
     let shape = arr.shape().to_vec();
     if shape.len() != 2 || shape[1] != 2 {
-        return Err(shape_error(format!("points must have shape (N, 2), got {shape:?}")));
+        return Err(shape_error(format!(
+            "points must have shape (N, 2), got {shape:?}"
+        )));
     }
     let ro = arr.readonly();
     let view = ro.as_array();
@@ -52,11 +62,16 @@ pub fn vector(obj: &Bound<'_, PyAny>, what: &str, n: Option<usize>) -> PyResult<
     let arr = as_f64_array(obj, what)?;
     let shape = arr.shape().to_vec();
     if shape.len() != 1 && !(arr.len() == 0) {
-        return Err(shape_error(format!("`{what}` must be one-dimensional, got shape {shape:?}")));
+        return Err(shape_error(format!(
+            "`{what}` must be one-dimensional, got shape {shape:?}"
+        )));
     }
     if let Some(n) = n {
         if arr.len() != n {
-            return Err(shape_error(format!("`{what}` must have {n} entries, got {}", arr.len())));
+            return Err(shape_error(format!(
+                "`{what}` must have {n} entries, got {}",
+                arr.len()
+            )));
         }
     }
     let ro = arr.readonly();

@@ -37,7 +37,9 @@ pub fn scan_to_points<'py>(
         None => geometry::Pose::default(),
     };
     if interpolation < 0 {
-        return Err(invalid_parameter(format!("interpolation must be >= 0, got {interpolation}")));
+        return Err(invalid_parameter(format!(
+            "interpolation must be >= 0, got {interpolation}"
+        )));
     }
     let conv = self::convention(convention)?;
     let scan = geometry::scan_to_points(

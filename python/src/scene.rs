@@ -34,17 +34,29 @@ impl PyScene {
 
     /// Obstacles as an `(n, 4)` array of `(x0, y0, x1, y1)`.
     fn obstacles<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        let rows: Vec<Vec<f64>> = self.inner.obstacles.iter().map(|r| vec![r.x0, r.y0, r.x1, r.y1]).collect();
+        let rows: Vec<Vec<f64>> = self
+            .inner
+            .obstacles
+            .iter()
+            .map(|r| vec![r.x0, r.y0, r.x1, r.y1])
+            .collect();
         let n = rows.len();
-        ndarray::Array2::from_shape_vec((n, 4), rows.concat()).expect("shape").into_pyarray(py)
+        ndarray::Array2::from_shape_vec((n, 4), rows.concat())
+            .expect("shape")
+            .into_pyarray(py)
     }
 
     /// The poses `(x, y, yaw)` of the standard drive, shape `(n, 3)`.
     #[staticmethod]
     fn standard_drive<'py>(py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
         let poses = spikemap::scene::Scene::standard_drive();
-        let flat: Vec<f64> = poses.iter().flat_map(|p| [p.x_m, p.y_m, p.yaw_rad]).collect();
-        ndarray::Array2::from_shape_vec((poses.len(), 3), flat).expect("shape").into_pyarray(py)
+        let flat: Vec<f64> = poses
+            .iter()
+            .flat_map(|p| [p.x_m, p.y_m, p.yaw_rad])
+            .collect();
+        ndarray::Array2::from_shape_vec((poses.len(), 3), flat)
+            .expect("shape")
+            .into_pyarray(py)
     }
 
     /// A simulated 360 degree scan from `pose` as `(points, labels)`.
@@ -62,11 +74,20 @@ impl PyScene {
     ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<u8>>)> {
         let pose = convert::pose(pose)?;
         if !(0.0..1.0).contains(&noise) {
-            return Err(invalid_parameter(format!("noise must lie in [0, 1), got {noise}")));
+            return Err(invalid_parameter(format!(
+                "noise must lie in [0, 1), got {noise}"
+            )));
         }
         let scan = self
             .inner
-            .simulate_scan(pose, n_rays, max_range, interpolation, noise, &mut Rng::new(seed))
+            .simulate_scan(
+                pose,
+                n_rays,
+                max_range,
+                interpolation,
+                noise,
+                &mut Rng::new(seed),
+            )
             .map_err(to_py)?;
         let (p, l) = scan.points();
         Ok((p.into_pyarray(py), l.into_pyarray(py)))
@@ -74,7 +95,11 @@ impl PyScene {
 
     /// Ground truth per cell (1 = occupied), shape `(nx, ny)`.
     #[pyo3(signature = (resolution=1.0))]
-    fn ground_truth<'py>(&self, py: Python<'py>, resolution: f64) -> PyResult<Bound<'py, PyArray2<u8>>> {
+    fn ground_truth<'py>(
+        &self,
+        py: Python<'py>,
+        resolution: f64,
+    ) -> PyResult<Bound<'py, PyArray2<u8>>> {
         let spec = GridSpec::new(self.inner.bounds, resolution).map_err(to_py)?;
         Ok(self.inner.ground_truth(&spec).into_pyarray(py))
     }
@@ -116,10 +141,17 @@ pub fn roc_auc(scores: &Bound<'_, PyAny>, labels: &Bound<'_, PyAny>) -> PyResult
     let s = convert::vector(scores, "scores", None)?;
     let l = convert::labels(labels)?;
     if s.len() != l.len() {
-        return Err(crate::errors::shape_error(format!("{} scores but {} labels", s.len(), l.len())));
+        return Err(crate::errors::shape_error(format!(
+            "{} scores but {} labels",
+            s.len(),
+            l.len()
+        )));
     }
     let lb: Vec<bool> = l.iter().map(|&v| v == 1).collect();
-    Ok(spikemap::metrics::roc_auc(s.as_slice().expect("contiguous"), &lb))
+    Ok(spikemap::metrics::roc_auc(
+        s.as_slice().expect("contiguous"),
+        &lb,
+    ))
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
