@@ -3,14 +3,19 @@
 
 use pyo3::prelude::*;
 
+mod convert;
 mod errors;
+mod geometry;
 mod racecar;
+mod scene;
 
 /// The compiled core of the `spikemap` Python package.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     errors::register(m)?;
+    geometry::register(m)?;
     racecar::register(m)?;
+    scene::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
