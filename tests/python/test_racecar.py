@@ -1,0 +1,165 @@
+"""The race-car gymnasium env: API checks, spaces, determinism, protocol,
+reward, episode ends, rendering and the racecar_gym track maps."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import spikemap
+import spikemap.envs
+from spikemap._core import fov_angles
+from spikemap.envs import LidarEnv
+from spikemap.envs.racecar import RaceCarEnv, find_track
+
+TRACKS = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "tracks"
+needs_tracks = pytest.mark.skipif(not TRACKS.is_dir(), reason="../shared/data/tracks not present")
+
+
+def test_gymnasium_check_env_passes() -> None:
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make("spikemap/RaceCar-v0", render_mode="rgb_array")
+    check_env(env.unwrapped)
+
+
+def test_stable_baselines3_check_env_passes() -> None:
+    sb3 = pytest.importorskip("stable_baselines3.common.env_checker")
+    sb3.check_env(RaceCarEnv(), warn=True)
+
+
+def test_observations_stay_in_their_spaces_and_have_the_paper_layout() -> None:
+    env = RaceCarEnv(track_seed=3)
+    obs, info = env.reset(seed=0)
+    assert set(obs) == {"lidar", "pose", "velocity"}
+    assert obs["lidar"].shape == (1080,) and obs["lidar"].dtype == np.float32
+    assert obs["pose"].shape == (3,) and obs["velocity"].shape == (3,)
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        obs, reward, terminated, truncated, info = env.step(rng.uniform(-1, 1, 2))
+        assert env.observation_space.contains(obs)
+        assert math.isfinite(reward)
+        if terminated or truncated:
+            obs, info = env.reset()
+    assert env.action_space.shape == (2,)
+
+
+def test_same_seed_same_episode_and_seeds_change_the_noise() -> None:
+    def run(seed: int) -> np.ndarray:
+        env = RaceCarEnv()
+        env.reset(seed=seed)
+        out = []
+        for k in range(60):
+            obs, *_ = env.step([0.3 * math.sin(k / 10), 0.6])
+            out.append(obs["lidar"])
+        return np.stack(out)
+
+    a = run(4)
+    np.testing.assert_array_equal(a, run(4))
+    assert not np.array_equal(a, run(5))
+
+
+def test_lidar_env_protocol_and_beam_angles() -> None:
+    env = gym.make("spikemap/RaceCar-v0")
+    base = env.unwrapped
+    assert isinstance(base, LidarEnv)
+    env.reset(seed=1)
+    scan = base.lidar_scan()
+    np.testing.assert_allclose(scan.angles, fov_angles(1080, 2.36, 4.71, True), atol=1e-12)
+    assert scan.max_range == 15.0 and scan.ranges.shape == (1080,)
+    assert base.lidar_interpolation == 20 and base.map_resolution == 1.0
+    x0, x1, y0, y1 = base.world_bounds
+    assert all(float(b).is_integer() for b in base.world_bounds)
+    px, py, yaw = scan.pose
+    assert x0 < px < x1 and y0 < py < y1
+    # The sensor sits 0.065 m ahead of the centre of mass.
+    cx, cy, _ = base.true_pose()
+    assert math.isclose(math.hypot(px - cx, py - cy), 0.065, rel_tol=1e-9)
+    ix, iy = base.agent_cell()
+    assert (ix, iy) == (math.floor(cx - x0), math.floor(cy - y0))
+    # Beam ~540 looks straight ahead along the start straight; beams 181 and
+    # 901 look left and right, where the walls are within a track width.
+    assert scan.ranges[181] + scan.ranges[901] < 2.2
+
+
+def test_reward_is_the_sum_of_the_paper_terms() -> None:
+    env = RaceCarEnv(time_limit_s=0.05)
+    env.reset(seed=0)
+    obs, reward, terminated, truncated, info = env.step([0.0, 0.0])
+    assert info["r_velocity"] == -1.0 and info["r_steering"] == 0.1
+    assert math.isclose(info["r_obstacle"], info["clearance_m"] - 0.4)
+    parts = info["r_velocity"] + info["r_steering"] + info["r_obstacle"] + info["r_collision"]
+    assert math.isclose(reward, parts)
+    for _ in range(3):
+        *_, truncated, info = env.step([-0.9, 0.0])
+        assert not truncated
+        assert math.isclose(info["r_steering"], -0.9 / 15)
+    *_, terminated, truncated, _ = env.step([0.0, 0.0])
+    assert truncated and not terminated
+
+
+def test_driving_into_a_wall_terminates_with_the_collision_penalty() -> None:
+    env = RaceCarEnv()
+    env.reset(seed=0)
+    for _ in range(2000):
+        obs, reward, terminated, truncated, info = env.step([1.0, 1.0])
+        if terminated:
+            break
+    assert terminated and info["collision"] and reward < -90
+
+
+def test_random_reset_mode_moves_the_start() -> None:
+    env = RaceCarEnv(reset_mode="random")
+    poses = {tuple(np.round(env.reset(seed=s)[0]["pose"], 3)) for s in range(5)}
+    assert len(poses) == 5
+    obs, _ = env.reset(seed=0, options={"mode": "grid"})
+    assert np.allclose(obs["pose"][:2], 0.0)
+
+
+def test_bad_inputs_raise_value_errors() -> None:
+    with pytest.raises(spikemap.InvalidParameterError):
+        RaceCarEnv(render_mode="human")
+    with pytest.raises(spikemap.InvalidParameterError):
+        RaceCarEnv(lidar_noise=-0.1)
+    with pytest.raises(FileNotFoundError):
+        find_track("no-such-track", tracks_dir="/nonexistent")
+    env = RaceCarEnv()
+    env.reset(seed=0)
+    with pytest.raises(spikemap.InvalidParameterError):
+        env.step([0.0])
+    with pytest.raises(spikemap.NonFiniteError):
+        env.step([float("nan"), 0.0])
+    with pytest.raises(ValueError):
+        env.reset(options={"mode": "teleport"})
+
+
+def test_rgb_render_draws_track_beams_and_car() -> None:
+    env = RaceCarEnv(render_mode="rgb_array")
+    env.reset(seed=0)
+    img = env.render()
+    assert img is not None and img.dtype == np.uint8 and img.ndim == 3 and img.shape[2] == 3
+    colours = {tuple(c) for c in img.reshape(-1, 3)[::7]}
+    assert (225, 225, 225) in colours and (45, 45, 50) in colours  # track, walls
+    assert (30, 80, 220) in {tuple(c) for c in img.reshape(-1, 3)}  # car
+    assert (255, 160, 60) in colours  # beams
+    assert RaceCarEnv().render() is None
+
+
+@needs_tracks
+def test_racecar_gym_tracks_load_by_name() -> None:
+    env = RaceCarEnv("berlin", tracks_dir=TRACKS)
+    assert env.track_name == "berlin"
+    assert 55.0 < env.lap_length_m < 61.0
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    # circle_ccw is driven counter-clockwise: the start faces -x.
+    env = RaceCarEnv("circle_ccw", tracks_dir=TRACKS)
+    obs, _ = env.reset(seed=0)
+    assert abs(abs(float(obs["pose"][2])) - math.pi) < 1e-5
+    # A YAML path works as well.
+    env = RaceCarEnv(str(TRACKS / "austria.yaml"))
+    assert env.track_name == "austria"
