@@ -1,7 +1,8 @@
 //! A 2-D LiDAR cast against a [`Track`]'s wall raster.
 //!
 //! Each beam is marched from the sensor through the raster in cell units:
-//! where the distance transform says the nearest wall is `c > 2.5` cells
+//! where the distance transform (kept in quarter cells as bytes) says the
+//! nearest wall is `c > 2.5` cells
 //! away the march jumps `c - 1.5` cells at once (sphere tracing; the margin
 //! covers the offsets between points and cell centres, so no wall is
 //! skipped), and near walls it steps exactly from cell boundary to cell
@@ -146,7 +147,8 @@ impl Lidar {
 
 /// Per-scan constants of the march.
 struct Caster<'a> {
-    clearance: &'a [f32],
+    /// Clearance in quarter cells (0 = wall).
+    clearance: &'a [u8],
     w: usize,
     h: usize,
     /// Sensor in cell units.
@@ -161,7 +163,7 @@ impl<'a> Caster<'a> {
         let res = track.resolution_m();
         let o = track.origin_m();
         Caster {
-            clearance: track.clearance_cells(),
+            clearance: track.clearance_quarter_cells(),
             w: track.width(),
             h: track.height(),
             ox: (sensor.x_m - o[0]) / res,
@@ -179,20 +181,28 @@ impl<'a> Caster<'a> {
     fn cast(&self, (dx, dy): (f64, f64)) -> f64 {
         let (w, h) = (self.w as isize, self.h as isize);
         let max = self.max_cells;
+        // Divisions hoisted out of the march (used only where d != 0).
+        let (inv_dx, inv_dy) = (1.0 / dx, 1.0 / dy);
         let mut t = 0.0f64;
         'sphere: loop {
             let px = self.ox + t * dx;
             let py = self.oy + t * dy;
-            let (ix, iy) = (px.floor() as isize, py.floor() as isize);
-            if ix < 0 || iy < 0 || ix >= w || iy >= h {
+            // Truncation is floor for the non-negative coordinates inside
+            // the raster (and avoids a libm call without SSE4.1).
+            if px < 0.0 || py < 0.0 {
+                return t.min(max) * self.res;
+            }
+            let (ix, iy) = (px as isize, py as isize);
+            if ix >= w || iy >= h {
                 return t.min(max) * self.res;
             }
             let c = self.clearance[(iy * w + ix) as usize];
-            if c == 0.0 {
+            if c == 0 {
                 return t.min(max) * self.res;
             }
-            if c > 2.5 {
-                t += c as f64 - 1.5;
+            if c > 10 {
+                // More than 2.5 cells of clearance: jump by all but 1.5.
+                t += c as f64 * 0.25 - 1.5;
                 if t >= max {
                     return max * self.res;
                 }
@@ -200,16 +210,16 @@ impl<'a> Caster<'a> {
             }
             // Near a wall: exact cell-by-cell traversal (Amanatides-Woo).
             let (step_x, delta_x, mut next_x) = if dx > 0.0 {
-                (1isize, 1.0 / dx, t + (ix as f64 + 1.0 - px) / dx)
+                (1isize, inv_dx, t + (ix as f64 + 1.0 - px) * inv_dx)
             } else if dx < 0.0 {
-                (-1, -1.0 / dx, t + (ix as f64 - px) / dx)
+                (-1, -inv_dx, t + (ix as f64 - px) * inv_dx)
             } else {
                 (0, f64::INFINITY, f64::INFINITY)
             };
             let (step_y, delta_y, mut next_y) = if dy > 0.0 {
-                (1isize, 1.0 / dy, t + (iy as f64 + 1.0 - py) / dy)
+                (1isize, inv_dy, t + (iy as f64 + 1.0 - py) * inv_dy)
             } else if dy < 0.0 {
-                (-1, -1.0 / dy, t + (iy as f64 - py) / dy)
+                (-1, -inv_dy, t + (iy as f64 - py) * inv_dy)
             } else {
                 (0, f64::INFINITY, f64::INFINITY)
             };
@@ -230,10 +240,10 @@ impl<'a> Caster<'a> {
                 // In range: the raster's wall margin stops every march
                 // before its edge (the slice index still checks).
                 let c = self.clearance[(cy * w + cx) as usize];
-                if c == 0.0 {
+                if c == 0 {
                     return t * self.res;
                 }
-                if c > 4.0 {
+                if c > 12 {
                     // Open space again: back to sphere tracing from just
                     // inside this cell.
                     t += 1e-9;

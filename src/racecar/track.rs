@@ -47,6 +47,9 @@ pub struct Track {
     wall: Vec<u8>,
     /// Distance from each cell centre to the nearest wall-cell centre (cells).
     clearance_cells: Vec<f32>,
+    /// The same in quarter cells, rounded down and capped at 255 (0 = wall):
+    /// a compact copy for the LiDAR march, which is latency-bound on loads.
+    clearance_quarters: Vec<u8>,
     /// Distance along the track from the start line (m); NaN on walls.
     progress_m: Vec<f32>,
     lap_length_m: f64,
@@ -148,6 +151,10 @@ impl Track {
             origin_m[1] + (y1 + 1) as f64 * resolution_m,
         ];
         let clearance_cells = distance_transform(&wall, cw, ch);
+        let clearance_quarters = clearance_cells
+            .iter()
+            .map(|&c| (c * 4.0).floor().min(255.0) as u8)
+            .collect();
         let mut track = Track {
             name: name.to_string(),
             width: cw,
@@ -156,6 +163,7 @@ impl Track {
             origin_m: origin,
             wall,
             clearance_cells,
+            clearance_quarters,
             progress_m: Vec::new(),
             lap_length_m: 0.0,
             start,
@@ -207,6 +215,11 @@ impl Track {
     /// Wall raster (1 = wall), `iy * width + ix`.
     pub fn wall_cells(&self) -> &[u8] {
         &self.wall
+    }
+    /// Distance-transform raster in quarter cells (floor, capped at 255;
+    /// 0 exactly on walls), `iy * width + ix`.
+    pub fn clearance_quarter_cells(&self) -> &[u8] {
+        &self.clearance_quarters
     }
     /// Distance-transform raster in cells, `iy * width + ix`.
     pub fn clearance_cells(&self) -> &[f32] {
