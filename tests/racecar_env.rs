@@ -116,7 +116,7 @@ fn lidar_matches_a_fine_march_on_a_procedural_track() {
             continue;
         }
         poses += 1;
-        let yaw = rng.uniform_range(-3.14, 3.14);
+        let yaw = rng.uniform_range(-std::f64::consts::PI, std::f64::consts::PI);
         lidar.cast_exact(&track, Pose::new(x, y, yaw), false, &mut out);
         for (&r, &a) in out.iter().zip(lidar.angles()).step_by(7) {
             let (dx, dy) = ((yaw + a).cos(), (yaw + a).sin());
