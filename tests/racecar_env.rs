@@ -482,3 +482,26 @@ fn missing_or_malformed_maps_are_typed_errors() {
     ));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn interleaved_parallel_and_one_by_one_marches_agree_bit_for_bit() {
+    let track = procedural::generate(5, &ProceduralParams::default()).unwrap();
+    let lidar = Lidar::new(exact_lidar()).unwrap();
+    let mut rng = Rng::new(9);
+    let [x0, x1, y0, y1] = track.drivable_bounds_m();
+    let (mut a, mut b, mut c) = (Vec::new(), Vec::new(), Vec::new());
+    let mut n = 0;
+    while n < 30 {
+        let (x, y) = (rng.uniform_range(x0, x1), rng.uniform_range(y0, y1));
+        if !track.is_drivable(x, y) {
+            continue;
+        }
+        n += 1;
+        let pose = Pose::new(x, y, rng.uniform_range(-3.0, 3.0));
+        lidar.cast_exact(&track, pose, false, &mut a);
+        lidar.cast_exact(&track, pose, true, &mut b);
+        lidar.cast_exact_one_by_one(&track, pose, &mut c);
+        assert_eq!(a, c);
+        assert_eq!(b, c);
+    }
+}

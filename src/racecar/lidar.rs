@@ -8,6 +8,10 @@
 //! skipped), and near walls it steps exactly from cell boundary to cell
 //! boundary (grid traversal). The returned range is the exact distance to
 //! the first wall cell's boundary, or `max_range` when no wall is hit.
+//! A single beam's march is a chain of dependent raster loads, so a serial
+//! scan marches four beams at once, one step of each in turn (the results
+//! are bit-identical to one beam at a time); a parallel scan splits beams
+//! over rayon's pool.
 //!
 //! Noise: each hit is scaled by `1 + U(-f, f)` (uniform, `f` =
 //! `noise_frac`, the paper's +-5%) and clipped to `[0, max_range]`; a miss
@@ -124,9 +128,19 @@ impl Lidar {
                     }
                 });
         } else {
-            for (r, dir) in out.iter_mut().zip(&self.dirs) {
-                *r = caster.cast(world(dir));
-            }
+            let dirs: Vec<(f64, f64)> = self.dirs.iter().map(world).collect();
+            caster.cast_interleaved(&dirs, out);
+        }
+    }
+
+    /// Like [`Lidar::cast_exact`] (serial), one beam at a time: the
+    /// reference for the interleaved march (same results to the last bit).
+    pub fn cast_exact_one_by_one(&self, track: &Track, sensor: Pose, out: &mut Vec<f64>) {
+        out.resize(self.params.n_beams, 0.0);
+        let caster = Caster::new(track, sensor, self.params.max_range_m);
+        let (cy, sy) = (sensor.yaw_rad.cos(), sensor.yaw_rad.sin());
+        for (r, &(c, s)) in out.iter_mut().zip(&self.dirs) {
+            *r = caster.cast((cy * c - sy * s, sy * c + cy * s));
         }
     }
 
@@ -251,5 +265,144 @@ impl<'a> Caster<'a> {
                 }
             }
         }
+    }
+}
+
+/// Beams marched at once by [`Caster::cast_interleaved`].
+const LANES: usize = 4;
+
+/// One beam's march state (see [`Caster::cast`] for the algorithm).
+#[derive(Clone, Copy, Default)]
+struct Lane {
+    beam: usize,
+    dx: f64,
+    dy: f64,
+    inv_dx: f64,
+    inv_dy: f64,
+    t: f64,
+    dda: bool,
+    cx: isize,
+    cy: isize,
+    step_x: isize,
+    step_y: isize,
+    next_x: f64,
+    next_y: f64,
+    delta_x: f64,
+    delta_y: f64,
+}
+
+impl Caster<'_> {
+    /// Marches several beams at once, one step of each in turn, so the
+    /// latency of one beam's raster look-up overlaps the others' work (the
+    /// march of a single beam is a chain of dependent loads). Each beam
+    /// takes exactly the steps of [`Caster::cast`], so results are identical.
+    fn cast_interleaved(&self, dirs: &[(f64, f64)], out: &mut [f64]) {
+        let mut lanes = [Lane::default(); LANES];
+        let mut active = [false; LANES];
+        let mut next = 0usize;
+        let start = |beam: usize| {
+            let (dx, dy) = dirs[beam];
+            Lane {
+                beam,
+                dx,
+                dy,
+                inv_dx: 1.0 / dx,
+                inv_dy: 1.0 / dy,
+                ..Default::default()
+            }
+        };
+        for k in 0..LANES {
+            if next < dirs.len() {
+                lanes[k] = start(next);
+                active[k] = true;
+                next += 1;
+            }
+        }
+        let mut n_active = active.iter().filter(|&&a| a).count();
+        while n_active > 0 {
+            for k in 0..LANES {
+                if !active[k] {
+                    continue;
+                }
+                if let Some(r) = self.advance(&mut lanes[k]) {
+                    out[lanes[k].beam] = r;
+                    if next < dirs.len() {
+                        lanes[k] = start(next);
+                        next += 1;
+                    } else {
+                        active[k] = false;
+                        n_active -= 1;
+                    }
+                }
+            }
+        }
+    }
+
+    /// One step of a beam's march; `Some(range_m)` when it ends.
+    #[inline(always)]
+    fn advance(&self, l: &mut Lane) -> Option<f64> {
+        let (w, h) = (self.w as isize, self.h as isize);
+        let max = self.max_cells;
+        if !l.dda {
+            let px = self.ox + l.t * l.dx;
+            let py = self.oy + l.t * l.dy;
+            if px < 0.0 || py < 0.0 {
+                return Some(l.t.min(max) * self.res);
+            }
+            let (ix, iy) = (px as isize, py as isize);
+            if ix >= w || iy >= h {
+                return Some(l.t.min(max) * self.res);
+            }
+            let c = self.clearance[(iy * w + ix) as usize];
+            if c == 0 {
+                return Some(l.t.min(max) * self.res);
+            }
+            if c > 10 {
+                l.t += c as f64 * 0.25 - 1.5;
+                if l.t >= max {
+                    return Some(max * self.res);
+                }
+                return None;
+            }
+            let t = l.t;
+            (l.step_x, l.delta_x, l.next_x) = if l.dx > 0.0 {
+                (1, l.inv_dx, t + (ix as f64 + 1.0 - px) * l.inv_dx)
+            } else if l.dx < 0.0 {
+                (-1, -l.inv_dx, t + (ix as f64 - px) * l.inv_dx)
+            } else {
+                (0, f64::INFINITY, f64::INFINITY)
+            };
+            (l.step_y, l.delta_y, l.next_y) = if l.dy > 0.0 {
+                (1, l.inv_dy, t + (iy as f64 + 1.0 - py) * l.inv_dy)
+            } else if l.dy < 0.0 {
+                (-1, -l.inv_dy, t + (iy as f64 - py) * l.inv_dy)
+            } else {
+                (0, f64::INFINITY, f64::INFINITY)
+            };
+            l.cx = ix;
+            l.cy = iy;
+            l.dda = true;
+        }
+        if l.next_x < l.next_y {
+            l.t = l.next_x;
+            l.next_x += l.delta_x;
+            l.cx += l.step_x;
+        } else {
+            l.t = l.next_y;
+            l.next_y += l.delta_y;
+            l.cy += l.step_y;
+        }
+        if l.t >= max {
+            return Some(max * self.res);
+        }
+        let c = self.clearance[(l.cy * w + l.cx) as usize];
+        if c == 0 {
+            return Some(l.t * self.res);
+        }
+        if c > 12 {
+            l.t += 1e-9;
+            l.dda = false;
+        }
+        None
     }
 }
