@@ -118,17 +118,16 @@ impl Lidar {
         out.resize(self.params.n_beams, 0.0);
         let caster = Caster::new(track, sensor, self.params.max_range_m);
         let (cy, sy) = (sensor.yaw_rad.cos(), sensor.yaw_rad.sin());
-        let world = |&(c, s): &(f64, f64)| (cy * c - sy * s, sy * c + cy * s);
+        let dirs: Vec<(f64, f64)> = self
+            .dirs
+            .iter()
+            .map(|&(c, s)| (cy * c - sy * s, sy * c + cy * s))
+            .collect();
         if parallel {
-            out.par_chunks_mut(64)
-                .zip(self.dirs.par_chunks(64))
-                .for_each(|(o, d)| {
-                    for (r, dir) in o.iter_mut().zip(d) {
-                        *r = caster.cast(world(dir));
-                    }
-                });
+            out.par_chunks_mut(128)
+                .zip(dirs.par_chunks(128))
+                .for_each(|(o, d)| caster.cast_interleaved(d, o));
         } else {
-            let dirs: Vec<(f64, f64)> = self.dirs.iter().map(world).collect();
             caster.cast_interleaved(&dirs, out);
         }
     }
