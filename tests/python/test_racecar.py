@@ -163,3 +163,21 @@ def test_racecar_gym_tracks_load_by_name() -> None:
     # A YAML path works as well.
     env = RaceCarEnv(str(TRACKS / "austria.yaml"))
     assert env.track_name == "austria"
+
+
+def test_occupancy_grid_wrapper_adds_an_ogm_key() -> None:
+    wrappers = pytest.importorskip("spikemap.wrappers")
+    base = RaceCarEnv()
+    env = wrappers.OccupancyGridObservation(base, "bhm")
+    x0, x1, y0, y1 = base.world_bounds
+    shape = (1, int(round(x1 - x0)), int(round(y1 - y0)))
+    assert env.observation_space["ogm"].shape == shape
+    obs, _ = env.reset(seed=0)
+    for _ in range(3):
+        obs, *_ = env.step([0.0, 0.5])
+    ogm = obs["ogm"]
+    assert ogm.shape == shape and ogm.dtype == np.float32
+    assert ogm.min() >= 0.0 and ogm.max() <= 0.5
+    # The scans have moved the grid away from "unknown" somewhere.
+    assert np.ptp(ogm) > 0.05
+    assert set(obs) == {"lidar", "pose", "velocity", "ogm"}
