@@ -148,6 +148,7 @@ class RaceCarSim:
         lidar_range_m: float = 15.0,
         lidar_noise: float = 0.05,
         lidar_every_n_steps: int = 1,
+        lidar_parallel: bool = False,
         pose_noise_std: float = 0.0,
         velocity_noise_std: float = 0.0,
         time_limit_s: float = 120.0,

@@ -8,8 +8,8 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use spikemap::geometry::Pose;
 use spikemap::racecar::{
-    mapfile, procedural, render, LidarParams, ProceduralParams, RaceCar, RaceCarConfig,
-    StartMode, VehicleParams,
+    mapfile, procedural, render, LidarParams, ProceduralParams, RaceCar, RaceCarConfig, StartMode,
+    VehicleParams,
 };
 use std::path::Path;
 
@@ -25,7 +25,9 @@ fn finite(name: &str, v: f64) -> PyResult<f64> {
     if v.is_finite() {
         Ok(v)
     } else {
-        Err(invalid_parameter(format!("`{name}` must be finite, got {v}")))
+        Err(invalid_parameter(format!(
+            "`{name}` must be finite, got {v}"
+        )))
     }
 }
 
@@ -34,7 +36,7 @@ impl PyRaceCar {
     #[new]
     #[pyo3(signature = (map_yaml=None, *, procedural_seed=0, track_width_m=1.8, start_pose=None,
                         seed=0, lidar_beams=1080, lidar_range_m=15.0, lidar_noise=0.05,
-                        lidar_every_n_steps=1, pose_noise_std=0.0, velocity_noise_std=0.0,
+                        lidar_every_n_steps=1, lidar_parallel=false, pose_noise_std=0.0, velocity_noise_std=0.0,
                         time_limit_s=120.0, laps=1.0, terminate_on_collision=true,
                         random_start_clearance_m=0.5))]
     #[allow(clippy::too_many_arguments)]
@@ -48,6 +50,7 @@ impl PyRaceCar {
         lidar_range_m: f64,
         lidar_noise: f64,
         lidar_every_n_steps: i64,
+        lidar_parallel: bool,
         pose_noise_std: f64,
         velocity_noise_std: f64,
         time_limit_s: f64,
@@ -56,7 +59,11 @@ impl PyRaceCar {
         random_start_clearance_m: f64,
     ) -> PyResult<Self> {
         let start = match start_pose {
-            Some((x, y, yaw)) => Pose::new(finite("start_pose", x)?, finite("start_pose", y)?, finite("start_pose", yaw)?),
+            Some((x, y, yaw)) => Pose::new(
+                finite("start_pose", x)?,
+                finite("start_pose", y)?,
+                finite("start_pose", yaw)?,
+            ),
             None => Pose::default(),
         };
         let track = match map_yaml {
@@ -74,8 +81,9 @@ impl PyRaceCar {
                 procedural::generate(procedural_seed, &p).map_err(to_py)?
             }
         };
-        let n_beams = usize::try_from(lidar_beams)
-            .map_err(|_| invalid_parameter(format!("`lidar_beams` must be >= 1, got {lidar_beams}")))?;
+        let n_beams = usize::try_from(lidar_beams).map_err(|_| {
+            invalid_parameter(format!("`lidar_beams` must be >= 1, got {lidar_beams}"))
+        })?;
         let every = usize::try_from(lidar_every_n_steps).map_err(|_| {
             invalid_parameter(format!(
                 "`lidar_every_n_steps` must be >= 1, got {lidar_every_n_steps}"
@@ -92,6 +100,7 @@ impl PyRaceCar {
             laps,
             terminate_on_collision,
             lidar_every_n_steps: every,
+            lidar_parallel,
             pose_noise_std,
             velocity_noise_std,
             random_start_clearance_m,

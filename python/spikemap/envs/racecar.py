@@ -111,6 +111,8 @@ class RaceCarEnv(gym.Env):
             spot facing along the track); ``options={"mode": ...}`` overrides.
         lidar_noise: uniform relative range noise half-width (paper: 0.05).
         lidar_every_n_steps: scan period in steps (racecar_gym: 4; default 1).
+        lidar_parallel: cast the beams on rayon's thread pool (same result;
+            pays off only with idle cores, not beside a training loop).
         pose_noise_std, velocity_noise_std: Gaussian observation noise
             (default 0, as in the paper).
         time_limit_s: truncation time; laps: laps to finish.
@@ -132,6 +134,7 @@ class RaceCarEnv(gym.Env):
         reset_mode: str = "grid",
         lidar_noise: float = 0.05,
         lidar_every_n_steps: int = 1,
+        lidar_parallel: bool = False,
         pose_noise_std: float = 0.0,
         velocity_noise_std: float = 0.0,
         time_limit_s: float = 120.0,
@@ -152,6 +155,7 @@ class RaceCarEnv(gym.Env):
         common = dict(
             lidar_noise=float(lidar_noise),
             lidar_every_n_steps=int(lidar_every_n_steps),
+            lidar_parallel=bool(lidar_parallel),
             pose_noise_std=float(pose_noise_std),
             velocity_noise_std=float(velocity_noise_std),
             time_limit_s=float(time_limit_s),
