@@ -2,7 +2,7 @@
 //! width with varying curvature, so the env runs with no map files.
 //!
 //! The centre line is a perturbed ellipse in polar form,
-//! `r(theta) = R (1 + sum_{k=2..=5} a_k cos(k theta + phi_k))`,
+//! `r(theta) = R (1 + sum_{k=2..=6} a_k cos(k theta + phi_k))`,
 //! `c(theta) = (s_x r cos theta, s_y r sin theta)`, with amplitudes
 //! `a_k ~ U(0, amplitude / (k - 1))`, phases `phi_k ~ U(0, 2 pi)` and axis
 //! scales `s_x, s_y ~ U(0.75, 1.25)`. A draw is kept when the centre line's
@@ -39,7 +39,7 @@ impl Default for ProceduralParams {
         ProceduralParams {
             width_m: 1.8,
             mean_radius_m: 10.0,
-            amplitude: 0.35,
+            amplitude: 0.45,
             min_turn_radius_m: 2.0,
             resolution_m: 0.05,
         }
@@ -84,7 +84,7 @@ pub fn generate(seed: u64, p: &ProceduralParams) -> Result<Track> {
 }
 
 fn draw_centre_line(rng: &mut Rng, p: &ProceduralParams) -> Vec<[f64; 2]> {
-    let harmonics: Vec<(f64, f64, f64)> = (2..=5)
+    let harmonics: Vec<(f64, f64, f64)> = (2..=6)
         .map(|k| {
             let a = rng.uniform_range(0.0, p.amplitude / (k as f64 - 1.0));
             (k as f64, a, rng.uniform_range(0.0, TAU))
