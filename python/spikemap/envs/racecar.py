@@ -291,3 +291,33 @@ class RaceCarEnv(gym.Env):
         info["collision"] = bool(collision)
         info["track"] = self.track_name
         return info
+
+
+#: The paper's race-car mapper settings (VSA-OGM: D = 10000, length scale 1,
+#: 8 tiles per dimension; BHM: kernel length scale 6 m), for 1 m cells and
+#: M = 20 interpolated points per ray (the env's defaults).
+RACECAR_MAPPER_SETTINGS: dict[str, dict[str, Any]] = {
+    "vsa": {"dim": 10000, "length_scale": 1.0, "tiles": 8},
+    "spiking": {"dim": 10000, "length_scale": 1.0, "tiles": 8},
+    "bhm": {"length_scale": 6.0},
+}
+
+
+def racecar_policy_kwargs() -> dict[str, Any]:
+    """``policy_kwargs`` for stable-baselines3's ``"MultiInputPolicy"`` with
+    the paper's race-car network: every observation key (lidar, pose,
+    velocity and, when mapped, the ``ogm`` grid) flattened and concatenated,
+    then an MLP of 4 hidden layers of 64 ReLU units for the policy and for
+    the value head.
+
+    Example:
+        >>> racecar_policy_kwargs()["net_arch"]
+        {'pi': [64, 64, 64, 64], 'vf': [64, 64, 64, 64]}
+    """
+    from torch import nn
+
+    return {
+        "net_arch": {"pi": [64] * 4, "vf": [64] * 4},
+        "activation_fn": nn.ReLU,
+        "normalize_images": False,
+    }
