@@ -10,6 +10,9 @@ use crate::error::{Error, Result};
 use crate::geometry::{GridSpec, Scan};
 use ndarray::{Array2, ArrayView1, ArrayView2};
 
+pub mod bhm;
+pub use bhm::{Bhm, BhmConfig};
+
 /// What an update did with its input.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct UpdateReport {

@@ -1,0 +1,526 @@
+//! Bayesian Hilbert Maps (BHM): the traditional baseline mapper.
+//!
+//! # Model
+//!
+//! Occupancy is a logistic regression on RBF features of hinge points laid
+//! on a regular grid over the world, plus a constant bias feature:
+//!
+//! ```text
+//! phi_0(x) = 1,   phi_m(x) = exp(-gamma |x - h_m|^2),  m = 1..M
+//! p(y = 1 | x, w) = sigmoid(w^T phi(x))
+//! ```
+//!
+//! The weights have a Gaussian posterior, learnt by variational Bayes with
+//! the Jaakkola-Jordan bound `sigmoid(a) >= sigmoid(xi) exp((a - xi)/2 -
+//! lambda(xi) (a^2 - xi^2))`, `lambda(xi) = tanh(xi / 2) / (4 xi)`
+//! ([`jj_lambda`]). The covariance is diagonal by default (cross terms of the
+//! precision dropped, as in the public GPU code the paper used) or full.
+//! Each update is a recursive Bayesian step: the previous posterior is the
+//! prior, and stays the prior through all `iterations` of the update (the
+//! public code's bug of overwriting it inside the loop is not copied). The
+//! formulas of one iteration are in the docs of the `posterior` submodule:
+//!
+//! ```text
+//! full:  Sigma^-1 = Sigma0^-1 + 2 sum_n lambda(xi_n) phi_n phi_n^T
+//!        mu       = Sigma (Sigma0^-1 mu0 + sum_n (y_n - 1/2) phi_n)
+//! diag:  the same with only the diagonal of the precision
+//!        xi_n^2   = phi_n^T Sigma phi_n + (phi_n^T mu)^2   (between iterations;
+//!                   xi_n = 1 in the first, as in the public code)
+//! ```
+//!
+//! The predictive probability uses the probit approximation
+//! ([`probit_probability`]): with `mu_a = phi^T mu`, `var_a = phi^T Sigma
+//! phi`, `p = sigmoid(mu_a / sqrt(1 + pi var_a / 8))`.
+//!
+//! # Layout and speed
+//!
+//! Hinges sit at the centres of square hinge cells of side
+//! `hinge_spacing_m` tiling the world from `(x_min, y_min)` (`hx = ceil(width
+//! / spacing)` along x, `hy` along y; non-square worlds are handled per
+//! axis). With spacing = cell resolution they coincide with the cell centres.
+//! Features below [`FEATURE_TOLERANCE`] (`1e-9`; a feature's maximum is 1)
+//! are dropped, which makes every point touch only the hinges within
+//! `R = sqrt(ln(1e9) / gamma)` per axis (about 3 x 3 to 4 x 4 at the
+//! defaults); the supports come from index arithmetic, and the features
+//! factor into x and y weights, so the grid query is two banded products.
+//!
+//! Weight order (for [`Bhm::mean`]): index 0 is the bias, hinge `(i, j)` is
+//! `1 + i * hy + j`.
+
+mod features;
+mod posterior;
+
+pub use features::{jj_lambda, probit_probability, sigmoid, FEATURE_TOLERANCE};
+
+use self::features::{hinges_for, FeatureMap, PointStencils};
+use self::posterior::{DiagPosterior, FullPosterior};
+use super::{validate_batch, Heatmaps, Mapper, UpdateReport};
+use crate::error::{require_positive, Error, Result};
+use crate::geometry::GridSpec;
+use crate::persist::{expect_eq, StateReader, StateWriter};
+use nalgebra::{DMatrix, DVector};
+use ndarray::{Array1, Array2, ArrayView1, ArrayView2};
+
+/// Hinges (diagonal covariance) above which [`Bhm::new`] refuses: 2^26,
+/// the cell limit of [`GridSpec`] (1 GiB of mean and variance).
+pub const MAX_HINGES_DIAG: usize = 1 << 26;
+/// Hinges above which the full covariance is refused: its `(M+1)^2`
+/// precision (and covariance cache) cost `8 (M+1)^2` bytes each, 134 MB at
+/// 4096 hinges, and a Cholesky factorisation `(M+1)^3 / 3` flops per update.
+pub const MAX_HINGES_FULL: usize = 4096;
+/// Most variational iterations per update accepted.
+pub const MAX_ITERATIONS: usize = 1000;
+
+const STATE_KIND: &str = "Bhm";
+const STATE_VERSION: u32 = 1;
+
+/// Parameters of a [`Bhm`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BhmConfig {
+    /// RBF precision `gamma` in `exp(-gamma |x - h|^2)` (1/m^2); length
+    /// scale `1 / sqrt(2 gamma)`.
+    pub gamma_per_m2: f64,
+    /// Distance between neighbouring hinges (m).
+    pub hinge_spacing_m: f64,
+    /// Variance of the initial prior `N(0, prior_variance I)` of every
+    /// weight, bias included.
+    pub prior_variance: f64,
+    /// Variational iterations per update (>= 1; `xi` is re-estimated
+    /// between iterations).
+    pub iterations: usize,
+    /// Full covariance (O(M^2) memory, small worlds) instead of diagonal.
+    pub full_covariance: bool,
+}
+
+impl Default for BhmConfig {
+    /// The paper's MarsExplorer setting as the public code reads it:
+    ///
+    /// * `gamma_per_m2 = 6`: the paper's "bandwidth 6" is taken to be the
+    ///   public code's `gamma` argument, which its docstrings call the "RBF
+    ///   bandwidth" (the VSA-OGM repository's BHM configs use 6.71). It is an
+    ///   inverse squared length (length scale 0.29 m). The other reading, a
+    ///   length scale of 6 m, is `BhmConfig::from_length_scale(6.0)`.
+    /// * `hinge_spacing_m = 1`: one hinge per 1 m cell, as the VSA-OGM
+    ///   repository's BHM (hinge resolution = cell resolution).
+    /// * `prior_variance = 1e4`: the public diagonal code's `sigma = 10000`
+    ///   (SBHM's `Sigma^-1 = 1e-4 I` is the same prior).
+    /// * `iterations = 1`: the public code after the first scan, and the
+    ///   VSA-OGM repository's one E-step per scan.
+    /// * `full_covariance = false`: the diagonal variant the paper timed.
+    fn default() -> Self {
+        BhmConfig {
+            gamma_per_m2: 6.0,
+            hinge_spacing_m: 1.0,
+            prior_variance: 1e4,
+            iterations: 1,
+            full_covariance: false,
+        }
+    }
+}
+
+impl BhmConfig {
+    /// The defaults with `gamma = 1 / (2 l^2)`, so that the kernel
+    /// `exp(-|x - h|^2 / (2 l^2))` has standard deviation `l =
+    /// length_scale_m` (the paper's race-car "length scale 6" is
+    /// `from_length_scale(6.0)`, gamma = 1/72 per m^2). A non-positive length
+    /// is rejected later by [`Bhm::new`].
+    pub fn from_length_scale(length_scale_m: f64) -> Self {
+        BhmConfig {
+            gamma_per_m2: 1.0 / (2.0 * length_scale_m * length_scale_m),
+            ..BhmConfig::default()
+        }
+    }
+
+    /// The kernel's length scale `1 / sqrt(2 gamma)` (m).
+    pub fn length_scale_m(&self) -> f64 {
+        1.0 / (2.0 * self.gamma_per_m2).sqrt()
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum Posterior {
+    Diag(DiagPosterior),
+    Full(FullPosterior),
+}
+
+/// A Bayesian Hilbert Map over a [`GridSpec`] world; see the module docs.
+#[derive(Debug, Clone)]
+pub struct Bhm {
+    spec: GridSpec,
+    config: BhmConfig,
+    features: FeatureMap,
+    posterior: Posterior,
+    dropped: u64,
+}
+
+fn hinge_counts(spec: &GridSpec, spacing: f64) -> Result<(usize, usize)> {
+    let [x_min, x_max, y_min, y_max] = spec.bounds();
+    let hx = hinges_for(x_max - x_min, spacing);
+    let hy = hinges_for(y_max - y_min, spacing);
+    if hx * hy > MAX_HINGES_DIAG as f64 {
+        return Err(Error::param(
+            "hinge_spacing_m",
+            format!("{hx} x {hy} hinges is too many; use a coarser spacing"),
+        ));
+    }
+    Ok((hx as usize, hy as usize))
+}
+
+impl Bhm {
+    /// An empty map (prior `N(0, prior_variance I)`, every cell 0.5).
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] for a non-positive or non-finite gamma,
+    /// spacing or prior variance, `iterations` outside `1..=1000`, more than
+    /// [`MAX_HINGES_DIAG`] hinges, or full covariance with more than
+    /// [`MAX_HINGES_FULL`] hinges (its memory is `8 (M+1)^2` bytes).
+    pub fn new(spec: GridSpec, config: BhmConfig) -> Result<Self> {
+        require_positive("gamma_per_m2", config.gamma_per_m2)?;
+        require_positive("hinge_spacing_m", config.hinge_spacing_m)?;
+        require_positive("prior_variance", config.prior_variance)?;
+        if !(1..=MAX_ITERATIONS).contains(&config.iterations) {
+            return Err(Error::param(
+                "iterations",
+                format!("must lie in 1..={MAX_ITERATIONS}, got {}", config.iterations),
+            ));
+        }
+        let (hx, hy) = hinge_counts(&spec, config.hinge_spacing_m)?;
+        let m = hx * hy;
+        if config.full_covariance && m > MAX_HINGES_FULL {
+            let mb = ((m + 1) as f64).powi(2) * 8.0 / 1e6;
+            return Err(Error::param(
+                "full_covariance",
+                format!(
+                    "{hx} x {hy} = {m} hinges would need a {}^2 precision matrix ({mb:.0} MB, \
+                     plus as much for its inverse); full covariance allows at most \
+                     {MAX_HINGES_FULL} hinges: use a coarser hinge_spacing_m or the \
+                     diagonal covariance",
+                    m + 1
+                ),
+            ));
+        }
+        let features = FeatureMap::new(
+            &spec,
+            hx,
+            hy,
+            config.hinge_spacing_m,
+            config.gamma_per_m2,
+        );
+        let posterior = Self::prior(&config, m + 1);
+        Ok(Bhm {
+            spec,
+            config,
+            features,
+            posterior,
+            dropped: 0,
+        })
+    }
+
+    fn prior(config: &BhmConfig, d: usize) -> Posterior {
+        if config.full_covariance {
+            Posterior::Full(FullPosterior::prior(d, config.prior_variance))
+        } else {
+            Posterior::Diag(DiagPosterior::prior(d, config.prior_variance))
+        }
+    }
+
+    /// The parameters.
+    pub fn config(&self) -> &BhmConfig {
+        &self.config
+    }
+
+    /// Hinges along x and y, `(hx, hy)`; `M = hx * hy`.
+    pub fn hinge_shape(&self) -> (usize, usize) {
+        (self.features.x.count, self.features.y.count)
+    }
+
+    /// Position of hinge `(i, j)` in metres.
+    pub fn hinge_centre(&self, i: usize, j: usize) -> (f64, f64) {
+        (self.features.x.position(i), self.features.y.position(j))
+    }
+
+    /// Number of weights `M + 1` (hinges plus the bias).
+    pub fn n_features(&self) -> usize {
+        self.features.hinges() + 1
+    }
+
+    /// Cut-off distance per axis beyond which features are dropped (m):
+    /// `sqrt(ln(1 / FEATURE_TOLERANCE) / gamma)`.
+    pub fn cutoff_radius_m(&self) -> f64 {
+        self.features.radius
+    }
+
+    /// Posterior mean of the weights (bias first; see the module docs for
+    /// the order).
+    pub fn mean(&self) -> Vec<f64> {
+        match &self.posterior {
+            Posterior::Diag(p) => p.mean.clone(),
+            Posterior::Full(p) => p.mean.as_slice().to_vec(),
+        }
+    }
+
+    /// Posterior marginal variances of the weights (the diagonal of
+    /// `Sigma`; for the full covariance this inverts the precision once per
+    /// posterior).
+    pub fn variances(&mut self) -> Vec<f64> {
+        match &mut self.posterior {
+            Posterior::Diag(p) => p.var.clone(),
+            Posterior::Full(p) => p.covariance().diagonal().as_slice().to_vec(),
+        }
+    }
+
+    /// The posterior precision matrix `Sigma^-1`, `(M+1) x (M+1)`, for the
+    /// full covariance; `None` for the diagonal one.
+    pub fn precision_matrix(&self) -> Option<Array2<f64>> {
+        match &self.posterior {
+            Posterior::Diag(_) => None,
+            Posterior::Full(p) => {
+                let d = p.precision.nrows();
+                Some(Array2::from_shape_fn((d, d), |(r, c)| p.precision[(r, c)]))
+            }
+        }
+    }
+
+    fn flat_points(points: ArrayView2<f64>, rows: impl Iterator<Item = usize>) -> Vec<f64> {
+        let mut xy = Vec::new();
+        for i in rows {
+            xy.push(points[[i, 0]]);
+            xy.push(points[[i, 1]]);
+        }
+        xy
+    }
+
+    /// Logit mean `mu_a` and variance `var_a` of the posterior predictive at
+    /// arbitrary points `(N, 2)` (m), inside the world or not.
+    ///
+    /// # Errors
+    /// [`Error::Shape`] unless the shape is `(N, 2)`, [`Error::NonFinite`]
+    /// for NaN or infinite coordinates.
+    pub fn predict_logit(&mut self, points: ArrayView2<f64>) -> Result<(Array1<f64>, Array1<f64>)> {
+        if points.ncols() != 2 {
+            return Err(Error::Shape(format!(
+                "points must have shape (N, 2), got ({}, {})",
+                points.nrows(),
+                points.ncols()
+            )));
+        }
+        let bad = points.iter().filter(|v| !v.is_finite()).count();
+        if bad > 0 {
+            return Err(Error::NonFinite {
+                name: "points",
+                count: bad,
+            });
+        }
+        let xy = Self::flat_points(points, 0..points.nrows());
+        let st = PointStencils::compute(&self.features, &xy);
+        let m = match &mut self.posterior {
+            Posterior::Diag(p) => p.predict(&self.features, &st),
+            Posterior::Full(p) => {
+                p.covariance();
+                p.predict(&self.features, &st)
+            }
+        };
+        let (mu, var): (Vec<f64>, Vec<f64>) = m.into_iter().unzip();
+        Ok((Array1::from(mu), Array1::from(var)))
+    }
+
+    /// Predictive occupancy probability at arbitrary points (probit
+    /// approximation); errors as [`Bhm::predict_logit`].
+    pub fn predict_probability(&mut self, points: ArrayView2<f64>) -> Result<Array1<f64>> {
+        let (mu, var) = self.predict_logit(points)?;
+        Ok(Array1::from_iter(
+            mu.iter().zip(&var).map(|(&m, &v)| probit_probability(m, v)),
+        ))
+    }
+
+    /// Logit mean and variance at every cell centre, each `(nx, ny)`.
+    pub fn cell_logits(&mut self) -> (Array2<f64>, Array2<f64>) {
+        let (nx, ny) = self.spec.shape();
+        let (mu, var) = match &mut self.posterior {
+            Posterior::Diag(p) => p.predict_cells(&self.features, nx, ny),
+            Posterior::Full(p) => p.predict_cells(&self.features, nx, ny),
+        };
+        (
+            Array2::from_shape_vec((nx, ny), mu).expect("nx * ny values"),
+            Array2::from_shape_vec((nx, ny), var).expect("nx * ny values"),
+        )
+    }
+
+    /// Reads a state written by [`Mapper::save`].
+    ///
+    /// # Errors
+    /// [`Error::StateFormat`] for a corrupt, truncated or foreign file, or
+    /// one whose parameters or arrays are inconsistent; [`Error::Io`] for
+    /// read failures.
+    pub fn load(r: &mut dyn std::io::Read) -> Result<Self> {
+        let mut rd = StateReader::open(r, STATE_KIND, STATE_VERSION)?;
+        let bounds = [rd.f64()?, rd.f64()?, rd.f64()?, rd.f64()?];
+        let resolution = rd.f64()?;
+        let spec = GridSpec::new(bounds, resolution)
+            .map_err(|e| Error::StateFormat(format!("stored world: {e}")))?;
+        let config = BhmConfig {
+            gamma_per_m2: rd.f64()?,
+            hinge_spacing_m: rd.f64()?,
+            prior_variance: rd.f64()?,
+            iterations: usize::try_from(rd.u64()?).unwrap_or(usize::MAX),
+            full_covariance: match rd.u64()? {
+                0 => false,
+                1 => true,
+                v => return Err(Error::StateFormat(format!("bad covariance flag {v}"))),
+            },
+        };
+        let dropped = rd.u64()?;
+        let mut bhm = Bhm::new(spec, config)
+            .map_err(|e| Error::StateFormat(format!("stored parameters: {e}")))?;
+        let d = bhm.n_features();
+        let mean = rd.f64s()?;
+        expect_eq("mean length", mean.len(), d)?;
+        if mean.iter().any(|v| !v.is_finite()) {
+            return Err(Error::StateFormat("non-finite posterior mean".into()));
+        }
+        bhm.posterior = if config.full_covariance {
+            let prec = rd.f64s()?;
+            expect_eq("precision length", prec.len(), d * d)?;
+            let m = DMatrix::from_row_slice(d, d, &prec);
+            if prec.iter().any(|v| !v.is_finite()) || m != m.transpose() {
+                return Err(Error::StateFormat(
+                    "precision matrix is not finite and symmetric".into(),
+                ));
+            }
+            Posterior::Full(
+                FullPosterior::from_parts(DVector::from_vec(mean), m).ok_or_else(|| {
+                    Error::StateFormat("precision matrix is not positive definite".into())
+                })?,
+            )
+        } else {
+            let var = rd.f64s()?;
+            expect_eq("variance length", var.len(), d)?;
+            if var.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+                return Err(Error::StateFormat(
+                    "posterior variances must be finite and > 0".into(),
+                ));
+            }
+            Posterior::Diag(DiagPosterior { mean, var })
+        };
+        rd.finish()?;
+        bhm.dropped = dropped;
+        Ok(bhm)
+    }
+}
+
+impl Mapper for Bhm {
+    fn name(&self) -> &'static str {
+        "bhm"
+    }
+
+    fn grid_spec(&self) -> &GridSpec {
+        &self.spec
+    }
+
+    /// One recursive Bayesian update with the in-world points (see the
+    /// module docs).
+    fn update(&mut self, points: ArrayView2<f64>, labels: ArrayView1<u8>) -> Result<UpdateReport> {
+        let batch = validate_batch(&self.spec, points, labels)?;
+        let report = UpdateReport {
+            accepted: batch.occupied.len() + batch.empty.len(),
+            dropped_outside: batch.dropped_outside,
+        };
+        if report.accepted > 0 {
+            let xy = Self::flat_points(
+                points,
+                batch.occupied.iter().chain(&batch.empty).copied(),
+            );
+            let mut targets = vec![0.5; batch.occupied.len()];
+            targets.resize(report.accepted, -0.5);
+            let st = PointStencils::compute(&self.features, &xy);
+            let iters = self.config.iterations;
+            // Build the new posterior aside and commit only on success.
+            let next = match &self.posterior {
+                Posterior::Diag(p) => {
+                    Posterior::Diag(p.updated(&self.features, &st, &targets, iters))
+                }
+                Posterior::Full(p) => {
+                    Posterior::Full(p.updated(&self.features, &st, &targets, iters)?)
+                }
+            };
+            self.posterior = next;
+        }
+        self.dropped += batch.dropped_outside as u64;
+        Ok(report)
+    }
+
+    /// Predictive probability (probit approximation) at every cell centre;
+    /// exactly 0.5 before any data (prior mean 0).
+    fn grid(&mut self) -> Array2<f64> {
+        let (mu, var) = self.cell_logits();
+        ndarray::Zip::from(&mu)
+            .and(&var)
+            .map_collect(|&m, &v| probit_probability(m, v))
+    }
+
+    /// `occupied` = posterior mean of the logit `mu_a` at each cell centre
+    /// (> 0 favours occupied; `grid()` is `sigmoid(mu_a / sqrt(1 + pi
+    /// sigma_a^2 / 8))`), `empty` = its posterior standard deviation
+    /// `sigma_a` (the uncertainty: large where no data arrived). Together
+    /// they show what the probit squashing hides: a cell near 0.5 may be
+    /// unknown (large `sigma_a`) or contested (small `sigma_a`, `mu_a ~ 0`).
+    fn heatmaps(&mut self) -> Heatmaps {
+        let (mu, var) = self.cell_logits();
+        Heatmaps {
+            occupied: mu,
+            empty: var.mapv(f64::sqrt),
+        }
+    }
+
+    fn reset(&mut self) {
+        self.posterior = Self::prior(&self.config, self.n_features());
+        self.dropped = 0;
+    }
+
+    /// Bytes of the posterior: diagonal `2 (M+1) 8` (mean and variances),
+    /// full `((M+1)^2 + (M+1)) 8` (precision and mean; the covariance is a
+    /// cache rebuilt from the precision).
+    fn memory_bytes(&self) -> usize {
+        let d = self.n_features();
+        let f = std::mem::size_of::<f64>();
+        match &self.posterior {
+            Posterior::Diag(_) => 2 * d * f,
+            Posterior::Full(_) => (d * d + d) * f,
+        }
+    }
+
+    fn dropped_points(&self) -> u64 {
+        self.dropped
+    }
+
+    fn save(&self, w: &mut dyn std::io::Write) -> Result<()> {
+        let mut s = StateWriter::new();
+        for b in self.spec.bounds() {
+            s.f64(b);
+        }
+        s.f64(self.spec.resolution_m());
+        let c = &self.config;
+        s.f64(c.gamma_per_m2)
+            .f64(c.hinge_spacing_m)
+            .f64(c.prior_variance)
+            .u64(c.iterations as u64)
+            .u64(c.full_covariance as u64)
+            .u64(self.dropped);
+        match &self.posterior {
+            Posterior::Diag(p) => {
+                s.f64s(&p.mean).f64s(&p.var);
+            }
+            Posterior::Full(p) => {
+                let d = p.precision.nrows();
+                let mut rows = Vec::with_capacity(d * d);
+                for r in 0..d {
+                    for c in 0..d {
+                        rows.push(p.precision[(r, c)]);
+                    }
+                }
+                s.f64s(p.mean.as_slice()).f64s(&rows);
+            }
+        }
+        s.finish(STATE_KIND, STATE_VERSION, w)
+    }
+}

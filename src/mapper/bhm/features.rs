@@ -1,0 +1,268 @@
+//! The truncated, separable RBF feature map of the Bayesian Hilbert Map.
+//!
+//! Hinges lie on a regular grid, so the 2-D feature of hinge `(i, j)` at a
+//! point `(x, y)` factors into two 1-D weights:
+//!
+//! ```text
+//! phi_ij(x, y) = exp(-gamma |(x, y) - h_ij|^2)
+//!              = exp(-gamma (x - hx_i)^2) * exp(-gamma (y - hy_j)^2)
+//! ```
+//!
+//! Each 1-D weight is kept only within the cut-off radius
+//! `R = sqrt(ln(1 / FEATURE_TOLERANCE) / gamma)` of the hinge; beyond it the
+//! weight, and therefore every 2-D feature using it (the other factor is at
+//! most 1), is below [`FEATURE_TOLERANCE`]. The support of a point is thus a
+//! small square of hinges, found by index arithmetic (no search), and every
+//! feature that is dropped is smaller than the tolerance.
+
+use crate::geometry::GridSpec;
+
+/// Features below this value (the maximum of a feature is 1) are treated as
+/// exactly zero. The approximation is exact to this absolute tolerance per
+/// feature: a dropped feature `phi < 1e-9` changes a logit `phi^T mu` by at
+/// most `1e-9 |mu_m|` per dropped hinge.
+pub const FEATURE_TOLERANCE: f64 = 1e-9;
+
+/// Number of hinges needed to cover `extent` with `spacing` (rounding
+/// tolerant like the cell count of [`GridSpec`], so 10 / 0.1 gives 100).
+pub(crate) fn hinges_for(extent: f64, spacing: f64) -> f64 {
+    let n = extent / spacing;
+    let rounded = n.round();
+    if (n - rounded).abs() < 1e-9 * rounded.max(1.0) {
+        rounded
+    } else {
+        n.ceil()
+    }
+}
+
+/// One axis of the hinge grid: hinge `i` sits at `first + i * spacing`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct HingeAxis {
+    pub first: f64,
+    pub spacing: f64,
+    pub count: usize,
+}
+
+/// The 1-D weights of one coordinate: hinges `start .. start + len`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub(crate) struct Span {
+    pub start: u32,
+    pub len: u32,
+}
+
+impl HingeAxis {
+    /// Hinges at the centres of `count` hinge cells of side `spacing` laid
+    /// from `min` (the world edge).
+    pub fn new(min: f64, spacing: f64, count: usize) -> Self {
+        HingeAxis {
+            first: min + 0.5 * spacing,
+            spacing,
+            count,
+        }
+    }
+
+    /// Position of hinge `i`.
+    pub fn position(&self, i: usize) -> f64 {
+        self.first + i as f64 * self.spacing
+    }
+
+    /// Writes the non-negligible weights `exp(-gamma (c - h_i)^2)` for
+    /// `|c - h_i| <= radius` into `out[..len]` (at most `out.len()` of them)
+    /// and returns their hinge span.
+    pub fn weights(&self, c: f64, gamma: f64, radius: f64, out: &mut [f64]) -> Span {
+        let lo = ((c - radius - self.first) / self.spacing).ceil().max(0.0);
+        let hi = ((c + radius - self.first) / self.spacing)
+            .floor()
+            .min(self.count as f64 - 1.0);
+        if lo > hi {
+            return Span::default();
+        }
+        let start = lo as usize;
+        let len = ((hi as usize) - start + 1).min(out.len());
+        for (k, w) in out[..len].iter_mut().enumerate() {
+            let d = c - self.position(start + k);
+            *w = (-gamma * d * d).exp();
+        }
+        Span {
+            start: start as u32,
+            len: len as u32,
+        }
+    }
+}
+
+/// The hinge grid with its kernel and the cached stencils of the cell
+/// centres (they depend only on the grid, so they are computed once).
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct FeatureMap {
+    pub x: HingeAxis,
+    pub y: HingeAxis,
+    pub gamma: f64,
+    pub radius: f64,
+    /// Upper bound of hinges per axis in one support.
+    pub max_span: usize,
+    /// Per cell column `ix`: span and weights along x (`max_span` stride).
+    pub cell_x: Vec<Span>,
+    pub cell_wx: Vec<f64>,
+    /// Per cell row `iy`.
+    pub cell_y: Vec<Span>,
+    pub cell_wy: Vec<f64>,
+}
+
+impl FeatureMap {
+    pub fn new(spec: &GridSpec, hx: usize, hy: usize, spacing: f64, gamma: f64) -> Self {
+        let [x_min, _, y_min, _] = spec.bounds();
+        let x = HingeAxis::new(x_min, spacing, hx);
+        let y = HingeAxis::new(y_min, spacing, hy);
+        let radius = ((1.0 / FEATURE_TOLERANCE).ln() / gamma).sqrt();
+        // An interval of length 2R holds at most floor(2R/s) + 1 grid points;
+        // one more absorbs rounding of the two ends.
+        let per_axis = (2.0 * radius / spacing).floor() + 2.0;
+        let max_span = (per_axis.min(hx.max(hy) as f64) as usize).max(1);
+        let mut fm = FeatureMap {
+            x,
+            y,
+            gamma,
+            radius,
+            max_span,
+            cell_x: Vec::new(),
+            cell_wx: Vec::new(),
+            cell_y: Vec::new(),
+            cell_wy: Vec::new(),
+        };
+        let res = spec.resolution_m();
+        let (cx, wx) = fm.axis_stencils(&fm.x, x_min, res, spec.nx());
+        let (cy, wy) = fm.axis_stencils(&fm.y, y_min, res, spec.ny());
+        fm.cell_x = cx;
+        fm.cell_wx = wx;
+        fm.cell_y = cy;
+        fm.cell_wy = wy;
+        fm
+    }
+
+    fn axis_stencils(
+        &self,
+        axis: &HingeAxis,
+        min: f64,
+        res: f64,
+        n: usize,
+    ) -> (Vec<Span>, Vec<f64>) {
+        let k = self.max_span;
+        let mut spans = Vec::with_capacity(n);
+        let mut w = vec![0.0; n * k];
+        for (i, out) in w.chunks_exact_mut(k).enumerate() {
+            let c = min + (i as f64 + 0.5) * res;
+            spans.push(axis.weights(c, self.gamma, self.radius, out));
+        }
+        (spans, w)
+    }
+
+    /// Number of hinges `M` (features without the bias).
+    pub fn hinges(&self) -> usize {
+        self.x.count * self.y.count
+    }
+
+    /// Feature index of hinge `(i, j)`; index 0 is the bias.
+    #[inline]
+    pub fn index(&self, i: usize, j: usize) -> usize {
+        1 + i * self.y.count + j
+    }
+}
+
+/// Per-point supports of a batch: spans and weights along both axes,
+/// `max_span` values per point per axis.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct PointStencils {
+    pub k: usize,
+    pub sx: Vec<Span>,
+    pub wx: Vec<f64>,
+    pub sy: Vec<Span>,
+    pub wy: Vec<f64>,
+}
+
+/// Below this many points the stencils are computed on the calling thread.
+const PARALLEL_MIN_POINTS: usize = 4096;
+/// Fixed chunk of points per parallel task (the result does not depend on
+/// it: each point's stencil is computed independently).
+const CHUNK_POINTS: usize = 1024;
+
+impl PointStencils {
+    /// Stencils of the points `xy` (a flat `x0, y0, x1, y1, ...` list).
+    pub fn compute(fm: &FeatureMap, xy: &[f64]) -> Self {
+        use rayon::prelude::*;
+        let n = xy.len() / 2;
+        let k = fm.max_span;
+        let mut s = PointStencils {
+            k,
+            sx: vec![Span::default(); n],
+            wx: vec![0.0; n * k],
+            sy: vec![Span::default(); n],
+            wy: vec![0.0; n * k],
+        };
+        let fill = |xy: &[f64], sx: &mut [Span], wx: &mut [f64], sy: &mut [Span], wy: &mut [f64]| {
+            for (p, c) in xy.chunks_exact(2).enumerate() {
+                sx[p] = fm
+                    .x
+                    .weights(c[0], fm.gamma, fm.radius, &mut wx[p * k..(p + 1) * k]);
+                sy[p] = fm
+                    .y
+                    .weights(c[1], fm.gamma, fm.radius, &mut wy[p * k..(p + 1) * k]);
+            }
+        };
+        if n < PARALLEL_MIN_POINTS {
+            fill(xy, &mut s.sx, &mut s.wx, &mut s.sy, &mut s.wy);
+        } else {
+            xy.par_chunks(2 * CHUNK_POINTS)
+                .zip(s.sx.par_chunks_mut(CHUNK_POINTS))
+                .zip(s.wx.par_chunks_mut(CHUNK_POINTS * k))
+                .zip(s.sy.par_chunks_mut(CHUNK_POINTS))
+                .zip(s.wy.par_chunks_mut(CHUNK_POINTS * k))
+                .for_each(|((((xy, sx), wx), sy), wy)| fill(xy, sx, wx, sy, wy));
+        }
+        s
+    }
+
+    pub fn len(&self) -> usize {
+        self.sx.len()
+    }
+
+    /// Calls `f(feature_index, phi)` for every hinge feature of point `p`
+    /// (the bias, always 1, is not included).
+    #[inline]
+    pub fn for_each(&self, fm: &FeatureMap, p: usize, mut f: impl FnMut(usize, f64)) {
+        let (sx, sy) = (self.sx[p], self.sy[p]);
+        let wx = &self.wx[p * self.k..p * self.k + sx.len as usize];
+        let wy = &self.wy[p * self.k..p * self.k + sy.len as usize];
+        for (a, &u) in wx.iter().enumerate() {
+            let row = fm.index(sx.start as usize + a, sy.start as usize);
+            for (b, &v) in wy.iter().enumerate() {
+                f(row + b, u * v);
+            }
+        }
+    }
+}
+
+/// The Jaakkola-Jordan coefficient `lambda(xi) = tanh(xi / 2) / (4 xi)`
+/// `= (sigmoid(xi) - 1/2) / (2 xi)`, with its limit `1/8` at `xi -> 0`
+/// (series `1/8 - xi^2 / 96` below `1e-4`). Even in `xi`.
+pub fn jj_lambda(xi: f64) -> f64 {
+    let a = xi.abs();
+    if a < 1e-4 {
+        0.125 - a * a / 96.0
+    } else {
+        (0.5 * a).tanh() / (4.0 * a)
+    }
+}
+
+/// The probit (MacKay) approximation of the predictive probability of a
+/// logistic model whose logit is Gaussian with mean `mu_a` and variance
+/// `var_a`: `p = sigmoid(mu_a / sqrt(1 + pi var_a / 8))`.
+pub fn probit_probability(mu_a: f64, var_a: f64) -> f64 {
+    let kappa = 1.0 / (1.0 + std::f64::consts::PI * var_a / 8.0).sqrt();
+    sigmoid(kappa * mu_a)
+}
+
+/// The logistic function.
+#[inline]
+pub fn sigmoid(z: f64) -> f64 {
+    1.0 / (1.0 + (-z).exp())
+}

@@ -1,0 +1,347 @@
+//! Gaussian posteriors over the BHM weights and their variational update.
+//!
+//! With targets `t_n = y_n - 1/2`, local parameters `xi_n` and
+//! `lambda_n = lambda(xi_n)` (see [`jj_lambda`]), one iteration computes,
+//! from the prior `N(mu0, Sigma0)` (the previous posterior):
+//!
+//! ```text
+//! full:  Sigma^-1 = Sigma0^-1 + 2 sum_n lambda_n phi_n phi_n^T
+//!        mu       = Sigma (Sigma0^-1 mu0 + sum_n t_n phi_n)
+//! diag:  1/s_d    = 1/s0_d + 2 sum_n lambda_n phi_nd^2
+//!        mu_d     = s_d (mu0_d / s0_d + sum_n t_n phi_nd)
+//! then   xi_n^2   = phi_n^T Sigma phi_n + (phi_n^T mu)^2
+//! ```
+//!
+//! The prior stays fixed through all iterations of one update (the public
+//! code overwrites it inside the loop and so counts the batch once per
+//! iteration). The first iteration uses `xi_n = 1`, as the public code does,
+//! so that a one-iteration update is a fixed-`xi` Gaussian update: its
+//! precision and information vector add up, and sequential one-iteration
+//! updates equal one batch update of all the data.
+
+use super::features::{jj_lambda, FeatureMap, PointStencils};
+use crate::error::{Error, Result};
+use nalgebra::{Cholesky, DMatrix, DVector, Dyn};
+use rayon::prelude::*;
+
+/// Below this many points `xi` is re-estimated on the calling thread.
+const PARALLEL_MIN_POINTS: usize = 4096;
+
+/// `(mu_a, var_a)` of every point, computed independently per point.
+fn per_point<F>(n: usize, f: F) -> Vec<(f64, f64)>
+where
+    F: Fn(usize) -> (f64, f64) + Sync + Send,
+{
+    if n < PARALLEL_MIN_POINTS {
+        (0..n).map(f).collect()
+    } else {
+        (0..n).into_par_iter().with_min_len(1024).map(f).collect()
+    }
+}
+
+/// Sum over points of `t_n phi_n` (information added by the batch, the same
+/// in every iteration). Serial in point order, so the sums are reproducible.
+fn information(fm: &FeatureMap, st: &PointStencils, targets: &[f64], d: usize) -> Vec<f64> {
+    let mut b = vec![0.0; d];
+    for (p, &t) in targets.iter().enumerate() {
+        b[0] += t;
+        st.for_each(fm, p, |i, phi| b[i] += t * phi);
+    }
+    b
+}
+
+fn lambdas(xi: Option<&[(f64, f64)]>, n: usize) -> Vec<f64> {
+    match xi {
+        None => vec![jj_lambda(1.0); n],
+        Some(v) => v
+            .iter()
+            .map(|&(mu, var)| jj_lambda((var + mu * mu).sqrt()))
+            .collect(),
+    }
+}
+
+/// Mean and marginal variances of a diagonal Gaussian over the `M + 1`
+/// weights (index 0 = bias).
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct DiagPosterior {
+    pub mean: Vec<f64>,
+    pub var: Vec<f64>,
+}
+
+impl DiagPosterior {
+    pub fn prior(d: usize, variance: f64) -> Self {
+        DiagPosterior {
+            mean: vec![0.0; d],
+            var: vec![variance; d],
+        }
+    }
+
+    /// The posterior after `iterations` variational iterations on one batch,
+    /// with `self` as the prior.
+    pub fn updated(
+        &self,
+        fm: &FeatureMap,
+        st: &PointStencils,
+        targets: &[f64],
+        iterations: usize,
+    ) -> DiagPosterior {
+        let d = self.mean.len();
+        let n = targets.len();
+        let b = information(fm, st, targets, d);
+        let mut post = self.clone();
+        let mut moments: Option<Vec<(f64, f64)>> = None;
+        for it in 0..iterations {
+            let lambda = lambdas(moments.as_deref(), n);
+            let mut a = vec![0.0; d];
+            for (p, &l) in lambda.iter().enumerate() {
+                a[0] += l;
+                st.for_each(fm, p, |i, phi| a[i] += l * phi * phi);
+            }
+            for i in 0..d {
+                // Weights no point touches keep their prior bit for bit.
+                if a[i] > 0.0 {
+                    let var = 1.0 / (1.0 / self.var[i] + 2.0 * a[i]);
+                    post.var[i] = var;
+                    post.mean[i] = var * (self.mean[i] / self.var[i] + b[i]);
+                }
+            }
+            if it + 1 < iterations {
+                moments = Some(per_point(n, |p| post.point_moments(fm, st, p)));
+            }
+        }
+        post
+    }
+
+    /// `(phi^T mu, phi^T diag(s) phi)` of batch point `p`.
+    fn point_moments(&self, fm: &FeatureMap, st: &PointStencils, p: usize) -> (f64, f64) {
+        let (mut mu, mut var) = (self.mean[0], self.var[0]);
+        st.for_each(fm, p, |i, phi| {
+            mu += phi * self.mean[i];
+            var += phi * phi * self.var[i];
+        });
+        (mu, var)
+    }
+
+    /// Logit mean and variance at every point of `st`.
+    pub fn predict(&self, fm: &FeatureMap, st: &PointStencils) -> Vec<(f64, f64)> {
+        per_point(st.len(), |p| self.point_moments(fm, st, p))
+    }
+
+    /// Logit mean and variance at every cell centre, each `nx * ny` in
+    /// `[ix, iy]` row-major order. The features are separable, so this is a
+    /// banded product along y and then along x:
+    /// `mu_a[ix, iy] = mu_0 + sum_i wx[ix, i] sum_j wy[iy, j] mu[i, j]`
+    /// (and likewise with squared weights for the variance).
+    pub fn predict_cells(&self, fm: &FeatureMap, nx: usize, ny: usize) -> (Vec<f64>, Vec<f64>) {
+        let hx = fm.x.count;
+        let k = fm.max_span;
+        // Pass 1: along y, for every hinge column i and cell row iy.
+        let mut t_mu = vec![0.0; hx * ny];
+        let mut t_var = vec![0.0; hx * ny];
+        let along_y = |i: usize, tm: &mut [f64], tv: &mut [f64]| {
+            let row = fm.index(i, 0);
+            for iy in 0..ny {
+                let s = fm.cell_y[iy];
+                let w = &fm.cell_wy[iy * k..iy * k + s.len as usize];
+                let base = row + s.start as usize;
+                let (mut m, mut v) = (0.0, 0.0);
+                for (b, &wb) in w.iter().enumerate() {
+                    m += wb * self.mean[base + b];
+                    v += wb * wb * self.var[base + b];
+                }
+                tm[iy] = m;
+                tv[iy] = v;
+            }
+        };
+        if nx * ny < 1 << 16 {
+            for (i, (tm, tv)) in t_mu.chunks_mut(ny).zip(t_var.chunks_mut(ny)).enumerate() {
+                along_y(i, tm, tv);
+            }
+        } else {
+            t_mu.par_chunks_mut(ny)
+                .zip(t_var.par_chunks_mut(ny))
+                .enumerate()
+                .for_each(|(i, (tm, tv))| along_y(i, tm, tv));
+        }
+        // Pass 2: along x, for every cell (ix, iy).
+        let mut mu = vec![0.0; nx * ny];
+        let mut var = vec![0.0; nx * ny];
+        let along_x = |ix: usize, mo: &mut [f64], vo: &mut [f64]| {
+            let s = fm.cell_x[ix];
+            let w = &fm.cell_wx[ix * k..ix * k + s.len as usize];
+            for iy in 0..ny {
+                let (mut m, mut v) = (self.mean[0], self.var[0]);
+                for (a, &wa) in w.iter().enumerate() {
+                    let at = (s.start as usize + a) * ny + iy;
+                    m += wa * t_mu[at];
+                    v += wa * wa * t_var[at];
+                }
+                mo[iy] = m;
+                vo[iy] = v;
+            }
+        };
+        if nx * ny < 1 << 16 {
+            for (ix, (mo, vo)) in mu.chunks_mut(ny).zip(var.chunks_mut(ny)).enumerate() {
+                along_x(ix, mo, vo);
+            }
+        } else {
+            mu.par_chunks_mut(ny)
+                .zip(var.par_chunks_mut(ny))
+                .enumerate()
+                .for_each(|(ix, (mo, vo))| along_x(ix, mo, vo));
+        }
+        (mu, var)
+    }
+}
+
+/// A full-covariance Gaussian over the `M + 1` weights, kept as mean and
+/// precision; the covariance is derived on demand and cached.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct FullPosterior {
+    pub mean: DVector<f64>,
+    pub precision: DMatrix<f64>,
+    covariance: Option<DMatrix<f64>>,
+}
+
+fn numerical_failure() -> Error {
+    Error::param(
+        "prior_variance",
+        "the posterior precision lost positive definiteness (numerical breakdown); \
+         use a smaller prior_variance or the diagonal covariance",
+    )
+}
+
+impl FullPosterior {
+    pub fn prior(d: usize, variance: f64) -> Self {
+        FullPosterior {
+            mean: DVector::zeros(d),
+            precision: DMatrix::from_diagonal_element(d, d, 1.0 / variance),
+            covariance: None,
+        }
+    }
+
+    /// A posterior from stored mean and precision, checked to be positive
+    /// definite.
+    pub fn from_parts(mean: DVector<f64>, precision: DMatrix<f64>) -> Option<Self> {
+        Cholesky::new(precision.clone())?;
+        Some(FullPosterior {
+            mean,
+            precision,
+            covariance: None,
+        })
+    }
+
+    /// Calls `f(index, phi)` for the bias and every hinge feature of point `p`.
+    fn features(fm: &FeatureMap, st: &PointStencils, p: usize, buf: &mut Vec<(usize, f64)>) {
+        buf.clear();
+        buf.push((0, 1.0));
+        st.for_each(fm, p, |i, phi| buf.push((i, phi)));
+    }
+
+    /// The posterior after `iterations` variational iterations on one batch,
+    /// with `self` as the prior.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] if the Cholesky factorisation fails
+    /// (only on numerical breakdown; the precision is positive definite in
+    /// exact arithmetic).
+    pub fn updated(
+        &self,
+        fm: &FeatureMap,
+        st: &PointStencils,
+        targets: &[f64],
+        iterations: usize,
+    ) -> Result<FullPosterior> {
+        let d = self.mean.len();
+        let n = targets.len();
+        let info = DVector::from_vec(information(fm, st, targets, d));
+        let h = &self.precision * &self.mean + info;
+        let mut buf = Vec::new();
+        let mut moments: Option<Vec<(f64, f64)>> = None;
+        let mut result = None;
+        for it in 0..iterations {
+            let lambda = lambdas(moments.as_deref(), n);
+            let mut prec = self.precision.clone();
+            for (p, &l) in lambda.iter().enumerate() {
+                Self::features(fm, st, p, &mut buf);
+                // `fa * fb` is commutative bit for bit, so the matrix stays
+                // exactly symmetric.
+                let l2 = 2.0 * l;
+                for &(a, fa) in &buf {
+                    for &(b, fb) in &buf {
+                        prec[(a, b)] += l2 * (fa * fb);
+                    }
+                }
+            }
+            let chol = Cholesky::new(prec.clone()).ok_or_else(numerical_failure)?;
+            let mean = chol.solve(&h);
+            let mut post = FullPosterior {
+                mean,
+                precision: prec,
+                covariance: None,
+            };
+            if it + 1 < iterations {
+                post.covariance = Some(chol.inverse());
+                moments = Some(post.predict(fm, st));
+            }
+            result = Some(post);
+        }
+        Ok(result.expect("iterations >= 1"))
+    }
+
+    /// The covariance `Sigma = precision^-1`, computed once per posterior.
+    pub fn covariance(&mut self) -> &DMatrix<f64> {
+        if self.covariance.is_none() {
+            let chol: Cholesky<f64, Dyn> = Cholesky::new(self.precision.clone())
+                .expect("precision checked positive definite when it was built");
+            self.covariance = Some(chol.inverse());
+        }
+        self.covariance.as_ref().expect("just computed")
+    }
+
+    fn moments(&self, cov: &DMatrix<f64>, feats: &[(usize, f64)]) -> (f64, f64) {
+        let (mut mu, mut var) = (0.0, 0.0);
+        for &(a, fa) in feats {
+            mu += fa * self.mean[a];
+            let mut row = 0.0;
+            for &(b, fb) in feats {
+                row += fb * cov[(b, a)];
+            }
+            var += fa * row;
+        }
+        (mu, var)
+    }
+
+    /// Logit mean and variance at every point of `st` (needs the covariance
+    /// to be cached, see [`FullPosterior::covariance`]).
+    pub fn predict(&self, fm: &FeatureMap, st: &PointStencils) -> Vec<(f64, f64)> {
+        let cov = self.covariance.as_ref().expect("covariance cached");
+        per_point(st.len(), |p| {
+            let mut buf = Vec::new();
+            Self::features(fm, st, p, &mut buf);
+            self.moments(cov, &buf)
+        })
+    }
+
+    /// Logit mean and variance at every cell centre (`[ix, iy]` row-major).
+    pub fn predict_cells(&mut self, fm: &FeatureMap, nx: usize, ny: usize) -> (Vec<f64>, Vec<f64>) {
+        self.covariance();
+        let cov = self.covariance.as_ref().expect("covariance cached");
+        let k = fm.max_span;
+        let cell = |c: usize| {
+            let (ix, iy) = (c / ny, c % ny);
+            let (sx, sy) = (fm.cell_x[ix], fm.cell_y[iy]);
+            let mut buf = vec![(0usize, 1.0)];
+            for a in 0..sx.len as usize {
+                let wa = fm.cell_wx[ix * k + a];
+                for b in 0..sy.len as usize {
+                    let wb = fm.cell_wy[iy * k + b];
+                    buf.push((fm.index(sx.start as usize + a, sy.start as usize + b), wa * wb));
+                }
+            }
+            self.moments(cov, &buf)
+        };
+        let all: Vec<(f64, f64)> = (0..nx * ny).into_par_iter().with_min_len(256).map(cell).collect();
+        all.into_iter().unzip()
+    }
+}
