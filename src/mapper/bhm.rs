@@ -181,7 +181,10 @@ impl Bhm {
         if !(1..=MAX_ITERATIONS).contains(&config.iterations) {
             return Err(Error::param(
                 "iterations",
-                format!("must lie in 1..={MAX_ITERATIONS}, got {}", config.iterations),
+                format!(
+                    "must lie in 1..={MAX_ITERATIONS}, got {}",
+                    config.iterations
+                ),
             ));
         }
         let (hx, hy) = hinge_counts(&spec, config.hinge_spacing_m)?;
@@ -199,13 +202,7 @@ impl Bhm {
                 ),
             ));
         }
-        let features = FeatureMap::new(
-            &spec,
-            hx,
-            hy,
-            config.hinge_spacing_m,
-            config.gamma_per_m2,
-        );
+        let features = FeatureMap::new(&spec, hx, hy, config.hinge_spacing_m, config.gamma_per_m2);
         let posterior = Self::prior(&config, m + 1);
         Ok(Bhm {
             spec,
@@ -426,10 +423,7 @@ impl Mapper for Bhm {
             dropped_outside: batch.dropped_outside,
         };
         if report.accepted > 0 {
-            let xy = Self::flat_points(
-                points,
-                batch.occupied.iter().chain(&batch.empty).copied(),
-            );
+            let xy = Self::flat_points(points, batch.occupied.iter().chain(&batch.empty).copied());
             let mut targets = vec![0.5; batch.occupied.len()];
             targets.resize(report.accepted, -0.5);
             let st = PointStencils::compute(&self.features, &xy);

@@ -198,16 +198,15 @@ impl PointStencils {
             sy: vec![Span::default(); n],
             wy: vec![0.0; n * k],
         };
-        let fill = |xy: &[f64], sx: &mut [Span], wx: &mut [f64], sy: &mut [Span], wy: &mut [f64]| {
-            for (p, c) in xy.chunks_exact(2).enumerate() {
-                sx[p] = fm
-                    .x
-                    .weights(c[0], fm.gamma, fm.radius, &mut wx[p * k..(p + 1) * k]);
-                sy[p] = fm
-                    .y
-                    .weights(c[1], fm.gamma, fm.radius, &mut wy[p * k..(p + 1) * k]);
-            }
-        };
+        let fill =
+            |xy: &[f64], sx: &mut [Span], wx: &mut [f64], sy: &mut [Span], wy: &mut [f64]| {
+                for (p, c) in xy.chunks_exact(2).enumerate() {
+                    sx[p] =
+                        fm.x.weights(c[0], fm.gamma, fm.radius, &mut wx[p * k..(p + 1) * k]);
+                    sy[p] =
+                        fm.y.weights(c[1], fm.gamma, fm.radius, &mut wy[p * k..(p + 1) * k]);
+                }
+            };
         if n < PARALLEL_MIN_POINTS {
             fill(xy, &mut s.sx, &mut s.wx, &mut s.sy, &mut s.wy);
         } else {

@@ -336,12 +336,19 @@ impl FullPosterior {
                 let wa = fm.cell_wx[ix * k + a];
                 for b in 0..sy.len as usize {
                     let wb = fm.cell_wy[iy * k + b];
-                    buf.push((fm.index(sx.start as usize + a, sy.start as usize + b), wa * wb));
+                    buf.push((
+                        fm.index(sx.start as usize + a, sy.start as usize + b),
+                        wa * wb,
+                    ));
                 }
             }
             self.moments(cov, &buf)
         };
-        let all: Vec<(f64, f64)> = (0..nx * ny).into_par_iter().with_min_len(256).map(cell).collect();
+        let all: Vec<(f64, f64)> = (0..nx * ny)
+            .into_par_iter()
+            .with_min_len(256)
+            .map(cell)
+            .collect();
         all.into_iter().unzip()
     }
 }
