@@ -244,7 +244,7 @@ impl Bhm {
     /// Cut-off distance per axis beyond which features are dropped (m):
     /// `sqrt(ln(1 / FEATURE_TOLERANCE) / gamma)`.
     pub fn cutoff_radius_m(&self) -> f64 {
-        self.features.radius
+        self.features.kernel.radius
     }
 
     /// Posterior mean of the weights (bias first; see the module docs for

@@ -69,19 +69,47 @@ impl HingeAxis {
     /// Writes the non-negligible weights `exp(-gamma (c - h_i)^2)` for
     /// `|c - h_i| <= radius` into `out[..len]` (at most `out.len()` of them)
     /// and returns their hinge span.
-    pub fn weights(&self, c: f64, gamma: f64, radius: f64, out: &mut [f64]) -> Span {
-        let lo = ((c - radius - self.first) / self.spacing).ceil().max(0.0);
-        let hi = ((c + radius - self.first) / self.spacing)
-            .floor()
-            .min(self.count as f64 - 1.0);
-        if lo > hi {
+    pub fn weights(&self, c: f64, k: &Kernel, out: &mut [f64]) -> Span {
+        let (gamma, radius) = (k.gamma, k.radius);
+        // Hinge coordinates of the support's ends; clamped to the grid in
+        // floating point first, so the casts (cheaper than floor/ceil calls)
+        // are in range.
+        let last = self.count as f64 - 1.0;
+        let a = (c - radius - self.first) / self.spacing;
+        let b = (c + radius - self.first) / self.spacing;
+        if b < 0.0 || a > last {
             return Span::default();
         }
-        let start = lo as usize;
-        let len = ((hi as usize) - start + 1).min(out.len());
-        for (k, w) in out[..len].iter_mut().enumerate() {
-            let d = c - self.position(start + k);
-            *w = (-gamma * d * d).exp();
+        let start = if a <= 0.0 {
+            0
+        } else {
+            let t = a as usize;
+            t + usize::from((t as f64) < a)
+        };
+        let end = if b >= last {
+            self.count - 1
+        } else {
+            b as usize
+        };
+        if start > end {
+            return Span::default();
+        }
+        let len = (end - start + 1).min(out.len());
+        // exp(-gamma (d0 - k s)^2) by the recurrence w_{k+1} = w_k r_k,
+        // r_k = exp(gamma (2 d0 s - (2k + 1) s^2)) = r_0 q^k, q = exp(-2 gamma
+        // s^2): two exponentials per axis instead of one per hinge. (A span
+        // of two or more hinges implies s <= 2R, so r_0 <= exp(4 gamma R^2)
+        // = 1e36: no overflow.) Relative error grows by about one rounding
+        // per step, below 1e-15 for any realistic span.
+        let s = self.spacing;
+        let d0 = c - self.position(start);
+        let mut w = (-gamma * d0 * d0).exp();
+        let mut r = (2.0 * gamma * d0 * s).exp() * k.step;
+        let q = k.step * k.step;
+        for o in out[..len].iter_mut() {
+            *o = w;
+            w *= r;
+            r *= q;
         }
         Span {
             start: start as u32,
@@ -90,14 +118,22 @@ impl HingeAxis {
     }
 }
 
+/// The RBF precision with its cut-off radius and `step = exp(-gamma s^2)`
+/// (s = hinge spacing), precomputed once.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Kernel {
+    pub gamma: f64,
+    pub radius: f64,
+    pub step: f64,
+}
+
 /// The hinge grid with its kernel and the cached stencils of the cell
 /// centres (they depend only on the grid, so they are computed once).
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct FeatureMap {
     pub x: HingeAxis,
     pub y: HingeAxis,
-    pub gamma: f64,
-    pub radius: f64,
+    pub kernel: Kernel,
     /// Upper bound of hinges per axis in one support.
     pub max_span: usize,
     /// Per cell column `ix`: span and weights along x (`max_span` stride).
@@ -121,8 +157,11 @@ impl FeatureMap {
         let mut fm = FeatureMap {
             x,
             y,
-            gamma,
-            radius,
+            kernel: Kernel {
+                gamma,
+                radius,
+                step: (-gamma * spacing * spacing).exp(),
+            },
             max_span,
             cell_x: Vec::new(),
             cell_wx: Vec::new(),
@@ -151,7 +190,7 @@ impl FeatureMap {
         let mut w = vec![0.0; n * k];
         for (i, out) in w.chunks_exact_mut(k).enumerate() {
             let c = min + (i as f64 + 0.5) * res;
-            spans.push(axis.weights(c, self.gamma, self.radius, out));
+            spans.push(axis.weights(c, &self.kernel, out));
         }
         (spans, w)
     }
@@ -201,10 +240,8 @@ impl PointStencils {
         let fill =
             |xy: &[f64], sx: &mut [Span], wx: &mut [f64], sy: &mut [Span], wy: &mut [f64]| {
                 for (p, c) in xy.chunks_exact(2).enumerate() {
-                    sx[p] =
-                        fm.x.weights(c[0], fm.gamma, fm.radius, &mut wx[p * k..(p + 1) * k]);
-                    sy[p] =
-                        fm.y.weights(c[1], fm.gamma, fm.radius, &mut wy[p * k..(p + 1) * k]);
+                    sx[p] = fm.x.weights(c[0], &fm.kernel, &mut wx[p * k..(p + 1) * k]);
+                    sy[p] = fm.y.weights(c[1], &fm.kernel, &mut wy[p * k..(p + 1) * k]);
                 }
             };
         if n < PARALLEL_MIN_POINTS {
@@ -228,14 +265,22 @@ impl PointStencils {
     /// (the bias, always 1, is not included).
     #[inline]
     pub fn for_each(&self, fm: &FeatureMap, p: usize, mut f: impl FnMut(usize, f64)) {
+        self.for_each_row(fm, p, |row, u, wy| {
+            for (b, &v) in wy.iter().enumerate() {
+                f(row + b, u * v);
+            }
+        });
+    }
+
+    /// Calls `f(first_index, u, wy)` once per hinge column of point `p`'s
+    /// support: the features `first_index + b` are `u * wy[b]`.
+    #[inline]
+    pub fn for_each_row(&self, fm: &FeatureMap, p: usize, mut f: impl FnMut(usize, f64, &[f64])) {
         let (sx, sy) = (self.sx[p], self.sy[p]);
         let wx = &self.wx[p * self.k..p * self.k + sx.len as usize];
         let wy = &self.wy[p * self.k..p * self.k + sy.len as usize];
         for (a, &u) in wx.iter().enumerate() {
-            let row = fm.index(sx.start as usize + a, sy.start as usize);
-            for (b, &v) in wy.iter().enumerate() {
-                f(row + b, u * v);
-            }
+            f(fm.index(sx.start as usize + a, sy.start as usize), u, wy);
         }
     }
 }

@@ -87,15 +87,38 @@ impl DiagPosterior {
     ) -> DiagPosterior {
         let d = self.mean.len();
         let n = targets.len();
-        let b = information(fm, st, targets, d);
+        // First iteration (xi = 1): the information vector b (the same in
+        // every iteration) and the precision increments a in one pass.
+        let mut b = vec![0.0; d];
+        let mut a = vec![0.0; d];
+        let l1 = jj_lambda(1.0);
+        for (p, &t) in targets.iter().enumerate() {
+            b[0] += t;
+            a[0] += l1;
+            st.for_each_row(fm, p, |row, u, wy| {
+                let end = row + wy.len();
+                for ((bi, ai), &v) in b[row..end].iter_mut().zip(&mut a[row..end]).zip(wy) {
+                    let phi = u * v;
+                    *bi += t * phi;
+                    *ai += l1 * (phi * phi);
+                }
+            });
+        }
         let mut post = self.clone();
-        let mut moments: Option<Vec<(f64, f64)>> = None;
         for it in 0..iterations {
-            let lambda = lambdas(moments.as_deref(), n);
-            let mut a = vec![0.0; d];
-            for (p, &l) in lambda.iter().enumerate() {
-                a[0] += l;
-                st.for_each(fm, p, |i, phi| a[i] += l * phi * phi);
+            if it > 0 {
+                let moments = per_point(n, |p| post.point_moments(fm, st, p));
+                let lambda = lambdas(Some(&moments), n);
+                a.iter_mut().for_each(|v| *v = 0.0);
+                for (p, &l) in lambda.iter().enumerate() {
+                    a[0] += l;
+                    st.for_each_row(fm, p, |row, u, wy| {
+                        for (ai, &v) in a[row..row + wy.len()].iter_mut().zip(wy) {
+                            let phi = u * v;
+                            *ai += l * (phi * phi);
+                        }
+                    });
+                }
             }
             for i in 0..d {
                 // Weights no point touches keep their prior bit for bit.
@@ -104,9 +127,6 @@ impl DiagPosterior {
                     post.var[i] = var;
                     post.mean[i] = var * (self.mean[i] / self.var[i] + b[i]);
                 }
-            }
-            if it + 1 < iterations {
-                moments = Some(per_point(n, |p| post.point_moments(fm, st, p)));
             }
         }
         post
