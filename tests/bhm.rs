@@ -368,37 +368,50 @@ fn tiny_full(iterations: usize) -> (GridSpec, BhmConfig) {
 
 #[test]
 fn full_covariance_equals_dense_reference() {
-    let (spec, config) = tiny_full(3);
-    let mut bhm = Bhm::new(spec, config).unwrap();
-    let d = bhm.n_features();
-    let r = bhm.cutoff_radius_m();
-    let mut mean = DVector::zeros(d);
-    let mut prec = DMatrix::from_diagonal_element(d, d, 1.0 / config.prior_variance);
-    let mut rng = Rng::new(3);
-    for _ in 0..2 {
-        let (pts, labels) = random_batch(&mut rng, [0.0, 4.0, 0.0, 3.0], 40);
-        bhm.update(pts.view(), labels.view()).unwrap();
-        let phis = phis_of(&bhm, config.gamma_per_m2, &pts, Some(r));
-        (mean, prec) = dense_full_update(&mean, &prec, &phis, labels.as_slice().unwrap(), 3);
-    }
-    assert!(max_abs_diff(&bhm.mean(), mean.as_slice()) < 1e-8);
-    let p = bhm.precision_matrix().unwrap();
-    let dense_p = Array2::from_shape_fn((d, d), |(i, j)| prec[(i, j)]);
-    assert!(max_abs_diff(p.as_slice().unwrap(), dense_p.as_slice().unwrap()) < 1e-9);
-    // Predictive variance at the cells: phi^T Sigma phi.
-    let cov = prec.try_inverse().unwrap();
-    let (mu_map, sd_map) = {
-        let h = bhm.heatmaps();
-        (h.occupied, h.empty)
-    };
-    for ix in 0..spec.nx() {
-        for iy in 0..spec.ny() {
-            let (x, y) = spec.cell_centre(ix, iy);
-            let v = DVector::from_vec(dense_phi(&bhm, config.gamma_per_m2, x, y, Some(r)));
-            let var = (v.transpose() * &cov * &v)[0];
-            assert!((mu_map[[ix, iy]] - v.dot(&mean)).abs() < 1e-8);
-            assert!((sd_map[[ix, iy]] - var.sqrt()).abs() < 1e-8 * var.sqrt().max(1.0));
+    // The tiny world (every hinge pair coupled) and a wider one where the
+    // precision is banded (bandwidth 28 of 48 hinges at gamma 6).
+    let wide = (
+        GridSpec::new([0.0, 8.0, 0.0, 6.0], 1.0).unwrap(),
+        BhmConfig {
+            iterations: 2,
+            full_covariance: true,
+            ..BhmConfig::default()
+        },
+    );
+    for (spec, config) in [tiny_full(3), wide] {
+        let [x0, x1, y0, y1] = spec.bounds();
+        let mut bhm = Bhm::new(spec, config).unwrap();
+        let d = bhm.n_features();
+        let r = bhm.cutoff_radius_m();
+        let mut mean = DVector::zeros(d);
+        let mut prec = DMatrix::from_diagonal_element(d, d, 1.0 / config.prior_variance);
+        let mut rng = Rng::new(3);
+        for _ in 0..2 {
+            let (pts, labels) = random_batch(&mut rng, [x0, x1, y0, y1], 40);
+            bhm.update(pts.view(), labels.view()).unwrap();
+            let phis = phis_of(&bhm, config.gamma_per_m2, &pts, Some(r));
+            let lab = labels.as_slice().unwrap();
+            (mean, prec) = dense_full_update(&mean, &prec, &phis, lab, config.iterations);
         }
+        let scale = mean.amax().max(1.0);
+        assert!(max_abs_diff(&bhm.mean(), mean.as_slice()) < 1e-8 * scale);
+        let p = bhm.precision_matrix().unwrap();
+        let dense_p = Array2::from_shape_fn((d, d), |(i, j)| prec[(i, j)]);
+        assert!(max_abs_diff(p.as_slice().unwrap(), dense_p.as_slice().unwrap()) < 1e-9);
+        // Predictive variance at the cells: phi^T Sigma phi.
+        let cov = prec.try_inverse().unwrap();
+        let h = bhm.heatmaps();
+        for ix in 0..spec.nx() {
+            for iy in 0..spec.ny() {
+                let (x, y) = spec.cell_centre(ix, iy);
+                let v = DVector::from_vec(dense_phi(&bhm, config.gamma_per_m2, x, y, Some(r)));
+                let var = (v.transpose() * &cov * &v)[0];
+                assert!((h.occupied[[ix, iy]] - v.dot(&mean)).abs() < 1e-8 * scale);
+                assert!((h.empty[[ix, iy]] - var.sqrt()).abs() < 1e-8 * var.sqrt().max(1.0));
+            }
+        }
+        let var = bhm.variances();
+        assert!(max_rel_diff(&var, cov.diagonal().as_slice()) < 1e-8);
     }
 }
 
@@ -515,29 +528,30 @@ fn standard_scene_is_mapped_accurately() {
     let d = BhmConfig::default();
     // Defaults (the paper's MarsExplorer reading: gamma 6, 1 m hinges).
     let diag = run(d);
-    // Full covariance needs a small M: 2 m hinges (400), kernel widened
-    // with the spacing (gamma s^2 = 6 as above).
-    let coarse = BhmConfig {
+    // Full covariance at the same settings (1600 hinges: the structured
+    // factorisation keeps this fast).
+    let full = run(BhmConfig {
+        full_covariance: true,
+        ..d
+    });
+    // Coarser hinges (2 m, gamma scaled to keep gamma s^2 = 6).
+    let diag_coarse = run(BhmConfig {
         gamma_per_m2: 1.5,
         hinge_spacing_m: 2.0,
         ..d
-    };
-    let full = run(BhmConfig {
-        full_covariance: true,
-        ..coarse
     });
-    let diag_coarse = run(coarse);
     let diag_3 = run(BhmConfig { iterations: 3, ..d });
     // The race-car reading "length scale 6 m" (gamma = 1/72): very smooth.
     let ls6 = run(BhmConfig::from_length_scale(6.0));
     eprintln!(
         "BHM AUC on observed cells: diag default {diag:.4}, diag 3 iterations {diag_3:.4}, \
-         diag 2 m {diag_coarse:.4}, full 2 m {full:.4}, length scale 6 m {ls6:.4}"
+         diag 2 m {diag_coarse:.4}, full {full:.4}, length scale 6 m (diag) {ls6:.4}"
     );
     assert!(diag >= 0.95, "{diag}");
     assert!(diag_3 >= 0.95, "{diag_3}");
     assert!(full >= 0.95, "{full}");
     assert!(diag_coarse >= 0.9, "{diag_coarse}");
+    assert!(ls6 > 0.6, "{ls6}");
 }
 
 #[test]
@@ -661,6 +675,39 @@ fn save_load_round_trip_and_rejection() {
         (craft(16, 1e4, 6.0), "mean length"),
         (craft(17, -1.0, 6.0), "variances"),
         (craft(17, 1e4, -6.0), "gamma"),
+    ] {
+        match Bhm::load(&mut bytes.as_slice()) {
+            Err(Error::StateFormat(m)) => assert!(m.contains(what), "{m}"),
+            other => panic!("{what}: {other:?}"),
+        }
+    }
+    // Full covariance: a precision the features cannot produce (coupling
+    // hinges further apart than any support) or one that is not positive
+    // definite.
+    let craft_full = |entry: f64, diag: f64| {
+        let mut w = StateWriter::new();
+        for b in [0.0, 8.0, 0.0, 2.0, 1.0] {
+            w.f64(b);
+        }
+        w.f64(6.0).f64(1.0).f64(1e4).u64(1).u64(1).u64(0);
+        let d = 17;
+        let mut p = vec![0.0; d * d];
+        for i in 0..d {
+            p[i * d + i] = diag;
+        }
+        // Hinges (0, 0) and (7, 1): feature indices 1 and 16.
+        p[d + 16] = entry;
+        p[16 * d + 1] = entry;
+        w.f64s(&vec![0.0; d]).f64s(&p);
+        let mut out = Vec::new();
+        w.finish("Bhm", 1, &mut out).unwrap();
+        out
+    };
+    let ok = Bhm::load(&mut craft_full(0.0, 1e-4).as_slice()).unwrap();
+    assert_eq!(ok.hinge_shape(), (8, 2));
+    for (bytes, what) in [
+        (craft_full(1e-6, 1e-4), "band"),
+        (craft_full(0.0, -1e-4), "positive definite"),
     ] {
         match Bhm::load(&mut bytes.as_slice()) {
             Err(Error::StateFormat(m)) => assert!(m.contains(what), "{m}"),

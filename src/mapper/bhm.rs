@@ -47,6 +47,7 @@
 //! Weight order (for [`Bhm::mean`]): index 0 is the bias, hinge `(i, j)` is
 //! `1 + i * hy + j`.
 
+mod band;
 mod features;
 mod posterior;
 
@@ -203,7 +204,7 @@ impl Bhm {
             ));
         }
         let features = FeatureMap::new(&spec, hx, hy, config.hinge_spacing_m, config.gamma_per_m2);
-        let posterior = Self::prior(&config, m + 1);
+        let posterior = Self::prior(&config, &features);
         Ok(Bhm {
             spec,
             config,
@@ -213,10 +214,11 @@ impl Bhm {
         })
     }
 
-    fn prior(config: &BhmConfig, d: usize) -> Posterior {
+    fn prior(config: &BhmConfig, features: &FeatureMap) -> Posterior {
         if config.full_covariance {
-            Posterior::Full(FullPosterior::prior(d, config.prior_variance))
+            Posterior::Full(FullPosterior::prior(features, config.prior_variance))
         } else {
+            let d = features.hinges() + 1;
             Posterior::Diag(DiagPosterior::prior(d, config.prior_variance))
         }
     }
@@ -262,7 +264,7 @@ impl Bhm {
     pub fn variances(&mut self) -> Vec<f64> {
         match &mut self.posterior {
             Posterior::Diag(p) => p.var.clone(),
-            Posterior::Full(p) => p.covariance().diagonal().as_slice().to_vec(),
+            Posterior::Full(p) => p.covariance().diagonal_external(),
         }
     }
 
@@ -385,9 +387,15 @@ impl Bhm {
                 ));
             }
             Posterior::Full(
-                FullPosterior::from_parts(DVector::from_vec(mean), m).ok_or_else(|| {
-                    Error::StateFormat("precision matrix is not positive definite".into())
-                })?,
+                FullPosterior::from_parts(&bhm.features, DVector::from_vec(mean), m).ok_or_else(
+                    || {
+                        Error::StateFormat(
+                            "precision matrix is not positive definite or has entries \
+                             outside the band the features can produce"
+                                .into(),
+                        )
+                    },
+                )?,
             )
         } else {
             let var = rd.f64s()?;
@@ -467,7 +475,7 @@ impl Mapper for Bhm {
     }
 
     fn reset(&mut self) {
-        self.posterior = Self::prior(&self.config, self.n_features());
+        self.posterior = Self::prior(&self.config, &self.features);
         self.dropped = 0;
     }
 

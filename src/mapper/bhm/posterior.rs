@@ -19,9 +19,10 @@
 //! precision and information vector add up, and sequential one-iteration
 //! updates equal one batch update of all the data.
 
+use super::band::ArrowBand;
 use super::features::{jj_lambda, FeatureMap, PointStencils};
 use crate::error::{Error, Result};
-use nalgebra::{Cholesky, DMatrix, DVector, Dyn};
+use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
 /// Below this many points `xi` is re-estimated on the calling thread.
@@ -215,12 +216,16 @@ impl DiagPosterior {
 }
 
 /// A full-covariance Gaussian over the `M + 1` weights, kept as mean and
-/// precision; the covariance is derived on demand and cached.
+/// precision (dense, external order). The covariance entries prediction
+/// needs are derived on demand from the structured Cholesky factor (see
+/// [`ArrowBand`]) and cached.
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct FullPosterior {
     pub mean: DVector<f64>,
     pub precision: DMatrix<f64>,
-    covariance: Option<DMatrix<f64>>,
+    /// Half-bandwidth of the hinge block (see [`ArrowBand`]).
+    bw: usize,
+    covariance: Option<ArrowBand>,
 }
 
 fn numerical_failure() -> Error {
@@ -231,27 +236,46 @@ fn numerical_failure() -> Error {
     )
 }
 
+/// Half-bandwidth of the precision's hinge block: two hinges of one
+/// support differ by at most `k - 1` along each axis.
+pub(crate) fn bandwidth(fm: &FeatureMap) -> usize {
+    let k = fm.max_span.saturating_sub(1);
+    (k * fm.y.count + k).min(fm.hinges().saturating_sub(1))
+}
+
 impl FullPosterior {
-    pub fn prior(d: usize, variance: f64) -> Self {
+    pub fn prior(fm: &FeatureMap, variance: f64) -> Self {
+        let d = fm.hinges() + 1;
         FullPosterior {
             mean: DVector::zeros(d),
             precision: DMatrix::from_diagonal_element(d, d, 1.0 / variance),
+            bw: bandwidth(fm),
             covariance: None,
         }
     }
 
-    /// A posterior from stored mean and precision, checked to be positive
+    /// A posterior from stored mean and precision; `None` unless the
+    /// precision has the structure the features produce and is positive
     /// definite.
-    pub fn from_parts(mean: DVector<f64>, precision: DMatrix<f64>) -> Option<Self> {
-        Cholesky::new(precision.clone())?;
+    pub fn from_parts(
+        fm: &FeatureMap,
+        mean: DVector<f64>,
+        precision: DMatrix<f64>,
+    ) -> Option<Self> {
+        let bw = bandwidth(fm);
+        if !ArrowBand::fits_profile(&precision, bw) {
+            return None;
+        }
+        ArrowBand::from_dense(&precision, bw).cholesky()?;
         Some(FullPosterior {
             mean,
             precision,
+            bw,
             covariance: None,
         })
     }
 
-    /// Calls `f(index, phi)` for the bias and every hinge feature of point `p`.
+    /// The bias and every hinge feature of point `p`, as `(index, phi)`.
     fn features(fm: &FeatureMap, st: &PointStencils, p: usize, buf: &mut Vec<(usize, f64)>) {
         buf.clear();
         buf.push((0, 1.0));
@@ -293,15 +317,18 @@ impl FullPosterior {
                     }
                 }
             }
-            let chol = Cholesky::new(prec.clone()).ok_or_else(numerical_failure)?;
-            let mean = chol.solve(&h);
+            let chol = ArrowBand::from_dense(&prec, self.bw)
+                .cholesky()
+                .ok_or_else(numerical_failure)?;
+            let mean = DVector::from_vec(chol.solve(h.as_slice()));
             let mut post = FullPosterior {
                 mean,
                 precision: prec,
+                bw: self.bw,
                 covariance: None,
             };
             if it + 1 < iterations {
-                post.covariance = Some(chol.inverse());
+                post.covariance = Some(chol.selected_inverse());
                 moments = Some(post.predict(fm, st));
             }
             result = Some(post);
@@ -309,23 +336,25 @@ impl FullPosterior {
         Ok(result.expect("iterations >= 1"))
     }
 
-    /// The covariance `Sigma = precision^-1`, computed once per posterior.
-    pub fn covariance(&mut self) -> &DMatrix<f64> {
+    /// The covariance on the precision's profile, computed once per
+    /// posterior.
+    pub fn covariance(&mut self) -> &ArrowBand {
         if self.covariance.is_none() {
-            let chol: Cholesky<f64, Dyn> = Cholesky::new(self.precision.clone())
+            let chol = ArrowBand::from_dense(&self.precision, self.bw)
+                .cholesky()
                 .expect("precision checked positive definite when it was built");
-            self.covariance = Some(chol.inverse());
+            self.covariance = Some(chol.selected_inverse());
         }
         self.covariance.as_ref().expect("just computed")
     }
 
-    fn moments(&self, cov: &DMatrix<f64>, feats: &[(usize, f64)]) -> (f64, f64) {
+    fn moments(&self, cov: &ArrowBand, feats: &[(usize, f64)]) -> (f64, f64) {
         let (mut mu, mut var) = (0.0, 0.0);
         for &(a, fa) in feats {
             mu += fa * self.mean[a];
             let mut row = 0.0;
             for &(b, fb) in feats {
-                row += fb * cov[(b, a)];
+                row += fb * cov.get_external(a, b);
             }
             var += fa * row;
         }

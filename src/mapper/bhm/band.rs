@@ -1,0 +1,222 @@
+//! Cholesky factorisation, solves and selected inversion of the BHM
+//! precision matrix, exploiting its structure.
+//!
+//! Two hinges share a data term only if one point's support holds both, so
+//! with hinges numbered `i * hy + j` the precision has half-bandwidth
+//! `bw = (k - 1) hy + (k - 1)` (`k` = most hinges per axis in a support),
+//! plus a dense row and column for the bias, which touches everything.
+//! Numbering the bias *last* makes the matrix "banded plus arrow", a
+//! structure the Cholesky factor keeps (no fill outside it). Factorisation
+//! costs about `M bw^2 / 2` flops instead of `(M+1)^3 / 3`, and the
+//! covariance entries that prediction needs (those inside the same
+//! profile: `phi^T Sigma phi` only pairs hinges of one support) follow from
+//! the factor by the Takahashi recurrences in `M bw^2` flops, without
+//! forming the dense inverse.
+//!
+//! Internal index `q`: hinges `0..M` in the external order (external index
+//! `q + 1`), bias `M` (external index 0).
+
+use nalgebra::DMatrix;
+
+/// A symmetric matrix stored on the banded-plus-arrow profile, lower part:
+/// `band[c * (bw + 1) + k]` = entry `(c + k, c)` for `c + k < m`,
+/// `arrow[c]` = entry `(m, c)`, `corner` = entry `(m, m)`.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct ArrowBand {
+    m: usize,
+    bw: usize,
+    band: Vec<f64>,
+    arrow: Vec<f64>,
+    corner: f64,
+}
+
+/// Internal index of external index `e` (bias first there).
+#[inline]
+fn internal(e: usize, m: usize) -> usize {
+    if e == 0 {
+        m
+    } else {
+        e - 1
+    }
+}
+
+impl ArrowBand {
+    /// Whether every entry of the dense `(m+1) x (m+1)` matrix `p`
+    /// (external order) outside the profile is exactly zero.
+    pub fn fits_profile(p: &DMatrix<f64>, bw: usize) -> bool {
+        let d = p.nrows();
+        (1..d).all(|r| (1..d).all(|c| r.abs_diff(c) <= bw || p[(r, c)] == 0.0))
+    }
+
+    /// The profile of `p` (external order; entries outside it are ignored).
+    pub fn from_dense(p: &DMatrix<f64>, bw: usize) -> Self {
+        let m = p.nrows() - 1;
+        let bw = bw.min(m.saturating_sub(1));
+        let mut band = vec![0.0; m * (bw + 1)];
+        for c in 0..m {
+            for k in 0..=bw.min(m - 1 - c) {
+                band[c * (bw + 1) + k] = p[(c + k + 1, c + 1)];
+            }
+        }
+        let arrow = (0..m).map(|c| p[(0, c + 1)]).collect();
+        ArrowBand {
+            m,
+            bw,
+            band,
+            arrow,
+            corner: p[(0, 0)],
+        }
+    }
+
+    /// Entry `(i, j)` (internal indices, inside the profile).
+    #[inline]
+    fn get(&self, i: usize, j: usize) -> f64 {
+        let (i, j) = if i >= j { (i, j) } else { (j, i) };
+        if i == self.m {
+            if j == self.m {
+                self.corner
+            } else {
+                self.arrow[j]
+            }
+        } else {
+            debug_assert!(i - j <= self.bw);
+            self.band[j * (self.bw + 1) + (i - j)]
+        }
+    }
+
+    /// Entry `(a, b)` in external indices (inside the profile).
+    #[inline]
+    pub fn get_external(&self, a: usize, b: usize) -> f64 {
+        self.get(internal(a, self.m), internal(b, self.m))
+    }
+
+    /// The Cholesky factor `L` (lower, `A = L L^T`) on the same profile, or
+    /// `None` unless the matrix is numerically positive definite.
+    pub fn cholesky(&self) -> Option<ArrowBand> {
+        let (m, bw) = (self.m, self.bw);
+        let w = bw + 1;
+        let mut l = self.clone();
+        let mut corner = l.corner;
+        for c in 0..m {
+            let pivot = l.band[c * w];
+            if !(pivot > 0.0 && pivot.is_finite()) {
+                return None;
+            }
+            let d = pivot.sqrt();
+            let kmax = bw.min(m - 1 - c);
+            l.band[c * w] = d;
+            for k in 1..=kmax {
+                l.band[c * w + k] /= d;
+            }
+            l.arrow[c] /= d;
+            let lm = l.arrow[c];
+            // Right-looking update of the trailing profile.
+            for k1 in 1..=kmax {
+                let r1 = c + k1;
+                let l1 = l.band[c * w + k1];
+                if l1 == 0.0 {
+                    continue;
+                }
+                for k2 in k1..=kmax {
+                    let l2 = l.band[c * w + k2];
+                    l.band[r1 * w + (k2 - k1)] -= l2 * l1;
+                }
+                l.arrow[r1] -= lm * l1;
+            }
+            corner -= lm * lm;
+        }
+        if !(corner > 0.0 && corner.is_finite()) {
+            return None;
+        }
+        l.corner = corner.sqrt();
+        Some(l)
+    }
+
+    /// Solves `A x = h` with `self` the Cholesky factor of `A`; `h` and the
+    /// result in external order.
+    pub fn solve(&self, h: &[f64]) -> Vec<f64> {
+        let (m, bw) = (self.m, self.bw);
+        let w = bw + 1;
+        let mut y: Vec<f64> = (0..=m).map(|q| h[if q == m { 0 } else { q + 1 }]).collect();
+        // Forward: L y = h (column oriented).
+        for c in 0..m {
+            y[c] /= self.band[c * w];
+            let yc = y[c];
+            for k in 1..=bw.min(m - 1 - c) {
+                y[c + k] -= self.band[c * w + k] * yc;
+            }
+            y[m] -= self.arrow[c] * yc;
+        }
+        y[m] /= self.corner;
+        // Backward: L^T x = y.
+        y[m] /= self.corner;
+        for c in (0..m).rev() {
+            let mut s = y[c] - self.arrow[c] * y[m];
+            for k in 1..=bw.min(m - 1 - c) {
+                s -= self.band[c * w + k] * y[c + k];
+            }
+            y[c] = s / self.band[c * w];
+        }
+        let mut x = vec![0.0; m + 1];
+        x[0] = y[m];
+        x[1..].copy_from_slice(&y[..m]);
+        x
+    }
+
+    /// The entries of `A^-1` on the profile, from `self` = the Cholesky
+    /// factor of `A` (Takahashi recurrences, from the last index down):
+    ///
+    /// ```text
+    /// S_ij = -(1 / L_jj) sum_{k in N(j)} L_kj S_ik        (i in N(j))
+    /// S_jj = 1 / L_jj^2 - (1 / L_jj) sum_{k in N(j)} L_kj S_kj
+    /// ```
+    ///
+    /// with `N(j)` the rows below `j` in column `j`'s profile; every `S_ik`
+    /// used lies in the profile and was computed before.
+    pub fn selected_inverse(&self) -> ArrowBand {
+        let (m, bw) = (self.m, self.bw);
+        let w = bw + 1;
+        let mut s = ArrowBand {
+            m,
+            bw,
+            band: vec![0.0; self.band.len()],
+            arrow: vec![0.0; m],
+            corner: 1.0 / (self.corner * self.corner),
+        };
+        // Rows of N(j) and their L entries, reused across columns.
+        let mut rows: Vec<(usize, f64)> = Vec::with_capacity(w + 1);
+        for j in (0..m).rev() {
+            let ljj = self.band[j * w];
+            rows.clear();
+            for k in 1..=bw.min(m - 1 - j) {
+                rows.push((j + k, self.band[j * w + k]));
+            }
+            rows.push((m, self.arrow[j]));
+            // Off-diagonal entries S_ij, i in N(j).
+            let mut diag_sum = 0.0;
+            for &(i, lij) in &rows {
+                let mut acc = 0.0;
+                for &(k, lkj) in &rows {
+                    acc += lkj * s.get(i, k);
+                }
+                let sij = -acc / ljj;
+                if i == m {
+                    s.arrow[j] = sij;
+                } else {
+                    s.band[j * w + (i - j)] = sij;
+                }
+                diag_sum += lij * sij;
+            }
+            s.band[j * w] = 1.0 / (ljj * ljj) - diag_sum / ljj;
+        }
+        s
+    }
+
+    /// The diagonal, external order.
+    pub fn diagonal_external(&self) -> Vec<f64> {
+        let w = self.bw + 1;
+        let mut d = vec![self.corner];
+        d.extend((0..self.m).map(|c| self.band[c * w]));
+        d
+    }
+}
