@@ -79,7 +79,6 @@ fn dense_full_update(
     y: &[u8],
     iterations: usize,
 ) -> (DVector<f64>, DMatrix<f64>) {
-    let d = mean.len();
     let mut h = prec * mean;
     for (n, phi) in phis.iter().enumerate() {
         h += DVector::from_column_slice(phi) * (y[n] as f64 - 0.5);
@@ -99,7 +98,6 @@ fn dense_full_update(
             let m = v.dot(&mu);
             xi[n] = ((v.transpose() * &cov * &v)[0] + m * m).sqrt();
         }
-        let _ = d;
         out = (mu, p);
     }
     out
@@ -665,7 +663,7 @@ fn save_load_round_trip_and_rejection() {
             w.f64(b);
         }
         w.f64(gamma).f64(1.0).f64(1e4).u64(1).u64(0).u64(0);
-        w.f64s(&vec![0.0; d_mean]).f64s(&vec![var; 17]);
+        w.f64s(&vec![0.0; d_mean]).f64s(&[var; 17]);
         let mut out = Vec::new();
         w.finish("Bhm", 1, &mut out).unwrap();
         out

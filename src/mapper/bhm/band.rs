@@ -220,3 +220,77 @@ impl ArrowBand {
         d
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Rng;
+
+    /// A random SPD matrix with the profile, in external order: `L L^T`
+    /// for a random lower factor on the profile.
+    fn random_spd(m: usize, bw: usize, seed: u64) -> DMatrix<f64> {
+        let mut rng = Rng::new(seed);
+        let d = m + 1;
+        let mut l = DMatrix::zeros(d, d);
+        for c in 0..d {
+            for r in c..d {
+                if r == c {
+                    l[(r, c)] = 1.0 + rng.uniform();
+                } else if r - c <= bw || r == m {
+                    l[(r, c)] = rng.uniform_range(-1.0, 1.0);
+                }
+            }
+        }
+        let a = &l * l.transpose();
+        // Internal (bias last) to external (bias first).
+        let ext = |e: usize| internal(e, m);
+        DMatrix::from_fn(d, d, |r, c| a[(ext(r), ext(c))])
+    }
+
+    #[test]
+    fn factor_solve_and_selected_inverse_match_dense_algebra() {
+        for (m, bw, seed) in [(12, 3, 1), (30, 7, 2), (5, 4, 3), (1, 0, 4), (20, 0, 5)] {
+            let a = random_spd(m, bw, seed);
+            assert!(ArrowBand::fits_profile(&a, bw));
+            let chol = ArrowBand::from_dense(&a, bw).cholesky().unwrap();
+            let h: Vec<f64> = (0..=m).map(|i| (i as f64 * 0.37).sin()).collect();
+            let x = chol.solve(&h);
+            let dense = a.clone().cholesky().unwrap();
+            let xd = dense.solve(&DMatrix::from_column_slice(m + 1, 1, &h));
+            for i in 0..=m {
+                assert!(
+                    (x[i] - xd[i]).abs() < 1e-9 * xd.amax().max(1.0),
+                    "m {m} i {i}"
+                );
+            }
+            let s = chol.selected_inverse();
+            let inv = a.clone().try_inverse().unwrap();
+            for r in 0..=m {
+                for c in 0..=m {
+                    let in_profile = r == 0 || c == 0 || r.abs_diff(c) <= bw;
+                    if in_profile {
+                        let e = (s.get_external(r, c) - inv[(r, c)]).abs();
+                        assert!(e < 1e-9 * inv.amax(), "m {m} ({r}, {c}): {e}");
+                    }
+                }
+            }
+            let diag = s.diagonal_external();
+            for (i, v) in diag.iter().enumerate() {
+                assert!((v - inv[(i, i)]).abs() < 1e-9 * inv.amax());
+            }
+        }
+    }
+
+    #[test]
+    fn detects_structure_violations_and_indefinite_matrices() {
+        let mut a = random_spd(10, 2, 9);
+        assert!(!ArrowBand::fits_profile(&a, 1));
+        a[(1, 5)] = 0.1;
+        assert!(!ArrowBand::fits_profile(&a, 2));
+        let mut b = random_spd(10, 2, 9);
+        b[(3, 3)] = -1.0;
+        assert!(ArrowBand::from_dense(&b, 2).cholesky().is_none());
+        b[(3, 3)] = f64::NAN;
+        assert!(ArrowBand::from_dense(&b, 2).cholesky().is_none());
+    }
+}
