@@ -183,30 +183,39 @@ impl ArrowBand {
             arrow: vec![0.0; m],
             corner: 1.0 / (self.corner * self.corner),
         };
-        // Rows of N(j) and their L entries, reused across columns.
-        let mut rows: Vec<(usize, f64)> = Vec::with_capacity(w + 1);
         for j in (0..m).rev() {
             let ljj = self.band[j * w];
-            rows.clear();
-            for k in 1..=bw.min(m - 1 - j) {
-                rows.push((j + k, self.band[j * w + k]));
-            }
-            rows.push((m, self.arrow[j]));
-            // Off-diagonal entries S_ij, i in N(j).
+            let kmax = bw.min(m - 1 - j);
+            // L_{j+b, j} for b = 1..=kmax, and the arrow entry L_{m, j}.
+            let lcol = &self.band[j * w + 1..j * w + 1 + kmax];
+            let lm = self.arrow[j];
             let mut diag_sum = 0.0;
-            for &(i, lij) in &rows {
-                let mut acc = 0.0;
-                for &(k, lkj) in &rows {
-                    acc += lkj * s.get(i, k);
+            for a in 1..=kmax {
+                let i = j + a;
+                let mut acc = lm * s.arrow[i];
+                // k = j + b below i: S_ik = entry (i, k) of column k.
+                for b in 1..a {
+                    acc += lcol[b - 1] * s.band[(j + b) * w + (a - b)];
                 }
+                // k = j + b at or after i: column i, contiguous.
+                let col_i = &s.band[i * w..i * w + (kmax - a) + 1];
+                acc += lcol[a - 1..]
+                    .iter()
+                    .zip(col_i)
+                    .map(|(l, v)| l * v)
+                    .sum::<f64>();
                 let sij = -acc / ljj;
-                if i == m {
-                    s.arrow[j] = sij;
-                } else {
-                    s.band[j * w + (i - j)] = sij;
-                }
-                diag_sum += lij * sij;
+                s.band[j * w + a] = sij;
+                diag_sum += lcol[a - 1] * sij;
             }
+            // i = m (the bias).
+            let mut acc = lm * s.corner;
+            for b in 1..=kmax {
+                acc += lcol[b - 1] * s.arrow[j + b];
+            }
+            let smj = -acc / ljj;
+            s.arrow[j] = smj;
+            diag_sum += lm * smj;
             s.band[j * w] = 1.0 / (ljj * ljj) - diag_sum / ljj;
         }
         s

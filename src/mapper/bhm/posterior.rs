@@ -225,6 +225,9 @@ pub(crate) struct FullPosterior {
     pub precision: DMatrix<f64>,
     /// Half-bandwidth of the hinge block (see [`ArrowBand`]).
     bw: usize,
+    /// Caches: the Cholesky factor of the precision (kept from the update)
+    /// and the covariance on the profile.
+    factor: Option<ArrowBand>,
     covariance: Option<ArrowBand>,
 }
 
@@ -250,6 +253,7 @@ impl FullPosterior {
             mean: DVector::zeros(d),
             precision: DMatrix::from_diagonal_element(d, d, 1.0 / variance),
             bw: bandwidth(fm),
+            factor: None,
             covariance: None,
         }
     }
@@ -266,11 +270,12 @@ impl FullPosterior {
         if !ArrowBand::fits_profile(&precision, bw) {
             return None;
         }
-        ArrowBand::from_dense(&precision, bw).cholesky()?;
+        let factor = ArrowBand::from_dense(&precision, bw).cholesky()?;
         Some(FullPosterior {
             mean,
             precision,
             bw,
+            factor: Some(factor),
             covariance: None,
         })
     }
@@ -325,11 +330,14 @@ impl FullPosterior {
                 mean,
                 precision: prec,
                 bw: self.bw,
+                factor: None,
                 covariance: None,
             };
             if it + 1 < iterations {
                 post.covariance = Some(chol.selected_inverse());
                 moments = Some(post.predict(fm, st));
+            } else {
+                post.factor = Some(chol);
             }
             result = Some(post);
         }
@@ -340,10 +348,12 @@ impl FullPosterior {
     /// posterior.
     pub fn covariance(&mut self) -> &ArrowBand {
         if self.covariance.is_none() {
-            let chol = ArrowBand::from_dense(&self.precision, self.bw)
-                .cholesky()
-                .expect("precision checked positive definite when it was built");
-            self.covariance = Some(chol.selected_inverse());
+            let factor = self.factor.get_or_insert_with(|| {
+                ArrowBand::from_dense(&self.precision, self.bw)
+                    .cholesky()
+                    .expect("precision checked positive definite when it was built")
+            });
+            self.covariance = Some(factor.selected_inverse());
         }
         self.covariance.as_ref().expect("just computed")
     }
