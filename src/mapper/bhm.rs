@@ -37,12 +37,39 @@
 //! Hinges sit at the centres of square hinge cells of side
 //! `hinge_spacing_m` tiling the world from `(x_min, y_min)` (`hx = ceil(width
 //! / spacing)` along x, `hy` along y; non-square worlds are handled per
-//! axis). With spacing = cell resolution they coincide with the cell centres.
-//! Features below [`FEATURE_TOLERANCE`] (`1e-9`; a feature's maximum is 1)
-//! are dropped, which makes every point touch only the hinges within
-//! `R = sqrt(ln(1e9) / gamma)` per axis (about 3 x 3 to 4 x 4 at the
-//! defaults); the supports come from index arithmetic, and the features
-//! factor into x and y weights, so the grid query is two banded products.
+//! axis, unlike the VSA-OGM repository's square-world assumption). With
+//! spacing = cell resolution they coincide with the cell centres.
+//!
+//! * **Truncation.** Features below [`FEATURE_TOLERANCE`] (`1e-9`; a
+//!   feature's maximum is 1) are dropped: a point touches only the hinges
+//!   within `R = sqrt(ln(1e9) / gamma)` along each axis (3 x 3 to 4 x 4 at
+//!   the defaults), found by index arithmetic. Every dropped feature is
+//!   below `1e-9`; in the posterior this moves a weight's mean by at most
+//!   about `prior_variance * 1e-9 / 2` per point beyond the cut-off (the
+//!   large prior variance amplifies evidence that barely reaches a hinge),
+//!   and marginal variances by a relative `1e-9` or less; the tests check
+//!   both against an untruncated dense implementation.
+//! * **Separability.** `exp(-gamma |x - h|^2)` factors into x and y weights,
+//!   so a point costs two short 1-D weight vectors (two exponentials per
+//!   axis by a recurrence) and the grid query is two banded products over
+//!   cached cell-centre stencils.
+//! * **Full covariance.** The precision is dense in storage (`(M+1)^2`
+//!   doubles, the memory the method costs), but only hinges of one support
+//!   couple, so with the bias numbered last it is banded plus one dense
+//!   row; its Cholesky factor keeps that structure and the covariance
+//!   entries prediction needs come from the factor by selected inversion
+//!   (`band` submodule): `M bw^2` flops instead of `(M+1)^3`.
+//! * **Threads.** Per-point and per-cell work runs on the ambient rayon
+//!   pool as pure maps over fixed chunks; every sum over points is taken
+//!   serially in point order, so results are bitwise identical at any
+//!   thread count.
+//!
+//! The diagonal approximation (the public code's default) fits each weight
+//! as if the others were fixed at their prior, so it suits features that
+//! overlap little (`gamma s^2` of order 1 or more, as at the defaults); with
+//! wide kernels (e.g. a 6 m length scale on 1 m hinges, thousands of
+//! overlapping features per point) it over-counts the data and its logits
+//! saturate. The full covariance does not have this problem.
 //!
 //! Weight order (for [`Bhm::mean`]): index 0 is the bias, hinge `(i, j)` is
 //! `1 + i * hy + j`.
@@ -66,8 +93,8 @@ use ndarray::{Array1, Array2, ArrayView1, ArrayView2};
 /// the cell limit of [`GridSpec`] (1 GiB of mean and variance).
 pub const MAX_HINGES_DIAG: usize = 1 << 26;
 /// Hinges above which the full covariance is refused: its `(M+1)^2`
-/// precision (and covariance cache) cost `8 (M+1)^2` bytes each, 134 MB at
-/// 4096 hinges, and a Cholesky factorisation `(M+1)^3 / 3` flops per update.
+/// precision costs `8 (M+1)^2` bytes (134 MB at 4096 hinges, 800 MB for the
+/// 100 x 100 race-car world), copied once per update and iteration.
 pub const MAX_HINGES_FULL: usize = 4096;
 /// Most variational iterations per update accepted.
 pub const MAX_ITERATIONS: usize = 1000;
@@ -86,8 +113,10 @@ pub struct BhmConfig {
     /// Variance of the initial prior `N(0, prior_variance I)` of every
     /// weight, bias included.
     pub prior_variance: f64,
-    /// Variational iterations per update (>= 1; `xi` is re-estimated
-    /// between iterations).
+    /// Variational iterations per update, `1..=1000`. The first uses
+    /// `xi_n = 1` (as the public code), each further one re-estimates `xi`
+    /// from the previous iteration's posterior; the prior (the previous
+    /// update's posterior) stays fixed throughout.
     pub iterations: usize,
     /// Full covariance (O(M^2) memory, small worlds) instead of diagonal.
     pub full_covariance: bool,
@@ -195,8 +224,8 @@ impl Bhm {
             return Err(Error::param(
                 "full_covariance",
                 format!(
-                    "{hx} x {hy} = {m} hinges would need a {}^2 precision matrix ({mb:.0} MB, \
-                     plus as much for its inverse); full covariance allows at most \
+                    "{hx} x {hy} = {m} hinges would need a {}^2 precision matrix \
+                     ({mb:.0} MB); full covariance allows at most \
                      {MAX_HINGES_FULL} hinges: use a coarser hinge_spacing_m or the \
                      diagonal covariance",
                     m + 1
