@@ -1,5 +1,6 @@
 //! Bayesian Hilbert Maps on the paper's two workloads: one update followed
-//! by `grid()`, from a fresh map, diagonal covariance at the defaults.
+//! by `grid()`, from a fresh map: diagonal covariance at the defaults, full
+//! covariance on the small world, and the 6 m length-scale reading.
 //!
 //! `cargo bench --bench bhm`
 
@@ -45,6 +46,13 @@ fn bhm(c: &mut Criterion) {
     let mut g = c.benchmark_group("bhm_full");
     g.sample_size(10);
     bench_workload(&mut g, "mars_explorer", workloads::mars_explorer(), full);
+    g.finish();
+    // The race-car reading "length scale 6 m" (gamma = 1/72): ~6000
+    // features per point instead of ~16.
+    let mut g = c.benchmark_group("bhm_diag_length_scale_6m");
+    g.sample_size(10);
+    let ls6 = BhmConfig::from_length_scale(6.0);
+    bench_workload(&mut g, "race_car", workloads::race_car(), ls6);
     g.finish();
 }
 
