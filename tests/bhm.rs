@@ -246,6 +246,21 @@ fn bad_parameters_are_rejected() {
         );
     }
     bad(BhmConfig { iterations: 0, ..d }, "iterations");
+    // A kernel far wider than the hinge grid's resolution.
+    let fine = GridSpec::new([0.0, 2000.0, 0.0, 10.0], 1.0).unwrap();
+    assert!(matches!(
+        Bhm::new(
+            fine,
+            BhmConfig {
+                gamma_per_m2: 1e-5,
+                ..d
+            }
+        ),
+        Err(Error::InvalidParameter {
+            name: "gamma_per_m2",
+            ..
+        })
+    ));
     bad(
         BhmConfig {
             iterations: 1_000_000,

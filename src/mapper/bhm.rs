@@ -96,6 +96,9 @@ pub const MAX_HINGES_DIAG: usize = 1 << 26;
 /// precision costs `8 (M+1)^2` bytes (134 MB at 4096 hinges, 800 MB for the
 /// 100 x 100 race-car world), copied once per update and iteration.
 pub const MAX_HINGES_FULL: usize = 4096;
+/// Most hinges per axis one point's support may span (a kernel this wide
+/// makes every point touch a million features; widen the spacing instead).
+pub const MAX_SUPPORT_PER_AXIS: usize = 1024;
 /// Most variational iterations per update accepted.
 pub const MAX_ITERATIONS: usize = 1000;
 
@@ -202,7 +205,8 @@ impl Bhm {
     /// # Errors
     /// [`Error::InvalidParameter`] for a non-positive or non-finite gamma,
     /// spacing or prior variance, `iterations` outside `1..=1000`, more than
-    /// [`MAX_HINGES_DIAG`] hinges, or full covariance with more than
+    /// [`MAX_HINGES_DIAG`] hinges, a kernel support of more than
+    /// [`MAX_SUPPORT_PER_AXIS`] hinges per axis, or full covariance with more than
     /// [`MAX_HINGES_FULL`] hinges (its memory is `8 (M+1)^2` bytes).
     pub fn new(spec: GridSpec, config: BhmConfig) -> Result<Self> {
         require_positive("gamma_per_m2", config.gamma_per_m2)?;
@@ -233,6 +237,16 @@ impl Bhm {
             ));
         }
         let features = FeatureMap::new(&spec, hx, hy, config.hinge_spacing_m, config.gamma_per_m2);
+        if features.max_span > MAX_SUPPORT_PER_AXIS {
+            return Err(Error::param(
+                "gamma_per_m2",
+                format!(
+                    "the kernel reaches {:.3} m, {} hinges per axis at a spacing of {} m \
+                     (at most {MAX_SUPPORT_PER_AXIS}); use a larger gamma or hinge spacing",
+                    features.kernel.radius, features.max_span, config.hinge_spacing_m
+                ),
+            ));
+        }
         let posterior = Self::prior(&config, &features);
         Ok(Bhm {
             spec,

@@ -310,3 +310,52 @@ pub fn probit_probability(mu_a: f64, var_a: f64) -> f64 {
 pub fn sigmoid(z: f64) -> f64 {
     1.0 / (1.0 + (-z).exp())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Rng;
+
+    #[test]
+    fn weights_are_the_exact_kernel_on_the_cut_off_support() {
+        let mut rng = Rng::new(5);
+        for &(gamma, spacing) in &[(6.0, 1.0), (0.02, 0.5), (1.5, 2.0), (40.0, 0.3)] {
+            let axis = HingeAxis::new(-3.0, spacing, 25);
+            let radius = ((1.0 / FEATURE_TOLERANCE).ln() / gamma).sqrt();
+            let kernel = Kernel {
+                gamma,
+                radius,
+                step: (-gamma * spacing * spacing).exp(),
+            };
+            let mut out = vec![0.0; 200];
+            for _ in 0..200 {
+                let c = rng.uniform_range(-6.0, 30.0);
+                let span = axis.weights(c, &kernel, &mut out);
+                for i in 0..axis.count {
+                    let d = c - axis.position(i);
+                    let exact = (-gamma * d * d).exp();
+                    let k = i.wrapping_sub(span.start as usize);
+                    if k < span.len as usize {
+                        assert!(d.abs() <= radius * (1.0 + 1e-12));
+                        assert!(
+                            (out[k] - exact).abs() <= 1e-13 * exact,
+                            "{} vs {exact}",
+                            out[k]
+                        );
+                    } else {
+                        // Everything left out is below the tolerance.
+                        assert!(exact < FEATURE_TOLERANCE * (1.0 + 1e-9), "{exact}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn lambda_limit_and_probit_bounds() {
+        assert_eq!(jj_lambda(0.0), 0.125);
+        assert!((jj_lambda(1e-5) - 0.125).abs() < 1e-11);
+        assert_eq!(probit_probability(0.0, 1e6), 0.5);
+        assert!(probit_probability(-50.0, 0.0) > 0.0 && probit_probability(50.0, 0.0) <= 1.0);
+    }
+}
