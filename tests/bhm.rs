@@ -382,7 +382,7 @@ fn tiny_full(iterations: usize) -> (GridSpec, BhmConfig) {
 #[test]
 fn full_covariance_equals_dense_reference() {
     // The tiny world (every hinge pair coupled) and a wider one where the
-    // precision is banded (bandwidth 28 of 48 hinges at gamma 6).
+    // precision is banded (half-bandwidth 21 of 48 hinges at gamma 6).
     let wide = (
         GridSpec::new([0.0, 8.0, 0.0, 6.0], 1.0).unwrap(),
         BhmConfig {

@@ -31,7 +31,7 @@ pub(crate) struct ArrowBand {
 }
 
 /// Internal index of external index `e` (bias first there).
-#[inline]
+#[cfg(test)]
 fn internal(e: usize, m: usize) -> usize {
     if e == 0 {
         m
@@ -69,7 +69,7 @@ impl ArrowBand {
     }
 
     /// Entry `(i, j)` (internal indices, inside the profile).
-    #[inline]
+    #[cfg(test)]
     fn get(&self, i: usize, j: usize) -> f64 {
         let (i, j) = if i >= j { (i, j) } else { (j, i) };
         if i == self.m {
@@ -85,7 +85,7 @@ impl ArrowBand {
     }
 
     /// Entry `(a, b)` in external indices (inside the profile).
-    #[inline]
+    #[cfg(test)]
     pub fn get_external(&self, a: usize, b: usize) -> f64 {
         self.get(internal(a, self.m), internal(b, self.m))
     }
@@ -219,6 +219,45 @@ impl ArrowBand {
             s.band[j * w] = 1.0 / (ljj * ljj) - diag_sum / ljj;
         }
         s
+    }
+
+    /// `phi^T S phi` for the bias (feature 1) plus the separable hinge
+    /// features `u[a] v[b]` of hinges `(sx + a, sy + b)` (internal index
+    /// `i * hy + j`), with `self` = `S` on the profile:
+    ///
+    /// ```text
+    /// S_mm + 2 sum_c phi_c S_mc + sum_c phi_c (phi_c S_cc + 2 sum_{r > c} phi_r S_rc)
+    /// ```
+    ///
+    /// The rows `r > c` of one hinge column `a` are contiguous in column
+    /// `c`'s band, so the inner sums are dot products of runs.
+    pub fn quadratic_form(&self, hy: usize, sx: usize, u: &[f64], sy: usize, v: &[f64]) -> f64 {
+        let w = self.bw + 1;
+        let (mut cross, mut hinge) = (0.0, 0.0);
+        for (a2, &u2) in u.iter().enumerate() {
+            for (b2, &v2) in v.iter().enumerate() {
+                let c = (sx + a2) * hy + sy + b2;
+                let phi_c = u2 * v2;
+                cross += phi_c * self.arrow[c];
+                let col = &self.band[c * w..(c + 1) * w];
+                // Same hinge column, rows below in y.
+                let mut below = u2
+                    * v[b2 + 1..]
+                        .iter()
+                        .zip(&col[1..])
+                        .map(|(vb, sc)| vb * sc)
+                        .sum::<f64>();
+                // Later hinge columns: rows (sx + a1) * hy + sy + b, offset
+                // (a1 - a2) hy - b2 + b from c (at most bw).
+                for (a1, &u1) in u.iter().enumerate().skip(a2 + 1) {
+                    let off = (a1 - a2) * hy - b2;
+                    let run = &col[off..off + v.len()];
+                    below += u1 * v.iter().zip(run).map(|(vb, sc)| vb * sc).sum::<f64>();
+                }
+                hinge += phi_c * (phi_c * col[0] + 2.0 * below);
+            }
+        }
+        self.corner + 2.0 * cross + hinge
     }
 
     /// The diagonal, external order.

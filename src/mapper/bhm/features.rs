@@ -150,9 +150,12 @@ impl FeatureMap {
         let x = HingeAxis::new(x_min, spacing, hx);
         let y = HingeAxis::new(y_min, spacing, hy);
         let radius = ((1.0 / FEATURE_TOLERANCE).ln() / gamma).sqrt();
-        // An interval of length 2R holds at most floor(2R/s) + 1 grid points;
-        // one more absorbs rounding of the two ends.
-        let per_axis = (2.0 * radius / spacing).floor() + 2.0;
+        // An interval of length 2R holds at most floor(2R/s) + 1 grid points.
+        // Should rounding of the two ends admit one more, `weights` drops the
+        // far end, which then lies at R (1 - O(1e-15)): a feature equal to
+        // the tolerance to 15 digits. (This bound fixes the precision's
+        // bandwidth, whose square the full covariance's cost scales with.)
+        let per_axis = (2.0 * radius / spacing).floor() + 1.0;
         let max_span = (per_axis.min(hx.max(hy) as f64) as usize).max(1);
         let mut fm = FeatureMap {
             x,

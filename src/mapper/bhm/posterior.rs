@@ -20,7 +20,7 @@
 //! updates equal one batch update of all the data.
 
 use super::band::ArrowBand;
-use super::features::{jj_lambda, FeatureMap, PointStencils};
+use super::features::{jj_lambda, FeatureMap, PointStencils, Span};
 use crate::error::{Error, Result};
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
@@ -246,6 +246,47 @@ pub(crate) fn bandwidth(fm: &FeatureMap) -> usize {
     (k * fm.y.count + k).min(fm.hinges().saturating_sub(1))
 }
 
+/// `prec += c phi_p phi_p^T` for batch point `p` (bias included).
+///
+/// The hinge features are `u_a v_b` (x weights `u`, y weights `v`), so the
+/// block of hinge columns `(i_a1, .)` and `(i_a2, .)` is
+/// `c u_a1 u_a2 v v^T`: for each `(a1, a2, b2)` one contiguous run of the
+/// (column-major) matrix gets an axpy. Each entry is computed as
+/// `(c (u_a1 u_a2)) (v_b1 v_b2)`; products commute bit for bit, so entry
+/// `(r, s)` equals entry `(s, r)` exactly and the matrix stays symmetric.
+fn add_outer_product(
+    prec: &mut DMatrix<f64>,
+    fm: &FeatureMap,
+    st: &PointStencils,
+    p: usize,
+    c: f64,
+) {
+    let d = prec.nrows();
+    let (sx, sy) = (st.sx[p], st.sy[p]);
+    let u = &st.wx[p * st.k..p * st.k + sx.len as usize];
+    let v = &st.wy[p * st.k..p * st.k + sy.len as usize];
+    let data = prec.as_mut_slice();
+    data[0] += c;
+    for (a2, &u2) in u.iter().enumerate() {
+        let col0 = fm.index(sx.start as usize + a2, sy.start as usize);
+        for (b2, &v2) in v.iter().enumerate() {
+            let col = col0 + b2;
+            // Bias row and column.
+            let phi = u2 * v2;
+            data[col] += c * phi;
+            data[col * d] += c * phi;
+            for (a1, &u1) in u.iter().enumerate() {
+                let cu = c * (u1 * u2);
+                let row0 = fm.index(sx.start as usize + a1, sy.start as usize);
+                let run = &mut data[col * d + row0..col * d + row0 + v.len()];
+                for (x, &v1) in run.iter_mut().zip(v) {
+                    *x += cu * (v1 * v2);
+                }
+            }
+        }
+    }
+}
+
 impl FullPosterior {
     pub fn prior(fm: &FeatureMap, variance: f64) -> Self {
         let d = fm.hinges() + 1;
@@ -280,13 +321,6 @@ impl FullPosterior {
         })
     }
 
-    /// The bias and every hinge feature of point `p`, as `(index, phi)`.
-    fn features(fm: &FeatureMap, st: &PointStencils, p: usize, buf: &mut Vec<(usize, f64)>) {
-        buf.clear();
-        buf.push((0, 1.0));
-        st.for_each(fm, p, |i, phi| buf.push((i, phi)));
-    }
-
     /// The posterior after `iterations` variational iterations on one batch,
     /// with `self` as the prior.
     ///
@@ -305,22 +339,13 @@ impl FullPosterior {
         let n = targets.len();
         let info = DVector::from_vec(information(fm, st, targets, d));
         let h = &self.precision * &self.mean + info;
-        let mut buf = Vec::new();
         let mut moments: Option<Vec<(f64, f64)>> = None;
         let mut result = None;
         for it in 0..iterations {
             let lambda = lambdas(moments.as_deref(), n);
             let mut prec = self.precision.clone();
             for (p, &l) in lambda.iter().enumerate() {
-                Self::features(fm, st, p, &mut buf);
-                // `fa * fb` is commutative bit for bit, so the matrix stays
-                // exactly symmetric.
-                let l2 = 2.0 * l;
-                for &(a, fa) in &buf {
-                    for &(b, fb) in &buf {
-                        prec[(a, b)] += l2 * (fa * fb);
-                    }
-                }
+                add_outer_product(&mut prec, fm, st, p, 2.0 * l);
             }
             let chol = ArrowBand::from_dense(&prec, self.bw)
                 .cholesky()
@@ -358,16 +383,24 @@ impl FullPosterior {
         self.covariance.as_ref().expect("just computed")
     }
 
-    fn moments(&self, cov: &ArrowBand, feats: &[(usize, f64)]) -> (f64, f64) {
-        let (mut mu, mut var) = (0.0, 0.0);
-        for &(a, fa) in feats {
-            mu += fa * self.mean[a];
-            let mut row = 0.0;
-            for &(b, fb) in feats {
-                row += fb * cov.get_external(a, b);
-            }
-            var += fa * row;
+    /// `(phi^T mu, phi^T Sigma phi)` for the bias plus the separable hinge
+    /// features `u[a] v[b]` of hinges `(sx + a, sy + b)`.
+    fn moments(
+        &self,
+        fm: &FeatureMap,
+        cov: &ArrowBand,
+        sx: Span,
+        u: &[f64],
+        sy: Span,
+        v: &[f64],
+    ) -> (f64, f64) {
+        let mut mu = self.mean[0];
+        for (a, &ua) in u.iter().enumerate() {
+            let row = fm.index(sx.start as usize + a, sy.start as usize);
+            let m = &self.mean.as_slice()[row..row + v.len()];
+            mu += ua * v.iter().zip(m).map(|(vb, mb)| vb * mb).sum::<f64>();
         }
+        let var = cov.quadratic_form(fm.y.count, sx.start as usize, u, sy.start as usize, v);
         (mu, var)
     }
 
@@ -375,10 +408,12 @@ impl FullPosterior {
     /// to be cached, see [`FullPosterior::covariance`]).
     pub fn predict(&self, fm: &FeatureMap, st: &PointStencils) -> Vec<(f64, f64)> {
         let cov = self.covariance.as_ref().expect("covariance cached");
+        let k = st.k;
         per_point(st.len(), |p| {
-            let mut buf = Vec::new();
-            Self::features(fm, st, p, &mut buf);
-            self.moments(cov, &buf)
+            let (sx, sy) = (st.sx[p], st.sy[p]);
+            let u = &st.wx[p * k..p * k + sx.len as usize];
+            let v = &st.wy[p * k..p * k + sy.len as usize];
+            self.moments(fm, cov, sx, u, sy, v)
         })
     }
 
@@ -390,18 +425,9 @@ impl FullPosterior {
         let cell = |c: usize| {
             let (ix, iy) = (c / ny, c % ny);
             let (sx, sy) = (fm.cell_x[ix], fm.cell_y[iy]);
-            let mut buf = vec![(0usize, 1.0)];
-            for a in 0..sx.len as usize {
-                let wa = fm.cell_wx[ix * k + a];
-                for b in 0..sy.len as usize {
-                    let wb = fm.cell_wy[iy * k + b];
-                    buf.push((
-                        fm.index(sx.start as usize + a, sy.start as usize + b),
-                        wa * wb,
-                    ));
-                }
-            }
-            self.moments(cov, &buf)
+            let u = &fm.cell_wx[ix * k..ix * k + sx.len as usize];
+            let v = &fm.cell_wy[iy * k..iy * k + sy.len as usize];
+            self.moments(fm, cov, sx, u, sy, v)
         };
         let all: Vec<(f64, f64)> = (0..nx * ny)
             .into_par_iter()
