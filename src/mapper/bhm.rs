@@ -302,8 +302,8 @@ impl Bhm {
     }
 
     /// Posterior marginal variances of the weights (the diagonal of
-    /// `Sigma`; for the full covariance this inverts the precision once per
-    /// posterior).
+    /// `Sigma`; for the full covariance it comes from the selected inverse
+    /// of the precision's Cholesky factor, computed once per posterior).
     pub fn variances(&mut self) -> Vec<f64> {
         match &mut self.posterior {
             Posterior::Diag(p) => p.var.clone(),

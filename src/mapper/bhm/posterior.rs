@@ -51,8 +51,10 @@ fn information(fm: &FeatureMap, st: &PointStencils, targets: &[f64], d: usize) -
     b
 }
 
-fn lambdas(xi: Option<&[(f64, f64)]>, n: usize) -> Vec<f64> {
-    match xi {
+/// `lambda(xi_n)` per point: `xi_n = 1` without moments (first iteration),
+/// else `xi_n^2 = var_a + mu_a^2` from the current posterior's moments.
+fn lambdas(moments: Option<&[(f64, f64)]>, n: usize) -> Vec<f64> {
+    match moments {
         None => vec![jj_lambda(1.0); n],
         Some(v) => v
             .iter()
