@@ -125,7 +125,7 @@ impl DiagPosterior {
             }
             for i in 0..d {
                 // Weights no point touches keep their prior bit for bit.
-                if a[i] > 0.0 {
+                if a[i] > 0.0 || b[i] != 0.0 {
                     let var = 1.0 / (1.0 / self.var[i] + 2.0 * a[i]);
                     post.var[i] = var;
                     post.mean[i] = var * (self.mean[i] / self.var[i] + b[i]);
