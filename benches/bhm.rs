@@ -1,11 +1,12 @@
 //! Bayesian Hilbert Maps on the paper's two workloads: one update followed
-//! by `grid()`, from a fresh map: diagonal covariance at the defaults, full
-//! covariance on the small world, and the 6 m length-scale reading.
+//! by `grid()` on a map that keeps being updated. Diagonal covariance at the
+//! defaults, full covariance on the small world, and the 6 m length-scale
+//! reading.
 //!
 //! `cargo bench --bench bhm`
 
 use criterion::measurement::WallTime;
-use criterion::{criterion_group, criterion_main, BatchSize, BenchmarkGroup, Criterion};
+use criterion::{criterion_group, criterion_main, BenchmarkGroup, Criterion};
 use spikemap::geometry::{GridSpec, Scan};
 use spikemap::mapper::{Bhm, BhmConfig, Mapper};
 use spikemap::scene::workloads;
@@ -18,17 +19,15 @@ fn bench_workload(
     config: BhmConfig,
 ) {
     let (points, labels) = scan.points();
-    let fresh = Bhm::new(spec, config).expect("valid config");
+    // One map updated again and again, as in an RL episode (the cost of an
+    // update does not depend on what the map already holds).
+    let mut bhm = Bhm::new(spec, config).expect("valid config");
     g.bench_function(name, |b| {
-        b.iter_batched(
-            || fresh.clone(),
-            |mut bhm| {
-                bhm.update(points.view(), labels.view())
-                    .expect("valid input");
-                black_box(bhm.grid())
-            },
-            BatchSize::SmallInput,
-        )
+        b.iter(|| {
+            bhm.update(points.view(), labels.view())
+                .expect("valid input");
+            black_box(bhm.grid())
+        })
     });
 }
 

@@ -184,6 +184,22 @@ pub struct Bhm {
     features: FeatureMap,
     posterior: Posterior,
     dropped: u64,
+    scratch: Scratch,
+}
+
+/// Buffers reused across updates (not state: never saved, and a clone
+/// starts with empty ones).
+#[derive(Debug, Default)]
+struct Scratch {
+    xy: Vec<f64>,
+    targets: Vec<f64>,
+    stencils: PointStencils,
+}
+
+impl Clone for Scratch {
+    fn clone(&self) -> Self {
+        Scratch::default()
+    }
 }
 
 fn hinge_counts(spec: &GridSpec, spacing: f64) -> Result<(usize, usize)> {
@@ -254,6 +270,7 @@ impl Bhm {
             features,
             posterior,
             dropped: 0,
+            scratch: Scratch::default(),
         })
     }
 
@@ -323,15 +340,6 @@ impl Bhm {
         }
     }
 
-    fn flat_points(points: ArrayView2<f64>, rows: impl Iterator<Item = usize>) -> Vec<f64> {
-        let mut xy = Vec::new();
-        for i in rows {
-            xy.push(points[[i, 0]]);
-            xy.push(points[[i, 1]]);
-        }
-        xy
-    }
-
     /// Logit mean `mu_a` and variance `var_a` of the posterior predictive at
     /// arbitrary points `(N, 2)` (m), inside the world or not.
     ///
@@ -353,7 +361,11 @@ impl Bhm {
                 count: bad,
             });
         }
-        let xy = Self::flat_points(points, 0..points.nrows());
+        let xy: Vec<f64> = points
+            .rows()
+            .into_iter()
+            .flat_map(|r| [r[0], r[1]])
+            .collect();
         let st = PointStencils::compute(&self.features, &xy);
         let m = match &mut self.posterior {
             Posterior::Diag(p) => p.predict(&self.features, &st),
@@ -474,18 +486,28 @@ impl Mapper for Bhm {
             dropped_outside: batch.dropped_outside,
         };
         if report.accepted > 0 {
-            let xy = Self::flat_points(points, batch.occupied.iter().chain(&batch.empty).copied());
-            let mut targets = vec![0.5; batch.occupied.len()];
+            let Scratch {
+                xy,
+                targets,
+                stencils,
+            } = &mut self.scratch;
+            xy.clear();
+            for &i in batch.occupied.iter().chain(&batch.empty) {
+                xy.push(points[[i, 0]]);
+                xy.push(points[[i, 1]]);
+            }
+            targets.clear();
+            targets.resize(batch.occupied.len(), 0.5);
             targets.resize(report.accepted, -0.5);
-            let st = PointStencils::compute(&self.features, &xy);
+            stencils.compute_into(&self.features, xy);
             let iters = self.config.iterations;
             // Build the new posterior aside and commit only on success.
             let next = match &self.posterior {
                 Posterior::Diag(p) => {
-                    Posterior::Diag(p.updated(&self.features, &st, &targets, iters))
+                    Posterior::Diag(p.updated(&self.features, stencils, targets, iters))
                 }
                 Posterior::Full(p) => {
-                    Posterior::Full(p.updated(&self.features, &st, &targets, iters)?)
+                    Posterior::Full(p.updated(&self.features, stencils, targets, iters)?)
                 }
             };
             self.posterior = next;

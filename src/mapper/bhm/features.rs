@@ -230,16 +230,23 @@ const CHUNK_POINTS: usize = 1024;
 impl PointStencils {
     /// Stencils of the points `xy` (a flat `x0, y0, x1, y1, ...` list).
     pub fn compute(fm: &FeatureMap, xy: &[f64]) -> Self {
+        let mut s = PointStencils::default();
+        s.compute_into(fm, xy);
+        s
+    }
+
+    /// Like [`PointStencils::compute`], reusing this value's buffers (a
+    /// mapper updated every step then allocates, and page-faults, nothing).
+    pub fn compute_into(&mut self, fm: &FeatureMap, xy: &[f64]) {
         use rayon::prelude::*;
         let n = xy.len() / 2;
         let k = fm.max_span;
-        let mut s = PointStencils {
-            k,
-            sx: vec![Span::default(); n],
-            wx: vec![0.0; n * k],
-            sy: vec![Span::default(); n],
-            wy: vec![0.0; n * k],
-        };
+        self.k = k;
+        // Stale values past each point's span are never read.
+        self.sx.resize(n, Span::default());
+        self.sy.resize(n, Span::default());
+        self.wx.resize(n * k, 0.0);
+        self.wy.resize(n * k, 0.0);
         let fill =
             |xy: &[f64], sx: &mut [Span], wx: &mut [f64], sy: &mut [Span], wy: &mut [f64]| {
                 for (p, c) in xy.chunks_exact(2).enumerate() {
@@ -248,16 +255,15 @@ impl PointStencils {
                 }
             };
         if n < PARALLEL_MIN_POINTS {
-            fill(xy, &mut s.sx, &mut s.wx, &mut s.sy, &mut s.wy);
+            fill(xy, &mut self.sx, &mut self.wx, &mut self.sy, &mut self.wy);
         } else {
             xy.par_chunks(2 * CHUNK_POINTS)
-                .zip(s.sx.par_chunks_mut(CHUNK_POINTS))
-                .zip(s.wx.par_chunks_mut(CHUNK_POINTS * k))
-                .zip(s.sy.par_chunks_mut(CHUNK_POINTS))
-                .zip(s.wy.par_chunks_mut(CHUNK_POINTS * k))
+                .zip(self.sx.par_chunks_mut(CHUNK_POINTS))
+                .zip(self.wx.par_chunks_mut(CHUNK_POINTS * k))
+                .zip(self.sy.par_chunks_mut(CHUNK_POINTS))
+                .zip(self.wy.par_chunks_mut(CHUNK_POINTS * k))
                 .for_each(|((((xy, sx), wx), sy), wy)| fill(xy, sx, wx, sy, wy));
         }
-        s
     }
 
     pub fn len(&self) -> usize {
