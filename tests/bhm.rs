@@ -490,9 +490,12 @@ fn predictive_variance_shrinks_where_data_arrived() {
             after[0] < 0.5 * before[0],
             "full = {full}: {before} -> {after}"
         );
-        // Far from the data the weights barely learn: the variance drops much
-        // less (only through the shared bias).
-        assert!(after[1] / before[1] > 0.9 * after[0] / before[0]);
+        // Far from the data the hinge weights learn nothing: the variance
+        // drops only by the shared bias's share (about half of it here).
+        assert!(
+            after[1] > 0.4 * before[1],
+            "full = {full}: {before} -> {after}"
+        );
         assert!(after[1] > 5.0 * after[0]);
         assert!(mu[0] > 0.0);
         let g = bhm.grid();

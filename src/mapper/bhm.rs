@@ -177,6 +177,21 @@ enum Posterior {
 }
 
 /// A Bayesian Hilbert Map over a [`GridSpec`] world; see the module docs.
+///
+/// ```
+/// use ndarray::array;
+/// use spikemap::geometry::GridSpec;
+/// use spikemap::mapper::{Bhm, BhmConfig, Mapper};
+///
+/// let spec = GridSpec::new([0.0, 4.0, 0.0, 4.0], 1.0)?;
+/// let mut bhm = Bhm::new(spec, BhmConfig::default())?;
+/// assert_eq!(bhm.grid()[[2, 1]], 0.5); // nothing known yet
+/// // A hit at (2.5, 1.5) and a free point at (0.5, 1.5).
+/// bhm.update(array![[2.5, 1.5], [0.5, 1.5]].view(), array![1u8, 0].view())?;
+/// let grid = bhm.grid();
+/// assert!(grid[[2, 1]] > 0.5 && grid[[0, 1]] < 0.5);
+/// # Ok::<(), spikemap::Error>(())
+/// ```
 #[derive(Debug, Clone)]
 pub struct Bhm {
     spec: GridSpec,
