@@ -6,6 +6,13 @@
 //! [`crate::geometry`]), the raw per-class heatmaps, `reset()`,
 //! `memory_bytes()` and save/load of its state.
 
+pub mod decode;
+mod vsa_kernels;
+pub mod vsa_ogm;
+
+pub use decode::entropy_decode;
+pub use vsa_ogm::{cell_encoding_phases, TileLayout, VsaOgm, VsaOgmConfig};
+
 use crate::error::{Error, Result};
 use crate::geometry::{GridSpec, Scan};
 use ndarray::{Array2, ArrayView1, ArrayView2};

@@ -1,0 +1,171 @@
+//! The VSA-OGM grid decoder: per-class heatmaps -> occupancy probability.
+//!
+//! Shared by the exact and the spiking mapper (the latter runs it on its
+//! spike-rate heatmaps). For each class `c` with heatmap `h_c`:
+//!
+//! 1. global-max normalisation `g = h_c / max(h_c)` (all zeros if
+//!    `max <= 0` or not finite),
+//! 2. squaring and clamping, `g <- clamp(g^2, 0, 1)` (squaring folds the
+//!    negative sinc side lobes into positive values, as the reference does),
+//! 3. quantisation to 256 grey levels, `v = floor(255 g)`,
+//! 4. local Shannon entropy in bits over a disk of radius `r_c` cells,
+//!    `H_c = -sum_b p_b log2 p_b`, `p_b = n_b / |disk|`, where `n_b` counts
+//!    disk pixels inside the grid at level `b` and `|disk|` is the number of
+//!    offsets with `dx^2 + dy^2 <= r^2` (cells outside the grid count for no
+//!    level: zero padding, as in the reference);
+//!
+//! then `P_occ = sigmoid(H_occ - H_emp)` (the two-class softmax of the
+//! entropies; the signed map of the reference is `2 P_occ - 1`).
+//!
+//! The reference clamps `p_b >= 1e-10` before the logarithm, which adds the
+//! same ~1e-6 bits to both classes; it is omitted here.
+
+use ndarray::{Array2, ArrayView2};
+
+/// Largest supported entropy-disk radius (cells).
+pub const MAX_ENTROPY_RADIUS: usize = 64;
+
+/// Grey levels of the quantised heatmap (`floor(255 g)`, `g` in [0, 1]).
+pub fn quantise(heatmap: ArrayView2<f64>) -> Array2<u8> {
+    let max = heatmap.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    if !(max.is_finite() && max > 0.0) {
+        return Array2::zeros(heatmap.raw_dim());
+    }
+    heatmap.mapv(|h| {
+        let g = h / max;
+        let g2 = (g * g).clamp(0.0, 1.0);
+        // NaN cannot occur here (finite max > 0, finite h); clamp anyway.
+        (255.0 * g2).floor().clamp(0.0, 255.0) as u8
+    })
+}
+
+/// Offsets `(dx, dy)` of the disk `dx^2 + dy^2 <= r^2`.
+fn disk(radius: usize) -> Vec<(isize, isize)> {
+    let r = radius as isize;
+    let mut out = Vec::new();
+    for dx in -r..=r {
+        for dy in -r..=r {
+            if dx * dx + dy * dy <= r * r {
+                out.push((dx, dy));
+            }
+        }
+    }
+    out
+}
+
+/// Local Shannon entropy (bits) of grey levels over a disk of `radius`
+/// cells, with zero padding at the border (see module docs).
+///
+/// # Panics
+/// If `radius > MAX_ENTROPY_RADIUS` (callers validate it).
+pub fn local_entropy(levels: ArrayView2<u8>, radius: usize) -> Array2<f64> {
+    assert!(radius <= MAX_ENTROPY_RADIUS, "entropy radius too large");
+    let offsets = disk(radius);
+    let size = offsets.len();
+    // H = (1/N) (n_in log2 N - sum_b n_b log2 n_b), N = |disk|.
+    let c_log_c: Vec<f64> = (0..=size)
+        .map(|c| {
+            if c == 0 {
+                0.0
+            } else {
+                c as f64 * (c as f64).log2()
+            }
+        })
+        .collect();
+    let log_n = (size as f64).log2();
+    let (nx, ny) = levels.dim();
+    let mut counts = [0u32; 256];
+    let mut touched: Vec<u8> = Vec::with_capacity(size);
+    Array2::from_shape_fn((nx, ny), |(ix, iy)| {
+        let mut inside = 0usize;
+        for &(dx, dy) in &offsets {
+            let (x, y) = (ix as isize + dx, iy as isize + dy);
+            if x < 0 || y < 0 || x >= nx as isize || y >= ny as isize {
+                continue;
+            }
+            let v = levels[[x as usize, y as usize]];
+            if counts[v as usize] == 0 {
+                touched.push(v);
+            }
+            counts[v as usize] += 1;
+            inside += 1;
+        }
+        // Sum in level order so the result does not depend on visit order.
+        touched.sort_unstable();
+        let mut s = 0.0;
+        for &v in &touched {
+            s += c_log_c[counts[v as usize] as usize];
+            counts[v as usize] = 0;
+        }
+        touched.clear();
+        let h = (inside as f64 * log_n - s) / size as f64;
+        h.max(0.0)
+    })
+}
+
+/// `P_occ = sigmoid(H_occ - H_emp)` from the raw per-class heatmaps (see
+/// module docs), values in `[0, 1]`, same shape as the inputs.
+///
+/// # Panics
+/// If the shapes differ or a radius exceeds [`MAX_ENTROPY_RADIUS`]
+/// (mappers validate both before calling).
+pub fn entropy_decode(
+    occupied: ArrayView2<f64>,
+    empty: ArrayView2<f64>,
+    radius_occupied: usize,
+    radius_empty: usize,
+) -> Array2<f64> {
+    assert_eq!(occupied.dim(), empty.dim(), "heatmap shapes differ");
+    let h_occ = local_entropy(quantise(occupied).view(), radius_occupied);
+    let h_emp = local_entropy(quantise(empty).view(), radius_empty);
+    let mut out = h_occ;
+    out.zip_mut_with(&h_emp, |o, &e| *o = 1.0 / (1.0 + (-(*o - e)).exp()));
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::array;
+
+    #[test]
+    fn quantisation_normalises_squares_and_floors() {
+        let h = array![[2.0, 1.0], [-1.0, 0.0]];
+        // g = [1, .5, -.5, 0] -> g^2 = [1, .25, .25, 0] -> floor(255 g^2)
+        assert_eq!(quantise(h.view()), array![[255u8, 63], [63, 0]]);
+        let neg = array![[-1.0, -2.0]];
+        assert_eq!(quantise(neg.view()), array![[0u8, 0]]);
+        // Side lobes beyond -max clamp to 255.
+        assert_eq!(quantise(array![[1.0, -1.5]].view()), array![[255u8, 255]]);
+    }
+
+    #[test]
+    fn entropy_of_uniform_and_mixed_disks() {
+        // radius 1 -> 5-pixel cross.
+        let flat = Array2::<u8>::from_elem((5, 5), 7);
+        let h = local_entropy(flat.view(), 1);
+        assert_eq!(h[[2, 2]], 0.0);
+        // corner: 3 of 5 pixels inside, one level: -(3/5) log2(3/5)
+        let want = -(0.6f64) * 0.6f64.log2();
+        assert!((h[[0, 0]] - want).abs() < 1e-12);
+        let mut mixed = flat.clone();
+        mixed[[2, 3]] = 9;
+        mixed[[2, 1]] = 200;
+        let h = local_entropy(mixed.view(), 1);
+        // centre: levels {7 x3, 9, 200}: -(.6 log .6 + 2 * .2 log .2)
+        let want = -(0.6f64 * 0.6f64.log2() + 0.4 * 0.2f64.log2());
+        assert!((h[[2, 2]] - want).abs() < 1e-12);
+        assert_eq!(disk(2).len(), 13);
+    }
+
+    #[test]
+    fn decoder_prefers_the_class_with_more_local_structure() {
+        let mut occ = Array2::<f64>::zeros((6, 6));
+        let emp = Array2::<f64>::zeros((6, 6));
+        occ[[3, 3]] = 1.0;
+        occ[[3, 2]] = 0.6;
+        let p = entropy_decode(occ.view(), emp.view(), 1, 1);
+        assert!(p[[3, 3]] > 0.5 && p.iter().all(|&v| (0.0..=1.0).contains(&v)));
+        assert_eq!(p[[0, 5]], 0.5);
+    }
+}

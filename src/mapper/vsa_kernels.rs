@@ -1,0 +1,317 @@
+//! Fourier-domain accumulation kernels of the exact VSA-OGM mapper.
+//!
+//! A memory vector is held as its half spectrum `F_k`, `k = 0..K`. Adding a
+//! point with tile-local coordinates `(x, y)` adds
+//! `e^{i (a_k x + b_k y)}` to every bin, with `a_k = phi^X_k / l`,
+//! `b_k = phi^Y_k / l`. Work is cut into fixed chunks of [`CHUNK`] bins;
+//! inside a chunk every bin's sum is accumulated in input order, so results
+//! do not depend on how chunks are spread over threads.
+//!
+//! The loops over bins are written to vectorise: on x86-64 with AVX2 the
+//! same code is compiled a second time with that feature enabled and picked
+//! at run time (no FMA, so both builds give bitwise identical results).
+
+use crate::vsa::fastmath::sincos;
+
+/// Frequency bins per work item.
+pub(crate) const CHUNK: usize = 256;
+
+/// Below this `|sin(delta/2)|` the closed-form ray sum is ill-conditioned and
+/// the bin is recomputed by the stable Dirichlet-kernel form.
+const SINGULAR_SIN: f64 = 1e-6;
+
+/// One run of consecutive interpolated points `j0..=j1` of a ray that fall in
+/// one tile; `slot` is the accumulator slot (class and tile) they go to.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Run {
+    pub j0: u32,
+    pub j1: u32,
+    pub slot: u32,
+}
+
+/// A ray of a scan: point `j` sits at phase `Phi_o + j delta_k` with
+/// `delta_k = a_k step[0] + b_k step[1]` (`Phi_o`, the phase of the sensor
+/// origin, is applied per slot afterwards). `runs` indexes the run list;
+/// `end` is the slot and index (`M + 1`) of the end point, if in the world.
+#[derive(Debug, Clone)]
+pub(crate) struct Ray {
+    pub step: [f64; 2],
+    pub runs: std::ops::Range<usize>,
+    pub end: Option<(u32, u32)>,
+}
+
+macro_rules! simd_dispatch {
+    ($(#[$m:meta])* $vis:vis fn $name:ident / $body:ident / $avx:ident ($($arg:ident : $ty:ty),* $(,)?)) => {
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2")]
+        unsafe fn $avx($($arg: $ty),*) {
+            $body($($arg),*)
+        }
+        $(#[$m])*
+        $vis fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    // SAFETY: the CPU supports AVX2, checked just above.
+                    return unsafe { $avx($($arg),*) };
+                }
+            }
+            $body($($arg),*)
+        }
+    };
+}
+
+/// Accumulator layout: slot `s` holds the real parts of the chunk's bins at
+/// `acc[2 s n .. 2 s n + n]` and the imaginary parts right after.
+#[inline(always)]
+fn slot_mut(acc: &mut [f64], slot: usize, n: usize) -> (&mut [f64], &mut [f64]) {
+    acc[2 * slot * n..2 * (slot + 1) * n].split_at_mut(n)
+}
+
+#[inline(always)]
+fn points_body(a: &[f64], b: &[f64], points: &[[f64; 2]], re: &mut [f64], im: &mut [f64]) {
+    let n = a.len();
+    let (b, re, im) = (&b[..n], &mut re[..n], &mut im[..n]);
+    for p in points {
+        let (x, y) = (p[0], p[1]);
+        for k in 0..n {
+            let (s, c) = sincos(a[k] * x + b[k] * y);
+            re[k] += c;
+            im[k] += s;
+        }
+    }
+}
+
+simd_dispatch! {
+    /// `(re, im) += sum_p e^{i (a_k x_p + b_k y_p)}`, point by point in order.
+    pub(crate) fn add_points / points_body / points_avx2(
+        a: &[f64], b: &[f64], points: &[[f64; 2]], re: &mut [f64], im: &mut [f64],
+    )
+}
+
+#[inline(always)]
+fn phasors_into(delta: &[f64], factor: f64, re: &mut [f64], im: &mut [f64]) {
+    let n = delta.len();
+    let (re, im) = (&mut re[..n], &mut im[..n]);
+    for k in 0..n {
+        let (s, c) = sincos(factor * delta[k]);
+        re[k] = c;
+        im[k] = s;
+    }
+}
+
+/// Stable `sum_{j=j0}^{j1} e^{i j delta} = e^{i (j0 + j1) delta / 2} D_n(delta/2)`
+/// with the Dirichlet kernel `D_n(h) = sin(n h) / sin(h)`, `n = j1 - j0 + 1`,
+/// evaluated after reducing `h` modulo pi (exact at `sin h = 0`).
+fn run_sum_stable(delta: f64, j0: u32, j1: u32) -> (f64, f64) {
+    let n = (j1 - j0 + 1) as f64;
+    let h = 0.5 * delta;
+    let m = (h / std::f64::consts::PI).round();
+    let hr = h - m * std::f64::consts::PI;
+    // sin(n (hr + m pi)) / sin(hr + m pi) = (-1)^{m (n - 1)} sin(n hr) / sin(hr)
+    let odd = (m.abs() as u64 % 2 == 1) && ((j1 - j0) % 2 == 1);
+    let sign = if odd { -1.0 } else { 1.0 };
+    let dirichlet = if hr == 0.0 {
+        sign * n
+    } else {
+        sign * (n * hr).sin() / hr.sin()
+    };
+    let (s, c) = (0.5 * (j0 + j1) as f64 * delta).sin_cos();
+    (c * dirichlet, s * dirichlet)
+}
+
+#[inline(always)]
+fn rays_body(a: &[f64], b: &[f64], rays: &[Ray], runs: &[Run], acc: &mut [f64]) {
+    let n = a.len();
+    let b = &b[..n];
+    let mut delta = [0.0f64; CHUNK];
+    let mut f_re = [0.0f64; CHUNK];
+    let mut f_im = [0.0f64; CHUNK];
+    let (mut p_re, mut p_im) = ([0.0f64; CHUNK], [0.0f64; CHUNK]);
+    let (mut q_re, mut q_im) = ([0.0f64; CHUNK], [0.0f64; CHUNK]);
+    for ray in rays {
+        let delta = &mut delta[..n];
+        for k in 0..n {
+            delta[k] = a[k] * ray.step[0] + b[k] * ray.step[1];
+        }
+        let ray_runs = &runs[ray.runs.clone()];
+        let mut singular = false;
+        if !ray_runs.is_empty() {
+            // sum_{j0}^{j1} r^j = (r^{j0} - r^{j1+1}) (1/2 + i cot(delta/2) / 2), r = e^{i delta}.
+            let (f_re, f_im) = (&mut f_re[..n], &mut f_im[..n]);
+            for k in 0..n {
+                let (sh, ch) = sincos(0.5 * delta[k]);
+                let ok = sh.abs() > SINGULAR_SIN;
+                let mask = if ok { 0.5 } else { 0.0 };
+                f_re[k] = mask;
+                f_im[k] = mask * ch / if ok { sh } else { 1.0 };
+            }
+            singular = f_re.iter().any(|&m| m == 0.0);
+        }
+        // (p_re, p_im) holds r^cur for the boundary index `cur`.
+        let mut cur: Option<u32> = None;
+        for run in ray_runs {
+            if cur != Some(run.j0) {
+                phasors_into(delta, run.j0 as f64, &mut p_re, &mut p_im);
+            }
+            phasors_into(delta, (run.j1 + 1) as f64, &mut q_re, &mut q_im);
+            let (re, im) = slot_mut(acc, run.slot as usize, n);
+            let (fr, fi) = (&f_re[..n], &f_im[..n]);
+            let (pr, pi, qr, qi) = (&p_re[..n], &p_im[..n], &q_re[..n], &q_im[..n]);
+            for k in 0..n {
+                let (dr, di) = (pr[k] - qr[k], pi[k] - qi[k]);
+                re[k] += dr * fr[k] - di * fi[k];
+                im[k] += dr * fi[k] + di * fr[k];
+            }
+            std::mem::swap(&mut p_re, &mut q_re);
+            std::mem::swap(&mut p_im, &mut q_im);
+            cur = Some(run.j1 + 1);
+        }
+        if singular {
+            for k in 0..n {
+                if f_re[k] != 0.0 {
+                    continue;
+                }
+                for run in ray_runs {
+                    let (sr, si) = run_sum_stable(delta[k], run.j0, run.j1);
+                    let (re, im) = slot_mut(acc, run.slot as usize, n);
+                    re[k] += sr;
+                    im[k] += si;
+                }
+            }
+        }
+        if let Some((slot, j)) = ray.end {
+            if cur != Some(j) {
+                phasors_into(delta, j as f64, &mut p_re, &mut p_im);
+            }
+            let (re, im) = slot_mut(acc, slot as usize, n);
+            for k in 0..n {
+                re[k] += p_re[k];
+                im[k] += p_im[k];
+            }
+        }
+    }
+}
+
+simd_dispatch! {
+    /// Adds the rays' points (without the origin phase) to the slots of `acc`
+    /// (layout of `slot_mut`), ray by ray, run by run.
+    pub(crate) fn add_rays / rays_body / rays_avx2(
+        a: &[f64], b: &[f64], rays: &[Ray], runs: &[Run], acc: &mut [f64],
+    )
+}
+
+#[inline(always)]
+fn rotate_add_body(
+    a: &[f64],
+    b: &[f64],
+    origin: [f64; 2],
+    src_re: &[f64],
+    src_im: &[f64],
+    re: &mut [f64],
+    im: &mut [f64],
+) {
+    let n = a.len();
+    let (b, src_re, src_im, re, im) = (
+        &b[..n],
+        &src_re[..n],
+        &src_im[..n],
+        &mut re[..n],
+        &mut im[..n],
+    );
+    for k in 0..n {
+        let (s, c) = sincos(a[k] * origin[0] + b[k] * origin[1]);
+        re[k] += c * src_re[k] - s * src_im[k];
+        im[k] += c * src_im[k] + s * src_re[k];
+    }
+}
+
+simd_dispatch! {
+    /// `(re, im) += e^{i (a_k o_x + b_k o_y)} (src_re + i src_im)`.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn rotate_add / rotate_add_body / rotate_add_avx2(
+        a: &[f64], b: &[f64], origin: [f64; 2], src_re: &[f64], src_im: &[f64], re: &mut [f64], im: &mut [f64],
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn closed_form_run_sums_match_direct_sums_including_singular_steps() {
+        for &delta in &[
+            0.3,
+            -2.9,
+            0.0,
+            2.0 * std::f64::consts::PI,
+            4.0 * std::f64::consts::PI + 1e-9,
+            1e-8,
+        ] {
+            for &(j0, j1) in &[(1u32, 1u32), (1, 20), (3, 8), (5, 6)] {
+                let (sr, si) = run_sum_stable(delta, j0, j1);
+                let (mut dr, mut di) = (0.0, 0.0);
+                for j in j0..=j1 {
+                    dr += (j as f64 * delta).cos();
+                    di += (j as f64 * delta).sin();
+                }
+                assert!(
+                    (sr - dr).abs() < 1e-9 && (si - di).abs() < 1e-9,
+                    "{delta} {j0} {j1}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn ray_kernel_equals_point_by_point_sums() {
+        let n = 37;
+        let a: Vec<f64> = (0..n).map(|k| (k as f64 * 0.77).sin() * 3.0).collect();
+        let b: Vec<f64> = (0..n).map(|k| (k as f64 * 1.31).cos() * 3.0).collect();
+        // bins 0 and 5 get a zero step: singular everywhere there.
+        let mut a2 = a.clone();
+        a2[0] = 0.0;
+        let mut b2 = b.clone();
+        b2[0] = 0.0;
+        let runs = vec![
+            Run {
+                j0: 1,
+                j1: 4,
+                slot: 0,
+            },
+            Run {
+                j0: 5,
+                j1: 9,
+                slot: 1,
+            },
+            Run {
+                j0: 11,
+                j1: 12,
+                slot: 1,
+            },
+        ];
+        let rays = vec![Ray {
+            step: [0.21, -0.13],
+            runs: 0..3,
+            end: Some((0, 13)),
+        }];
+        let mut acc = vec![0.0; 2 * 2 * n];
+        add_rays(&a2, &b2, &rays, &runs, &mut acc);
+        let mut want = vec![0.0; 2 * 2 * n];
+        for (slot, js) in [
+            (0usize, vec![1, 2, 3, 4, 13]),
+            (1, vec![5, 6, 7, 8, 9, 11, 12]),
+        ] {
+            for k in 0..n {
+                for &j in &js {
+                    let ph = j as f64 * (a2[k] * 0.21 - b2[k] * 0.13);
+                    want[2 * slot * n + k] += ph.cos();
+                    want[2 * slot * n + n + k] += ph.sin();
+                }
+            }
+        }
+        for (g, w) in acc.iter().zip(&want) {
+            assert!((g - w).abs() < 1e-10, "{g} vs {w}");
+        }
+    }
+}

@@ -1,0 +1,819 @@
+//! Exact VSA-OGM: hyperdimensional occupancy grid mapping in exact
+//! arithmetic (the reference the spiking mapper is measured against).
+//!
+//! # Model
+//!
+//! Axis vectors X, Y of dimension `D` ([`crate::vsa::AxisPair`], seeded).
+//! The world grid (`nx x ny` cells of `res` metres) is split into `T x T`
+//! tiles of `q_x = ceil(nx / T)` by `q_y = ceil(ny / T)` cells (the last
+//! tiles may reach past the grid; output is cropped). Tile `(tx, ty)` has
+//! index `ty T + tx` and origin `(x_min + tx q_x res, y_min + ty q_y res)`.
+//! A point goes to the tile of its cell and is encoded in tile-local
+//! coordinates `(x_l, y_l)` = point minus tile origin (metres):
+//!
+//! `S(p) = IFFT(e^{i (phi^X_k x_l + phi^Y_k y_l) / l})`, `||S(p)|| = 1`.
+//!
+//! Each tile keeps one memory per class, a plain sum (bundle)
+//! `M_{c,t} = sum_{p in class c, tile t} S(p)`. The heatmap of a cell with
+//! tile-local centre `c = ((i + 1/2) res, (j + 1/2) res)` is
+//!
+//! `h_c(cell) = <M_{c,t} / ||M_{c,t}||, S(c)>` (0 for an empty memory),
+//!
+//! approximately a sum of `sinc(dx/l) sinc(dy/l)` kernels over the tile's
+//! points, scaled by `1/||M||`. [`super::decode::entropy_decode`] turns the
+//! two heatmaps into `P_occ`.
+//!
+//! # Computation
+//!
+//! Memories are kept as half spectra (`K = D/2 + 1` complex bins, f64). A
+//! tile's heatmap is `Re sum_k w_k F_k conj(A_ik) conj(B_jk) / (D ||M||)`
+//! with per-axis cell phasor tables `A_ik = e^{i phi^X_k c_i / l}`,
+//! `B_jk = e^{i phi^Y_k c_j / l}`: one real matrix product
+//! `(q_x x 2K) (2K x q_y)` per tile and class. Only tiles touched since the
+//! last query are recomputed. [`Mapper::update_scan`] sums the evenly spaced
+//! interpolated points of a ray in closed form (a geometric series per run
+//! of points in one tile). Work is split in fixed chunks (frequency bins,
+//! tiles) over the current rayon pool, so results are bitwise identical at
+//! any thread count; run inside `ThreadPool::install` to choose the count.
+
+use super::decode::{entropy_decode, MAX_ENTROPY_RADIUS};
+use super::vsa_kernels::{self as kernels, Ray, Run, CHUNK};
+use super::{validate_batch, Heatmaps, Mapper, UpdateReport};
+use crate::error::{require_positive, Error, Result};
+use crate::geometry::{GridSpec, Scan};
+use crate::persist::{expect_eq, StateReader, StateWriter};
+use crate::vsa::fastmath::MAX_PHASE;
+use crate::vsa::{half_len, half_weight, AxisPair};
+use ndarray::{Array2, ArrayView1, ArrayView2};
+use rayon::prelude::*;
+use std::f64::consts::PI;
+
+const STATE_KIND: &str = "VsaOgm";
+const STATE_VERSION: u32 = 1;
+/// Refuse configurations whose state would exceed this many bytes.
+const MAX_STATE_BYTES: usize = 1 << 32;
+
+/// Parameters of [`VsaOgm`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VsaOgmConfig {
+    /// Hypervector dimension `D` (>= 2).
+    pub dim: usize,
+    /// Length scale `l` in metres: the first zero of the similarity kernel.
+    pub length_scale_m: f64,
+    /// Tiles per axis `T` (`1 <= T <= min(nx, ny)`).
+    pub tiles: usize,
+    /// Entropy-disk radii in cells, `[occupied, empty]` (<= 64).
+    pub entropy_radius_cells: [usize; 2],
+    /// Seed of the axis vectors.
+    pub seed: u64,
+}
+
+impl Default for VsaOgmConfig {
+    /// The paper's MarsExplorer settings: D = 4096, l = 3 m, 4 tiles per
+    /// axis, entropy radii 1 and 1, seed 0.
+    fn default() -> Self {
+        VsaOgmConfig {
+            dim: 4096,
+            length_scale_m: 3.0,
+            tiles: 4,
+            entropy_radius_cells: [1, 1],
+            seed: 0,
+        }
+    }
+}
+
+/// How the grid is cut into tiles (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TileLayout {
+    spec: GridSpec,
+    tiles: usize,
+    q_x: usize,
+    q_y: usize,
+}
+
+impl TileLayout {
+    /// `tiles` per axis over `spec`.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] unless `1 <= tiles <= min(nx, ny)`.
+    pub fn new(spec: GridSpec, tiles: usize) -> Result<Self> {
+        let (nx, ny) = spec.shape();
+        if tiles == 0 || tiles > nx || tiles > ny {
+            return Err(Error::param(
+                "tiles",
+                format!(
+                    "must lie in [1, min(nx, ny)] = [1, {}], got {tiles}",
+                    nx.min(ny)
+                ),
+            ));
+        }
+        Ok(TileLayout {
+            spec,
+            tiles,
+            q_x: nx.div_ceil(tiles),
+            q_y: ny.div_ceil(tiles),
+        })
+    }
+    /// Tiles per axis `T`.
+    pub fn tiles_per_axis(&self) -> usize {
+        self.tiles
+    }
+    /// Number of tiles `T^2`.
+    pub fn n_tiles(&self) -> usize {
+        self.tiles * self.tiles
+    }
+    /// Cells per tile along x, `q_x = ceil(nx / T)`.
+    pub fn q_x(&self) -> usize {
+        self.q_x
+    }
+    /// Cells per tile along y, `q_y = ceil(ny / T)`.
+    pub fn q_y(&self) -> usize {
+        self.q_y
+    }
+    /// Index `ty T + tx` of tile `(tx, ty)`.
+    pub fn tile_index(&self, tx: usize, ty: usize) -> usize {
+        ty * self.tiles + tx
+    }
+    /// Tile `(tx, ty)` holding cell `(ix, iy)`.
+    pub fn tile_of_cell(&self, ix: usize, iy: usize) -> (usize, usize) {
+        (ix / self.q_x, iy / self.q_y)
+    }
+    /// World coordinates (m) of the lower-left corner of tile `(tx, ty)`.
+    pub fn tile_origin_m(&self, tx: usize, ty: usize) -> (f64, f64) {
+        let [x_min, _, y_min, _] = self.spec.bounds();
+        let res = self.spec.resolution_m();
+        (
+            x_min + (tx * self.q_x) as f64 * res,
+            y_min + (ty * self.q_y) as f64 * res,
+        )
+    }
+    /// Offset (m) of tile `(tx, ty)`'s origin from the world minimum.
+    fn tile_offset_m(&self, tx: usize, ty: usize) -> (f64, f64) {
+        let res = self.spec.resolution_m();
+        ((tx * self.q_x) as f64 * res, (ty * self.q_y) as f64 * res)
+    }
+    /// The tile index and tile-local coordinates (m) of a world point, or
+    /// `None` outside the world. Local coordinates are
+    /// `(x - x_min) - tx q_x res`, likewise for y.
+    pub fn locate(&self, x: f64, y: f64) -> Option<(usize, f64, f64)> {
+        let (ix, iy) = self.spec.cell_of(x, y)?;
+        let (tx, ty) = self.tile_of_cell(ix, iy);
+        let [x_min, _, y_min, _] = self.spec.bounds();
+        let (ox, oy) = self.tile_offset_m(tx, ty);
+        Some((self.tile_index(tx, ty), (x - x_min) - ox, (y - y_min) - oy))
+    }
+    /// Tile-local coordinate (m) of the centre of local cell `i`.
+    pub fn cell_centre_local(&self, i: usize) -> f64 {
+        (i as f64 + 0.5) * self.spec.resolution_m()
+    }
+}
+
+/// Encoding phases `phi_k * c_i / l` (rad) of the tile-local cell centres
+/// `c_i = (i + 1/2) res`, `i < n_cells`, for half-spectrum axis phases
+/// `axis`: shape `(n_cells, K)`. The query vector of local cell `(i, j)` has
+/// spectrum `e^{i (PX[i, k] + PY[j, k])}`.
+pub fn cell_encoding_phases(
+    axis: &[f64],
+    n_cells: usize,
+    resolution_m: f64,
+    length_scale_m: f64,
+) -> Array2<f64> {
+    Array2::from_shape_fn((n_cells, axis.len()), |(i, k)| {
+        axis[k] * (i as f64 + 0.5) * resolution_m / length_scale_m
+    })
+}
+
+/// Accumulator slots touched by one update: slot `s` is memory group
+/// `groups[s]` (group = class * T^2 + tile, class 0 = occupied, 1 = empty).
+struct Slots {
+    groups: Vec<usize>,
+    slot_of: Vec<u32>,
+}
+
+impl Slots {
+    fn new(n_groups: usize) -> Self {
+        Slots {
+            groups: Vec::new(),
+            slot_of: vec![u32::MAX; n_groups],
+        }
+    }
+    fn slot(&mut self, group: usize) -> u32 {
+        if self.slot_of[group] == u32::MAX {
+            self.slot_of[group] = self.groups.len() as u32;
+            self.groups.push(group);
+        }
+        self.slot_of[group]
+    }
+}
+
+/// The exact VSA-OGM mapper (see the module docs).
+#[derive(Debug, Clone)]
+pub struct VsaOgm {
+    spec: GridSpec,
+    config: VsaOgmConfig,
+    layout: TileLayout,
+    axes: AxisPair,
+    /// `phi^X_k / l`, `phi^Y_k / l` (rad per metre).
+    rate_x: Vec<f64>,
+    rate_y: Vec<f64>,
+    /// `w_k` of the half spectrum.
+    weights: Vec<f64>,
+    /// `A_ik` as `(q_x, K)` real and imaginary parts.
+    cell_x_re: Array2<f64>,
+    cell_x_im: Array2<f64>,
+    /// `[Re B^T; Im B^T]`, shape `(2K, q_y)`.
+    query_rhs: Array2<f64>,
+    /// Half spectra, group-major: group `g` at `[2 K g, 2 K (g + 1))`,
+    /// real parts then imaginary parts.
+    memory: Vec<f64>,
+    /// Whether group `g` has received points (its memory may be non-zero).
+    filled: Vec<bool>,
+    /// Cached tile heatmaps, `(q_x, q_y)` row-major per group.
+    heat: Vec<f64>,
+    stale: Vec<bool>,
+    decoded: Option<Array2<f64>>,
+    dropped: u64,
+}
+
+impl VsaOgm {
+    /// A mapper over `spec` with `config`.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] if `dim < 2`, `length_scale_m` is not
+    /// finite and positive, `tiles` is outside `[1, min(nx, ny)]`, an
+    /// entropy radius exceeds 64, the state would exceed 4 GiB, or the
+    /// length scale is so small against the world that encoding phases
+    /// exceed 1e6 rad.
+    pub fn new(spec: GridSpec, config: VsaOgmConfig) -> Result<Self> {
+        if config.dim < 2 {
+            return Err(Error::param(
+                "dim",
+                format!("must be >= 2, got {}", config.dim),
+            ));
+        }
+        require_positive("length_scale_m", config.length_scale_m)?;
+        for r in config.entropy_radius_cells {
+            if r > MAX_ENTROPY_RADIUS {
+                return Err(Error::param(
+                    "entropy_radius_cells",
+                    format!("must be <= {MAX_ENTROPY_RADIUS}, got {r}"),
+                ));
+            }
+        }
+        let layout = TileLayout::new(spec, config.tiles)?;
+        let k = half_len(config.dim);
+        let groups = 2 * layout.n_tiles();
+        let state_bytes = groups
+            .checked_mul(2 * k + layout.q_x * layout.q_y)
+            .and_then(|n| n.checked_add(2 * k * (layout.q_x + layout.q_y)))
+            .and_then(|n| n.checked_mul(8));
+        if state_bytes.is_none_or(|b| b > MAX_STATE_BYTES) {
+            return Err(Error::param(
+                "dim",
+                "dimension x tiles gives a state above 4 GiB",
+            ));
+        }
+        let [x_min, x_max, y_min, y_max] = spec.bounds();
+        let extent = (x_max - x_min).max(y_max - y_min) + spec.resolution_m();
+        if PI * 2.0 * extent / config.length_scale_m > MAX_PHASE {
+            return Err(Error::param(
+                "length_scale_m",
+                format!(
+                    "{} m is too small for a world of {extent} m",
+                    config.length_scale_m
+                ),
+            ));
+        }
+        let axes = AxisPair::from_seed(config.dim, config.seed)?;
+        let l = config.length_scale_m;
+        let rate_x: Vec<f64> = axes.x.iter().map(|p| p / l).collect();
+        let rate_y: Vec<f64> = axes.y.iter().map(|p| p / l).collect();
+        let weights = (0..k).map(|i| half_weight(config.dim, i)).collect();
+        let res = spec.resolution_m();
+        let px = cell_encoding_phases(&axes.x, layout.q_x, res, l);
+        let py = cell_encoding_phases(&axes.y, layout.q_y, res, l);
+        let cell_x_re = px.mapv(f64::cos);
+        let cell_x_im = px.mapv(f64::sin);
+        let mut query_rhs = Array2::zeros((2 * k, layout.q_y));
+        for j in 0..layout.q_y {
+            for i in 0..k {
+                let (s, c) = py[[j, i]].sin_cos();
+                query_rhs[[i, j]] = c;
+                query_rhs[[k + i, j]] = s;
+            }
+        }
+        Ok(VsaOgm {
+            spec,
+            config,
+            layout,
+            axes,
+            rate_x,
+            rate_y,
+            weights,
+            cell_x_re,
+            cell_x_im,
+            query_rhs,
+            memory: vec![0.0; groups * 2 * k],
+            filled: vec![false; groups],
+            heat: vec![0.0; groups * layout.q_x * layout.q_y],
+            stale: vec![false; groups],
+            decoded: None,
+            dropped: 0,
+        })
+    }
+
+    /// The parameters.
+    pub fn config(&self) -> &VsaOgmConfig {
+        &self.config
+    }
+
+    /// The tile layout.
+    pub fn layout(&self) -> &TileLayout {
+        &self.layout
+    }
+
+    /// The axis vectors (half-spectrum phases) of this mapper's seed.
+    pub fn axes(&self) -> &AxisPair {
+        &self.axes
+    }
+
+    /// Encoding phases of the tile-local cell centres along x, `(q_x, K)`
+    /// (see [`cell_encoding_phases`]).
+    pub fn cell_phases_x(&self) -> Array2<f64> {
+        cell_encoding_phases(
+            &self.axes.x,
+            self.layout.q_x,
+            self.spec.resolution_m(),
+            self.config.length_scale_m,
+        )
+    }
+
+    /// Encoding phases of the tile-local cell centres along y, `(q_y, K)`.
+    pub fn cell_phases_y(&self) -> Array2<f64> {
+        cell_encoding_phases(
+            &self.axes.y,
+            self.layout.q_y,
+            self.spec.resolution_m(),
+            self.config.length_scale_m,
+        )
+    }
+
+    /// The tile index and encoding phases `(phi^X_k x_l + phi^Y_k y_l) / l`
+    /// (length `K`) of a world point, or `None` outside the world.
+    pub fn point_phases(&self, x: f64, y: f64) -> Option<(usize, Vec<f64>)> {
+        let (tile, xl, yl) = self.layout.locate(x, y)?;
+        Some((
+            tile,
+            self.rate_x
+                .iter()
+                .zip(&self.rate_y)
+                .map(|(a, b)| a * xl + b * yl)
+                .collect(),
+        ))
+    }
+
+    /// Half spectrum `F_k` (length `K`) of the memory of `tile` for the
+    /// occupied (`occupied = true`) or empty class, as `(re, im)`.
+    ///
+    /// # Panics
+    /// If `tile >= T^2`.
+    pub fn memory_spectrum(&self, occupied: bool, tile: usize) -> (&[f64], &[f64]) {
+        assert!(tile < self.layout.n_tiles(), "tile out of range");
+        let g = if occupied { 0 } else { self.layout.n_tiles() } + tile;
+        let k = self.half();
+        self.memory[2 * k * g..2 * k * (g + 1)].split_at(k)
+    }
+
+    fn half(&self) -> usize {
+        self.rate_x.len()
+    }
+
+    fn group(&self, label: u8, tile: usize) -> usize {
+        if label == 1 {
+            tile
+        } else {
+            self.layout.n_tiles() + tile
+        }
+    }
+
+    /// Adds per-slot contributions computed chunk by chunk in parallel.
+    /// `work(c0, c1, acc)` fills `acc` (layout of the kernels, slot-major,
+    /// zero on entry or holding the current memory) for bins `c0..c1`.
+    fn apply_chunks<F>(&mut self, slots: &Slots, start_from_memory: bool, work: F)
+    where
+        F: Fn(usize, usize, &mut [f64]) + Sync,
+    {
+        let k = self.half();
+        let n_slots = slots.groups.len();
+        if n_slots == 0 {
+            return;
+        }
+        let memory = &self.memory;
+        let chunks: Vec<Vec<f64>> = (0..k.div_ceil(CHUNK))
+            .into_par_iter()
+            .map(|c| {
+                let (c0, c1) = (c * CHUNK, ((c + 1) * CHUNK).min(k));
+                let n = c1 - c0;
+                let mut acc = vec![0.0; 2 * n * n_slots];
+                if start_from_memory {
+                    for (s, &g) in slots.groups.iter().enumerate() {
+                        let base = 2 * k * g;
+                        acc[2 * s * n..2 * s * n + n]
+                            .copy_from_slice(&memory[base + c0..base + c1]);
+                        acc[2 * s * n + n..2 * (s + 1) * n]
+                            .copy_from_slice(&memory[base + k + c0..base + k + c1]);
+                    }
+                }
+                work(c0, c1, &mut acc);
+                acc
+            })
+            .collect();
+        for (c, acc) in chunks.iter().enumerate() {
+            let (c0, c1) = (c * CHUNK, ((c + 1) * CHUNK).min(k));
+            let n = c1 - c0;
+            for (s, &g) in slots.groups.iter().enumerate() {
+                let base = 2 * k * g;
+                self.memory[base + c0..base + c1].copy_from_slice(&acc[2 * s * n..2 * s * n + n]);
+                self.memory[base + k + c0..base + k + c1]
+                    .copy_from_slice(&acc[2 * s * n + n..2 * (s + 1) * n]);
+            }
+        }
+        for &g in &slots.groups {
+            self.filled[g] = true;
+            self.stale[g] = true;
+        }
+        self.decoded = None;
+    }
+
+    /// Ray-structured update (the closed form behind [`Mapper::update_scan`]);
+    /// `None` if the scan's geometry puts phases beyond the accurate range,
+    /// in which case the caller falls back to the flattened points.
+    fn update_rays(&mut self, scan: &Scan) -> Option<UpdateReport> {
+        let m = scan.interpolation;
+        let [x_min, _, y_min, _] = self.spec.bounds();
+        let (ox, oy) = (scan.origin[0] - x_min, scan.origin[1] - y_min);
+        let max_rate = PI / self.config.length_scale_m;
+        let mut reach = ox.abs() + oy.abs();
+        for row in scan.ends.rows() {
+            reach = reach.max(
+                ox.abs()
+                    + oy.abs()
+                    + (row[0] - scan.origin[0]).abs()
+                    + (row[1] - scan.origin[1]).abs(),
+            );
+        }
+        if !(max_rate * 2.0 * reach <= MAX_PHASE) {
+            return None;
+        }
+        let mut slots = Slots::new(2 * self.layout.n_tiles());
+        let mut rays = Vec::with_capacity(scan.n_rays());
+        let mut runs: Vec<Run> = Vec::new();
+        let mut report = UpdateReport::default();
+        let inv = 1.0 / (m + 1) as f64;
+        for (i, row) in scan.ends.rows().into_iter().enumerate() {
+            let (dx, dy) = (row[0] - scan.origin[0], row[1] - scan.origin[1]);
+            let first = runs.len();
+            let mut open: Option<Run> = None;
+            for j in 1..=m {
+                // Same arithmetic as `Scan::points`, so points land in the same cells.
+                let t = j as f64 / (m + 1) as f64;
+                let (x, y) = (scan.origin[0] + t * dx, scan.origin[1] + t * dy);
+                match self.layout.locate(x, y) {
+                    Some((tile, _, _)) => {
+                        report.accepted += 1;
+                        let slot = slots.slot(self.group(0, tile));
+                        match open.as_mut() {
+                            Some(r) if r.slot == slot => r.j1 = j as u32,
+                            _ => {
+                                if let Some(r) = open.take() {
+                                    runs.push(r);
+                                }
+                                open = Some(Run {
+                                    j0: j as u32,
+                                    j1: j as u32,
+                                    slot,
+                                });
+                            }
+                        }
+                    }
+                    None => {
+                        report.dropped_outside += 1;
+                        if let Some(r) = open.take() {
+                            runs.push(r);
+                        }
+                    }
+                }
+            }
+            if let Some(r) = open.take() {
+                runs.push(r);
+            }
+            let end = match self.layout.locate(row[0], row[1]) {
+                Some((tile, _, _)) => {
+                    report.accepted += 1;
+                    Some((
+                        slots.slot(self.group(scan.end_labels[i], tile)),
+                        (m + 1) as u32,
+                    ))
+                }
+                None => {
+                    report.dropped_outside += 1;
+                    None
+                }
+            };
+            rays.push(Ray {
+                step: [dx * inv, dy * inv],
+                runs: first..runs.len(),
+                end,
+            });
+        }
+        // Per slot, the origin's phase in the slot's tile frame.
+        let n_tiles = self.layout.n_tiles();
+        let origins: Vec<[f64; 2]> = slots
+            .groups
+            .iter()
+            .map(|&g| {
+                let tile = g % n_tiles;
+                let (offx, offy) = self
+                    .layout
+                    .tile_offset_m(tile % self.layout.tiles, tile / self.layout.tiles);
+                [ox - offx, oy - offy]
+            })
+            .collect();
+        let (rate_x, rate_y) = (self.rate_x.clone(), self.rate_y.clone());
+        let n_slots = slots.groups.len();
+        self.apply_chunks(&slots, true, |c0, c1, acc| {
+            let n = c1 - c0;
+            let (a, b) = (&rate_x[c0..c1], &rate_y[c0..c1]);
+            let mut sums = vec![0.0; 2 * n * n_slots];
+            kernels::add_rays(a, b, &rays, &runs, &mut sums);
+            for (s, origin) in origins.iter().enumerate() {
+                let (src_re, src_im) = sums[2 * s * n..2 * (s + 1) * n].split_at(n);
+                let (re, im) = acc[2 * s * n..2 * (s + 1) * n].split_at_mut(n);
+                kernels::rotate_add(a, b, *origin, src_re, src_im, re, im);
+            }
+        });
+        self.dropped += report.dropped_outside as u64;
+        Some(report)
+    }
+
+    /// Recomputes the heatmaps of stale groups.
+    fn refresh(&mut self) {
+        let stale: Vec<usize> = (0..self.stale.len()).filter(|&g| self.stale[g]).collect();
+        if stale.is_empty() {
+            return;
+        }
+        let k = self.half();
+        let (qx, qy) = (self.layout.q_x, self.layout.q_y);
+        let d = self.config.dim as f64;
+        let this = &*self;
+        let maps: Vec<Array2<f64>> = stale
+            .par_iter()
+            .map(|&g| {
+                let (re, im) = this.memory[2 * k * g..2 * k * (g + 1)].split_at(k);
+                let mut n2 = 0.0;
+                for i in 0..k {
+                    n2 += this.weights[i] * (re[i] * re[i] + im[i] * im[i]);
+                }
+                let norm = (n2 / d).sqrt();
+                if !(norm > 0.0 && norm.is_finite()) {
+                    return Array2::zeros((qx, qy));
+                }
+                let scale = 1.0 / (d * norm);
+                // L[i, k] = Re, L[i, K + k] = Im of G_k conj(A_ik), G_k = w_k F_k / (D ||M||).
+                let mut lhs = Array2::<f64>::zeros((qx, 2 * k));
+                for i in 0..qx {
+                    let (ar, ai) = (this.cell_x_re.row(i), this.cell_x_im.row(i));
+                    let mut row = lhs.row_mut(i);
+                    let row = row.as_slice_mut().expect("contiguous row");
+                    let (lr, li) = row.split_at_mut(k);
+                    for kk in 0..k {
+                        let s = this.weights[kk] * scale;
+                        let (gr, gi) = (s * re[kk], s * im[kk]);
+                        lr[kk] = gr * ar[kk] + gi * ai[kk];
+                        li[kk] = gi * ar[kk] - gr * ai[kk];
+                    }
+                }
+                lhs.dot(&this.query_rhs)
+            })
+            .collect();
+        let cells = qx * qy;
+        for (&g, map) in stale.iter().zip(maps) {
+            for (dst, src) in self.heat[g * cells..(g + 1) * cells]
+                .iter_mut()
+                .zip(map.iter())
+            {
+                *dst = *src;
+            }
+            self.stale[g] = false;
+        }
+    }
+
+    fn assemble(&self, class: usize) -> Array2<f64> {
+        let (qx, qy) = (self.layout.q_x, self.layout.q_y);
+        let n_tiles = self.layout.n_tiles();
+        Array2::from_shape_fn(self.spec.shape(), |(ix, iy)| {
+            let (tx, ty) = self.layout.tile_of_cell(ix, iy);
+            let g = class * n_tiles + self.layout.tile_index(tx, ty);
+            self.heat[g * qx * qy + (ix - tx * qx) * qy + (iy - ty * qy)]
+        })
+    }
+
+    /// Loads a mapper written by [`Mapper::save`].
+    ///
+    /// # Errors
+    /// [`Error::StateFormat`] for a corrupt, truncated or foreign file or
+    /// one whose parameters are invalid; [`Error::Io`] for read failures.
+    pub fn load(r: &mut dyn std::io::Read) -> Result<Self> {
+        let mut rd = StateReader::open(r, STATE_KIND, STATE_VERSION)?;
+        let bounds = rd.f64s()?;
+        let resolution = rd.f64()?;
+        let dim = rd.u64()?;
+        let length_scale_m = rd.f64()?;
+        let tiles = rd.u64()?;
+        let r_occ = rd.u64()?;
+        let r_emp = rd.u64()?;
+        let seed = rd.u64()?;
+        let dropped = rd.u64()?;
+        let filled = rd.bytes()?;
+        let memory = rd.f64s()?;
+        rd.finish()?;
+        expect_eq("number of world bounds", bounds.len(), 4)?;
+        let bad = |e: Error| Error::StateFormat(format!("stored parameters are invalid: {e}"));
+        let spec =
+            GridSpec::new([bounds[0], bounds[1], bounds[2], bounds[3]], resolution).map_err(bad)?;
+        let to_usize = |v: u64| {
+            usize::try_from(v).map_err(|_| Error::StateFormat("value out of range".into()))
+        };
+        let config = VsaOgmConfig {
+            dim: to_usize(dim)?,
+            length_scale_m,
+            tiles: to_usize(tiles)?,
+            entropy_radius_cells: [to_usize(r_occ)?, to_usize(r_emp)?],
+            seed,
+        };
+        let mut m = VsaOgm::new(spec, config).map_err(bad)?;
+        expect_eq("memory length", memory.len(), m.memory.len())?;
+        expect_eq("group count", filled.len(), m.filled.len())?;
+        if memory.iter().any(|v| !v.is_finite()) || filled.iter().any(|&f| f > 1) {
+            return Err(Error::StateFormat("memory holds invalid values".into()));
+        }
+        m.memory = memory;
+        for (g, &f) in filled.iter().enumerate() {
+            m.filled[g] = f == 1;
+            m.stale[g] = f == 1;
+        }
+        m.dropped = dropped;
+        Ok(m)
+    }
+}
+
+impl Mapper for VsaOgm {
+    fn name(&self) -> &'static str {
+        "vsa"
+    }
+
+    fn grid_spec(&self) -> &GridSpec {
+        &self.spec
+    }
+
+    fn update(&mut self, points: ArrayView2<f64>, labels: ArrayView1<u8>) -> Result<UpdateReport> {
+        let batch = validate_batch(&self.spec, points, labels)?;
+        let mut slots = Slots::new(2 * self.layout.n_tiles());
+        let mut per_slot: Vec<Vec<[f64; 2]>> = Vec::new();
+        for (label, indices) in [(1u8, &batch.occupied), (0u8, &batch.empty)] {
+            for &i in indices.iter() {
+                let (tile, xl, yl) = self
+                    .layout
+                    .locate(points[[i, 0]], points[[i, 1]])
+                    .expect("validated points lie in the world");
+                let s = slots.slot(self.group(label, tile)) as usize;
+                if s == per_slot.len() {
+                    per_slot.push(Vec::new());
+                }
+                per_slot[s].push([xl, yl]);
+            }
+        }
+        let (rate_x, rate_y) = (self.rate_x.clone(), self.rate_y.clone());
+        self.apply_chunks(&slots, true, |c0, c1, acc| {
+            let n = c1 - c0;
+            for (s, pts) in per_slot.iter().enumerate() {
+                let (re, im) = acc[2 * s * n..2 * (s + 1) * n].split_at_mut(n);
+                kernels::add_points(&rate_x[c0..c1], &rate_y[c0..c1], pts, re, im);
+            }
+        });
+        self.dropped += batch.dropped_outside as u64;
+        Ok(UpdateReport {
+            accepted: batch.occupied.len() + batch.empty.len(),
+            dropped_outside: batch.dropped_outside,
+        })
+    }
+
+    /// Closed-form ray sums (see the module docs); equal to updating with
+    /// `scan.points()` up to rounding (~1e-12 relative).
+    fn update_scan(&mut self, scan: &Scan) -> Result<UpdateReport> {
+        let n = scan.n_rays();
+        if scan.ends.ncols() != 2 || scan.end_labels.len() != n {
+            return Err(Error::Shape(format!(
+                "scan ends have shape ({}, {}) for {} labels",
+                n,
+                scan.ends.ncols(),
+                scan.end_labels.len()
+            )));
+        }
+        let bad = scan
+            .ends
+            .iter()
+            .chain(scan.origin.iter())
+            .filter(|v| !v.is_finite())
+            .count();
+        if bad > 0 {
+            return Err(Error::NonFinite {
+                name: "scan",
+                count: bad,
+            });
+        }
+        if let Some((index, &value)) = scan.end_labels.iter().enumerate().find(|(_, &l)| l > 1) {
+            return Err(Error::InvalidLabel {
+                index,
+                value: value as f64,
+            });
+        }
+        if scan.interpolation >= u32::MAX as usize - 1 {
+            return Err(Error::param("interpolation", "too many points per ray"));
+        }
+        match self.update_rays(scan) {
+            Some(report) => Ok(report),
+            None => {
+                let (points, labels) = scan.points();
+                self.update(points.view(), labels.view())
+            }
+        }
+    }
+
+    fn grid(&mut self) -> Array2<f64> {
+        if let Some(g) = &self.decoded {
+            return g.clone();
+        }
+        let out = if self.filled.iter().any(|&f| f) {
+            let h = self.heatmaps();
+            let [r_occ, r_emp] = self.config.entropy_radius_cells;
+            entropy_decode(h.occupied.view(), h.empty.view(), r_occ, r_emp)
+        } else {
+            Array2::from_elem(self.spec.shape(), 0.5)
+        };
+        self.decoded = Some(out.clone());
+        out
+    }
+
+    /// Cosine similarities `<M / ||M||, S(cell)>` per class (0 in tiles
+    /// without points of that class).
+    fn heatmaps(&mut self) -> Heatmaps {
+        self.refresh();
+        Heatmaps {
+            occupied: self.assemble(0),
+            empty: self.assemble(1),
+        }
+    }
+
+    fn reset(&mut self) {
+        let k = self.half();
+        let cells = self.layout.q_x * self.layout.q_y;
+        for g in 0..self.filled.len() {
+            if self.filled[g] {
+                self.memory[2 * k * g..2 * k * (g + 1)].fill(0.0);
+                self.heat[g * cells..(g + 1) * cells].fill(0.0);
+            }
+            self.filled[g] = false;
+            self.stale[g] = false;
+        }
+        self.decoded = None;
+        self.dropped = 0;
+    }
+
+    /// `2 T^2 D` values of 8 bytes: the two memories per tile, each the
+    /// information of `D` reals (held as `D/2 + 1` complex f64 bins).
+    /// An f32 real-vector store, as in the public code, is half of this.
+    fn memory_bytes(&self) -> usize {
+        2 * self.layout.n_tiles() * self.config.dim * std::mem::size_of::<f64>()
+    }
+
+    fn dropped_points(&self) -> u64 {
+        self.dropped
+    }
+
+    fn save(&self, w: &mut dyn std::io::Write) -> Result<()> {
+        let mut st = StateWriter::new();
+        st.f64s(&self.spec.bounds())
+            .f64(self.spec.resolution_m())
+            .u64(self.config.dim as u64)
+            .f64(self.config.length_scale_m)
+            .u64(self.config.tiles as u64)
+            .u64(self.config.entropy_radius_cells[0] as u64)
+            .u64(self.config.entropy_radius_cells[1] as u64)
+            .u64(self.config.seed)
+            .u64(self.dropped);
+        let filled: Vec<u8> = self.filled.iter().map(|&f| f as u8).collect();
+        st.bytes(&filled).f64s(&self.memory);
+        st.finish(STATE_KIND, STATE_VERSION, w)
+    }
+}
