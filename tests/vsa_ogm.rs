@@ -1,0 +1,506 @@
+//! The exact VSA-OGM mapper against a plain implementation, its fast paths
+//! against each other, persistence, validation and accuracy.
+
+use ndarray::{Array1, Array2};
+use spikemap::geometry::{scan_to_points, AngleConvention, GridSpec, Pose, Scan};
+use spikemap::mapper::{entropy_decode, Mapper, VsaOgm, VsaOgmConfig};
+use spikemap::metrics::roc_auc;
+use spikemap::rng::Rng;
+use spikemap::scene::{workloads, Scene};
+use spikemap::vsa::{similarity, AxisPair, Fhrr};
+use spikemap::Error;
+
+fn random_points(spec: &GridSpec, n: usize, seed: u64) -> (Array2<f64>, Array1<u8>) {
+    let [x0, x1, y0, y1] = spec.bounds();
+    let mut rng = Rng::new(seed);
+    let mut pts = Array2::zeros((n, 2));
+    let mut labels = Array1::zeros(n);
+    for i in 0..n {
+        pts[[i, 0]] = rng.uniform_range(x0 - 0.3, x1 + 0.3);
+        pts[[i, 1]] = rng.uniform_range(y0 - 0.3, y1 + 0.3);
+        labels[i] = rng.bernoulli(0.4) as u8;
+    }
+    (pts, labels)
+}
+
+fn rel_diff(a: &Array2<f64>, b: &Array2<f64>) -> f64 {
+    assert_eq!(a.dim(), b.dim());
+    let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-300);
+    a.iter()
+        .zip(b.iter())
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
+        / scale
+}
+
+fn saved(m: &VsaOgm) -> Vec<u8> {
+    let mut out = Vec::new();
+    m.save(&mut out).unwrap();
+    out
+}
+
+/// Deliberately plain VSA-OGM: explicit real vectors (IFFT of the phasor
+/// spectrum), per-tile bundles, per-cell dot products.
+fn plain_heatmaps(
+    spec: &GridSpec,
+    cfg: &VsaOgmConfig,
+    points: &Array2<f64>,
+    labels: &Array1<u8>,
+) -> (Array2<f64>, Array2<f64>) {
+    let (nx, ny) = spec.shape();
+    let t = cfg.tiles;
+    let (qx, qy) = (nx.div_ceil(t), ny.div_ceil(t));
+    let res = spec.resolution_m();
+    let [x_min, _, y_min, _] = spec.bounds();
+    let l = cfg.length_scale_m;
+    let f = Fhrr::new(cfg.dim).unwrap();
+    let axes = AxisPair::from_seed(cfg.dim, cfg.seed).unwrap();
+    let mut mem = vec![vec![vec![0.0; cfg.dim]; t * t]; 2];
+    for (i, p) in points.rows().into_iter().enumerate() {
+        let (x, y) = (p[0], p[1]);
+        if !spec.contains(x, y) {
+            continue;
+        }
+        let ix = ((x - x_min) / res).floor() as usize;
+        let iy = ((y - y_min) / res).floor() as usize;
+        let (tx, ty) = (ix / qx, iy / qy);
+        let xl = (x - x_min) - (tx * qx) as f64 * res;
+        let yl = (y - y_min) - (ty * qy) as f64 * res;
+        let s = f.encode_point(&axes, xl / l, yl / l).unwrap();
+        let class = if labels[i] == 1 { 0 } else { 1 };
+        for (m, v) in mem[class][ty * t + tx].iter_mut().zip(&s) {
+            *m += v;
+        }
+    }
+    let mut out = [Array2::zeros((nx, ny)), Array2::zeros((nx, ny))];
+    for class in 0..2 {
+        for ix in 0..nx {
+            for iy in 0..ny {
+                let (tx, ty) = (ix / qx, iy / qy);
+                let m = &mem[class][ty * t + tx];
+                let n = m.iter().map(|v| v * v).sum::<f64>().sqrt();
+                if n == 0.0 {
+                    continue;
+                }
+                let cx = ((ix - tx * qx) as f64 + 0.5) * res;
+                let cy = ((iy - ty * qy) as f64 + 0.5) * res;
+                let q = f.encode_point(&axes, cx / l, cy / l).unwrap();
+                out[class][[ix, iy]] = similarity(m, &q).unwrap() / n;
+            }
+        }
+    }
+    let [occ, emp] = out;
+    (occ, emp)
+}
+
+#[test]
+fn heatmaps_equal_a_plain_implementation() {
+    // Non-square grid, tiles that overhang it, even and odd D.
+    let spec = GridSpec::new([-1.0, 3.5, 2.0, 5.0], 0.5).unwrap(); // 9 x 6 cells
+    for (dim, tiles) in [(64usize, 2usize), (63, 3)] {
+        let cfg = VsaOgmConfig {
+            dim,
+            length_scale_m: 0.7,
+            tiles,
+            entropy_radius_cells: [1, 2],
+            seed: 4,
+        };
+        let (pts, labels) = random_points(&spec, 60, 8);
+        let mut m = VsaOgm::new(spec, cfg).unwrap();
+        let report = m.update(pts.view(), labels.view()).unwrap();
+        assert!(report.dropped_outside > 0 && report.accepted > 0);
+        let h = m.heatmaps();
+        let (occ, emp) = plain_heatmaps(&spec, &cfg, &pts, &labels);
+        assert!(rel_diff(&occ, &h.occupied) < 1e-9, "D = {dim}");
+        assert!(rel_diff(&emp, &h.empty) < 1e-9, "D = {dim}");
+        // Unit-normalised memory: a tile's self-similarity peak is <= 1.
+        assert!(h.occupied.iter().all(|v| v.abs() <= 1.0 + 1e-12));
+        // The grid is the entropy decoding of these heatmaps.
+        let want = entropy_decode(occ.view(), emp.view(), 1, 2);
+        assert!(rel_diff(&want, &m.grid()) < 1e-12);
+    }
+}
+
+fn awkward_scan(spec: &GridSpec) -> Scan {
+    // A sensor near the border: some rays leave the world, some are max
+    // range, one has zero length; rays cross several tiles.
+    let [x0, _, y0, _] = spec.bounds();
+    let n = 90;
+    let angles: Vec<f64> = (0..n).map(|i| i as f64 * 0.0698).collect();
+    let ranges: Vec<f64> = (0..n)
+        .map(|i| match i % 5 {
+            0 => 20.0,
+            1 => 0.0,
+            _ => 3.0 + (i as f64 * 0.37) % 9.0,
+        })
+        .collect();
+    scan_to_points(
+        &ranges,
+        &angles,
+        20.0,
+        13,
+        Pose::new(x0 + 2.3, y0 + 1.1, 0.2),
+        AngleConvention::Standard,
+    )
+    .unwrap()
+}
+
+fn max_rel_memory_diff(a: &VsaOgm, b: &VsaOgm) -> f64 {
+    let mut worst: f64 = 0.0;
+    for occupied in [true, false] {
+        for tile in 0..a.layout().n_tiles() {
+            let (ar, ai) = a.memory_spectrum(occupied, tile);
+            let (br, bi) = b.memory_spectrum(occupied, tile);
+            let scale = ar[0].abs().max(1.0); // DC bin = number of points
+            for (x, y) in ar.iter().chain(ai).zip(br.iter().chain(bi)) {
+                worst = worst.max((x - y).abs() / scale);
+            }
+        }
+    }
+    worst
+}
+
+#[test]
+fn ray_shortcut_equals_flattened_points() {
+    let (spec, race) = workloads::race_car();
+    let cfg = VsaOgmConfig {
+        dim: 1000,
+        length_scale_m: 1.0,
+        tiles: 8,
+        entropy_radius_cells: [1, 1],
+        seed: 1,
+    };
+    let awkward = awkward_scan(&spec);
+    let mut no_interp = awkward.clone();
+    no_interp.interpolation = 0;
+    for scan in [&race, &awkward, &no_interp] {
+        let mut rays = VsaOgm::new(spec, cfg).unwrap();
+        let mut flat = VsaOgm::new(spec, cfg).unwrap();
+        let r1 = rays.update_scan(scan).unwrap();
+        let (p, l) = scan.points();
+        let r2 = flat.update(p.view(), l.view()).unwrap();
+        assert_eq!(r1, r2);
+        assert_eq!(rays.dropped_points(), flat.dropped_points());
+        let diff = max_rel_memory_diff(&rays, &flat);
+        assert!(diff < 1e-9, "memory differs by {diff}");
+        assert!(rel_diff(&flat.heatmaps().occupied, &rays.heatmaps().occupied) < 1e-9);
+        assert!(rel_diff(&flat.heatmaps().empty, &rays.heatmaps().empty) < 1e-9);
+    }
+    assert!(awkward
+        .points()
+        .0
+        .rows()
+        .into_iter()
+        .any(|r| !spec.contains(r[0], r[1])));
+}
+
+#[test]
+fn two_batches_equal_one_and_threads_do_not_matter() {
+    let spec = GridSpec::new([0.0, 12.0, 0.0, 10.0], 0.5).unwrap();
+    let cfg = VsaOgmConfig {
+        dim: 700,
+        length_scale_m: 1.2,
+        tiles: 3,
+        ..VsaOgmConfig::default()
+    };
+    let (pts, labels) = random_points(&spec, 400, 2);
+    let mut one = VsaOgm::new(spec, cfg).unwrap();
+    one.update(pts.view(), labels.view()).unwrap();
+    let mut two = VsaOgm::new(spec, cfg).unwrap();
+    let cut = 150;
+    two.update(
+        pts.slice(ndarray::s![..cut, ..]),
+        labels.slice(ndarray::s![..cut]),
+    )
+    .unwrap();
+    two.grid(); // a query in between must not change anything
+    two.update(
+        pts.slice(ndarray::s![cut.., ..]),
+        labels.slice(ndarray::s![cut..]),
+    )
+    .unwrap();
+    assert_eq!(one.heatmaps(), two.heatmaps());
+    assert_eq!(one.grid(), two.grid());
+
+    let scan = awkward_scan(&spec);
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut m = VsaOgm::new(spec, cfg).unwrap();
+            m.update(pts.view(), labels.view()).unwrap();
+            m.update_scan(&scan).unwrap();
+            (saved(&m), m.grid(), m.heatmaps())
+        })
+    };
+    assert_eq!(run(1), run(2));
+}
+
+#[test]
+fn save_load_round_trip_and_corrupt_files() {
+    let spec = GridSpec::new([0.0, 10.0, 0.0, 8.0], 0.5).unwrap();
+    let cfg = VsaOgmConfig {
+        dim: 256,
+        length_scale_m: 0.9,
+        tiles: 2,
+        entropy_radius_cells: [2, 3],
+        seed: 77,
+    };
+    let (pts, labels) = random_points(&spec, 200, 5);
+    let mut m = VsaOgm::new(spec, cfg).unwrap();
+    m.update(pts.view(), labels.view()).unwrap();
+    let bytes = saved(&m);
+    let mut back = VsaOgm::load(&mut bytes.as_slice()).unwrap();
+    assert_eq!(back.config(), &cfg);
+    assert_eq!(back.grid_spec(), &spec);
+    assert_eq!(back.dropped_points(), m.dropped_points());
+    assert_eq!(back.grid(), m.grid());
+    assert_eq!(back.heatmaps(), m.heatmaps());
+    // Both continue identically.
+    let (more, more_l) = random_points(&spec, 50, 6);
+    m.update(more.view(), more_l.view()).unwrap();
+    back.update(more.view(), more_l.view()).unwrap();
+    assert_eq!(saved(&back), saved(&m));
+
+    let fail = |b: &[u8]| VsaOgm::load(&mut &b[..]).unwrap_err();
+    assert!(matches!(
+        fail(&bytes[..bytes.len() - 9]),
+        Error::StateFormat(_)
+    ));
+    let mut flipped = bytes.clone();
+    let i = bytes.len() / 2;
+    flipped[i] ^= 0x40;
+    assert!(matches!(fail(&flipped), Error::StateFormat(_)));
+    assert!(matches!(fail(b"not a state file"), Error::StateFormat(_)));
+    // A valid file of another kind.
+    let mut other = Vec::new();
+    spikemap::persist::StateWriter::new()
+        .u64(1)
+        .finish("Bhm", 1, &mut other)
+        .unwrap();
+    assert!(matches!(fail(&other), Error::StateFormat(_)));
+    // A well-formed file whose memory does not fit its parameters.
+    let mut w = spikemap::persist::StateWriter::new();
+    w.f64s(&spec.bounds())
+        .f64(0.5)
+        .u64(256)
+        .f64(0.9)
+        .u64(2)
+        .u64(2)
+        .u64(3)
+        .u64(77)
+        .u64(0)
+        .bytes(&[0; 8])
+        .f64s(&[0.0; 10]);
+    let mut mismatched = Vec::new();
+    w.finish("VsaOgm", 1, &mut mismatched).unwrap();
+    assert!(matches!(fail(&mismatched), Error::StateFormat(_)));
+    // Invalid stored parameters are a format error, not a parameter error.
+    let mut w = spikemap::persist::StateWriter::new();
+    w.f64s(&spec.bounds())
+        .f64(0.5)
+        .u64(1)
+        .f64(0.9)
+        .u64(2)
+        .u64(2)
+        .u64(3)
+        .u64(77)
+        .u64(0)
+        .bytes(&[0; 8])
+        .f64s(&[]);
+    let mut invalid = Vec::new();
+    w.finish("VsaOgm", 1, &mut invalid).unwrap();
+    assert!(matches!(fail(&invalid), Error::StateFormat(_)));
+}
+
+#[test]
+fn bad_input_is_rejected_and_leaves_the_mapper_unchanged() {
+    let spec = GridSpec::new([0.0, 10.0, 0.0, 10.0], 1.0).unwrap();
+    let cfg = VsaOgmConfig {
+        dim: 128,
+        ..VsaOgmConfig::default()
+    };
+    let mut m = VsaOgm::new(spec, cfg).unwrap();
+    let (pts, labels) = random_points(&spec, 40, 1);
+    m.update(pts.view(), labels.view()).unwrap();
+    let before = saved(&m);
+    let grid = m.grid();
+    let mut nan = pts.clone();
+    nan[[3, 1]] = f64::NAN;
+    assert!(matches!(
+        m.update(nan.view(), labels.view()),
+        Err(Error::NonFinite { .. })
+    ));
+    let mut bad_labels = labels.clone();
+    bad_labels[5] = 2;
+    assert!(matches!(
+        m.update(pts.view(), bad_labels.view()),
+        Err(Error::InvalidLabel { index: 5, .. })
+    ));
+    assert!(matches!(
+        m.update(pts.view(), labels.slice(ndarray::s![..3])),
+        Err(Error::Shape(_))
+    ));
+    let mut scan = awkward_scan(&spec);
+    scan.ends[[2, 0]] = f64::INFINITY;
+    assert!(matches!(m.update_scan(&scan), Err(Error::NonFinite { .. })));
+    let mut scan = awkward_scan(&spec);
+    scan.end_labels[0] = 7;
+    assert!(matches!(
+        m.update_scan(&scan),
+        Err(Error::InvalidLabel { .. })
+    ));
+    let mut scan = awkward_scan(&spec);
+    scan.end_labels = Array1::zeros(3);
+    assert!(matches!(m.update_scan(&scan), Err(Error::Shape(_))));
+    assert_eq!(saved(&m), before);
+    assert_eq!(m.grid(), grid);
+}
+
+#[test]
+fn parameters_are_validated() {
+    let spec = GridSpec::new([0.0, 10.0, 0.0, 6.0], 1.0).unwrap();
+    let ok = VsaOgmConfig::default();
+    let bad = [
+        VsaOgmConfig { dim: 1, ..ok },
+        VsaOgmConfig {
+            length_scale_m: 0.0,
+            ..ok
+        },
+        VsaOgmConfig {
+            length_scale_m: f64::NAN,
+            ..ok
+        },
+        VsaOgmConfig {
+            length_scale_m: f64::INFINITY,
+            ..ok
+        },
+        VsaOgmConfig { tiles: 0, ..ok },
+        VsaOgmConfig { tiles: 7, ..ok },
+        VsaOgmConfig {
+            entropy_radius_cells: [1, 65],
+            ..ok
+        },
+        VsaOgmConfig { dim: 1 << 30, ..ok },
+        VsaOgmConfig {
+            length_scale_m: 1e-6,
+            ..ok
+        },
+    ];
+    for cfg in bad {
+        assert!(
+            matches!(VsaOgm::new(spec, cfg), Err(Error::InvalidParameter { .. })),
+            "{cfg:?}"
+        );
+    }
+    assert!(VsaOgm::new(spec, VsaOgmConfig { tiles: 6, ..ok }).is_ok());
+}
+
+#[test]
+fn fresh_reset_seed_and_bookkeeping() {
+    let (spec, scan) = workloads::mars_explorer();
+    let cfg = VsaOgmConfig::default();
+    let mut m = VsaOgm::new(spec, cfg).unwrap();
+    assert_eq!(m.name(), "vsa");
+    assert_eq!(m.memory_bytes(), 2 * 16 * 4096 * 8);
+    assert!(m.grid().iter().all(|&p| p == 0.5));
+    m.update_scan(&scan).unwrap();
+    let g = m.grid();
+    assert!(g.iter().any(|&p| p != 0.5));
+    assert!(g.iter().all(|&p| (0.0..=1.0).contains(&p)));
+    let pts = ndarray::array![[-1.0, 3.0], [100.0, 2.0], [2.0, 2.0]];
+    let rep = m
+        .update(pts.view(), ndarray::array![1u8, 0, 1].view())
+        .unwrap();
+    assert_eq!(
+        (rep.accepted, rep.dropped_outside, m.dropped_points()),
+        (1, 2, 2)
+    );
+    m.reset();
+    assert_eq!(m.dropped_points(), 0);
+    assert!(m.grid().iter().all(|&p| p == 0.5));
+    assert!(m.heatmaps().occupied.iter().all(|&h| h == 0.0));
+    m.update_scan(&scan).unwrap();
+    assert_eq!(m.grid(), g, "reset must forget everything");
+
+    let mut same = VsaOgm::new(spec, cfg).unwrap();
+    same.update_scan(&scan).unwrap();
+    assert_eq!(same.grid(), g);
+    let mut other = VsaOgm::new(spec, VsaOgmConfig { seed: 1, ..cfg }).unwrap();
+    other.update_scan(&scan).unwrap();
+    assert_ne!(other.axes().x, m.axes().x);
+    assert_ne!(other.heatmaps(), m.heatmaps());
+    // Public layout helpers agree with the grid convention.
+    let lay = m.layout();
+    assert_eq!((lay.q_x(), lay.q_y(), lay.n_tiles()), (10, 10, 16));
+    assert_eq!(lay.locate(23.5, 7.25), Some((2, 3.5, 7.25)));
+    assert_eq!(lay.tile_origin_m(2, 1), (20.0, 10.0));
+    let (tile, ph) = m.point_phases(23.5, 7.25).unwrap();
+    assert_eq!(tile, 2);
+    assert!((ph[5] - (m.axes().x[5] * 3.5 + m.axes().y[5] * 7.25) / 3.0).abs() < 1e-12);
+    assert_eq!(m.cell_phases_x().dim(), (10, 2049));
+}
+
+/// Standard drive: 180 rays, 12 m range, M = 24 (0.5 m spacing).
+fn drive_scans() -> (GridSpec, Scene, Vec<Scan>) {
+    let scene = Scene::standard();
+    let spec = GridSpec::new(scene.bounds, 1.0).unwrap();
+    let mut rng = Rng::new(0);
+    let scans = Scene::standard_drive()
+        .into_iter()
+        .map(|p| {
+            scene
+                .simulate_scan(p, 180, 12.0, 24, 0.0, &mut rng)
+                .unwrap()
+        })
+        .collect();
+    (spec, scene, scans)
+}
+
+fn auc_on_observed(scores: &Array2<f64>, truth: &Array2<u8>, seen: &Array2<bool>) -> f64 {
+    let (mut s, mut l) = (Vec::new(), Vec::new());
+    for ((v, t), o) in scores.iter().zip(truth.iter()).zip(seen.iter()) {
+        if *o {
+            s.push(*v);
+            l.push(*t == 1);
+        }
+    }
+    roc_auc(&s, &l).unwrap()
+}
+
+/// AUC of the entropy decoder and of the raw occupied - empty heatmap.
+fn drive_aucs(length_scale_m: f64) -> (f64, f64) {
+    let (spec, scene, scans) = drive_scans();
+    let cfg = VsaOgmConfig {
+        dim: 4096,
+        length_scale_m,
+        tiles: 4,
+        entropy_radius_cells: [1, 1],
+        seed: 0,
+    };
+    let mut m = VsaOgm::new(spec, cfg).unwrap();
+    for s in &scans {
+        m.update_scan(s).unwrap();
+    }
+    let truth = scene.ground_truth(&spec);
+    let seen = Scene::observed_cells(&spec, &scans);
+    let h = m.heatmaps();
+    let raw = &h.occupied - &h.empty;
+    (
+        auc_on_observed(&m.grid(), &truth, &seen),
+        auc_on_observed(&raw, &truth, &seen),
+    )
+}
+
+/// Measured (D = 4096, 4 tiles, radii 1/1, seed 0; see BENCHMARKS.md):
+/// l = 1: entropy 0.96x, raw difference 0.9xx; l = 3: see the printout.
+#[test]
+fn standard_drive_is_mapped_accurately() {
+    let (entropy_l1, raw_l1) = drive_aucs(1.0);
+    let (entropy_l3, raw_l3) = drive_aucs(3.0);
+    println!("AUC l=1: entropy {entropy_l1:.4}, raw {raw_l1:.4}; l=3: entropy {entropy_l3:.4}, raw {raw_l3:.4}");
+    assert!(entropy_l1 >= 0.95, "entropy decoder AUC {entropy_l1}");
+    assert!(raw_l1 >= 0.95, "raw heatmap AUC {raw_l1}");
+}
