@@ -7,11 +7,13 @@
 //! inside a chunk every bin's sum is accumulated in input order, so results
 //! do not depend on how chunks are spread over threads.
 //!
-//! The loops over bins are written to vectorise: on x86-64 with AVX2 the
-//! same code is compiled a second time with that feature enabled and picked
-//! at run time (no FMA, so both builds give bitwise identical results).
+//! The loops over bins are written to vectorise: on x86-64 with AVX2 and
+//! FMA the same code is compiled a second time with those features (and
+//! fused multiply-adds) and picked at run time. Results are therefore
+//! identical at any thread count on one machine, but may differ in the last
+//! bits between machines with and without FMA.
 
-use crate::vsa::fastmath::sincos;
+use crate::vsa::fastmath::{sincos_with, Fused, MulAdd, Unfused};
 
 /// Frequency bins per work item.
 pub(crate) const CHUNK: usize = 256;
@@ -43,20 +45,22 @@ pub(crate) struct Ray {
 macro_rules! simd_dispatch {
     ($(#[$m:meta])* $vis:vis fn $name:ident / $body:ident / $avx:ident ($($arg:ident : $ty:ty),* $(,)?)) => {
         #[cfg(target_arch = "x86_64")]
-        #[target_feature(enable = "avx2")]
+        #[target_feature(enable = "avx2,fma")]
         unsafe fn $avx($($arg: $ty),*) {
-            $body($($arg),*)
+            $body::<Fused>($($arg),*)
         }
         $(#[$m])*
         $vis fn $name($($arg: $ty),*) {
             #[cfg(target_arch = "x86_64")]
             {
-                if std::arch::is_x86_feature_detected!("avx2") {
-                    // SAFETY: the CPU supports AVX2, checked just above.
+                if std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+                {
+                    // SAFETY: the CPU supports AVX2 and FMA, checked just above.
                     return unsafe { $avx($($arg),*) };
                 }
             }
-            $body($($arg),*)
+            $body::<Unfused>($($arg),*)
         }
     };
 }
@@ -69,13 +73,19 @@ fn slot_mut(acc: &mut [f64], slot: usize, n: usize) -> (&mut [f64], &mut [f64]) 
 }
 
 #[inline(always)]
-fn points_body(a: &[f64], b: &[f64], points: &[[f64; 2]], re: &mut [f64], im: &mut [f64]) {
+fn points_body<A: MulAdd>(
+    a: &[f64],
+    b: &[f64],
+    points: &[[f64; 2]],
+    re: &mut [f64],
+    im: &mut [f64],
+) {
     let n = a.len();
     let (b, re, im) = (&b[..n], &mut re[..n], &mut im[..n]);
     for p in points {
         let (x, y) = (p[0], p[1]);
         for k in 0..n {
-            let (s, c) = sincos(a[k] * x + b[k] * y);
+            let (s, c) = sincos_with::<A>(A::mul_add(a[k], x, b[k] * y));
             re[k] += c;
             im[k] += s;
         }
@@ -90,11 +100,11 @@ simd_dispatch! {
 }
 
 #[inline(always)]
-fn phasors_into(delta: &[f64], factor: f64, re: &mut [f64], im: &mut [f64]) {
+fn phasors_into<A: MulAdd>(delta: &[f64], factor: f64, re: &mut [f64], im: &mut [f64]) {
     let n = delta.len();
     let (re, im) = (&mut re[..n], &mut im[..n]);
     for k in 0..n {
-        let (s, c) = sincos(factor * delta[k]);
+        let (s, c) = sincos_with::<A>(factor * delta[k]);
         re[k] = c;
         im[k] = s;
     }
@@ -121,50 +131,73 @@ fn run_sum_stable(delta: f64, j0: u32, j1: u32) -> (f64, f64) {
 }
 
 #[inline(always)]
-fn rays_body(a: &[f64], b: &[f64], rays: &[Ray], runs: &[Run], acc: &mut [f64]) {
+fn rays_body<A: MulAdd>(a: &[f64], b: &[f64], rays: &[Ray], runs: &[Run], acc: &mut [f64]) {
     let n = a.len();
     let b = &b[..n];
     let mut delta = [0.0f64; CHUNK];
     let mut f_re = [0.0f64; CHUNK];
     let mut f_im = [0.0f64; CHUNK];
-    let (mut p_re, mut p_im) = ([0.0f64; CHUNK], [0.0f64; CHUNK]);
-    let (mut q_re, mut q_im) = ([0.0f64; CHUNK], [0.0f64; CHUNK]);
+    // Double buffer of boundary phasors r^j: `bufs[cur_buf]` holds r^cur.
+    let mut bufs = [[[0.0f64; CHUNK]; 2]; 2];
     for ray in rays {
         let delta = &mut delta[..n];
         for k in 0..n {
-            delta[k] = a[k] * ray.step[0] + b[k] * ray.step[1];
+            delta[k] = A::mul_add(a[k], ray.step[0], b[k] * ray.step[1]);
         }
         let ray_runs = &runs[ray.runs.clone()];
         let mut singular = false;
-        if !ray_runs.is_empty() {
-            // sum_{j0}^{j1} r^j = (r^{j0} - r^{j1+1}) (1/2 + i cot(delta/2) / 2), r = e^{i delta}.
+        let mut cur: Option<u32> = None;
+        let mut cur_buf = 0usize;
+        // Runs of one point are added directly; only longer runs need the
+        // closed-form factor, derived from r = e^{i delta}:
+        // sum_{j0}^{j1} r^j = (r^{j0} - r^{j1+1}) / (1 - r),
+        // 1 / (1 - r) = 1/2 + (i/2) cot(delta/2), cot(delta/2) = (1 + cos delta) / sin delta.
+        if ray_runs.iter().any(|r| r.j1 > r.j0) {
+            let [re1, im1] = &mut bufs[0];
+            phasors_into::<A>(delta, 1.0, re1, im1);
+            cur = Some(1);
             let (f_re, f_im) = (&mut f_re[..n], &mut f_im[..n]);
+            let (re1, im1) = (&re1[..n], &im1[..n]);
             for k in 0..n {
-                let (sh, ch) = sincos(0.5 * delta[k]);
-                let ok = sh.abs() > SINGULAR_SIN;
+                let (s, c) = (im1[k], re1[k]);
+                let ok = s.abs() > SINGULAR_SIN;
                 let mask = if ok { 0.5 } else { 0.0 };
                 f_re[k] = mask;
-                f_im[k] = mask * ch / if ok { sh } else { 1.0 };
+                f_im[k] = mask * (1.0 + c) / if ok { s } else { 1.0 };
             }
             singular = f_re.iter().any(|&m| m == 0.0);
         }
-        // (p_re, p_im) holds r^cur for the boundary index `cur`.
-        let mut cur: Option<u32> = None;
         for run in ray_runs {
             if cur != Some(run.j0) {
-                phasors_into(delta, run.j0 as f64, &mut p_re, &mut p_im);
+                let [re, im] = &mut bufs[cur_buf];
+                phasors_into::<A>(delta, run.j0 as f64, re, im);
             }
-            phasors_into(delta, (run.j1 + 1) as f64, &mut q_re, &mut q_im);
+            if run.j1 == run.j0 {
+                let [pr, pi] = &bufs[cur_buf];
+                let (re, im) = slot_mut(acc, run.slot as usize, n);
+                for k in 0..n {
+                    re[k] += pr[k];
+                    im[k] += pi[k];
+                }
+                cur = Some(run.j0);
+                continue;
+            }
+            let next = 1 - cur_buf;
+            {
+                let [re, im] = &mut bufs[next];
+                phasors_into::<A>(delta, (run.j1 + 1) as f64, re, im);
+            }
+            let [pr, pi] = &bufs[cur_buf];
+            let [qr, qi] = &bufs[next];
             let (re, im) = slot_mut(acc, run.slot as usize, n);
             let (fr, fi) = (&f_re[..n], &f_im[..n]);
-            let (pr, pi, qr, qi) = (&p_re[..n], &p_im[..n], &q_re[..n], &q_im[..n]);
+            let (pr, pi, qr, qi) = (&pr[..n], &pi[..n], &qr[..n], &qi[..n]);
             for k in 0..n {
                 let (dr, di) = (pr[k] - qr[k], pi[k] - qi[k]);
                 re[k] += dr * fr[k] - di * fi[k];
                 im[k] += dr * fi[k] + di * fr[k];
             }
-            std::mem::swap(&mut p_re, &mut q_re);
-            std::mem::swap(&mut p_im, &mut q_im);
+            cur_buf = next;
             cur = Some(run.j1 + 1);
         }
         if singular {
@@ -172,7 +205,7 @@ fn rays_body(a: &[f64], b: &[f64], rays: &[Ray], runs: &[Run], acc: &mut [f64]) 
                 if f_re[k] != 0.0 {
                     continue;
                 }
-                for run in ray_runs {
+                for run in ray_runs.iter().filter(|r| r.j1 > r.j0) {
                     let (sr, si) = run_sum_stable(delta[k], run.j0, run.j1);
                     let (re, im) = slot_mut(acc, run.slot as usize, n);
                     re[k] += sr;
@@ -182,12 +215,14 @@ fn rays_body(a: &[f64], b: &[f64], rays: &[Ray], runs: &[Run], acc: &mut [f64]) 
         }
         if let Some((slot, j)) = ray.end {
             if cur != Some(j) {
-                phasors_into(delta, j as f64, &mut p_re, &mut p_im);
+                let [re, im] = &mut bufs[cur_buf];
+                phasors_into::<A>(delta, j as f64, re, im);
             }
+            let [pr, pi] = &bufs[cur_buf];
             let (re, im) = slot_mut(acc, slot as usize, n);
             for k in 0..n {
-                re[k] += p_re[k];
-                im[k] += p_im[k];
+                re[k] += pr[k];
+                im[k] += pi[k];
             }
         }
     }
@@ -202,7 +237,7 @@ simd_dispatch! {
 }
 
 #[inline(always)]
-fn rotate_add_body(
+fn rotate_add_body<A: MulAdd>(
     a: &[f64],
     b: &[f64],
     origin: [f64; 2],
@@ -220,7 +255,7 @@ fn rotate_add_body(
         &mut im[..n],
     );
     for k in 0..n {
-        let (s, c) = sincos(a[k] * origin[0] + b[k] * origin[1]);
+        let (s, c) = sincos_with::<A>(A::mul_add(a[k], origin[0], b[k] * origin[1]));
         re[k] += c * src_re[k] - s * src_im[k];
         im[k] += c * src_im[k] + s * src_re[k];
     }

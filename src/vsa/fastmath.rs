@@ -38,18 +38,67 @@ const C12: f64 = 1.0 / 479_001_600.0;
 const C14: f64 = -1.0 / 87_178_291_200.0;
 const C16: f64 = 1.0 / 20_922_789_888_000.0;
 
+/// How a kernel evaluates `a * b + c`: fused (one rounding, needs the FMA
+/// instruction to be fast) or as a separate multiply and add.
+pub trait MulAdd {
+    /// `a * b + c`.
+    fn mul_add(a: f64, b: f64, c: f64) -> f64;
+}
+
+/// `a * b + c` with one rounding (use only where FMA is enabled).
+#[derive(Debug, Clone, Copy)]
+pub struct Fused;
+
+/// `a * b + c` as two IEEE operations.
+#[derive(Debug, Clone, Copy)]
+pub struct Unfused;
+
+impl MulAdd for Fused {
+    #[inline(always)]
+    fn mul_add(a: f64, b: f64, c: f64) -> f64 {
+        a.mul_add(b, c)
+    }
+}
+
+impl MulAdd for Unfused {
+    #[inline(always)]
+    fn mul_add(a: f64, b: f64, c: f64) -> f64 {
+        a * b + c
+    }
+}
+
 /// `(sin x, cos x)` without branches or library calls (see module docs).
 #[inline(always)]
 pub fn sincos(x: f64) -> (f64, f64) {
+    sincos_with::<Unfused>(x)
+}
+
+/// [`sincos`] with the multiply-adds evaluated by `A`.
+#[inline(always)]
+pub fn sincos_with<A: MulAdd>(x: f64) -> (f64, f64) {
+    let f = A::mul_add;
     // x = n * pi/2 + r, |r| <= pi/4.
-    let t = x * FRAC_2_PI + ROUND_MAGIC;
+    let t = f(x, FRAC_2_PI, ROUND_MAGIC);
     let quadrant = t.to_bits();
     let n = t - ROUND_MAGIC;
-    let r = ((x - n * PIO2_A) - n * PIO2_B) - n * PIO2_C;
+    let r = f(-n, PIO2_C, f(-n, PIO2_B, f(-n, PIO2_A, x)));
     let z = r * r;
-    let s = r + r * z * (S3 + z * (S5 + z * (S7 + z * (S9 + z * (S11 + z * (S13 + z * S15))))));
-    let c = 1.0
-        + z * (C2 + z * (C4 + z * (C6 + z * (C8 + z * (C10 + z * (C12 + z * (C14 + z * C16)))))));
+    let ps = f(
+        z,
+        f(z, f(z, f(z, f(z, f(z, S15, S13), S11), S9), S7), S5),
+        S3,
+    );
+    let s = f(r * z, ps, r);
+    let pc = f(
+        z,
+        f(
+            z,
+            f(z, f(z, f(z, f(z, f(z, C16, C14), C12), C10), C8), C6),
+            C4,
+        ),
+        C2,
+    );
+    let c = f(z, pc, 1.0);
     // Quadrant q = n mod 4 (low bits of the rounded value):
     // sin x = [s, c, -s, -c][q], cos x = [c, -s, -c, s][q].
     let odd = quadrant & 1;
@@ -75,6 +124,8 @@ mod tests {
             x += 0.012_345_6;
         }
         assert!(worst < 2e-15, "worst abs error {worst}");
+        let fused = sincos_with::<Fused>(1234.5678);
+        assert!((fused.0 - 1234.5678f64.sin()).abs() < 1e-14);
         for x in [
             0.0,
             -0.0,
