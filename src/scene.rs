@@ -170,7 +170,7 @@ impl Scene {
             .collect();
         scan_to_points(
             &ranges,
-            &angles,
+            angles,
             max_range_m,
             interpolation,
             pose,

@@ -165,7 +165,7 @@ fn rays_body<A: MulAdd>(a: &[f64], b: &[f64], rays: &[Ray], runs: &[Run], acc: &
                 f_re[k] = mask;
                 f_im[k] = mask * (1.0 + c) / if ok { s } else { 1.0 };
             }
-            singular = f_re.iter().any(|&m| m == 0.0);
+            singular = f_re.contains(&0.0);
         }
         for run in ray_runs {
             if cur != Some(run.j0) {

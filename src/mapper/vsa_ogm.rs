@@ -462,7 +462,8 @@ impl VsaOgm {
                     + (row[1] - scan.origin[1]).abs(),
             );
         }
-        if !(max_rate * 2.0 * reach <= MAX_PHASE) {
+        // NaN-safe: a non-finite reach also falls back.
+        if max_rate * 2.0 * reach > MAX_PHASE || !reach.is_finite() {
             return None;
         }
         let mut slots = Slots::new(2 * self.layout.n_tiles());

@@ -14,9 +14,9 @@ pub const MAX_PHASE: f64 = 1.0e6;
 const FRAC_2_PI: f64 = std::f64::consts::FRAC_2_PI;
 // pi/2 split in three parts (Cody-Waite): the first has 33 significant bits,
 // so `n * PIO2_A` is exact for |n| < 2^20.
-const PIO2_A: f64 = 1.570_796_326_734_125_614_17;
-const PIO2_B: f64 = 6.077_100_506_303_965_976_60e-11;
-const PIO2_C: f64 = 2.022_266_248_795_950_631_54e-21;
+const PIO2_A: f64 = 1.570_796_326_734_125_6;
+const PIO2_B: f64 = 6.077_100_506_303_966e-11;
+const PIO2_C: f64 = 2.022_266_248_795_950_6e-21;
 /// 1.5 * 2^52: adding and subtracting it rounds to the nearest integer and
 /// leaves that integer in the low mantissa bits.
 const ROUND_MAGIC: f64 = 6_755_399_441_055_744.0;
