@@ -11,7 +11,9 @@
 //! FMA the same code is compiled a second time with those features (and
 //! fused multiply-adds) and picked at run time. Results are therefore
 //! identical at any thread count on one machine, but may differ in the last
-//! bits between machines with and without FMA.
+//! bits between machines with and without FMA. With the cargo feature
+//! `avx512` (needs Rust >= 1.89) an AVX-512 build is added as well; it gives
+//! the same results as the AVX2 + FMA build (same fused operations).
 
 use crate::vsa::fastmath::{sincos_with, Fused, MulAdd, Unfused};
 
@@ -43,21 +45,33 @@ pub(crate) struct Ray {
 }
 
 macro_rules! simd_dispatch {
-    ($(#[$m:meta])* $vis:vis fn $name:ident / $body:ident / $avx:ident ($($arg:ident : $ty:ty),* $(,)?)) => {
-        #[cfg(target_arch = "x86_64")]
-        #[target_feature(enable = "avx2,fma")]
-        unsafe fn $avx($($arg: $ty),*) {
-            $body::<Fused>($($arg),*)
-        }
+    ($(#[$m:meta])* $vis:vis fn $name:ident / $body:ident ($($arg:ident : $ty:ty),* $(,)?)) => {
         $(#[$m])*
         $vis fn $name($($arg: $ty),*) {
+            #[cfg(all(target_arch = "x86_64", feature = "avx512"))]
+            {
+                #[target_feature(enable = "avx512f,avx2,fma")]
+                unsafe fn avx512($($arg: $ty),*) {
+                    $body::<Fused>($($arg),*)
+                }
+                if std::arch::is_x86_feature_detected!("avx512f")
+                    && std::arch::is_x86_feature_detected!("fma")
+                {
+                    // SAFETY: the CPU supports AVX-512F and FMA, checked just above.
+                    return unsafe { avx512($($arg),*) };
+                }
+            }
             #[cfg(target_arch = "x86_64")]
             {
+                #[target_feature(enable = "avx2,fma")]
+                unsafe fn avx2($($arg: $ty),*) {
+                    $body::<Fused>($($arg),*)
+                }
                 if std::arch::is_x86_feature_detected!("avx2")
                     && std::arch::is_x86_feature_detected!("fma")
                 {
                     // SAFETY: the CPU supports AVX2 and FMA, checked just above.
-                    return unsafe { $avx($($arg),*) };
+                    return unsafe { avx2($($arg),*) };
                 }
             }
             $body::<Unfused>($($arg),*)
@@ -94,7 +108,7 @@ fn points_body<A: MulAdd>(
 
 simd_dispatch! {
     /// `(re, im) += sum_p e^{i (a_k x_p + b_k y_p)}`, point by point in order.
-    pub(crate) fn add_points / points_body / points_avx2(
+    pub(crate) fn add_points / points_body(
         a: &[f64], b: &[f64], points: &[[f64; 2]], re: &mut [f64], im: &mut [f64],
     )
 }
@@ -231,7 +245,7 @@ fn rays_body<A: MulAdd>(a: &[f64], b: &[f64], rays: &[Ray], runs: &[Run], acc: &
 simd_dispatch! {
     /// Adds the rays' points (without the origin phase) to the slots of `acc`
     /// (layout of `slot_mut`), ray by ray, run by run.
-    pub(crate) fn add_rays / rays_body / rays_avx2(
+    pub(crate) fn add_rays / rays_body(
         a: &[f64], b: &[f64], rays: &[Ray], runs: &[Run], acc: &mut [f64],
     )
 }
@@ -264,7 +278,7 @@ fn rotate_add_body<A: MulAdd>(
 simd_dispatch! {
     /// `(re, im) += e^{i (a_k o_x + b_k o_y)} (src_re + i src_im)`.
     #[allow(clippy::too_many_arguments)]
-    pub(crate) fn rotate_add / rotate_add_body / rotate_add_avx2(
+    pub(crate) fn rotate_add / rotate_add_body(
         a: &[f64], b: &[f64], origin: [f64; 2], src_re: &[f64], src_im: &[f64], re: &mut [f64], im: &mut [f64],
     )
 }

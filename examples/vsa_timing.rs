@@ -1,0 +1,84 @@
+//! Per-phase timings of exact VSA-OGM on the benchmark workloads, in process
+//! CPU time as well as wall time: on a shared machine the wall time of a
+//! criterion run includes waiting for the CPU, CPU time does not.
+//!
+//! `RAYON_NUM_THREADS=1 cargo run --release --example vsa_timing`
+
+use spikemap::mapper::{entropy_decode, Mapper, VsaOgm, VsaOgmConfig};
+use spikemap::scene::workloads;
+use std::time::Instant;
+
+/// User + system CPU time of this process in ms (10 ms ticks on Linux;
+/// `None` elsewhere).
+fn cpu_ms() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let fields: Vec<&str> = stat.rsplit(')').next()?.split_whitespace().collect();
+    let utime: f64 = fields.get(11)?.parse().ok()?;
+    let stime: f64 = fields.get(12)?.parse().ok()?;
+    Some((utime + stime) * 10.0)
+}
+
+fn time<F: FnMut()>(name: &str, iterations: usize, mut f: F) {
+    let (c0, t0) = (cpu_ms(), Instant::now());
+    for _ in 0..iterations {
+        f();
+    }
+    let wall = t0.elapsed().as_secs_f64() * 1e3 / iterations as f64;
+    match (c0, cpu_ms()) {
+        (Some(a), Some(b)) => println!(
+            "{name:38} cpu {:9.3} ms   wall {wall:9.3} ms",
+            (b - a) / iterations as f64
+        ),
+        _ => println!("{name:38} wall {wall:9.3} ms"),
+    }
+}
+
+fn main() {
+    let (mars_spec, mars_scan) = workloads::mars_explorer();
+    let mut mars = VsaOgm::new(mars_spec, VsaOgmConfig::default()).expect("valid config");
+    let (race_spec, race_scan) = workloads::race_car();
+    let race_cfg = VsaOgmConfig {
+        dim: 10_000,
+        length_scale_m: 1.0,
+        tiles: 8,
+        entropy_radius_cells: [1, 1],
+        seed: 0,
+    };
+    let mut race = VsaOgm::new(race_spec, race_cfg).expect("valid config");
+    println!("threads: {}", rayon::current_num_threads());
+
+    time("mars: update_scan", 2000, || {
+        mars.reset();
+        mars.update_scan(&mars_scan).expect("valid scan");
+    });
+    time("mars: update_scan + heatmaps", 2000, || {
+        mars.reset();
+        mars.update_scan(&mars_scan).expect("valid scan");
+        mars.heatmaps();
+    });
+    time("mars: update_scan + grid", 2000, || {
+        mars.reset();
+        mars.update_scan(&mars_scan).expect("valid scan");
+        mars.grid();
+    });
+    let h = mars.heatmaps();
+    time("mars: entropy_decode", 2000, || {
+        entropy_decode(h.occupied.view(), h.empty.view(), 1, 1);
+    });
+
+    time("race car: update_scan", 40, || {
+        race.reset();
+        race.update_scan(&race_scan).expect("valid scan");
+    });
+    time("race car: update_scan + grid", 40, || {
+        race.reset();
+        race.update_scan(&race_scan).expect("valid scan");
+        race.grid();
+    });
+    let (points, labels) = race_scan.points();
+    time("race car: update (flattened points)", 5, || {
+        race.reset();
+        race.update(points.view(), labels.view())
+            .expect("valid points");
+    });
+}
