@@ -61,6 +61,15 @@ fn main() {
         mars.update_scan(&mars_scan).expect("valid scan");
         mars.grid();
     });
+    mars.reset();
+    mars.update_scan(&mars_scan).expect("valid scan");
+    let fresh = mars.clone();
+    time("mars: clone (for the next line)", 2000, || {
+        std::hint::black_box(fresh.clone());
+    });
+    time("mars: clone + heatmaps of 8 stale tiles", 2000, || {
+        std::hint::black_box(fresh.clone().heatmaps());
+    });
     let h = mars.heatmaps();
     time("mars: entropy_decode", 2000, || {
         entropy_decode(h.occupied.view(), h.empty.view(), 1, 1);

@@ -50,6 +50,8 @@ use std::f64::consts::PI;
 
 const STATE_KIND: &str = "VsaOgm";
 const STATE_VERSION: u32 = 1;
+/// Tile heatmaps computed per matrix product in [`VsaOgm::refresh`].
+const QUERY_BATCH: usize = 4;
 /// Refuse configurations whose state would exceed this many bytes.
 const MAX_STATE_BYTES: usize = 1 << 32;
 
@@ -557,7 +559,11 @@ impl VsaOgm {
         Some(report)
     }
 
-    /// Recomputes the heatmaps of stale groups.
+    /// Recomputes the heatmaps of stale groups: per fixed batch of
+    /// [`QUERY_BATCH`] groups, one matrix product
+    /// `(batch q_x x 2K) (2K x q_y)` (stacking amortises the packing of the
+    /// shared right-hand side; fixed batches keep results independent of
+    /// the thread count).
     fn refresh(&mut self) {
         let stale: Vec<usize> = (0..self.stale.len()).filter(|&g| self.stale[g]).collect();
         if stale.is_empty() {
@@ -568,44 +574,49 @@ impl VsaOgm {
         let d = self.config.dim as f64;
         let this = &*self;
         let maps: Vec<Array2<f64>> = stale
-            .par_iter()
-            .map(|&g| {
-                let (re, im) = this.memory[2 * k * g..2 * k * (g + 1)].split_at(k);
-                let mut n2 = 0.0;
-                for i in 0..k {
-                    n2 += this.weights[i] * (re[i] * re[i] + im[i] * im[i]);
-                }
-                let norm = (n2 / d).sqrt();
-                if !(norm > 0.0 && norm.is_finite()) {
-                    return Array2::zeros((qx, qy));
-                }
-                let scale = 1.0 / (d * norm);
-                // L[i, k] = Re, L[i, K + k] = Im of G_k conj(A_ik), G_k = w_k F_k / (D ||M||).
-                let mut lhs = Array2::<f64>::zeros((qx, 2 * k));
-                for i in 0..qx {
-                    let (ar, ai) = (this.cell_x_re.row(i), this.cell_x_im.row(i));
-                    let mut row = lhs.row_mut(i);
-                    let row = row.as_slice_mut().expect("contiguous row");
-                    let (lr, li) = row.split_at_mut(k);
-                    for kk in 0..k {
-                        let s = this.weights[kk] * scale;
-                        let (gr, gi) = (s * re[kk], s * im[kk]);
-                        lr[kk] = gr * ar[kk] + gi * ai[kk];
-                        li[kk] = gi * ar[kk] - gr * ai[kk];
+            .par_chunks(QUERY_BATCH)
+            .map(|batch| {
+                let mut lhs = Array2::<f64>::zeros((batch.len() * qx, 2 * k));
+                for (b, &g) in batch.iter().enumerate() {
+                    let (re, im) = this.memory[2 * k * g..2 * k * (g + 1)].split_at(k);
+                    let mut n2 = 0.0;
+                    for i in 0..k {
+                        n2 += this.weights[i] * (re[i] * re[i] + im[i] * im[i]);
+                    }
+                    let norm = (n2 / d).sqrt();
+                    if !(norm > 0.0 && norm.is_finite()) {
+                        continue; // zero memory -> zero heatmap
+                    }
+                    let scale = 1.0 / (d * norm);
+                    // L[i, k] = Re, L[i, K + k] = Im of G_k conj(A_ik), G_k = w_k F_k / (D ||M||).
+                    for i in 0..qx {
+                        let (ar, ai) = (this.cell_x_re.row(i), this.cell_x_im.row(i));
+                        let mut row = lhs.row_mut(b * qx + i);
+                        let row = row.as_slice_mut().expect("contiguous row");
+                        let (lr, li) = row.split_at_mut(k);
+                        for kk in 0..k {
+                            let s = this.weights[kk] * scale;
+                            let (gr, gi) = (s * re[kk], s * im[kk]);
+                            lr[kk] = gr * ar[kk] + gi * ai[kk];
+                            li[kk] = gi * ar[kk] - gr * ai[kk];
+                        }
                     }
                 }
                 lhs.dot(&this.query_rhs)
             })
             .collect();
         let cells = qx * qy;
-        for (&g, map) in stale.iter().zip(maps) {
-            for (dst, src) in self.heat[g * cells..(g + 1) * cells]
-                .iter_mut()
-                .zip(map.iter())
-            {
-                *dst = *src;
+        for (batch, map) in stale.chunks(QUERY_BATCH).zip(maps) {
+            for (b, &g) in batch.iter().enumerate() {
+                let rows = map.slice(ndarray::s![b * qx..(b + 1) * qx, ..]);
+                for (dst, src) in self.heat[g * cells..(g + 1) * cells]
+                    .iter_mut()
+                    .zip(rows.iter())
+                {
+                    *dst = *src;
+                }
+                self.stale[g] = false;
             }
-            self.stale[g] = false;
         }
     }
 
