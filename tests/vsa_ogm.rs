@@ -494,8 +494,13 @@ fn drive_aucs(length_scale_m: f64) -> (f64, f64) {
     )
 }
 
-/// Measured (D = 4096, 4 tiles, radii 1/1, seed 0; see BENCHMARKS.md):
-/// l = 1: entropy 0.96x, raw difference 0.9xx; l = 3: see the printout.
+/// Measured (D = 4096, 4 tiles, radii 1/1, seed 0, 180 rays, 12 m, M = 24;
+/// recorded in BENCHMARKS.md): l = 1 m: entropy decoder 0.9673, raw
+/// occupied - empty 0.9669; l = 3 m: entropy 0.8104, raw 0.9485 (with beams
+/// ending 1e-6 m inside the surface, as on main since 122efab: 0.9697,
+/// 0.9665, 0.8263, 0.9512). At l = 3 the
+/// kernel is wider than most obstacles and the entropy decoder loses more
+/// than the raw difference does.
 #[test]
 fn standard_drive_is_mapped_accurately() {
     let (entropy_l1, raw_l1) = drive_aucs(1.0);
@@ -503,4 +508,6 @@ fn standard_drive_is_mapped_accurately() {
     println!("AUC l=1: entropy {entropy_l1:.4}, raw {raw_l1:.4}; l=3: entropy {entropy_l3:.4}, raw {raw_l3:.4}");
     assert!(entropy_l1 >= 0.95, "entropy decoder AUC {entropy_l1}");
     assert!(raw_l1 >= 0.95, "raw heatmap AUC {raw_l1}");
+    // A wider kernel blurs thin walls: both scores degrade, the raw one less.
+    assert!(entropy_l3 < entropy_l1 && raw_l3 > entropy_l3);
 }
