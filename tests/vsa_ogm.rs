@@ -511,3 +511,33 @@ fn standard_drive_is_mapped_accurately() {
     // A wider kernel blurs thin walls: both scores degrade, the raw one less.
     assert!(entropy_l3 < entropy_l1 && raw_l3 > entropy_l3);
 }
+
+#[test]
+fn far_reaching_rays_fall_back_to_the_flattened_points() {
+    // Rays of 1e6 m at l = 0.5 m would need phases beyond the accurate range
+    // of the fast sincos; update_scan must then use the per-point path.
+    let spec = GridSpec::new([0.0, 10.0, 0.0, 10.0], 1.0).unwrap();
+    let cfg = VsaOgmConfig {
+        dim: 64,
+        length_scale_m: 0.5,
+        tiles: 2,
+        ..VsaOgmConfig::default()
+    };
+    let scan = scan_to_points(
+        &[3.0, 1e6, 2.0],
+        &[0.0, 1.0, 2.0],
+        2e6,
+        500,
+        Pose::new(5.0, 5.0, 0.0),
+        AngleConvention::Standard,
+    )
+    .unwrap();
+    let mut rays = VsaOgm::new(spec, cfg).unwrap();
+    let mut flat = VsaOgm::new(spec, cfg).unwrap();
+    let r1 = rays.update_scan(&scan).unwrap();
+    let (p, l) = scan.points();
+    let r2 = flat.update(p.view(), l.view()).unwrap();
+    assert_eq!(r1, r2);
+    assert!(r1.dropped_outside > 0);
+    assert_eq!(saved(&rays), saved(&flat));
+}
