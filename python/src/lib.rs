@@ -6,6 +6,7 @@ use pyo3::prelude::*;
 mod convert;
 mod errors;
 mod geometry;
+mod mappers;
 mod scene;
 
 /// The compiled core of the `spikemap` Python package.
@@ -13,6 +14,7 @@ mod scene;
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     errors::register(m)?;
     geometry::register(m)?;
+    mappers::register(m)?;
     scene::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
