@@ -61,7 +61,7 @@ pub fn points(obj: &Bound<'_, PyAny>) -> PyResult<Array2<f64>> {
 pub fn vector(obj: &Bound<'_, PyAny>, what: &str, n: Option<usize>) -> PyResult<Array1<f64>> {
     let arr = as_f64_array(obj, what)?;
     let shape = arr.shape().to_vec();
-    if shape.len() != 1 && !(arr.len() == 0) {
+    if shape.len() != 1 && !arr.is_empty() {
         return Err(shape_error(format!(
             "`{what}` must be one-dimensional, got shape {shape:?}"
         )));

@@ -16,7 +16,7 @@ pub fn convention(name: &str) -> PyResult<AngleConvention> {
     }
 }
 
-type PointsAndLabels<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<u8>>);
+pub type PointsAndLabels<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<u8>>);
 
 /// Converts a scan to world-frame labelled points; see `spikemap.geometry`.
 #[pyfunction]

@@ -279,12 +279,16 @@ py_mapper!(PyBhm, Bhm, {
         let mut config = BhmConfig::default();
         match (gamma, length_scale) {
             (Some(_), Some(_)) => {
-                return Err(invalid_parameter("give either `gamma` or `length_scale`, not both"))
+                return Err(invalid_parameter(
+                    "give either `gamma` or `length_scale`, not both",
+                ))
             }
             (Some(g), None) => config.gamma_per_m2 = g,
             (None, Some(l)) => {
                 if !(l.is_finite() && l > 0.0) {
-                    return Err(invalid_parameter(format!("`length_scale` must be finite and > 0, got {l}")));
+                    return Err(invalid_parameter(format!(
+                        "`length_scale` must be finite and > 0, got {l}"
+                    )));
                 }
                 config.gamma_per_m2 = 1.0 / (2.0 * l * l)
             }

@@ -2,7 +2,8 @@
 
 use crate::convert;
 use crate::errors::{invalid_parameter, to_py};
-use numpy::{IntoPyArray, PyArray1, PyArray2};
+use crate::geometry::PointsAndLabels;
+use numpy::{IntoPyArray, PyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use spikemap::geometry::GridSpec;
@@ -71,7 +72,7 @@ impl PyScene {
         interpolation: usize,
         noise: f64,
         seed: u64,
-    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<u8>>)> {
+    ) -> PyResult<PointsAndLabels<'py>> {
         let pose = convert::pose(pose)?;
         if !(0.0..1.0).contains(&noise) {
             return Err(invalid_parameter(format!(
