@@ -6,6 +6,7 @@ use pyo3::prelude::*;
 mod convert;
 mod errors;
 mod geometry;
+mod mappers;
 mod racecar;
 mod scene;
 
@@ -14,6 +15,7 @@ mod scene;
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     errors::register(m)?;
     geometry::register(m)?;
+    mappers::register(m)?;
     racecar::register(m)?;
     scene::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
