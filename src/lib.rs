@@ -8,11 +8,13 @@
 //! * [`vsa`]: the FHRR / spatial-semantic-pointer algebra.
 //! * [`geometry`]: LiDAR scans to labelled points; the world grid.
 //! * [`mapper`]: the [`mapper::Mapper`] trait and the mappers.
+//! * [`envs`]: environment dynamics (MarsExplorer).
 //! * [`scene`]: synthetic scenes with exact ground truth.
 //! * [`metrics`]: ROC AUC, Pearson r.
 //! * [`persist`]: the versioned state-file format.
 #![warn(missing_docs)]
 
+pub mod envs;
 pub mod error;
 pub mod geometry;
 pub mod mapper;

@@ -1,0 +1,926 @@
+//! MarsExplorer: explore an unknown square grid world with a LiDAR.
+//!
+//! A rebuild of the environment of Koutras et al. (2021) as the seed paper
+//! uses it (levels 1, 5, 10 = 20 x 20, 30 x 30, 40 x 40 cells).
+//!
+//! # World
+//! `N x N` cells indexed `(ix, iy)`, `ix` along x (axis 0), `iy` along y
+//! (axis 1). In the world frame of [`crate::geometry::GridSpec`] with bounds
+//! `(0, N, 0, N)` and 1 m cells, cell `(ix, iy)` covers `[ix, ix+1) x [iy, iy+1)`
+//! and the agent stands at its centre `(ix + 0.5, iy + 0.5)`, heading 0.
+//!
+//! # Layout (the original generator's random mode)
+//! `n_blocks` rectangular blocks; block `b` has its anchor (lowest corner)
+//! uniform in `[margin, N-1-margin)^2` and sides uniform in
+//! `[block_min, block_max]` (inclusive), clipped to the map; blocks may
+//! overlap. [`MarsConfig::for_size`] scales the original 12 blocks of 2 x 2 on
+//! 21 x 21 (density about 10%) with the area, so the density stays about the
+//! same. The start cell is always cleared.
+//!
+//! # LiDAR
+//! `n_rays` rays at `theta_k = 2 pi k / n_rays`, direction `(cos, sin)` in
+//! `(x, y)`. As in the original, each ray is sampled at `ray_samples` evenly
+//! spaced distances `t_j = j r / (ray_samples - 1)` from the agent's cell
+//! centre, and each sample is rounded to the cell `(ix + round(t cos),
+//! iy + round(t sin))` (rounding half up, so the table of cells per ray is
+//! the same from every cell). Walking the cells in order, a ray stops at the
+//! first cell outside the map (the border is not a wall) or at the first
+//! obstacle cell, which is seen too. Every cell a ray passes becomes explored.
+//!
+//! The reported range of a ray is `r` (the maximum) when it hits nothing, and
+//! otherwise the distance to the middle of the ray's chord through the hit
+//! cell, so that the ray's end point `p + range (cos, sin)` lies inside the
+//! obstacle cell (the original reports the distance to the cell's centre,
+//! which can put the end point in a neighbouring cell).
+//!
+//! Differences from the original code, deliberately: samples outside the
+//! map are dropped (the original clips them onto the border row and so
+//! reveals border cells no ray reaches); cells behind the hit obstacle are
+//! never revealed (the original's `range + 0.5` can reveal one on axis-aligned
+//! rays).
+//!
+//! # Step
+//! Actions move one cell: 0 `+x`, 1 `-x`, 2 `+y`, 3 `-y` (the original's
+//! order; with y up these are right, left, up, down). An invalid move (into an
+//! obstacle or off the map) leaves the agent in place and ends the episode.
+//! The reward is given by [`MarsReward`]; the episode is truncated after
+//! `max_steps` steps.
+
+use crate::error::{require_positive, Error, Result};
+use crate::rng::Rng;
+
+/// Value of an unexplored cell in the observation.
+pub const UNKNOWN: f32 = 0.0;
+/// Value of an explored free cell.
+pub const FREE: f32 = 0.3;
+/// Value of the agent's cell.
+pub const AGENT: f32 = 0.6;
+/// Value of an explored obstacle cell.
+pub const OBSTACLE: f32 = 1.0;
+
+/// The four moves. With y up: right, left, up, down.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Action {
+    /// `ix + 1`.
+    PlusX = 0,
+    /// `ix - 1`.
+    MinusX = 1,
+    /// `iy + 1`.
+    PlusY = 2,
+    /// `iy - 1`.
+    MinusY = 3,
+}
+
+impl Action {
+    /// The action with index `index` (0..4).
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] for an index outside 0..4.
+    pub fn from_index(index: i64) -> Result<Self> {
+        match index {
+            0 => Ok(Action::PlusX),
+            1 => Ok(Action::MinusX),
+            2 => Ok(Action::PlusY),
+            3 => Ok(Action::MinusY),
+            _ => Err(Error::param(
+                "action",
+                format!("must be 0, 1, 2 or 3, got {index}"),
+            )),
+        }
+    }
+
+    /// `(dx, dy)` of the move.
+    pub fn delta(self) -> (i64, i64) {
+        match self {
+            Action::PlusX => (1, 0),
+            Action::MinusX => (-1, 0),
+            Action::PlusY => (0, 1),
+            Action::MinusY => (0, -1),
+        }
+    }
+}
+
+/// Reward constants.
+///
+/// A valid move earns `new_cells - move_cost`, where `new_cells` counts the
+/// cells explored for the first time by the scan after the move (free and
+/// obstacle cells alike). When the explored fraction reaches
+/// `coverage_threshold` the episode terminates and the reward becomes
+/// `new_cells - move_cost + bonus`, or just `bonus` when `bonus_replaces`.
+/// An invalid move terminates with `collision` (into an obstacle) or
+/// `out_of_bounds` (off the map), replacing the other terms.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MarsReward {
+    /// Cost per move (subtracted).
+    pub move_cost: f64,
+    /// Bonus on reaching the coverage threshold.
+    pub bonus: f64,
+    /// Whether the bonus replaces the step reward instead of adding to it.
+    pub bonus_replaces: bool,
+    /// Reward for moving into an obstacle (terminal).
+    pub collision: f64,
+    /// Reward for moving off the map (terminal).
+    pub out_of_bounds: f64,
+    /// Explored fraction of all cells that ends the episode.
+    pub coverage_threshold: f64,
+}
+
+impl MarsReward {
+    /// The seed paper's constants: move cost 0.5, +100 at 95% coverage
+    /// (added), -100 for an invalid move.
+    pub fn paper() -> Self {
+        MarsReward {
+            move_cost: 0.5,
+            bonus: 100.0,
+            bonus_replaces: false,
+            collision: -100.0,
+            out_of_bounds: -100.0,
+            coverage_threshold: 0.95,
+        }
+    }
+
+    /// The original code's defaults (`explorer-v01`): move cost 0.2, 400 at
+    /// 95% coverage (replacing the step reward), -400 for an invalid move.
+    pub fn original() -> Self {
+        MarsReward {
+            move_cost: 0.2,
+            bonus: 400.0,
+            bonus_replaces: true,
+            collision: -400.0,
+            out_of_bounds: -400.0,
+            coverage_threshold: 0.95,
+        }
+    }
+
+    fn validate(&self) -> Result<()> {
+        let finite = [
+            self.move_cost,
+            self.bonus,
+            self.collision,
+            self.out_of_bounds,
+        ];
+        if finite.iter().any(|v| !v.is_finite()) {
+            return Err(Error::param("reward", "constants must be finite"));
+        }
+        if !(self.coverage_threshold > 0.0 && self.coverage_threshold <= 1.0) {
+            return Err(Error::param(
+                "coverage_threshold",
+                format!("must be in (0, 1], got {}", self.coverage_threshold),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Configuration of a [`MarsExplorer`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct MarsConfig {
+    /// Side of the square map in cells.
+    pub size: usize,
+    /// Number of obstacle blocks per layout.
+    pub n_blocks: usize,
+    /// Smallest block side (cells).
+    pub block_min: usize,
+    /// Largest block side (cells, inclusive).
+    pub block_max: usize,
+    /// Anchors lie in `[margin, size-1-margin)` along each axis.
+    pub margin: usize,
+    /// LiDAR rays over 360 degrees.
+    pub n_rays: usize,
+    /// LiDAR range in cells (= metres).
+    pub lidar_range_cells: f64,
+    /// Samples per ray (the original uses 200).
+    pub ray_samples: usize,
+    /// Start cell `(ix, iy)`.
+    pub start: (usize, usize),
+    /// Steps after which the episode is truncated.
+    pub max_steps: usize,
+    /// Reward constants.
+    pub reward: MarsReward,
+}
+
+/// Map side of the seed paper's levels: 1 -> 20, 5 -> 30, 10 -> 40.
+///
+/// # Errors
+/// [`Error::InvalidParameter`] for any other level.
+pub fn level_size(level: u32) -> Result<usize> {
+    match level {
+        1 => Ok(20),
+        5 => Ok(30),
+        10 => Ok(40),
+        _ => Err(Error::param(
+            "level",
+            format!("the paper defines levels 1, 5 and 10, got {level}; pass a size instead"),
+        )),
+    }
+}
+
+impl MarsConfig {
+    /// Defaults for an `size x size` map: `round(12 size^2 / 441)` blocks
+    /// of 2 x 2 (the original's 12 blocks on 21 x 21, about 10% obstacles),
+    /// margin 1, 32 rays of range 6, 200 samples per ray, start `(0, 0)`,
+    /// `max_steps = size^2`, the paper's rewards.
+    pub fn for_size(size: usize) -> Self {
+        let area = (size * size) as f64;
+        MarsConfig {
+            size,
+            n_blocks: (12.0 * area / 441.0).round() as usize,
+            block_min: 2,
+            block_max: 2,
+            margin: 1,
+            n_rays: 32,
+            lidar_range_cells: 6.0,
+            ray_samples: 200,
+            start: (0, 0),
+            max_steps: size * size,
+            reward: MarsReward::paper(),
+        }
+    }
+
+    /// [`MarsConfig::for_size`] for one of the paper's levels (1, 5, 10).
+    ///
+    /// # Errors
+    /// See [`level_size`].
+    pub fn level(level: u32) -> Result<Self> {
+        Ok(Self::for_size(level_size(level)?))
+    }
+
+    /// Checks every field.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming the first bad field.
+    pub fn validate(&self) -> Result<()> {
+        if self.size < 4 || self.size > 4096 {
+            return Err(Error::param(
+                "size",
+                format!("must be in 4..=4096, got {}", self.size),
+            ));
+        }
+        if 2 * self.margin + 1 >= self.size {
+            return Err(Error::param(
+                "margin",
+                format!(
+                    "leaves no room for anchors: need 2 * margin + 1 < size, got margin {} for size {}",
+                    self.margin, self.size
+                ),
+            ));
+        }
+        if self.block_min == 0 || self.block_min > self.block_max {
+            return Err(Error::param(
+                "block_size",
+                format!(
+                    "need 1 <= block_min <= block_max, got ({}, {})",
+                    self.block_min, self.block_max
+                ),
+            ));
+        }
+        if self.n_rays == 0 || self.n_rays > 4096 {
+            return Err(Error::param(
+                "n_rays",
+                format!("must be in 1..=4096, got {}", self.n_rays),
+            ));
+        }
+        require_positive("lidar_range", self.lidar_range_cells)?;
+        if self.lidar_range_cells > 1024.0 {
+            return Err(Error::param(
+                "lidar_range",
+                format!("must be at most 1024 cells, got {}", self.lidar_range_cells),
+            ));
+        }
+        if self.ray_samples < 2 || self.ray_samples > 100_000 {
+            return Err(Error::param(
+                "ray_samples",
+                format!("must be in 2..=100000, got {}", self.ray_samples),
+            ));
+        }
+        if self.start.0 >= self.size || self.start.1 >= self.size {
+            return Err(Error::param(
+                "start",
+                format!(
+                    "{:?} is outside a {} x {} map",
+                    self.start, self.size, self.size
+                ),
+            ));
+        }
+        if self.max_steps == 0 {
+            return Err(Error::param("max_steps", "must be at least 1"));
+        }
+        self.reward.validate()
+    }
+}
+
+/// One cell a ray passes, relative to the agent's cell, with the ray's
+/// chord through it (distances from the agent's cell centre).
+#[derive(Debug, Clone, Copy)]
+struct RayCell {
+    dx: i32,
+    dy: i32,
+    /// Distance to the middle of the chord, clamped inside `(0, r)`.
+    hit_range: f64,
+}
+
+/// The cells each ray visits, in order, from any cell (translation
+/// invariant because samples are rounded half up relative to the centre).
+fn ray_tables(n_rays: usize, range: f64, samples: usize) -> (Vec<f64>, Vec<Vec<RayCell>>) {
+    let angles: Vec<f64> = (0..n_rays)
+        .map(|k| 2.0 * std::f64::consts::PI * k as f64 / n_rays as f64)
+        .collect();
+    let tables = angles
+        .iter()
+        .map(|&theta| {
+            let (s, c) = theta.sin_cos();
+            let mut cells: Vec<RayCell> = Vec::new();
+            let mut last = (0, 0);
+            for j in 1..samples {
+                let t = j as f64 * range / (samples - 1) as f64;
+                let cell = ((t * c + 0.5).floor() as i32, (t * s + 0.5).floor() as i32);
+                if cell != last && cell != (0, 0) {
+                    last = cell;
+                    cells.push(RayCell {
+                        dx: cell.0,
+                        dy: cell.1,
+                        hit_range: chord_middle(c, s, cell, range),
+                    });
+                }
+            }
+            cells
+        })
+        .collect();
+    (angles, tables)
+}
+
+/// Distance to the middle of the chord of the ray `t (c, s)`, `t in [0, r]`,
+/// through the square `[dx - 0.5, dx + 0.5] x [dy - 0.5, dy + 0.5]` (slab
+/// method), kept strictly below `r` so that a hit is never read as a miss.
+fn chord_middle(c: f64, s: f64, cell: (i32, i32), range: f64) -> f64 {
+    let mut t_in = 0.0_f64;
+    let mut t_out = range;
+    for (dir, centre) in [(c, cell.0 as f64), (s, cell.1 as f64)] {
+        if dir.abs() < 1e-12 {
+            continue; // parallel to this slab; the samples put it inside
+        }
+        let a = (centre - 0.5) / dir;
+        let b = (centre + 0.5) / dir;
+        t_in = t_in.max(a.min(b));
+        t_out = t_out.min(a.max(b));
+    }
+    (0.5 * (t_in + t_out)).min(range * (1.0 - 1e-9))
+}
+
+/// What one step did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepOutcome {
+    /// The step's reward.
+    pub reward: f64,
+    /// The episode ended (coverage reached or invalid move).
+    pub terminated: bool,
+    /// The step limit was reached without termination.
+    pub truncated: bool,
+    /// Cells explored for the first time in this step.
+    pub new_cells: usize,
+    /// The move went into an obstacle.
+    pub collision: bool,
+    /// The move went off the map.
+    pub out_of_bounds: bool,
+}
+
+/// The MarsExplorer environment; see the module docs.
+///
+/// ```
+/// use spikemap::envs::{Action, MarsConfig, MarsExplorer};
+/// let mut env = MarsExplorer::new(MarsConfig::level(1)?)?;
+/// env.reset(7);
+/// let out = env.step(Action::PlusX)?;
+/// assert!(out.reward >= -100.0);
+/// # Ok::<(), spikemap::Error>(())
+/// ```
+#[derive(Debug, Clone)]
+pub struct MarsExplorer {
+    config: MarsConfig,
+    angles: Vec<f64>,
+    tables: Vec<Vec<RayCell>>,
+    /// 1 where an obstacle is, `[ix * size + iy]`.
+    obstacles: Vec<u8>,
+    /// Observation values without the agent mark, `[ix * size + iy]`.
+    explored: Vec<f32>,
+    explored_count: usize,
+    ranges: Vec<f64>,
+    agent: (usize, usize),
+    steps: usize,
+    done: bool,
+}
+
+impl MarsExplorer {
+    /// A new environment; call [`MarsExplorer::reset`] before stepping (it
+    /// starts on an empty map).
+    ///
+    /// # Errors
+    /// See [`MarsConfig::validate`].
+    pub fn new(config: MarsConfig) -> Result<Self> {
+        config.validate()?;
+        let (angles, tables) =
+            ray_tables(config.n_rays, config.lidar_range_cells, config.ray_samples);
+        let n = config.size * config.size;
+        let mut env = MarsExplorer {
+            angles,
+            tables,
+            obstacles: vec![0; n],
+            explored: vec![UNKNOWN; n],
+            explored_count: 0,
+            ranges: vec![config.lidar_range_cells; config.n_rays],
+            agent: config.start,
+            steps: 0,
+            done: false,
+            config,
+        };
+        env.start_episode();
+        Ok(env)
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &MarsConfig {
+        &self.config
+    }
+
+    /// New random layout from `seed`, agent at the start cell, first scan.
+    pub fn reset(&mut self, seed: u64) {
+        let mut rng = Rng::new(seed);
+        let size = self.config.size;
+        self.obstacles.fill(0);
+        let span = (size - 1 - 2 * self.config.margin) as u64;
+        let sides = (self.config.block_max - self.config.block_min + 1) as u64;
+        for _ in 0..self.config.n_blocks {
+            let ax = self.config.margin + rng.below(span) as usize;
+            let ay = self.config.margin + rng.below(span) as usize;
+            let wx = self.config.block_min + rng.below(sides) as usize;
+            let wy = self.config.block_min + rng.below(sides) as usize;
+            for ix in ax..(ax + wx).min(size) {
+                for iy in ay..(ay + wy).min(size) {
+                    self.obstacles[ix * size + iy] = 1;
+                }
+            }
+        }
+        let (sx, sy) = self.config.start;
+        self.obstacles[sx * size + sy] = 0;
+        self.start_episode();
+    }
+
+    /// Starts an episode on a given layout: `obstacles[ix * size + iy]`
+    /// nonzero where an obstacle is.
+    ///
+    /// # Errors
+    /// [`Error::Shape`] if the length is not `size^2`;
+    /// [`Error::InvalidParameter`] if the start cell is blocked. The
+    /// environment is unchanged on error.
+    pub fn reset_with_layout(&mut self, obstacles: &[u8]) -> Result<()> {
+        let size = self.config.size;
+        if obstacles.len() != size * size {
+            return Err(Error::Shape(format!(
+                "layout has {} cells, expected {size} x {size}",
+                obstacles.len()
+            )));
+        }
+        let (sx, sy) = self.config.start;
+        if obstacles[sx * size + sy] != 0 {
+            return Err(Error::param(
+                "layout",
+                format!("the start cell {:?} is blocked", self.config.start),
+            ));
+        }
+        for (dst, &src) in self.obstacles.iter_mut().zip(obstacles) {
+            *dst = u8::from(src != 0);
+        }
+        self.start_episode();
+        Ok(())
+    }
+
+    fn start_episode(&mut self) {
+        self.explored.fill(UNKNOWN);
+        self.explored_count = 0;
+        self.agent = self.config.start;
+        self.steps = 0;
+        self.done = false;
+        self.scan();
+    }
+
+    /// Casts the rays from the agent's cell, marks what they see as
+    /// explored and returns how many cells were new.
+    fn scan(&mut self) -> usize {
+        let size = self.config.size as i64;
+        let (ax, ay) = (self.agent.0 as i64, self.agent.1 as i64);
+        let before = self.explored_count;
+        self.reveal(self.agent.0 * self.config.size + self.agent.1);
+        for k in 0..self.tables.len() {
+            let mut range = self.config.lidar_range_cells;
+            for i in 0..self.tables[k].len() {
+                let cell = self.tables[k][i];
+                let (cx, cy) = (ax + cell.dx as i64, ay + cell.dy as i64);
+                if cx < 0 || cy < 0 || cx >= size || cy >= size {
+                    break;
+                }
+                let idx = (cx * size + cy) as usize;
+                self.reveal(idx);
+                if self.obstacles[idx] != 0 {
+                    range = cell.hit_range;
+                    break;
+                }
+            }
+            self.ranges[k] = range;
+        }
+        self.explored_count - before
+    }
+
+    #[inline]
+    fn reveal(&mut self, idx: usize) {
+        if self.explored[idx] == UNKNOWN {
+            self.explored[idx] = if self.obstacles[idx] != 0 {
+                OBSTACLE
+            } else {
+                FREE
+            };
+            self.explored_count += 1;
+        }
+    }
+
+    /// Moves the agent one cell, scans and scores the step.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] if the episode has already ended (call
+    /// [`MarsExplorer::reset`]); nothing changes then.
+    pub fn step(&mut self, action: Action) -> Result<StepOutcome> {
+        if self.done {
+            return Err(Error::param(
+                "step",
+                "the episode has ended (terminated or truncated); call reset first",
+            ));
+        }
+        self.steps += 1;
+        let rw = self.config.reward;
+        let size = self.config.size as i64;
+        let (dx, dy) = action.delta();
+        let (tx, ty) = (self.agent.0 as i64 + dx, self.agent.1 as i64 + dy);
+        let mut out = StepOutcome {
+            reward: 0.0,
+            terminated: false,
+            truncated: false,
+            new_cells: 0,
+            collision: false,
+            out_of_bounds: false,
+        };
+        if tx < 0 || ty < 0 || tx >= size || ty >= size {
+            out.out_of_bounds = true;
+            out.terminated = true;
+            out.reward = rw.out_of_bounds;
+        } else if self.obstacles[(tx * size + ty) as usize] != 0 {
+            out.collision = true;
+            out.terminated = true;
+            out.reward = rw.collision;
+        } else {
+            self.agent = (tx as usize, ty as usize);
+            out.new_cells = self.scan();
+            out.reward = out.new_cells as f64 - rw.move_cost;
+            if self.coverage() >= rw.coverage_threshold {
+                out.terminated = true;
+                out.reward = if rw.bonus_replaces {
+                    rw.bonus
+                } else {
+                    out.reward + rw.bonus
+                };
+            }
+        }
+        out.truncated = !out.terminated && self.steps >= self.config.max_steps;
+        self.done = out.terminated || out.truncated;
+        Ok(out)
+    }
+
+    /// Explored fraction of all cells (free and obstacle cells alike).
+    pub fn coverage(&self) -> f64 {
+        self.explored_count as f64 / (self.config.size * self.config.size) as f64
+    }
+
+    /// Number of explored cells.
+    pub fn explored_cells(&self) -> usize {
+        self.explored_count
+    }
+
+    /// Steps taken in this episode.
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+
+    /// Whether the episode has ended.
+    pub fn is_done(&self) -> bool {
+        self.done
+    }
+
+    /// The agent's cell `(ix, iy)`.
+    pub fn agent_cell(&self) -> (usize, usize) {
+        self.agent
+    }
+
+    /// The agent's pose `(x, y, yaw)` in the world frame (cell centre,
+    /// heading 0: the LiDAR angles are world angles).
+    pub fn agent_pose(&self) -> (f64, f64, f64) {
+        (self.agent.0 as f64 + 0.5, self.agent.1 as f64 + 0.5, 0.0)
+    }
+
+    /// Range of each ray (cells), `lidar_range` where nothing was hit.
+    pub fn ranges(&self) -> &[f64] {
+        &self.ranges
+    }
+
+    /// Angle of each ray (rad, counter-clockwise from +x).
+    pub fn angles(&self) -> &[f64] {
+        &self.angles
+    }
+
+    /// The layout: 1 where an obstacle is, `[ix * size + iy]`.
+    pub fn obstacles(&self) -> &[u8] {
+        &self.obstacles
+    }
+
+    /// The explored map without the agent mark, `[ix * size + iy]`:
+    /// [`UNKNOWN`], [`FREE`] or [`OBSTACLE`].
+    pub fn explored_map(&self) -> &[f32] {
+        &self.explored
+    }
+
+    /// Writes the observation (explored map with [`AGENT`] at the agent's
+    /// cell), `out[ix * size + iy]`.
+    ///
+    /// # Errors
+    /// [`Error::Shape`] if `out` does not hold `size^2` values.
+    pub fn write_observation(&self, out: &mut [f32]) -> Result<()> {
+        if out.len() != self.explored.len() {
+            return Err(Error::Shape(format!(
+                "observation buffer holds {} values, expected {}",
+                out.len(),
+                self.explored.len()
+            )));
+        }
+        out.copy_from_slice(&self.explored);
+        out[self.agent.0 * self.config.size + self.agent.1] = AGENT;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn empty_env(size: usize) -> MarsExplorer {
+        let mut env = MarsExplorer::new(MarsConfig::for_size(size)).unwrap();
+        env.reset_with_layout(&vec![0; size * size]).unwrap();
+        env
+    }
+
+    #[test]
+    fn levels_have_the_paper_sizes_and_others_are_rejected() {
+        assert_eq!(MarsConfig::level(1).unwrap().size, 20);
+        assert_eq!(MarsConfig::level(5).unwrap().size, 30);
+        assert_eq!(MarsConfig::level(10).unwrap().size, 40);
+        assert!(matches!(
+            MarsConfig::level(2),
+            Err(Error::InvalidParameter { name: "level", .. })
+        ));
+    }
+
+    #[test]
+    fn invalid_configs_are_rejected() {
+        let ok = MarsConfig::for_size(20);
+        let bad = [
+            MarsConfig {
+                size: 2,
+                ..ok.clone()
+            },
+            MarsConfig {
+                margin: 10,
+                ..ok.clone()
+            },
+            MarsConfig {
+                block_min: 3,
+                block_max: 2,
+                ..ok.clone()
+            },
+            MarsConfig {
+                n_rays: 0,
+                ..ok.clone()
+            },
+            MarsConfig {
+                lidar_range_cells: f64::NAN,
+                ..ok.clone()
+            },
+            MarsConfig {
+                start: (20, 0),
+                ..ok.clone()
+            },
+            MarsConfig {
+                max_steps: 0,
+                ..ok.clone()
+            },
+            MarsConfig {
+                reward: MarsReward {
+                    coverage_threshold: 1.5,
+                    ..MarsReward::paper()
+                },
+                ..ok.clone()
+            },
+        ];
+        for cfg in bad {
+            assert!(MarsExplorer::new(cfg.clone()).is_err(), "{cfg:?} accepted");
+        }
+        assert!(MarsExplorer::new(ok).is_ok());
+    }
+
+    #[test]
+    fn density_is_about_ten_percent_at_every_level_and_start_is_free() {
+        for level in [1, 5, 10] {
+            let mut env = MarsExplorer::new(MarsConfig::level(level).unwrap()).unwrap();
+            let n = env.config().size * env.config().size;
+            let mut total = 0.0;
+            for seed in 0..300 {
+                env.reset(seed);
+                assert_eq!(env.obstacles()[0], 0, "start blocked, seed {seed}");
+                total += env.obstacles().iter().map(|&o| o as f64).sum::<f64>() / n as f64;
+            }
+            let mean = total / 300.0;
+            assert!(
+                (0.08..0.12).contains(&mean),
+                "level {level}: density {mean}"
+            );
+        }
+    }
+
+    #[test]
+    fn layouts_are_reproducible_and_differ_between_seeds() {
+        let mut a = MarsExplorer::new(MarsConfig::level(1).unwrap()).unwrap();
+        let mut b = a.clone();
+        a.reset(3);
+        b.reset(3);
+        assert_eq!(a.obstacles(), b.obstacles());
+        b.reset(4);
+        assert_ne!(a.obstacles(), b.obstacles());
+    }
+
+    #[test]
+    fn blocks_stay_inside_the_margin_box() {
+        // Anchors in [1, 18), 2 x 2 blocks: nothing in row/column 0.
+        let mut env = MarsExplorer::new(MarsConfig::for_size(20)).unwrap();
+        for seed in 0..100 {
+            env.reset(seed);
+            for i in 0..20 {
+                assert_eq!(env.obstacles()[i], 0); // ix = 0
+                assert_eq!(env.obstacles()[i * 20], 0); // iy = 0
+            }
+        }
+    }
+
+    #[test]
+    fn ray_hits_the_first_obstacle_and_its_end_point_lies_in_it() {
+        let size = 20;
+        let mut layout = vec![0u8; size * size];
+        layout[3 * size] = 1; // (3, 0): on ray 0 (+x) from (0, 0)
+        layout[6 * size + 1] = 1; // (6, 1): behind it, never seen
+        let mut env = MarsExplorer::new(MarsConfig::for_size(size)).unwrap();
+        env.reset_with_layout(&layout).unwrap();
+        let r0 = env.ranges()[0];
+        assert!((r0 - 3.0).abs() < 1e-9, "range {r0}"); // chord [2.5, 3.5]
+        assert_eq!(env.explored_map()[3 * size], OBSTACLE);
+        assert_eq!(env.explored_map()[4 * size], UNKNOWN);
+        // Every hit end point lies inside an obstacle cell; misses report r.
+        for seed in 0..50 {
+            env.reset(seed);
+            let (x, y, _) = env.agent_pose();
+            for (&r, &a) in env.ranges().iter().zip(env.angles()) {
+                if r < 6.0 {
+                    let (ex, ey) = (x + r * a.cos(), y + r * a.sin());
+                    let (ix, iy) = (ex.floor() as usize, ey.floor() as usize);
+                    assert_eq!(env.obstacles()[ix * size + iy], 1, "seed {seed}");
+                    assert_eq!(env.explored_map()[ix * size + iy], OBSTACLE);
+                } else {
+                    assert_eq!(r, 6.0);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn empty_map_scan_sees_within_range_and_straight_rays_reach_six_cells() {
+        let env = empty_env(20);
+        // From (0, 0): the +x and +y rays see cells 1..=6.
+        for d in 1..=6 {
+            assert_eq!(env.explored_map()[d * 20], FREE);
+            assert_eq!(env.explored_map()[d], FREE);
+        }
+        assert_eq!(env.explored_map()[7 * 20], UNKNOWN);
+        for ix in 0..20 {
+            for iy in 0..20 {
+                if env.explored_map()[ix * 20 + iy] != UNKNOWN {
+                    let d = ((ix * ix + iy * iy) as f64).sqrt();
+                    assert!(d <= 6.0 + 0.75, "({ix}, {iy}) seen from (0, 0)");
+                }
+            }
+        }
+        assert!(env.ranges().iter().all(|&r| r == 6.0));
+        // From the centre the visible set is symmetric under x -> -x.
+        let mut cfg = MarsConfig::for_size(21);
+        cfg.start = (10, 10);
+        let mut env = MarsExplorer::new(cfg).unwrap();
+        env.reset_with_layout(&[0; 441]).unwrap();
+        let m = env.explored_map();
+        for ix in 0..21 {
+            for iy in 0..21 {
+                assert_eq!(m[ix * 21 + iy], m[(20 - ix) * 21 + iy], "({ix}, {iy})");
+            }
+        }
+    }
+
+    #[test]
+    fn moves_score_new_cells_minus_cost_and_invalid_moves_end_the_episode() {
+        let mut env = empty_env(20);
+        let before = env.explored_cells();
+        let out = env.step(Action::PlusX).unwrap();
+        assert_eq!(env.agent_cell(), (1, 0));
+        assert!(out.new_cells > 0);
+        assert_eq!(out.new_cells, env.explored_cells() - before);
+        assert_eq!(out.reward, out.new_cells as f64 - 0.5);
+        assert!(!out.terminated && !out.truncated);
+
+        let out = env.step(Action::MinusY).unwrap();
+        assert!(out.out_of_bounds && out.terminated);
+        assert_eq!(out.reward, -100.0);
+        assert_eq!(env.agent_cell(), (1, 0));
+        assert!(env.step(Action::PlusX).is_err());
+
+        let mut layout = vec![0u8; 400];
+        layout[20] = 1; // (1, 0)
+        env.reset_with_layout(&layout).unwrap();
+        let out = env.step(Action::PlusX).unwrap();
+        assert!(out.collision && out.terminated && !out.out_of_bounds);
+        assert_eq!(out.reward, -100.0);
+        assert_eq!(env.agent_cell(), (0, 0));
+    }
+
+    #[test]
+    fn coverage_bonus_is_added_in_paper_mode_and_replaces_in_original_mode() {
+        for (reward, replaces) in [(MarsReward::paper(), false), (MarsReward::original(), true)] {
+            let mut cfg = MarsConfig::for_size(9);
+            cfg.reward = reward;
+            let mut env = MarsExplorer::new(cfg).unwrap();
+            env.reset_with_layout(&[0; 81]).unwrap();
+            assert!(env.coverage() < 0.95, "{}", env.coverage());
+            let path = [Action::PlusX; 4].iter().chain(&[Action::PlusY; 4]);
+            let mut terminal = None;
+            for &a in path {
+                let out = env.step(a).unwrap();
+                if out.terminated {
+                    terminal = Some(out);
+                    break;
+                }
+                assert_eq!(out.reward, out.new_cells as f64 - reward.move_cost);
+            }
+            let out = terminal.expect("the path covers the map");
+            assert!(env.coverage() >= 0.95 && !out.collision && !out.out_of_bounds);
+            let expected = if replaces {
+                reward.bonus
+            } else {
+                out.new_cells as f64 - reward.move_cost + reward.bonus
+            };
+            assert_eq!(out.reward, expected);
+        }
+    }
+
+    #[test]
+    fn truncation_after_max_steps() {
+        let mut cfg = MarsConfig::for_size(20);
+        cfg.max_steps = 3;
+        let mut env = MarsExplorer::new(cfg).unwrap();
+        env.reset_with_layout(&[0; 400]).unwrap();
+        let moves = [Action::PlusX, Action::MinusX, Action::PlusX];
+        let outs: Vec<_> = moves.iter().map(|&a| env.step(a).unwrap()).collect();
+        assert!(!outs[1].truncated && outs[2].truncated && !outs[2].terminated);
+        assert!(env.is_done());
+    }
+
+    #[test]
+    fn observation_marks_the_agent_and_validates_its_buffer() {
+        let mut env = MarsExplorer::new(MarsConfig::level(1).unwrap()).unwrap();
+        env.reset(11);
+        let mut obs = vec![0.0f32; 400];
+        env.write_observation(&mut obs).unwrap();
+        assert_eq!(obs[0], AGENT);
+        assert!(obs
+            .iter()
+            .all(|v| [UNKNOWN, FREE, OBSTACLE, AGENT].contains(v)));
+        assert!(env.write_observation(&mut [0.0; 10]).is_err());
+        assert!(env.reset_with_layout(&[0; 10]).is_err());
+        let mut blocked = vec![0u8; 400];
+        blocked[0] = 1;
+        assert!(env.reset_with_layout(&blocked).is_err());
+        assert_eq!(env.obstacles(), {
+            let mut e2 = env.clone();
+            e2.reset(11);
+            e2.obstacles().to_vec()
+        });
+    }
+}
