@@ -3,12 +3,14 @@
 
 use pyo3::prelude::*;
 
+mod envs;
 mod errors;
 
 /// The compiled core of the `spikemap` Python package.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     errors::register(m)?;
+    envs::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

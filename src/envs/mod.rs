@@ -6,4 +6,4 @@
 
 pub mod mars;
 
-pub use mars::{Action, MarsConfig, MarsExplorer, MarsReward, StepOutcome};
+pub use mars::{level_size, Action, MarsConfig, MarsExplorer, MarsReward, StepOutcome};

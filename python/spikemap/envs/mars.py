@@ -1,0 +1,199 @@
+"""MarsExplorer as a gymnasium environment (dynamics in Rust).
+
+A rebuild of Koutras et al. (2021) as the seed paper uses it: explore an
+unknown ``N x N`` grid with a 32-ray LiDAR of range 6 cells. The dynamics,
+layouts, LiDAR and rewards live in :mod:`spikemap._core`
+(``spikemap::envs::mars``, whose docs give the exact rules); this class adds
+the spaces, gymnasium seeding and rendering, and the
+:class:`~spikemap.envs.base.LidarEnv` interface for the mapping wrappers.
+
+Observation: float32 ``(1, N, N)`` indexed ``[0, ix, iy]``: 0 unknown,
+0.3 free, 1.0 obstacle, 0.6 agent. Actions ``Discrete(4)``: 0 ``+x``,
+1 ``-x``, 2 ``+y``, 3 ``-y`` (right, left, up, down with y up). Reward (the
+paper's, ``reward="paper"``): newly explored cells minus 0.5 per move, +100
+on reaching 95% coverage (terminates), -100 for an invalid move, replacing
+the rest (terminates). ``reward="original"`` uses the original code's
+constants (0.2, 400 replacing, -400). Episodes are truncated after
+``max_steps`` (default ``N**2``) steps.
+
+Example:
+    >>> import gymnasium as gym
+    >>> import spikemap.envs
+    >>> env = gym.make("spikemap/MarsExplorer-v0", level=1)
+    >>> obs, info = env.reset(seed=0)
+    >>> obs.shape, obs[0, 0, 0]
+    ((1, 20, 20), np.float32(0.6))
+    >>> obs, reward, terminated, truncated, info = env.step(0)
+"""
+
+from __future__ import annotations
+
+from typing import Any, Optional, Sequence
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from spikemap._core import MarsExplorerCore, mars_level_size
+from spikemap.envs.base import LidarScan
+
+# Colours of the rendered map (RGB).
+_UNKNOWN = (40, 40, 46)
+_UNKNOWN_OBSTACLE = (78, 52, 40)
+_FREE = (222, 205, 170)
+_OBSTACLE = (168, 62, 36)
+_AGENT = (40, 110, 220)
+
+
+class MarsExplorerEnv(gym.Env):
+    """The MarsExplorer grid world; see the module docs.
+
+    Args:
+        level: one of the paper's levels, 1 (20 x 20), 5 (30 x 30) or 10
+            (40 x 40). Default 1 when ``size`` is not given either.
+        size: any other map side (cells); exclusive with ``level``.
+        n_blocks: obstacle blocks per layout; default keeps about 10% of
+            the cells blocked (the original's 12 blocks on 21 x 21, scaled
+            with the area).
+        block_size: ``(min, max)`` block side in cells, inclusive.
+        margin: block anchors lie in ``[margin, N - 1 - margin)``.
+        n_rays: LiDAR rays over 360 degrees.
+        lidar_range: LiDAR range in cells.
+        start: the agent's start cell ``(ix, iy)``; never blocked.
+        max_steps: truncation limit; default ``N**2``.
+        reward: ``"paper"`` or ``"original"`` constants.
+        render_mode: ``None`` or ``"rgb_array"``.
+        cell_pixels: side of one cell in the rendered image.
+
+    Raises:
+        spikemap.InvalidParameterError: for invalid settings.
+
+    ``reset(options={"layout": array})`` starts on a given layout (``(N, N)``,
+    nonzero = obstacle) instead of a random one.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 8}
+
+    def __init__(
+        self,
+        level: Optional[int] = None,
+        size: Optional[int] = None,
+        n_blocks: Optional[int] = None,
+        block_size: Sequence[int] = (2, 2),
+        margin: int = 1,
+        n_rays: int = 32,
+        lidar_range: float = 6.0,
+        start: Sequence[int] = (0, 0),
+        max_steps: Optional[int] = None,
+        reward: str = "paper",
+        render_mode: Optional[str] = None,
+        cell_pixels: int = 16,
+    ) -> None:
+        from spikemap import InvalidParameterError
+
+        if level is not None and size is not None:
+            raise InvalidParameterError("pass either level or size, not both")
+        if size is None:
+            size = mars_level_size(1 if level is None else int(level))
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise InvalidParameterError(
+                f"render_mode must be None or 'rgb_array', got {render_mode!r}"
+            )
+        if int(cell_pixels) < 1:
+            raise InvalidParameterError(f"cell_pixels must be >= 1, got {cell_pixels}")
+        self.level = level
+        self._core = MarsExplorerCore(
+            int(size),
+            n_blocks=n_blocks,
+            block_size=(int(block_size[0]), int(block_size[1])),
+            margin=int(margin),
+            n_rays=int(n_rays),
+            lidar_range=float(lidar_range),
+            start=(int(start[0]), int(start[1])),
+            max_steps=max_steps,
+            reward=reward,
+        )
+        n = self._core.size
+        self.size = n
+        self.render_mode = render_mode
+        self.cell_pixels = int(cell_pixels)
+        self.observation_space = spaces.Box(0.0, 1.0, shape=(1, n, n), dtype=np.float32)
+        self.action_space = spaces.Discrete(4)
+        # The LidarEnv interface: one 1 m cell per grid cell, M = 1 as in the paper.
+        self.world_bounds = (0.0, float(n), 0.0, float(n))
+        self.map_resolution = 1.0
+        self.lidar_interpolation = 1
+        self._angles = self._core.angles()
+
+    @property
+    def max_steps(self) -> int:
+        """Steps after which an episode is truncated."""
+        return self._core.max_steps
+
+    def _info(self) -> dict[str, Any]:
+        return {
+            "explored_cells": self._core.explored_cells,
+            "coverage": self._core.coverage,
+            "agent_cell": self._core.agent_cell(),
+        }
+
+    def reset(
+        self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Starts an episode on a new random layout drawn from the env's
+        seeded generator (or on ``options["layout"]``)."""
+        super().reset(seed=seed)
+        if options and options.get("layout") is not None:
+            layout = (np.asarray(options["layout"]) != 0).astype(np.uint8)
+            self._core.reset_with_layout(np.ascontiguousarray(layout))
+        else:
+            self._core.reset(int(self.np_random.integers(0, 2**63 - 1)))
+        return self._core.observation(), self._info()
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Moves one cell; see the module docs for the reward."""
+        reward, terminated, truncated, new_cells, collision, out_of_bounds = self._core.step(
+            int(action)
+        )
+        info = self._info()
+        info.update(new_cells=new_cells, collision=collision, out_of_bounds=out_of_bounds)
+        return self._core.observation(), float(reward), terminated, truncated, info
+
+    # -- LidarEnv -------------------------------------------------------
+
+    def lidar_scan(self) -> LidarScan:
+        """The scan taken after the last reset/step (ranges in cells = m)."""
+        return LidarScan(
+            ranges=self._core.ranges(),
+            angles=self._angles,
+            max_range=self._core.lidar_range,
+            pose=self._core.agent_pose(),
+        )
+
+    def agent_cell(self) -> tuple[int, int]:
+        """The agent's cell ``(ix, iy)``."""
+        return self._core.agent_cell()
+
+    def obstacles(self) -> np.ndarray:
+        """The current layout, uint8 ``(N, N)`` indexed ``[ix, iy]``, 1 = obstacle."""
+        return self._core.obstacles()
+
+    # -- rendering --------------------------------------------------------
+
+    def render(self) -> Optional[np.ndarray]:
+        """With ``render_mode="rgb_array"``: an RGB uint8 image of the map
+        (y up), explored cells bright, unexplored dim, the agent blue."""
+        if self.render_mode != "rgb_array":
+            return None
+        obs = self._core.observation()[0]
+        blocked = self._core.obstacles() != 0
+        img = np.empty(obs.shape + (3,), dtype=np.uint8)
+        img[...] = _UNKNOWN
+        img[(obs == 0.0) & blocked] = _UNKNOWN_OBSTACLE
+        img[np.isclose(obs, 0.3)] = _FREE
+        img[obs == 1.0] = _OBSTACLE
+        img[np.isclose(obs, 0.6)] = _AGENT
+        # [ix, iy] -> image rows top to bottom = iy descending, columns = ix.
+        img = np.transpose(img, (1, 0, 2))[::-1]
+        k = self.cell_pixels
+        return np.ascontiguousarray(np.repeat(np.repeat(img, k, axis=0), k, axis=1))

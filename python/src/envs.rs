@@ -1,0 +1,212 @@
+//! Bindings of `spikemap::envs`: the Rust dynamics behind the gymnasium
+//! classes in `spikemap.envs` (which add spaces, seeding and rendering).
+
+use crate::errors::{invalid_parameter, shape_error, to_py};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray2};
+use pyo3::prelude::*;
+use spikemap::envs::{Action, MarsConfig, MarsExplorer, MarsReward};
+
+fn non_negative(name: &str, value: i64) -> PyResult<usize> {
+    usize::try_from(value)
+        .map_err(|_| invalid_parameter(format!("`{name}` must be >= 0, got {value}")))
+}
+
+/// MarsExplorer dynamics (see the Rust docs of `spikemap::envs::mars`).
+///
+/// Arrays are indexed `[ix, iy]`; `observation()` has shape `(1, size, size)`.
+#[pyclass(name = "MarsExplorerCore", module = "spikemap._core")]
+pub struct PyMarsExplorer {
+    inner: MarsExplorer,
+}
+
+#[pymethods]
+impl PyMarsExplorer {
+    /// `reward` is `"paper"` or `"original"`; `n_blocks=None` scales the
+    /// original 12 blocks on 21 x 21 with the area; `max_steps=None` is
+    /// `size**2`.
+    #[new]
+    #[pyo3(signature = (size, n_blocks=None, block_size=(2, 2), margin=1, n_rays=32,
+                        lidar_range=6.0, ray_samples=200, start=(0, 0), max_steps=None,
+                        reward="paper"))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        size: i64,
+        n_blocks: Option<i64>,
+        block_size: (i64, i64),
+        margin: i64,
+        n_rays: i64,
+        lidar_range: f64,
+        ray_samples: i64,
+        start: (i64, i64),
+        max_steps: Option<i64>,
+        reward: &str,
+    ) -> PyResult<Self> {
+        let mut cfg = MarsConfig::for_size(non_negative("size", size)?);
+        if let Some(n) = n_blocks {
+            cfg.n_blocks = non_negative("n_blocks", n)?;
+        }
+        cfg.block_min = non_negative("block_size", block_size.0)?;
+        cfg.block_max = non_negative("block_size", block_size.1)?;
+        cfg.margin = non_negative("margin", margin)?;
+        cfg.n_rays = non_negative("n_rays", n_rays)?;
+        cfg.lidar_range_cells = lidar_range;
+        cfg.ray_samples = non_negative("ray_samples", ray_samples)?;
+        cfg.start = (
+            non_negative("start", start.0)?,
+            non_negative("start", start.1)?,
+        );
+        if let Some(m) = max_steps {
+            cfg.max_steps = non_negative("max_steps", m)?;
+        }
+        cfg.reward = match reward {
+            "paper" => MarsReward::paper(),
+            "original" => MarsReward::original(),
+            other => {
+                return Err(invalid_parameter(format!(
+                    "reward must be \"paper\" or \"original\", got {other:?}"
+                )))
+            }
+        };
+        Ok(PyMarsExplorer {
+            inner: MarsExplorer::new(cfg).map_err(to_py)?,
+        })
+    }
+
+    /// New random layout from `seed` and the first scan.
+    fn reset(&mut self, seed: u64) {
+        self.inner.reset(seed);
+    }
+
+    /// Starts an episode on `layout` (uint8 `(size, size)`, nonzero =
+    /// obstacle).
+    fn reset_with_layout(&mut self, layout: PyReadonlyArray2<'_, u8>) -> PyResult<()> {
+        let n = self.inner.config().size;
+        let view = layout.as_array();
+        if view.dim() != (n, n) {
+            return Err(shape_error(format!(
+                "layout has shape {:?}, expected ({n}, {n})",
+                view.dim()
+            )));
+        }
+        let flat: Vec<u8> = view.iter().copied().collect();
+        self.inner.reset_with_layout(&flat).map_err(to_py)
+    }
+
+    /// One move; returns `(reward, terminated, truncated, new_cells,
+    /// collision, out_of_bounds)`.
+    fn step(&mut self, action: i64) -> PyResult<(f64, bool, bool, usize, bool, bool)> {
+        let a = Action::from_index(action).map_err(to_py)?;
+        let o = self.inner.step(a).map_err(to_py)?;
+        Ok((
+            o.reward,
+            o.terminated,
+            o.truncated,
+            o.new_cells,
+            o.collision,
+            o.out_of_bounds,
+        ))
+    }
+
+    /// The observation, float32 `(1, size, size)`: 0 unknown, 0.3 free,
+    /// 1.0 obstacle, 0.6 agent.
+    fn observation<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray3<f32>> {
+        let n = self.inner.config().size;
+        let mut buf = vec![0.0f32; n * n];
+        self.inner
+            .write_observation(&mut buf)
+            .expect("buffer sized from the config");
+        ndarray::Array3::from_shape_vec((1, n, n), buf)
+            .expect("shape matches")
+            .into_pyarray(py)
+    }
+
+    /// Ranges of the last scan (cells), `lidar_range` where nothing was hit.
+    fn ranges<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        self.inner.ranges().to_vec().into_pyarray(py)
+    }
+
+    /// Ray angles (rad, counter-clockwise from +x).
+    fn angles<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        self.inner.angles().to_vec().into_pyarray(py)
+    }
+
+    /// The layout, uint8 `(size, size)`, 1 = obstacle.
+    fn obstacles<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<u8>> {
+        let n = self.inner.config().size;
+        ndarray::Array2::from_shape_vec((n, n), self.inner.obstacles().to_vec())
+            .expect("shape matches")
+            .into_pyarray(py)
+    }
+
+    /// The agent's cell `(ix, iy)`.
+    fn agent_cell(&self) -> (usize, usize) {
+        self.inner.agent_cell()
+    }
+
+    /// The agent's pose `(x, y, yaw)`: its cell's centre, yaw 0.
+    fn agent_pose(&self) -> (f64, f64, f64) {
+        self.inner.agent_pose()
+    }
+
+    /// Map side in cells.
+    #[getter]
+    fn size(&self) -> usize {
+        self.inner.config().size
+    }
+
+    /// Steps after which an episode is truncated.
+    #[getter]
+    fn max_steps(&self) -> usize {
+        self.inner.config().max_steps
+    }
+
+    /// LiDAR range (cells).
+    #[getter]
+    fn lidar_range(&self) -> f64 {
+        self.inner.config().lidar_range_cells
+    }
+
+    /// Number of LiDAR rays.
+    #[getter]
+    fn n_rays(&self) -> usize {
+        self.inner.config().n_rays
+    }
+
+    /// The start cell.
+    #[getter]
+    fn start(&self) -> (usize, usize) {
+        self.inner.config().start
+    }
+
+    /// Steps taken in this episode.
+    #[getter]
+    fn steps(&self) -> usize {
+        self.inner.steps()
+    }
+
+    /// Cells explored so far.
+    #[getter]
+    fn explored_cells(&self) -> usize {
+        self.inner.explored_cells()
+    }
+
+    /// Explored fraction of the map.
+    #[getter]
+    fn coverage(&self) -> f64 {
+        self.inner.coverage()
+    }
+}
+
+/// Map side of one of the seed paper's MarsExplorer levels (1, 5, 10).
+#[pyfunction]
+fn mars_level_size(level: i64) -> PyResult<usize> {
+    let level = u32::try_from(level)
+        .map_err(|_| invalid_parameter(format!("level must be 1, 5 or 10, got {level}")))?;
+    spikemap::envs::mars::level_size(level).map_err(to_py)
+}
+
+/// Adds the env classes to the module.
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyMarsExplorer>()?;
+    m.add_function(wrap_pyfunction!(mars_level_size, m)?)
+}
