@@ -1,0 +1,209 @@
+"""Gymnasium wrappers that put an occupancy-grid mapper between a LiDAR env
+and the agent.
+
+:class:`OccupancyGridObservation` reads only the
+:class:`~spikemap.envs.base.LidarEnv` interface of ``env.unwrapped``, so any
+env implementing it can be mapped. Each reset and step it turns the env's
+scan into labelled world-frame points (the paper's Algorithm 1 with ``M``
+free points interpolated per ray, then the pose transform), feeds them to
+the mapper and reads the mapper's grid back:
+
+* for a ``Box`` observation space the observation *becomes* the grid scaled
+  to ``[0, 0.5]`` with the agent's cell set to 1.0, float32
+  ``(1, nx, ny)`` (the paper's MarsExplorer observation);
+* for a ``Dict`` space an ``"ogm"`` key with the grid scaled to
+  ``[0, 0.5]``, float32 ``(1, nx, ny)``, is added (the paper's race car).
+
+``info`` carries ``ogm_latency_s`` (the mapper's update plus grid read for
+that step, seconds) and ``ogm_memory_bytes`` (the mapper's memory size).
+
+Example:
+    >>> import gymnasium as gym
+    >>> import spikemap.envs
+    >>> from spikemap.wrappers import OccupancyGridObservation
+    >>> env = OccupancyGridObservation(gym.make("spikemap/MarsExplorer-v0", level=1), "vsa")
+    >>> obs, info = env.reset(seed=0)
+    >>> obs.shape, float(obs[0, 0, 0]), sorted(k for k in info if k.startswith("ogm"))
+    ((1, 20, 20), 1.0, ['ogm_latency_s', 'ogm_memory_bytes'])
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Optional, Union
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from spikemap.envs.base import LidarEnv
+
+#: The paper's MarsExplorer settings, used unless overridden by keyword:
+#: VSA-OGM with D = 4096, length scale 3, 4 x 4 tiles; BHM with RBF
+#: bandwidth (gamma) 6 on hinges one cell apart. The race car's settings
+#: (D = 10000, length scale 1, 8 tiles) are passed by its callers.
+PAPER_MAPPER_SETTINGS: dict[str, dict[str, Any]] = {
+    "vsa": {"dim": 4096, "length_scale": 3.0, "tiles": 4},
+    "spiking": {"dim": 4096, "length_scale": 3.0, "tiles": 4},
+    "bhm": {"gamma": 6.0},
+}
+
+_MAPPER_CLASSES = {"vsa": "VsaOgm", "bhm": "Bhm", "spiking": "SpikingVsaOgm"}
+_MAPPER_METHODS = ("update", "grid", "reset", "memory_bytes")
+
+
+def resolve_mapper(
+    mapper: Union[str, Any],
+    world_bounds: tuple[float, float, float, float],
+    resolution: float,
+    **mapper_kwargs: Any,
+) -> Any:
+    """A mapper instance from a name (``"vsa"``, ``"bhm"``, ``"spiking"``,
+    with :data:`PAPER_MAPPER_SETTINGS` as defaults) or an instance (returned
+    as is; it must offer ``update``, ``grid``, ``reset`` and
+    ``memory_bytes``).
+
+    Raises:
+        spikemap.InvalidParameterError: for an unknown name, keyword
+            arguments given with an instance, or an object that is not a
+            mapper.
+    """
+    import spikemap
+    from spikemap import InvalidParameterError
+
+    if not isinstance(mapper, str):
+        missing = [m for m in _MAPPER_METHODS if not callable(getattr(mapper, m, None))]
+        if missing:
+            raise InvalidParameterError(
+                f"mapper must be a name or a mapper instance; {type(mapper).__name__} lacks "
+                f"{', '.join(missing)}"
+            )
+        if mapper_kwargs:
+            raise InvalidParameterError(
+                "mapper keyword arguments are only accepted with a mapper name"
+            )
+        return mapper
+    name = mapper.lower()
+    if name not in _MAPPER_CLASSES:
+        raise InvalidParameterError(
+            f"unknown mapper {mapper!r}; expected one of {sorted(_MAPPER_CLASSES)} or an instance"
+        )
+    kwargs = {**PAPER_MAPPER_SETTINGS[name], **mapper_kwargs}
+    bounds = tuple(float(b) for b in world_bounds)
+    factory = getattr(spikemap, "make_mapper", None)
+    if factory is not None:
+        return factory(name, bounds, resolution, **kwargs)
+    # TODO(lead): remove this fallback once `spikemap.make_mapper` is on main.
+    cls = getattr(spikemap, _MAPPER_CLASSES[name], None)
+    if cls is None:
+        raise InvalidParameterError(f"mapper {name!r} is not available in this build of spikemap")
+    return cls(world_bounds=bounds, resolution=float(resolution), **kwargs)
+
+
+class OccupancyGridObservation(gym.Wrapper):
+    """Replaces (``Box``) or augments (``Dict``) the observation with the
+    occupancy grid a mapper builds from the env's LiDAR; see the module docs.
+
+    Args:
+        env: an env whose ``unwrapped`` implements
+            :class:`~spikemap.envs.base.LidarEnv`.
+        mapper: ``"vsa"``, ``"bhm"``, ``"spiking"`` or a mapper instance.
+        **mapper_kwargs: constructor arguments overriding the paper's
+            settings (only with a name).
+
+    Attributes:
+        mapper: the mapper in use.
+        ogm_updates: mapper updates since construction.
+        ogm_total_latency_s: their summed latency (seconds).
+
+    Raises:
+        TypeError: if the env does not implement ``LidarEnv`` or its
+            observation space is neither ``Box`` nor ``Dict``.
+    """
+
+    def __init__(self, env: gym.Env, mapper: Union[str, Any] = "vsa", **mapper_kwargs: Any) -> None:
+        super().__init__(env)
+        base = env.unwrapped
+        if not isinstance(base, LidarEnv):
+            raise TypeError(
+                f"{type(base).__name__} does not implement spikemap.envs.LidarEnv "
+                "(world_bounds, map_resolution, lidar_interpolation, lidar_scan(), agent_cell())"
+            )
+        from spikemap.geometry import scan_to_points
+
+        self._scan_to_points = scan_to_points
+        self._lidar: LidarEnv = base
+        self.mapper = resolve_mapper(mapper, base.world_bounds, base.map_resolution, **mapper_kwargs)
+        self._interpolation = int(base.lidar_interpolation)
+        grid_shape = tuple(np.asarray(self.mapper.grid()).shape)
+        if len(grid_shape) != 2:
+            raise TypeError(f"mapper grid must be 2-D, got shape {grid_shape}")
+        self._grid_shape = grid_shape
+        inner = env.observation_space
+        if isinstance(inner, spaces.Box):
+            self._mode = "replace"
+            self.observation_space = spaces.Box(0.0, 1.0, shape=(1, *grid_shape), dtype=np.float32)
+        elif isinstance(inner, spaces.Dict):
+            if "ogm" in inner.spaces:
+                raise TypeError("the env's Dict observation already has an 'ogm' key")
+            self._mode = "dict"
+            self.observation_space = spaces.Dict(
+                {
+                    **inner.spaces,
+                    "ogm": spaces.Box(0.0, 0.5, shape=(1, *grid_shape), dtype=np.float32),
+                }
+            )
+        else:
+            raise TypeError(
+                f"observation space must be Box or Dict, got {type(inner).__name__}"
+            )
+        self.ogm_updates = 0
+        self.ogm_total_latency_s = 0.0
+
+    @property
+    def ogm_mean_latency_s(self) -> float:
+        """Mean mapper latency per update so far (seconds; 0 before any)."""
+        return self.ogm_total_latency_s / self.ogm_updates if self.ogm_updates else 0.0
+
+    def reset(
+        self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None
+    ) -> tuple[Any, dict[str, Any]]:
+        """Resets the env and the mapper, then maps the first scan."""
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.mapper.reset()
+        return self._observe(obs, info)
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        """Steps the env and maps the new scan."""
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        obs, info = self._observe(obs, info)
+        return obs, reward, terminated, truncated, info
+
+    def scan_points(self) -> tuple[np.ndarray, np.ndarray]:
+        """The labelled world-frame point cloud of the env's current scan
+        (what the next mapper update receives)."""
+        scan = self._lidar.lidar_scan()
+        return self._scan_to_points(
+            scan.ranges, scan.angles, scan.max_range, self._interpolation, pose=scan.pose
+        )
+
+    def _observe(self, obs: Any, info: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
+        points, labels = self.scan_points()
+        start = time.perf_counter()
+        self.mapper.update(points, labels)
+        grid = np.asarray(self.mapper.grid())
+        latency = time.perf_counter() - start
+        self.ogm_updates += 1
+        self.ogm_total_latency_s += latency
+        ogm = (0.5 * grid).astype(np.float32, copy=False).reshape(1, *self._grid_shape)
+        if self._mode == "replace":
+            ix, iy = self._lidar.agent_cell()
+            ogm[0, ix, iy] = 1.0
+            new_obs: Any = ogm
+        else:
+            new_obs = dict(obs)
+            new_obs["ogm"] = ogm
+        info = dict(info)
+        info["ogm_latency_s"] = latency
+        info["ogm_memory_bytes"] = int(self.mapper.memory_bytes())
+        return new_obs, info
