@@ -1,0 +1,155 @@
+"""OccupancyGridObservation: point clouds, observation layout, resets, info,
+Dict envs, and the real mappers where this build has them."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import spikemap
+import spikemap.envs  # noqa: F401
+from mapper_fakes import CountingMapper, DictLidarEnv
+from spikemap.envs.mars import MarsExplorerEnv
+from spikemap.wrappers import OccupancyGridObservation, resolve_mapper
+
+
+def mars_with_counting_mapper(layout=None, level=1):
+    env = MarsExplorerEnv(level=level)
+    mapper = CountingMapper(env.world_bounds, env.map_resolution)
+    wrapped = OccupancyGridObservation(env, mapper)
+    options = None if layout is None else {"layout": layout}
+    return wrapped, mapper, options
+
+
+def test_point_cloud_of_a_known_layout_matches_hand_computed_points():
+    layout = np.zeros((20, 20), dtype=np.uint8)
+    layout[3, 0] = 1  # on ray 0 (+x) from the start cell (0, 0), centre (0.5, 0.5)
+    layout[2, 2] = 1  # on ray 4 (45 degrees)
+    env, mapper, options = mars_with_counting_mapper(layout)
+    env.reset(options=options)
+    pts, labels = mapper.last_points, mapper.last_labels
+    assert pts.shape == (64, 2) and labels.shape == (64,)  # 32 end points + 32 mid points (M = 1)
+    # Ray 0 crosses cell (3, 0) from x = 3 to 4: the end point is the chord's
+    # middle (3.5, 0.5), occupied; its interpolated point is halfway, (2.0, 0.5), free.
+    np.testing.assert_allclose(pts[0], [3.5, 0.5], atol=1e-9)
+    np.testing.assert_allclose(pts[32 + 0], [2.0, 0.5], atol=1e-9)
+    # Ray 4 (45 degrees) crosses cell (2, 2) through its centre (2.5, 2.5).
+    np.testing.assert_allclose(pts[4], [2.5, 2.5], atol=1e-9)
+    np.testing.assert_allclose(pts[32 + 4], [1.5, 1.5], atol=1e-9)
+    # Ray 8 (+y) hits nothing: end at range 6, (0.5, 6.5), free; mid (0.5, 3.5).
+    np.testing.assert_allclose(pts[8], [0.5, 6.5], atol=1e-9)
+    np.testing.assert_allclose(pts[32 + 8], [0.5, 3.5], atol=1e-9)
+    # Ray 16 (-x) leaves the map: end (-5.5, 0.5), free, dropped by the mapper.
+    np.testing.assert_allclose(pts[16], [-5.5, 0.5], atol=1e-9)
+    assert labels[0] == 1 and labels[4] == 1
+    assert labels[8] == 0 and labels[16] == 0 and not labels[32:].any()
+    assert mapper.dropped_points > 0
+    # Exactly the rays that hit something are labelled occupied.
+    assert labels[:32].sum() == int((env.unwrapped.lidar_scan().ranges < 6.0).sum())
+    # After moving to (1, 0), the cloud is translated by the pose.
+    env.step(0)
+    np.testing.assert_allclose(mapper.last_points[0], [3.5, 0.5], atol=1e-9)  # range 2 now
+    np.testing.assert_allclose(mapper.last_points[8], [1.5, 6.5], atol=1e-9)
+
+
+def test_observation_is_the_half_scaled_grid_with_the_agent_at_one():
+    env, mapper, _ = mars_with_counting_mapper()
+    obs, _ = env.reset(seed=3)
+    for action in [0, 2, 0]:
+        obs, _, terminated, _, _ = env.step(action)
+        assert not terminated
+    assert obs.shape == (1, 20, 20) and obs.dtype == np.float32
+    assert env.observation_space.contains(obs)
+    expected = (0.5 * mapper.grid()).astype(np.float32)
+    ix, iy = env.unwrapped.agent_cell()
+    expected[ix, iy] = 1.0
+    np.testing.assert_array_equal(obs[0], expected)
+    assert (ix, iy) == (2, 1)
+    others = np.delete(obs.ravel(), ix * 20 + iy)
+    assert others.max() <= 0.5 and others.min() >= 0.0
+
+
+def test_reset_resets_the_mapper_and_info_reports_latency_and_memory():
+    env, mapper, _ = mars_with_counting_mapper()
+    _, info = env.reset(seed=0)
+    assert mapper.reset_calls == 1
+    first = mapper.hits.sum() + mapper.frees.sum()
+    for action in [0, 2]:
+        _, _, _, _, info = env.step(action)
+    assert mapper.hits.sum() + mapper.frees.sum() > first
+    assert info["ogm_latency_s"] > 0.0
+    assert info["ogm_memory_bytes"] == mapper.memory_bytes()
+    assert env.ogm_updates == 3 and env.ogm_mean_latency_s > 0.0
+    env.reset(seed=0)
+    assert mapper.reset_calls == 2
+    assert mapper.hits.sum() + mapper.frees.sum() == first  # same layout, one scan
+
+
+def test_wrapped_env_passes_the_sb3_checker():
+    # (gymnasium's checker demands identical infos for identical seeds, and
+    # a measured latency never is; the raw env passes it in test_mars_env.)
+    import warnings
+
+    from stable_baselines3.common.env_checker import check_env
+
+    env, _, _ = mars_with_counting_mapper()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # float (1, N, N) "image"
+        check_env(env, warn=True)
+
+
+def test_dict_observations_gain_an_ogm_key_without_agent_mark():
+    env = DictLidarEnv()
+    mapper = CountingMapper(env.world_bounds, env.map_resolution)
+    wrapped = OccupancyGridObservation(env, mapper)
+    assert set(wrapped.observation_space.spaces) == {"pose", "ogm"}
+    obs, _ = wrapped.reset()
+    obs, *_ = wrapped.step(1)
+    assert wrapped.observation_space.contains(obs)
+    np.testing.assert_array_equal(obs["pose"], [3.0, 3.0, 0.0])
+    assert obs["ogm"].shape == (1, 10, 6)
+    np.testing.assert_array_equal(obs["ogm"][0], (0.5 * mapper.grid()).astype(np.float32))
+    # The wall at x = 6 (cell 6, 3) was hit twice; M = 3 free points per ray.
+    assert mapper.hits[6, 3] == 2 and obs["ogm"][0, 6, 3] > 0.25
+    assert mapper.last_points.shape == (3 * 4, 2)
+
+
+def test_envs_without_the_lidar_interface_or_bad_mappers_are_rejected():
+    with pytest.raises(TypeError, match="LidarEnv"):
+        OccupancyGridObservation(gym.make("CartPole-v1"), CountingMapper((0, 1, 0, 1)))
+    env = MarsExplorerEnv(level=1)
+    with pytest.raises(spikemap.InvalidParameterError, match="unknown mapper"):
+        OccupancyGridObservation(env, "octomap")
+    with pytest.raises(spikemap.InvalidParameterError, match="lacks"):
+        OccupancyGridObservation(env, object())
+    with pytest.raises(spikemap.InvalidParameterError, match="only accepted"):
+        resolve_mapper(CountingMapper(env.world_bounds), env.world_bounds, 1.0, dim=16)
+
+
+REAL_MAPPERS = [
+    pytest.param(
+        name,
+        marks=pytest.mark.skipif(
+            not hasattr(spikemap, cls), reason=f"spikemap.{cls} not in this build"
+        ),
+    )
+    for name, cls in [("vsa", "VsaOgm"), ("bhm", "Bhm")]
+]
+
+
+@pytest.mark.parametrize("name", REAL_MAPPERS)
+def test_real_mappers_map_seen_obstacles_above_seen_free_cells(name):
+    env = OccupancyGridObservation(MarsExplorerEnv(level=1), name)
+    obs, info = env.reset(seed=7)
+    for action in [0, 0, 2, 2, 0, 2]:
+        obs, _, terminated, _, info = env.step(action)
+        if terminated:
+            break
+    assert env.observation_space.contains(obs)
+    ix, iy = env.unwrapped.agent_cell()
+    assert obs[0, ix, iy] == 1.0
+    assert info["ogm_memory_bytes"] > 0
+    plain = env.unwrapped._core.observation()[0]
+    seen_obstacle, seen_free = plain == 1.0, np.isclose(plain, 0.3)
+    seen_free[ix, iy] = False
+    assert seen_obstacle.any()
+    assert obs[0][seen_obstacle].mean() > obs[0][seen_free].mean()
