@@ -1,0 +1,168 @@
+"""The ``spikemap`` command line (also ``python -m spikemap``).
+
+Subcommands live in :data:`COMMANDS`; to add one, write a function that runs
+it (returning the exit status) and one that adds its arguments to a parser,
+and register them with :func:`command`::
+
+    def _run_fidelity(args) -> int: ...
+
+    @command("fidelity", "Compare the spiking mapper with exact VSA-OGM.", _run_fidelity)
+    def _fidelity_args(parser): ...
+
+Example:
+    >>> from spikemap.cli import build_parser
+    >>> args = build_parser().parse_args(["train", "--mapper", "none", "--steps", "64"])
+    >>> args.command, args.mapper, args.steps
+    ('train', 'none', 64)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import dataclass
+from typing import Callable, Optional, Sequence
+
+
+@dataclass(frozen=True)
+class Command:
+    """One subcommand: its help line, argument setup and runner."""
+
+    help: str
+    add_arguments: Callable[[argparse.ArgumentParser], None]
+    run: Callable[[argparse.Namespace], int]
+
+
+#: Subcommands by name, in the order ``--help`` lists them.
+COMMANDS: dict[str, Command] = {}
+
+
+def command(name: str, help: str, run: Callable[[argparse.Namespace], int]):
+    """Decorator registering ``add_arguments`` as subcommand ``name``."""
+
+    def register(add_arguments: Callable[[argparse.ArgumentParser], None]):
+        COMMANDS[name] = Command(help, add_arguments, run)
+        return add_arguments
+
+    return register
+
+
+# -- train ------------------------------------------------------------------
+
+
+def _run_train(args: argparse.Namespace) -> int:
+    from spikemap.rl import TrainConfig, train
+
+    config = TrainConfig(
+        env=args.env,
+        level=None if args.size is not None else args.level,
+        size=args.size,
+        mapper=args.mapper,
+        gamma=args.gamma,
+        lr=args.lr,
+        steps=args.steps,
+        seed=args.seed,
+        out=args.out,
+        n_steps=args.n_steps,
+        batch_size=args.batch_size,
+        n_epochs=args.n_epochs,
+        torch_threads=args.torch_threads,
+        progress_bar=not args.no_progress,
+    )
+    summary = train(config)
+    latency = summary["ogm_mean_latency_s"]
+    print(
+        f"trained {summary['timesteps']} steps in {summary['train_seconds']:.1f} s "
+        f"({summary['steps_per_second']:.0f} steps/s), {summary['episodes']} episodes, "
+        f"mean episode reward {summary['mean_episode_reward']}, mean OGM latency "
+        + (f"{latency * 1e3:.3f} ms" if latency is not None else "n/a")
+        + f"; run in {config.out}"
+    )
+    return 0
+
+
+@command("train", "Train PPO on an environment, optionally through a mapper.", _run_train)
+def _train_args(p: argparse.ArgumentParser) -> None:
+    from spikemap.rl import ENVS, MAPPERS
+
+    p.add_argument("--env", choices=ENVS, default="mars")
+    p.add_argument("--level", type=int, default=1, help="paper level: 1, 5 or 10")
+    p.add_argument("--size", type=int, default=None, help="map side (overrides --level)")
+    p.add_argument("--mapper", choices=MAPPERS, default="vsa")
+    p.add_argument("--gamma", type=float, default=0.99)
+    p.add_argument("--lr", type=float, default=3e-4)
+    p.add_argument("--steps", type=int, default=100_000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="runs/default", help="run folder")
+    p.add_argument("--n-steps", type=int, default=2048, help="PPO rollout length")
+    p.add_argument("--batch-size", type=int, default=64)
+    p.add_argument("--n-epochs", type=int, default=10)
+    p.add_argument("--torch-threads", type=int, default=1)
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+# -- evaluate ----------------------------------------------------------------
+
+
+def _run_evaluate(args: argparse.Namespace) -> int:
+    from spikemap.rl import evaluate
+
+    result = evaluate(
+        args.run,
+        layouts=args.layouts,
+        seed=args.seed,
+        deterministic=not args.stochastic,
+        log=print if args.verbose else None,
+    )
+    print(
+        f"mean reward {result['mean_reward']:.2f} +- {result['std_reward']:.2f} "
+        f"over {result['layouts']} layouts (seeds {args.seed}..{args.seed + args.layouts - 1}); "
+        f"written to {args.run}/eval.json"
+    )
+    if args.json:
+        print(json.dumps(result))
+    return 0
+
+
+@command("evaluate", "Evaluate a trained run on unseen layouts.", _run_evaluate)
+def _evaluate_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--run", required=True, help="run folder written by `spikemap train`")
+    p.add_argument("--layouts", type=int, default=25)
+    p.add_argument("--seed", type=int, default=1000, help="first layout seed")
+    p.add_argument("--stochastic", action="store_true", help="sample actions")
+    p.add_argument("--verbose", action="store_true", help="print each layout")
+    p.add_argument("--json", action="store_true", help="also print the result as JSON")
+
+
+# -- entry point ---------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The parser with every registered subcommand."""
+    parser = argparse.ArgumentParser(
+        prog="spikemap", description="Spiking occupancy grid mapping: experiments."
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, cmd in COMMANDS.items():
+        p = sub.add_parser(name, help=cmd.help, description=cmd.help)
+        cmd.add_arguments(p)
+        p.set_defaults(_handler=cmd.run)
+    return parser
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Runs the command line; returns the exit status. Invalid input ends
+    with a one-line message and status 2."""
+    from spikemap import InvalidInputError
+
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args._handler(args))
+    except (InvalidInputError, FileNotFoundError) as exc:
+        print(f"spikemap {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,118 @@
+"""The paper's policy network, PPO smoke runs per mapper, evaluation and the CLI."""
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import spikemap
+from spikemap import cli
+from spikemap.rl import PaperCnn, TrainConfig, evaluate, make_env, paper_policy_kwargs, train
+
+
+@pytest.mark.parametrize("n, maps", [(20, (9, 4)), (30, (14, 7)), (40, (19, 9))])
+def test_paper_cnn_shapes_follow_the_strided_convolutions(n, maps):
+    net = PaperCnn(gym.spaces.Box(0, 1, (1, n, n), dtype=np.float32))
+    convs = [m for m in net.cnn if isinstance(m, torch.nn.Conv2d)]
+    assert [(c.out_channels, c.kernel_size, c.stride) for c in convs] == [
+        (8, (3, 3), (2, 2)),
+        (16, (2, 2), (2, 2)),
+    ]
+    assert net.linear[0].in_features == 16 * maps[1] ** 2
+    x = torch.rand(3, 1, n, n)
+    y = net(x)
+    assert y.shape == (3, 256) and (y >= 0).all()
+    with pytest.raises(ValueError):
+        PaperCnn(gym.spaces.Box(0, 1, (1, 5, 5), dtype=np.float32))
+
+
+def test_policy_has_four_hidden_relu_layers_of_64_per_head(tmp_path):
+    from stable_baselines3 import PPO
+
+    env = make_env(TrainConfig(mapper="none"))
+    model = PPO("CnnPolicy", env, policy_kwargs=paper_policy_kwargs(), device="cpu", n_steps=64)
+    mlp = model.policy.mlp_extractor
+    for head in (mlp.policy_net, mlp.value_net):
+        linears = [m for m in head if isinstance(m, torch.nn.Linear)]
+        assert [(m.in_features, m.out_features) for m in linears] == [(256, 64)] + [(64, 64)] * 3
+        assert sum(isinstance(m, torch.nn.ReLU) for m in head) == 4
+    assert model.policy.normalize_images is False
+
+
+def test_bad_configs_are_rejected():
+    for bad in [dict(mapper="octomap"), dict(gamma=1.5), dict(steps=0), dict(env="atari")]:
+        with pytest.raises(spikemap.InvalidParameterError):
+            TrainConfig(**bad).validate()
+
+
+def available(mapper):
+    cls = {"vsa": "VsaOgm", "bhm": "Bhm", "spiking": "SpikingVsaOgm"}.get(mapper)
+    return cls is None or hasattr(spikemap, cls) or hasattr(spikemap, "make_mapper")
+
+
+SMOKE_MAPPERS = [
+    pytest.param(m, marks=pytest.mark.skipif(not available(m), reason=f"no {m} mapper in this build"))
+    for m in ("none", "vsa", "bhm")
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mapper", SMOKE_MAPPERS)
+def test_ppo_smoke_run_writes_the_run_folder_and_evaluates(tmp_path, mapper):
+    out = tmp_path / mapper
+    steps = 1024
+    summary = train(
+        TrainConfig(mapper=mapper, steps=steps, n_steps=256, n_epochs=2, out=str(out),
+                    progress_bar=False)
+    )
+    assert summary["timesteps"] == steps
+    saved = json.loads((out / "config.json").read_text())
+    assert saved["config"]["mapper"] == mapper and saved["config"]["steps"] == steps
+    if mapper == "none":
+        assert saved["ogm_mean_latency_s"] is None
+    else:
+        assert saved["ogm_mean_latency_s"] > 0 and saved["ogm_updates"] >= steps
+        assert saved["ogm_memory_bytes"] > 0
+    assert (out / "model.zip").exists()
+    assert any((out / "tb").rglob("events.out.tfevents.*"))
+    rows = (out / "monitor.csv").read_text().splitlines()
+    assert rows[1] == "r,l,t"
+    lengths = [int(r.split(",")[1]) for r in rows[2:]]
+    assert len(lengths) == saved["episodes"] >= 1 and sum(lengths) <= steps
+
+    result = evaluate(out, layouts=3, seed=1000)
+    assert result["seeds"] == [1000, 1001, 1002]
+    assert result["mean_reward"] == pytest.approx(np.mean(result["rewards"]))
+    assert result["std_reward"] == pytest.approx(np.std(result["rewards"]))
+    assert json.loads((out / "eval.json").read_text()) == result
+    # Evaluation is reproducible: same layouts, deterministic policy.
+    assert evaluate(out, layouts=3, seed=1000)["rewards"] == result["rewards"]
+
+
+@pytest.mark.slow
+def test_cli_train_then_evaluate(tmp_path, capsys):
+    out = tmp_path / "run"
+    rc = cli.main(["train", "--mapper", "none", "--steps", "256", "--n-steps", "128",
+                   "--n-epochs", "1", "--seed", "3", "--out", str(out), "--no-progress"])
+    assert rc == 0 and (out / "model.zip").exists()
+    rc = cli.main(["evaluate", "--run", str(out), "--layouts", "2", "--seed", "1000", "--json"])
+    assert rc == 0
+    printed = capsys.readouterr().out.strip().splitlines()[-1]
+    assert json.loads(printed) == json.loads((out / "eval.json").read_text())
+    # Seeds overlapping the training seed are refused with status 2.
+    assert cli.main(["evaluate", "--run", str(out), "--layouts", "5", "--seed", "0"]) == 2
+    assert cli.main(["evaluate", "--run", str(tmp_path / "missing")]) == 2
+
+
+def test_python_dash_m_spikemap_lists_the_subcommands():
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "spikemap", "--help"], capture_output=True,
+                         text=True, check=True).stdout
+    assert "train" in out and "evaluate" in out
+    bad = subprocess.run([sys.executable, "-m", "spikemap", "train", "--mapper", "octomap"],
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and "invalid choice" in bad.stderr
