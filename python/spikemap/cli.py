@@ -84,12 +84,13 @@ def _run_train(args: argparse.Namespace) -> int:
 
 @command("train", "Train PPO on an environment, optionally through a mapper.", _run_train)
 def _train_args(p: argparse.ArgumentParser) -> None:
-    from spikemap.rl import ENVS, MAPPERS
+    # (not from spikemap.rl: importing torch would make `--help` take seconds)
+    from spikemap.wrappers import MAPPER_NAMES
 
-    p.add_argument("--env", choices=ENVS, default="mars")
+    p.add_argument("--env", choices=("mars",), default="mars")
     p.add_argument("--level", type=int, default=1, help="paper level: 1, 5 or 10")
     p.add_argument("--size", type=int, default=None, help="map side (overrides --level)")
-    p.add_argument("--mapper", choices=MAPPERS, default="vsa")
+    p.add_argument("--mapper", choices=("none", *MAPPER_NAMES), default="vsa")
     p.add_argument("--gamma", type=float, default=0.99)
     p.add_argument("--lr", type=float, default=3e-4)
     p.add_argument("--steps", type=int, default=100_000)

@@ -45,12 +45,12 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from torch import nn
 
 from spikemap.envs.mars import MarsExplorerEnv
-from spikemap.wrappers import OccupancyGridObservation
+from spikemap.wrappers import MAPPER_NAMES, OccupancyGridObservation
 
 #: Environments `train` can build, by name.
 ENVS = ("mars",)
 #: Mapper choices; "none" trains on the env's plain observation.
-MAPPERS = ("none", "vsa", "bhm", "spiking")
+MAPPERS = ("none", *MAPPER_NAMES)
 
 
 class PaperCnn(BaseFeaturesExtractor):

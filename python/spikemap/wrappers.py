@@ -49,6 +49,8 @@ PAPER_MAPPER_SETTINGS: dict[str, dict[str, Any]] = {
 }
 
 _MAPPER_CLASSES = {"vsa": "VsaOgm", "bhm": "Bhm", "spiking": "SpikingVsaOgm"}
+#: Mapper names the wrapper resolves.
+MAPPER_NAMES = tuple(_MAPPER_CLASSES)
 _MAPPER_METHODS = ("update", "grid", "reset", "memory_bytes")
 
 
