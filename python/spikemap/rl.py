@@ -22,8 +22,8 @@ Example (a tiny run; real runs use 100k steps):
     >>> summary = train(TrainConfig(mapper="none", steps=128, n_steps=64, out=out,
     ...                             progress_bar=False))
     >>> result = evaluate(out, layouts=2, seed=1000)
-    >>> sorted(result)[:3]
-    ['layouts', 'mean_reward', 'rewards']
+    >>> result["layouts"], len(result["rewards"])
+    (2, 2)
 """
 
 from __future__ import annotations

@@ -37,6 +37,7 @@ import numpy as np
 from gymnasium import spaces
 
 from spikemap.envs.base import LidarEnv
+from spikemap.mappers import MAPPERS
 
 #: The paper's MarsExplorer settings, used unless overridden by keyword:
 #: VSA-OGM with D = 4096, length scale 3, 4 x 4 tiles; BHM with RBF
@@ -48,11 +49,8 @@ PAPER_MAPPER_SETTINGS: dict[str, dict[str, Any]] = {
     "bhm": {"gamma": 6.0},
 }
 
-_MAPPER_CLASSES = {"vsa": "VsaOgm", "bhm": "Bhm", "spiking": "SpikingVsaOgm"}
-#: Mapper names the wrapper resolves.
-MAPPER_NAMES = tuple(_MAPPER_CLASSES)
-_MAPPER_METHODS = ("update", "grid", "reset", "memory_bytes")
-
+#: Mapper names the wrapper accepts (those of :data:`spikemap.MAPPERS`).
+MAPPER_NAMES = tuple(MAPPERS)
 
 def resolve_mapper(
     mapper: Union[str, Any],
@@ -60,46 +58,25 @@ def resolve_mapper(
     resolution: float,
     **mapper_kwargs: Any,
 ) -> Any:
-    """A mapper instance from a name (``"vsa"``, ``"bhm"``, ``"spiking"``,
-    with :data:`PAPER_MAPPER_SETTINGS` as defaults) or an instance (returned
-    as is; it must offer ``update``, ``grid``, ``reset`` and
-    ``memory_bytes``).
+    """A mapper from a name (see :data:`spikemap.MAPPERS`; keyword arguments
+    override :data:`PAPER_MAPPER_SETTINGS`) or an instance (checked against
+    the world and returned), through :func:`spikemap.make_mapper`.
 
     Raises:
         spikemap.InvalidParameterError: for an unknown name, keyword
-            arguments given with an instance, or an object that is not a
-            mapper.
+            arguments given with an instance, an instance over another world,
+            or an object that is not a mapper.
     """
-    import spikemap
-    from spikemap import InvalidParameterError
+    from spikemap import InvalidParameterError, make_mapper
 
-    if not isinstance(mapper, str):
-        missing = [m for m in _MAPPER_METHODS if not callable(getattr(mapper, m, None))]
-        if missing:
-            raise InvalidParameterError(
-                f"mapper must be a name or a mapper instance; {type(mapper).__name__} lacks "
-                f"{', '.join(missing)}"
-            )
-        if mapper_kwargs:
-            raise InvalidParameterError(
-                "mapper keyword arguments are only accepted with a mapper name"
-            )
-        return mapper
-    name = mapper.lower()
-    if name not in _MAPPER_CLASSES:
-        raise InvalidParameterError(
-            f"unknown mapper {mapper!r}; expected one of {sorted(_MAPPER_CLASSES)} or an instance"
-        )
-    kwargs = {**PAPER_MAPPER_SETTINGS[name], **mapper_kwargs}
     bounds = tuple(float(b) for b in world_bounds)
-    factory = getattr(spikemap, "make_mapper", None)
-    if factory is not None:
-        return factory(name, bounds, resolution, **kwargs)
-    # TODO(lead): remove this fallback once `spikemap.make_mapper` is on main.
-    cls = getattr(spikemap, _MAPPER_CLASSES[name], None)
-    if cls is None:
-        raise InvalidParameterError(f"mapper {name!r} is not available in this build of spikemap")
-    return cls(world_bounds=bounds, resolution=float(resolution), **kwargs)
+    if isinstance(mapper, str):
+        kwargs = {**PAPER_MAPPER_SETTINGS.get(mapper.lower(), {}), **mapper_kwargs}
+        return make_mapper(mapper, bounds, float(resolution), **kwargs)
+    instance = make_mapper(mapper, bounds, float(resolution), **mapper_kwargs)
+    if not callable(getattr(instance, "memory_bytes", None)):
+        raise InvalidParameterError(f"{mapper!r} is not a mapper (no memory_bytes() method)")
+    return instance
 
 
 class OccupancyGridObservation(gym.Wrapper):

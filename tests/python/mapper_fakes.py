@@ -96,21 +96,3 @@ class DictLidarEnv(gym.Env):
     def agent_cell(self):
         return int(self.x), 3
 
-
-def reference_scan_to_points(ranges, angles, max_range, interpolation, pose=(0.0, 0.0, 0.0),
-                             convention="standard"):
-    """The documented contract of `spikemap.geometry.scan_to_points`, in numpy
-    (used only until the compiled one is on this branch)."""
-    assert convention == "standard"
-    r = np.asarray(ranges, dtype=np.float64)
-    a = np.asarray(angles, dtype=np.float64)
-    x, y, yaw = pose
-    local = np.stack([r * np.cos(a), r * np.sin(a)], axis=1)
-    fr = np.arange(1, interpolation + 1) / (interpolation + 1)
-    interp = (local[:, None, :] * fr[None, :, None]).reshape(-1, 2)
-    pts = np.concatenate([local, interp])
-    c, s = np.cos(yaw), np.sin(yaw)
-    world = pts @ np.array([[c, s], [-s, c]]) + np.array([x, y])
-    labels = np.concatenate([(r < max_range).astype(np.uint8),
-                             np.zeros(len(interp), dtype=np.uint8)])
-    return world, labels

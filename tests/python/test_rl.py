@@ -48,8 +48,7 @@ def test_bad_configs_are_rejected():
 
 
 def available(mapper):
-    cls = {"vsa": "VsaOgm", "bhm": "Bhm", "spiking": "SpikingVsaOgm"}.get(mapper)
-    return cls is None or hasattr(spikemap, cls) or hasattr(spikemap, "make_mapper")
+    return mapper == "none" or mapper in spikemap.MAPPERS
 
 
 SMOKE_MAPPERS = [

@@ -119,20 +119,18 @@ def test_envs_without_the_lidar_interface_or_bad_mappers_are_rejected():
     env = MarsExplorerEnv(level=1)
     with pytest.raises(spikemap.InvalidParameterError, match="unknown mapper"):
         OccupancyGridObservation(env, "octomap")
-    with pytest.raises(spikemap.InvalidParameterError, match="lacks"):
+    with pytest.raises(spikemap.InvalidParameterError, match="not a mapper"):
         OccupancyGridObservation(env, object())
-    with pytest.raises(spikemap.InvalidParameterError, match="only accepted"):
+    with pytest.raises(spikemap.InvalidParameterError, match="cannot be applied"):
         resolve_mapper(CountingMapper(env.world_bounds), env.world_bounds, 1.0, dim=16)
 
 
 REAL_MAPPERS = [
     pytest.param(
         name,
-        marks=pytest.mark.skipif(
-            not hasattr(spikemap, cls), reason=f"spikemap.{cls} not in this build"
-        ),
+        marks=pytest.mark.skipif(name not in spikemap.MAPPERS, reason=f"no {name} in this build"),
     )
-    for name, cls in [("vsa", "VsaOgm"), ("bhm", "Bhm")]
+    for name in ("vsa", "bhm", "spiking")
 ]
 
 
