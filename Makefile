@@ -28,6 +28,8 @@ examples: $(EXT_STAMP)
 bench: $(EXT_STAMP)
 	cargo bench --bench mappers
 	$(PY) benches/compare.py
+	cargo bench --bench mars_env
+	$(PY) benches/mars_env.py
 
 lint:
 	cargo fmt --all -- --check
