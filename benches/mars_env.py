@@ -67,13 +67,10 @@ def raw_step_rate(level: int, steps: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def ppo_seconds(mapper: str, steps: int, out: str) -> tuple[float, float]:
+def ppo_run(mapper: str, steps: int, out: str) -> dict:
     from spikemap.rl import TrainConfig, train
 
-    s = train(
-        TrainConfig(mapper=mapper, steps=steps, out=out, progress_bar=False, level=1)
-    )
-    return s["train_seconds"], s["timesteps"] / s["train_seconds"]
+    return train(TrainConfig(mapper=mapper, steps=steps, out=out, progress_bar=False, level=1))
 
 
 def main() -> int:
@@ -81,6 +78,7 @@ def main() -> int:
     p.add_argument("--steps", type=int, default=5000, help="env steps per wrapped row")
     p.add_argument("--raw-steps", type=int, default=100_000, help="env steps per raw row")
     p.add_argument("--ppo-steps", type=int, default=0, help="PPO steps per run (0: skip)")
+    p.add_argument("--ppo-repeats", type=int, default=1, help="alternating PPO run pairs")
     p.add_argument("--mappers", default="vsa,bhm", help="comma-separated mapper names")
     args = p.parse_args()
 
@@ -104,16 +102,25 @@ def main() -> int:
             rate, lat = valid_random_walk(env, args.steps)
             print(f"| env + {name} (paper settings) | {level} | {rate:,.0f} | {lat * 1e3:.3f} |")
     if args.ppo_steps:
+        # Runs alternate (none, vsa, none, vsa, ...) so that changing load on
+        # a shared machine hits both alike; CPU seconds are this process's.
         print()
-        print("| PPO, level 1 | steps | seconds | steps/s |")
-        print("|---|---|---|---|")
+        print("| PPO, level 1 | run | steps | wall s | CPU s | steps/s (wall) | mean OGM ms |")
+        print("|---|---|---|---|---|---|---|")
+        totals = {"none": [0.0, 0.0], "vsa": [0.0, 0.0]}
         with tempfile.TemporaryDirectory() as tmp:
-            base = None
-            for mapper in ("none", "vsa"):
-                secs, rate = ppo_seconds(mapper, args.ppo_steps, os.path.join(tmp, mapper))
-                base = base or secs
-                print(f"| --mapper {mapper} | {args.ppo_steps} | {secs:.1f} | {rate:.0f} |")
-            print(f"\nratio vsa / none: {secs / base:.2f}")
+            for rep in range(args.ppo_repeats):
+                for mapper in ("none", "vsa"):
+                    s = ppo_run(mapper, args.ppo_steps, os.path.join(tmp, f"{mapper}{rep}"))
+                    totals[mapper][0] += s["train_seconds"]
+                    totals[mapper][1] += s["train_cpu_seconds"]
+                    lat = s["ogm_mean_latency_s"]
+                    print(f"| --mapper {mapper} | {rep} | {s['timesteps']} | "
+                          f"{s['train_seconds']:.1f} | {s['train_cpu_seconds']:.1f} | "
+                          f"{s['timesteps'] / s['train_seconds']:.0f} | "
+                          + (f"{lat * 1e3:.3f}" if lat else "-") + " |")
+        print(f"\nratio vsa / none: wall {totals['vsa'][0] / totals['none'][0]:.2f}, "
+              f"CPU {totals['vsa'][1] / totals['none'][1]:.2f}")
     return 0
 
 

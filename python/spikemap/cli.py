@@ -68,6 +68,7 @@ def _run_train(args: argparse.Namespace) -> int:
         batch_size=args.batch_size,
         n_epochs=args.n_epochs,
         torch_threads=args.torch_threads,
+        mapper_threads=args.mapper_threads,
         progress_bar=not args.no_progress,
     )
     summary = train(config)
@@ -100,6 +101,8 @@ def _train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--n-epochs", type=int, default=10)
     p.add_argument("--torch-threads", type=int, default=1)
+    p.add_argument("--mapper-threads", type=int, default=1,
+                   help="mapper (rayon) threads, via RAYON_NUM_THREADS unless set")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 

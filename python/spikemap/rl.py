@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import time
 from pathlib import Path
 from typing import Any, Callable, Optional, Union
@@ -124,6 +125,10 @@ class TrainConfig:
     # One thread: the paper's network is tiny, and on a 2-core machine the
     # env and mapper need the other core more than torch does.
     torch_threads: int = 1
+    # The mappers parallelise over rayon's global pool; on 2 cores its idle
+    # threads would spin against torch. Applied through RAYON_NUM_THREADS
+    # (unless already set) before the first mapper work in the process.
+    mapper_threads: int = 1
     progress_bar: bool = True
     mapper_kwargs: dict[str, Any] = dataclasses.field(default_factory=dict)
 
@@ -139,7 +144,8 @@ class TrainConfig:
             raise InvalidParameterError(f"gamma must be in (0, 1], got {self.gamma}")
         if not self.lr > 0.0:
             raise InvalidParameterError(f"lr must be > 0, got {self.lr}")
-        for name in ("steps", "n_steps", "batch_size", "n_epochs", "torch_threads"):
+        for name in ("steps", "n_steps", "batch_size", "n_epochs", "torch_threads",
+                     "mapper_threads"):
             if getattr(self, name) < 1:
                 raise InvalidParameterError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.seed < 0:
@@ -174,7 +180,7 @@ def train(config: TrainConfig) -> dict[str, Any]:
     """Trains PPO as configured and writes the run folder (see the module
     docs). Returns the summary also written to ``config.json``."""
     config.validate()
-    torch.set_num_threads(config.torch_threads)
+    _set_threads(config)
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     env = make_env(config, monitor_dir=out)
@@ -193,9 +199,10 @@ def train(config: TrainConfig) -> dict[str, Any]:
         device="cpu",
         verbose=0,
     )
-    start = time.perf_counter()
+    start, start_cpu = time.perf_counter(), time.process_time()
     model.learn(total_timesteps=config.steps, progress_bar=config.progress_bar, tb_log_name="ppo")
     wall = time.perf_counter() - start
+    cpu = time.process_time() - start_cpu
     model.save(out / "model.zip")
     wrapper = _find_wrapper(env)
     episodes = [float(r) for r in env.get_episode_rewards()] if isinstance(env, Monitor) else []
@@ -204,6 +211,9 @@ def train(config: TrainConfig) -> dict[str, Any]:
         "config": dataclasses.asdict(config),
         "timesteps": int(model.num_timesteps),
         "train_seconds": wall,
+        # CPU time of this process: less sensitive than wall time to other
+        # load on a shared machine.
+        "train_cpu_seconds": cpu,
         "steps_per_second": model.num_timesteps / wall if wall > 0 else None,
         "episodes": len(episodes),
         "mean_episode_reward": float(np.mean(episodes)) if episodes else None,
@@ -214,6 +224,11 @@ def train(config: TrainConfig) -> dict[str, Any]:
     }
     (out / "config.json").write_text(json.dumps(summary, indent=2))
     return summary
+
+
+def _set_threads(config: TrainConfig) -> None:
+    torch.set_num_threads(config.torch_threads)
+    os.environ.setdefault("RAYON_NUM_THREADS", str(config.mapper_threads))
 
 
 def _versions() -> dict[str, str]:
@@ -263,7 +278,7 @@ def evaluate(
         raise InvalidParameterError(
             f"evaluation seeds {seed}..{seed + layouts - 1} include the training seed {config.seed}"
         )
-    torch.set_num_threads(config.torch_threads)
+    _set_threads(config)
     model = PPO.load(Path(run) / "model.zip", device="cpu")
     env = make_env(config)
     rewards, coverage = [], []
