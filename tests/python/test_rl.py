@@ -53,7 +53,7 @@ def available(mapper):
 
 SMOKE_MAPPERS = [
     pytest.param(m, marks=pytest.mark.skipif(not available(m), reason=f"no {m} mapper in this build"))
-    for m in ("none", "vsa", "bhm")
+    for m in ("none", "vsa", "bhm", "spiking")
 ]
 
 
@@ -61,9 +61,9 @@ SMOKE_MAPPERS = [
 @pytest.mark.parametrize("mapper", SMOKE_MAPPERS)
 def test_ppo_smoke_run_writes_the_run_folder_and_evaluates(tmp_path, mapper):
     out = tmp_path / mapper
-    steps = 1024
+    steps = 2048
     summary = train(
-        TrainConfig(mapper=mapper, steps=steps, n_steps=256, n_epochs=2, out=str(out),
+        TrainConfig(mapper=mapper, steps=steps, n_steps=512, n_epochs=2, out=str(out),
                     progress_bar=False)
     )
     assert summary["timesteps"] == steps
