@@ -115,3 +115,20 @@ def test_python_dash_m_spikemap_lists_the_subcommands():
     bad = subprocess.run([sys.executable, "-m", "spikemap", "train", "--mapper", "octomap"],
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "invalid choice" in bad.stderr
+
+
+@pytest.mark.slow
+def test_training_is_reproducible_for_a_seed(tmp_path):
+    from stable_baselines3 import PPO
+
+    def run(name, seed):
+        out = tmp_path / name
+        train(TrainConfig(mapper="none", steps=256, n_steps=128, n_epochs=1, seed=seed,
+                          out=str(out), progress_bar=False))
+        rewards = [row.split(",")[0] for row in (out / "monitor.csv").read_text().splitlines()[2:]]
+        params = PPO.load(out / "model.zip", device="cpu").policy.parameters_to_vector()
+        return rewards, params
+
+    a, b, c = run("a", 5), run("b", 5), run("c", 6)
+    assert a[0] == b[0] and np.array_equal(a[1], b[1])
+    assert not np.array_equal(a[1], c[1])
