@@ -7,6 +7,7 @@ mod convert;
 mod envs;
 mod errors;
 mod geometry;
+mod mappers;
 mod scene;
 
 /// The compiled core of the `spikemap` Python package.
@@ -15,6 +16,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     errors::register(m)?;
     envs::register(m)?;
     geometry::register(m)?;
+    mappers::register(m)?;
     scene::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
