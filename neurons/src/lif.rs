@@ -1,0 +1,401 @@
+//! Leaky integrate-and-fire neuron with current-based exponential synapses
+//! (the model of the Vogels-Abbott / Brette et al. CUBA benchmark).
+//!
+//! # Equations
+//!
+//! ```text
+//! dv/dt   = (E_l - v + I_e + I_i) / tau_m      (held while refractory)
+//! dI_e/dt = -I_e / tau_e
+//! dI_i/dt = -I_i / tau_i
+//! on an input spike of weight w (mV) on channel exc / inh:  I_e += w / I_i += w
+//! threshold: v > V_th (and not refractory)  ->  spike, v <- V_r
+//! ```
+//!
+//! The synaptic "currents" are in mV (they are the voltage the current
+//! would hold the membrane at), as in Brian2's `examples/CUBA.py`.
+//!
+//! # Integration: exact exponential (no Euler)
+//!
+//! The system is linear, so one step of length `dt` is its exact solution
+//! (with `x = v - E_l`, `a_m = e^{-dt/tau_m}`, `a_e = e^{-dt/tau_e}`):
+//!
+//! ```text
+//! x'   = a_m x + k_e I_e + k_i I_i,   k_e = tau_e (a_e - a_m) / (tau_e - tau_m)
+//! I_e' = a_e I_e,  I_i' = a_i I_i
+//! ```
+//!
+//! (`k_e = (dt / tau_m) a_m` when `tau_e = tau_m`). During the refractory
+//! period `v` is held and the currents keep decaying, as with Brian2's
+//! `(unless refractory)`.
+//!
+//! # Refractory period
+//!
+//! `R = floor(t_ref / dt + 0.001)` steps (Brian2's `timestep()` rounding).
+//! After a spike at step `k`, steps `k+1 .. k+R-1` hold `v` and cannot
+//! fire; step `k+R` integrates again. This is Brian2's
+//! `timestep(t - lastspike) >= timestep(refractory)`.
+
+use crate::{
+    require_finite, require_non_negative, require_positive, NeuronModel, ParamError, StepCtx,
+};
+
+/// Parameters of [`CubaLif`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct LifParams {
+    /// Membrane time constant (ms).
+    pub tau_m_ms: f64,
+    /// Leak reversal potential E_l (mV).
+    pub v_rest_mv: f64,
+    /// Threshold V_th (mV); fires when v > V_th.
+    pub v_th_mv: f64,
+    /// Reset potential V_r (mV).
+    pub v_reset_mv: f64,
+    /// Absolute refractory period (ms).
+    pub t_ref_ms: f64,
+    /// Excitatory synaptic time constant (ms).
+    pub tau_e_ms: f64,
+    /// Inhibitory synaptic time constant (ms).
+    pub tau_i_ms: f64,
+    /// Initial membrane potential (mV) of every neuron (set per neuron
+    /// through the engine's state setter).
+    pub v_init_mv: f64,
+}
+
+impl LifParams {
+    /// The CUBA benchmark's neuron: tau_m 20 ms, E_l -49 mV, V_th -50 mV,
+    /// V_r -60 mV, refractory 5 ms, tau_e 5 ms, tau_i 10 ms.
+    pub fn cuba() -> Self {
+        LifParams {
+            tau_m_ms: 20.0,
+            v_rest_mv: -49.0,
+            v_th_mv: -50.0,
+            v_reset_mv: -60.0,
+            t_ref_ms: 5.0,
+            tau_e_ms: 5.0,
+            tau_i_ms: 10.0,
+            v_init_mv: -60.0,
+        }
+    }
+}
+
+/// State of one [`CubaLif`] neuron.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct LifState {
+    /// Membrane potential (mV).
+    pub v_mv: f64,
+    /// Excitatory synaptic input (mV).
+    pub i_e_mv: f64,
+    /// Inhibitory synaptic input (mV).
+    pub i_i_mv: f64,
+    /// Refractory steps still to hold (a whole number).
+    pub refractory_steps: f64,
+}
+
+/// LIF with exponential current synapses; see the module docs.
+#[derive(Debug, Clone)]
+pub struct CubaLif {
+    /// The parameters.
+    pub params: LifParams,
+    a_m: f64,
+    a_e: f64,
+    a_i: f64,
+    k_e: f64,
+    k_i: f64,
+    ref_steps: f64,
+}
+
+fn coupling(tau_s: f64, tau_m: f64, dt: f64, a_s: f64, a_m: f64) -> f64 {
+    if (tau_s - tau_m).abs() <= 1e-12 * tau_m {
+        dt / tau_m * a_m
+    } else {
+        tau_s * (a_s - a_m) / (tau_s - tau_m)
+    }
+}
+
+impl CubaLif {
+    /// A model with these parameters (validated by [`NeuronModel::prepare`]).
+    pub fn new(params: LifParams) -> Self {
+        CubaLif {
+            params,
+            a_m: 0.0,
+            a_e: 0.0,
+            a_i: 0.0,
+            k_e: 0.0,
+            k_i: 0.0,
+            ref_steps: 0.0,
+        }
+    }
+
+    /// Refractory period in steps (valid after `prepare`).
+    pub fn refractory_steps(&self) -> u64 {
+        self.ref_steps as u64
+    }
+
+    /// Closed-form free membrane trajectory: `v(t)` for `t_ms` after a state
+    /// `(v0, I_e0, I_i0)` with no further input and no threshold.
+    pub fn free_trajectory(&self, state: &LifState, t_ms: f64) -> f64 {
+        let p = &self.params;
+        let a_m = (-t_ms / p.tau_m_ms).exp();
+        let a_e = (-t_ms / p.tau_e_ms).exp();
+        let a_i = (-t_ms / p.tau_i_ms).exp();
+        let k_e = coupling(p.tau_e_ms, p.tau_m_ms, t_ms, a_e, a_m);
+        let k_i = coupling(p.tau_i_ms, p.tau_m_ms, t_ms, a_i, a_m);
+        p.v_rest_mv + (state.v_mv - p.v_rest_mv) * a_m + k_e * state.i_e_mv + k_i * state.i_i_mv
+    }
+}
+
+impl NeuronModel for CubaLif {
+    type State = LifState;
+    const NAME: &'static str = "CubaLif";
+    const STATE_VARS: &'static [&'static str] = &["v", "i_e", "i_i", "refractory"];
+    const CHANNELS: &'static [&'static str] = &["exc", "inh"];
+
+    fn prepare(&mut self, dt_ms: f64) -> Result<(), ParamError> {
+        let p = &self.params;
+        require_positive("tau_m_ms", p.tau_m_ms)?;
+        require_positive("tau_e_ms", p.tau_e_ms)?;
+        require_positive("tau_i_ms", p.tau_i_ms)?;
+        require_non_negative("t_ref_ms", p.t_ref_ms)?;
+        require_finite("v_rest_mv", p.v_rest_mv)?;
+        require_finite("v_th_mv", p.v_th_mv)?;
+        require_finite("v_reset_mv", p.v_reset_mv)?;
+        require_finite("v_init_mv", p.v_init_mv)?;
+        self.a_m = (-dt_ms / p.tau_m_ms).exp();
+        self.a_e = (-dt_ms / p.tau_e_ms).exp();
+        self.a_i = (-dt_ms / p.tau_i_ms).exp();
+        self.k_e = coupling(p.tau_e_ms, p.tau_m_ms, dt_ms, self.a_e, self.a_m);
+        self.k_i = coupling(p.tau_i_ms, p.tau_m_ms, dt_ms, self.a_i, self.a_m);
+        self.ref_steps = (p.t_ref_ms / dt_ms + 1e-3).floor();
+        Ok(())
+    }
+
+    fn initial_state(&self, _index: usize) -> LifState {
+        LifState {
+            v_mv: self.params.v_init_mv,
+            ..LifState::default()
+        }
+    }
+
+    fn read(s: &LifState, var: usize) -> f64 {
+        match var {
+            0 => s.v_mv,
+            1 => s.i_e_mv,
+            2 => s.i_i_mv,
+            _ => s.refractory_steps,
+        }
+    }
+
+    fn write(s: &mut LifState, var: usize, value: f64) {
+        match var {
+            0 => s.v_mv = value,
+            1 => s.i_e_mv = value,
+            2 => s.i_i_mv = value,
+            _ => s.refractory_steps = value,
+        }
+    }
+
+    fn receive(&self, s: &mut LifState, _index: usize, channel: usize, value: f64, _ctx: &StepCtx) {
+        if channel == 0 {
+            s.i_e_mv += value;
+        } else {
+            s.i_i_mv += value;
+        }
+    }
+
+    #[inline]
+    fn step(&self, s: &mut LifState, _index: usize, _u: f64, _ctx: &StepCtx) -> Option<f64> {
+        let p = &self.params;
+        let active = s.refractory_steps <= 0.0;
+        if active {
+            s.v_mv = p.v_rest_mv
+                + (s.v_mv - p.v_rest_mv) * self.a_m
+                + self.k_e * s.i_e_mv
+                + self.k_i * s.i_i_mv;
+        } else {
+            s.refractory_steps -= 1.0;
+        }
+        s.i_e_mv *= self.a_e;
+        s.i_i_mv *= self.a_i;
+        if active && s.v_mv > p.v_th_mv {
+            s.v_mv = p.v_reset_mv;
+            s.refractory_steps = (self.ref_steps - 1.0).max(0.0);
+            Some(1.0)
+        } else {
+            None
+        }
+    }
+
+    /// Column loop: the same arithmetic as [`step`](NeuronModel::step), in a
+    /// form the compiler vectorises (update pass, then a threshold pass).
+    fn step_columns(
+        &self,
+        cols: &mut [&mut [f64]],
+        inputs: &[&[f64]],
+        _uniforms: &[f64],
+        first: usize,
+        len: usize,
+        _ctx: &StepCtx,
+        spikes: &mut Vec<(u32, f64)>,
+    ) {
+        let [v, ie, ii, refr] = cols else {
+            unreachable!("CubaLif has four state columns")
+        };
+        let (v, ie, ii, refr) = (
+            &mut v[..len],
+            &mut ie[..len],
+            &mut ii[..len],
+            &mut refr[..len],
+        );
+        let (exc, inh) = (&inputs[0][..len], &inputs[1][..len]);
+        let p = &self.params;
+        let (el, am, ae, ai, ke, ki) = (
+            p.v_rest_mv,
+            self.a_m,
+            self.a_e,
+            self.a_i,
+            self.k_e,
+            self.k_i,
+        );
+        let th = p.v_th_mv;
+        // Pass 1: branch-free exact update of every neuron; a neuron that
+        // ends above threshold is marked by a negative refractory count.
+        for j in 0..len {
+            // Same additions as `receive` (x + 0.0 == x, so adding every
+            // channel unconditionally changes no value).
+            let ge = ie[j] + exc[j];
+            let gi = ii[j] + inh[j];
+            let active = refr[j] <= 0.0;
+            let integrated = el + (v[j] - el) * am + ke * ge + ki * gi;
+            let vn = if active { integrated } else { v[j] };
+            v[j] = vn;
+            let r = if active { refr[j] } else { refr[j] - 1.0 };
+            refr[j] = if active && vn > th { -1.0 } else { r };
+            ie[j] = ge * ae;
+            ii[j] = gi * ai;
+        }
+        // Pass 2: threshold and reset (rare).
+        let reset_refr = (self.ref_steps - 1.0).max(0.0);
+        for j in 0..len {
+            if refr[j] < 0.0 {
+                v[j] = p.v_reset_mv;
+                refr[j] = reset_refr;
+                spikes.push(((first + j) as u32, 1.0));
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ctx(step: u64) -> StepCtx {
+        StepCtx { step, dt_ms: 0.1 }
+    }
+
+    #[test]
+    fn prepare_rejects_bad_time_constants() {
+        let mut p = LifParams::cuba();
+        p.tau_m_ms = -1.0;
+        assert_eq!(CubaLif::new(p).prepare(0.1).unwrap_err().name, "tau_m_ms");
+        let mut p = LifParams::cuba();
+        p.t_ref_ms = f64::NAN;
+        assert_eq!(CubaLif::new(p).prepare(0.1).unwrap_err().name, "t_ref_ms");
+    }
+
+    #[test]
+    fn one_step_matches_the_closed_form_with_synaptic_input() {
+        let mut m = CubaLif::new(LifParams {
+            v_rest_mv: -70.0,
+            ..LifParams::cuba()
+        });
+        m.prepare(0.1).unwrap();
+        let mut s = LifState {
+            v_mv: -65.0,
+            i_e_mv: 3.0,
+            i_i_mv: -1.5,
+            refractory_steps: 0.0,
+        };
+        let expect = m.free_trajectory(&s, 0.1);
+        m.step(&mut s, 0, 0.0, &ctx(0));
+        assert!((s.v_mv - expect).abs() < 1e-12);
+        // Equal time constants use the degenerate coupling.
+        let mut m2 = CubaLif::new(LifParams {
+            tau_e_ms: 20.0,
+            v_rest_mv: -70.0,
+            ..LifParams::cuba()
+        });
+        m2.prepare(0.1).unwrap();
+        let mut s2 = LifState {
+            v_mv: -70.0,
+            i_e_mv: 2.0,
+            ..LifState::default()
+        };
+        for _ in 0..100 {
+            m2.step(&mut s2, 0, 0.0, &ctx(0));
+        }
+        // v(t) - E_l = I_0 (t / tau) e^{-t/tau} at t = 10 ms.
+        let expect = -70.0 + 2.0 * 0.5 * (-0.5f64).exp();
+        assert!((s2.v_mv - expect).abs() < 1e-10, "{} vs {expect}", s2.v_mv);
+    }
+
+    #[test]
+    fn column_loop_is_bitwise_the_per_neuron_step() {
+        let mut m = CubaLif::new(LifParams::cuba());
+        m.prepare(0.1).unwrap();
+        let n = 37;
+        let mut states: Vec<LifState> = (0..n)
+            .map(|i| LifState {
+                v_mv: -60.0 + 10.5 * (i as f64 / n as f64),
+                i_e_mv: (i % 3) as f64,
+                i_i_mv: -((i % 5) as f64),
+                refractory_steps: (i % 4) as f64,
+            })
+            .collect();
+        let mut cols: Vec<Vec<f64>> = (0..4)
+            .map(|k| states.iter().map(|s| CubaLif::read(s, k)).collect())
+            .collect();
+        for step in 0..300u64 {
+            let exc: Vec<f64> = (0..n)
+                .map(|i| {
+                    if (i + step as usize) % 7 == 0 {
+                        1.62
+                    } else {
+                        0.0
+                    }
+                })
+                .collect();
+            let inh: Vec<f64> = (0..n)
+                .map(|i| {
+                    if (i + step as usize) % 11 == 0 {
+                        -9.0
+                    } else {
+                        0.0
+                    }
+                })
+                .collect();
+            let mut want = Vec::new();
+            for (i, s) in states.iter_mut().enumerate() {
+                if exc[i] != 0.0 {
+                    m.receive(s, i, 0, exc[i], &ctx(step));
+                }
+                if inh[i] != 0.0 {
+                    m.receive(s, i, 1, inh[i], &ctx(step));
+                }
+                if let Some(p) = m.step(s, i, 0.0, &ctx(step)) {
+                    want.push((i as u32, p));
+                }
+            }
+            let mut got = Vec::new();
+            let mut refs: Vec<&mut [f64]> = cols.iter_mut().map(|c| c.as_mut_slice()).collect();
+            m.step_columns(&mut refs, &[&exc, &inh], &[], 0, n, &ctx(step), &mut got);
+            assert_eq!(want, got, "step {step}");
+            for (i, s) in states.iter().enumerate() {
+                for (k, col) in cols.iter().enumerate() {
+                    // Value equality (-0.0 == 0.0: the column loop adds +0.0).
+                    assert_eq!(CubaLif::read(s, k), col[i]);
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,66 @@
+//! Phase <-> cycle-position conversions shared by the phase-coded models.
+//!
+//! A phasor `e^{i 2 pi phi}` is one spike per cycle of `P` steps, at cycle
+//! position `round(phi P) mod P` (phase in cycles, `[0, 1)`). The cycle of
+//! every population starts at step 0, so the position of step `n` is
+//! `n mod P`.
+//!
+//! Signed convention (used by fractional binding): a position `x` in
+//! `[0, P)` has the signed value `x` if `2x < P`, else `x - P`, i.e. the
+//! phase's principal representative in `[-1/2, 1/2)` cycles. Phase 0.9 is
+//! therefore -0.1 and 0.5 is -0.5.
+
+/// Cycle position (in steps, `[0, P)`) of phase `phase` (cycles, any real).
+pub fn phase_to_position(phase: f64, steps_per_cycle: u64) -> u64 {
+    let p = steps_per_cycle as f64;
+    let x = (phase.rem_euclid(1.0) * p).round();
+    (x as u64) % steps_per_cycle
+}
+
+/// Phase in cycles, `[0, 1)`, of cycle position `position`.
+pub fn position_to_phase(position: u64, steps_per_cycle: u64) -> f64 {
+    (position % steps_per_cycle) as f64 / steps_per_cycle as f64
+}
+
+/// Signed cycle position in `[-P/2, P/2)` of `position` (see module docs).
+pub fn signed_position(position: u64, steps_per_cycle: u64) -> i64 {
+    let x = (position % steps_per_cycle) as i64;
+    let p = steps_per_cycle as i64;
+    if 2 * x < p {
+        x
+    } else {
+        x - p
+    }
+}
+
+/// Synaptic delay (steps, in `[1, P]`) that shifts a phase by `phase`
+/// cycles: `round(phase P) mod P`, with 0 replaced by a whole cycle `P`
+/// (delays are at least one step, and a whole cycle is the same phase).
+/// A complex weight `r e^{i 2 pi phase}` is this delay plus magnitude `r`.
+pub fn phase_to_delay(phase: f64, steps_per_cycle: u64) -> u64 {
+    let x = phase_to_position(phase, steps_per_cycle);
+    if x == 0 {
+        steps_per_cycle
+    } else {
+        x
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn positions_and_signed_values() {
+        assert_eq!(phase_to_position(0.25, 1000), 250);
+        assert_eq!(phase_to_position(1.25, 1000), 250);
+        assert_eq!(phase_to_position(-0.1, 1000), 900);
+        assert_eq!(phase_to_position(0.9999, 1000), 0);
+        assert_eq!(signed_position(900, 1000), -100);
+        assert_eq!(signed_position(500, 1000), -500);
+        assert_eq!(signed_position(499, 1000), 499);
+        assert_eq!(phase_to_delay(0.0, 1000), 1000);
+        assert_eq!(phase_to_delay(0.3, 1000), 300);
+        assert!((position_to_phase(750, 1000) - 0.75).abs() < 1e-15);
+    }
+}

@@ -1,0 +1,215 @@
+//! Resonate-and-fire neuron: a linear complex oscillator that fires at the
+//! upward zero crossing of its phase, with its amplitude as the payload.
+//!
+//! # Equations
+//!
+//! ```text
+//! dz/dt = (-1/tau + i omega) z + input,    omega = 2 pi f
+//! on an input of value w on channel re / im:  z += w / z += i w
+//! spike in a step when Im z goes from < 0 to >= 0 with Re z > 0 (the phase
+//! arg z passes upwards through 0) and |z| > v_th; payload = |z|
+//! no reset: the oscillator keeps its state (it is a memory)
+//! ```
+//!
+//! # Integration: exact rotation and decay (never forward Euler)
+//!
+//! Between inputs the solution is `z(t + dt) = z(t) e^{(-1/tau + i omega) dt}`,
+//! so one step multiplies `z` by the precomputed complex factor
+//! `rho (cos(omega dt) + i sin(omega dt))`, `rho = e^{-dt/tau}` (1 when
+//! `tau_ms` is infinite: an undamped oscillator that holds the complex sum
+//! of its inputs for ever). Forward Euler would instead grow `|z|` by
+//! `sqrt(1 + (omega dt)^2)` per step.
+//!
+//! # Phase semantics
+//!
+//! Inputs arriving at steps `m_j` with weights `w_j` (real, channel `re`)
+//! leave, once they have all arrived, `z(t) = e^{i omega t} S` with
+//! `S = sum_j w_j rho^{(t - t_j)/dt} e^{-i omega t_j}`. Its phase is 0 when
+//! `omega t = -arg S` (mod 2 pi): for an undamped resonator the spike lands
+//! at the phase of the complex sum `sum_j w_j e^{i 2 pi phi_j}` of the input
+//! phases `phi_j = (m_j mod P) / P`, and its payload is `|sum|`. The step
+//! that contains the crossing is labelled (crossing in `(t_n, t_{n+1}]`
+//! gives spike step `n`), so the spike is at most one step early.
+//!
+//! Transient: while the inputs of a cycle are still arriving the phase
+//! moves; the first spike at the phase of the full sum is in the cycle
+//! after the last input of the set (a crossing that happens before the last
+//! input reflects a partial sum).
+
+use crate::{require_finite, require_positive, NeuronModel, ParamError, StepCtx};
+
+/// Parameters of [`Resonator`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ResonatorParams {
+    /// Oscillation frequency f (Hz); `omega = 2 pi f`.
+    pub freq_hz: f64,
+    /// Decay time constant (ms); `f64::INFINITY` for an undamped oscillator.
+    pub tau_ms: f64,
+    /// Amplitude threshold: the neuron fires only when |z| > v_th.
+    pub v_th: f64,
+}
+
+/// State of one [`Resonator`] neuron: `z = re + i im`.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ResonatorState {
+    /// Real part of z.
+    pub re: f64,
+    /// Imaginary part of z.
+    pub im: f64,
+}
+
+/// Resonate-and-fire neuron; see the module docs.
+#[derive(Debug, Clone)]
+pub struct Resonator {
+    /// The parameters.
+    pub params: ResonatorParams,
+    rot_re: f64,
+    rot_im: f64,
+}
+
+impl Resonator {
+    /// A model with these parameters (validated by [`NeuronModel::prepare`]).
+    pub fn new(params: ResonatorParams) -> Self {
+        Resonator {
+            params,
+            rot_re: 1.0,
+            rot_im: 0.0,
+        }
+    }
+
+    /// The one-step propagator `e^{(-1/tau + i omega) dt}` as (re, im)
+    /// (valid after `prepare`).
+    pub fn propagator(&self) -> (f64, f64) {
+        (self.rot_re, self.rot_im)
+    }
+}
+
+impl NeuronModel for Resonator {
+    type State = ResonatorState;
+    const NAME: &'static str = "Resonator";
+    const STATE_VARS: &'static [&'static str] = &["re", "im"];
+    const CHANNELS: &'static [&'static str] = &["re", "im"];
+
+    fn prepare(&mut self, dt_ms: f64) -> Result<(), ParamError> {
+        let p = &self.params;
+        require_positive("freq_hz", p.freq_hz)?;
+        if !(p.tau_ms > 0.0) {
+            return Err(ParamError::new(
+                "tau_ms",
+                format!("must be > 0 (or infinite for no decay), got {}", p.tau_ms),
+            ));
+        }
+        require_finite("v_th", p.v_th)?;
+        let rho = if p.tau_ms.is_infinite() {
+            1.0
+        } else {
+            (-dt_ms / p.tau_ms).exp()
+        };
+        let angle = 2.0 * std::f64::consts::PI * p.freq_hz * dt_ms * 1e-3;
+        self.rot_re = rho * angle.cos();
+        self.rot_im = rho * angle.sin();
+        Ok(())
+    }
+
+    fn initial_state(&self, _index: usize) -> ResonatorState {
+        ResonatorState::default()
+    }
+
+    fn read(s: &ResonatorState, var: usize) -> f64 {
+        if var == 0 {
+            s.re
+        } else {
+            s.im
+        }
+    }
+
+    fn write(s: &mut ResonatorState, var: usize, value: f64) {
+        if var == 0 {
+            s.re = value
+        } else {
+            s.im = value
+        }
+    }
+
+    fn receive(
+        &self,
+        s: &mut ResonatorState,
+        _index: usize,
+        channel: usize,
+        value: f64,
+        _ctx: &StepCtx,
+    ) {
+        if channel == 0 {
+            s.re += value;
+        } else {
+            s.im += value;
+        }
+    }
+
+    #[inline]
+    fn step(&self, s: &mut ResonatorState, _index: usize, _u: f64, _ctx: &StepCtx) -> Option<f64> {
+        let im_before = s.im;
+        let re = s.re * self.rot_re - s.im * self.rot_im;
+        let im = s.re * self.rot_im + s.im * self.rot_re;
+        s.re = re;
+        s.im = im;
+        if im_before < 0.0 && im >= 0.0 && re > 0.0 {
+            let amp = re.hypot(im);
+            if amp > self.params.v_th {
+                return Some(amp);
+            }
+        }
+        None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn undamped_rotation_keeps_the_amplitude_and_period() {
+        let mut m = Resonator::new(ResonatorParams {
+            freq_hz: 10.0,
+            tau_ms: f64::INFINITY,
+            v_th: 0.5,
+        });
+        m.prepare(0.1).unwrap();
+        let ctx = StepCtx {
+            step: 0,
+            dt_ms: 0.1,
+        };
+        let mut s = ResonatorState::default();
+        m.receive(&mut s, 0, 0, 1.0, &ctx);
+        let mut spikes = vec![];
+        for n in 0..9_500u64 {
+            if let Some(p) = m.step(&mut s, 0, 0.0, &ctx) {
+                spikes.push((n, p));
+            }
+        }
+        // Phase 0 kick at step 0: crossings every 1000 steps, amplitude 1.
+        assert_eq!(spikes.len(), 9);
+        for (c, (n, p)) in spikes.iter().enumerate() {
+            assert!((*n as i64 - 1000 * (c as i64 + 1)).abs() <= 1, "{n}");
+            assert!((p - 1.0).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn damping_and_bad_parameters() {
+        let mut m = Resonator::new(ResonatorParams {
+            freq_hz: 10.0,
+            tau_ms: 50.0,
+            v_th: 0.0,
+        });
+        m.prepare(0.1).unwrap();
+        let (a, b) = m.propagator();
+        assert!((a.hypot(b) - (-0.1f64 / 50.0).exp()).abs() < 1e-15);
+        let mut bad = Resonator::new(ResonatorParams {
+            freq_hz: 10.0,
+            tau_ms: -1.0,
+            v_th: 0.0,
+        });
+        assert_eq!(bad.prepare(0.1).unwrap_err().name, "tau_ms");
+    }
+}
