@@ -11,6 +11,7 @@
 //! * [`scene`]: synthetic scenes with exact ground truth.
 //! * [`metrics`]: ROC AUC, Pearson r.
 //! * [`persist`]: the versioned state-file format.
+//! * [`snn`]: the spiking simulator engine (populations, projections, run loop).
 #![warn(missing_docs)]
 
 pub mod error;
@@ -20,6 +21,7 @@ pub mod metrics;
 pub mod persist;
 pub mod rng;
 pub mod scene;
+pub mod snn;
 pub mod vsa;
 
 pub use error::{Error, Result};

@@ -1,0 +1,72 @@
+//! The spiking-neural-network simulator engine.
+//!
+//! Populations of one neuron model each (models from the
+//! `spikemap-neurons` crate, state as structure-of-arrays), joined by
+//! projections (dense, sparse CSR, one-to-one) with per-synapse weights and
+//! integer delays, stepped on a fixed clock `dt`. Built explicitly with a
+//! [`NetworkBuilder`]; run with [`Network::run`].
+//!
+//! # Order of operations within step `n` (the one place it is written down)
+//!
+//! 1. **Deliver** everything due at step `n` (ring slot `n mod R`):
+//!    per-event targets get `receive(value)` once per event, in ring order
+//!    (see below); accumulated targets get the per-channel sum of their
+//!    slot, added before the update. The slot is then cleared.
+//! 2. **Update** every neuron over `(t_n, t_{n+1}]` with the model's exact
+//!    step (populations in creation order; within one, neurons in parallel
+//!    chunks when a pool is set).
+//! 3. **Threshold** and 4. **reset** (inside the model's step); a spike is
+//!    labelled step `n` (spike times are quantised to dt).
+//! 5. **Record**: spike recorders append the step's spikes (by population,
+//!    then neuron index); state recorders sample after the reset.
+//! 6. **Emit**: each population's spikes pass its [`Noise`] (drop-out, then
+//!    jitter), then every outgoing projection, in creation order, adds
+//!    `weight x payload` into the target's ring at slot `(n + d) mod R` for
+//!    a synapse of delay `d` (`d >= 1`, so the input is delivered at the
+//!    start of step `n + d`).
+//!
+//! A delay of 1 step is Brian2's `delay = 0 ms` (the spike acts on the
+//! next update); Brian2's delay `k dt` is `d = k + 1` here.
+//!
+//! Event order within a slot (for per-event targets): by emission step,
+//! then projection creation order, then source neuron index, then synapse
+//! order within the source's row. It does not depend on the thread count.
+//!
+//! # Delivery kinds
+//!
+//! * Accumulated (linear targets: LIF, resonator): one `f64` per slot,
+//!   channel and neuron; `R` = longest delay (plus jitter) + 1 slots.
+//! * Per event (phase operators, whose handlers read their own state): one
+//!   list of `(target, channel, value)` per slot.
+//!
+//! # Determinism
+//!
+//! Random streams (Poisson sources, noise) are seeded per population and
+//! per neuron with [`crate::rng::Rng::stream`], and parallel work is split
+//! over targets, never over additions into one value, so results are
+//! bitwise identical at any thread count.
+//!
+//! # Phase codes
+//!
+//! Every phase-coded population shares one cycle of `P = period / dt`
+//! steps with origin at step 0. A complex weight `r e^{i 2 pi theta}` is a
+//! synapse of delay [`phase_to_delay`]`(theta, P)` (in `[1, P]`) and weight
+//! `r`; the ring then needs at least `P + 1` slots, i.e. one full cycle.
+
+mod network;
+mod noise;
+mod population;
+mod projection;
+mod recorder;
+
+pub use network::{Network, NetworkBuilder, PopId, PopulationInfo, ProjId, SpikeRecId, StateRecId};
+pub use noise::Noise;
+pub use projection::{Connectivity, Delays, Weights};
+pub use recorder::{SpikeRecord, StateRecord};
+pub use spikemap_neurons::phase::{
+    phase_to_delay, phase_to_position, position_to_phase, signed_position,
+};
+pub use spikemap_neurons::{
+    CubaLif, LifParams, NeuronModel, PeriodicSource, PhaseDiff, PhaseMult, PhaseSum, PoissonSource,
+    Resonator, ResonatorParams, SpikeTimesSource,
+};

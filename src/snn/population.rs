@@ -1,0 +1,243 @@
+//! Populations: neurons of one model, state as structure-of-arrays.
+
+use rayon::prelude::*;
+use spikemap_neurons::{NeuronModel, StepCtx};
+
+use super::projection::Event;
+use crate::rng::Rng;
+
+/// The engine's view of a population, whatever its model.
+pub(crate) trait PopulationDyn: Send {
+    fn name(&self) -> &str;
+    fn len(&self) -> usize;
+    fn model_name(&self) -> &'static str;
+    fn channels(&self) -> &'static [&'static str];
+    fn vars(&self) -> &'static [&'static str];
+    fn per_event(&self) -> bool;
+    /// Allocates the input rings with `slots` slots.
+    fn alloc_rings(&mut self, slots: usize);
+    /// The accumulation ring, slot-major: `[(slot * C + c) * n + j]`.
+    fn acc_ring(&mut self) -> &mut [f64];
+    /// The per-event ring: one list of events per slot.
+    fn event_ring(&mut self) -> &mut [Vec<Event>];
+    /// Delivers slot `slot`, then updates every neuron (threshold and reset
+    /// included) for step `ctx.step`; pushes spikes in index order.
+    fn step(
+        &mut self,
+        ctx: &StepCtx,
+        slot: usize,
+        pool: Option<&rayon::ThreadPool>,
+        chunks: usize,
+        spikes: &mut Vec<(u32, f64)>,
+    );
+    fn column(&self, var: usize) -> &[f64];
+    fn column_mut(&mut self, var: usize) -> &mut [f64];
+    fn memory_bytes(&self) -> usize;
+}
+
+pub(crate) struct Population<M: NeuronModel> {
+    name: String,
+    model: M,
+    n: usize,
+    cols: Vec<Vec<f64>>,
+    acc: Vec<f64>,
+    events: Vec<Vec<Event>>,
+    rngs: Vec<Rng>,
+    uniforms: Vec<f64>,
+    chunk_spikes: Vec<Vec<(u32, f64)>>,
+}
+
+impl<M: NeuronModel> Population<M> {
+    /// `model` must be prepared already.
+    pub(crate) fn new(name: &str, n: usize, model: M, seed: u64) -> Self {
+        let states: Vec<M::State> = (0..n).map(|i| model.initial_state(i)).collect();
+        let cols = (0..M::STATE_VARS.len())
+            .map(|k| states.iter().map(|s| M::read(s, k)).collect())
+            .collect();
+        let (rngs, uniforms) = if M::USES_RANDOM {
+            (
+                (0..n as u64).map(|i| Rng::stream(seed, i)).collect(),
+                vec![0.0; n],
+            )
+        } else {
+            (Vec::new(), Vec::new())
+        };
+        Population {
+            name: name.to_string(),
+            model,
+            n,
+            cols,
+            acc: Vec::new(),
+            events: Vec::new(),
+            rngs,
+            uniforms,
+            chunk_spikes: Vec::new(),
+        }
+    }
+
+    fn gather(&self, j: usize) -> M::State {
+        let mut s = M::State::default();
+        for (k, col) in self.cols.iter().enumerate() {
+            M::write(&mut s, k, col[j]);
+        }
+        s
+    }
+
+    fn scatter(&mut self, j: usize, s: &M::State) {
+        for (k, col) in self.cols.iter_mut().enumerate() {
+            col[j] = M::read(s, k);
+        }
+    }
+}
+
+impl<M: NeuronModel> PopulationDyn for Population<M> {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn len(&self) -> usize {
+        self.n
+    }
+    fn model_name(&self) -> &'static str {
+        M::NAME
+    }
+    fn channels(&self) -> &'static [&'static str] {
+        M::CHANNELS
+    }
+    fn vars(&self) -> &'static [&'static str] {
+        M::STATE_VARS
+    }
+    fn per_event(&self) -> bool {
+        M::PER_EVENT
+    }
+
+    fn alloc_rings(&mut self, slots: usize) {
+        if M::CHANNELS.is_empty() {
+            return;
+        }
+        if M::PER_EVENT {
+            self.events = vec![Vec::new(); slots];
+        } else {
+            self.acc = vec![0.0; slots * M::CHANNELS.len() * self.n];
+        }
+    }
+
+    fn acc_ring(&mut self) -> &mut [f64] {
+        &mut self.acc
+    }
+
+    fn event_ring(&mut self) -> &mut [Vec<Event>] {
+        &mut self.events
+    }
+
+    fn step(
+        &mut self,
+        ctx: &StepCtx,
+        slot: usize,
+        pool: Option<&rayon::ThreadPool>,
+        chunks: usize,
+        spikes: &mut Vec<(u32, f64)>,
+    ) {
+        let n = self.n;
+        if n == 0 {
+            return;
+        }
+        // 1. Per-event delivery, in ring order (the handlers read the state).
+        if M::PER_EVENT && !self.events.is_empty() {
+            let events = std::mem::take(&mut self.events[slot]);
+            for ev in &events {
+                let j = ev.target as usize;
+                let mut s = self.gather(j);
+                self.model
+                    .receive(&mut s, j, ev.channel as usize, ev.value, ctx);
+                self.scatter(j, &s);
+            }
+            // Keep the allocation for the next cycle.
+            let mut events = events;
+            events.clear();
+            self.events[slot] = events;
+        }
+        // 2. Random numbers from per-neuron streams (thread-count independent).
+        if M::USES_RANDOM {
+            for (u, r) in self.uniforms.iter_mut().zip(self.rngs.iter_mut()) {
+                *u = r.uniform();
+            }
+        }
+        // 3. Update, threshold, reset over the columns.
+        let c = M::CHANNELS.len();
+        let accumulate = !M::PER_EVENT && c > 0;
+        let Population {
+            model,
+            cols,
+            acc,
+            uniforms,
+            chunk_spikes,
+            ..
+        } = self;
+        let inputs: Vec<&[f64]> = if accumulate {
+            (0..c)
+                .map(|ch| &acc[(slot * c + ch) * n..(slot * c + ch + 1) * n])
+                .collect()
+        } else {
+            Vec::new()
+        };
+        match pool {
+            Some(pool) if chunks > 1 => {
+                let size = n.div_ceil(chunks);
+                let nchunks = n.div_ceil(size);
+                let mut work: Vec<Vec<&mut [f64]>> = (0..nchunks).map(|_| Vec::new()).collect();
+                for col in cols.iter_mut() {
+                    for (w, part) in work.iter_mut().zip(col.chunks_mut(size)) {
+                        w.push(part);
+                    }
+                }
+                chunk_spikes.resize_with(nchunks, Vec::new);
+                let model = &*model;
+                let inputs = &inputs;
+                let uniforms = &uniforms[..];
+                pool.install(|| {
+                    work.par_iter_mut()
+                        .zip(chunk_spikes.par_iter_mut())
+                        .enumerate()
+                        .for_each(|(ci, (chunk_cols, out))| {
+                            out.clear();
+                            let first = ci * size;
+                            let len = chunk_cols.first().map_or(size.min(n - first), |c| c.len());
+                            let ins: Vec<&[f64]> =
+                                inputs.iter().map(|x| &x[first..first + len]).collect();
+                            let us = if M::USES_RANDOM {
+                                &uniforms[first..first + len]
+                            } else {
+                                &[][..]
+                            };
+                            model.step_columns(chunk_cols, &ins, us, first, len, ctx, out);
+                        });
+                });
+                for out in chunk_spikes.iter() {
+                    spikes.extend_from_slice(out);
+                }
+            }
+            _ => {
+                let mut refs: Vec<&mut [f64]> = cols.iter_mut().map(|c| c.as_mut_slice()).collect();
+                model.step_columns(&mut refs, &inputs, uniforms, 0, n, ctx, spikes);
+            }
+        }
+        // 4. The slot has been consumed: clear it for step + slots.
+        if accumulate {
+            acc[slot * c * n..(slot + 1) * c * n].fill(0.0);
+        }
+    }
+
+    fn column(&self, var: usize) -> &[f64] {
+        &self.cols[var]
+    }
+
+    fn column_mut(&mut self, var: usize) -> &mut [f64] {
+        &mut self.cols[var]
+    }
+
+    fn memory_bytes(&self) -> usize {
+        (self.cols.len() * self.n + self.acc.len() + self.uniforms.len()) * 8
+            + self.rngs.len() * 32
+            + self.events.iter().map(|e| e.capacity() * 16).sum::<usize>()
+    }
+}

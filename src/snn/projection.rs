@@ -1,0 +1,443 @@
+//! Projections: who connects to whom, with which weight and delay.
+//!
+//! A projection joins a source population to one input channel of a target
+//! population. Connectivity is dense (every source to every target, stored
+//! row-major by source), sparse (CSR by source row) or one-to-one. Every
+//! synapse has a weight (a value added to the target's channel, times the
+//! spike's payload) and an integer delay in steps, `1 <= d <= 65535`,
+//! stored as `u16`. A complex weight `r e^{i theta}` on phase-coded
+//! populations is the delay [`crate::snn::phase_to_delay`]`(theta / 2 pi)`
+//! plus the magnitude `r`.
+//!
+//! Memory: a dense 4096 x 4096 projection with per-synapse delays and a
+//! uniform weight takes 32 MiB (2 bytes a synapse); per-synapse weights add
+//! 8 bytes a synapse.
+
+use crate::error::{Error, Result};
+use crate::rng::Rng;
+
+/// Which source connects to which target.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Connectivity {
+    /// All-to-all; per-synapse arrays are row-major by source
+    /// (`index = pre * n_post + post`).
+    Dense,
+    /// Source `i` to target `i` (the populations must have the same size);
+    /// per-synapse arrays are indexed by `i`.
+    OneToOne,
+    /// Explicit synapse list `(pre[k], post[k])`; per-synapse arrays follow
+    /// this list's order. Stored as CSR by source, keeping the list's order
+    /// within each source's row (which fixes the delivery order).
+    Pairs {
+        /// Source index of each synapse.
+        pre: Vec<u32>,
+        /// Target index of each synapse.
+        post: Vec<u32>,
+    },
+}
+
+impl Connectivity {
+    /// Random connectivity: each (pre, post) pair of `pre_range x
+    /// 0..n_post` is a synapse with probability `p`, drawn from `seed`
+    /// (self-connections included, as in Brian2's `connect(p=...)`).
+    pub fn bernoulli(
+        pre_range: std::ops::Range<u32>,
+        n_post: u32,
+        p: f64,
+        seed: u64,
+    ) -> Result<Connectivity> {
+        crate::error::require_probability("p", p)?;
+        let mut pre = Vec::new();
+        let mut post = Vec::new();
+        for i in pre_range {
+            let mut rng = Rng::stream(seed, i as u64);
+            for j in 0..n_post {
+                if rng.bernoulli(p) {
+                    pre.push(i);
+                    post.push(j);
+                }
+            }
+        }
+        Ok(Connectivity::Pairs { pre, post })
+    }
+}
+
+/// Synaptic weights.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Weights {
+    /// One weight for every synapse.
+    Uniform(f64),
+    /// One weight per synapse, in the connectivity's order.
+    PerSynapse(Vec<f64>),
+}
+
+/// Synaptic delays in steps (each `>= 1`): a spike emitted at step `n`
+/// reaches the target at the start of step `n + d`.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Delays {
+    /// One delay for every synapse.
+    Uniform(u64),
+    /// One delay per synapse, in the connectivity's order.
+    PerSynapse(Vec<u16>),
+}
+
+impl Delays {
+    /// Per-synapse delays from any integer steps; fails on a delay outside
+    /// `1..=65535`.
+    pub fn from_steps(steps: &[u64]) -> Result<Delays> {
+        let mut out = Vec::with_capacity(steps.len());
+        for (k, &d) in steps.iter().enumerate() {
+            if d == 0 || d > u16::MAX as u64 {
+                return Err(Error::param(
+                    "delays",
+                    format!("delay {d} of synapse {k} is outside 1..=65535 steps"),
+                ));
+            }
+            out.push(d as u16);
+        }
+        Ok(Delays::PerSynapse(out))
+    }
+}
+
+#[derive(Debug, Clone)]
+pub(crate) enum Layout {
+    Dense,
+    OneToOne,
+    Csr { row_ptr: Vec<usize>, cols: Vec<u32> },
+}
+
+#[derive(Debug, Clone)]
+pub(crate) enum StoredWeights {
+    Uniform(f64),
+    PerSynapse(Vec<f64>),
+}
+
+#[derive(Debug, Clone)]
+pub(crate) enum StoredDelays {
+    Uniform(u16),
+    PerSynapse(Vec<u16>),
+}
+
+impl StoredWeights {
+    #[inline(always)]
+    fn get(&self, k: usize) -> f64 {
+        match self {
+            StoredWeights::Uniform(w) => *w,
+            StoredWeights::PerSynapse(v) => v[k],
+        }
+    }
+}
+
+impl StoredDelays {
+    #[inline(always)]
+    fn get(&self, k: usize) -> u16 {
+        match self {
+            StoredDelays::Uniform(d) => *d,
+            StoredDelays::PerSynapse(v) => v[k],
+        }
+    }
+
+    pub(crate) fn max(&self) -> u16 {
+        match self {
+            StoredDelays::Uniform(d) => *d,
+            StoredDelays::PerSynapse(v) => v.iter().copied().max().unwrap_or(1),
+        }
+    }
+}
+
+/// A validated projection.
+#[derive(Debug, Clone)]
+pub(crate) struct Projection {
+    pub pre: usize,
+    pub post: usize,
+    pub channel: usize,
+    pub n_pre: usize,
+    pub n_post: usize,
+    pub layout: Layout,
+    pub weights: StoredWeights,
+    pub delays: StoredDelays,
+}
+
+/// One delivery of a spike through one synapse (for per-event targets).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Event {
+    pub target: u32,
+    pub channel: u16,
+    pub value: f64,
+}
+
+impl Projection {
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn new(
+        pre: usize,
+        post: usize,
+        channel: usize,
+        n_pre: usize,
+        n_post: usize,
+        conn: Connectivity,
+        weights: Weights,
+        delays: Delays,
+    ) -> Result<Projection> {
+        let (layout, n_syn, perm) = match conn {
+            Connectivity::Dense => (Layout::Dense, n_pre * n_post, None),
+            Connectivity::OneToOne => {
+                if n_pre != n_post {
+                    return Err(Error::Shape(format!(
+                        "one-to-one projection needs equal sizes, got {n_pre} -> {n_post}"
+                    )));
+                }
+                (Layout::OneToOne, n_pre, None)
+            }
+            Connectivity::Pairs { pre: pi, post: po } => {
+                if pi.len() != po.len() {
+                    return Err(Error::Shape(format!(
+                        "pre has {} entries, post has {}",
+                        pi.len(),
+                        po.len()
+                    )));
+                }
+                if let Some(&bad) = pi.iter().find(|&&i| i as usize >= n_pre) {
+                    return Err(Error::IndexOutOfRange(format!(
+                        "source index {bad} in a population of {n_pre}"
+                    )));
+                }
+                if let Some(&bad) = po.iter().find(|&&j| j as usize >= n_post) {
+                    return Err(Error::IndexOutOfRange(format!(
+                        "target index {bad} in a population of {n_post}"
+                    )));
+                }
+                // Counting sort by source, stable within a row.
+                let mut row_ptr = vec![0usize; n_pre + 1];
+                for &i in &pi {
+                    row_ptr[i as usize + 1] += 1;
+                }
+                for i in 0..n_pre {
+                    row_ptr[i + 1] += row_ptr[i];
+                }
+                let mut fill = row_ptr.clone();
+                let mut cols = vec![0u32; pi.len()];
+                let mut perm = vec![0usize; pi.len()];
+                for (k, (&i, &j)) in pi.iter().zip(po.iter()).enumerate() {
+                    let dst = fill[i as usize];
+                    fill[i as usize] += 1;
+                    cols[dst] = j;
+                    perm[dst] = k;
+                }
+                let n = pi.len();
+                (Layout::Csr { row_ptr, cols }, n, Some(perm))
+            }
+        };
+        let weights = match weights {
+            Weights::Uniform(w) => {
+                if !w.is_finite() {
+                    return Err(Error::NonFinite {
+                        name: "weights",
+                        count: 1,
+                    });
+                }
+                StoredWeights::Uniform(w)
+            }
+            Weights::PerSynapse(v) => {
+                if v.len() != n_syn {
+                    return Err(Error::Shape(format!(
+                        "{} weights for {n_syn} synapses",
+                        v.len()
+                    )));
+                }
+                let bad = v.iter().filter(|w| !w.is_finite()).count();
+                if bad > 0 {
+                    return Err(Error::NonFinite {
+                        name: "weights",
+                        count: bad,
+                    });
+                }
+                StoredWeights::PerSynapse(match &perm {
+                    Some(p) => p.iter().map(|&k| v[k]).collect(),
+                    None => v,
+                })
+            }
+        };
+        let delays = match delays {
+            Delays::Uniform(d) => {
+                if d == 0 || d > u16::MAX as u64 {
+                    return Err(Error::param(
+                        "delays",
+                        format!("delay {d} is outside 1..=65535 steps"),
+                    ));
+                }
+                StoredDelays::Uniform(d as u16)
+            }
+            Delays::PerSynapse(v) => {
+                if v.len() != n_syn {
+                    return Err(Error::Shape(format!(
+                        "{} delays for {n_syn} synapses",
+                        v.len()
+                    )));
+                }
+                if let Some(k) = v.iter().position(|&d| d == 0) {
+                    return Err(Error::param(
+                        "delays",
+                        format!("delay of synapse {k} is 0; delays are >= 1 step"),
+                    ));
+                }
+                StoredDelays::PerSynapse(match &perm {
+                    Some(p) => p.iter().map(|&k| v[k]).collect(),
+                    None => v,
+                })
+            }
+        };
+        Ok(Projection {
+            pre,
+            post,
+            channel,
+            n_pre,
+            n_post,
+            layout,
+            weights,
+            delays,
+        })
+    }
+
+    /// Number of synapses.
+    pub(crate) fn synapse_count(&self) -> usize {
+        match &self.layout {
+            Layout::Dense => self.n_pre * self.n_post,
+            Layout::OneToOne => self.n_pre,
+            Layout::Csr { cols, .. } => cols.len(),
+        }
+    }
+
+    /// Bytes held by the synapse arrays.
+    pub(crate) fn memory_bytes(&self) -> usize {
+        let layout = match &self.layout {
+            Layout::Csr { row_ptr, cols } => row_ptr.len() * 8 + cols.len() * 4,
+            _ => 0,
+        };
+        let w = match &self.weights {
+            StoredWeights::PerSynapse(v) => v.len() * 8,
+            _ => 8,
+        };
+        let d = match &self.delays {
+            StoredDelays::PerSynapse(v) => v.len() * 2,
+            _ => 2,
+        };
+        layout + w + d
+    }
+
+    /// Calls `f(target, synapse index)` for the synapses of source `i`, in
+    /// delivery order.
+    #[inline(always)]
+    fn for_row(&self, i: usize, mut f: impl FnMut(usize, usize)) {
+        match &self.layout {
+            Layout::Dense => {
+                let base = i * self.n_post;
+                for j in 0..self.n_post {
+                    f(j, base + j);
+                }
+            }
+            Layout::OneToOne => f(i, i),
+            Layout::Csr { row_ptr, cols } => {
+                for k in row_ptr[i]..row_ptr[i + 1] {
+                    f(cols[k] as usize, k);
+                }
+            }
+        }
+    }
+
+    /// Number of synapses leaving source `i`.
+    pub(crate) fn row_len(&self, i: usize) -> usize {
+        match &self.layout {
+            Layout::Dense => self.n_post,
+            Layout::OneToOne => 1,
+            Layout::Csr { row_ptr, .. } => row_ptr[i + 1] - row_ptr[i],
+        }
+    }
+
+    /// Adds the spikes into an accumulation ring laid out slot-major
+    /// (`ring[(slot * channels + channel) * n_post + target]`).
+    /// `spikes` are `(source, payload, shift)`: `shift` is the jitter added
+    /// to every delay of that spike; the effective delay is clamped to
+    /// `>= 1`.
+    pub(crate) fn emit_accumulate(
+        &self,
+        spikes: &[(u32, f64, i32)],
+        step: u64,
+        ring: &mut [f64],
+        slots: usize,
+        channels: usize,
+    ) {
+        let n = self.n_post;
+        for &(i, payload, shift) in spikes {
+            self.for_row(i as usize, |j, k| {
+                let d = effective_delay(self.delays.get(k), shift);
+                let slot = ((step + d) % slots as u64) as usize;
+                ring[(slot * channels + self.channel) * n + j] += self.weights.get(k) * payload;
+            });
+        }
+    }
+
+    /// Dense emission restricted to targets `lo..lo + rows[0].len()`,
+    /// where `rows[slot * channels + c]` is that target range of ring row
+    /// `(slot, c)`. Per target the additions happen in spike order, as in
+    /// [`emit_accumulate`](Self::emit_accumulate), so splitting the targets
+    /// over threads gives bitwise the same ring.
+    pub(crate) fn emit_dense_range(
+        &self,
+        spikes: &[(u32, f64, i32)],
+        step: u64,
+        rows: &mut [&mut [f64]],
+        lo: usize,
+        slots: usize,
+        channels: usize,
+    ) {
+        let width = rows[0].len();
+        let n = self.n_post;
+        for &(i, payload, shift) in spikes {
+            let base = i as usize * n + lo;
+            match (&self.weights, &self.delays) {
+                (StoredWeights::Uniform(w), StoredDelays::PerSynapse(dl)) => {
+                    let value = w * payload;
+                    let dl = &dl[base..base + width];
+                    for (jj, &d) in dl.iter().enumerate() {
+                        let slot = ((step + effective_delay(d, shift)) % slots as u64) as usize;
+                        rows[slot * channels + self.channel][jj] += value;
+                    }
+                }
+                _ => {
+                    for jj in 0..width {
+                        let k = base + jj;
+                        let d = effective_delay(self.delays.get(k), shift);
+                        let slot = ((step + d) % slots as u64) as usize;
+                        rows[slot * channels + self.channel][jj] += self.weights.get(k) * payload;
+                    }
+                }
+            }
+        }
+    }
+
+    /// Appends one event per synapse to the per-event ring.
+    pub(crate) fn emit_events(
+        &self,
+        spikes: &[(u32, f64, i32)],
+        step: u64,
+        ring: &mut [Vec<Event>],
+    ) {
+        let slots = ring.len() as u64;
+        for &(i, payload, shift) in spikes {
+            self.for_row(i as usize, |j, k| {
+                let d = effective_delay(self.delays.get(k), shift);
+                let slot = ((step + d) % slots) as usize;
+                ring[slot].push(Event {
+                    target: j as u32,
+                    channel: self.channel as u16,
+                    value: self.weights.get(k) * payload,
+                });
+            });
+        }
+    }
+}
+
+#[inline(always)]
+fn effective_delay(d: u16, shift: i32) -> u64 {
+    (d as i64 + shift as i64).max(1) as u64
+}
