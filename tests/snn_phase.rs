@@ -4,8 +4,8 @@
 use std::f64::consts::PI;
 
 use spikemap::snn::{
-    phase_to_delay, phase_to_position, Connectivity, Delays, NetworkBuilder, PeriodicSource, PhaseDiff, PhaseMult,
-    PhaseSum, Resonator, ResonatorParams, Weights,
+    phase_to_delay, phase_to_position, Connectivity, Delays, NetworkBuilder, PeriodicSource,
+    PhaseDiff, PhaseMult, PhaseSum, Resonator, ResonatorParams, Weights,
 };
 
 const DT: f64 = 0.1;
@@ -21,9 +21,9 @@ fn resonator(v_th: f64) -> Resonator {
 }
 
 fn phasor_sum(phases: &[f64]) -> (f64, f64) {
-    phases
-        .iter()
-        .fold((0.0, 0.0), |(a, b), p| (a + (2.0 * PI * p).cos(), b + (2.0 * PI * p).sin()))
+    phases.iter().fold((0.0, 0.0), |(a, b), p| {
+        (a + (2.0 * PI * p).cos(), b + (2.0 * PI * p).sin())
+    })
 }
 
 fn cycle_phase(re: f64, im: f64) -> f64 {
@@ -37,11 +37,22 @@ fn resonator_fires_at_the_phase_of_the_complex_sum_with_payload_its_modulus() {
     // Active in cycle 0 only; a whole-cycle delay brings the kicks at the
     // same phases in cycle 1.
     let src = b
-        .add_population("in", 3, PeriodicSource::new(PERIOD_MS, phases.to_vec()).active_between(0.0, PERIOD_MS))
+        .add_population(
+            "in",
+            3,
+            PeriodicSource::new(PERIOD_MS, phases.to_vec()).active_between(0.0, PERIOD_MS),
+        )
         .unwrap();
     let res = b.add_population("res", 1, resonator(0.5)).unwrap();
-    b.connect(src, res, "re", Connectivity::Dense, Weights::Uniform(1.0), Delays::Uniform(P))
-        .unwrap();
+    b.connect(
+        src,
+        res,
+        "re",
+        Connectivity::Dense,
+        Weights::Uniform(1.0),
+        Delays::Uniform(P),
+    )
+    .unwrap();
     let rec = b.record_spikes(res).unwrap();
     let mut net = b.build().unwrap();
     assert!(net.ring_slots() as u64 > P, "the ring holds a full cycle");
@@ -52,7 +63,11 @@ fn resonator_fires_at_the_phase_of_the_complex_sum_with_payload_its_modulus() {
     assert!((psi - 0.184).abs() < 0.001, "phase of the sum {psi}");
     let spikes = net.spikes(rec);
     // No spike before the last kick of cycle 1; then one per cycle.
-    assert!(spikes.steps.iter().all(|&s| s >= P + 250), "{:?}", spikes.steps);
+    assert!(
+        spikes.steps.iter().all(|&s| s >= P + 250),
+        "{:?}",
+        spikes.steps
+    );
     assert_eq!(spikes.len(), 4, "{:?}", spikes.steps);
     for (c, (&s, &payload)) in spikes.steps.iter().zip(&spikes.payloads).enumerate() {
         let want = (c as f64 + 2.0 + psi) * P as f64;
@@ -63,16 +78,39 @@ fn resonator_fires_at_the_phase_of_the_complex_sum_with_payload_its_modulus() {
 
 /// Runs two periodic inputs (phases `a`, `b`) through a two-channel
 /// operator for `cycles` cycles and returns its spike steps.
-fn run_binary_op<M: spikemap::snn::NeuronModel>(op: M, a: f64, b_phase: f64, cycles: u64) -> Vec<u64> {
+fn run_binary_op<M: spikemap::snn::NeuronModel>(
+    op: M,
+    a: f64,
+    b_phase: f64,
+    cycles: u64,
+) -> Vec<u64> {
     let mut b = NetworkBuilder::new(DT).unwrap();
-    let sa = b.add_population("a", 1, PeriodicSource::new(PERIOD_MS, vec![a])).unwrap();
-    let sb = b.add_population("b", 1, PeriodicSource::new(PERIOD_MS, vec![b_phase])).unwrap();
+    let sa = b
+        .add_population("a", 1, PeriodicSource::new(PERIOD_MS, vec![a]))
+        .unwrap();
+    let sb = b
+        .add_population("b", 1, PeriodicSource::new(PERIOD_MS, vec![b_phase]))
+        .unwrap();
     let out = b.add_population("op", 1, op).unwrap();
     // Whole-cycle delays: the inputs arrive at their own phases.
-    b.connect(sa, out, "a", Connectivity::OneToOne, Weights::Uniform(1.0), Delays::Uniform(P))
-        .unwrap();
-    b.connect(sb, out, "b", Connectivity::OneToOne, Weights::Uniform(1.0), Delays::Uniform(P))
-        .unwrap();
+    b.connect(
+        sa,
+        out,
+        "a",
+        Connectivity::OneToOne,
+        Weights::Uniform(1.0),
+        Delays::Uniform(P),
+    )
+    .unwrap();
+    b.connect(
+        sb,
+        out,
+        "b",
+        Connectivity::OneToOne,
+        Weights::Uniform(1.0),
+        Delays::Uniform(P),
+    )
+    .unwrap();
     let rec = b.record_spikes(out).unwrap();
     let mut net = b.build().unwrap();
     net.run(cycles * P);
@@ -81,12 +119,23 @@ fn run_binary_op<M: spikemap::snn::NeuronModel>(op: M, a: f64, b_phase: f64, cyc
 
 fn assert_settles_at(spikes: &[u64], want_phase: f64, from_cycle: u64, cycles: u64) {
     let want = phase_to_position(want_phase, P);
-    let late: Vec<u64> = spikes.iter().copied().filter(|&s| s >= from_cycle * P).collect();
-    assert_eq!(late.len() as u64, cycles - from_cycle, "one spike per cycle: {spikes:?}");
+    let late: Vec<u64> = spikes
+        .iter()
+        .copied()
+        .filter(|&s| s >= from_cycle * P)
+        .collect();
+    assert_eq!(
+        late.len() as u64,
+        cycles - from_cycle,
+        "one spike per cycle: {spikes:?}"
+    );
     for s in late {
         let pos = s % P;
         let err = (pos as i64 - want as i64).rem_euclid(P as i64);
-        assert!(err.min(P as i64 - err) <= 1, "spike at position {pos}, want {want}");
+        assert!(
+            err.min(P as i64 - err) <= 1,
+            "spike at position {pos}, want {want}"
+        );
     }
 }
 
@@ -110,7 +159,11 @@ fn phase_diff_unbinds() {
         let spikes = run_binary_op(PhaseDiff::new(PERIOD_MS), a, b, 8);
         assert_settles_at(&spikes, want, 3, 8);
         for s in &spikes {
-            assert_eq!(s % P, phase_to_position(want, P), "no spurious spike: {spikes:?}");
+            assert_eq!(
+                s % P,
+                phase_to_position(want, P),
+                "no spurious spike: {spikes:?}"
+            );
         }
     }
 }
@@ -118,10 +171,21 @@ fn phase_diff_unbinds() {
 #[test]
 fn phase_mult_scales_the_signed_phase() {
     let mut b = NetworkBuilder::new(DT).unwrap();
-    let src = b.add_population("x", 1, PeriodicSource::new(PERIOD_MS, vec![0.9])).unwrap();
-    let op = b.add_population("mult", 1, PhaseMult::new(PERIOD_MS, 2.5)).unwrap();
-    b.connect(src, op, "in", Connectivity::OneToOne, Weights::Uniform(1.0), Delays::Uniform(P))
+    let src = b
+        .add_population("x", 1, PeriodicSource::new(PERIOD_MS, vec![0.9]))
         .unwrap();
+    let op = b
+        .add_population("mult", 1, PhaseMult::new(PERIOD_MS, 2.5))
+        .unwrap();
+    b.connect(
+        src,
+        op,
+        "in",
+        Connectivity::OneToOne,
+        Weights::Uniform(1.0),
+        Delays::Uniform(P),
+    )
+    .unwrap();
     let rec = b.record_spikes(op).unwrap();
     let mut net = b.build().unwrap();
     net.run(8 * P);
@@ -143,7 +207,11 @@ fn delayed_complex_projection_computes_a_complex_matrix_vector_product() {
 
     let mut b = NetworkBuilder::new(DT).unwrap();
     let src = b
-        .add_population("x", k, PeriodicSource::new(PERIOD_MS, x_phase.clone()).active_between(0.0, PERIOD_MS))
+        .add_population(
+            "x",
+            k,
+            PeriodicSource::new(PERIOD_MS, x_phase.clone()).active_between(0.0, PERIOD_MS),
+        )
         .unwrap();
     let res = b.add_population("y", m, resonator(0.0)).unwrap();
     let delays: Vec<u64> = w_phase.iter().map(|&p| phase_to_delay(p, P)).collect();
@@ -187,7 +255,10 @@ fn delayed_complex_projection_computes_a_complex_matrix_vector_product() {
         // Sampled after step 2P: z(t_{2P+1}), one step of rotation past the boundary.
         let w = 2.0 * PI / P as f64;
         let (br, bi) = (zr * w.cos() + zi * w.sin(), -zr * w.sin() + zi * w.cos());
-        assert!((br - y_quant[j].0).abs() < 1e-9 && (-bi - y_quant[j].1).abs() < 1e-9, "{j}");
+        assert!(
+            (br - y_quant[j].0).abs() < 1e-9 && (-bi - y_quant[j].1).abs() < 1e-9,
+            "{j}"
+        );
         let err = (y_quant[j].0 - y_exact[j].0).hypot(y_quant[j].1 - y_exact[j].1);
         assert!(err < k as f64 * PI / P as f64, "quantisation error {err}");
     }
@@ -197,7 +268,10 @@ fn delayed_complex_projection_computes_a_complex_matrix_vector_product() {
         let (s, payload) = first[j].expect("every readout fires");
         let want = cycle_phase(y_quant[j].0, y_quant[j].1) * P as f64;
         let d = ((s % P) as f64 - want).rem_euclid(P as f64);
-        assert!(d.min(P as f64 - d) <= 1.0, "neuron {j}: spike {s}, phase {want}");
+        assert!(
+            d.min(P as f64 - d) <= 1.0,
+            "neuron {j}: spike {s}, phase {want}"
+        );
         assert!((payload - y_quant[j].0.hypot(y_quant[j].1)).abs() < 1e-9);
     }
 }

@@ -4,11 +4,13 @@
 use pyo3::prelude::*;
 
 mod errors;
+mod snn;
 
 /// The compiled core of the `spikemap` Python package.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     errors::register(m)?;
+    snn::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

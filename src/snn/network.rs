@@ -179,6 +179,12 @@ impl NetworkBuilder {
         Ok(PopId(self.pops.len() - 1))
     }
 
+    /// Size of population `pop`.
+    pub fn population_len(&self, pop: PopId) -> Result<usize> {
+        self.check_pop(pop)?;
+        Ok(self.pops[pop.0].len())
+    }
+
     fn check_pop(&self, pop: PopId) -> Result<()> {
         if pop.0 < self.pops.len() {
             Ok(())

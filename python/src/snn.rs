@@ -1,0 +1,629 @@
+//! Python bindings of the simulator engine (`spikemap._core.Network`).
+//!
+//! One pyclass wraps the builder until the first run, then the built
+//! network; every fallible call maps its error with `errors::to_py`.
+
+use numpy::{
+    AllowTypeChange, IntoPyArray, PyArray1, PyArray2, PyArrayLikeDyn, PyUntypedArrayMethods,
+};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use spikemap::snn::{
+    Connectivity, CubaLif, Delays, LifParams, Network as RsNetwork, NetworkBuilder, Noise,
+    PeriodicSource, PhaseDiff, PhaseMult, PhaseSum, PoissonSource, PopId, Resonator,
+    ResonatorParams, SpikeRecId, SpikeTimesSource, StateRecId, Weights,
+};
+
+use crate::errors::{invalid_parameter, shape_error, to_py};
+
+type Floats<'py> = PyArrayLikeDyn<'py, f64, AllowTypeChange>;
+
+enum Inner {
+    Building(Box<NetworkBuilder>),
+    Built(Box<RsNetwork>),
+    Poisoned,
+}
+
+/// A spiking network: populations, projections and recorders, then `run`.
+///
+/// Add every population, projection and recorder first; the first `run`
+/// builds the network (delay rings, thread pool), after which only state can
+/// be read and set. Times are steps of `dt_ms`; see `spikemap.snn` for the
+/// order of operations within a step.
+///
+/// Example:
+///     >>> import numpy as np
+///     >>> from spikemap.snn import Network
+///     >>> net = Network(dt_ms=0.1)
+///     >>> src = net.add_spike_times("in", [[1.0, 2.0, 3.0]])
+///     >>> lif = net.add_lif("lif", 1, v_rest_mv=-70.0, v_init_mv=-70.0)
+///     >>> _ = net.connect_dense(src, lif, "exc", weights=30.0, delays=1)
+///     >>> rec = net.record_spikes(lif)
+///     >>> net.run_ms(50.0)
+///     >>> ids, steps, payloads = net.spikes(rec)
+///     >>> len(steps) > 0
+///     True
+#[pyclass(unsendable, module = "spikemap._core", name = "Network")]
+pub struct PyNetwork {
+    inner: Inner,
+}
+
+fn floats(values: &Floats<'_>) -> Vec<f64> {
+    values.as_array().iter().copied().collect()
+}
+
+fn whole(values: &[f64], name: &str, lo: f64, hi: f64) -> PyResult<Vec<u64>> {
+    values
+        .iter()
+        .map(|&v| {
+            if v.fract() == 0.0 && v >= lo && v <= hi {
+                Ok(v as u64)
+            } else {
+                Err(invalid_parameter(format!(
+                    "invalid parameter `{name}`: {v} is not a whole number in [{lo}, {hi}]"
+                )))
+            }
+        })
+        .collect()
+}
+
+fn weights_of(w: &Floats<'_>) -> Weights {
+    if w.ndim() == 0 {
+        Weights::Uniform(w.as_array().iter().copied().next().unwrap_or(0.0))
+    } else {
+        Weights::PerSynapse(floats(w))
+    }
+}
+
+fn delays_of(d: &Floats<'_>) -> PyResult<Delays> {
+    let v = floats(d);
+    if d.ndim() == 0 {
+        let s = whole(&v, "delays", 1.0, 65535.0)?;
+        Ok(Delays::Uniform(s[0]))
+    } else {
+        let s = whole(&v, "delays", 1.0, 65535.0)?;
+        Delays::from_steps(&s).map_err(to_py)
+    }
+}
+
+impl PyNetwork {
+    fn builder(&mut self) -> PyResult<&mut NetworkBuilder> {
+        match &mut self.inner {
+            Inner::Building(b) => Ok(b),
+            _ => Err(invalid_parameter(
+                "the network has been built (by its first run): populations, projections and recorders \
+                 must be added before",
+            )),
+        }
+    }
+
+    fn built(&mut self) -> PyResult<&mut RsNetwork> {
+        if let Inner::Building(_) = self.inner {
+            let inner = std::mem::replace(&mut self.inner, Inner::Poisoned);
+            let Inner::Building(b) = inner else {
+                unreachable!()
+            };
+            match b.build() {
+                Ok(net) => self.inner = Inner::Built(Box::new(net)),
+                Err(e) => return Err(to_py(e)),
+            }
+        }
+        match &mut self.inner {
+            Inner::Built(n) => Ok(n),
+            _ => Err(invalid_parameter("the network failed to build")),
+        }
+    }
+
+    fn built_ref(&self) -> PyResult<&RsNetwork> {
+        match &self.inner {
+            Inner::Built(n) => Ok(n),
+            _ => Err(invalid_parameter(
+                "the network has not run yet (call run or build first)",
+            )),
+        }
+    }
+
+    fn connect(
+        &mut self,
+        pre: usize,
+        post: usize,
+        channel: &str,
+        conn: Connectivity,
+        weights: Weights,
+        delays: Delays,
+    ) -> PyResult<usize> {
+        let b = self.builder()?;
+        b.connect(PopId(pre), PopId(post), channel, conn, weights, delays)
+            .map(|p| p.0)
+            .map_err(to_py)
+    }
+}
+
+#[pymethods]
+impl PyNetwork {
+    /// Creates an empty network stepped at `dt_ms`.
+    ///
+    /// `seed` seeds every random stream (Poisson sources, noise); `threads`
+    /// is the size of the rayon pool (results do not depend on it);
+    /// `max_delay_steps` caps the delay ring; populations smaller than
+    /// `parallel_min_neurons` are updated on one thread.
+    #[new]
+    #[pyo3(signature = (dt_ms=0.1, seed=0, threads=1, max_delay_steps=65535, parallel_min_neurons=8192))]
+    fn new(
+        dt_ms: f64,
+        seed: u64,
+        threads: usize,
+        max_delay_steps: u64,
+        parallel_min_neurons: usize,
+    ) -> PyResult<Self> {
+        let mut b = NetworkBuilder::new(dt_ms).map_err(to_py)?;
+        b.seed(seed);
+        b.threads(threads).map_err(to_py)?;
+        b.max_delay_steps(max_delay_steps).map_err(to_py)?;
+        b.parallel_min_neurons(parallel_min_neurons);
+        Ok(PyNetwork {
+            inner: Inner::Building(Box::new(b)),
+        })
+    }
+
+    /// Adds `n` LIF neurons with exponential current synapses (channels
+    /// `"exc"`, `"inh"`; state `v`, `i_e`, `i_i`, `refractory`). Returns the
+    /// population id. Defaults are the CUBA benchmark's neuron.
+    #[pyo3(signature = (name, n, tau_m_ms=20.0, v_rest_mv=-49.0, v_th_mv=-50.0, v_reset_mv=-60.0, t_ref_ms=5.0,
+                        tau_e_ms=5.0, tau_i_ms=10.0, v_init_mv=-60.0))]
+    #[allow(clippy::too_many_arguments)]
+    fn add_lif(
+        &mut self,
+        name: &str,
+        n: usize,
+        tau_m_ms: f64,
+        v_rest_mv: f64,
+        v_th_mv: f64,
+        v_reset_mv: f64,
+        t_ref_ms: f64,
+        tau_e_ms: f64,
+        tau_i_ms: f64,
+        v_init_mv: f64,
+    ) -> PyResult<usize> {
+        let model = CubaLif::new(LifParams {
+            tau_m_ms,
+            v_rest_mv,
+            v_th_mv,
+            v_reset_mv,
+            t_ref_ms,
+            tau_e_ms,
+            tau_i_ms,
+            v_init_mv,
+        });
+        self.builder()?
+            .add_population(name, n, model)
+            .map(|p| p.0)
+            .map_err(to_py)
+    }
+
+    /// Adds `n` resonate-and-fire neurons (channels `"re"`, `"im"`; state
+    /// `re`, `im`). `tau_ms=inf` is undamped. They fire at the upward zero
+    /// crossing of their phase when |z| > `v_th`, with payload |z|.
+    #[pyo3(signature = (name, n, freq_hz, tau_ms=f64::INFINITY, v_th=0.0))]
+    fn add_resonator(
+        &mut self,
+        name: &str,
+        n: usize,
+        freq_hz: f64,
+        tau_ms: f64,
+        v_th: f64,
+    ) -> PyResult<usize> {
+        let model = Resonator::new(ResonatorParams {
+            freq_hz,
+            tau_ms,
+            v_th,
+        });
+        self.builder()?
+            .add_population(name, n, model)
+            .map(|p| p.0)
+            .map_err(to_py)
+    }
+
+    /// Adds `n` phase-sum (binding) neurons on a cycle of `period_ms`
+    /// (channels `"a"`, `"b"`): output phase (a + b) mod 1.
+    fn add_phase_sum(&mut self, name: &str, n: usize, period_ms: f64) -> PyResult<usize> {
+        self.builder()?
+            .add_population(name, n, PhaseSum::new(period_ms))
+            .map(|p| p.0)
+            .map_err(to_py)
+    }
+
+    /// Adds `n` phase-difference (unbinding) neurons (channels `"a"`, `"b"`):
+    /// output phase (a - b) mod 1.
+    fn add_phase_diff(&mut self, name: &str, n: usize, period_ms: f64) -> PyResult<usize> {
+        self.builder()?
+            .add_population(name, n, PhaseDiff::new(period_ms))
+            .map(|p| p.0)
+            .map_err(to_py)
+    }
+
+    /// Adds `n` fractional-binding neurons (channel `"in"`): output phase
+    /// alpha x signed(phase), signed phase in [-1/2, 1/2).
+    fn add_phase_mult(
+        &mut self,
+        name: &str,
+        n: usize,
+        period_ms: f64,
+        alpha: f64,
+    ) -> PyResult<usize> {
+        self.builder()?
+            .add_population(name, n, PhaseMult::new(period_ms, alpha))
+            .map(|p| p.0)
+            .map_err(to_py)
+    }
+
+    /// Adds periodic sources, one per entry of `phases` (cycles): one spike
+    /// per cycle of `period_ms` at that phase, payload `payloads[i]` (1 by
+    /// default), active in [`start_ms`, `stop_ms`).
+    #[pyo3(signature = (name, phases, period_ms, payloads=None, start_ms=0.0, stop_ms=f64::INFINITY))]
+    fn add_periodic(
+        &mut self,
+        name: &str,
+        phases: Floats<'_>,
+        period_ms: f64,
+        payloads: Option<Floats<'_>>,
+        start_ms: f64,
+        stop_ms: f64,
+    ) -> PyResult<usize> {
+        let phases = floats(&phases);
+        let n = phases.len();
+        let mut model = PeriodicSource::new(period_ms, phases).active_between(start_ms, stop_ms);
+        if let Some(p) = payloads {
+            model = model.with_payloads(floats(&p));
+        }
+        self.builder()?
+            .add_population(name, n, model)
+            .map(|p| p.0)
+            .map_err(to_py)
+    }
+
+    /// Adds `n` Poisson sources at `rate_hz` (state `rate_hz`, settable per
+    /// neuron), seeded from the network seed.
+    fn add_poisson(&mut self, name: &str, n: usize, rate_hz: f64) -> PyResult<usize> {
+        self.builder()?
+            .add_population(name, n, PoissonSource::new(rate_hz))
+            .map(|p| p.0)
+            .map_err(to_py)
+    }
+
+    /// Adds one source per list in `times_ms`, replaying those spike times
+    /// (ms, sorted, quantised to the nearest step).
+    fn add_spike_times(&mut self, name: &str, times_ms: Vec<Vec<f64>>) -> PyResult<usize> {
+        let n = times_ms.len();
+        self.builder()?
+            .add_population(name, n, SpikeTimesSource::from_times_ms(times_ms))
+            .map(|p| p.0)
+            .map_err(to_py)
+    }
+
+    /// All-to-all projection into `channel` of `post`. `weights` and
+    /// `delays` (steps, >= 1) are scalars or arrays of shape
+    /// (n_pre, n_post). Returns the projection id.
+    fn connect_dense(
+        &mut self,
+        pre: usize,
+        post: usize,
+        channel: &str,
+        weights: Floats<'_>,
+        delays: Floats<'_>,
+    ) -> PyResult<usize> {
+        let (w, d) = (weights_of(&weights), delays_of(&delays)?);
+        self.connect(pre, post, channel, Connectivity::Dense, w, d)
+    }
+
+    /// One-to-one projection (equal sizes); weights/delays scalars or (n,).
+    fn connect_one_to_one(
+        &mut self,
+        pre: usize,
+        post: usize,
+        channel: &str,
+        weights: Floats<'_>,
+        delays: Floats<'_>,
+    ) -> PyResult<usize> {
+        let (w, d) = (weights_of(&weights), delays_of(&delays)?);
+        self.connect(pre, post, channel, Connectivity::OneToOne, w, d)
+    }
+
+    /// Sparse projection from the synapse list (`pre_idx[k]`,
+    /// `post_idx[k]`); weights/delays scalars or one per synapse.
+    #[allow(clippy::too_many_arguments)]
+    fn connect_sparse(
+        &mut self,
+        pre: usize,
+        post: usize,
+        channel: &str,
+        pre_idx: Floats<'_>,
+        post_idx: Floats<'_>,
+        weights: Floats<'_>,
+        delays: Floats<'_>,
+    ) -> PyResult<usize> {
+        let pi = whole(&floats(&pre_idx), "pre_idx", 0.0, u32::MAX as f64)?;
+        let po = whole(&floats(&post_idx), "post_idx", 0.0, u32::MAX as f64)?;
+        let conn = Connectivity::Pairs {
+            pre: pi.into_iter().map(|x| x as u32).collect(),
+            post: po.into_iter().map(|x| x as u32).collect(),
+        };
+        let (w, d) = (weights_of(&weights), delays_of(&delays)?);
+        self.connect(pre, post, channel, conn, w, d)
+    }
+
+    /// Random projection: every pair (i, j), i in [pre_start, pre_stop),
+    /// is a synapse with probability `p` (seeded by `seed`).
+    #[pyo3(signature = (pre, post, channel, p, seed, weights, delays, pre_start=0, pre_stop=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn connect_random(
+        &mut self,
+        pre: usize,
+        post: usize,
+        channel: &str,
+        p: f64,
+        seed: u64,
+        weights: f64,
+        delays: u64,
+        pre_start: u32,
+        pre_stop: Option<u32>,
+    ) -> PyResult<usize> {
+        let b = self.builder()?;
+        let n_pre = b_len(b, pre)?;
+        let n_post = b_len(b, post)?;
+        let stop = pre_stop.unwrap_or(n_pre as u32);
+        if pre_start > stop || stop as usize > n_pre {
+            return Err(invalid_parameter(format!(
+                "invalid parameter `pre_stop`: source range [{pre_start}, {stop}) outside 0..{n_pre}"
+            )));
+        }
+        let conn =
+            Connectivity::bernoulli(pre_start..stop, n_post as u32, p, seed).map_err(to_py)?;
+        self.connect(
+            pre,
+            post,
+            channel,
+            conn,
+            Weights::Uniform(weights),
+            Delays::Uniform(delays),
+        )
+    }
+
+    /// Transmission noise on `pop`'s outgoing spikes: each spike is dropped
+    /// with probability `drop_prob`, else its delays shift by a uniform
+    /// integer in [-jitter_steps, jitter_steps] (clamped to >= 1 step).
+    #[pyo3(signature = (pop, jitter_steps=0, drop_prob=0.0))]
+    fn set_noise(&mut self, pop: usize, jitter_steps: u16, drop_prob: f64) -> PyResult<()> {
+        self.builder()?
+            .set_noise(
+                PopId(pop),
+                Noise {
+                    jitter_steps,
+                    drop_prob,
+                },
+            )
+            .map_err(to_py)
+    }
+
+    /// Records every spike of `pop`; returns the recorder id.
+    fn record_spikes(&mut self, pop: usize) -> PyResult<usize> {
+        self.builder()?
+            .record_spikes(PopId(pop))
+            .map(|r| r.0)
+            .map_err(to_py)
+    }
+
+    /// Samples `var` of `neurons` of `pop` after every `every_steps`-th step.
+    #[pyo3(signature = (pop, var, neurons, every_steps=1))]
+    fn record_state(
+        &mut self,
+        pop: usize,
+        var: &str,
+        neurons: Floats<'_>,
+        every_steps: u64,
+    ) -> PyResult<usize> {
+        let ids = whole(&floats(&neurons), "neurons", 0.0, u32::MAX as f64)?;
+        let ids: Vec<u32> = ids.into_iter().map(|x| x as u32).collect();
+        self.builder()?
+            .record_state(PopId(pop), var, &ids, every_steps)
+            .map(|r| r.0)
+            .map_err(to_py)
+    }
+
+    /// Sets state variable `var` of every neuron of `pop`.
+    fn set_state(&mut self, pop: usize, var: &str, values: Floats<'_>) -> PyResult<()> {
+        let v = floats(&values);
+        match &mut self.inner {
+            Inner::Building(b) => b.set_state(PopId(pop), var, &v).map_err(to_py),
+            Inner::Built(n) => n.set_state(PopId(pop), var, &v).map_err(to_py),
+            Inner::Poisoned => Err(invalid_parameter("the network failed to build")),
+        }
+    }
+
+    /// Current values of state variable `var` of `pop` (builds the network
+    /// if it has not run yet).
+    fn get_state<'py>(
+        &mut self,
+        py: Python<'py>,
+        pop: usize,
+        var: &str,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let net = self.built()?;
+        Ok(net
+            .state(PopId(pop), var)
+            .map_err(to_py)?
+            .to_vec()
+            .into_pyarray(py))
+    }
+
+    /// Builds the network now (the first `run` does it otherwise).
+    fn build(&mut self) -> PyResult<()> {
+        self.built().map(|_| ())
+    }
+
+    /// Runs `steps` steps (the GIL is released meanwhile).
+    fn run(&mut self, py: Python<'_>, steps: u64) -> PyResult<()> {
+        let net = self.built()?;
+        py.detach(|| net.run(steps));
+        Ok(())
+    }
+
+    /// Runs for `duration_ms`, rounded to whole steps.
+    fn run_ms(&mut self, py: Python<'_>, duration_ms: f64) -> PyResult<()> {
+        let net = self.built()?;
+        if !(duration_ms >= 0.0 && duration_ms.is_finite()) {
+            return Err(invalid_parameter(format!(
+                "invalid parameter `duration_ms`: must be finite and >= 0, got {duration_ms}"
+            )));
+        }
+        let steps = (duration_ms / net.dt_ms()).round() as u64;
+        py.detach(|| net.run(steps));
+        Ok(())
+    }
+
+    /// Spikes of recorder `rec` as numpy arrays `(ids uint32, steps uint64,
+    /// payloads float64)`, in emission order.
+    #[allow(clippy::type_complexity)]
+    fn spikes<'py>(
+        &self,
+        py: Python<'py>,
+        rec: usize,
+    ) -> PyResult<(
+        Bound<'py, PyArray1<u32>>,
+        Bound<'py, PyArray1<u64>>,
+        Bound<'py, PyArray1<f64>>,
+    )> {
+        let r = self
+            .built_ref()?
+            .try_spikes(SpikeRecId(rec))
+            .map_err(to_py)?;
+        Ok((
+            r.ids.clone().into_pyarray(py),
+            r.steps.clone().into_pyarray(py),
+            r.payloads.clone().into_pyarray(py),
+        ))
+    }
+
+    /// Samples of state recorder `rec`: `(steps (T,), values (T, n_neurons))`.
+    fn state_trace<'py>(
+        &self,
+        py: Python<'py>,
+        rec: usize,
+    ) -> PyResult<(Bound<'py, PyArray1<u64>>, Bound<'py, PyArray2<f64>>)> {
+        let r = self
+            .built_ref()?
+            .try_state_trace(StateRecId(rec))
+            .map_err(to_py)?;
+        let t = r.steps.len();
+        let k = r.neurons.len();
+        let values = ndarray::Array2::from_shape_vec((t, k), r.values.clone())
+            .map_err(|e| shape_error(e.to_string()))?;
+        Ok((r.steps.clone().into_pyarray(py), values.into_pyarray(py)))
+    }
+
+    /// Spike count of every neuron of recorder `rec`'s population in steps
+    /// [from_step, to_step): the rate-coded readout.
+    fn spike_counts<'py>(
+        &self,
+        py: Python<'py>,
+        rec: usize,
+        from_step: u64,
+        to_step: u64,
+    ) -> PyResult<Bound<'py, PyArray1<u32>>> {
+        let net = self.built_ref()?;
+        let r = net.try_spikes(SpikeRecId(rec)).map_err(to_py)?;
+        let n = r.ids.iter().map(|&i| i as usize + 1).max().unwrap_or(0);
+        Ok(r.counts(n, from_step, to_step).into_pyarray(py))
+    }
+
+    /// Empties every recorder (the network state is kept).
+    fn clear_records(&mut self) -> PyResult<()> {
+        self.built()?.clear_records();
+        Ok(())
+    }
+
+    /// Name, size, model, state variables and channels of population `pop`.
+    fn population_info<'py>(&self, py: Python<'py>, pop: usize) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        let (name, len, model, vars, chans) = match &self.inner {
+            Inner::Built(n) => {
+                let i = n.population(PopId(pop)).map_err(to_py)?;
+                (i.name, i.len, i.model, i.state_vars, i.channels)
+            }
+            _ => {
+                return Err(invalid_parameter(
+                    "population_info needs a built network (call build or run first)",
+                ))
+            }
+        };
+        d.set_item("name", name)?;
+        d.set_item("len", len)?;
+        d.set_item("model", model)?;
+        d.set_item("state_vars", vars.to_vec())?;
+        d.set_item("channels", chans.to_vec())?;
+        Ok(d)
+    }
+
+    /// The time step (ms).
+    #[getter]
+    fn dt_ms(&self) -> f64 {
+        match &self.inner {
+            Inner::Building(b) => b.dt_ms(),
+            Inner::Built(n) => n.dt_ms(),
+            Inner::Poisoned => f64::NAN,
+        }
+    }
+
+    /// Steps run so far.
+    #[getter]
+    fn current_step(&self) -> u64 {
+        match &self.inner {
+            Inner::Built(n) => n.current_step(),
+            _ => 0,
+        }
+    }
+
+    /// Synapse visits so far (spikes x outgoing synapses delivered).
+    #[getter]
+    fn synaptic_events(&self) -> u64 {
+        match &self.inner {
+            Inner::Built(n) => n.synaptic_events(),
+            _ => 0,
+        }
+    }
+
+    /// Number of synapses (after build).
+    #[getter]
+    fn synapse_count(&self) -> PyResult<usize> {
+        Ok(self.built_ref()?.synapse_count())
+    }
+
+    /// Slots of the delay rings (after build).
+    #[getter]
+    fn ring_slots(&self) -> PyResult<usize> {
+        Ok(self.built_ref()?.ring_slots())
+    }
+
+    /// Bytes held by states, rings and synapses (after build).
+    #[getter]
+    fn memory_bytes(&self) -> PyResult<usize> {
+        Ok(self.built_ref()?.memory_bytes())
+    }
+
+    /// True once the network has been built.
+    #[getter]
+    fn built_flag(&self) -> bool {
+        matches!(self.inner, Inner::Built(_))
+    }
+}
+
+fn b_len(b: &NetworkBuilder, pop: usize) -> PyResult<usize> {
+    b.population_len(PopId(pop)).map_err(to_py)
+}
+
+/// Adds the simulator classes to the module.
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyNetwork>()?;
+    Ok(())
+}

@@ -1,0 +1,525 @@
+//! Engine behaviour: validation, determinism across thread counts, noise,
+//! connectivity kinds and event order.
+
+use spikemap::snn::{
+    Connectivity, CubaLif, Delays, LifParams, Network, NetworkBuilder, Noise, PeriodicSource,
+    PhaseSum, PoissonSource, Resonator, ResonatorParams, SpikeTimesSource, Weights,
+};
+use spikemap::Error;
+
+fn small_cuba(threads: usize, noise: Noise) -> (Network, Vec<spikemap::snn::SpikeRecId>) {
+    let mut b = NetworkBuilder::new(0.1).unwrap();
+    b.seed(7).threads(threads).unwrap().parallel_min_neurons(64);
+    let n = 600;
+    let lif = b
+        .add_population("lif", n, CubaLif::new(LifParams::cuba()))
+        .unwrap();
+    let drive = b
+        .add_population("drive", 100, PoissonSource::new(40.0))
+        .unwrap();
+    let res = b
+        .add_population(
+            "res",
+            256,
+            Resonator::new(ResonatorParams {
+                freq_hz: 10.0,
+                tau_ms: 200.0,
+                v_th: 0.5,
+            }),
+        )
+        .unwrap();
+    let ne = (n * 4 / 5) as u32;
+    b.connect(
+        lif,
+        lif,
+        "exc",
+        Connectivity::bernoulli(0..ne, n as u32, 0.05, 1).unwrap(),
+        Weights::Uniform(1.62),
+        Delays::Uniform(1),
+    )
+    .unwrap();
+    b.connect(
+        lif,
+        lif,
+        "inh",
+        Connectivity::bernoulli(ne..n as u32, n as u32, 0.05, 2).unwrap(),
+        Weights::Uniform(-9.0),
+        Delays::Uniform(2),
+    )
+    .unwrap();
+    b.connect(
+        drive,
+        lif,
+        "exc",
+        Connectivity::bernoulli(0..100, n as u32, 0.1, 3).unwrap(),
+        Weights::Uniform(2.0),
+        Delays::Uniform(3),
+    )
+    .unwrap();
+    // A dense delayed projection large enough to take the parallel path.
+    let delays: Vec<u16> = (0..n * 256).map(|k| 1 + (k * 37 % 999) as u16).collect();
+    let weights: Vec<f64> = (0..n * 256)
+        .map(|k| ((k % 13) as f64 - 6.0) * 0.01)
+        .collect();
+    b.connect(
+        lif,
+        res,
+        "re",
+        Connectivity::Dense,
+        Weights::PerSynapse(weights),
+        Delays::PerSynapse(delays),
+    )
+    .unwrap();
+    b.set_noise(lif, noise).unwrap();
+    let v0: Vec<f64> = (0..n)
+        .map(|i| -60.0 + 10.0 * ((i * 7919) % 1000) as f64 / 1000.0)
+        .collect();
+    b.set_state(lif, "v", &v0).unwrap();
+    let recs = vec![
+        b.record_spikes(lif).unwrap(),
+        b.record_spikes(drive).unwrap(),
+        b.record_spikes(res).unwrap(),
+    ];
+    (b.build().unwrap(), recs)
+}
+
+#[test]
+fn bitwise_identical_at_one_and_two_threads() {
+    for noise in [
+        Noise::default(),
+        Noise {
+            jitter_steps: 3,
+            drop_prob: 0.2,
+        },
+    ] {
+        let (mut a, ra) = small_cuba(1, noise);
+        let (mut b, rb) = small_cuba(2, noise);
+        a.run(3000);
+        b.run(3000);
+        assert!(a.spikes(ra[0]).len() > 100, "the network is active");
+        for (x, y) in ra.iter().zip(&rb) {
+            assert_eq!(a.spikes(*x), b.spikes(*y));
+        }
+        assert!(!a.spikes(ra[2]).is_empty(), "resonators fire");
+        for var in ["v", "i_e", "i_i"] {
+            let (sa, sb) = (
+                a.state(spikemap::snn::PopId(0), var).unwrap(),
+                b.state(spikemap::snn::PopId(0), var).unwrap(),
+            );
+            assert!(
+                sa.iter().zip(sb).all(|(p, q)| p.to_bits() == q.to_bits()),
+                "{var}"
+            );
+        }
+        let (za, zb) = (
+            a.state(spikemap::snn::PopId(2), "re").unwrap(),
+            b.state(spikemap::snn::PopId(2), "re").unwrap(),
+        );
+        assert!(za.iter().zip(zb).all(|(p, q)| p.to_bits() == q.to_bits()));
+        assert_eq!(a.synaptic_events(), b.synaptic_events());
+    }
+}
+
+#[test]
+fn noise_changes_only_what_targets_receive() {
+    let (mut clean, rc) = small_cuba(1, Noise::default());
+    let (mut noisy, rn) = small_cuba(
+        1,
+        Noise {
+            jitter_steps: 0,
+            drop_prob: 0.5,
+        },
+    );
+    clean.run(2000);
+    noisy.run(2000);
+    // Same Poisson drive (its own stream), different network activity.
+    assert_eq!(clean.spikes(rc[1]), noisy.spikes(rn[1]));
+    assert_ne!(clean.spikes(rc[0]), noisy.spikes(rn[0]));
+}
+
+/// One source spiking at step 0, jittered/dropped into a LIF's i_e: the
+/// arrival step distribution and the drop rate.
+#[test]
+fn jitter_is_uniform_in_range_and_dropout_has_the_given_rate() {
+    let n = 4000usize;
+    let mut b = NetworkBuilder::new(0.1).unwrap();
+    b.seed(3);
+    let src = b
+        .add_population("src", n, SpikeTimesSource::from_steps(vec![vec![0]; n]))
+        .unwrap();
+    let lif = b
+        .add_population(
+            "lif",
+            n,
+            CubaLif::new(LifParams {
+                v_rest_mv: -70.0,
+                v_init_mv: -70.0,
+                ..LifParams::cuba()
+            }),
+        )
+        .unwrap();
+    b.connect(
+        src,
+        lif,
+        "exc",
+        Connectivity::OneToOne,
+        Weights::Uniform(1.0),
+        Delays::Uniform(10),
+    )
+    .unwrap();
+    b.set_noise(
+        src,
+        Noise {
+            jitter_steps: 4,
+            drop_prob: 0.25,
+        },
+    )
+    .unwrap();
+    let ids: Vec<u32> = (0..n as u32).collect();
+    let ie = b.record_state(lif, "i_e", &ids, 1).unwrap();
+    let mut net = b.build().unwrap();
+    net.run(20);
+    let tr = net.state_trace(ie);
+    let mut hist = [0usize; 9];
+    let mut dropped = 0;
+    for i in 0..n {
+        match (0..20).find(|&s| tr.values[s * n + i] != 0.0) {
+            Some(s) => hist[s - 6] += 1,
+            None => dropped += 1,
+        }
+    }
+    let rate = dropped as f64 / n as f64;
+    assert!((rate - 0.25).abs() < 0.03, "drop rate {rate}");
+    let kept = (n - dropped) as f64;
+    for h in hist {
+        assert!((h as f64 / kept - 1.0 / 9.0).abs() < 0.03, "{hist:?}");
+    }
+}
+
+#[test]
+fn sparse_dense_and_one_to_one_deliver_the_same() {
+    let run = |conn: Connectivity, w: Weights, d: Delays| {
+        let mut b = NetworkBuilder::new(0.1).unwrap();
+        let src = b
+            .add_population(
+                "src",
+                3,
+                SpikeTimesSource::from_steps(vec![vec![5, 40], vec![7], vec![9, 30]]),
+            )
+            .unwrap();
+        let res = b
+            .add_population(
+                "res",
+                3,
+                Resonator::new(ResonatorParams {
+                    freq_hz: 10.0,
+                    tau_ms: f64::INFINITY,
+                    v_th: 0.0,
+                }),
+            )
+            .unwrap();
+        b.connect(src, res, "re", conn, w, d).unwrap();
+        let r = b.record_state(res, "re", &[0, 1, 2], 1).unwrap();
+        let mut net = b.build().unwrap();
+        net.run(100);
+        net.state_trace(r).values.clone()
+    };
+    let eye: Vec<f64> = (0..9)
+        .map(|k| if k % 4 == 0 { 0.5 + k as f64 } else { 0.0 })
+        .collect();
+    let dense = run(
+        Connectivity::Dense,
+        Weights::PerSynapse(eye),
+        Delays::Uniform(4),
+    );
+    let o2o = run(
+        Connectivity::OneToOne,
+        Weights::PerSynapse(vec![0.5, 4.5, 8.5]),
+        Delays::Uniform(4),
+    );
+    // Pairs in scrambled order, with per-synapse arrays in that order.
+    let pairs = run(
+        Connectivity::Pairs {
+            pre: vec![2, 0, 1],
+            post: vec![2, 0, 1],
+        },
+        Weights::PerSynapse(vec![8.5, 0.5, 4.5]),
+        Delays::PerSynapse(vec![4, 4, 4]),
+    );
+    assert_eq!(dense, o2o);
+    assert_eq!(o2o, pairs);
+    assert!(dense.iter().any(|&x| x != 0.0));
+}
+
+#[test]
+fn per_event_delivery_keeps_order_within_a_step() {
+    // Both inputs of a phase-sum neuron arrive in the same step: the first
+    // (projection created first) is stored, the second starts the count-down.
+    let mut b = NetworkBuilder::new(0.1).unwrap();
+    let a = b
+        .add_population("a", 1, PeriodicSource::new(100.0, vec![0.2]))
+        .unwrap();
+    let c = b
+        .add_population("b", 1, PeriodicSource::new(100.0, vec![0.2]))
+        .unwrap();
+    let op = b.add_population("sum", 1, PhaseSum::new(100.0)).unwrap();
+    b.connect(
+        a,
+        op,
+        "a",
+        Connectivity::OneToOne,
+        Weights::Uniform(2.0),
+        Delays::Uniform(1000),
+    )
+    .unwrap();
+    b.connect(
+        c,
+        op,
+        "b",
+        Connectivity::OneToOne,
+        Weights::Uniform(3.0),
+        Delays::Uniform(1000),
+    )
+    .unwrap();
+    let rec = b.record_spikes(op).unwrap();
+    let mut net = b.build().unwrap();
+    net.run(4000);
+    let s = net.spikes(rec);
+    assert_eq!(s.steps, vec![1400, 2400, 3400]);
+    assert!(
+        s.payloads.iter().all(|&p| p == 6.0),
+        "payloads multiply: {:?}",
+        s.payloads
+    );
+}
+
+#[test]
+fn bad_parameters_give_typed_errors() {
+    assert!(matches!(
+        NetworkBuilder::new(0.0),
+        Err(Error::InvalidParameter { name: "dt_ms", .. })
+    ));
+    assert!(matches!(
+        NetworkBuilder::new(-0.1),
+        Err(Error::InvalidParameter { name: "dt_ms", .. })
+    ));
+    let mut b = NetworkBuilder::new(0.1).unwrap();
+    let bad = CubaLif::new(LifParams {
+        tau_m_ms: -20.0,
+        ..LifParams::cuba()
+    });
+    assert!(matches!(
+        b.add_population("x", 3, bad),
+        Err(Error::InvalidParameter {
+            name: "tau_m_ms",
+            ..
+        })
+    ));
+    let bad = Resonator::new(ResonatorParams {
+        freq_hz: 10.0,
+        tau_ms: -5.0,
+        v_th: 0.0,
+    });
+    assert!(matches!(
+        b.add_population("x", 3, bad),
+        Err(Error::InvalidParameter { name: "tau_ms", .. })
+    ));
+    // A cycle that is not a whole number of steps.
+    assert!(matches!(
+        b.add_population("x", 1, PhaseSum::new(0.25)),
+        Err(Error::InvalidParameter {
+            name: "period_ms",
+            ..
+        })
+    ));
+    // Per-neuron parameters for another size.
+    assert!(matches!(
+        b.add_population("x", 2, PeriodicSource::new(100.0, vec![0.1])),
+        Err(Error::Shape(_))
+    ));
+
+    let src = b
+        .add_population("src", 2, PeriodicSource::new(100.0, vec![0.1, 0.2]))
+        .unwrap();
+    let lif = b
+        .add_population("lif", 3, CubaLif::new(LifParams::cuba()))
+        .unwrap();
+    let w = Weights::Uniform(1.0);
+    assert!(matches!(
+        b.connect(
+            src,
+            spikemap::snn::PopId(9),
+            "exc",
+            Connectivity::Dense,
+            w.clone(),
+            Delays::Uniform(1)
+        ),
+        Err(Error::IndexOutOfRange(_))
+    ));
+    assert!(matches!(
+        b.connect(
+            src,
+            lif,
+            "nope",
+            Connectivity::Dense,
+            w.clone(),
+            Delays::Uniform(1)
+        ),
+        Err(Error::InvalidParameter {
+            name: "channel",
+            ..
+        })
+    ));
+    assert!(matches!(
+        b.connect(
+            lif,
+            src,
+            "exc",
+            Connectivity::Dense,
+            w.clone(),
+            Delays::Uniform(1)
+        ),
+        Err(Error::InvalidParameter {
+            name: "channel",
+            ..
+        })
+    ));
+    assert!(matches!(
+        b.connect(
+            src,
+            lif,
+            "exc",
+            Connectivity::Dense,
+            w.clone(),
+            Delays::Uniform(0)
+        ),
+        Err(Error::InvalidParameter { name: "delays", .. })
+    ));
+    assert!(matches!(
+        b.connect(
+            src,
+            lif,
+            "exc",
+            Connectivity::Dense,
+            w.clone(),
+            Delays::Uniform(70_000)
+        ),
+        Err(Error::InvalidParameter { name: "delays", .. })
+    ));
+    assert!(matches!(
+        b.connect(
+            src,
+            lif,
+            "exc",
+            Connectivity::OneToOne,
+            w.clone(),
+            Delays::Uniform(1)
+        ),
+        Err(Error::Shape(_))
+    ));
+    assert!(matches!(
+        b.connect(
+            src,
+            lif,
+            "exc",
+            Connectivity::Dense,
+            Weights::PerSynapse(vec![1.0; 5]),
+            Delays::Uniform(1)
+        ),
+        Err(Error::Shape(_))
+    ));
+    assert!(matches!(
+        b.connect(
+            src,
+            lif,
+            "exc",
+            Connectivity::Dense,
+            Weights::Uniform(f64::NAN),
+            Delays::Uniform(1)
+        ),
+        Err(Error::NonFinite { .. })
+    ));
+    assert!(matches!(
+        b.connect(
+            src,
+            lif,
+            "exc",
+            Connectivity::Pairs {
+                pre: vec![0, 2],
+                post: vec![0, 0]
+            },
+            w.clone(),
+            Delays::Uniform(1)
+        ),
+        Err(Error::IndexOutOfRange(_))
+    ));
+    assert!(matches!(
+        b.record_state(lif, "v", &[3], 1),
+        Err(Error::IndexOutOfRange(_))
+    ));
+    assert!(matches!(
+        b.record_state(lif, "w", &[0], 1),
+        Err(Error::InvalidParameter { name: "var", .. })
+    ));
+    assert!(matches!(
+        b.set_state(lif, "v", &[1.0]),
+        Err(Error::Shape(_))
+    ));
+    assert!(matches!(
+        b.set_noise(
+            src,
+            Noise {
+                jitter_steps: 0,
+                drop_prob: 1.5
+            }
+        ),
+        Err(Error::InvalidParameter { .. })
+    ));
+    // A ring capped below a delay in use, or a delay longer than the cap.
+    b.connect(
+        src,
+        lif,
+        "exc",
+        Connectivity::Dense,
+        w.clone(),
+        Delays::Uniform(500),
+    )
+    .unwrap();
+    assert!(matches!(
+        b.max_delay_steps(100),
+        Err(Error::InvalidParameter {
+            name: "max_delay_steps",
+            ..
+        })
+    ));
+    b.max_delay_steps(600).unwrap();
+    assert!(matches!(
+        b.connect(
+            src,
+            lif,
+            "exc",
+            Connectivity::Dense,
+            w.clone(),
+            Delays::Uniform(601)
+        ),
+        Err(Error::InvalidParameter { name: "delays", .. })
+    ));
+    assert!(matches!(
+        b.set_noise(
+            src,
+            Noise {
+                jitter_steps: 200,
+                drop_prob: 0.0
+            }
+        ),
+        Err(Error::InvalidParameter { .. })
+    ));
+    // Nothing stored was lost: the network still builds and runs.
+    let mut net = b.build().unwrap();
+    assert_eq!(net.ring_slots(), 501);
+    net.run(10);
+    assert!(matches!(
+        net.run_ms(-1.0),
+        Err(Error::InvalidParameter { .. })
+    ));
+}
