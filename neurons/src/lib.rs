@@ -163,6 +163,18 @@ pub trait NeuronModel: Clone + Send + Sync + 'static {
     const PER_EVENT: bool = false;
     /// True when [`step`](NeuronModel::step) consumes a uniform random number.
     const USES_RANDOM: bool = false;
+    /// True when [`step_columns`](NeuronModel::step_columns) sets every
+    /// input value it consumed to 0 (saving the engine a pass that clears
+    /// the ring slot); false (default): the engine clears the slot.
+    const CLEARS_INPUTS: bool = false;
+    /// For models whose [`receive`](NeuronModel::receive) on channel `c` is
+    /// exactly `column[ADDITIVE_INPUT[c]] += value` (and nothing else):
+    /// the state column each channel adds into. The engine then adds inputs
+    /// of delay-1 synapses straight into that column at the end of the
+    /// emitting step, which is the same as delivering them at the start of
+    /// the next one (nothing touches the state in between). Empty: no such
+    /// shortcut.
+    const ADDITIVE_INPUT: &'static [usize] = &[];
 
     /// Validates the parameters and precomputes the step's propagators for
     /// time step `dt_ms`. Called once, when the population is added.
@@ -203,11 +215,13 @@ pub trait NeuronModel: Clone + Send + Sync + 'static {
     /// variable `k`), after adding their summed inputs (`inputs[c]` is
     /// channel `c`; empty for per-event models, whose events were already
     /// received). Spikes are pushed as `(index, payload)` in index order.
+    /// The inputs are mutable only so that a model with
+    /// [`CLEARS_INPUTS`](NeuronModel::CLEARS_INPUTS) can zero them as it reads.
     #[allow(clippy::too_many_arguments)]
     fn step_columns(
         &self,
         cols: &mut [&mut [f64]],
-        inputs: &[&[f64]],
+        inputs: &mut [&mut [f64]],
         uniforms: &[f64],
         first: usize,
         len: usize,

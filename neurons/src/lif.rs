@@ -25,8 +25,10 @@
 //! ```
 //!
 //! (`k_e = (dt / tau_m) a_m` when `tau_e = tau_m`). During the refractory
-//! period `v` is held and the currents keep decaying, as with Brian2's
-//! `(unless refractory)`.
+//! period `v` is held at `V_r` (where the reset left it) and the currents
+//! keep decaying, as with Brian2's `(unless refractory)`. (Brian2 holds
+//! whatever value `v` has; the two differ only if `v` is overwritten during
+//! a refractory period.)
 //!
 //! # Refractory period
 //!
@@ -149,6 +151,8 @@ impl NeuronModel for CubaLif {
     const NAME: &'static str = "CubaLif";
     const STATE_VARS: &'static [&'static str] = &["v", "i_e", "i_i", "refractory"];
     const CHANNELS: &'static [&'static str] = &["exc", "inh"];
+    const CLEARS_INPUTS: bool = true;
+    const ADDITIVE_INPUT: &'static [usize] = &[1, 2];
 
     fn prepare(&mut self, dt_ms: f64) -> Result<(), ParamError> {
         let p = &self.params;
@@ -212,6 +216,8 @@ impl NeuronModel for CubaLif {
                 + self.k_e * s.i_e_mv
                 + self.k_i * s.i_i_mv;
         } else {
+            // Held at the reset value (where the spike left it).
+            s.v_mv = p.v_reset_mv;
             s.refractory_steps -= 1.0;
         }
         s.i_e_mv *= self.a_e;
@@ -226,11 +232,13 @@ impl NeuronModel for CubaLif {
     }
 
     /// Column loop: the same arithmetic as [`step`](NeuronModel::step), in a
-    /// form the compiler vectorises (update pass, then a threshold pass).
+    /// form the compiler vectorises (a branch-free update pass, compiled
+    /// for AVX2 when the CPU has it, then a threshold pass). No fused
+    /// multiply-add is used, so every path gives bitwise the same values.
     fn step_columns(
         &self,
         cols: &mut [&mut [f64]],
-        inputs: &[&[f64]],
+        inputs: &mut [&mut [f64]],
         _uniforms: &[f64],
         first: usize,
         len: usize,
@@ -246,43 +254,195 @@ impl NeuronModel for CubaLif {
             &mut ii[..len],
             &mut refr[..len],
         );
-        let (exc, inh) = (&inputs[0][..len], &inputs[1][..len]);
-        let p = &self.params;
-        let (el, am, ae, ai, ke, ki) = (
-            p.v_rest_mv,
-            self.a_m,
-            self.a_e,
-            self.a_i,
-            self.k_e,
-            self.k_i,
-        );
-        let th = p.v_th_mv;
-        // Pass 1: branch-free exact update of every neuron; a neuron that
-        // ends above threshold is marked by a negative refractory count.
-        for j in 0..len {
-            // Same additions as `receive` (x + 0.0 == x, so adding every
-            // channel unconditionally changes no value).
-            let ge = ie[j] + exc[j];
-            let gi = ii[j] + inh[j];
-            let active = refr[j] <= 0.0;
-            let integrated = el + (v[j] - el) * am + ke * ge + ki * gi;
-            let vn = if active { integrated } else { v[j] };
-            v[j] = vn;
-            let r = if active { refr[j] } else { refr[j] - 1.0 };
-            refr[j] = if active && vn > th { -1.0 } else { r };
-            ie[j] = ge * ae;
-            ii[j] = gi * ai;
+        let k = UpdateConsts {
+            el: self.params.v_rest_mv,
+            am: self.a_m,
+            ae: self.a_e,
+            ai: self.a_i,
+            ke: self.k_e,
+            ki: self.k_i,
+            th: self.params.v_th_mv,
+            vr: self.params.v_reset_mv,
+            reset_refr: (self.ref_steps - 1.0).max(0.0),
+        };
+        let out = Spikes {
+            first,
+            list: spikes,
+        };
+        // No inputs: the engine knows the ring slot is empty (all zeros).
+        let (exc, inh): (&mut [f64], &mut [f64]) = match inputs {
+            [exc, inh] => (&mut exc[..len], &mut inh[..len]),
+            _ => (&mut [], &mut []),
+        };
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports AVX2 (checked just above).
+                unsafe { update_avx2(&k, v, ie, ii, refr, exc, inh, out) }
+            } else {
+                update(&k, v, ie, ii, refr, exc, inh, out)
+            }
         }
-        // Pass 2: threshold and reset (rare).
-        let reset_refr = (self.ref_steps - 1.0).max(0.0);
-        for j in 0..len {
-            if refr[j] < 0.0 {
-                v[j] = p.v_reset_mv;
-                refr[j] = reset_refr;
-                spikes.push(((first + j) as u32, 1.0));
+        #[cfg(not(target_arch = "x86_64"))]
+        update(&k, v, ie, ii, refr, exc, inh, out);
+    }
+}
+
+/// Propagators of one step, gathered for the column loop.
+struct UpdateConsts {
+    el: f64,
+    am: f64,
+    ae: f64,
+    ai: f64,
+    ke: f64,
+    ki: f64,
+    th: f64,
+    vr: f64,
+    reset_refr: f64,
+}
+
+/// Where the column loop puts its spikes.
+struct Spikes<'a> {
+    first: usize,
+    list: &'a mut Vec<(u32, f64)>,
+}
+
+/// Neurons per block: the update runs branch-free over a block, then the
+/// (rare) spikes of the block are found and reset while it is still in L1.
+const BLOCK: usize = 64;
+
+/// The exact update of every neuron of a chunk, then threshold and reset.
+/// Consumes (zeroes) the inputs.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn update(
+    k: &UpdateConsts,
+    v: &mut [f64],
+    ie: &mut [f64],
+    ii: &mut [f64],
+    refr: &mut [f64],
+    exc: &mut [f64],
+    inh: &mut [f64],
+    out: Spikes<'_>,
+) {
+    let has_input = !exc.is_empty();
+    let len = v.len();
+    for b in 0..len.div_ceil(BLOCK) {
+        let r = b * BLOCK..((b + 1) * BLOCK).min(len);
+        let (v, ie, ii, refr) = (
+            &mut v[r.clone()],
+            &mut ie[r.clone()],
+            &mut ii[r.clone()],
+            &mut refr[r.clone()],
+        );
+        let marked = if has_input {
+            update_block(k, v, ie, ii, refr, &mut exc[r.clone()], &mut inh[r])
+        } else {
+            update_block_no_input(k, v, ie, ii, refr)
+        };
+        if marked > 0 {
+            for (o, r) in refr.iter_mut().enumerate() {
+                if *r < 0.0 {
+                    v[o] = k.vr;
+                    *r = k.reset_refr;
+                    out.list.push(((out.first + b * BLOCK + o) as u32, 1.0));
+                }
             }
         }
     }
+}
+
+/// Branch-free update of one block; a neuron that ends above threshold (and
+/// was not refractory) is marked with refractory = -1. Returns the number
+/// of marked neurons.
+#[inline(always)]
+fn update_block(
+    k: &UpdateConsts,
+    v: &mut [f64],
+    ie: &mut [f64],
+    ii: &mut [f64],
+    refr: &mut [f64],
+    exc: &mut [f64],
+    inh: &mut [f64],
+) -> usize {
+    let len = v.len();
+    let (ie, ii, refr, exc, inh) = (
+        &mut ie[..len],
+        &mut ii[..len],
+        &mut refr[..len],
+        &mut exc[..len],
+        &mut inh[..len],
+    );
+    let mut marked = 0usize;
+    for j in 0..len {
+        // Same additions as `receive` (x + 0.0 == x, so adding every
+        // channel unconditionally changes no value).
+        let ge = ie[j] + exc[j];
+        let gi = ii[j] + inh[j];
+        let r = refr[j];
+        let active = r <= 0.0;
+        let integrated = k.el + (v[j] - k.el) * k.am + k.ke * ge + k.ki * gi;
+        // Refractory neurons are held at V_r (a select of two computed
+        // values, which vectorises without a masked store).
+        let vn = if active { integrated } else { k.vr };
+        v[j] = vn;
+        let counted = if active { r } else { r - 1.0 };
+        let fire = active & (vn > k.th);
+        refr[j] = if fire { -1.0 } else { counted };
+        marked += fire as usize;
+        ie[j] = ge * k.ae;
+        ii[j] = gi * k.ai;
+        exc[j] = 0.0;
+        inh[j] = 0.0;
+    }
+    marked
+}
+
+/// [`update_block`] with all-zero inputs (`x + 0.0 == x`: the same values).
+#[inline(always)]
+fn update_block_no_input(
+    k: &UpdateConsts,
+    v: &mut [f64],
+    ie: &mut [f64],
+    ii: &mut [f64],
+    refr: &mut [f64],
+) -> usize {
+    let len = v.len();
+    let (ie, ii, refr) = (&mut ie[..len], &mut ii[..len], &mut refr[..len]);
+    let mut marked = 0usize;
+    for j in 0..len {
+        let (ge, gi) = (ie[j], ii[j]);
+        let r = refr[j];
+        let active = r <= 0.0;
+        let integrated = k.el + (v[j] - k.el) * k.am + k.ke * ge + k.ki * gi;
+        let vn = if active { integrated } else { k.vr };
+        v[j] = vn;
+        let counted = if active { r } else { r - 1.0 };
+        let fire = active & (vn > k.th);
+        refr[j] = if fire { -1.0 } else { counted };
+        marked += fire as usize;
+        ie[j] = ge * k.ae;
+        ii[j] = gi * k.ai;
+    }
+    marked
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+/// # Safety
+/// The CPU must support AVX2.
+unsafe fn update_avx2(
+    k: &UpdateConsts,
+    v: &mut [f64],
+    ie: &mut [f64],
+    ii: &mut [f64],
+    refr: &mut [f64],
+    exc: &mut [f64],
+    inh: &mut [f64],
+    out: Spikes<'_>,
+) {
+    update(k, v, ie, ii, refr, exc, inh, out)
 }
 
 #[cfg(test)]
@@ -356,18 +516,19 @@ mod tests {
             .map(|k| states.iter().map(|s| CubaLif::read(s, k)).collect())
             .collect();
         for step in 0..300u64 {
-            let exc: Vec<f64> = (0..n)
+            let quiet = step % 5 == 0;
+            let mut exc: Vec<f64> = (0..n)
                 .map(|i| {
-                    if (i + step as usize) % 7 == 0 {
+                    if !quiet && (i + step as usize) % 7 == 0 {
                         1.62
                     } else {
                         0.0
                     }
                 })
                 .collect();
-            let inh: Vec<f64> = (0..n)
+            let mut inh: Vec<f64> = (0..n)
                 .map(|i| {
-                    if (i + step as usize) % 11 == 0 {
+                    if !quiet && (i + step as usize) % 11 == 0 {
                         -9.0
                     } else {
                         0.0
@@ -388,7 +549,21 @@ mod tests {
             }
             let mut got = Vec::new();
             let mut refs: Vec<&mut [f64]> = cols.iter_mut().map(|c| c.as_mut_slice()).collect();
-            m.step_columns(&mut refs, &[&exc, &inh], &[], 0, n, &ctx(step), &mut got);
+            if exc.iter().chain(&inh).all(|&x| x == 0.0) {
+                // The engine passes no inputs for an empty ring slot.
+                m.step_columns(&mut refs, &mut [], &[], 0, n, &ctx(step), &mut got);
+            } else {
+                m.step_columns(
+                    &mut refs,
+                    &mut [&mut exc, &mut inh],
+                    &[],
+                    0,
+                    n,
+                    &ctx(step),
+                    &mut got,
+                );
+            }
+            assert!(exc.iter().chain(&inh).all(|&x| x == 0.0), "inputs consumed");
             assert_eq!(want, got, "step {step}");
             for (i, s) in states.iter().enumerate() {
                 for (k, col) in cols.iter().enumerate() {

@@ -89,6 +89,7 @@ impl NeuronModel for Resonator {
     const NAME: &'static str = "Resonator";
     const STATE_VARS: &'static [&'static str] = &["re", "im"];
     const CHANNELS: &'static [&'static str] = &["re", "im"];
+    const ADDITIVE_INPUT: &'static [usize] = &[0, 1];
 
     fn prepare(&mut self, dt_ms: f64) -> Result<(), ParamError> {
         let p = &self.params;

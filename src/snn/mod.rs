@@ -23,7 +23,13 @@
 //!    jitter), then every outgoing projection, in creation order, adds
 //!    `weight x payload` into the target's ring at slot `(n + d) mod R` for
 //!    a synapse of delay `d` (`d >= 1`, so the input is delivered at the
-//!    start of step `n + d`).
+//!    start of step `n + d`). Shortcut: a delay-1 projection (without
+//!    jitter) into a model whose input is a plain addition to a state
+//!    variable (LIF, resonator; `NeuronModel::ADDITIVE_INPUT`) adds
+//!    straight into that variable now, which nothing can tell apart from
+//!    delivery at the start of step `n + 1` except the rounding order:
+//!    each synapse's value is added on its own, as Brian2 does, instead of
+//!    being summed in the ring first.
 //!
 //! A delay of 1 step is Brian2's `delay = 0 ms` (the spike acts on the
 //! next update); Brian2's delay `k dt` is `d = k + 1` here.

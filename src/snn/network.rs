@@ -630,9 +630,18 @@ impl Network {
                     proj.emit_events(&self.jittered, n, target.event_ring());
                     continue;
                 }
+                // Delay-1 synapses into an additive target (no jitter):
+                // add into the state now, as delivery at step n + 1 would.
+                if noise.jitter_steps == 0 && proj.all_delays_one() {
+                    if let Some(col) = target.additive_column(proj.channel) {
+                        proj.emit_direct(&self.jittered, target.column_mut(col));
+                        continue;
+                    }
+                }
                 let channels = target.channels().len();
                 let n_post = target.len();
-                let ring = target.acc_ring();
+                let (ring, dirty) = target.acc_ring();
+                proj.mark_slots(&self.jittered, n, dirty);
                 match (&self.pool, &proj.layout) {
                     (Some(pool), Layout::Dense)
                         if ops >= PARALLEL_MIN_SYNAPSE_OPS && n_post >= 2 * self.threads =>

@@ -14,10 +14,15 @@ pub(crate) trait PopulationDyn: Send {
     fn channels(&self) -> &'static [&'static str];
     fn vars(&self) -> &'static [&'static str];
     fn per_event(&self) -> bool;
+    /// The state column that channel `channel` adds into, for models whose
+    /// input is a plain addition (see `NeuronModel::ADDITIVE_INPUT`).
+    fn additive_column(&self, channel: usize) -> Option<usize>;
     /// Allocates the input rings with `slots` slots.
     fn alloc_rings(&mut self, slots: usize);
-    /// The accumulation ring, slot-major: `[(slot * C + c) * n + j]`.
-    fn acc_ring(&mut self) -> &mut [f64];
+    /// The accumulation ring, slot-major: `[(slot * C + c) * n + j]`, and
+    /// one flag per slot that an emission into the slot must set (a clean
+    /// slot is all zeros and is skipped).
+    fn acc_ring(&mut self) -> (&mut [f64], &mut [bool]);
     /// The per-event ring: one list of events per slot.
     fn event_ring(&mut self) -> &mut [Vec<Event>];
     /// Delivers slot `slot`, then updates every neuron (threshold and reset
@@ -41,6 +46,7 @@ pub(crate) struct Population<M: NeuronModel> {
     n: usize,
     cols: Vec<Vec<f64>>,
     acc: Vec<f64>,
+    dirty: Vec<bool>,
     events: Vec<Vec<Event>>,
     rngs: Vec<Rng>,
     uniforms: Vec<f64>,
@@ -68,6 +74,7 @@ impl<M: NeuronModel> Population<M> {
             n,
             cols,
             acc: Vec::new(),
+            dirty: Vec::new(),
             events: Vec::new(),
             rngs,
             uniforms,
@@ -109,6 +116,9 @@ impl<M: NeuronModel> PopulationDyn for Population<M> {
     fn per_event(&self) -> bool {
         M::PER_EVENT
     }
+    fn additive_column(&self, channel: usize) -> Option<usize> {
+        M::ADDITIVE_INPUT.get(channel).copied()
+    }
 
     fn alloc_rings(&mut self, slots: usize) {
         if M::CHANNELS.is_empty() {
@@ -118,11 +128,12 @@ impl<M: NeuronModel> PopulationDyn for Population<M> {
             self.events = vec![Vec::new(); slots];
         } else {
             self.acc = vec![0.0; slots * M::CHANNELS.len() * self.n];
+            self.dirty = vec![false; slots];
         }
     }
 
-    fn acc_ring(&mut self) -> &mut [f64] {
-        &mut self.acc
+    fn acc_ring(&mut self) -> (&mut [f64], &mut [bool]) {
+        (&mut self.acc, &mut self.dirty)
     }
 
     fn event_ring(&mut self) -> &mut [Vec<Event>] {
@@ -164,18 +175,19 @@ impl<M: NeuronModel> PopulationDyn for Population<M> {
         }
         // 3. Update, threshold, reset over the columns.
         let c = M::CHANNELS.len();
-        let accumulate = !M::PER_EVENT && c > 0;
+        let accumulate = !M::PER_EVENT && c > 0 && self.dirty[slot];
         let Population {
             model,
             cols,
             acc,
+            dirty,
             uniforms,
             chunk_spikes,
             ..
         } = self;
-        let inputs: Vec<&[f64]> = if accumulate {
-            (0..c)
-                .map(|ch| &acc[(slot * c + ch) * n..(slot * c + ch + 1) * n])
+        let mut inputs: Vec<&mut [f64]> = if accumulate {
+            acc[slot * c * n..(slot + 1) * c * n]
+                .chunks_mut(n)
                 .collect()
         } else {
             Vec::new()
@@ -184,32 +196,35 @@ impl<M: NeuronModel> PopulationDyn for Population<M> {
             Some(pool) if chunks > 1 => {
                 let size = n.div_ceil(chunks);
                 let nchunks = n.div_ceil(size);
-                let mut work: Vec<Vec<&mut [f64]>> = (0..nchunks).map(|_| Vec::new()).collect();
+                let mut work: Vec<(Vec<&mut [f64]>, Vec<&mut [f64]>)> =
+                    (0..nchunks).map(|_| (Vec::new(), Vec::new())).collect();
                 for col in cols.iter_mut() {
                     for (w, part) in work.iter_mut().zip(col.chunks_mut(size)) {
-                        w.push(part);
+                        w.0.push(part);
+                    }
+                }
+                for input in inputs.iter_mut() {
+                    for (w, part) in work.iter_mut().zip(input.chunks_mut(size)) {
+                        w.1.push(part);
                     }
                 }
                 chunk_spikes.resize_with(nchunks, Vec::new);
                 let model = &*model;
-                let inputs = &inputs;
                 let uniforms = &uniforms[..];
                 pool.install(|| {
                     work.par_iter_mut()
                         .zip(chunk_spikes.par_iter_mut())
                         .enumerate()
-                        .for_each(|(ci, (chunk_cols, out))| {
+                        .for_each(|(ci, ((chunk_cols, chunk_inputs), out))| {
                             out.clear();
                             let first = ci * size;
-                            let len = chunk_cols.first().map_or(size.min(n - first), |c| c.len());
-                            let ins: Vec<&[f64]> =
-                                inputs.iter().map(|x| &x[first..first + len]).collect();
+                            let len = size.min(n - first);
                             let us = if M::USES_RANDOM {
                                 &uniforms[first..first + len]
                             } else {
                                 &[][..]
                             };
-                            model.step_columns(chunk_cols, &ins, us, first, len, ctx, out);
+                            model.step_columns(chunk_cols, chunk_inputs, us, first, len, ctx, out);
                         });
                 });
                 for out in chunk_spikes.iter() {
@@ -218,12 +233,15 @@ impl<M: NeuronModel> PopulationDyn for Population<M> {
             }
             _ => {
                 let mut refs: Vec<&mut [f64]> = cols.iter_mut().map(|c| c.as_mut_slice()).collect();
-                model.step_columns(&mut refs, &inputs, uniforms, 0, n, ctx, spikes);
+                model.step_columns(&mut refs, &mut inputs, uniforms, 0, n, ctx, spikes);
             }
         }
         // 4. The slot has been consumed: clear it for step + slots.
         if accumulate {
-            acc[slot * c * n..(slot + 1) * c * n].fill(0.0);
+            if !M::CLEARS_INPUTS {
+                acc[slot * c * n..(slot + 1) * c * n].fill(0.0);
+            }
+            dirty[slot] = false;
         }
     }
 

@@ -367,6 +367,9 @@ impl Projection {
         channels: usize,
     ) {
         let n = self.n_post;
+        if n == 0 {
+            return;
+        }
         for &(i, payload, shift) in spikes {
             self.for_row(i as usize, |j, k| {
                 let d = effective_delay(self.delays.get(k), shift);
@@ -412,6 +415,36 @@ impl Projection {
                     }
                 }
             }
+        }
+    }
+
+    /// Marks the ring slots these spikes can reach.
+    pub(crate) fn mark_slots(&self, spikes: &[(u32, f64, i32)], step: u64, dirty: &mut [bool]) {
+        let slots = dirty.len() as u64;
+        match &self.delays {
+            StoredDelays::Uniform(d) => {
+                for &(_, _, shift) in spikes {
+                    dirty[((step + effective_delay(*d, shift)) % slots) as usize] = true;
+                }
+            }
+            StoredDelays::PerSynapse(_) => dirty.fill(true),
+        }
+    }
+
+    /// True when every synapse has delay 1 step.
+    pub(crate) fn all_delays_one(&self) -> bool {
+        matches!(self.delays, StoredDelays::Uniform(1))
+    }
+
+    /// Adds the spikes straight into the target's state column (delay-1
+    /// synapses into a model whose input is a plain addition): the same
+    /// additions, in the same order, that delivery at the start of the next
+    /// step would make, one ring pass fewer.
+    pub(crate) fn emit_direct(&self, spikes: &[(u32, f64, i32)], column: &mut [f64]) {
+        for &(i, payload, _) in spikes {
+            self.for_row(i as usize, |j, k| {
+                column[j] += self.weights.get(k) * payload;
+            });
         }
     }
 
