@@ -128,6 +128,7 @@ impl<M: NeuronModel> PopulationDyn for Population<M> {
             self.events = vec![Vec::new(); slots];
         } else {
             self.acc = vec![0.0; slots * M::CHANNELS.len() * self.n];
+            advise_huge_pages(&mut self.acc);
             self.dirty = vec![false; slots];
         }
     }
@@ -258,4 +259,35 @@ impl<M: NeuronModel> PopulationDyn for Population<M> {
             + self.rngs.len() * 32
             + self.events.iter().map(|e| e.capacity() * 16).sum::<usize>()
     }
+}
+
+/// Asks Linux to back a large ring with transparent huge pages: a delayed
+/// dense projection writes each spike's row to random slots, so with 4 KiB
+/// pages nearly every synapse visit is a TLB miss. Advice only; a no-op
+/// elsewhere or when refused.
+fn advise_huge_pages(buf: &mut [f64]) {
+    #[cfg(target_os = "linux")]
+    {
+        const HUGE: usize = 2 << 20;
+        let bytes = std::mem::size_of_val(buf);
+        if bytes < 2 * HUGE {
+            return;
+        }
+        let start = buf.as_mut_ptr() as usize;
+        let aligned = start.div_ceil(HUGE) * HUGE;
+        let end = (start + bytes) / HUGE * HUGE;
+        if end > aligned {
+            // SAFETY: the range lies inside `buf`, which we own; MADV_HUGEPAGE
+            // changes no contents, only how the pages are backed.
+            unsafe {
+                libc::madvise(
+                    aligned as *mut libc::c_void,
+                    end - aligned,
+                    libc::MADV_HUGEPAGE,
+                );
+            }
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = buf;
 }
