@@ -523,3 +523,33 @@ fn bad_parameters_give_typed_errors() {
         Err(Error::InvalidParameter { .. })
     ));
 }
+
+#[test]
+fn poisson_sources_fire_at_their_rate_and_rates_are_settable() {
+    let n = 2000;
+    let mut b = NetworkBuilder::new(0.1).unwrap();
+    b.seed(11);
+    let p = b.add_population("p", n, PoissonSource::new(20.0)).unwrap();
+    let mut rates = vec![20.0; n];
+    rates[..n / 2].fill(80.0);
+    b.set_state(p, "rate_hz", &rates).unwrap();
+    let rec = b.record_spikes(p).unwrap();
+    let mut net = b.build().unwrap();
+    net.run(10_000); // 1 s
+    let counts = net.spikes(rec).counts(n, 0, 10_000);
+    let fast = counts[..n / 2].iter().sum::<u32>() as f64 / (n / 2) as f64;
+    let slow = counts[n / 2..].iter().sum::<u32>() as f64 / (n / 2) as f64;
+    // Poisson counts: sd of the mean is sqrt(rate / 1000).
+    assert!((fast - 80.0).abs() < 1.5, "{fast}");
+    assert!((slow - 20.0).abs() < 0.8, "{slow}");
+    let bad = PoissonSource::new(20_000.0);
+    assert!(matches!(
+        NetworkBuilder::new(0.1)
+            .unwrap()
+            .add_population("x", 1, bad),
+        Err(Error::InvalidParameter {
+            name: "rate_hz",
+            ..
+        })
+    ));
+}

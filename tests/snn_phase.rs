@@ -198,6 +198,7 @@ fn phase_mult_scales_the_signed_phase() {
 }
 
 #[test]
+#[allow(clippy::needless_range_loop)]
 fn delayed_complex_projection_computes_a_complex_matrix_vector_product() {
     let (k, m) = (12usize, 7usize);
     let mut rng = spikemap::rng::Rng::new(42);

@@ -104,7 +104,7 @@ impl NeuronModel for PeriodicSource {
             return Err(ParamError::new("payloads", "must all be finite"));
         }
         require_non_negative("start_ms", self.start_ms)?;
-        if !(self.stop_ms >= self.start_ms) {
+        if self.stop_ms.is_nan() || self.stop_ms < self.start_ms {
             return Err(ParamError::new(
                 "stop_ms",
                 format!("must be >= start_ms, got {}", self.stop_ms),

@@ -35,6 +35,17 @@
 //! moves; the first spike at the phase of the full sum is in the cycle
 //! after the last input of the set (a crossing that happens before the last
 //! input reflects a partial sum).
+//!
+//! Design note for dense phase-coded drive: every kick on `re` is a
+//! positive real number in the lab frame, so many inputs spread evenly over
+//! the cycle act like a constant drive `I`, whose orbit
+//! `z = (I / omega)(sin omega t + i (1 - cos omega t))` has `Im z >= 0`: the
+//! partial sums then hide the zero crossings while inputs keep arriving.
+//! The complex sum itself is exact at every cycle boundary (the state there
+//! is `S = conj(sum_j w_j e^{i 2 pi phi_j})`), so either read the state, or let the
+//! inputs stop and read the spikes a cycle later, or cancel the drive with
+//! balanced kicks (`+w` at phase `phi` and `-w` at `phi + 1/2` encode the
+//! same phasor and have no mean).
 
 use crate::{require_finite, require_positive, NeuronModel, ParamError, StepCtx};
 
@@ -94,7 +105,7 @@ impl NeuronModel for Resonator {
     fn prepare(&mut self, dt_ms: f64) -> Result<(), ParamError> {
         let p = &self.params;
         require_positive("freq_hz", p.freq_hz)?;
-        if !(p.tau_ms > 0.0) {
+        if p.tau_ms.is_nan() || p.tau_ms <= 0.0 {
             return Err(ParamError::new(
                 "tau_ms",
                 format!("must be > 0 (or infinite for no decay), got {}", p.tau_ms),

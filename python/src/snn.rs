@@ -506,6 +506,7 @@ impl PyNetwork {
     }
 
     /// Samples of state recorder `rec`: `(steps (T,), values (T, n_neurons))`.
+    #[allow(clippy::type_complexity)]
     fn state_trace<'py>(
         &self,
         py: Python<'py>,

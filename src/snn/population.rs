@@ -40,6 +40,9 @@ pub(crate) trait PopulationDyn: Send {
     fn memory_bytes(&self) -> usize;
 }
 
+/// One parallel chunk: its slices of every state column and input channel.
+type ChunkWork<'a> = (Vec<&'a mut [f64]>, Vec<&'a mut [f64]>);
+
 pub(crate) struct Population<M: NeuronModel> {
     name: String,
     model: M,
@@ -197,7 +200,7 @@ impl<M: NeuronModel> PopulationDyn for Population<M> {
             Some(pool) if chunks > 1 => {
                 let size = n.div_ceil(chunks);
                 let nchunks = n.div_ceil(size);
-                let mut work: Vec<(Vec<&mut [f64]>, Vec<&mut [f64]>)> =
+                let mut work: Vec<ChunkWork<'_>> =
                     (0..nchunks).map(|_| (Vec::new(), Vec::new())).collect();
                 for col in cols.iter_mut() {
                     for (w, part) in work.iter_mut().zip(col.chunks_mut(size)) {

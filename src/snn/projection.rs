@@ -337,8 +337,9 @@ impl Projection {
             }
             Layout::OneToOne => f(i, i),
             Layout::Csr { row_ptr, cols } => {
-                for k in row_ptr[i]..row_ptr[i + 1] {
-                    f(cols[k] as usize, k);
+                let start = row_ptr[i];
+                for (off, &j) in cols[start..row_ptr[i + 1]].iter().enumerate() {
+                    f(j as usize, start + off);
                 }
             }
         }
@@ -384,6 +385,7 @@ impl Projection {
     /// `(slot, c)`. Per target the additions happen in spike order, as in
     /// [`emit_accumulate`](Self::emit_accumulate), so splitting the targets
     /// over threads gives bitwise the same ring.
+    #[allow(clippy::needless_range_loop)]
     pub(crate) fn emit_dense_range(
         &self,
         spikes: &[(u32, f64, i32)],

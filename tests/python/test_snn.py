@@ -65,7 +65,8 @@ def test_phase_operators_and_complex_weights() -> None:
 def test_bitwise_identical_at_one_and_two_threads() -> None:
     out = []
     for threads in (1, 2):
-        c = snn.cuba_network(n=800, n_exc=640, p=0.05, seed=5, threads=threads)
+        # parallel_min_neurons below the size: the update runs in chunks.
+        c = snn.cuba_network(n=800, n_exc=640, p=0.05, seed=5, threads=threads, parallel_min_neurons=100)
         c.net.run_ms(200.0)
         ids, steps, _ = c.net.spikes(c.rec)
         out.append((ids, steps, c.net.get_state(c.pop, "v")))
