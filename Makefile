@@ -28,6 +28,7 @@ examples: $(EXT_STAMP)
 bench: $(EXT_STAMP)
 	cargo bench --bench mappers
 	$(PY) benches/compare.py
+	OPENBLAS_NUM_THREADS=1 $(PY) benches/cuba.py
 
 lint:
 	cargo fmt --all -- --check
