@@ -107,3 +107,51 @@ def test_lif_spike_times_equal_brian2(name: str, params: dict, rate_hz: float, s
     theirs = _brian_lif(params, exc, inh, w_exc, w_inh, duration)
     assert len(theirs) > 10, f"{name}: Brian2 fired {len(theirs)} times"
     np.testing.assert_array_equal(ours, theirs)
+
+
+def test_resonator_spike_times_equal_brian2() -> None:
+    """The resonator against Brian2 running the same exact propagator.
+
+    Brian2's ``exact`` solver refuses rotations ("complex values ... not
+    implemented") and its Euler integrator would drift, so the one-step
+    rotation-and-decay is written as Brian2 abstract code; what is compared
+    is everything around it: input timing through synapses, the order of
+    update, threshold (upward phase zero crossing above an amplitude) and
+    spike labelling.
+    """
+    from brian2 import ms, NeuronGroup, SpikeGeneratorGroup, Synapses, SpikeMonitor, Network as BNet
+
+    b2.prefs.codegen.target = "numpy"
+    duration, n_in, n_spk = 2000.0, 6, 150
+    freq, tau, th = 10.0, 80.0, 0.3
+    rng = np.random.default_rng(4)
+    steps = np.sort(rng.choice(int(duration / DT_MS), n_spk, replace=False))
+    idx = rng.integers(0, n_in, n_spk)
+    w = rng.uniform(0.2, 1.0, n_in)
+
+    dt = DT_MS * ms
+    rho, ang = np.exp(-DT_MS / tau), 2 * np.pi * freq * DT_MS * 1e-3
+    g = NeuronGroup(
+        1, "x : 1\ny : 1\nyp : 1",
+        threshold="yp < 0 and y >= 0 and x > 0 and sqrt(x**2 + y**2) > th",
+        namespace=dict(th=th, cr=rho * np.cos(ang), ci=rho * np.sin(ang)), dt=dt,
+    )
+    g.run_regularly("x_new = cr*x - ci*y\ny = ci*x + cr*y\nx = x_new", when="groups", dt=dt)
+    g.run_regularly("yp = y", when="end", dt=dt)  # Im z after the inputs, before the next update
+    gen = SpikeGeneratorGroup(n_in, idx, steps * dt, dt=dt)
+    syn = Synapses(gen, g, model="wt : 1", on_pre="x += wt", dt=dt)
+    syn.connect(i=np.arange(n_in), j=0)
+    syn.wt = w
+    mon = SpikeMonitor(g)
+    BNet(g, gen, syn, mon).run(duration * ms)
+    theirs = np.round(np.asarray(mon.t / ms) / DT_MS).astype(np.int64)
+
+    net = Network(dt_ms=DT_MS)
+    src = net.add_spike_times("in", [sorted((steps[idx == i] * DT_MS).tolist()) for i in range(n_in)])
+    res = net.add_resonator("r", 1, freq_hz=freq, tau_ms=tau, v_th=th)
+    net.connect_dense(src, res, "re", weights=w.reshape(-1, 1), delays=1)
+    rec = net.record_spikes(res)
+    net.run(int(duration / DT_MS))
+    ours = net.spikes(rec)[1].astype(np.int64)
+    assert len(theirs) > 10
+    np.testing.assert_array_equal(ours, theirs)
