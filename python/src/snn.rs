@@ -38,7 +38,7 @@ enum Inner {
 ///     >>> net = Network(dt_ms=0.1)
 ///     >>> src = net.add_spike_times("in", [[1.0, 2.0, 3.0]])
 ///     >>> lif = net.add_lif("lif", 1, v_rest_mv=-70.0, v_init_mv=-70.0)
-///     >>> _ = net.connect_dense(src, lif, "exc", weights=30.0, delays=1)
+///     >>> _ = net.connect_dense(src, lif, "exc", weights=100.0, delays=1)
 ///     >>> rec = net.record_spikes(lif)
 ///     >>> net.run_ms(50.0)
 ///     >>> ids, steps, payloads = net.spikes(rec)

@@ -16,6 +16,12 @@ def test_docstring_examples_run() -> None:
     failures, tried = doctest.testmod(snn, optionflags=doctest.ELLIPSIS)
     assert tried > 5
     assert failures == 0
+    # The compiled class's own example (its __module__ is spikemap._core).
+    runner = doctest.DocTestRunner()
+    for test in doctest.DocTestFinder().find(Network, "Network", globs={}):
+        runner.run(test)
+    assert runner.summarize(verbose=False).attempted > 5
+    assert runner.summarize(verbose=False).failed == 0
 
 
 def test_lif_constant_drive_isi_matches_closed_form() -> None:
