@@ -553,3 +553,76 @@ fn poisson_sources_fire_at_their_rate_and_rates_are_settable() {
         })
     ));
 }
+
+/// The delay-1 shortcut (inputs added straight into the state) against the
+/// plain ring path: the same spikes, states equal up to rounding order.
+#[test]
+fn direct_delivery_matches_the_ring_path() {
+    let run = |direct: bool| {
+        let mut b = NetworkBuilder::new(0.1).unwrap();
+        b.seed(9).direct_delivery(direct);
+        let n = 500;
+        let lif = b
+            .add_population("lif", n, CubaLif::new(LifParams::cuba()))
+            .unwrap();
+        let res = b
+            .add_population(
+                "res",
+                50,
+                Resonator::new(ResonatorParams {
+                    freq_hz: 10.0,
+                    tau_ms: 100.0,
+                    v_th: 0.2,
+                }),
+            )
+            .unwrap();
+        b.connect(
+            lif,
+            lif,
+            "exc",
+            Connectivity::bernoulli(0..400, n as u32, 0.05, 1).unwrap(),
+            Weights::Uniform(1.62),
+            Delays::Uniform(1),
+        )
+        .unwrap();
+        b.connect(
+            lif,
+            lif,
+            "inh",
+            Connectivity::bernoulli(400..n as u32, n as u32, 0.05, 2).unwrap(),
+            Weights::Uniform(-9.0),
+            Delays::Uniform(1),
+        )
+        .unwrap();
+        b.connect(
+            lif,
+            res,
+            "re",
+            Connectivity::bernoulli(0..n as u32, 50, 0.1, 3).unwrap(),
+            Weights::Uniform(0.05),
+            Delays::Uniform(1),
+        )
+        .unwrap();
+        let v0: Vec<f64> = (0..n)
+            .map(|i| -60.0 + 10.0 * ((i * 7919) % 1000) as f64 / 1000.0)
+            .collect();
+        b.set_state(lif, "v", &v0).unwrap();
+        let r = [b.record_spikes(lif).unwrap(), b.record_spikes(res).unwrap()];
+        let mut net = b.build().unwrap();
+        net.run(2000);
+        let v = net.state(spikemap::snn::PopId(0), "v").unwrap().to_vec();
+        (net.spikes(r[0]).clone(), net.spikes(r[1]).clone(), v)
+    };
+    let (a_lif, a_res, a_v) = run(true);
+    let (b_lif, b_res, b_v) = run(false);
+    assert!(a_lif.len() > 100);
+    assert_eq!(a_lif.ids, b_lif.ids);
+    assert_eq!(a_lif.steps, b_lif.steps);
+    assert_eq!(a_res.steps, b_res.steps);
+    for (x, y) in a_res.payloads.iter().zip(&b_res.payloads) {
+        assert!((x - y).abs() < 1e-9);
+    }
+    for (x, y) in a_v.iter().zip(&b_v) {
+        assert!((x - y).abs() < 1e-9, "{x} vs {y}");
+    }
+}

@@ -68,6 +68,7 @@ pub struct NetworkBuilder {
     threads: usize,
     max_delay_steps: u64,
     parallel_min_neurons: usize,
+    direct_delivery: bool,
     pops: Vec<Box<dyn PopulationDyn>>,
     projections: Vec<Projection>,
     noise: Vec<Noise>,
@@ -85,6 +86,7 @@ impl NetworkBuilder {
             threads: 1,
             max_delay_steps: u16::MAX as u64,
             parallel_min_neurons: 8192,
+            direct_delivery: true,
             pops: Vec::new(),
             projections: Vec::new(),
             noise: Vec::new(),
@@ -117,6 +119,14 @@ impl NetworkBuilder {
     /// (default 8192). Results do not depend on it.
     pub fn parallel_min_neurons(&mut self, n: usize) -> &mut Self {
         self.parallel_min_neurons = n.max(1);
+        self
+    }
+
+    /// Enables (default) or disables the delay-1 shortcut into additive
+    /// models (see [`crate::snn`], step 6); disabled, every input goes
+    /// through the ring (the plain path, for comparisons).
+    pub fn direct_delivery(&mut self, on: bool) -> &mut Self {
+        self.direct_delivery = on;
         self
     }
 
@@ -362,6 +372,7 @@ impl NetworkBuilder {
             slots,
             threads: self.threads,
             parallel_min_neurons: self.parallel_min_neurons,
+            direct_delivery: self.direct_delivery,
             pool,
             pops,
             projections: self.projections,
@@ -419,6 +430,7 @@ pub struct Network {
     slots: usize,
     threads: usize,
     parallel_min_neurons: usize,
+    direct_delivery: bool,
     pool: Option<rayon::ThreadPool>,
     pops: Vec<Box<dyn PopulationDyn>>,
     projections: Vec<Projection>,
@@ -632,7 +644,7 @@ impl Network {
                 }
                 // Delay-1 synapses into an additive target (no jitter):
                 // add into the state now, as delivery at step n + 1 would.
-                if noise.jitter_steps == 0 && proj.all_delays_one() {
+                if self.direct_delivery && noise.jitter_steps == 0 && proj.all_delays_one() {
                     if let Some(col) = target.additive_column(proj.channel) {
                         proj.emit_direct(&self.jittered, target.column_mut(col));
                         continue;
