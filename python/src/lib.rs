@@ -8,6 +8,7 @@ mod errors;
 mod geometry;
 mod mappers;
 mod scene;
+mod snn;
 
 /// The compiled core of the `spikemap` Python package.
 #[pymodule]
@@ -16,6 +17,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     geometry::register(m)?;
     mappers::register(m)?;
     scene::register(m)?;
+    snn::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
