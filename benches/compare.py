@@ -4,8 +4,10 @@ the same algorithms, in one process, on the same inputs.
 Workloads (the paper's): MarsExplorer (64 points, 40 x 40 cells, D = 4096,
 l = 3, 4 tiles) and race car (22680 points, 100 m x 100 m at 1 m, D = 10000,
 l = 1, 8 tiles). Each measurement is one update of a fresh map followed by
-``grid()``. Prints a Markdown table of median latency, the ratio numpy/ours,
-and memory.
+``grid()``, through ``update`` (the flat point cloud) and through
+``update_scan`` (the same scan as ranges and angles, where a mapper may use
+the rays' structure). Prints a Markdown table of median latency, the ratio
+numpy / best spikemap, and memory.
 
     .venv/bin/python benches/compare.py [--repeats N] [--quick]
 """
@@ -220,19 +222,31 @@ def main() -> None:
                 m.update(pts, lab)
                 return m.grid()
 
+            def run_ours_scan(m=ours):
+                m.reset()
+                m.update_scan(w["ranges"], w["angles"], w["max_range"], w["interpolation"], w["pose"])
+                return m.grid()
+
             def run_peer(m=peer):
                 m.reset()
                 m.update(pts, lab)
                 return m.grid()
 
-            t_ours = median_ms(run_ours, args.repeats)
+            t_points = median_ms(run_ours, args.repeats)
+            t_scan = median_ms(run_ours_scan, args.repeats)
             t_peer = median_ms(run_peer, peer_repeats)
-            rows.append((name, len(pts), algo, t_ours, t_peer, t_peer / t_ours, ours.memory_bytes(), peer.memory_bytes()))
+            best = min(t_points, t_scan)
+            rows.append(
+                (name, len(pts), algo, t_points, t_scan, t_peer, t_peer / best, ours.memory_bytes(), peer.memory_bytes())
+            )
     print(f"machine: {platform.machine()} {platform.processor() or ''}, {platform.python_version()}, numpy {np.__version__}")
-    print("| workload | points | mapper | spikemap (ms) | numpy (ms) | numpy / spikemap | spikemap memory (B) | numpy memory (B) |")
-    print("|---|---|---|---|---|---|---|---|")
+    print(
+        "| workload | points | mapper | spikemap update (ms) | spikemap update_scan (ms) | numpy (ms) "
+        "| numpy / best spikemap | spikemap memory (B) | numpy memory (B) |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r[0]} | {r[1]} | {r[2]} | {r[3]:.3f} | {r[4]:.2f} | {r[5]:.1f}x | {r[6]} | {r[7]} |")
+        print(f"| {r[0]} | {r[1]} | {r[2]} | {r[3]:.3f} | {r[4]:.3f} | {r[5]:.2f} | {r[6]:.1f}x | {r[7]} | {r[8]} |")
 
 
 if __name__ == "__main__":

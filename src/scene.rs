@@ -50,6 +50,35 @@ impl Rect {
     }
 }
 
+/// A LiDAR reading as a sensor reports it, before [`scan_to_points`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct LidarReading {
+    /// Sensor pose in the world frame.
+    pub pose: Pose,
+    /// Range per ray (m); `max_range_m` where nothing was hit.
+    pub ranges: Vec<f64>,
+    /// Ray angles in the sensor frame (rad, counter-clockwise from forward).
+    pub angles: Vec<f64>,
+    /// Sensor range (m).
+    pub max_range_m: f64,
+    /// Free points interpolated per ray (M).
+    pub interpolation: usize,
+}
+
+impl LidarReading {
+    /// The labelled world-frame scan of this reading.
+    pub fn to_scan(&self) -> Result<Scan> {
+        scan_to_points(
+            &self.ranges,
+            &self.angles,
+            self.max_range_m,
+            self.interpolation,
+            self.pose,
+            AngleConvention::Standard,
+        )
+    }
+}
+
 /// A scene of solid rectangles inside world bounds.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Scene {
@@ -160,7 +189,23 @@ impl Scene {
         noise_frac: f64,
         rng: &mut Rng,
     ) -> Result<Scan> {
-        let ranges: Vec<f64> = angles
+        self.read_lidar(pose, angles, max_range_m, interpolation, noise_frac, rng)
+            .to_scan()
+    }
+
+    /// The raw LiDAR reading (ranges per sensor-frame angle) from `pose`:
+    /// exact ranges, ended [`HIT_DEPTH_M`] inside the surface, with uniform
+    /// noise within `+-noise_frac` of the range on hits.
+    pub fn read_lidar(
+        &self,
+        pose: Pose,
+        angles: &[f64],
+        max_range_m: f64,
+        interpolation: usize,
+        noise_frac: f64,
+        rng: &mut Rng,
+    ) -> LidarReading {
+        let ranges = angles
             .iter()
             .map(|&a| {
                 let mut r = self.cast(pose.x_m, pose.y_m, a + pose.yaw_rad, max_range_m);
@@ -176,14 +221,13 @@ impl Scene {
                 }
             })
             .collect();
-        scan_to_points(
-            &ranges,
-            angles,
+        LidarReading {
+            pose,
+            ranges,
+            angles: angles.to_vec(),
             max_range_m,
             interpolation,
-            pose,
-            AngleConvention::Standard,
-        )
+        }
     }
 
     /// Ground truth per cell of `spec`: 1 where the cell centre is inside an
@@ -214,25 +258,39 @@ impl Scene {
 /// The two benchmark workloads of the paper, shared by benches and tests so
 /// that every mapper is timed on the same input.
 pub mod workloads {
-    use super::{Rect, Scene};
-    use crate::geometry::{fov_angles, GridSpec, Pose, Scan};
+    use super::{LidarReading, Rect, Scene};
+    use crate::geometry::{fov_angles, full_circle_angles, GridSpec, Pose, Scan};
     use crate::rng::Rng;
 
     /// MarsExplorer: 40 x 40 cells of 1 m, 32 rays over 360 degrees, range
     /// 6 m, M = 1 (64 points), from a pose near the standard scene's boxes.
     pub fn mars_explorer() -> (GridSpec, Scan) {
+        let (spec, reading) = mars_explorer_reading();
+        (spec, reading.to_scan().expect("valid scan"))
+    }
+
+    /// The reading behind [`mars_explorer`].
+    pub fn mars_explorer_reading() -> (GridSpec, LidarReading) {
         let scene = Scene::standard();
         let spec = GridSpec::new(scene.bounds, 1.0).expect("valid grid");
-        let scan = scene
-            .simulate_scan(Pose::new(11.5, 7.5, 0.3), 32, 6.0, 1, 0.0, &mut Rng::new(0))
-            .expect("valid scan");
-        (spec, scan)
+        let angles = full_circle_angles(32);
+        let pose = Pose::new(11.5, 7.5, 0.3);
+        (
+            spec,
+            scene.read_lidar(pose, &angles, 6.0, 1, 0.0, &mut Rng::new(0)),
+        )
     }
 
     /// Race car: 1080 beams over 4.71 rad (clockwise from the left-rear beam
     /// at +2.36 rad, as racecar_gym's LiDAR), range 15 m, M = 20 (22680
     /// points), in a 100 m x 100 m world at 1 m with a corridor of walls.
     pub fn race_car() -> (GridSpec, Scan) {
+        let (spec, reading) = race_car_reading();
+        (spec, reading.to_scan().expect("valid scan"))
+    }
+
+    /// The reading behind [`race_car`].
+    pub fn race_car_reading() -> (GridSpec, LidarReading) {
         let w = 100.0;
         let scene = Scene {
             bounds: [0.0, w, 0.0, w],
@@ -249,17 +307,11 @@ pub mod workloads {
         };
         let spec = GridSpec::new(scene.bounds, 1.0).expect("valid grid");
         let angles = fov_angles(1080, 2.36, 4.71, true);
-        let scan = scene
-            .simulate_scan_at(
-                Pose::new(50.0, 50.0, 0.05),
-                &angles,
-                15.0,
-                20,
-                0.05,
-                &mut Rng::new(0),
-            )
-            .expect("valid scan");
-        (spec, scan)
+        let pose = Pose::new(50.0, 50.0, 0.05);
+        (
+            spec,
+            scene.read_lidar(pose, &angles, 15.0, 20, 0.05, &mut Rng::new(0)),
+        )
     }
 }
 

@@ -113,21 +113,28 @@ impl PyScene {
 
 /// One of the paper's benchmark workloads (`"mars_explorer"` or
 /// `"race_car"`) as a dict of `world_bounds`, `resolution`, `points`,
-/// `labels`.
+/// `labels`, and the reading behind them (`ranges`, `angles`, `max_range`,
+/// `interpolation`, `pose`) for `update_scan`.
 #[pyfunction]
 pub fn workload<'py>(py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyDict>> {
-    let (spec, scan) = match name {
-        "mars_explorer" => spikemap::scene::workloads::mars_explorer(),
-        "race_car" => spikemap::scene::workloads::race_car(),
+    let (spec, reading) = match name {
+        "mars_explorer" => spikemap::scene::workloads::mars_explorer_reading(),
+        "race_car" => spikemap::scene::workloads::race_car_reading(),
         other => {
             return Err(invalid_parameter(format!(
                 "workload must be \"mars_explorer\" or \"race_car\", got {other:?}"
             )))
         }
     };
-    let (p, l) = scan.points();
+    let (p, l) = reading.to_scan().map_err(to_py)?.points();
     let d = PyDict::new(py);
     let b = spec.bounds();
+    let pose = reading.pose;
+    d.set_item("ranges", reading.ranges.clone().into_pyarray(py))?;
+    d.set_item("angles", reading.angles.clone().into_pyarray(py))?;
+    d.set_item("max_range", reading.max_range_m)?;
+    d.set_item("interpolation", reading.interpolation)?;
+    d.set_item("pose", (pose.x_m, pose.y_m, pose.yaw_rad))?;
     d.set_item("world_bounds", (b[0], b[1], b[2], b[3]))?;
     d.set_item("resolution", spec.resolution_m())?;
     d.set_item("points", p.into_pyarray(py))?;
