@@ -41,7 +41,8 @@ from spikemap.mappers import MAPPERS
 
 #: The paper's MarsExplorer settings, used unless overridden by keyword:
 #: VSA-OGM with D = 4096, length scale 3, 4 x 4 tiles; BHM with RBF
-#: bandwidth (gamma) 6 on hinges one cell apart. The race car's settings
+#: bandwidth gamma = 6 per m^2 (its other settings at the Bhm defaults). The
+#: spiking mapper takes the VSA-OGM settings. The race car's settings
 #: (D = 10000, length scale 1, 8 tiles) are passed by its callers.
 PAPER_MAPPER_SETTINGS: dict[str, dict[str, Any]] = {
     "vsa": {"dim": 4096, "length_scale": 3.0, "tiles": 4},
@@ -51,6 +52,7 @@ PAPER_MAPPER_SETTINGS: dict[str, dict[str, Any]] = {
 
 #: Mapper names the wrapper accepts (those of :data:`spikemap.MAPPERS`).
 MAPPER_NAMES = tuple(MAPPERS)
+
 
 def resolve_mapper(
     mapper: Union[str, Any],
