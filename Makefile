@@ -28,6 +28,9 @@ examples: $(EXT_STAMP)
 bench: $(EXT_STAMP)
 	cargo bench --bench mappers
 	$(PY) benches/compare.py
+	OPENBLAS_NUM_THREADS=1 $(PY) benches/cuba.py
+	cargo bench --bench mars_env
+	$(PY) benches/mars_env.py
 	cargo bench --bench racecar
 	$(PY) benches/racecar_env.py
 

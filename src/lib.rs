@@ -8,11 +8,14 @@
 //! * [`vsa`]: the FHRR / spatial-semantic-pointer algebra.
 //! * [`geometry`]: LiDAR scans to labelled points; the world grid.
 //! * [`mapper`]: the [`mapper::Mapper`] trait and the mappers.
+//! * [`envs`]: environment dynamics (MarsExplorer).
 //! * [`scene`]: synthetic scenes with exact ground truth.
 //! * [`metrics`]: ROC AUC, Pearson r.
 //! * [`persist`]: the versioned state-file format.
+//! * [`snn`]: the spiking simulator engine (populations, projections, run loop).
 #![warn(missing_docs)]
 
+pub mod envs;
 pub mod error;
 pub mod geometry;
 pub mod mapper;
@@ -21,6 +24,7 @@ pub mod persist;
 pub mod racecar;
 pub mod rng;
 pub mod scene;
+pub mod snn;
 pub mod vsa;
 
 pub use error::{Error, Result};

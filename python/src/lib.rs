@@ -4,20 +4,24 @@
 use pyo3::prelude::*;
 
 mod convert;
+mod envs;
 mod errors;
 mod geometry;
 mod mappers;
 mod racecar;
 mod scene;
+mod snn;
 
 /// The compiled core of the `spikemap` Python package.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     errors::register(m)?;
+    envs::register(m)?;
     geometry::register(m)?;
     mappers::register(m)?;
     racecar::register(m)?;
     scene::register(m)?;
+    snn::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

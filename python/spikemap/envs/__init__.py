@@ -3,14 +3,18 @@
 Importing this package registers the gymnasium ids (``spikemap/...``).
 """
 
+import gymnasium
+
 from spikemap.envs.base import LidarEnv, LidarScan
 
 __all__ = ["LidarEnv", "LidarScan"]
 
-import gymnasium as _gym
+gymnasium.register(
+    id="spikemap/MarsExplorer-v0",
+    entry_point="spikemap.envs.mars:MarsExplorerEnv",
+)
 
-_gym.register(
+gymnasium.register(
     id="spikemap/RaceCar-v0",
     entry_point="spikemap.envs.racecar:RaceCarEnv",
-    disable_env_checker=False,
 )
