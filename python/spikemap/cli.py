@@ -70,6 +70,8 @@ def _run_train(args: argparse.Namespace) -> int:
         torch_threads=args.torch_threads,
         mapper_threads=args.mapper_threads,
         progress_bar=not args.no_progress,
+        track=args.track,
+        tracks_dir=args.tracks_dir,
     )
     summary = train(config)
     latency = summary["ogm_mean_latency_s"]
@@ -88,9 +90,13 @@ def _train_args(p: argparse.ArgumentParser) -> None:
     # (not from spikemap.rl: importing torch would make `--help` take seconds)
     from spikemap.wrappers import MAPPER_NAMES
 
-    p.add_argument("--env", choices=("mars",), default="mars")
+    p.add_argument("--env", choices=("mars", "racecar"), default="mars")
     p.add_argument("--level", type=int, default=1, help="paper level: 1, 5 or 10")
     p.add_argument("--size", type=int, default=None, help="map side (overrides --level)")
+    p.add_argument("--track", default=None,
+                   help="racecar: track name or map YAML (default: the procedural track)")
+    p.add_argument("--tracks-dir", default=None,
+                   help="racecar: folder of <name>.yaml maps (else $SPIKEMAP_TRACKS_DIR)")
     p.add_argument("--mapper", choices=("none", *MAPPER_NAMES), default="vsa")
     p.add_argument("--gamma", type=float, default=0.99)
     p.add_argument("--lr", type=float, default=3e-4)

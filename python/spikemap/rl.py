@@ -46,10 +46,11 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from torch import nn
 
 from spikemap.envs.mars import MarsExplorerEnv
+from spikemap.envs.racecar import RACECAR_MAPPER_SETTINGS, RaceCarEnv, racecar_policy_kwargs
 from spikemap.wrappers import MAPPER_NAMES, OccupancyGridObservation
 
 #: Environments `train` can build, by name.
-ENVS = ("mars",)
+ENVS = ("mars", "racecar")
 #: Mapper choices; "none" trains on the env's plain observation.
 MAPPERS = ("none", *MAPPER_NAMES)
 
@@ -131,6 +132,10 @@ class TrainConfig:
     mapper_threads: int = 1
     progress_bar: bool = True
     mapper_kwargs: dict[str, Any] = dataclasses.field(default_factory=dict)
+    # Race car only: the track (None = the procedural track) and where bare
+    # track names are looked up (see spikemap.envs.racecar.find_track).
+    track: Optional[str] = None
+    tracks_dir: Optional[str] = None
 
     def validate(self) -> None:
         """Raises :class:`spikemap.InvalidParameterError` for bad values."""
@@ -159,10 +164,23 @@ def make_env(
     with the mapper unless ``mapper == "none"``, inside a Monitor when
     ``monitor_dir`` is given (it writes ``monitor_dir/monitor.csv``)."""
     config.validate()
-    level = None if config.size is not None else config.level
-    env: gym.Env = MarsExplorerEnv(level=level, size=config.size)
-    if config.mapper != "none":
-        env = OccupancyGridObservation(env, config.mapper, **config.mapper_kwargs)
+    env: gym.Env
+    if config.env == "racecar":
+        # The race car's mapper settings differ from MarsExplorer's; the
+        # mapper is built here so the wrapper's (MarsExplorer) defaults do
+        # not mix in.
+        env = RaceCarEnv(config.track, tracks_dir=config.tracks_dir)
+        if config.mapper != "none":
+            from spikemap import make_mapper
+
+            kwargs = {**RACECAR_MAPPER_SETTINGS.get(config.mapper, {}), **config.mapper_kwargs}
+            mapper = make_mapper(config.mapper, env.world_bounds, env.map_resolution, **kwargs)
+            env = OccupancyGridObservation(env, mapper)
+    else:
+        level = None if config.size is not None else config.level
+        env = MarsExplorerEnv(level=level, size=config.size)
+        if config.mapper != "none":
+            env = OccupancyGridObservation(env, config.mapper, **config.mapper_kwargs)
     if monitor_dir is not None:
         env = Monitor(env, str(monitor_dir))
     return env
@@ -185,8 +203,11 @@ def train(config: TrainConfig) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     env = make_env(config, monitor_dir=out)
     vec_env = DummyVecEnv([lambda: env])
+    # MarsExplorer: the paper's CNN over the grid; race car: the paper's
+    # multi-input MLP over lidar, pose, velocity (and the grid).
+    racecar = config.env == "racecar"
     model = PPO(
-        "CnnPolicy",
+        "MultiInputPolicy" if racecar else "CnnPolicy",
         vec_env,
         learning_rate=config.lr,
         gamma=config.gamma,
@@ -194,7 +215,7 @@ def train(config: TrainConfig) -> dict[str, Any]:
         batch_size=config.batch_size,
         n_epochs=config.n_epochs,
         seed=config.seed,
-        policy_kwargs=paper_policy_kwargs(),
+        policy_kwargs=racecar_policy_kwargs() if racecar else paper_policy_kwargs(),
         tensorboard_log=str(out / "tb"),
         device="cpu",
         verbose=0,
@@ -262,7 +283,10 @@ def evaluate(
     they must not include the training seed) and writes ``eval.json``.
 
     Returns ``{"mean_reward", "std_reward", "rewards", "coverage", "seeds",
-    "layouts"}``.
+    "layouts"}``. For the race car each seed is a random start on the
+    training track (``options={"mode": "random"}``: the paper's different
+    starting conditions) and ``"laps"`` (net laps driven) replaces
+    ``"coverage"``.
 
     Raises:
         spikemap.InvalidParameterError: for ``layouts < 1`` or seeds that
@@ -281,9 +305,12 @@ def evaluate(
     _set_threads(config)
     model = PPO.load(Path(run) / "model.zip", device="cpu")
     env = make_env(config)
+    racecar = config.env == "racecar"
+    score = "laps" if racecar else "coverage"
+    options = {"mode": "random"} if racecar else None
     rewards, coverage = [], []
     for s in seeds:
-        obs, info = env.reset(seed=s)
+        obs, info = env.reset(seed=s, options=options)
         total, done = 0.0, False
         while not done:
             action, _ = model.predict(obs, deterministic=deterministic)
@@ -291,16 +318,16 @@ def evaluate(
             total += float(reward)
             done = terminated or truncated
         rewards.append(total)
-        coverage.append(float(info["coverage"]))
+        coverage.append(float(info[score]))
         if log is not None:
-            log(f"layout seed {s}: reward {total:.1f}, coverage {info['coverage']:.2f}")
+            log(f"layout seed {s}: reward {total:.1f}, {score} {info[score]:.2f}")
     result = {
         "layouts": layouts,
         "seeds": seeds,
         "mean_reward": float(np.mean(rewards)),
         "std_reward": float(np.std(rewards)),
         "rewards": rewards,
-        "coverage": coverage,
+        score: coverage,
         "deterministic": deterministic,
     }
     (Path(run) / "eval.json").write_text(json.dumps(result, indent=2))

@@ -181,3 +181,59 @@ def test_occupancy_grid_wrapper_adds_an_ogm_key() -> None:
     # The scans have moved the grid away from "unknown" somewhere.
     assert np.ptp(ogm) > 0.05
     assert set(obs) == {"lidar", "pose", "velocity", "ogm"}
+
+
+@pytest.mark.slow
+def test_cli_trains_and_evaluates_on_the_race_car(tmp_path, capsys) -> None:
+    import json
+
+    from stable_baselines3 import PPO
+
+    from spikemap import cli
+
+    out = tmp_path / "run"
+    rc = cli.main(["train", "--env", "racecar", "--mapper", "none", "--steps", "256",
+                   "--n-steps", "128", "--n-epochs", "1", "--seed", "3", "--out", str(out),
+                   "--no-progress"])
+    assert rc == 0 and (out / "model.zip").exists()
+    saved = json.loads((out / "config.json").read_text())
+    assert saved["config"]["env"] == "racecar" and saved["timesteps"] == 256
+    # The paper's multi-input policy: lidar + pose + velocity flattened, then
+    # 4 x 64 ReLU layers per head.
+    from stable_baselines3.common.policies import MultiInputActorCriticPolicy
+
+    model = PPO.load(out / "model.zip", device="cpu")
+    assert isinstance(model.policy, MultiInputActorCriticPolicy)
+    for head in (model.policy.mlp_extractor.policy_net, model.policy.mlp_extractor.value_net):
+        linears = [m for m in head if hasattr(m, "out_features")]
+        assert [(m.in_features, m.out_features) for m in linears] == [(1086, 64)] + [(64, 64)] * 3
+    rc = cli.main(["evaluate", "--run", str(out), "--layouts", "2", "--seed", "1000", "--json"])
+    assert rc == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert len(result["laps"]) == 2 and len(result["rewards"]) == 2
+    assert cli.main(["train", "--env", "racecar", "--track", "no-such-track",
+                     "--tracks-dir", str(tmp_path), "--out", str(tmp_path / "x")]) == 2
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mapper, kwargs", [("bhm", {}), ("vsa", {"dim": 512, "tiles": 2})])
+def test_mapped_race_car_training_adds_the_grid_to_the_policy_input(tmp_path, mapper, kwargs) -> None:
+    import json
+
+    from stable_baselines3 import PPO
+
+    from spikemap.rl import TrainConfig, train
+
+    if mapper not in spikemap.MAPPERS:
+        pytest.skip(f"no {mapper} mapper in this build")
+    out = tmp_path / mapper
+    summary = train(TrainConfig(env="racecar", mapper=mapper, steps=64, n_steps=64, n_epochs=1,
+                                out=str(out), progress_bar=False, mapper_kwargs=kwargs))
+    assert summary["ogm_updates"] >= 64 and summary["ogm_mean_latency_s"] > 0
+    base = RaceCarEnv()
+    x0, x1, y0, y1 = base.world_bounds
+    cells = int(round(x1 - x0)) * int(round(y1 - y0))
+    model = PPO.load(out / "model.zip", device="cpu")
+    first = model.policy.mlp_extractor.policy_net[0]
+    assert first.in_features == 1086 + cells
+    assert json.loads((out / "config.json").read_text())["config"]["mapper"] == mapper

@@ -316,8 +316,12 @@ def racecar_policy_kwargs() -> dict[str, Any]:
     """
     from torch import nn
 
+    # normalize_images stays True: with False, stable-baselines3 takes any
+    # float (1, H, W) Box for a normalised image and puts a CNN on the grid.
+    # With True only uint8 spaces count as images (there are none), so every
+    # key is flattened, and float inputs are not rescaled either way.
     return {
         "net_arch": {"pi": [64] * 4, "vf": [64] * 4},
         "activation_fn": nn.ReLU,
-        "normalize_images": False,
+        "normalize_images": True,
     }
