@@ -32,8 +32,21 @@
 //! was crossed), so laps count correctly at any step length below half a lap,
 //! and driving backwards over the line takes progress away.
 //!
-//! Observations describe the state after the step (racecar_gym returns the
-//! state before it, a one-step delay that is not reproduced).
+//! # Differences from racecar_gym (reference notes, section 2)
+//!
+//! * Observations describe the state after the step (racecar_gym returns
+//!   the state before it, a one-step delay that is not reproduced).
+//! * LiDAR: the true range times `1 + U(-0.05, 0.05)` (the paper's setting)
+//!   instead of racecar_gym's `(range + 0.25) * U(0.97, 1.03)`; misses read
+//!   exactly 15 m; a fresh scan every step by default
+//!   ([`RaceCarConfig::lidar_every_n_steps`] = 4 gives racecar_gym's 25 Hz).
+//! * The time limit truncates (racecar_gym reports it as terminated), a
+//!   collision terminates by default (racecar_gym only on berlin, montreal
+//!   and torino) and laps come from net progress (racecar_gym's checkpoint
+//!   scheme can miss the one-pixel finish line at large steps).
+//! * Rigid-body effects PyBullet simulates (wheel slip, load transfer,
+//!   sliding along walls) are replaced by the calibrated curves of
+//!   [`vehicle`].
 
 pub mod lidar;
 pub mod mapfile;
