@@ -26,7 +26,7 @@
 //!      goes below 0 (a negative command brakes, it does not reverse).
 //!
 //!    `A`, `R` and `B` are piecewise constant in speed, built from the measured
-//!    speed-time curves ([`CALIBRATION`]): between consecutive samples
+//!    speed-time curves ([`calibration`]): between consecutive samples
 //!    `(t_k, v_k)` and `(t_{k+1}, v_{k+1})` the acceleration is
 //!    `(v_{k+1} - v_k) / (t_{k+1} - t_k)`, so integrating reproduces the
 //!    curves through their samples. `V(u)` and `K(u)` interpolate the partial
