@@ -6,3 +6,6 @@ def pytest_configure(config):
         "markers", "slow: longer runs (PPO smoke training); still part of `make test`"
     )
 
+    # Brian2 2.9 still calls pyparsing's camelCase API; not ours to fix.
+    config.addinivalue_line("filterwarnings", "ignore:.*deprecated, use.*:Warning")
+    config.addinivalue_line("filterwarnings", "ignore:.*deprecated - use.*:Warning")
