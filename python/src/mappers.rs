@@ -187,7 +187,28 @@ macro_rules! py_mapper {
     };
 }
 
-/// Exact VSA-OGM (see `spikemap.VsaOgm`).
+/// Exact VSA-OGM: hyperdimensional occupancy grid mapping.
+///
+/// A point p = (x, y) is encoded as S(p) = IFFT(FX^(x/l) * FY^(y/l)) with
+/// seeded unitary axis vectors of dimension `dim`, so that
+/// <S(p), S(q)> ~ sinc(dx/l) sinc(dy/l) (`length_scale` l is the kernel's
+/// first zero, in metres). The world is cut into `tiles` x `tiles` tiles;
+/// each keeps an occupied and an empty memory (plain sums of the encoded
+/// tile-local points). A tile's heatmap is the dot product of its
+/// unit-normalised memory with the cell encodings; `grid()` decodes the two
+/// heatmaps (global-max normalise, square, local Shannon entropy over a disk
+/// of `entropy_radius` cells, P_occ = sigmoid(H_occ - H_emp)).
+///
+/// Example:
+///     >>> import numpy as np, spikemap
+///     >>> m = spikemap.VsaOgm((0.0, 8.0, 0.0, 8.0), resolution=1.0, dim=512, length_scale=1.0, tiles=2)
+///     >>> m.update([[2.5, 2.5], [2.5, 3.5], [6.5, 6.5]], [1, 1, 0])
+///     3
+///     >>> occ, emp = m.heatmaps()
+///     >>> bool(occ[2, 2] > occ[6, 6]), bool(emp[6, 6] > emp[2, 2])
+///     (True, True)
+///     >>> m.memory_bytes() == 2 * 4 * 512 * 8 or m.memory_bytes() == 2 * 4 * 512 * 4
+///     True
 #[pyclass(name = "VsaOgm", module = "spikemap._core")]
 pub struct PyVsaOgm {
     inner: VsaOgm,
@@ -256,7 +277,24 @@ py_mapper!(PyVsaOgm, VsaOgm, {
     }
 });
 
-/// Bayesian Hilbert Maps (see `spikemap.Bhm`).
+/// Bayesian Hilbert Maps: variational logistic regression on RBF features.
+///
+/// Features phi_m(x) = exp(-gamma |x - h_m|^2) on a hinge grid of spacing
+/// `hinge_spacing` (m) plus a bias; a Gaussian posterior over the weights
+/// (diagonal by default, full with `full_covariance=True`) is updated with the
+/// Jaakkola-Jordan bound, the previous posterior serving as the next prior;
+/// `grid()` is the probit-approximated predictive probability
+/// sigmoid(mu_a / sqrt(1 + pi sigma_a^2 / 8)) at the cell centres. Give either
+/// `gamma` (1/m^2) or `length_scale` (m, gamma = 1 / (2 l^2)).
+///
+/// Example:
+///     >>> import spikemap
+///     >>> m = spikemap.Bhm((0.0, 8.0, 0.0, 8.0), resolution=1.0)
+///     >>> m.update([[2.5, 2.5], [6.5, 6.5]], [1, 0])
+///     2
+///     >>> g = m.grid()
+///     >>> bool(g[2, 2] > 0.5 > g[6, 6])
+///     True
 #[pyclass(name = "Bhm", module = "spikemap._core")]
 pub struct PyBhm {
     inner: Bhm,

@@ -10,7 +10,18 @@ use spikemap::geometry::GridSpec;
 use spikemap::rng::Rng;
 
 /// A synthetic scene of solid rectangles with exact ray casting and ground
-/// truth (`spikemap::scene::Scene`).
+/// truth, on which every mapper can be judged on the same scans.
+///
+/// Example:
+///     >>> import spikemap
+///     >>> scene = spikemap.Scene.standard()
+///     >>> scene.world_bounds
+///     (0.0, 40.0, 0.0, 40.0)
+///     >>> points, labels = scene.simulate_scan((4.0, 4.0, 0.0), n_rays=8, max_range=12.0, interpolation=2)
+///     >>> points.shape, int(labels.sum())
+///     ((24, 2), 6)
+///     >>> round(scene.cast(4.0, 4.0, 3.141592653589793, 20.0), 6)
+///     3.0
 #[pyclass(name = "Scene", module = "spikemap._core", frozen)]
 pub struct PyScene {
     inner: spikemap::scene::Scene,
