@@ -16,6 +16,17 @@ use std::path::Path;
 /// Race-car simulator (see the Rust docs of `spikemap::racecar`).
 ///
 /// `map_yaml=None` generates the procedural track `procedural_seed`.
+/// `step(steering, motor)` returns `(reward, terminated, truncated,
+/// collision)`; `lidar()` is the latest scan.
+///
+/// Example:
+///     >>> from spikemap._core import RaceCarSim
+///     >>> sim = RaceCarSim(None, procedural_seed=0)
+///     >>> reward, terminated, truncated, collision = sim.step(0.0, 1.0)
+///     >>> (terminated, truncated, collision), sim.lidar().shape
+///     ((False, False, False), (1080,))
+///     >>> sim.info()["speed_mps"] > 0
+///     True
 #[pyclass(name = "RaceCarSim", module = "spikemap._core")]
 pub struct PyRaceCar {
     inner: RaceCar,

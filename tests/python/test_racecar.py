@@ -237,3 +237,17 @@ def test_mapped_race_car_training_adds_the_grid_to_the_policy_input(tmp_path, ma
     first = model.policy.mlp_extractor.policy_net[0]
     assert first.in_features == 1086 + cells
     assert json.loads((out / "config.json").read_text())["config"]["mapper"] == mapper
+
+
+def test_compiled_race_car_docstring_example_runs() -> None:
+    import doctest
+
+    from spikemap._core import RaceCarSim
+
+    finder = doctest.DocTestFinder(recurse=False)
+    runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+    tests = finder.find(RaceCarSim, "RaceCarSim", globs={})
+    assert sum(len(t.examples) for t in tests) > 0
+    for t in tests:
+        runner.run(t)
+    assert runner.failures == 0
