@@ -6,14 +6,18 @@ use pyo3::prelude::*;
 mod convert;
 mod errors;
 mod geometry;
+mod mappers;
 mod scene;
+mod snn;
 
 /// The compiled core of the `spikemap` Python package.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     errors::register(m)?;
     geometry::register(m)?;
+    mappers::register(m)?;
     scene::register(m)?;
+    snn::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
