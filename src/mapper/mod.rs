@@ -178,3 +178,9 @@ mod tests {
         ));
     }
 }
+
+pub mod spiking_neurons;
+pub mod spiking_vsa_ogm;
+pub use spiking_vsa_ogm::{
+    PopulationSpikes, SpikeStats, SpikingPath, SpikingVsaOgm, SpikingVsaOgmConfig,
+};
