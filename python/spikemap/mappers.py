@@ -21,11 +21,11 @@ from __future__ import annotations
 
 from typing import Any, Union
 
-from spikemap._core import Bhm, InvalidParameterError, VsaOgm
+from spikemap._core import Bhm, InvalidParameterError, SpikingVsaOgm, VsaOgm
 
-MapperLike = Union[VsaOgm, Bhm]
+MapperLike = Union[VsaOgm, Bhm, SpikingVsaOgm]
 
-MAPPERS: dict[str, type] = {"vsa": VsaOgm, "bhm": Bhm}
+MAPPERS: dict[str, type] = {"vsa": VsaOgm, "bhm": Bhm, "spiking": SpikingVsaOgm}
 """Mapper classes by the names the wrappers accept."""
 
 

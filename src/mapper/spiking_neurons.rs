@@ -67,8 +67,114 @@ impl FractionalBinder {
 #[inline]
 pub fn fractional_target(alpha: f64, position: u64, steps_per_cycle: u64) -> u64 {
     let signed = signed_position(position, steps_per_cycle) as f64;
-    let scaled = (alpha * signed).round() as i64;
-    scaled.rem_euclid(steps_per_cycle as i64) as u64
+    round_half_away(alpha * signed).rem_euclid(steps_per_cycle as i64) as u64
+}
+
+/// `x.round() as i64` (half away from zero) without a libm call: for
+/// `|x| < 2^52` the fractional part `x - trunc(x)` is exact, so this is
+/// bitwise the same integer. Larger `|x|` saturate like `as i64`.
+#[inline]
+pub fn round_half_away(x: f64) -> i64 {
+    let i = x as i64;
+    let frac = x - i as f64;
+    if frac >= 0.5 {
+        i + 1
+    } else if frac <= -0.5 {
+        i - 1
+    } else {
+        i
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fast_rounding_matches_f64_round() {
+        let mut x = -1000.37_f64;
+        while x < 1000.0 {
+            for v in [x, x.floor() + 0.5, x.ceil() - 0.5, -(x.floor() + 0.5)] {
+                assert_eq!(round_half_away(v), v.round() as i64, "{v}");
+            }
+            x += 0.173;
+        }
+    }
+
+    #[test]
+    fn binder_fires_once_at_alpha_times_the_signed_phase() {
+        let mut m = FractionalBinder::new(10.0);
+        m.prepare(1.0).unwrap();
+        let mut s = FractionalBinderState {
+            alpha: 2.5,
+            gate: 1.0,
+            fire_at: -1.0,
+        };
+        // Input at step 19 (position 9 = signed -1): target round(-2.5) = -3 -> 7.
+        m.receive(
+            &mut s,
+            0,
+            0,
+            1.0,
+            &StepCtx {
+                step: 19,
+                dt_ms: 1.0,
+            },
+        );
+        let fired: Vec<u64> = (19..60)
+            .filter(|&n| {
+                m.step(
+                    &mut s,
+                    0,
+                    0.0,
+                    &StepCtx {
+                        step: n,
+                        dt_ms: 1.0,
+                    },
+                )
+                .is_some()
+            })
+            .collect();
+        assert_eq!(fired, vec![27]);
+        // Closed gate: later inputs are ignored.
+        m.receive(
+            &mut s,
+            0,
+            0,
+            1.0,
+            &StepCtx {
+                step: 25,
+                dt_ms: 1.0,
+            },
+        );
+        assert_eq!(s.fire_at, -1.0);
+    }
+
+    #[test]
+    fn readout_counts_the_in_phase_component() {
+        let mut m = RateReadout::new(8.0, 0.0, 16, 80);
+        m.prepare(1.0).unwrap();
+        let mut s = RateReadoutState::default();
+        // 0.5 at phase 0 and 0.5 at phase 1/2: cancel; 0.25 at phase 0: u = 0.25.
+        for (step, v) in [(8, 0.5), (12, 0.5), (9, 0.0), (0, 0.25)] {
+            m.receive(&mut s, 0, 0, v, &StepCtx { step, dt_ms: 1.0 });
+        }
+        assert!((s.u - 0.25).abs() < 1e-12);
+        let count: f64 = (0..200)
+            .filter_map(|n| {
+                m.step(
+                    &mut s,
+                    0,
+                    0.0,
+                    &StepCtx {
+                        step: n,
+                        dt_ms: 1.0,
+                    },
+                )
+            })
+            .sum();
+        assert_eq!(count, 20.0);
+    }
 }
 
 impl NeuronModel for FractionalBinder {

@@ -70,7 +70,8 @@
 
 use super::decode::{entropy_decode, MAX_ENTROPY_RADIUS};
 use super::spiking_neurons::{
-    fractional_target, readout_cosines, readout_soma_step, FractionalBinder, RateReadout,
+    fractional_target, readout_cosines, readout_soma_step, round_half_away, FractionalBinder,
+    RateReadout,
 };
 use super::vsa_ogm::{cell_encoding_phases, TileLayout, VsaOgm, VsaOgmConfig};
 use super::{validate_batch, Heatmaps, Mapper, UpdateReport};
@@ -101,6 +102,9 @@ const KICK_LEAD: f64 = 0.25;
 /// memory spike at step `s` stands for the phase `(s + 1 - KICK_LEAD) / P`
 /// (the crossing, a quarter step early, is labelled by its step's start).
 const READOUT_OFFSET: f64 = 1.0 - KICK_LEAD;
+
+/// `(group, bin, re, im)`: a memory bin's new value from one work chunk.
+type Contribution = (usize, usize, f64, f64);
 
 /// Which integration the mapper uses (both give the same spikes).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -242,6 +246,9 @@ pub struct SpikingVsaOgm {
     /// Axis spike positions `a_k`, `b_k`.
     pos_x: Vec<u64>,
     pos_y: Vec<u64>,
+    /// Signed axis positions `signed(a_k)`, `signed(b_k)` (steps).
+    signed_x: Vec<f64>,
+    signed_y: Vec<f64>,
     /// Half-spectrum weights `w_k`.
     weights: Vec<f64>,
     /// Memory kick `c = e^{i pi / (2 P)}` rotated into the clock frame at
@@ -310,6 +317,12 @@ impl SpikingVsaOgm {
         };
         let pos_x = to_pos(&axes.x);
         let pos_y = to_pos(&axes.y);
+        let signed = |pos: &[u64]| -> Vec<f64> {
+            pos.iter()
+                .map(|&a| spikemap_neurons::phase::signed_position(a, p) as f64)
+                .collect()
+        };
+        let (signed_x, signed_y) = (signed(&pos_x), signed(&pos_y));
         let weights = (0..k).map(|i| half_weight(config.dim, i)).collect();
         let pf = p as f64;
         let kick = (0..p)
@@ -341,6 +354,8 @@ impl SpikingVsaOgm {
             axes,
             pos_x,
             pos_y,
+            signed_x,
+            signed_y,
             weights,
             kick,
             delays,
@@ -474,15 +489,17 @@ impl SpikingVsaOgm {
         let k = self.half();
         let p = self.config.steps_per_cycle;
         let l = self.config.length_scale_m;
-        let noisy = self.noisy();
+        let noisy = self.noisy() || !p.is_power_of_two();
+        // Two's-complement `& (P - 1)` is `rem_euclid(P)` for a power of two.
+        let mask = p as i64 - 1;
         let noise_seed = self.config.seed ^ 0xB1_4D5E_ED00;
         let this = &*self;
-        let chunks: Vec<(usize, Vec<(usize, usize, f64, f64)>)> = (0..k.div_ceil(CHUNK))
+        let chunks: Vec<(usize, Vec<Contribution>)> = (0..k.div_ceil(CHUNK))
             .into_par_iter()
             .map(|c| {
                 let (c0, c1) = (c * CHUNK, ((c + 1) * CHUNK).min(k));
                 // (group, bin, d_re, d_im) contributions, in point order.
-                let mut acc: Vec<(usize, usize, f64, f64)> = Vec::new();
+                let mut acc: Vec<Contribution> = Vec::new();
                 let mut sums: Vec<(usize, Vec<f64>)> = Vec::new();
                 for &(g, xl, yl, serial) in points {
                     let (ax, ay) = (xl / l, yl / l);
@@ -501,9 +518,23 @@ impl SpikingVsaOgm {
                     let mut rng = Rng::stream(noise_seed, serial.wrapping_mul(65_537) + c as u64);
                     let n = c1 - c0;
                     let v = &mut sums[slot].1;
+                    let (sx, sy) = (&this.signed_x[c0..c1], &this.signed_y[c0..c1]);
+                    if !noisy {
+                        // The binder and binding rules of `bind_position`,
+                        // with the signed positions precomputed.
+                        let (vr, vi) = v.split_at_mut(n);
+                        for i in 0..n {
+                            let t = round_half_away(ax * sx[i]) + round_half_away(ay * sy[i]);
+                            let pos = (t & mask) as usize;
+                            let (kr, ki) = this.kick[pos];
+                            vr[i] += kr;
+                            vi[i] += ki;
+                        }
+                        continue;
+                    }
                     for kk in c0..c1 {
                         let mut pos = this.bind_position(ax, ay, kk);
-                        if noisy {
+                        {
                             let (dropped, jit) = this.draw_noise(&mut rng);
                             if dropped {
                                 continue;
@@ -931,9 +962,9 @@ impl SpikingVsaOgm {
         )?;
         let mut w = Vec::with_capacity(k * cells);
         let mut d = Vec::with_capacity(k * cells);
-        for kk in 0..k {
+        for (kk, &gain) in gains.iter().enumerate() {
             for c in 0..cells {
-                w.push(gains[kk]);
+                w.push(gain);
                 d.push(self.delays[c * k + kk]);
             }
         }
