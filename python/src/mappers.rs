@@ -8,6 +8,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyType};
 use spikemap::geometry::GridSpec;
 use spikemap::mapper::{Bhm, BhmConfig, Mapper, VsaOgm, VsaOgmConfig};
+use spikemap::mapper::{SpikingPath, SpikingVsaOgm, SpikingVsaOgmConfig};
 use std::io::Write;
 use std::path::PathBuf;
 
@@ -339,7 +340,219 @@ py_mapper!(PyBhm, Bhm, {
     }
 });
 
+/// Spiking VSA-OGM (see `spikemap.SpikingVsaOgm`).
+#[pyclass(name = "SpikingVsaOgm", module = "spikemap._core")]
+pub struct PySpikingVsaOgm {
+    inner: SpikingVsaOgm,
+}
+
+fn spiking_path(name: &str) -> PyResult<SpikingPath> {
+    match name {
+        "closed_form" => Ok(SpikingPath::ClosedForm),
+        "engine" => Ok(SpikingPath::Engine),
+        _ => Err(invalid_parameter(format!(
+            "`path` must be \"closed_form\" or \"engine\", got {name:?}"
+        ))),
+    }
+}
+
+py_mapper!(PySpikingVsaOgm, SpikingVsaOgm, {
+    #[new]
+    #[pyo3(signature = (world_bounds, resolution=1.0, dim=4096, length_scale=3.0, tiles=4, entropy_radius=(1, 1), seed=0, steps_per_cycle=256, readout_cycles=4, jitter=0, dropout=0.0, points_per_cycle=1, dt_ms=0.1, path="closed_form", record_spikes=false))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        world_bounds: &Bound<'_, PyAny>,
+        resolution: f64,
+        dim: i64,
+        length_scale: f64,
+        tiles: i64,
+        entropy_radius: (i64, i64),
+        seed: i64,
+        steps_per_cycle: i64,
+        readout_cycles: i64,
+        jitter: i64,
+        dropout: f64,
+        points_per_cycle: i64,
+        dt_ms: f64,
+        path: &str,
+        record_spikes: bool,
+    ) -> PyResult<Self> {
+        let exact = VsaOgmConfig {
+            dim: count("dim", dim)?,
+            length_scale_m: length_scale,
+            tiles: count("tiles", tiles)?,
+            entropy_radius_cells: [
+                count("entropy_radius", entropy_radius.0)?,
+                count("entropy_radius", entropy_radius.1)?,
+            ],
+            seed: count("seed", seed)? as u64,
+        };
+        let jitter = u16::try_from(jitter)
+            .map_err(|_| invalid_parameter(format!("`jitter` must lie in 0..=65535, got {jitter}")))?;
+        let config = SpikingVsaOgmConfig {
+            steps_per_cycle: count("steps_per_cycle", steps_per_cycle)? as u64,
+            readout_cycles: count("readout_cycles", readout_cycles)? as u64,
+            jitter_steps: jitter,
+            drop_prob: dropout,
+            points_per_cycle: count("points_per_cycle", points_per_cycle)?,
+            dt_ms,
+            path: spiking_path(path)?,
+            record_spikes,
+            ..SpikingVsaOgmConfig::from_exact(exact)
+        };
+        let inner = SpikingVsaOgm::new(spec(world_bounds, resolution)?, config).map_err(to_py)?;
+        Ok(PySpikingVsaOgm { inner })
+    }
+
+    /// Hypervector dimension D.
+    #[getter]
+    fn dim(&self) -> usize {
+        self.inner.config().dim
+    }
+    /// Kernel length scale (m).
+    #[getter]
+    fn length_scale(&self) -> f64 {
+        self.inner.config().length_scale_m
+    }
+    /// Tiles per axis.
+    #[getter]
+    fn tiles(&self) -> usize {
+        self.inner.config().tiles
+    }
+    /// Entropy disk radii `(occupied, empty)` in cells.
+    #[getter]
+    fn entropy_radius(&self) -> (usize, usize) {
+        let r = self.inner.config().entropy_radius_cells;
+        (r[0], r[1])
+    }
+    /// Seed of the axis vectors (same axes as `VsaOgm` with this seed) and noise.
+    #[getter]
+    fn seed(&self) -> u64 {
+        self.inner.config().seed
+    }
+    /// Steps per cycle P (phase resolution 2 pi / P).
+    #[getter]
+    fn steps_per_cycle(&self) -> u64 {
+        self.inner.config().steps_per_cycle
+    }
+    /// Readout window in cycles.
+    #[getter]
+    fn readout_cycles(&self) -> u64 {
+        self.inner.config().readout_cycles
+    }
+    /// Spike-time jitter (steps).
+    #[getter]
+    fn jitter(&self) -> u16 {
+        self.inner.config().jitter_steps
+    }
+    /// Spike drop-out probability.
+    #[getter]
+    fn dropout(&self) -> f64 {
+        self.inner.config().drop_prob
+    }
+    /// Points presented per cycle.
+    #[getter]
+    fn points_per_cycle(&self) -> usize {
+        self.inner.config().points_per_cycle
+    }
+    /// Time step (ms).
+    #[getter]
+    fn dt_ms(&self) -> f64 {
+        self.inner.config().dt_ms
+    }
+    /// Integration path: "closed_form" or "engine" (same spikes).
+    #[getter]
+    fn get_path(&self) -> &'static str {
+        match self.inner.config().path {
+            SpikingPath::ClosedForm => "closed_form",
+            SpikingPath::Engine => "engine",
+        }
+    }
+    #[setter]
+    fn set_path(&mut self, path: &str) -> PyResult<()> {
+        self.inner.set_path(spiking_path(path)?);
+        Ok(())
+    }
+    /// Whether the spikes of the last update and readout are kept.
+    #[getter]
+    fn get_record_spikes(&self) -> bool {
+        self.inner.config().record_spikes
+    }
+    #[setter]
+    fn set_record_spikes(&mut self, on: bool) {
+        self.inner.set_record_spikes(on);
+    }
+
+    /// The spikes of the last update and readout per population (recording
+    /// must be on): `{name: (ids uint32, steps uint64, payloads float64)}`.
+    /// Names: `axis_x`, `axis_y`, `frac_x`, `frac_y`, `bind` (neuron
+    /// `j * K + k` is point `j`, bin `k`), `memory/<class>/<tile>`,
+    /// `readout/<class>/<tile>` (neuron = local cell `i * q_y + j`, payload
+    /// +1 / -1 for the ON / OFF unit).
+    fn spikes<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
+        let d = pyo3::types::PyDict::new(py);
+        for s in self.inner.last_spikes() {
+            d.set_item(
+                &s.name,
+                (
+                    s.ids.clone().into_pyarray(py),
+                    s.steps.clone().into_pyarray(py),
+                    s.payloads.clone().into_pyarray(py),
+                ),
+            )?;
+        }
+        Ok(d)
+    }
+
+    /// The rate grids before decoding, `(occupied, empty)`, each (nx, ny):
+    /// signed readout spike counts divided by the window length in steps.
+    fn rate_grid<'py>(&mut self, py: Python<'py>) -> (Grid<'py>, Grid<'py>) {
+        let inner = &mut self.inner;
+        let h = py.detach(|| inner.rate_heatmaps());
+        (h.occupied.into_pyarray(py), h.empty.into_pyarray(py))
+    }
+
+    /// Activity of the last update and readout: spikes, synaptic events,
+    /// biological time (ms).
+    fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
+        let s = self.inner.stats();
+        let d = pyo3::types::PyDict::new(py);
+        d.set_item("update_spikes", s.update_spikes)?;
+        d.set_item("update_events", s.update_events)?;
+        d.set_item("update_ms", s.update_ms)?;
+        d.set_item("readout_spikes", s.readout_spikes)?;
+        d.set_item("readout_events", s.readout_events)?;
+        d.set_item("readout_ms", s.readout_ms)?;
+        Ok(d)
+    }
+
+    /// Cycle period (ms) = steps_per_cycle * dt_ms.
+    #[getter]
+    fn period_ms(&self) -> f64 {
+        let c = self.inner.config();
+        c.steps_per_cycle as f64 * c.dt_ms
+    }
+
+    /// Tile layout `(tiles per axis, q_x, q_y)`.
+    #[getter]
+    fn tile_shape(&self) -> (usize, usize, usize) {
+        let l = self.inner.layout();
+        (l.tiles_per_axis(), l.q_x(), l.q_y())
+    }
+
+    fn __repr__(&self) -> String {
+        let c = self.inner.config();
+        format!(
+            "SpikingVsaOgm(world_bounds={:?}, resolution={}, dim={}, length_scale={}, tiles={}, entropy_radius=({}, {}), seed={}, steps_per_cycle={}, readout_cycles={}, jitter={}, dropout={}, points_per_cycle={})",
+            self.inner.grid_spec().bounds(), self.inner.grid_spec().resolution_m(), c.dim, c.length_scale_m,
+            c.tiles, c.entropy_radius_cells[0], c.entropy_radius_cells[1], c.seed, c.steps_per_cycle,
+            c.readout_cycles, c.jitter_steps, c.drop_prob, c.points_per_cycle
+        )
+    }
+});
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PySpikingVsaOgm>()?;
     m.add_class::<PyVsaOgm>()?;
     m.add_class::<PyBhm>()?;
     Ok(())
