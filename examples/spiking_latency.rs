@@ -44,21 +44,26 @@ fn main() {
         let mut m =
             SpikingVsaOgm::new(spec, SpikingVsaOgmConfig::from_exact(cfg)).expect("valid config");
         let mut times = Vec::new();
+        let mut updates = Vec::new();
         for _ in 0..n {
             m.reset();
             let t0 = Instant::now();
             m.update_scan(&scan).expect("valid scan");
+            updates.push(t0.elapsed().as_secs_f64());
             std::hint::black_box(m.grid());
             times.push(t0.elapsed().as_secs_f64());
         }
         times.sort_by(f64::total_cmp);
+        updates.sort_by(f64::total_cmp);
         let med = times[times.len() / 2];
+        let med_update = updates[updates.len() / 2];
         let s = m.stats();
         let spikes = s.update_spikes + s.readout_spikes;
         let events = s.update_events + s.readout_events;
         println!(
-            "| {name} | {:.2} | {spikes} | {events} | {:.3e} |",
+            "| {name} | {:.2} ({:.2} update) | {spikes} | {events} | {:.3e} |",
             med * 1e3,
+            med_update * 1e3,
             events as f64 / med
         );
     }

@@ -77,13 +77,8 @@ pub fn fractional_target(alpha: f64, position: u64, steps_per_cycle: u64) -> u64
 pub fn round_half_away(x: f64) -> i64 {
     let i = x as i64;
     let frac = x - i as f64;
-    if frac >= 0.5 {
-        i + 1
-    } else if frac <= -0.5 {
-        i - 1
-    } else {
-        i
-    }
+    // Branch-free: the comparisons are data-dependent coin flips.
+    i + (frac >= 0.5) as i64 - (frac <= -0.5) as i64
 }
 
 #[cfg(test)]

@@ -886,10 +886,17 @@ impl SpikingVsaOgm {
             .map(|c| {
                 let row = &self.delays[c * k..(c + 1) * k];
                 let mut u = 0.0;
-                for &(kk, s, jit, value) in &arrivals {
-                    // The engine clamps a jittered delay to >= 1 step.
-                    let d = (row[kk] as i64 + jit).max(1);
-                    u += value * self.cosines[(s + d).rem_euclid(p as i64) as usize];
+                if noise.is_none() && p.is_power_of_two() {
+                    let mask = p as usize - 1;
+                    for &(kk, s, _, value) in &arrivals {
+                        u += value * self.cosines[(s as usize + row[kk] as usize) & mask];
+                    }
+                } else {
+                    for &(kk, s, jit, value) in &arrivals {
+                        // The engine clamps a jittered delay to >= 1 step.
+                        let d = (row[kk] as i64 + jit).max(1);
+                        u += value * self.cosines[(s + d).rem_euclid(p as i64) as usize];
+                    }
                 }
                 let mut v = 0.0;
                 let mut count = 0i64;
