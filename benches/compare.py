@@ -233,6 +233,35 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r[0]} | {r[1]} | {r[2]} | {r[3]:.3f} | {r[4]:.2f} | {r[5]:.1f}x | {r[6]} | {r[7]} |")
+    spiking_table(settings, args.repeats)
+
+
+def spiking_table(settings: dict, repeats: int) -> None:
+    """The spiking VSA-OGM mapper (default knobs, closed-form path) on the
+    same workloads: latency of update + grid, spikes and synaptic events per
+    update (encoding + readout of the touched tiles), events per second."""
+    print()
+    print("| workload | points | spiking (ms) | exact (ms) | spikes / update | events / update | events / s |")
+    print("|---|---|---|---|---|---|---|")
+    for name, kw in settings.items():
+        w = spikemap.workload(name)
+        pts, lab = w["points"], w["labels"]
+        bounds, res = w["world_bounds"], w["resolution"]
+        spk = spikemap.SpikingVsaOgm(bounds, res, **kw)
+        exact = spikemap.VsaOgm(bounds, res, **kw)
+        reps = max(3, repeats // 4) if name == "race_car" else repeats
+
+        def run(m):
+            m.reset()
+            m.update(pts, lab)
+            return m.grid()
+
+        t_spk = median_ms(lambda: run(spk), reps)
+        t_exact = median_ms(lambda: run(exact), reps)
+        st = spk.stats()
+        spikes = st["update_spikes"] + st["readout_spikes"]
+        events = st["update_events"] + st["readout_events"]
+        print(f"| {name} | {len(pts)} | {t_spk:.2f} | {t_exact:.2f} | {spikes:.3g} | {events:.3g} | {events / t_spk * 1e3:.3g} |")
 
 
 if __name__ == "__main__":
