@@ -24,6 +24,7 @@ test-python: $(EXT_STAMP)
 
 examples: $(EXT_STAMP)
 	$(PY) -m spikemap.examples --out out/examples
+	$(PY) examples/spiking_rasters.py --out out/examples
 
 bench: $(EXT_STAMP)
 	cargo bench --bench mappers

@@ -83,6 +83,8 @@ FIELDS = [
     "pearson_emp",
     "max_err_occ",
     "max_err_emp",
+    "gain_occ",
+    "gain_emp",
     "auc_exact",
     "auc_spiking",
     "auc_bhm",
@@ -122,11 +124,14 @@ def _run(mapper, scans) -> tuple[float, Any]:
 
 
 def theory_similarity(steps_per_cycle: int, tile_m: float, length_scale: float) -> float:
-    """``1 - (alpha pi / P)^2 / 6`` with the mean squared amplification of a
-    tile-local binding (``a ~ U[0, tile / l]`` per axis, plus one rounding of
-    each stage: axis, memory, readout): ``alpha^2 = 3 + 2 E[a^2]``."""
+    """``1 - (alpha pi / P)^2 / 6``: the expected ``cos`` of a phase error
+    uniform in ``+-alpha pi / P``. A bound phase carries the axis rounding
+    amplified by ``a = x_l / l`` per axis (``a ~ U[0, tile / l]``) plus the
+    roundings of the two binders, the memory's spike label and the readout
+    delay (one step each): ``alpha^2 = 2 E[a^2] + 4`` (an upper estimate:
+    bundling averages the per-point errors)."""
     a2 = (tile_m / length_scale) ** 2 / 3.0
-    alpha2 = 3.0 + 2.0 * a2
+    alpha2 = 4.0 + 2.0 * a2
     return 1.0 - alpha2 * (math.pi / steps_per_cycle) ** 2 / 6.0
 
 
@@ -223,6 +228,8 @@ def sweep(
         for name, e, sp in (("occ", h_exact[0], h_spk[0]), ("emp", h_exact[1], h_spk[1])):
             row[f"pearson_{name}"] = float(np.corrcoef(e.ravel(), sp.ravel())[0, 1])
             row[f"max_err_{name}"] = float(np.max(np.abs(e - sp)))
+            # Least-squares gain of spiking on exact: the similarity kept.
+            row[f"gain_{name}"] = float(np.sum(e * sp) / max(np.sum(e * e), 1e-300))
         row.update(
             auc_exact=auc_exact,
             auc_spiking=auc(spk.grid()),
@@ -253,14 +260,15 @@ def write_outputs(rows: list[dict[str, Any]], out: Path, base: dict[str, Any]) -
         "# Spiking VSA-OGM fidelity",
         "",
         f"Base: {', '.join(f'{k}={v}' for k, v in base.items())}. One knob varied at a time.",
-        "Pearson r / max error: spiking rate heatmaps against the exact heatmaps (occupied class).",
+        "Pearson r / max error / gain (least-squares slope, the similarity kept): spiking rate heatmaps against the exact heatmaps (occupied class).",
         "",
-        "| knob | value | r occ | max err occ | AUC exact | AUC spiking | AUC BHM | spikes/update | ms/update |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| knob | value | r occ | max err occ | gain occ | theory | AUC exact | AUC spiking | AUC BHM | spikes/update | ms/update |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
             f"| {r['knob']} | {r[r['knob']]} | {r['pearson_occ']:.4f} | {r['max_err_occ']:.4f} | "
+            f"{r['gain_occ']:.4f} | {r['theory_similarity']:.4f} | "
             f"{r['auc_exact']:.4f} | {r['auc_spiking']:.4f} | {r['auc_bhm']:.4f} | "
             f"{r['spikes_per_update']:.3g} | {r['ms_per_update_spiking']:.1f} |"
         )
@@ -293,8 +301,9 @@ def plot(rows: list[dict[str, Any]], out: Path) -> list[Path]:
         fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.8))
         a1.plot(x, [r["pearson_occ"] for r in sel], "o-", label="Pearson r (occupied)")
         a1.plot(x, [r["pearson_emp"] for r in sel], "s-", label="Pearson r (empty)")
+        a1.plot(x, [r["gain_occ"] for r in sel], "d-", label="gain (similarity kept, occupied)")
         if knob in ("steps_per_cycle", "length_scale", "tiles"):
-            a1.plot(x, [r["theory_similarity"] for r in sel], "k--", label="theory 1-(alpha pi/P)^2/6")
+            a1.plot(x, [r["theory_similarity"] for r in sel], "k--", label="theory gain 1-(alpha pi/P)^2/6")
         a1.set_xlabel(knob)
         a1.set_ylabel("spiking vs exact")
         a1.legend(fontsize=8)

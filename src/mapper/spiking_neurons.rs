@@ -261,11 +261,12 @@ pub fn readout_cosines(steps_per_cycle: u64, offset_steps: f64) -> Vec<f64> {
 ///
 /// The soma is a push-pull pair of integrate-and-fire units folded into
 /// one neuron, active only in the readout window `[start, start + len)`:
-/// each step `v += u`; if `v >= 1` it fires a spike of payload `+1` (the ON
-/// unit) and `v -= 1`; if `v <= -1` it fires payload `-1` (the OFF unit)
-/// and `v += 1`. The signed spike count over the window is
-/// `len u` to within one spike for `|u| <= 1` (above that it saturates at
-/// one spike per step).
+/// each step `v += u`; if `v >= 1/2` it fires a spike of payload `+1` (the
+/// ON unit) and `v -= 1`; if `v <= -1/2` it fires payload `-1` (the OFF
+/// unit) and `v += 1` (thresholds half a unit from rest, so that the count
+/// rounds rather than truncates). Starting from `v = 0`, the signed spike
+/// count over the window is `round(len u)` for `|u| <= 1` (up to float
+/// rounding of the sum; above 1 it saturates at one spike per step).
 #[derive(Debug, Clone)]
 pub struct RateReadout {
     /// Cycle period (ms); a whole number of steps.
@@ -305,10 +306,10 @@ pub struct RateReadoutState {
 #[inline]
 pub fn readout_soma_step(u: f64, v: &mut f64) -> Option<f64> {
     *v += u;
-    if *v >= 1.0 {
+    if *v >= 0.5 {
         *v -= 1.0;
         Some(1.0)
-    } else if *v <= -1.0 {
+    } else if *v <= -0.5 {
         *v += 1.0;
         Some(-1.0)
     } else {
