@@ -337,8 +337,9 @@ impl Projection {
             }
             Layout::OneToOne => f(i, i),
             Layout::Csr { row_ptr, cols } => {
-                for k in row_ptr[i]..row_ptr[i + 1] {
-                    f(cols[k] as usize, k);
+                let start = row_ptr[i];
+                for (off, &j) in cols[start..row_ptr[i + 1]].iter().enumerate() {
+                    f(j as usize, start + off);
                 }
             }
         }
@@ -367,6 +368,9 @@ impl Projection {
         channels: usize,
     ) {
         let n = self.n_post;
+        if n == 0 {
+            return;
+        }
         for &(i, payload, shift) in spikes {
             self.for_row(i as usize, |j, k| {
                 let d = effective_delay(self.delays.get(k), shift);
@@ -381,6 +385,7 @@ impl Projection {
     /// `(slot, c)`. Per target the additions happen in spike order, as in
     /// [`emit_accumulate`](Self::emit_accumulate), so splitting the targets
     /// over threads gives bitwise the same ring.
+    #[allow(clippy::needless_range_loop)]
     pub(crate) fn emit_dense_range(
         &self,
         spikes: &[(u32, f64, i32)],
@@ -412,6 +417,36 @@ impl Projection {
                     }
                 }
             }
+        }
+    }
+
+    /// Marks the ring slots these spikes can reach.
+    pub(crate) fn mark_slots(&self, spikes: &[(u32, f64, i32)], step: u64, dirty: &mut [bool]) {
+        let slots = dirty.len() as u64;
+        match &self.delays {
+            StoredDelays::Uniform(d) => {
+                for &(_, _, shift) in spikes {
+                    dirty[((step + effective_delay(*d, shift)) % slots) as usize] = true;
+                }
+            }
+            StoredDelays::PerSynapse(_) => dirty.fill(true),
+        }
+    }
+
+    /// True when every synapse has delay 1 step.
+    pub(crate) fn all_delays_one(&self) -> bool {
+        matches!(self.delays, StoredDelays::Uniform(1))
+    }
+
+    /// Adds the spikes straight into the target's state column (delay-1
+    /// synapses into a model whose input is a plain addition): the same
+    /// additions, in the same order, that delivery at the start of the next
+    /// step would make, one ring pass fewer.
+    pub(crate) fn emit_direct(&self, spikes: &[(u32, f64, i32)], column: &mut [f64]) {
+        for &(i, payload, _) in spikes {
+            self.for_row(i as usize, |j, k| {
+                column[j] += self.weights.get(k) * payload;
+            });
         }
     }
 
