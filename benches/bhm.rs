@@ -1,10 +1,12 @@
 //! Bayesian Hilbert Maps on the paper's two workloads: one update followed
-//! by `grid()`, from a fresh map, diagonal covariance at the defaults.
+//! by `grid()` on a map that keeps being updated. Diagonal covariance at the
+//! defaults, full covariance on the small world, and the 6 m length-scale
+//! reading.
 //!
 //! `cargo bench --bench bhm`
 
 use criterion::measurement::WallTime;
-use criterion::{criterion_group, criterion_main, BatchSize, BenchmarkGroup, Criterion};
+use criterion::{criterion_group, criterion_main, BenchmarkGroup, Criterion};
 use spikemap::geometry::{GridSpec, Scan};
 use spikemap::mapper::{Bhm, BhmConfig, Mapper};
 use spikemap::scene::workloads;
@@ -17,17 +19,15 @@ fn bench_workload(
     config: BhmConfig,
 ) {
     let (points, labels) = scan.points();
-    let fresh = Bhm::new(spec, config).expect("valid config");
+    // One map updated again and again, as in an RL episode (the cost of an
+    // update does not depend on what the map already holds).
+    let mut bhm = Bhm::new(spec, config).expect("valid config");
     g.bench_function(name, |b| {
-        b.iter_batched(
-            || fresh.clone(),
-            |mut bhm| {
-                bhm.update(points.view(), labels.view())
-                    .expect("valid input");
-                black_box(bhm.grid())
-            },
-            BatchSize::SmallInput,
-        )
+        b.iter(|| {
+            bhm.update(points.view(), labels.view())
+                .expect("valid input");
+            black_box(bhm.grid())
+        })
     });
 }
 
@@ -45,6 +45,13 @@ fn bhm(c: &mut Criterion) {
     let mut g = c.benchmark_group("bhm_full");
     g.sample_size(10);
     bench_workload(&mut g, "mars_explorer", workloads::mars_explorer(), full);
+    g.finish();
+    // The race-car reading "length scale 6 m" (gamma = 1/72): ~6000
+    // features per point instead of ~16.
+    let mut g = c.benchmark_group("bhm_diag_length_scale_6m");
+    g.sample_size(10);
+    let ls6 = BhmConfig::from_length_scale(6.0);
+    bench_workload(&mut g, "race_car", workloads::race_car(), ls6);
     g.finish();
 }
 

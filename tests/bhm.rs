@@ -246,6 +246,21 @@ fn bad_parameters_are_rejected() {
         );
     }
     bad(BhmConfig { iterations: 0, ..d }, "iterations");
+    // A kernel far wider than the hinge grid's resolution.
+    let fine = GridSpec::new([0.0, 2000.0, 0.0, 10.0], 1.0).unwrap();
+    assert!(matches!(
+        Bhm::new(
+            fine,
+            BhmConfig {
+                gamma_per_m2: 1e-5,
+                ..d
+            }
+        ),
+        Err(Error::InvalidParameter {
+            name: "gamma_per_m2",
+            ..
+        })
+    ));
     bad(
         BhmConfig {
             iterations: 1_000_000,
@@ -367,7 +382,7 @@ fn tiny_full(iterations: usize) -> (GridSpec, BhmConfig) {
 #[test]
 fn full_covariance_equals_dense_reference() {
     // The tiny world (every hinge pair coupled) and a wider one where the
-    // precision is banded (bandwidth 28 of 48 hinges at gamma 6).
+    // precision is banded (half-bandwidth 21 of 48 hinges at gamma 6).
     let wide = (
         GridSpec::new([0.0, 8.0, 0.0, 6.0], 1.0).unwrap(),
         BhmConfig {
@@ -475,9 +490,12 @@ fn predictive_variance_shrinks_where_data_arrived() {
             after[0] < 0.5 * before[0],
             "full = {full}: {before} -> {after}"
         );
-        // Far from the data the weights barely learn: the variance drops much
-        // less (only through the shared bias).
-        assert!(after[1] / before[1] > 0.9 * after[0] / before[0]);
+        // Far from the data the hinge weights learn nothing: the variance
+        // drops only by the shared bias's share (about half of it here).
+        assert!(
+            after[1] > 0.4 * before[1],
+            "full = {full}: {before} -> {after}"
+        );
         assert!(after[1] > 5.0 * after[0]);
         assert!(mu[0] > 0.0);
         let g = bhm.grid();

@@ -96,6 +96,9 @@ pub const MAX_HINGES_DIAG: usize = 1 << 26;
 /// precision costs `8 (M+1)^2` bytes (134 MB at 4096 hinges, 800 MB for the
 /// 100 x 100 race-car world), copied once per update and iteration.
 pub const MAX_HINGES_FULL: usize = 4096;
+/// Most hinges per axis one point's support may span (a kernel this wide
+/// makes every point touch a million features; widen the spacing instead).
+pub const MAX_SUPPORT_PER_AXIS: usize = 1024;
 /// Most variational iterations per update accepted.
 pub const MAX_ITERATIONS: usize = 1000;
 
@@ -174,6 +177,21 @@ enum Posterior {
 }
 
 /// A Bayesian Hilbert Map over a [`GridSpec`] world; see the module docs.
+///
+/// ```
+/// use ndarray::array;
+/// use spikemap::geometry::GridSpec;
+/// use spikemap::mapper::{Bhm, BhmConfig, Mapper};
+///
+/// let spec = GridSpec::new([0.0, 4.0, 0.0, 4.0], 1.0)?;
+/// let mut bhm = Bhm::new(spec, BhmConfig::default())?;
+/// assert_eq!(bhm.grid()[[2, 1]], 0.5); // nothing known yet
+/// // A hit at (2.5, 1.5) and a free point at (0.5, 1.5).
+/// bhm.update(array![[2.5, 1.5], [0.5, 1.5]].view(), array![1u8, 0].view())?;
+/// let grid = bhm.grid();
+/// assert!(grid[[2, 1]] > 0.5 && grid[[0, 1]] < 0.5);
+/// # Ok::<(), spikemap::Error>(())
+/// ```
 #[derive(Debug, Clone)]
 pub struct Bhm {
     spec: GridSpec,
@@ -181,6 +199,22 @@ pub struct Bhm {
     features: FeatureMap,
     posterior: Posterior,
     dropped: u64,
+    scratch: Scratch,
+}
+
+/// Buffers reused across updates (not state: never saved, and a clone
+/// starts with empty ones).
+#[derive(Debug, Default)]
+struct Scratch {
+    xy: Vec<f64>,
+    targets: Vec<f64>,
+    stencils: PointStencils,
+}
+
+impl Clone for Scratch {
+    fn clone(&self) -> Self {
+        Scratch::default()
+    }
 }
 
 fn hinge_counts(spec: &GridSpec, spacing: f64) -> Result<(usize, usize)> {
@@ -202,7 +236,8 @@ impl Bhm {
     /// # Errors
     /// [`Error::InvalidParameter`] for a non-positive or non-finite gamma,
     /// spacing or prior variance, `iterations` outside `1..=1000`, more than
-    /// [`MAX_HINGES_DIAG`] hinges, or full covariance with more than
+    /// [`MAX_HINGES_DIAG`] hinges, a kernel support of more than
+    /// [`MAX_SUPPORT_PER_AXIS`] hinges per axis, or full covariance with more than
     /// [`MAX_HINGES_FULL`] hinges (its memory is `8 (M+1)^2` bytes).
     pub fn new(spec: GridSpec, config: BhmConfig) -> Result<Self> {
         require_positive("gamma_per_m2", config.gamma_per_m2)?;
@@ -233,6 +268,16 @@ impl Bhm {
             ));
         }
         let features = FeatureMap::new(&spec, hx, hy, config.hinge_spacing_m, config.gamma_per_m2);
+        if features.max_span > MAX_SUPPORT_PER_AXIS {
+            return Err(Error::param(
+                "gamma_per_m2",
+                format!(
+                    "the kernel reaches {:.3} m, {} hinges per axis at a spacing of {} m \
+                     (at most {MAX_SUPPORT_PER_AXIS}); use a larger gamma or hinge spacing",
+                    features.kernel.radius, features.max_span, config.hinge_spacing_m
+                ),
+            ));
+        }
         let posterior = Self::prior(&config, &features);
         Ok(Bhm {
             spec,
@@ -240,6 +285,7 @@ impl Bhm {
             features,
             posterior,
             dropped: 0,
+            scratch: Scratch::default(),
         })
     }
 
@@ -288,8 +334,8 @@ impl Bhm {
     }
 
     /// Posterior marginal variances of the weights (the diagonal of
-    /// `Sigma`; for the full covariance this inverts the precision once per
-    /// posterior).
+    /// `Sigma`; for the full covariance it comes from the selected inverse
+    /// of the precision's Cholesky factor, computed once per posterior).
     pub fn variances(&mut self) -> Vec<f64> {
         match &mut self.posterior {
             Posterior::Diag(p) => p.var.clone(),
@@ -307,15 +353,6 @@ impl Bhm {
                 Some(Array2::from_shape_fn((d, d), |(r, c)| p.precision[(r, c)]))
             }
         }
-    }
-
-    fn flat_points(points: ArrayView2<f64>, rows: impl Iterator<Item = usize>) -> Vec<f64> {
-        let mut xy = Vec::new();
-        for i in rows {
-            xy.push(points[[i, 0]]);
-            xy.push(points[[i, 1]]);
-        }
-        xy
     }
 
     /// Logit mean `mu_a` and variance `var_a` of the posterior predictive at
@@ -339,7 +376,11 @@ impl Bhm {
                 count: bad,
             });
         }
-        let xy = Self::flat_points(points, 0..points.nrows());
+        let xy: Vec<f64> = points
+            .rows()
+            .into_iter()
+            .flat_map(|r| [r[0], r[1]])
+            .collect();
         let st = PointStencils::compute(&self.features, &xy);
         let m = match &mut self.posterior {
             Posterior::Diag(p) => p.predict(&self.features, &st),
@@ -460,18 +501,28 @@ impl Mapper for Bhm {
             dropped_outside: batch.dropped_outside,
         };
         if report.accepted > 0 {
-            let xy = Self::flat_points(points, batch.occupied.iter().chain(&batch.empty).copied());
-            let mut targets = vec![0.5; batch.occupied.len()];
+            let Scratch {
+                xy,
+                targets,
+                stencils,
+            } = &mut self.scratch;
+            xy.clear();
+            for &i in batch.occupied.iter().chain(&batch.empty) {
+                xy.push(points[[i, 0]]);
+                xy.push(points[[i, 1]]);
+            }
+            targets.clear();
+            targets.resize(batch.occupied.len(), 0.5);
             targets.resize(report.accepted, -0.5);
-            let st = PointStencils::compute(&self.features, &xy);
+            stencils.compute_into(&self.features, xy);
             let iters = self.config.iterations;
             // Build the new posterior aside and commit only on success.
             let next = match &self.posterior {
                 Posterior::Diag(p) => {
-                    Posterior::Diag(p.updated(&self.features, &st, &targets, iters))
+                    Posterior::Diag(p.updated(&self.features, stencils, targets, iters))
                 }
                 Posterior::Full(p) => {
-                    Posterior::Full(p.updated(&self.features, &st, &targets, iters)?)
+                    Posterior::Full(p.updated(&self.features, stencils, targets, iters)?)
                 }
             };
             self.posterior = next;

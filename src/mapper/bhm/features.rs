@@ -150,9 +150,12 @@ impl FeatureMap {
         let x = HingeAxis::new(x_min, spacing, hx);
         let y = HingeAxis::new(y_min, spacing, hy);
         let radius = ((1.0 / FEATURE_TOLERANCE).ln() / gamma).sqrt();
-        // An interval of length 2R holds at most floor(2R/s) + 1 grid points;
-        // one more absorbs rounding of the two ends.
-        let per_axis = (2.0 * radius / spacing).floor() + 2.0;
+        // An interval of length 2R holds at most floor(2R/s) + 1 grid points.
+        // Should rounding of the two ends admit one more, `weights` drops the
+        // far end, which then lies at R (1 - O(1e-15)): a feature equal to
+        // the tolerance to 15 digits. (This bound fixes the precision's
+        // bandwidth, whose square the full covariance's cost scales with.)
+        let per_axis = (2.0 * radius / spacing).floor() + 1.0;
         let max_span = (per_axis.min(hx.max(hy) as f64) as usize).max(1);
         let mut fm = FeatureMap {
             x,
@@ -227,16 +230,23 @@ const CHUNK_POINTS: usize = 1024;
 impl PointStencils {
     /// Stencils of the points `xy` (a flat `x0, y0, x1, y1, ...` list).
     pub fn compute(fm: &FeatureMap, xy: &[f64]) -> Self {
+        let mut s = PointStencils::default();
+        s.compute_into(fm, xy);
+        s
+    }
+
+    /// Like [`PointStencils::compute`], reusing this value's buffers (a
+    /// mapper updated every step then allocates, and page-faults, nothing).
+    pub fn compute_into(&mut self, fm: &FeatureMap, xy: &[f64]) {
         use rayon::prelude::*;
         let n = xy.len() / 2;
         let k = fm.max_span;
-        let mut s = PointStencils {
-            k,
-            sx: vec![Span::default(); n],
-            wx: vec![0.0; n * k],
-            sy: vec![Span::default(); n],
-            wy: vec![0.0; n * k],
-        };
+        self.k = k;
+        // Stale values past each point's span are never read.
+        self.sx.resize(n, Span::default());
+        self.sy.resize(n, Span::default());
+        self.wx.resize(n * k, 0.0);
+        self.wy.resize(n * k, 0.0);
         let fill =
             |xy: &[f64], sx: &mut [Span], wx: &mut [f64], sy: &mut [Span], wy: &mut [f64]| {
                 for (p, c) in xy.chunks_exact(2).enumerate() {
@@ -245,16 +255,15 @@ impl PointStencils {
                 }
             };
         if n < PARALLEL_MIN_POINTS {
-            fill(xy, &mut s.sx, &mut s.wx, &mut s.sy, &mut s.wy);
+            fill(xy, &mut self.sx, &mut self.wx, &mut self.sy, &mut self.wy);
         } else {
             xy.par_chunks(2 * CHUNK_POINTS)
-                .zip(s.sx.par_chunks_mut(CHUNK_POINTS))
-                .zip(s.wx.par_chunks_mut(CHUNK_POINTS * k))
-                .zip(s.sy.par_chunks_mut(CHUNK_POINTS))
-                .zip(s.wy.par_chunks_mut(CHUNK_POINTS * k))
+                .zip(self.sx.par_chunks_mut(CHUNK_POINTS))
+                .zip(self.wx.par_chunks_mut(CHUNK_POINTS * k))
+                .zip(self.sy.par_chunks_mut(CHUNK_POINTS))
+                .zip(self.wy.par_chunks_mut(CHUNK_POINTS * k))
                 .for_each(|((((xy, sx), wx), sy), wy)| fill(xy, sx, wx, sy, wy));
         }
-        s
     }
 
     pub fn len(&self) -> usize {
@@ -309,4 +318,53 @@ pub fn probit_probability(mu_a: f64, var_a: f64) -> f64 {
 #[inline]
 pub fn sigmoid(z: f64) -> f64 {
     1.0 / (1.0 + (-z).exp())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Rng;
+
+    #[test]
+    fn weights_are_the_exact_kernel_on_the_cut_off_support() {
+        let mut rng = Rng::new(5);
+        for &(gamma, spacing) in &[(6.0, 1.0), (0.02, 0.5), (1.5, 2.0), (40.0, 0.3)] {
+            let axis = HingeAxis::new(-3.0, spacing, 25);
+            let radius = ((1.0 / FEATURE_TOLERANCE).ln() / gamma).sqrt();
+            let kernel = Kernel {
+                gamma,
+                radius,
+                step: (-gamma * spacing * spacing).exp(),
+            };
+            let mut out = vec![0.0; 200];
+            for _ in 0..200 {
+                let c = rng.uniform_range(-6.0, 30.0);
+                let span = axis.weights(c, &kernel, &mut out);
+                for i in 0..axis.count {
+                    let d = c - axis.position(i);
+                    let exact = (-gamma * d * d).exp();
+                    let k = i.wrapping_sub(span.start as usize);
+                    if k < span.len as usize {
+                        assert!(d.abs() <= radius * (1.0 + 1e-12));
+                        assert!(
+                            (out[k] - exact).abs() <= 1e-13 * exact,
+                            "{} vs {exact}",
+                            out[k]
+                        );
+                    } else {
+                        // Everything left out is below the tolerance.
+                        assert!(exact < FEATURE_TOLERANCE * (1.0 + 1e-9), "{exact}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn lambda_limit_and_probit_bounds() {
+        assert_eq!(jj_lambda(0.0), 0.125);
+        assert!((jj_lambda(1e-5) - 0.125).abs() < 1e-11);
+        assert_eq!(probit_probability(0.0, 1e6), 0.5);
+        assert!(probit_probability(-50.0, 0.0) > 0.0 && probit_probability(50.0, 0.0) <= 1.0);
+    }
 }
