@@ -387,8 +387,9 @@ py_mapper!(PySpikingVsaOgm, SpikingVsaOgm, {
             ],
             seed: count("seed", seed)? as u64,
         };
-        let jitter = u16::try_from(jitter)
-            .map_err(|_| invalid_parameter(format!("`jitter` must lie in 0..=65535, got {jitter}")))?;
+        let jitter = u16::try_from(jitter).map_err(|_| {
+            invalid_parameter(format!("`jitter` must lie in 0..=65535, got {jitter}"))
+        })?;
         let config = SpikingVsaOgmConfig {
             steps_per_cycle: count("steps_per_cycle", steps_per_cycle)? as u64,
             readout_cycles: count("readout_cycles", readout_cycles)? as u64,
