@@ -23,6 +23,10 @@ Example:
     >>> rows[1]["pearson_occ"] > rows[0]["pearson_occ"] - 0.05
     True
 
+AUCs are over the observed cells (cells holding at least one scan point,
+hit or free), where every mapper has data; BHM fits those points closely, so
+its AUC there is near 1 and says little about generalisation between rays.
+
 Run ``python -m spikemap.fidelity --quick`` for a small sweep.
 """
 
