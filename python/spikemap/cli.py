@@ -161,11 +161,30 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _run_fidelity(args: argparse.Namespace) -> int:
+    from spikemap.fidelity import main as fidelity_main
+
+    return int(fidelity_main([]) or 0)
+
+
+@command("fidelity", "Fidelity study: spiking vs exact VSA-OGM vs BHM (see `spikemap fidelity --help`).", _run_fidelity)
+def _fidelity_args(p: argparse.ArgumentParser) -> None:
+    # Listed for --help; main() hands `spikemap fidelity ...` to spikemap.fidelity,
+    # which parses its own options.
+    pass
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Runs the command line; returns the exit status. Invalid input ends
     with a one-line message and status 2."""
     from spikemap import InvalidInputError
 
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["fidelity"]:
+        # The study parses its own options; argparse cannot forward them.
+        from spikemap.fidelity import main as fidelity_main
+
+        return int(fidelity_main(argv[1:]) or 0)
     args = build_parser().parse_args(argv)
     try:
         return int(args._handler(args))
