@@ -5,8 +5,8 @@
 //! `cargo bench --bench racecar`
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use spikemap::envs::racecar::*;
 use spikemap::geometry::Pose;
-use spikemap::racecar::*;
 use std::hint::black_box;
 use std::path::Path;
 

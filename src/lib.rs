@@ -21,7 +21,6 @@ pub mod geometry;
 pub mod mapper;
 pub mod metrics;
 pub mod persist;
-pub mod racecar;
 pub mod rng;
 pub mod scene;
 pub mod snn;

@@ -1,8 +1,8 @@
 //! Race-car env: LiDAR exactness, noise, laps, collisions, episode ends,
 //! determinism, and (when `../shared/data/tracks` exists) the real maps.
 
+use spikemap::envs::racecar::*;
 use spikemap::geometry::Pose;
-use spikemap::racecar::*;
 use spikemap::rng::Rng;
 use std::path::PathBuf;
 

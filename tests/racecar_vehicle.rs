@@ -1,8 +1,8 @@
 //! The bicycle model against racecar_gym's measured curves (reference notes,
 //! section 2.3): every tabulated value within 10%.
 
-use spikemap::racecar::vehicle::calibration;
-use spikemap::racecar::{Vehicle, VehicleParams, VehicleState};
+use spikemap::envs::racecar::vehicle::calibration;
+use spikemap::envs::racecar::{Vehicle, VehicleParams, VehicleState};
 
 const DT: f64 = 0.01;
 

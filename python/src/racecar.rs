@@ -1,4 +1,4 @@
-//! Bindings of `spikemap::racecar`: the Rust simulator behind the gymnasium
+//! Bindings of `spikemap::envs::racecar`: the Rust simulator behind the gymnasium
 //! class `spikemap.envs.racecar.RaceCarEnv` (which adds spaces, seeding and
 //! rendering).
 
@@ -6,14 +6,14 @@ use crate::errors::{invalid_parameter, to_py};
 use numpy::{IntoPyArray, PyArray1, PyArray3};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use spikemap::geometry::Pose;
-use spikemap::racecar::{
+use spikemap::envs::racecar::{
     mapfile, procedural, render, LidarParams, ProceduralParams, RaceCar, RaceCarConfig, StartMode,
     VehicleParams,
 };
+use spikemap::geometry::Pose;
 use std::path::Path;
 
-/// Race-car simulator (see the Rust docs of `spikemap::racecar`).
+/// Race-car simulator (see the Rust docs of `spikemap::envs::racecar`).
 ///
 /// `map_yaml=None` generates the procedural track `procedural_seed`.
 /// `step(steering, motor)` returns `(reward, terminated, truncated,

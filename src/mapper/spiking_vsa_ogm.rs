@@ -788,7 +788,7 @@ impl SpikingVsaOgm {
             .map(|kk| {
                 let (re, im) = (self.memory[base + kk], self.memory[base + k + kk]);
                 let amp = re.hypot(im);
-                if !(amp > MEMORY_THRESHOLD) {
+                if amp.is_nan() || amp <= MEMORY_THRESHOLD {
                     return None;
                 }
                 let theta = (-im.atan2(re) / (2.0 * PI)).rem_euclid(1.0);

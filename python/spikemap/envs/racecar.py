@@ -1,7 +1,7 @@
 """Race car on a 2-D track: the paper's RaceCarGym experiment without PyBullet.
 
 The dynamics, LiDAR, collision check, lap counting and reward run in Rust
-(:class:`spikemap._core.RaceCarSim`, docs in ``spikemap::racecar``); this
+(:class:`spikemap._core.RaceCarSim`, docs in ``spikemap::envs::racecar``); this
 module adds the gymnasium interface and the :class:`~spikemap.envs.base.LidarEnv`
 protocol, so :class:`spikemap.wrappers.OccupancyGridObservation` can add an
 ``"ogm"`` key to the observation.
