@@ -3,6 +3,9 @@
 //! criterion run includes waiting for the CPU, CPU time does not.
 //!
 //! `RAYON_NUM_THREADS=1 cargo run --release --example vsa_timing`
+//!
+//! Each line is the fastest of a few batches (CPU time has 10 ms ticks, so
+//! batches last at least ~100 ms).
 
 use spikemap::mapper::{entropy_decode, Mapper, VsaOgm, VsaOgmConfig};
 use spikemap::scene::workloads;
@@ -18,18 +21,27 @@ fn cpu_ms() -> Option<f64> {
     Some((utime + stime) * 10.0)
 }
 
+/// Batches per measurement; the figures printed are the per-iteration CPU
+/// and wall times of the fastest batch (least disturbed by other load).
+const BATCHES: usize = 5;
+
 fn time<F: FnMut()>(name: &str, iterations: usize, mut f: F) {
-    let (c0, t0) = (cpu_ms(), Instant::now());
-    for _ in 0..iterations {
-        f();
+    let (mut best_cpu, mut best_wall) = (f64::INFINITY, f64::INFINITY);
+    for _ in 0..BATCHES {
+        let (c0, t0) = (cpu_ms(), Instant::now());
+        for _ in 0..iterations {
+            f();
+        }
+        let wall = t0.elapsed().as_secs_f64() * 1e3 / iterations as f64;
+        best_wall = best_wall.min(wall);
+        if let (Some(a), Some(b)) = (c0, cpu_ms()) {
+            best_cpu = best_cpu.min((b - a) / iterations as f64);
+        }
     }
-    let wall = t0.elapsed().as_secs_f64() * 1e3 / iterations as f64;
-    match (c0, cpu_ms()) {
-        (Some(a), Some(b)) => println!(
-            "{name:38} cpu {:9.3} ms   wall {wall:9.3} ms",
-            (b - a) / iterations as f64
-        ),
-        _ => println!("{name:38} wall {wall:9.3} ms"),
+    if best_cpu.is_finite() {
+        println!("{name:38} cpu {best_cpu:9.3} ms   wall {best_wall:9.3} ms");
+    } else {
+        println!("{name:38} wall {best_wall:9.3} ms");
     }
 }
 
@@ -47,16 +59,16 @@ fn main() {
     let mut race = VsaOgm::new(race_spec, race_cfg).expect("valid config");
     println!("threads: {}", rayon::current_num_threads());
 
-    time("mars: update_scan", 2000, || {
+    time("mars: update_scan", 400, || {
         mars.reset();
         mars.update_scan(&mars_scan).expect("valid scan");
     });
-    time("mars: update_scan + heatmaps", 2000, || {
+    time("mars: update_scan + heatmaps", 400, || {
         mars.reset();
         mars.update_scan(&mars_scan).expect("valid scan");
         mars.heatmaps();
     });
-    time("mars: update_scan + grid", 2000, || {
+    time("mars: update_scan + grid", 400, || {
         mars.reset();
         mars.update_scan(&mars_scan).expect("valid scan");
         mars.grid();
@@ -64,28 +76,28 @@ fn main() {
     mars.reset();
     mars.update_scan(&mars_scan).expect("valid scan");
     let fresh = mars.clone();
-    time("mars: clone (for the next line)", 2000, || {
+    time("mars: clone (for the next line)", 400, || {
         std::hint::black_box(fresh.clone());
     });
-    time("mars: clone + heatmaps of 8 stale tiles", 2000, || {
+    time("mars: clone + heatmaps of 8 stale tiles", 400, || {
         std::hint::black_box(fresh.clone().heatmaps());
     });
     let h = mars.heatmaps();
-    time("mars: entropy_decode", 2000, || {
+    time("mars: entropy_decode", 400, || {
         entropy_decode(h.occupied.view(), h.empty.view(), 1, 1);
     });
 
-    time("race car: update_scan", 40, || {
+    time("race car: update_scan", 10, || {
         race.reset();
         race.update_scan(&race_scan).expect("valid scan");
     });
-    time("race car: update_scan + grid", 40, || {
+    time("race car: update_scan + grid", 10, || {
         race.reset();
         race.update_scan(&race_scan).expect("valid scan");
         race.grid();
     });
     let (points, labels) = race_scan.points();
-    time("race car: update (flattened points)", 5, || {
+    time("race car: update (flattened points)", 1, || {
         race.reset();
         race.update(points.view(), labels.view())
             .expect("valid points");

@@ -95,9 +95,10 @@ fn plain_heatmaps(
 
 #[test]
 fn heatmaps_equal_a_plain_implementation() {
-    // Non-square grid, tiles that overhang it, even and odd D.
+    // Non-square grid, tiles that overhang it, even and odd D, and a D
+    // with several f32 blocks in the query.
     let spec = GridSpec::new([-1.0, 3.5, 2.0, 5.0], 0.5).unwrap(); // 9 x 6 cells
-    for (dim, tiles) in [(64usize, 2usize), (63, 3)] {
+    for (dim, tiles) in [(64usize, 2usize), (63, 3), (4096, 2)] {
         let cfg = VsaOgmConfig {
             dim,
             length_scale_m: 0.7,
@@ -111,10 +112,15 @@ fn heatmaps_equal_a_plain_implementation() {
         assert!(report.dropped_outside > 0 && report.accepted > 0);
         let h = m.heatmaps();
         let (occ, emp) = plain_heatmaps(&spec, &cfg, &pts, &labels);
-        assert!(rel_diff(&occ, &h.occupied) < 1e-9, "D = {dim}");
-        assert!(rel_diff(&emp, &h.empty) < 1e-9, "D = {dim}");
+        // The memories are f64 but the query runs in f32 (products and
+        // partial sums; f64 across blocks of 512 terms): the documented
+        // tolerance is 1e-5 of the heatmap maximum (the issue asks 1e-4).
+        let (e_occ, e_emp) = (rel_diff(&occ, &h.occupied), rel_diff(&emp, &h.empty));
+        println!("D = {dim}: relative heatmap error {e_occ:.2e} / {e_emp:.2e}");
+        assert!(e_occ < 1e-5, "D = {dim}: {e_occ}");
+        assert!(e_emp < 1e-5, "D = {dim}: {e_emp}");
         // Unit-normalised memory: a tile's self-similarity peak is <= 1.
-        assert!(h.occupied.iter().all(|v| v.abs() <= 1.0 + 1e-12));
+        assert!(h.occupied.iter().all(|v| v.abs() <= 1.0 + 1e-5));
         // The grid is the entropy decoding of these heatmaps.
         let want = entropy_decode(occ.view(), emp.view(), 1, 2);
         assert!(rel_diff(&want, &m.grid()) < 1e-12);
@@ -183,8 +189,9 @@ fn ray_shortcut_equals_flattened_points() {
         assert_eq!(rays.dropped_points(), flat.dropped_points());
         let diff = max_rel_memory_diff(&rays, &flat);
         assert!(diff < 1e-9, "memory differs by {diff}");
-        assert!(rel_diff(&flat.heatmaps().occupied, &rays.heatmaps().occupied) < 1e-9);
-        assert!(rel_diff(&flat.heatmaps().empty, &rays.heatmaps().empty) < 1e-9);
+        // Heatmaps: f32 query of memories equal to ~1e-12 (see above).
+        assert!(rel_diff(&flat.heatmaps().occupied, &rays.heatmaps().occupied) < 1e-6);
+        assert!(rel_diff(&flat.heatmaps().empty, &rays.heatmaps().empty) < 1e-6);
     }
     assert!(awkward
         .points()

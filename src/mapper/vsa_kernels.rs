@@ -144,6 +144,34 @@ fn run_sum_stable(delta: f64, j0: u32, j1: u32) -> (f64, f64) {
     (c * dirichlet, s * dirichlet)
 }
 
+/// Sets `buf`, which holds `r^cur`, to `r^j`: by one complex multiplication
+/// with `r` when `j = cur + 1` and `r` is known (rounding ~1 ulp, cheaper
+/// than a sincos), else by `e^{i j delta}`. Returns whether `buf` now holds
+/// `r` itself (`j = 1`).
+#[inline(always)]
+fn step_to<A: MulAdd>(
+    delta: &[f64],
+    j: u32,
+    cur: Option<u32>,
+    r: Option<&[[f64; CHUNK]; 2]>,
+    buf: &mut [[f64; CHUNK]; 2],
+) -> bool {
+    let n = delta.len();
+    let [re, im] = buf;
+    match (cur, r) {
+        (Some(c), Some([rr, ri])) if c + 1 == j => {
+            let (re, im, rr, ri) = (&mut re[..n], &mut im[..n], &rr[..n], &ri[..n]);
+            for k in 0..n {
+                let (x, y) = (re[k], im[k]);
+                re[k] = x * rr[k] - y * ri[k];
+                im[k] = x * ri[k] + y * rr[k];
+            }
+        }
+        _ => phasors_into::<A>(delta, j as f64, re, im),
+    }
+    j == 1
+}
+
 #[inline(always)]
 fn rays_body<A: MulAdd>(a: &[f64], b: &[f64], rays: &[Ray], runs: &[Run], acc: &mut [f64]) {
     let n = a.len();
@@ -153,7 +181,10 @@ fn rays_body<A: MulAdd>(a: &[f64], b: &[f64], rays: &[Ray], runs: &[Run], acc: &
     let mut f_im = [0.0f64; CHUNK];
     // Double buffer of boundary phasors r^j: `bufs[cur_buf]` holds r^cur.
     let mut bufs = [[[0.0f64; CHUNK]; 2]; 2];
+    // `r = e^{i delta}` of the current ray, once known (`have_r`).
+    let mut r_buf = [[0.0f64; CHUNK]; 2];
     for ray in rays {
+        let mut have_r = false;
         let delta = &mut delta[..n];
         for k in 0..n {
             delta[k] = A::mul_add(a[k], ray.step[0], b[k] * ray.step[1]);
@@ -169,6 +200,9 @@ fn rays_body<A: MulAdd>(a: &[f64], b: &[f64], rays: &[Ray], runs: &[Run], acc: &
         if ray_runs.iter().any(|r| r.j1 > r.j0) {
             let [re1, im1] = &mut bufs[0];
             phasors_into::<A>(delta, 1.0, re1, im1);
+            r_buf[0][..n].copy_from_slice(&re1[..n]);
+            r_buf[1][..n].copy_from_slice(&im1[..n]);
+            have_r = true;
             cur = Some(1);
             let (f_re, f_im) = (&mut f_re[..n], &mut f_im[..n]);
             let (re1, im1) = (&re1[..n], &im1[..n]);
@@ -183,8 +217,11 @@ fn rays_body<A: MulAdd>(a: &[f64], b: &[f64], rays: &[Ray], runs: &[Run], acc: &
         }
         for run in ray_runs {
             if cur != Some(run.j0) {
-                let [re, im] = &mut bufs[cur_buf];
-                phasors_into::<A>(delta, run.j0 as f64, re, im);
+                let r = have_r.then_some(&r_buf);
+                if step_to::<A>(delta, run.j0, cur, r, &mut bufs[cur_buf]) && !have_r {
+                    r_buf = bufs[cur_buf];
+                    have_r = true;
+                }
             }
             if run.j1 == run.j0 {
                 let [pr, pi] = &bufs[cur_buf];
@@ -229,8 +266,7 @@ fn rays_body<A: MulAdd>(a: &[f64], b: &[f64], rays: &[Ray], runs: &[Run], acc: &
         }
         if let Some((slot, j)) = ray.end {
             if cur != Some(j) {
-                let [re, im] = &mut bufs[cur_buf];
-                phasors_into::<A>(delta, j as f64, re, im);
+                step_to::<A>(delta, j, cur, have_r.then_some(&r_buf), &mut bufs[cur_buf]);
             }
             let [pr, pi] = &bufs[cur_buf];
             let (re, im) = slot_mut(acc, slot as usize, n);
@@ -280,6 +316,114 @@ simd_dispatch! {
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn rotate_add / rotate_add_body(
         a: &[f64], b: &[f64], origin: [f64; 2], src_re: &[f64], src_im: &[f64], re: &mut [f64], im: &mut [f64],
+    )
+}
+
+/// f32 lanes per accumulator of the query kernel (one AVX2 register).
+const LANES: usize = 8;
+/// Terms summed in f32 before the partial sums are added in f64: bounds the
+/// f32 rounding error of a heatmap value to ~`DOT_BLOCK / LANES` ulp of the
+/// block's magnitude.
+const DOT_BLOCK: usize = 512;
+
+/// `out[a][b] = sum_k l[a][k] r[b][k]` for `R` rows of `l` and `C` rows of
+/// `r` at once (register blocking: each loaded vector feeds several FMAs),
+/// in f32 lanes flushed to f64 every [`DOT_BLOCK`] terms. The order of
+/// operations is fixed, so the result depends only on the inputs.
+#[inline(always)]
+fn dot_tile<A: MulAdd, const R: usize, const C: usize>(
+    l: [&[f32]; R],
+    r: [&[f32]; C],
+) -> [[f64; C]; R] {
+    let n = l[0].len();
+    let mut out = [[0.0f64; C]; R];
+    let mut start = 0;
+    while start < n {
+        let end = (start + DOT_BLOCK).min(n);
+        let mut acc = [[[0.0f32; LANES]; C]; R];
+        let mut k = start;
+        while k + LANES <= end {
+            let lv: [&[f32; LANES]; R] =
+                std::array::from_fn(|a| l[a][k..k + LANES].try_into().expect("lane slice"));
+            let rv: [&[f32; LANES]; C] =
+                std::array::from_fn(|b| r[b][k..k + LANES].try_into().expect("lane slice"));
+            for a in 0..R {
+                for b in 0..C {
+                    for lane in 0..LANES {
+                        acc[a][b][lane] = A::mul_add32(lv[a][lane], rv[b][lane], acc[a][b][lane]);
+                    }
+                }
+            }
+            k += LANES;
+        }
+        for kk in k..end {
+            for a in 0..R {
+                for b in 0..C {
+                    acc[a][b][0] = A::mul_add32(l[a][kk], r[b][kk], acc[a][b][0]);
+                }
+            }
+        }
+        for a in 0..R {
+            for b in 0..C {
+                let mut s = 0.0f64;
+                for v in acc[a][b] {
+                    s += v as f64;
+                }
+                out[a][b] += s;
+            }
+        }
+        start = end;
+    }
+    out
+}
+
+/// Columns of the query product handled per register block.
+const QUERY_COLS: usize = 5;
+
+#[inline(always)]
+fn query_body<A: MulAdd>(lhs: &[f32], rhs_t: &[f32], len: usize, out: &mut [f64]) {
+    let rows = lhs.len() / len;
+    let cols = rhs_t.len() / len;
+    let lrow = |i: usize| &lhs[i * len..(i + 1) * len];
+    let rrow = |j: usize| &rhs_t[j * len..(j + 1) * len];
+    let mut i = 0;
+    while i < rows {
+        let two = i + 1 < rows;
+        let mut j = 0;
+        while j < cols {
+            if j + QUERY_COLS <= cols {
+                let r: [&[f32]; QUERY_COLS] = std::array::from_fn(|b| rrow(j + b));
+                if two {
+                    let v = dot_tile::<A, 2, QUERY_COLS>([lrow(i), lrow(i + 1)], r);
+                    out[i * cols + j..i * cols + j + QUERY_COLS].copy_from_slice(&v[0]);
+                    out[(i + 1) * cols + j..(i + 1) * cols + j + QUERY_COLS].copy_from_slice(&v[1]);
+                } else {
+                    let v = dot_tile::<A, 1, QUERY_COLS>([lrow(i)], r);
+                    out[i * cols + j..i * cols + j + QUERY_COLS].copy_from_slice(&v[0]);
+                }
+                j += QUERY_COLS;
+            } else {
+                if two {
+                    let v = dot_tile::<A, 2, 1>([lrow(i), lrow(i + 1)], [rrow(j)]);
+                    out[i * cols + j] = v[0][0];
+                    out[(i + 1) * cols + j] = v[1][0];
+                } else {
+                    out[i * cols + j] = dot_tile::<A, 1, 1>([lrow(i)], [rrow(j)])[0][0];
+                }
+                j += 1;
+            }
+        }
+        i += if two { 2 } else { 1 };
+    }
+}
+
+simd_dispatch! {
+    /// `out[i cols + j] = sum_k lhs[i len + k] rhs_t[j len + k]`: the product
+    /// of a row-major `(rows, len)` f32 matrix with the transpose of a
+    /// row-major `(cols, len)` one, summed in f32 blocks and f64 across
+    /// blocks (see `dot_tile`).
+    pub(crate) fn query_product / query_body(
+        lhs: &[f32], rhs_t: &[f32], len: usize, out: &mut [f64],
     )
 }
 

@@ -50,8 +50,6 @@ use std::f64::consts::PI;
 
 const STATE_KIND: &str = "VsaOgm";
 const STATE_VERSION: u32 = 1;
-/// Tile heatmaps computed per matrix product in [`VsaOgm::refresh`].
-const QUERY_BATCH: usize = 4;
 /// Refuse configurations whose state would exceed this many bytes.
 const MAX_STATE_BYTES: usize = 1 << 32;
 
@@ -223,8 +221,9 @@ pub struct VsaOgm {
     /// `A_ik` as `(q_x, K)` real and imaginary parts.
     cell_x_re: Array2<f64>,
     cell_x_im: Array2<f64>,
-    /// `[Re B^T; Im B^T]`, shape `(2K, q_y)`.
-    query_rhs: Array2<f64>,
+    /// `[Re B_j, Im B_j]` per local cell row `j`, `q_y` rows of `2K` f32
+    /// (the transposed right-hand side of the query product).
+    query_rhs_t: Vec<f32>,
     /// Half spectra, group-major: group `g` at `[2 K g, 2 K (g + 1))`,
     /// real parts then imaginary parts.
     memory: Vec<f64>,
@@ -296,12 +295,12 @@ impl VsaOgm {
         let py = cell_encoding_phases(&axes.y, layout.q_y, res, l);
         let cell_x_re = px.mapv(f64::cos);
         let cell_x_im = px.mapv(f64::sin);
-        let mut query_rhs = Array2::zeros((2 * k, layout.q_y));
+        let mut query_rhs_t = vec![0.0f32; 2 * k * layout.q_y];
         for j in 0..layout.q_y {
             for i in 0..k {
                 let (s, c) = py[[j, i]].sin_cos();
-                query_rhs[[i, j]] = c;
-                query_rhs[[k + i, j]] = s;
+                query_rhs_t[2 * k * j + i] = c as f32;
+                query_rhs_t[2 * k * j + k + i] = s as f32;
             }
         }
         Ok(VsaOgm {
@@ -314,7 +313,7 @@ impl VsaOgm {
             weights,
             cell_x_re,
             cell_x_im,
-            query_rhs,
+            query_rhs_t,
             memory: vec![0.0; groups * 2 * k],
             filled: vec![false; groups],
             heat: vec![0.0; groups * layout.q_x * layout.q_y],
@@ -559,11 +558,12 @@ impl VsaOgm {
         Some(report)
     }
 
-    /// Recomputes the heatmaps of stale groups: per fixed batch of
-    /// [`QUERY_BATCH`] groups, one matrix product
-    /// `(batch q_x x 2K) (2K x q_y)` (stacking amortises the packing of the
-    /// shared right-hand side; fixed batches keep results independent of
-    /// the thread count).
+    /// Recomputes the heatmaps of stale groups, one group per work item:
+    /// `L = [Re; Im] of G_k conj(A_ik)` (`q_x x 2K`, built in f64, stored in
+    /// f32), then `h = L R` with `R = [Re B^T; Im B^T]` by the f32 kernel
+    /// [`kernels::query_product`] (f32 products, f32 sums over blocks of 512
+    /// terms, f64 across blocks). Per-group work keeps results independent
+    /// of the thread count.
     fn refresh(&mut self) {
         let stale: Vec<usize> = (0..self.stale.len()).filter(|&g| self.stale[g]).collect();
         if stale.is_empty() {
@@ -573,11 +573,11 @@ impl VsaOgm {
         let (qx, qy) = (self.layout.q_x, self.layout.q_y);
         let d = self.config.dim as f64;
         let this = &*self;
-        let maps: Vec<Array2<f64>> = stale
-            .par_chunks(QUERY_BATCH)
-            .map(|batch| {
-                let mut lhs = Array2::<f64>::zeros((batch.len() * qx, 2 * k));
-                for (b, &g) in batch.iter().enumerate() {
+        let maps: Vec<Option<Vec<f64>>> = stale
+            .par_iter()
+            .map_init(
+                || vec![0.0f32; qx * 2 * k],
+                |lhs, &g| {
                     let (re, im) = this.memory[2 * k * g..2 * k * (g + 1)].split_at(k);
                     let mut n2 = 0.0;
                     for i in 0..k {
@@ -585,38 +585,42 @@ impl VsaOgm {
                     }
                     let norm = (n2 / d).sqrt();
                     if !(norm > 0.0 && norm.is_finite()) {
-                        continue; // zero memory -> zero heatmap
+                        return None; // zero memory -> zero heatmap
                     }
                     let scale = 1.0 / (d * norm);
+                    let (gr, gi): (Vec<f64>, Vec<f64>) = (0..k)
+                        .map(|kk| {
+                            let s = this.weights[kk] * scale;
+                            (s * re[kk], s * im[kk])
+                        })
+                        .unzip();
                     // L[i, k] = Re, L[i, K + k] = Im of G_k conj(A_ik), G_k = w_k F_k / (D ||M||).
-                    for i in 0..qx {
+                    for (i, row) in lhs.chunks_exact_mut(2 * k).enumerate() {
                         let (ar, ai) = (this.cell_x_re.row(i), this.cell_x_im.row(i));
-                        let mut row = lhs.row_mut(b * qx + i);
-                        let row = row.as_slice_mut().expect("contiguous row");
+                        let (ar, ai) = (
+                            ar.as_slice().expect("contiguous row"),
+                            ai.as_slice().expect("contiguous row"),
+                        );
                         let (lr, li) = row.split_at_mut(k);
                         for kk in 0..k {
-                            let s = this.weights[kk] * scale;
-                            let (gr, gi) = (s * re[kk], s * im[kk]);
-                            lr[kk] = gr * ar[kk] + gi * ai[kk];
-                            li[kk] = gi * ar[kk] - gr * ai[kk];
+                            lr[kk] = (gr[kk] * ar[kk] + gi[kk] * ai[kk]) as f32;
+                            li[kk] = (gi[kk] * ar[kk] - gr[kk] * ai[kk]) as f32;
                         }
                     }
-                }
-                lhs.dot(&this.query_rhs)
-            })
+                    let mut out = vec![0.0f64; qx * qy];
+                    kernels::query_product(lhs, &this.query_rhs_t, 2 * k, &mut out);
+                    Some(out)
+                },
+            )
             .collect();
         let cells = qx * qy;
-        for (batch, map) in stale.chunks(QUERY_BATCH).zip(maps) {
-            for (b, &g) in batch.iter().enumerate() {
-                let rows = map.slice(ndarray::s![b * qx..(b + 1) * qx, ..]);
-                for (dst, src) in self.heat[g * cells..(g + 1) * cells]
-                    .iter_mut()
-                    .zip(rows.iter())
-                {
-                    *dst = *src;
-                }
-                self.stale[g] = false;
+        for (&g, map) in stale.iter().zip(maps) {
+            let dst = &mut self.heat[g * cells..(g + 1) * cells];
+            match map {
+                Some(v) => dst.copy_from_slice(&v),
+                None => dst.fill(0.0),
             }
+            self.stale[g] = false;
         }
     }
 

@@ -43,6 +43,8 @@ const C16: f64 = 1.0 / 20_922_789_888_000.0;
 pub trait MulAdd {
     /// `a * b + c`.
     fn mul_add(a: f64, b: f64, c: f64) -> f64;
+    /// `a * b + c` in single precision.
+    fn mul_add32(a: f32, b: f32, c: f32) -> f32;
 }
 
 /// `a * b + c` with one rounding (use only where FMA is enabled).
@@ -58,11 +60,19 @@ impl MulAdd for Fused {
     fn mul_add(a: f64, b: f64, c: f64) -> f64 {
         a.mul_add(b, c)
     }
+    #[inline(always)]
+    fn mul_add32(a: f32, b: f32, c: f32) -> f32 {
+        a.mul_add(b, c)
+    }
 }
 
 impl MulAdd for Unfused {
     #[inline(always)]
     fn mul_add(a: f64, b: f64, c: f64) -> f64 {
+        a * b + c
+    }
+    #[inline(always)]
+    fn mul_add32(a: f32, b: f32, c: f32) -> f32 {
         a * b + c
     }
 }
