@@ -11,9 +11,10 @@
 //! FMA the same code is compiled a second time with those features (and
 //! fused multiply-adds) and picked at run time. Results are therefore
 //! identical at any thread count on one machine, but may differ in the last
-//! bits between machines with and without FMA. With the cargo feature
-//! `avx512` (needs Rust >= 1.89) an AVX-512 build is added as well; it gives
-//! the same results as the AVX2 + FMA build (same fused operations).
+//! bits between machines with and without FMA. An AVX-512 build is added
+//! as well when the compiler supports it (Rust >= 1.89, detected by
+//! `build.rs`; the cargo feature `avx512` forces it); it gives the same
+//! results as the AVX2 + FMA build (same fused operations).
 
 use crate::vsa::fastmath::{sincos_with, Fused, MulAdd, Unfused};
 
@@ -48,7 +49,7 @@ macro_rules! simd_dispatch {
     ($(#[$m:meta])* $vis:vis fn $name:ident / $body:ident ($($arg:ident : $ty:ty),* $(,)?)) => {
         $(#[$m])*
         $vis fn $name($($arg: $ty),*) {
-            #[cfg(all(target_arch = "x86_64", feature = "avx512"))]
+            #[cfg(all(target_arch = "x86_64", any(feature = "avx512", vsa_avx512)))]
             {
                 #[target_feature(enable = "avx512f,avx2,fma")]
                 unsafe fn avx512($($arg: $ty),*) {
@@ -417,14 +418,25 @@ fn query_body<A: MulAdd>(lhs: &[f32], rhs_t: &[f32], len: usize, out: &mut [f64]
     }
 }
 
-simd_dispatch! {
-    /// `out[i cols + j] = sum_k lhs[i len + k] rhs_t[j len + k]`: the product
-    /// of a row-major `(rows, len)` f32 matrix with the transpose of a
-    /// row-major `(cols, len)` one, summed in f32 blocks and f64 across
-    /// blocks (see `dot_tile`).
-    pub(crate) fn query_product / query_body(
-        lhs: &[f32], rhs_t: &[f32], len: usize, out: &mut [f64],
-    )
+/// `out[i cols + j] = sum_k lhs[i len + k] rhs_t[j len + k]`: the product
+/// of a row-major `(rows, len)` f32 matrix with the transpose of a
+/// row-major `(cols, len)` one, summed in f32 blocks and f64 across blocks
+/// (see `dot_tile`). Only an AVX2 + FMA build is dispatched: the AVX-512
+/// code generated for these 8-lane accumulators measured 4x slower.
+pub(crate) fn query_product(lhs: &[f32], rhs_t: &[f32], len: usize, out: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn avx2(lhs: &[f32], rhs_t: &[f32], len: usize, out: &mut [f64]) {
+            query_body::<Fused>(lhs, rhs_t, len, out)
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU supports AVX2 and FMA, checked just above.
+            return unsafe { avx2(lhs, rhs_t, len, out) };
+        }
+    }
+    query_body::<Unfused>(lhs, rhs_t, len, out)
 }
 
 #[cfg(test)]
