@@ -4,6 +4,7 @@
 //!
 //! `RAYON_NUM_THREADS=1 cargo run --release --example vsa_timing`
 //!
+//! (an argument, e.g. `mars`, keeps only the lines whose name contains it).
 //! Each line is the fastest of a few batches (CPU time has 10 ms ticks, so
 //! batches last at least ~100 ms).
 
@@ -26,6 +27,12 @@ fn cpu_ms() -> Option<f64> {
 const BATCHES: usize = 5;
 
 fn time<F: FnMut()>(name: &str, iterations: usize, mut f: F) {
+    // An optional argument keeps only the lines whose name contains it.
+    if let Some(filter) = std::env::args().nth(1) {
+        if !name.contains(filter.as_str()) {
+            return;
+        }
+    }
     let (mut best_cpu, mut best_wall) = (f64::INFINITY, f64::INFINITY);
     for _ in 0..BATCHES {
         let (c0, t0) = (cpu_ms(), Instant::now());

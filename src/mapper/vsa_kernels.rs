@@ -418,25 +418,73 @@ fn query_body<A: MulAdd>(lhs: &[f32], rhs_t: &[f32], len: usize, out: &mut [f64]
     }
 }
 
-/// `out[i cols + j] = sum_k lhs[i len + k] rhs_t[j len + k]`: the product
-/// of a row-major `(rows, len)` f32 matrix with the transpose of a
-/// row-major `(cols, len)` one, summed in f32 blocks and f64 across blocks
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn query_group_body<A: MulAdd>(
+    g_re: &[f64],
+    g_im: &[f64],
+    a_re: &[f64],
+    a_im: &[f64],
+    rhs_t: &[f32],
+    lhs: &mut [f32],
+    out: &mut [f64],
+) {
+    let k = g_re.len();
+    let g_im = &g_im[..k];
+    // L[i, k] = Re, L[i, K + k] = Im of G_k conj(A_ik), rounded to f32.
+    for ((row, ar), ai) in lhs
+        .chunks_exact_mut(2 * k)
+        .zip(a_re.chunks_exact(k))
+        .zip(a_im.chunks_exact(k))
+    {
+        let (lr, li) = row.split_at_mut(k);
+        for kk in 0..k {
+            lr[kk] = A::mul_add(g_re[kk], ar[kk], g_im[kk] * ai[kk]) as f32;
+            li[kk] = A::mul_add(g_im[kk], ar[kk], -(g_re[kk] * ai[kk])) as f32;
+        }
+    }
+    query_body::<A>(lhs, rhs_t, 2 * k, out);
+}
+
+/// One tile heatmap: `out[i q_y + j] = Re sum_k G_k conj(A_ik) conj(B_jk)`
+/// for `G` (length `K`), the `(q_x, K)` cell phasors `A` and `rhs_t` =
+/// `[Re B_j, Im B_j]` per row `j` (f32). `L = G conj(A)` is formed in f64
+/// and rounded to f32 into `lhs` (`q_x 2K`, scratch); the product uses
+/// f32 products, f32 sums over blocks of 512 terms and f64 across blocks
 /// (see `dot_tile`). Only an AVX2 + FMA build is dispatched: the AVX-512
-/// code generated for these 8-lane accumulators measured 4x slower.
-pub(crate) fn query_product(lhs: &[f32], rhs_t: &[f32], len: usize, out: &mut [f64]) {
+/// code generated for the 8-lane accumulators measured 4x slower.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn query_group(
+    g_re: &[f64],
+    g_im: &[f64],
+    a_re: &[f64],
+    a_im: &[f64],
+    rhs_t: &[f32],
+    lhs: &mut [f32],
+    out: &mut [f64],
+) {
     #[cfg(target_arch = "x86_64")]
     {
         #[target_feature(enable = "avx2,fma")]
-        unsafe fn avx2(lhs: &[f32], rhs_t: &[f32], len: usize, out: &mut [f64]) {
-            query_body::<Fused>(lhs, rhs_t, len, out)
+        #[allow(clippy::too_many_arguments)]
+        unsafe fn avx2(
+            g_re: &[f64],
+            g_im: &[f64],
+            a_re: &[f64],
+            a_im: &[f64],
+            rhs_t: &[f32],
+            lhs: &mut [f32],
+            out: &mut [f64],
+        ) {
+            query_group_body::<Fused>(g_re, g_im, a_re, a_im, rhs_t, lhs, out)
         }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
             // SAFETY: the CPU supports AVX2 and FMA, checked just above.
-            return unsafe { avx2(lhs, rhs_t, len, out) };
+            return unsafe { avx2(g_re, g_im, a_re, a_im, rhs_t, lhs, out) };
         }
     }
-    query_body::<Unfused>(lhs, rhs_t, len, out)
+    query_group_body::<Unfused>(g_re, g_im, a_re, a_im, rhs_t, lhs, out)
 }
 
 #[cfg(test)]

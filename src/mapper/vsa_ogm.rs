@@ -561,7 +561,7 @@ impl VsaOgm {
     /// Recomputes the heatmaps of stale groups, one group per work item:
     /// `L = [Re; Im] of G_k conj(A_ik)` (`q_x x 2K`, built in f64, stored in
     /// f32), then `h = L R` with `R = [Re B^T; Im B^T]` by the f32 kernel
-    /// [`kernels::query_product`] (f32 products, f32 sums over blocks of 512
+    /// [`kernels::query_group`] (f32 products, f32 sums over blocks of 512
     /// terms, f64 across blocks). Per-group work keeps results independent
     /// of the thread count.
     fn refresh(&mut self) {
@@ -594,21 +594,16 @@ impl VsaOgm {
                             (s * re[kk], s * im[kk])
                         })
                         .unzip();
-                    // L[i, k] = Re, L[i, K + k] = Im of G_k conj(A_ik), G_k = w_k F_k / (D ||M||).
-                    for (i, row) in lhs.chunks_exact_mut(2 * k).enumerate() {
-                        let (ar, ai) = (this.cell_x_re.row(i), this.cell_x_im.row(i));
-                        let (ar, ai) = (
-                            ar.as_slice().expect("contiguous row"),
-                            ai.as_slice().expect("contiguous row"),
-                        );
-                        let (lr, li) = row.split_at_mut(k);
-                        for kk in 0..k {
-                            lr[kk] = (gr[kk] * ar[kk] + gi[kk] * ai[kk]) as f32;
-                            li[kk] = (gi[kk] * ar[kk] - gr[kk] * ai[kk]) as f32;
-                        }
-                    }
                     let mut out = vec![0.0f64; qx * qy];
-                    kernels::query_product(lhs, &this.query_rhs_t, 2 * k, &mut out);
+                    kernels::query_group(
+                        &gr,
+                        &gi,
+                        this.cell_x_re.as_slice().expect("standard layout"),
+                        this.cell_x_im.as_slice().expect("standard layout"),
+                        &this.query_rhs_t,
+                        lhs,
+                        &mut out,
+                    );
                     Some(out)
                 },
             )
