@@ -409,7 +409,7 @@ impl VsaOgm {
         if n_slots == 0 {
             return;
         }
-        let memory = &self.memory;
+        let (memory, filled) = (&self.memory, &self.filled);
         let chunks: Vec<Vec<f64>> = (0..k.div_ceil(CHUNK))
             .into_par_iter()
             .map(|c| {
@@ -417,7 +417,8 @@ impl VsaOgm {
                 let n = c1 - c0;
                 let mut acc = vec![0.0; 2 * n * n_slots];
                 if start_from_memory {
-                    for (s, &g) in slots.groups.iter().enumerate() {
+                    // Groups without points hold zeros (reset or new): nothing to copy.
+                    for (s, &g) in slots.groups.iter().enumerate().filter(|(_, &g)| filled[g]) {
                         let base = 2 * k * g;
                         acc[2 * s * n..2 * s * n + n]
                             .copy_from_slice(&memory[base + c0..base + c1]);
@@ -669,9 +670,14 @@ impl VsaOgm {
             return Err(Error::StateFormat("memory holds invalid values".into()));
         }
         m.memory = memory;
+        let k2 = 2 * m.half();
         for (g, &f) in filled.iter().enumerate() {
-            m.filled[g] = f == 1;
-            m.stale[g] = f == 1;
+            // Updates skip copying the memory of unfilled groups, which
+            // must therefore be zero: a group with a non-zero memory counts
+            // as filled whatever its flag.
+            let used = f == 1 || m.memory[k2 * g..k2 * (g + 1)].iter().any(|&v| v != 0.0);
+            m.filled[g] = used;
+            m.stale[g] = used;
         }
         m.dropped = dropped;
         Ok(m)
