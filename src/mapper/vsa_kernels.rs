@@ -517,6 +517,50 @@ mod tests {
     }
 
     #[test]
+    fn f32_query_matches_f64_products_for_all_block_shapes() {
+        // K = 700: 2K = 1400 spans several f32 blocks and a tail that is not
+        // a multiple of the lane count; q_x = 5 (row pairs plus a single
+        // row), q_y = 12 (two 5-column blocks plus single columns).
+        let (k, qx, qy) = (700usize, 5usize, 12usize);
+        let wave = |i: usize, f: f64| (i as f64 * f).sin();
+        let g_re: Vec<f64> = (0..k).map(|i| wave(i, 0.37) * 1e-3).collect();
+        let g_im: Vec<f64> = (0..k).map(|i| wave(i, 1.91) * 1e-3).collect();
+        let a_re: Vec<f64> = (0..qx * k).map(|i| wave(i, 0.53)).collect();
+        let a_im: Vec<f64> = (0..qx * k).map(|i| wave(i, 2.17)).collect();
+        let b_re: Vec<f64> = (0..qy * k).map(|i| wave(i, 0.71)).collect();
+        let b_im: Vec<f64> = (0..qy * k).map(|i| wave(i, 1.13)).collect();
+        let mut rhs_t = vec![0.0f32; qy * 2 * k];
+        for j in 0..qy {
+            for kk in 0..k {
+                rhs_t[2 * k * j + kk] = b_re[j * k + kk] as f32;
+                rhs_t[2 * k * j + k + kk] = b_im[j * k + kk] as f32;
+            }
+        }
+        let mut lhs = vec![0.0f32; qx * 2 * k];
+        let mut out = vec![0.0f64; qx * qy];
+        query_group(&g_re, &g_im, &a_re, &a_im, &rhs_t, &mut lhs, &mut out);
+        let mut worst: f64 = 0.0;
+        let mut scale: f64 = 0.0;
+        for i in 0..qx {
+            for j in 0..qy {
+                // Re sum_k G_k conj(A_ik) conj(B_jk), all in f64.
+                let mut want = 0.0;
+                for kk in 0..k {
+                    let (gr, gi) = (g_re[kk], g_im[kk]);
+                    let (ar, ai) = (a_re[i * k + kk], -a_im[i * k + kk]);
+                    let (br, bi) = (b_re[j * k + kk], -b_im[j * k + kk]);
+                    let (pr, pi) = (gr * ar - gi * ai, gr * ai + gi * ar);
+                    want += pr * br - pi * bi;
+                }
+                worst = worst.max((out[i * qy + j] - want).abs());
+                scale = scale.max(want.abs());
+            }
+        }
+        assert!(scale > 1e-3, "degenerate test data");
+        assert!(worst < 1e-5 * scale, "worst {worst} against {scale}");
+    }
+
+    #[test]
     fn ray_kernel_equals_point_by_point_sums() {
         let n = 37;
         let a: Vec<f64> = (0..n).map(|k| (k as f64 * 0.77).sin() * 3.0).collect();
