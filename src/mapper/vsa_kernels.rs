@@ -11,9 +11,10 @@
 //! FMA the same code is compiled a second time with those features (and
 //! fused multiply-adds) and picked at run time. Results are therefore
 //! identical at any thread count on one machine, but may differ in the last
-//! bits between machines with and without FMA. With the cargo feature
-//! `avx512` (needs Rust >= 1.89) an AVX-512 build is added as well; it gives
-//! the same results as the AVX2 + FMA build (same fused operations).
+//! bits between machines with and without FMA. An AVX-512 build is added
+//! as well when the compiler supports it (Rust >= 1.89, detected by
+//! `build.rs`; the cargo feature `avx512` forces it); it gives the same
+//! results as the AVX2 + FMA build (same fused operations).
 
 use crate::vsa::fastmath::{sincos_with, Fused, MulAdd, Unfused};
 
@@ -48,7 +49,7 @@ macro_rules! simd_dispatch {
     ($(#[$m:meta])* $vis:vis fn $name:ident / $body:ident ($($arg:ident : $ty:ty),* $(,)?)) => {
         $(#[$m])*
         $vis fn $name($($arg: $ty),*) {
-            #[cfg(all(target_arch = "x86_64", feature = "avx512"))]
+            #[cfg(all(target_arch = "x86_64", any(feature = "avx512", vsa_avx512)))]
             {
                 #[target_feature(enable = "avx512f,avx2,fma")]
                 unsafe fn avx512($($arg: $ty),*) {
@@ -144,6 +145,34 @@ fn run_sum_stable(delta: f64, j0: u32, j1: u32) -> (f64, f64) {
     (c * dirichlet, s * dirichlet)
 }
 
+/// Sets `buf`, which holds `r^cur`, to `r^j`: by one complex multiplication
+/// with `r` when `j = cur + 1` and `r` is known (rounding ~1 ulp, cheaper
+/// than a sincos), else by `e^{i j delta}`. Returns whether `buf` now holds
+/// `r` itself (`j = 1`).
+#[inline(always)]
+fn step_to<A: MulAdd>(
+    delta: &[f64],
+    j: u32,
+    cur: Option<u32>,
+    r: Option<&[[f64; CHUNK]; 2]>,
+    buf: &mut [[f64; CHUNK]; 2],
+) -> bool {
+    let n = delta.len();
+    let [re, im] = buf;
+    match (cur, r) {
+        (Some(c), Some([rr, ri])) if c + 1 == j => {
+            let (re, im, rr, ri) = (&mut re[..n], &mut im[..n], &rr[..n], &ri[..n]);
+            for k in 0..n {
+                let (x, y) = (re[k], im[k]);
+                re[k] = x * rr[k] - y * ri[k];
+                im[k] = x * ri[k] + y * rr[k];
+            }
+        }
+        _ => phasors_into::<A>(delta, j as f64, re, im),
+    }
+    j == 1
+}
+
 #[inline(always)]
 fn rays_body<A: MulAdd>(a: &[f64], b: &[f64], rays: &[Ray], runs: &[Run], acc: &mut [f64]) {
     let n = a.len();
@@ -153,7 +182,10 @@ fn rays_body<A: MulAdd>(a: &[f64], b: &[f64], rays: &[Ray], runs: &[Run], acc: &
     let mut f_im = [0.0f64; CHUNK];
     // Double buffer of boundary phasors r^j: `bufs[cur_buf]` holds r^cur.
     let mut bufs = [[[0.0f64; CHUNK]; 2]; 2];
+    // `r = e^{i delta}` of the current ray, once known (`have_r`).
+    let mut r_buf = [[0.0f64; CHUNK]; 2];
     for ray in rays {
+        let mut have_r = false;
         let delta = &mut delta[..n];
         for k in 0..n {
             delta[k] = A::mul_add(a[k], ray.step[0], b[k] * ray.step[1]);
@@ -169,6 +201,9 @@ fn rays_body<A: MulAdd>(a: &[f64], b: &[f64], rays: &[Ray], runs: &[Run], acc: &
         if ray_runs.iter().any(|r| r.j1 > r.j0) {
             let [re1, im1] = &mut bufs[0];
             phasors_into::<A>(delta, 1.0, re1, im1);
+            r_buf[0][..n].copy_from_slice(&re1[..n]);
+            r_buf[1][..n].copy_from_slice(&im1[..n]);
+            have_r = true;
             cur = Some(1);
             let (f_re, f_im) = (&mut f_re[..n], &mut f_im[..n]);
             let (re1, im1) = (&re1[..n], &im1[..n]);
@@ -183,8 +218,11 @@ fn rays_body<A: MulAdd>(a: &[f64], b: &[f64], rays: &[Ray], runs: &[Run], acc: &
         }
         for run in ray_runs {
             if cur != Some(run.j0) {
-                let [re, im] = &mut bufs[cur_buf];
-                phasors_into::<A>(delta, run.j0 as f64, re, im);
+                let r = have_r.then_some(&r_buf);
+                if step_to::<A>(delta, run.j0, cur, r, &mut bufs[cur_buf]) && !have_r {
+                    r_buf = bufs[cur_buf];
+                    have_r = true;
+                }
             }
             if run.j1 == run.j0 {
                 let [pr, pi] = &bufs[cur_buf];
@@ -229,8 +267,7 @@ fn rays_body<A: MulAdd>(a: &[f64], b: &[f64], rays: &[Ray], runs: &[Run], acc: &
         }
         if let Some((slot, j)) = ray.end {
             if cur != Some(j) {
-                let [re, im] = &mut bufs[cur_buf];
-                phasors_into::<A>(delta, j as f64, re, im);
+                step_to::<A>(delta, j, cur, have_r.then_some(&r_buf), &mut bufs[cur_buf]);
             }
             let [pr, pi] = &bufs[cur_buf];
             let (re, im) = slot_mut(acc, slot as usize, n);
@@ -283,6 +320,173 @@ simd_dispatch! {
     )
 }
 
+/// f32 lanes per accumulator of the query kernel (one AVX2 register).
+const LANES: usize = 8;
+/// Terms summed in f32 before the partial sums are added in f64: bounds the
+/// f32 rounding error of a heatmap value to ~`DOT_BLOCK / LANES` ulp of the
+/// block's magnitude.
+const DOT_BLOCK: usize = 512;
+
+/// `out[a][b] = sum_k l[a][k] r[b][k]` for `R` rows of `l` and `C` rows of
+/// `r` at once (register blocking: each loaded vector feeds several FMAs),
+/// in f32 lanes flushed to f64 every [`DOT_BLOCK`] terms. The order of
+/// operations is fixed, so the result depends only on the inputs.
+#[inline(always)]
+fn dot_tile<A: MulAdd, const R: usize, const C: usize>(
+    l: [&[f32]; R],
+    r: [&[f32]; C],
+) -> [[f64; C]; R] {
+    let n = l[0].len();
+    let mut out = [[0.0f64; C]; R];
+    let mut start = 0;
+    while start < n {
+        let end = (start + DOT_BLOCK).min(n);
+        let mut acc = [[[0.0f32; LANES]; C]; R];
+        let mut k = start;
+        while k + LANES <= end {
+            let lv: [&[f32; LANES]; R] =
+                std::array::from_fn(|a| l[a][k..k + LANES].try_into().expect("lane slice"));
+            let rv: [&[f32; LANES]; C] =
+                std::array::from_fn(|b| r[b][k..k + LANES].try_into().expect("lane slice"));
+            for a in 0..R {
+                for b in 0..C {
+                    for lane in 0..LANES {
+                        acc[a][b][lane] = A::mul_add32(lv[a][lane], rv[b][lane], acc[a][b][lane]);
+                    }
+                }
+            }
+            k += LANES;
+        }
+        for kk in k..end {
+            for a in 0..R {
+                for b in 0..C {
+                    acc[a][b][0] = A::mul_add32(l[a][kk], r[b][kk], acc[a][b][0]);
+                }
+            }
+        }
+        for a in 0..R {
+            for b in 0..C {
+                let mut s = 0.0f64;
+                for v in acc[a][b] {
+                    s += v as f64;
+                }
+                out[a][b] += s;
+            }
+        }
+        start = end;
+    }
+    out
+}
+
+/// Columns of the query product handled per register block.
+const QUERY_COLS: usize = 5;
+
+#[inline(always)]
+fn query_body<A: MulAdd>(lhs: &[f32], rhs_t: &[f32], len: usize, out: &mut [f64]) {
+    let rows = lhs.len() / len;
+    let cols = rhs_t.len() / len;
+    let lrow = |i: usize| &lhs[i * len..(i + 1) * len];
+    let rrow = |j: usize| &rhs_t[j * len..(j + 1) * len];
+    let mut i = 0;
+    while i < rows {
+        let two = i + 1 < rows;
+        let mut j = 0;
+        while j < cols {
+            if j + QUERY_COLS <= cols {
+                let r: [&[f32]; QUERY_COLS] = std::array::from_fn(|b| rrow(j + b));
+                if two {
+                    let v = dot_tile::<A, 2, QUERY_COLS>([lrow(i), lrow(i + 1)], r);
+                    out[i * cols + j..i * cols + j + QUERY_COLS].copy_from_slice(&v[0]);
+                    out[(i + 1) * cols + j..(i + 1) * cols + j + QUERY_COLS].copy_from_slice(&v[1]);
+                } else {
+                    let v = dot_tile::<A, 1, QUERY_COLS>([lrow(i)], r);
+                    out[i * cols + j..i * cols + j + QUERY_COLS].copy_from_slice(&v[0]);
+                }
+                j += QUERY_COLS;
+            } else {
+                if two {
+                    let v = dot_tile::<A, 2, 1>([lrow(i), lrow(i + 1)], [rrow(j)]);
+                    out[i * cols + j] = v[0][0];
+                    out[(i + 1) * cols + j] = v[1][0];
+                } else {
+                    out[i * cols + j] = dot_tile::<A, 1, 1>([lrow(i)], [rrow(j)])[0][0];
+                }
+                j += 1;
+            }
+        }
+        i += if two { 2 } else { 1 };
+    }
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn query_group_body<A: MulAdd>(
+    g_re: &[f64],
+    g_im: &[f64],
+    a_re: &[f64],
+    a_im: &[f64],
+    rhs_t: &[f32],
+    lhs: &mut [f32],
+    out: &mut [f64],
+) {
+    let k = g_re.len();
+    let g_im = &g_im[..k];
+    // L[i, k] = Re, L[i, K + k] = Im of G_k conj(A_ik), rounded to f32.
+    for ((row, ar), ai) in lhs
+        .chunks_exact_mut(2 * k)
+        .zip(a_re.chunks_exact(k))
+        .zip(a_im.chunks_exact(k))
+    {
+        let (lr, li) = row.split_at_mut(k);
+        for kk in 0..k {
+            lr[kk] = A::mul_add(g_re[kk], ar[kk], g_im[kk] * ai[kk]) as f32;
+            li[kk] = A::mul_add(g_im[kk], ar[kk], -(g_re[kk] * ai[kk])) as f32;
+        }
+    }
+    query_body::<A>(lhs, rhs_t, 2 * k, out);
+}
+
+/// One tile heatmap: `out[i q_y + j] = Re sum_k G_k conj(A_ik) conj(B_jk)`
+/// for `G` (length `K`), the `(q_x, K)` cell phasors `A` and `rhs_t` =
+/// `[Re B_j, Im B_j]` per row `j` (f32). `L = G conj(A)` is formed in f64
+/// and rounded to f32 into `lhs` (`q_x 2K`, scratch); the product uses
+/// f32 products, f32 sums over blocks of 512 terms and f64 across blocks
+/// (see `dot_tile`). Only an AVX2 + FMA build is dispatched: the AVX-512
+/// code generated for the 8-lane accumulators measured 4x slower.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn query_group(
+    g_re: &[f64],
+    g_im: &[f64],
+    a_re: &[f64],
+    a_im: &[f64],
+    rhs_t: &[f32],
+    lhs: &mut [f32],
+    out: &mut [f64],
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2,fma")]
+        #[allow(clippy::too_many_arguments)]
+        unsafe fn avx2(
+            g_re: &[f64],
+            g_im: &[f64],
+            a_re: &[f64],
+            a_im: &[f64],
+            rhs_t: &[f32],
+            lhs: &mut [f32],
+            out: &mut [f64],
+        ) {
+            query_group_body::<Fused>(g_re, g_im, a_re, a_im, rhs_t, lhs, out)
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU supports AVX2 and FMA, checked just above.
+            return unsafe { avx2(g_re, g_im, a_re, a_im, rhs_t, lhs, out) };
+        }
+    }
+    query_group_body::<Unfused>(g_re, g_im, a_re, a_im, rhs_t, lhs, out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -310,6 +514,50 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn f32_query_matches_f64_products_for_all_block_shapes() {
+        // K = 700: 2K = 1400 spans several f32 blocks and a tail that is not
+        // a multiple of the lane count; q_x = 5 (row pairs plus a single
+        // row), q_y = 12 (two 5-column blocks plus single columns).
+        let (k, qx, qy) = (700usize, 5usize, 12usize);
+        let wave = |i: usize, f: f64| (i as f64 * f).sin();
+        let g_re: Vec<f64> = (0..k).map(|i| wave(i, 0.37) * 1e-3).collect();
+        let g_im: Vec<f64> = (0..k).map(|i| wave(i, 1.91) * 1e-3).collect();
+        let a_re: Vec<f64> = (0..qx * k).map(|i| wave(i, 0.53)).collect();
+        let a_im: Vec<f64> = (0..qx * k).map(|i| wave(i, 2.17)).collect();
+        let b_re: Vec<f64> = (0..qy * k).map(|i| wave(i, 0.71)).collect();
+        let b_im: Vec<f64> = (0..qy * k).map(|i| wave(i, 1.13)).collect();
+        let mut rhs_t = vec![0.0f32; qy * 2 * k];
+        for j in 0..qy {
+            for kk in 0..k {
+                rhs_t[2 * k * j + kk] = b_re[j * k + kk] as f32;
+                rhs_t[2 * k * j + k + kk] = b_im[j * k + kk] as f32;
+            }
+        }
+        let mut lhs = vec![0.0f32; qx * 2 * k];
+        let mut out = vec![0.0f64; qx * qy];
+        query_group(&g_re, &g_im, &a_re, &a_im, &rhs_t, &mut lhs, &mut out);
+        let mut worst: f64 = 0.0;
+        let mut scale: f64 = 0.0;
+        for i in 0..qx {
+            for j in 0..qy {
+                // Re sum_k G_k conj(A_ik) conj(B_jk), all in f64.
+                let mut want = 0.0;
+                for kk in 0..k {
+                    let (gr, gi) = (g_re[kk], g_im[kk]);
+                    let (ar, ai) = (a_re[i * k + kk], -a_im[i * k + kk]);
+                    let (br, bi) = (b_re[j * k + kk], -b_im[j * k + kk]);
+                    let (pr, pi) = (gr * ar - gi * ai, gr * ai + gi * ar);
+                    want += pr * br - pi * bi;
+                }
+                worst = worst.max((out[i * qy + j] - want).abs());
+                scale = scale.max(want.abs());
+            }
+        }
+        assert!(scale > 1e-3, "degenerate test data");
+        assert!(worst < 1e-5 * scale, "worst {worst} against {scale}");
     }
 
     #[test]
