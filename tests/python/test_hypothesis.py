@@ -37,6 +37,7 @@ SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[Heal
 MAPPERS = [
     lambda: spikemap.VsaOgm((0.0, 8.0, 0.0, 8.0), 1.0, dim=64, tiles=2),
     lambda: spikemap.Bhm((0.0, 8.0, 0.0, 8.0), 1.0),
+    lambda: spikemap.SpikingVsaOgm((0.0, 8.0, 0.0, 8.0), 1.0, dim=64, tiles=2, steps_per_cycle=16),
 ]
 
 
@@ -93,7 +94,7 @@ def test_constructors_only_raise_documented_errors(bounds, resolution, dim, leng
 @SETTINGS
 @given(data=st.binary(max_size=200))
 def test_loading_random_bytes_raises_state_file_error(data) -> None:
-    for cls in (spikemap.VsaOgm, spikemap.Bhm):
+    for cls in (spikemap.VsaOgm, spikemap.Bhm, spikemap.SpikingVsaOgm):
         try:
             cls.from_bytes(data)
         except spikemap.StateFileError:
