@@ -17,11 +17,13 @@ import numpy as np
 
 import spikemap
 
-#: Mapper settings of the demo: 1 m cells over the 40 m scene; VSA-OGM at
-#: the paper's MarsExplorer D and tiles with a 1 m length scale (which decodes
-#: far sharper than the paper's 3 at 1 m cells).
+#: Mapper settings of the demo: 1 m cells over the 40 m scene; exact and
+#: spiking VSA-OGM at the paper's MarsExplorer D and tiles with a 1 m length
+#: scale (which decodes far sharper than the paper's 3 at 1 m cells), the
+#: spiking one with its default knobs.
 DEMO_MAPPERS: dict[str, dict[str, Any]] = {
     "vsa": dict(dim=4096, length_scale=1.0, tiles=4),
+    "spiking": dict(dim=4096, length_scale=1.0, tiles=4),
     "bhm": dict(),
 }
 
