@@ -116,6 +116,10 @@ class OccupancyGridObservation(gym.Wrapper):
         self._lidar: LidarEnv = base
         self.mapper = resolve_mapper(mapper, base.world_bounds, base.map_resolution, **mapper_kwargs)
         self._interpolation = int(base.lidar_interpolation)
+        # Mappers with `update_scan` take the scan as ranges and angles and may
+        # use the rays' structure (exact VSA-OGM sums each ray in closed form);
+        # the result is the same as `update(*scan_points())`.
+        self._update_scan = getattr(self.mapper, "update_scan", None)
         grid_shape = tuple(np.asarray(self.mapper.grid()).shape)
         if len(grid_shape) != 2:
             raise TypeError(f"mapper grid must be 2-D, got shape {grid_shape}")
@@ -169,9 +173,14 @@ class OccupancyGridObservation(gym.Wrapper):
         )
 
     def _observe(self, obs: Any, info: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
-        points, labels = self.scan_points()
         start = time.perf_counter()
-        self.mapper.update(points, labels)
+        if callable(self._update_scan):
+            scan = self._lidar.lidar_scan()
+            self._update_scan(scan.ranges, scan.angles, scan.max_range, self._interpolation, scan.pose)
+        else:
+            points, labels = self.scan_points()
+            start = time.perf_counter()
+            self.mapper.update(points, labels)
         grid = np.asarray(self.mapper.grid())
         latency = time.perf_counter() - start
         self.ogm_updates += 1

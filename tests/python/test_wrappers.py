@@ -1,6 +1,8 @@
 """OccupancyGridObservation: point clouds, observation layout, resets, info,
 Dict envs, and the real mappers where this build has them."""
 
+import pickle
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -151,3 +153,19 @@ def test_real_mappers_map_seen_obstacles_above_seen_free_cells(name):
     seen_free[ix, iy] = False
     assert seen_obstacle.any()
     assert obs[0][seen_obstacle].mean() > obs[0][seen_free].mean()
+
+
+@pytest.mark.parametrize("name", ["vsa", "bhm", "spiking"])
+def test_scan_path_maps_exactly_the_wrappers_point_cloud(name):
+    """The wrapper feeds mappers through `update_scan`; that must equal feeding
+    the point cloud it documents (`scan_points()`) through `update`."""
+    env = OccupancyGridObservation(MarsExplorerEnv(level=1), name)
+    reference = pickle.loads(pickle.dumps(env.mapper))  # same parameters, same seed
+    env.reset(seed=3)
+    for action in [0, 2, 0, 2]:
+        reference.update(*env.scan_points())
+        env.step(action)
+    reference.update(*env.scan_points())
+    ours, theirs = env.mapper.heatmaps(), reference.heatmaps()
+    for a, b in zip(ours, theirs):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-6 * max(1.0, np.abs(b).max()))
