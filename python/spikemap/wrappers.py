@@ -73,7 +73,11 @@ def resolve_mapper(
 
     bounds = tuple(float(b) for b in world_bounds)
     if isinstance(mapper, str):
-        kwargs = {**PAPER_MAPPER_SETTINGS.get(mapper.lower(), {}), **mapper_kwargs}
+        defaults = dict(PAPER_MAPPER_SETTINGS.get(mapper.lower(), {}))
+        if "length_scale" in mapper_kwargs and "gamma" in defaults:
+            # BHM takes its kernel width as either gamma or a length scale.
+            del defaults["gamma"]
+        kwargs = {**defaults, **mapper_kwargs}
         return make_mapper(mapper, bounds, float(resolution), **kwargs)
     instance = make_mapper(mapper, bounds, float(resolution), **mapper_kwargs)
     if not callable(getattr(instance, "memory_bytes", None)):

@@ -169,3 +169,9 @@ def test_scan_path_maps_exactly_the_wrappers_point_cloud(name):
     ours, theirs = env.mapper.heatmaps(), reference.heatmaps()
     for a, b in zip(ours, theirs):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-6 * max(1.0, np.abs(b).max()))
+
+
+def test_bhm_length_scale_overrides_the_default_gamma():
+    env = OccupancyGridObservation(MarsExplorerEnv(level=1), "bhm", length_scale=2.0)
+    assert env.mapper.gamma == pytest.approx(1.0 / 8.0)
+    assert OccupancyGridObservation(MarsExplorerEnv(level=1), "bhm").mapper.gamma == 6.0
