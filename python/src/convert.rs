@@ -32,8 +32,10 @@ fn as_f64_array<'py>(obj: &Bound<'py, PyAny>, what: &str) -> PyResult<Bound<'py,
     } else {
         raw
     };
+    let kwargs = pyo3::types::PyDict::new(py);
+    kwargs.set_item("copy", false)?;
     let arr = source
-        .call_method1("astype", (np.getattr("float64")?,))
+        .call_method("astype", (np.getattr("float64")?,), Some(&kwargs))
         .map_err(|e| shape_error(format!("`{what}` is not a numeric array: {e}")))?;
     arr.cast_into::<PyArrayDyn<f64>>()
         .map_err(|_| shape_error(format!("`{what}` is not a numeric array")))
@@ -53,12 +55,15 @@ pub fn points(obj: &Bound<'_, PyAny>) -> PyResult<Array2<f64>> {
         )));
     }
     let ro = arr.readonly();
-    let view = ro.as_array();
-    Ok(Array2::from_shape_fn((shape[0], 2), |(i, j)| view[[i, j]]))
+    let view = ro
+        .as_array()
+        .into_dimensionality::<ndarray::Ix2>()
+        .map_err(|e| shape_error(format!("points: {e}")))?;
+    Ok(view.to_owned())
 }
 
 /// A 1-D float array of length `n` (or any length when `n` is `None`).
-pub fn vector(obj: &Bound<'_, PyAny>, what: &str, n: Option<usize>) -> PyResult<Array1<f64>> {
+pub fn vector(obj: &Bound<'_, PyAny>, what: &str, n: Option<usize>) -> PyResult<Vec<f64>> {
     let arr = as_f64_array(obj, what)?;
     let shape = arr.shape().to_vec();
     if shape.len() != 1 && !arr.is_empty() {

@@ -43,8 +43,8 @@ pub fn scan_to_points<'py>(
     }
     let conv = self::convention(convention)?;
     let scan = geometry::scan_to_points(
-        ranges.as_slice().unwrap_or(&ranges.to_vec()),
-        angles.as_slice().unwrap_or(&angles.to_vec()),
+        &ranges,
+        &angles,
         max_range,
         interpolation as usize,
         pose,

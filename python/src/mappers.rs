@@ -44,6 +44,27 @@ fn spec(world_bounds: &Bound<'_, PyAny>, resolution: f64) -> PyResult<GridSpec> 
 
 type Grid<'py> = Bound<'py, PyArray2<f64>>;
 
+/// The VSA-OGM parameters shared by the exact and the spiking mapper, from
+/// Python integers (negative values are bad values, not type errors).
+fn vsa_config(
+    dim: i64,
+    length_scale: f64,
+    tiles: i64,
+    entropy_radius: (i64, i64),
+    seed: i64,
+) -> PyResult<VsaOgmConfig> {
+    Ok(VsaOgmConfig {
+        dim: count("dim", dim)?,
+        length_scale_m: length_scale,
+        tiles: count("tiles", tiles)?,
+        entropy_radius_cells: [
+            count("entropy_radius", entropy_radius.0)?,
+            count("entropy_radius", entropy_radius.1)?,
+        ],
+        seed: count("seed", seed)? as u64,
+    })
+}
+
 /// The methods shared by every mapper pyclass. `$py` must have a field
 /// `inner: $inner` where `$inner: Mapper` and has `fn load(&mut dyn Read)`.
 macro_rules! py_mapper {
@@ -87,7 +108,7 @@ macro_rules! py_mapper {
                 };
                 let m = count("interpolation", interpolation)?;
                 let conv = crate::geometry::convention(convention)?;
-                let scan = spikemap::geometry::scan_to_points(&r.to_vec(), &a.to_vec(), max_range, m, pose, conv)
+                let scan = spikemap::geometry::scan_to_points(&r, &a, max_range, m, pose, conv)
                     .map_err(to_py)?;
                 let inner = &mut self.inner;
                 let report = py.detach(|| inner.update_scan(&scan)).map_err(to_py)?;
@@ -228,16 +249,7 @@ py_mapper!(PyVsaOgm, VsaOgm, {
         entropy_radius: (i64, i64),
         seed: i64,
     ) -> PyResult<Self> {
-        let config = VsaOgmConfig {
-            dim: count("dim", dim)?,
-            length_scale_m: length_scale,
-            tiles: count("tiles", tiles)?,
-            entropy_radius_cells: [
-                count("entropy_radius", entropy_radius.0)?,
-                count("entropy_radius", entropy_radius.1)?,
-            ],
-            seed: count("seed", seed)? as u64,
-        };
+        let config = vsa_config(dim, length_scale, tiles, entropy_radius, seed)?;
         let inner = VsaOgm::new(spec(world_bounds, resolution)?, config).map_err(to_py)?;
         Ok(PyVsaOgm { inner })
     }
@@ -419,16 +431,7 @@ py_mapper!(PySpikingVsaOgm, SpikingVsaOgm, {
         path: &str,
         record_spikes: bool,
     ) -> PyResult<Self> {
-        let exact = VsaOgmConfig {
-            dim: count("dim", dim)?,
-            length_scale_m: length_scale,
-            tiles: count("tiles", tiles)?,
-            entropy_radius_cells: [
-                count("entropy_radius", entropy_radius.0)?,
-                count("entropy_radius", entropy_radius.1)?,
-            ],
-            seed: count("seed", seed)? as u64,
-        };
+        let exact = vsa_config(dim, length_scale, tiles, entropy_radius, seed)?;
         let jitter = u16::try_from(jitter).map_err(|_| {
             invalid_parameter(format!("`jitter` must lie in 0..=65535, got {jitter}"))
         })?;

@@ -167,10 +167,7 @@ pub fn roc_auc(scores: &Bound<'_, PyAny>, labels: &Bound<'_, PyAny>) -> PyResult
         )));
     }
     let lb: Vec<bool> = l.iter().map(|&v| v == 1).collect();
-    Ok(spikemap::metrics::roc_auc(
-        s.as_slice().expect("contiguous"),
-        &lb,
-    ))
+    Ok(spikemap::metrics::roc_auc(&s, &lb))
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
