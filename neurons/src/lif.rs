@@ -379,23 +379,40 @@ fn update_block(
         // channel unconditionally changes no value).
         let ge = ie[j] + exc[j];
         let gi = ii[j] + inh[j];
-        let r = refr[j];
-        let active = r <= 0.0;
-        let integrated = k.el + (v[j] - k.el) * k.am + k.ke * ge + k.ki * gi;
-        // Refractory neurons are held at V_r (a select of two computed
-        // values, which vectorises without a masked store).
-        let vn = if active { integrated } else { k.vr };
-        v[j] = vn;
-        let counted = if active { r } else { r - 1.0 };
-        let fire = active & (vn > k.th);
-        refr[j] = if fire { -1.0 } else { counted };
-        marked += fire as usize;
-        ie[j] = ge * k.ae;
-        ii[j] = gi * k.ai;
+        marked += step_lanes(k, &mut v[j], &mut ie[j], &mut ii[j], &mut refr[j], ge, gi) as usize;
         exc[j] = 0.0;
         inh[j] = 0.0;
     }
     marked
+}
+
+/// One neuron of a block update with synaptic currents `ge`, `gi` (inputs
+/// already added): exact step, refractory hold, threshold, and decay of the
+/// currents; returns whether it fired. Branch-free so the block loops
+/// vectorise.
+#[inline(always)]
+fn step_lanes(
+    k: &UpdateConsts,
+    v: &mut f64,
+    ie: &mut f64,
+    ii: &mut f64,
+    refr: &mut f64,
+    ge: f64,
+    gi: f64,
+) -> bool {
+    let r = *refr;
+    let active = r <= 0.0;
+    let integrated = k.el + (*v - k.el) * k.am + k.ke * ge + k.ki * gi;
+    // Refractory neurons are held at V_r (a select of two computed values,
+    // which vectorises without a masked store).
+    let vn = if active { integrated } else { k.vr };
+    *v = vn;
+    let counted = if active { r } else { r - 1.0 };
+    let fire = active & (vn > k.th);
+    *refr = if fire { -1.0 } else { counted };
+    *ie = ge * k.ae;
+    *ii = gi * k.ai;
+    fire
 }
 
 /// [`update_block`] with all-zero inputs (`x + 0.0 == x`: the same values).
@@ -412,17 +429,7 @@ fn update_block_no_input(
     let mut marked = 0usize;
     for j in 0..len {
         let (ge, gi) = (ie[j], ii[j]);
-        let r = refr[j];
-        let active = r <= 0.0;
-        let integrated = k.el + (v[j] - k.el) * k.am + k.ke * ge + k.ki * gi;
-        let vn = if active { integrated } else { k.vr };
-        v[j] = vn;
-        let counted = if active { r } else { r - 1.0 };
-        let fire = active & (vn > k.th);
-        refr[j] = if fire { -1.0 } else { counted };
-        marked += fire as usize;
-        ie[j] = ge * k.ae;
-        ii[j] = gi * k.ai;
+        marked += step_lanes(k, &mut v[j], &mut ie[j], &mut ii[j], &mut refr[j], ge, gi) as usize;
     }
     marked
 }
