@@ -123,6 +123,27 @@ pub fn entropy_decode(
     out
 }
 
+/// The grid of a mapper with per-class heatmaps: 0.5 everywhere (nothing
+/// known) until it holds data, then [`entropy_decode`] of `heatmaps()` with
+/// the `[occupied, empty]` disk radii.
+pub fn decode_grid(
+    has_data: bool,
+    shape: (usize, usize),
+    radii_cells: [usize; 2],
+    heatmaps: impl FnOnce() -> super::Heatmaps,
+) -> Array2<f64> {
+    if !has_data {
+        return Array2::from_elem(shape, 0.5);
+    }
+    let h = heatmaps();
+    entropy_decode(
+        h.occupied.view(),
+        h.empty.view(),
+        radii_cells[0],
+        radii_cells[1],
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

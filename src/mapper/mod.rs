@@ -10,7 +10,7 @@ pub mod decode;
 mod vsa_kernels;
 pub mod vsa_ogm;
 
-pub use decode::entropy_decode;
+pub use decode::{decode_grid, entropy_decode};
 pub use vsa_ogm::{cell_encoding_phases, TileLayout, VsaOgm, VsaOgmConfig};
 
 use crate::error::{Error, Result};

@@ -68,7 +68,7 @@
 //! closed form draws its own seeded streams with the same distribution, so
 //! noisy runs of the two paths are different samples.
 
-use super::decode::{entropy_decode, MAX_ENTROPY_RADIUS};
+use super::decode::{decode_grid, MAX_ENTROPY_RADIUS};
 use super::spiking_neurons::{
     fractional_target, readout_cosines, readout_soma_step, round_half_away, FractionalBinder,
     RateReadout,
@@ -1206,18 +1206,12 @@ impl Mapper for SpikingVsaOgm {
     }
 
     fn grid(&mut self) -> Array2<f64> {
-        if let Some(g) = &self.decoded {
-            return g.clone();
+        if self.decoded.is_none() {
+            let has_data = self.filled.iter().any(|&f| f);
+            let (shape, radii) = (self.spec.shape(), self.config.entropy_radius_cells);
+            self.decoded = Some(decode_grid(has_data, shape, radii, || self.heatmaps()));
         }
-        let out = if self.filled.iter().any(|&f| f) {
-            let h = self.heatmaps();
-            let [r_occ, r_emp] = self.config.entropy_radius_cells;
-            entropy_decode(h.occupied.view(), h.empty.view(), r_occ, r_emp)
-        } else {
-            Array2::from_elem(self.spec.shape(), 0.5)
-        };
-        self.decoded = Some(out.clone());
-        out
+        self.decoded.clone().expect("decoded above")
     }
 
     /// Rate heatmaps: signed readout spike counts over the window divided by

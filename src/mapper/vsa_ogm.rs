@@ -38,7 +38,7 @@
 //! tiles) over the current rayon pool, so results are bitwise identical at
 //! any thread count; run inside `ThreadPool::install` to choose the count.
 
-use super::decode::{entropy_decode, MAX_ENTROPY_RADIUS};
+use super::decode::{decode_grid, MAX_ENTROPY_RADIUS};
 use super::vsa_kernels::{self as kernels, Ray, Run, CHUNK};
 use super::{validate_batch, Heatmaps, Mapper, UpdateReport};
 use crate::error::{require_positive, Error, Result};
@@ -770,18 +770,12 @@ impl Mapper for VsaOgm {
     }
 
     fn grid(&mut self) -> Array2<f64> {
-        if let Some(g) = &self.decoded {
-            return g.clone();
+        if self.decoded.is_none() {
+            let has_data = self.filled.iter().any(|&f| f);
+            let (shape, radii) = (self.spec.shape(), self.config.entropy_radius_cells);
+            self.decoded = Some(decode_grid(has_data, shape, radii, || self.heatmaps()));
         }
-        let out = if self.filled.iter().any(|&f| f) {
-            let h = self.heatmaps();
-            let [r_occ, r_emp] = self.config.entropy_radius_cells;
-            entropy_decode(h.occupied.view(), h.empty.view(), r_occ, r_emp)
-        } else {
-            Array2::from_elem(self.spec.shape(), 0.5)
-        };
-        self.decoded = Some(out.clone());
-        out
+        self.decoded.clone().expect("decoded above")
     }
 
     /// Cosine similarities `<M / ||M||, S(cell)>` per class (0 in tiles
