@@ -20,6 +20,7 @@ pub mod error;
 pub mod geometry;
 pub mod mapper;
 pub mod metrics;
+pub mod parallel;
 pub mod persist;
 pub mod rng;
 pub mod scene;
