@@ -34,8 +34,9 @@ pub fn quantise(heatmap: ArrayView2<f64>) -> Array2<u8> {
     heatmap.mapv(|h| {
         let g = h / max;
         let g2 = (g * g).clamp(0.0, 1.0);
-        // NaN cannot occur here (finite max > 0, finite h); clamp anyway.
-        (255.0 * g2).floor().clamp(0.0, 255.0) as u8
+        // 255 g2 lies in [0, 255] (NaN cannot occur: finite max > 0, finite
+        // h), so the truncating cast is the floor (and cheaper than a libm call).
+        (255.0 * g2) as u8
     })
 }
 
@@ -56,13 +57,108 @@ fn disk(radius: usize) -> Vec<(isize, isize)> {
 /// Local Shannon entropy (bits) of grey levels over a disk of `radius`
 /// cells, with zero padding at the border (see module docs).
 ///
+/// With `N = |disk|`, `n` the disk pixels inside the grid and `n_b` of them
+/// at level `b`, `H = (n log2 N - sum_b n_b log2 n_b) / N`. The usual
+/// radii 0, 1 and 2 (disks of 1, 5 and 13 pixels) evaluate
+/// `sum_b n_b log2 n_b` as `sum_i log2 c_i`, `c_i` = number of disk pixels
+/// with the level of pixel `i` (every pixel of a level-`b` group adds
+/// `log2 n_b`): a few byte compares per pixel instead of a 256-bin
+/// histogram and a sort. Larger disks use the histogram.
+///
 /// # Panics
 /// If `radius > MAX_ENTROPY_RADIUS` (callers validate it).
 pub fn local_entropy(levels: ArrayView2<u8>, radius: usize) -> Array2<f64> {
     assert!(radius <= MAX_ENTROPY_RADIUS, "entropy radius too large");
     let offsets = disk(radius);
+    match offsets.len() {
+        1 => local_entropy_pairwise::<1>(levels, &offsets),
+        5 => local_entropy_pairwise::<5>(levels, &offsets),
+        13 => local_entropy_pairwise::<13>(levels, &offsets),
+        _ => local_entropy_histogram(levels, &offsets),
+    }
+}
+
+/// The pixels of the disk around `(ix, iy)` that lie inside the grid, in
+/// offset order, written to `out`; returns how many.
+#[inline]
+fn gather_disk(
+    levels: &ArrayView2<u8>,
+    offsets: &[(isize, isize)],
+    ix: usize,
+    iy: usize,
+    out: &mut [u8],
+) -> usize {
+    let (nx, ny) = levels.dim();
+    let mut n = 0;
+    for &(dx, dy) in offsets {
+        let (x, y) = (ix as isize + dx, iy as isize + dy);
+        if x < 0 || y < 0 || x >= nx as isize || y >= ny as isize {
+            continue;
+        }
+        out[n] = levels[[x as usize, y as usize]];
+        n += 1;
+    }
+    n
+}
+
+/// `sum_i log2 c_i` over `vals` (see [`local_entropy`]).
+#[inline(always)]
+fn sum_log2_counts(vals: &[u8], log2: &[f64]) -> f64 {
+    let mut s = 0.0;
+    for &a in vals {
+        let mut same = 0usize;
+        for &b in vals {
+            same += usize::from(a == b);
+        }
+        s += log2[same];
+    }
+    s
+}
+
+/// [`local_entropy`] for a disk of `N` pixels.
+fn local_entropy_pairwise<const N: usize>(
+    levels: ArrayView2<u8>,
+    offsets: &[(isize, isize)],
+) -> Array2<f64> {
+    debug_assert_eq!(offsets.len(), N);
+    let log2: Vec<f64> = (0..=N).map(|c| (c.max(1) as f64).log2()).collect();
+    let (nx, ny) = levels.dim();
+    let r = offsets
+        .iter()
+        .map(|o| o.0.unsigned_abs())
+        .max()
+        .unwrap_or(0);
+    // A full disk in the interior has one entropy per multiset of levels;
+    // its `n log2 N` term is `N log2 N`.
+    let full = N as f64 * log2[N];
+    let inv_n = 1.0 / N as f64;
+    // Interior pixels read the disk through flat offsets into a contiguous copy.
+    let flat = levels.as_standard_layout();
+    let flat = flat.as_slice().expect("standard layout");
+    let flat_offsets: [isize; N] =
+        std::array::from_fn(|i| offsets[i].0 * ny as isize + offsets[i].1);
+    let mut out = vec![0.0f64; nx * ny];
+    let mut vals = [0u8; N];
+    for ix in 0..nx {
+        let row_inside = ix >= r && ix + r < nx;
+        for iy in 0..ny {
+            let (n, s) = if row_inside && iy >= r && iy + r < ny {
+                let centre = ix * ny + iy;
+                let v: [u8; N] =
+                    std::array::from_fn(|i| flat[centre.wrapping_add_signed(flat_offsets[i])]);
+                (full, sum_log2_counts(&v, &log2))
+            } else {
+                let n = gather_disk(&levels, offsets, ix, iy, &mut vals);
+                (n as f64 * log2[N], sum_log2_counts(&vals[..n], &log2))
+            };
+            out[ix * ny + iy] = ((n - s) * inv_n).max(0.0);
+        }
+    }
+    Array2::from_shape_vec((nx, ny), out).expect("nx * ny values")
+}
+
+fn local_entropy_histogram(levels: ArrayView2<u8>, offsets: &[(isize, isize)]) -> Array2<f64> {
     let size = offsets.len();
-    // H = (1/N) (n_in log2 N - sum_b n_b log2 n_b), N = |disk|.
     let c_log_c: Vec<f64> = (0..=size)
         .map(|c| {
             if c == 0 {
@@ -76,19 +172,14 @@ pub fn local_entropy(levels: ArrayView2<u8>, radius: usize) -> Array2<f64> {
     let (nx, ny) = levels.dim();
     let mut counts = [0u32; 256];
     let mut touched: Vec<u8> = Vec::with_capacity(size);
+    let mut vals = vec![0u8; size];
     Array2::from_shape_fn((nx, ny), |(ix, iy)| {
-        let mut inside = 0usize;
-        for &(dx, dy) in &offsets {
-            let (x, y) = (ix as isize + dx, iy as isize + dy);
-            if x < 0 || y < 0 || x >= nx as isize || y >= ny as isize {
-                continue;
-            }
-            let v = levels[[x as usize, y as usize]];
+        let inside = gather_disk(&levels, offsets, ix, iy, &mut vals);
+        for &v in &vals[..inside] {
             if counts[v as usize] == 0 {
                 touched.push(v);
             }
             counts[v as usize] += 1;
-            inside += 1;
         }
         // Sum in level order so the result does not depend on visit order.
         touched.sort_unstable();
@@ -177,6 +268,53 @@ mod tests {
         let want = -(0.6f64 * 0.6f64.log2() + 0.4 * 0.2f64.log2());
         assert!((h[[2, 2]] - want).abs() < 1e-12);
         assert_eq!(disk(2).len(), 13);
+    }
+
+    /// Straight from the definition: a 256-bin histogram per pixel.
+    fn local_entropy_plain(levels: ArrayView2<u8>, radius: usize) -> Array2<f64> {
+        let (nx, ny) = levels.dim();
+        let r = radius as isize;
+        let size = disk(radius).len() as f64;
+        Array2::from_shape_fn((nx, ny), |(ix, iy)| {
+            let mut counts = [0usize; 256];
+            for dx in -r..=r {
+                for dy in -r..=r {
+                    let (x, y) = (ix as isize + dx, iy as isize + dy);
+                    let inside = x >= 0 && y >= 0 && x < nx as isize && y < ny as isize;
+                    if dx * dx + dy * dy <= r * r && inside {
+                        counts[levels[[x as usize, y as usize]] as usize] += 1;
+                    }
+                }
+            }
+            -counts
+                .iter()
+                .filter(|&&c| c > 0)
+                .map(|&c| (c as f64 / size) * (c as f64 / size).log2())
+                .sum::<f64>()
+        })
+    }
+
+    #[test]
+    fn both_entropy_paths_equal_the_plain_definition() {
+        let mut rng = crate::rng::Rng::new(7);
+        for &(nx, ny) in &[(1usize, 1usize), (2, 7), (9, 4), (23, 31)] {
+            for &levels_used in &[2u64, 5, 256] {
+                let levels = Array2::from_shape_fn((nx, ny), |_| rng.below(levels_used) as u8);
+                // Radii 0..=2 take the pairwise path, 3 and 4 the histogram.
+                for radius in 0..=4 {
+                    let got = local_entropy(levels.view(), radius);
+                    let want = local_entropy_plain(levels.view(), radius);
+                    for (g, w) in got.iter().zip(&want) {
+                        assert!((g - w).abs() < 1e-12, "{nx}x{ny} r={radius}: {g} vs {w}");
+                    }
+                }
+                // A non-standard layout (transposed view) reads the same pixels.
+                let t = levels.t();
+                let got = local_entropy(t, 1);
+                let want = local_entropy_plain(t, 1);
+                assert!(got.iter().zip(&want).all(|(g, w)| (g - w).abs() < 1e-12));
+            }
+        }
     }
 
     #[test]
