@@ -84,7 +84,6 @@ use crate::snn::{
 };
 use crate::vsa::{half_len, half_weight, AxisPair};
 use ndarray::{Array2, ArrayView1, ArrayView2};
-use rayon::prelude::*;
 use spikemap_neurons::{PeriodicSource, PhaseSum, Resonator, ResonatorParams};
 use std::f64::consts::PI;
 
@@ -494,9 +493,9 @@ impl SpikingVsaOgm {
         let mask = p as i64 - 1;
         let noise_seed = self.config.seed ^ 0xB1_4D5E_ED00;
         let this = &*self;
-        let chunks: Vec<(usize, Vec<Contribution>)> = (0..k.div_ceil(CHUNK))
-            .into_par_iter()
-            .map(|c| {
+        let per_chunk = points.len() * CHUNK;
+        let chunks: Vec<(usize, Vec<Contribution>)> =
+            crate::parallel::map_items(k.div_ceil(CHUNK), per_chunk, |c| {
                 let (c0, c1) = (c * CHUNK, ((c + 1) * CHUNK).min(k));
                 // (group, bin, d_re, d_im) contributions, in point order.
                 let mut acc: Vec<Contribution> = Vec::new();
@@ -553,8 +552,7 @@ impl SpikingVsaOgm {
                     }
                 }
                 (c, acc)
-            })
-            .collect();
+            });
         for (_, acc) in chunks {
             for (g, kk, re, im) in acc {
                 self.memory[2 * k * g + kk] = re;
@@ -881,9 +879,8 @@ impl SpikingVsaOgm {
         let window = self.config.readout_cycles * p;
         let start = self.window_start();
         let record = self.config.record_spikes;
-        let results: Vec<(i64, Vec<u64>)> = (0..cells)
-            .into_par_iter()
-            .map(|c| {
+        let results: Vec<(i64, Vec<u64>)> =
+            crate::parallel::map_items(cells, arrivals.len(), |c| {
                 let row = &self.delays[c * k..(c + 1) * k];
                 let mut u = 0.0;
                 if noise.is_none() && p.is_power_of_two() {
@@ -910,8 +907,7 @@ impl SpikingVsaOgm {
                     }
                 }
                 (count, steps)
-            })
-            .collect();
+            });
         let spikes: u64 = mem.iter().filter(|m| m.is_some()).count() as u64
             + results
                 .iter()
