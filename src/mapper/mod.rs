@@ -9,6 +9,7 @@
 pub mod decode;
 mod vsa_kernels;
 pub mod vsa_ogm;
+mod vsa_query;
 
 pub use decode::{decode_grid, entropy_decode};
 pub use vsa_ogm::{cell_encoding_phases, TileLayout, VsaOgm, VsaOgmConfig};

@@ -40,9 +40,11 @@
 
 use super::decode::{decode_grid, MAX_ENTROPY_RADIUS};
 use super::vsa_kernels::{self as kernels, Ray, Run, CHUNK};
+use super::vsa_query::{query_groups, GroupSpectrum, QueryScratch, QueryTables};
 use super::{validate_batch, Heatmaps, Mapper, UpdateReport};
 use crate::error::{require_positive, Error, Result};
 use crate::geometry::{GridSpec, Scan};
+use crate::parallel::map_items_with;
 use crate::persist::{expect_eq, StateReader, StateWriter};
 use crate::vsa::fastmath::MAX_PHASE;
 use crate::vsa::{half_len, half_weight, AxisPair};
@@ -52,6 +54,10 @@ use std::f64::consts::PI;
 
 const STATE_KIND: &str = "VsaOgm";
 const STATE_VERSION: u32 = 1;
+/// Groups per query work item: the kernel passes over the cell tables once
+/// per batch; larger batches measured no faster (their f64 accumulators
+/// leave L1).
+const QUERY_BATCH: usize = 2;
 /// Refuse configurations whose state would exceed this many bytes.
 const MAX_STATE_BYTES: usize = 1 << 32;
 
@@ -220,12 +226,8 @@ pub struct VsaOgm {
     rate_y: Vec<f64>,
     /// `w_k` of the half spectrum.
     weights: Vec<f64>,
-    /// `A_ik` as `(q_x, K)` real and imaginary parts.
-    cell_x_re: Array2<f64>,
-    cell_x_im: Array2<f64>,
-    /// `[Re B_j, Im B_j]` per local cell row `j`, `q_y` rows of `2K` f32
-    /// (the transposed right-hand side of the query product).
-    query_rhs_t: Vec<f32>,
+    /// The cell phasors `A_ik`, `B_jk` packed in f32 for the query kernel.
+    query: QueryTables,
     /// Half spectra, group-major: group `g` at `[2 K g, 2 K (g + 1))`,
     /// real parts then imaginary parts.
     memory: Vec<f64>,
@@ -295,16 +297,7 @@ impl VsaOgm {
         let res = spec.resolution_m();
         let px = cell_encoding_phases(&axes.x, layout.q_x, res, l);
         let py = cell_encoding_phases(&axes.y, layout.q_y, res, l);
-        let cell_x_re = px.mapv(f64::cos);
-        let cell_x_im = px.mapv(f64::sin);
-        let mut query_rhs_t = vec![0.0f32; 2 * k * layout.q_y];
-        for j in 0..layout.q_y {
-            for i in 0..k {
-                let (s, c) = py[[j, i]].sin_cos();
-                query_rhs_t[2 * k * j + i] = c as f32;
-                query_rhs_t[2 * k * j + k + i] = s as f32;
-            }
-        }
+        let query = QueryTables::from_phases(px.view(), py.view());
         Ok(VsaOgm {
             spec,
             config,
@@ -313,9 +306,7 @@ impl VsaOgm {
             rate_x,
             rate_y,
             weights,
-            cell_x_re,
-            cell_x_im,
-            query_rhs_t,
+            query,
             memory: vec![0.0; groups * 2 * k],
             filled: vec![false; groups],
             heat: vec![0.0; groups * layout.q_x * layout.q_y],
@@ -561,64 +552,68 @@ impl VsaOgm {
         Some(report)
     }
 
-    /// Recomputes the heatmaps of stale groups, one group per work item:
-    /// `L = [Re; Im] of G_k conj(A_ik)` (`q_x x 2K`, built in f64, stored in
-    /// f32), then `h = L R` with `R = [Re B^T; Im B^T]` by the f32 kernel
-    /// [`kernels::query_group`] (f32 products, f32 sums over blocks of 512
-    /// terms, f64 across blocks). Per-group work keeps results independent
-    /// of the thread count.
+    /// Recomputes the heatmaps of stale groups: `G_k = w_k F_k / (D ||M||)`
+    /// per group, then the f32 query kernel [`query_groups`] (`L = G conj(A)`
+    /// formed in f32, `h = L R` with f32 products, f32 lane sums of at most
+    /// 64 terms, f64 beyond) over batches of groups. A group's result does
+    /// not depend on its batch, so results are independent of the thread
+    /// count; small jobs (MarsExplorer) run in the calling thread
+    /// ([`map_items_with`]).
     fn refresh(&mut self) {
         let stale: Vec<usize> = (0..self.stale.len()).filter(|&g| self.stale[g]).collect();
         if stale.is_empty() {
             return;
         }
         let k = self.half();
-        let (qx, qy) = (self.layout.q_x, self.layout.q_y);
+        let cells = self.layout.q_x * self.layout.q_y;
         let d = self.config.dim as f64;
-        let this = &*self;
-        let maps: Vec<Option<Vec<f64>>> = stale
-            .par_iter()
-            .map_init(
-                || vec![0.0f32; qx * 2 * k],
-                |lhs, &g| {
-                    let (re, im) = this.memory[2 * k * g..2 * k * (g + 1)].split_at(k);
-                    let mut n2 = 0.0;
-                    for i in 0..k {
-                        n2 += this.weights[i] * (re[i] * re[i] + im[i] * im[i]);
-                    }
-                    let norm = (n2 / d).sqrt();
-                    if !(norm > 0.0 && norm.is_finite()) {
-                        return None; // zero memory -> zero heatmap
-                    }
-                    let scale = 1.0 / (d * norm);
-                    let (gr, gi): (Vec<f64>, Vec<f64>) = (0..k)
-                        .map(|kk| {
-                            let s = this.weights[kk] * scale;
-                            (s * re[kk], s * im[kk])
-                        })
-                        .unzip();
-                    let mut out = vec![0.0f64; qx * qy];
-                    kernels::query_group(
-                        &gr,
-                        &gi,
-                        this.cell_x_re.as_slice().expect("standard layout"),
-                        this.cell_x_im.as_slice().expect("standard layout"),
-                        &this.query_rhs_t,
-                        lhs,
-                        &mut out,
-                    );
-                    Some(out)
-                },
-            )
-            .collect();
-        let cells = qx * qy;
-        for (&g, map) in stale.iter().zip(maps) {
-            let dst = &mut self.heat[g * cells..(g + 1) * cells];
-            match map {
-                Some(v) => dst.copy_from_slice(&v),
-                None => dst.fill(0.0),
+        // Groups with a non-zero memory and their scales 1 / (D ||M||).
+        let mut live = Vec::with_capacity(stale.len());
+        for &g in &stale {
+            let (re, im) = self.memory[2 * k * g..2 * k * (g + 1)].split_at(k);
+            // Four interleaved partial sums (fixed order) break the add
+            // latency chain.
+            let mut n2 = [0.0f64; 4];
+            for (i, (w, (r, m))) in self.weights.iter().zip(re.iter().zip(im)).enumerate() {
+                n2[i % 4] += w * (r * r + m * m);
             }
+            let norm = (((n2[0] + n2[1]) + (n2[2] + n2[3])) / d).sqrt();
+            if norm > 0.0 && norm.is_finite() {
+                live.push((g, 1.0 / (d * norm)));
+            }
+            // else: zero memory -> zero heatmap
+        }
+        // ~32 multiply-adds per ns on one AVX-512 core.
+        let work = self.query.work_per_group() / 32;
+        let batch = QUERY_BATCH;
+        let this = &*self;
+        let maps: Vec<Vec<f64>> = map_items_with(
+            live.len().div_ceil(batch),
+            work * batch,
+            || QueryScratch::new(&this.query),
+            |scratch, item| {
+                let groups: Vec<GroupSpectrum> = live
+                    [item * batch..((item + 1) * batch).min(live.len())]
+                    .iter()
+                    .map(|&(g, scale)| {
+                        let (re, im) = this.memory[2 * k * g..2 * k * (g + 1)].split_at(k);
+                        GroupSpectrum { re, im, scale }
+                    })
+                    .collect();
+                let mut out = vec![0.0f64; groups.len() * cells];
+                query_groups(&this.query, &this.weights, &groups, scratch, &mut out);
+                out
+            },
+        );
+        for &g in &stale {
+            self.heat[g * cells..(g + 1) * cells].fill(0.0);
             self.stale[g] = false;
+        }
+        for (&(g, _), map) in live
+            .iter()
+            .zip(maps.iter().flat_map(|m| m.chunks_exact(cells)))
+        {
+            self.heat[g * cells..(g + 1) * cells].copy_from_slice(map);
         }
     }
 
