@@ -209,8 +209,9 @@ pub(crate) struct GroupSpectrum<'a> {
 /// Instruction set of a query.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Path {
-    /// 16-lane AVX-512F kernel (4 x 5 register blocks).
-    #[cfg(target_arch = "x86_64")]
+    /// 16-lane AVX-512F kernel (4 x 5 register blocks); built with Rust
+    /// >= 1.89 (cfg `vsa_avx512` from `build.rs`, or the feature `avx512`).
+    #[cfg(all(target_arch = "x86_64", any(feature = "avx512", vsa_avx512)))]
     Avx512,
     /// 8-lane AVX2 + FMA kernel (2 x 5 register blocks).
     #[cfg(target_arch = "x86_64")]
@@ -226,6 +227,7 @@ impl Path {
         let mut paths = Vec::new();
         #[cfg(target_arch = "x86_64")]
         {
+            #[cfg(all(target_arch = "x86_64", any(feature = "avx512", vsa_avx512)))]
             if std::arch::is_x86_feature_detected!("avx512f") {
                 paths.push(Path::Avx512);
             }
@@ -242,7 +244,7 @@ impl Path {
     /// Whether this CPU can run the path.
     pub(crate) fn supported(self) -> bool {
         match self {
-            #[cfg(target_arch = "x86_64")]
+            #[cfg(all(target_arch = "x86_64", any(feature = "avx512", vsa_avx512)))]
             Path::Avx512 => std::arch::is_x86_feature_detected!("avx512f"),
             #[cfg(target_arch = "x86_64")]
             Path::Avx2 => {
@@ -257,6 +259,7 @@ impl Path {
     pub(crate) fn best() -> Path {
         #[cfg(target_arch = "x86_64")]
         {
+            #[cfg(all(target_arch = "x86_64", any(feature = "avx512", vsa_avx512)))]
             if std::arch::is_x86_feature_detected!("avx512f") {
                 return Path::Avx512;
             }
@@ -290,7 +293,10 @@ trait Vector: Copy {
     unsafe fn add_to_f64(self, acc: *mut f64);
 }
 
-#[cfg(target_arch = "x86_64")]
+// The AVX-512 intrinsics are stable since Rust 1.89; `build.rs` sets
+// `vsa_avx512` only for such compilers, so the MSRV (1.85) build skips them.
+#[cfg(all(target_arch = "x86_64", any(feature = "avx512", vsa_avx512)))]
+#[allow(clippy::incompatible_msrv)]
 impl Vector for __m512 {
     const LANES: usize = 16;
     const MAX_ROWS: usize = 4;
@@ -640,10 +646,11 @@ pub(crate) fn query_groups_on(
     }
     let n = groups.len();
     match path {
-        #[cfg(target_arch = "x86_64")]
+        #[cfg(all(target_arch = "x86_64", any(feature = "avx512", vsa_avx512)))]
         Path::Avx512 => {
             #[target_feature(enable = "avx512f")]
-            fn run(t: &QueryTables, n: usize, s: &mut QueryScratch, out: &mut [f64]) {
+            #[allow(clippy::incompatible_msrv)]
+            unsafe fn run(t: &QueryTables, n: usize, s: &mut QueryScratch, out: &mut [f64]) {
                 // SAFETY: this function is compiled for AVX-512F; `s` is
                 // prepared for `n` groups.
                 unsafe { query_body::<__m512>(t, n, s, out) }
@@ -654,7 +661,7 @@ pub(crate) fn query_groups_on(
         #[cfg(target_arch = "x86_64")]
         Path::Avx2 => {
             #[target_feature(enable = "avx2,fma")]
-            fn run(t: &QueryTables, n: usize, s: &mut QueryScratch, out: &mut [f64]) {
+            unsafe fn run(t: &QueryTables, n: usize, s: &mut QueryScratch, out: &mut [f64]) {
                 // SAFETY: this function is compiled for AVX2 and FMA; `s`
                 // is prepared for `n` groups.
                 unsafe { query_body::<__m256>(t, n, s, out) }
