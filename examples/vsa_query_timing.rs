@@ -3,9 +3,10 @@
 //!
 //! `RAYON_NUM_THREADS=1 cargo run --release --example vsa_query_timing`
 //!
-//! A line times `reset + update_scan` of the workload's scan with and
-//! without the heatmap query of the touched tiles, so the query costs the
-//! difference. Figures are per iteration of the fastest of a few batches.
+//! After `update_scan` of the workload's scan, a line times
+//! `invalidate_heatmaps` + `heatmaps` (the query of every touched tile and
+//! class, and assembling the two world heatmaps). Figures are per
+//! iteration of the fastest of a few batches.
 //! An optional argument `mars` or `race` runs only that workload.
 
 use spikemap::geometry::Scan;
@@ -39,23 +40,12 @@ fn time<F: FnMut()>(name: &str, iterations: usize, mut f: F) -> f64 {
 }
 
 fn report(name: &str, mapper: &mut VsaOgm, scan: &Scan, iterations: usize) {
-    let update = time(&format!("{name}: reset + update_scan"), iterations, || {
-        mapper.reset();
-        mapper.update_scan(scan).expect("valid scan");
+    mapper.reset();
+    mapper.update_scan(scan).expect("valid scan");
+    time(&format!("{name}: query (all touched tiles)"), iterations, || {
+        mapper.invalidate_heatmaps();
+        std::hint::black_box(mapper.heatmaps());
     });
-    let both = time(
-        &format!("{name}: reset + update_scan + heatmaps"),
-        iterations,
-        || {
-            mapper.reset();
-            mapper.update_scan(scan).expect("valid scan");
-            std::hint::black_box(mapper.heatmaps());
-        },
-    );
-    println!(
-        "{name}: query (difference of wall times)        {:9.4} ms",
-        both - update
-    );
 }
 
 fn main() {

@@ -378,6 +378,14 @@ impl VsaOgm {
         self.memory[2 * k * g..2 * k * (g + 1)].split_at(k)
     }
 
+    /// Forgets the cached heatmaps and grid, so the next
+    /// [`Mapper::heatmaps`] or [`Mapper::grid`] recomputes every tile that
+    /// holds data (for benchmarks of the query; results are unchanged).
+    pub fn invalidate_heatmaps(&mut self) {
+        self.stale.copy_from_slice(&self.filled);
+        self.decoded = None;
+    }
+
     fn half(&self) -> usize {
         self.rate_x.len()
     }

@@ -90,13 +90,24 @@ fn pack_row(re: &[f64], im: &[f64], dst: &mut [f32]) {
 /// (products in f64, then rounded).
 fn pack_row_scaled(re: &[f64], im: &[f64], w: Option<&[f64]>, s: f64, dst: &mut [f32]) {
     let k = re.len();
-    let blocks = dst.len() / (2 * BLOCK);
-    for (b, out) in dst.chunks_exact_mut(2 * BLOCK).take(blocks).enumerate() {
+    let ones = [1.0; BLOCK];
+    for (b, out) in dst.chunks_exact_mut(2 * BLOCK).enumerate() {
         let (o_re, o_im) = out.split_at_mut(BLOCK);
         let k0 = b * BLOCK;
         let m = BLOCK.min(k.saturating_sub(k0));
+        if m == BLOCK {
+            // Full block: fixed-length loops the compiler vectorises.
+            let (re, im) = (&re[k0..k0 + BLOCK], &im[k0..k0 + BLOCK]);
+            let w = w.map_or(&ones[..], |w| &w[k0..k0 + BLOCK]);
+            for lane in 0..BLOCK {
+                let f = w[lane] * s;
+                o_re[lane] = (f * re[lane]) as f32;
+                o_im[lane] = (f * im[lane]) as f32;
+            }
+            continue;
+        }
         for lane in 0..m {
-            let f = w.map_or(s, |w| w[k0 + lane] * s);
+            let f = w.map_or(1.0, |w| w[k0 + lane]) * s;
             o_re[lane] = (f * re[k0 + lane]) as f32;
             o_im[lane] = (f * im[k0 + lane]) as f32;
         }
@@ -476,7 +487,9 @@ unsafe fn form_lhs<V: Vector>(
 /// Register block: `acc[a][b] += sum_t l[a][t] r[b][t]` lane-wise over `n`
 /// terms (a multiple of `LANES`), for `R` rows of `l` (`CHUNK_TERMS` apart)
 /// and `C` rows of `r` (`width` apart). `acc` holds the f32 lane sums of
-/// pair `(a, b)` at `acc[a * acc_stride + b]`.
+/// pair `(a, b)` at `acc[a * acc_stride + b]`; with `flush` they are then
+/// added to the f64 lane sums at the same index of `acc64` and reset to 0
+/// (straight from the registers).
 ///
 /// # Safety
 /// As [`form_lhs`]; all rows valid for `n` values from the pointers.
@@ -487,7 +500,9 @@ unsafe fn block<V: Vector, const R: usize, const C: usize>(
     width: usize,
     n: usize,
     acc: *mut Line,
+    acc64: *mut [f64; BLOCK],
     acc_stride: usize,
+    flush: bool,
 ) {
     // SAFETY: per the function contract.
     unsafe {
@@ -513,7 +528,13 @@ unsafe fn block<V: Vector, const R: usize, const C: usize>(
         }
         for (a, row) in s.iter().enumerate() {
             for (b, v) in row.iter().enumerate() {
-                v.store(acc.add(a * acc_stride + b).cast::<f32>());
+                let at = a * acc_stride + b;
+                if flush {
+                    v.add_to_f64(acc64.add(at).cast::<f64>());
+                    V::zero().store(acc.add(at).cast::<f32>());
+                } else {
+                    v.store(acc.add(at).cast::<f32>());
+                }
             }
         }
     }
@@ -567,10 +588,14 @@ unsafe fn query_body<V: Vector>(
     let l = scratch.lhs.as_mut_slice().as_mut_ptr();
     let r = tables.b.as_slice().as_ptr();
     let acc = scratch.acc32.as_mut_ptr();
+    let acc64 = scratch.acc64.as_mut_ptr();
     let flush_every = LANE_TERMS * V::LANES;
     let (mut start, mut since_flush) = (0, 0);
     while start < width {
         let n = CHUNK_TERMS.min(width - start);
+        // Flush after this chunk if the next one would pass `LANE_TERMS`
+        // terms per lane, and after the last one.
+        let flush = since_flush + n + CHUNK_TERMS > flush_every || start + n == width;
         for grp in 0..groups {
             // SAFETY: the packed buffers have `width` values per row (`lhs`:
             // `CHUNK_TERMS`), 64-byte aligned rows, `width` a multiple of 32
@@ -594,7 +619,9 @@ unsafe fn query_body<V: Vector>(
                                 width,
                                 n,
                                 acc.add(grp * pairs + i0 * cols + j0),
-                                cols
+                                acc64.add(grp * pairs + i0 * cols + j0),
+                                cols,
+                                flush
                             )
                         )
                     };
@@ -602,15 +629,7 @@ unsafe fn query_body<V: Vector>(
             }
         }
         start += n;
-        since_flush += n;
-        if since_flush >= flush_every || start == width {
-            for (a32, a64) in scratch.acc32.iter_mut().zip(scratch.acc64.iter_mut()) {
-                // SAFETY: a 64-byte aligned line of 16 f32 and 16 f64.
-                unsafe { V::load(a32.0.as_ptr()).add_to_f64(a64.as_mut_ptr()) };
-                *a32 = Line([0.0; BLOCK]);
-            }
-            since_flush = 0;
-        }
+        since_flush = if flush { 0 } else { since_flush + n };
     }
     for (o, a64) in out.iter_mut().zip(&scratch.acc64) {
         *o = a64[..V::LANES].iter().sum();
