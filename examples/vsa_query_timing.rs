@@ -42,10 +42,14 @@ fn time<F: FnMut()>(name: &str, iterations: usize, mut f: F) -> f64 {
 fn report(name: &str, mapper: &mut VsaOgm, scan: &Scan, iterations: usize) {
     mapper.reset();
     mapper.update_scan(scan).expect("valid scan");
-    time(&format!("{name}: query (all touched tiles)"), iterations, || {
-        mapper.invalidate_heatmaps();
-        std::hint::black_box(mapper.heatmaps());
-    });
+    time(
+        &format!("{name}: query (all touched tiles)"),
+        iterations,
+        || {
+            mapper.invalidate_heatmaps();
+            std::hint::black_box(mapper.heatmaps());
+        },
+    );
 }
 
 fn main() {

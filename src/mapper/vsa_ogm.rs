@@ -560,13 +560,13 @@ impl VsaOgm {
         Some(report)
     }
 
-    /// Recomputes the heatmaps of stale groups: `G_k = w_k F_k / (D ||M||)`
-    /// per group, then the f32 query kernel [`query_groups`] (`L = G conj(A)`
-    /// formed in f32, `h = L R` with f32 products, f32 lane sums of at most
-    /// 64 terms, f64 beyond) over batches of groups. A group's result does
-    /// not depend on its batch, so results are independent of the thread
-    /// count; small jobs (MarsExplorer) run in the calling thread
-    /// ([`map_items_with`]).
+    /// Recomputes the heatmaps of stale groups with the f32 query kernel
+    /// [`query_groups`] (`G_k = w_k F_k`, `L = G conj(A)` formed in f32,
+    /// `h = L R / (D ||M||)` with f32 products, f32 lane sums of at most 64
+    /// terms, f64 beyond) over fixed batches of [`QUERY_BATCH`] groups. A
+    /// group's result does not depend on its batch, so results are
+    /// independent of the thread count; small jobs (MarsExplorer) run in
+    /// the calling thread ([`map_items_with`]).
     fn refresh(&mut self) {
         let stale: Vec<usize> = (0..self.stale.len()).filter(|&g| self.stale[g]).collect();
         if stale.is_empty() {
@@ -575,53 +575,31 @@ impl VsaOgm {
         let k = self.half();
         let cells = self.layout.q_x * self.layout.q_y;
         let d = self.config.dim as f64;
-        // Groups with a non-zero memory and their scales 1 / (D ||M||).
-        let mut live = Vec::with_capacity(stale.len());
-        for &g in &stale {
-            let (re, im) = self.memory[2 * k * g..2 * k * (g + 1)].split_at(k);
-            // Four interleaved partial sums (fixed order) break the add
-            // latency chain.
-            let mut n2 = [0.0f64; 4];
-            for (i, (w, (r, m))) in self.weights.iter().zip(re.iter().zip(im)).enumerate() {
-                n2[i % 4] += w * (r * r + m * m);
-            }
-            let norm = (((n2[0] + n2[1]) + (n2[2] + n2[3])) / d).sqrt();
-            if norm > 0.0 && norm.is_finite() {
-                live.push((g, 1.0 / (d * norm)));
-            }
-            // else: zero memory -> zero heatmap
-        }
-        // ~32 multiply-adds per ns on one AVX-512 core.
-        let work = self.query.work_per_group() / 32;
-        let batch = QUERY_BATCH;
         let this = &*self;
+        // ~32 multiply-adds per ns on one AVX-512 core.
+        let work = QUERY_BATCH * this.query.work_per_group() / 32;
         let maps: Vec<Vec<f64>> = map_items_with(
-            live.len().div_ceil(batch),
-            work * batch,
+            stale.len().div_ceil(QUERY_BATCH),
+            work,
             || QueryScratch::new(&this.query),
             |scratch, item| {
-                let groups: Vec<GroupSpectrum> = live
-                    [item * batch..((item + 1) * batch).min(live.len())]
+                let batch = &stale[item * QUERY_BATCH..((item + 1) * QUERY_BATCH).min(stale.len())];
+                let spectra: Vec<GroupSpectrum> = batch
                     .iter()
-                    .map(|&(g, scale)| {
+                    .map(|&g| {
                         let (re, im) = this.memory[2 * k * g..2 * k * (g + 1)].split_at(k);
-                        GroupSpectrum { re, im, scale }
+                        GroupSpectrum { re, im }
                     })
                     .collect();
-                let mut out = vec![0.0f64; groups.len() * cells];
-                query_groups(&this.query, &this.weights, &groups, scratch, &mut out);
+                let mut out = vec![0.0f64; batch.len() * cells];
+                query_groups(&this.query, &this.weights, d, &spectra, scratch, &mut out);
                 out
             },
         );
-        for &g in &stale {
-            self.heat[g * cells..(g + 1) * cells].fill(0.0);
-            self.stale[g] = false;
-        }
-        for (&(g, _), map) in live
-            .iter()
-            .zip(maps.iter().flat_map(|m| m.chunks_exact(cells)))
-        {
+        let heat = maps.iter().flat_map(|m| m.chunks_exact(cells));
+        for (&g, map) in stale.iter().zip(heat) {
             self.heat[g * cells..(g + 1) * cells].copy_from_slice(map);
+            self.stale[g] = false;
         }
     }
 

@@ -83,14 +83,18 @@ fn packed_width(k: usize) -> usize {
 /// Writes bins `(re[k], im[k])` rounded to f32 into the packed row `dst`
 /// (see the module docs); padding bins are zero.
 fn pack_row(re: &[f64], im: &[f64], dst: &mut [f32]) {
-    pack_row_scaled(re, im, None, 1.0, dst)
+    pack_weighted(re, im, None, dst);
 }
 
-/// [`pack_row`] of `(w_k s re[k], w_k s im[k])`, with `w_k = 1` for `None`
-/// (products in f64, then rounded).
-fn pack_row_scaled(re: &[f64], im: &[f64], w: Option<&[f64]>, s: f64, dst: &mut [f32]) {
+/// [`pack_row`] of `(w_k re[k], w_k im[k])` (`w_k = 1` for `None`; product
+/// in f64, then rounded); returns `sum_k w_k (re[k]^2 + im[k]^2)` in f64
+/// (16 lane sums in a fixed order). Inlined into the vector builds, where
+/// the full blocks vectorise.
+#[inline(always)]
+fn pack_weighted(re: &[f64], im: &[f64], w: Option<&[f64]>, dst: &mut [f32]) -> f64 {
     let k = re.len();
     let ones = [1.0; BLOCK];
+    let mut energy = [0.0f64; BLOCK];
     for (b, out) in dst.chunks_exact_mut(2 * BLOCK).enumerate() {
         let (o_re, o_im) = out.split_at_mut(BLOCK);
         let k0 = b * BLOCK;
@@ -100,20 +104,24 @@ fn pack_row_scaled(re: &[f64], im: &[f64], w: Option<&[f64]>, s: f64, dst: &mut 
             let (re, im) = (&re[k0..k0 + BLOCK], &im[k0..k0 + BLOCK]);
             let w = w.map_or(&ones[..], |w| &w[k0..k0 + BLOCK]);
             for lane in 0..BLOCK {
-                let f = w[lane] * s;
-                o_re[lane] = (f * re[lane]) as f32;
-                o_im[lane] = (f * im[lane]) as f32;
+                let (r, i) = (re[lane], im[lane]);
+                energy[lane] += w[lane] * (r * r + i * i);
+                o_re[lane] = (w[lane] * r) as f32;
+                o_im[lane] = (w[lane] * i) as f32;
             }
             continue;
         }
         for lane in 0..m {
-            let f = w.map_or(1.0, |w| w[k0 + lane]) * s;
-            o_re[lane] = (f * re[k0 + lane]) as f32;
-            o_im[lane] = (f * im[k0 + lane]) as f32;
+            let (r, i) = (re[k0 + lane], im[k0 + lane]);
+            let wk = w.map_or(1.0, |w| w[k0 + lane]);
+            energy[lane] += wk * (r * r + i * i);
+            o_re[lane] = (wk * r) as f32;
+            o_im[lane] = (wk * i) as f32;
         }
         o_re[m..].fill(0.0);
         o_im[m..].fill(0.0);
     }
+    energy.iter().sum()
 }
 
 /// The group-independent tables of the query: packed `A` (`q_x` rows) and
@@ -183,6 +191,8 @@ pub(crate) struct QueryScratch {
     lhs: AlignedF32,
     acc32: Vec<Line>,
     acc64: Vec<[f64; BLOCK]>,
+    /// `1 / (D ||M||)` per group (0 for a zero memory).
+    scales: Vec<f64>,
 }
 
 impl QueryScratch {
@@ -192,6 +202,7 @@ impl QueryScratch {
             lhs: AlignedF32::zeros(tables.rows * CHUNK_TERMS),
             acc32: Vec::new(),
             acc64: Vec::new(),
+            scales: Vec::new(),
         }
     }
 
@@ -205,16 +216,15 @@ impl QueryScratch {
         self.acc32.resize(pairs, Line([0.0; BLOCK]));
         self.acc64.clear();
         self.acc64.resize(pairs, [0.0; BLOCK]);
+        self.scales.clear();
     }
 }
 
-/// One memory to query: half spectrum `F = re + i im` (length `K`) and the
-/// scale `s` of `G_k = w_k s F_k`.
+/// One memory to query: its half spectrum `F = re + i im` (length `K`).
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct GroupSpectrum<'a> {
     pub re: &'a [f64],
     pub im: &'a [f64],
-    pub scale: f64,
 }
 
 /// Instruction set of a query.
@@ -573,16 +583,32 @@ macro_rules! block_dispatch {
 /// operations applied to one group do not depend on the other groups.
 ///
 /// # Safety
-/// The CPU supports `V`'s instruction set; `scratch` is prepared for
-/// `groups` groups with their packed `G`.
+/// The CPU supports `V`'s instruction set; `scratch` is prepared for the
+/// groups; shapes are checked.
 #[inline(always)]
 unsafe fn query_body<V: Vector>(
     tables: &QueryTables,
-    groups: usize,
+    weights: &[f64],
+    dim: f64,
+    spectra: &[GroupSpectrum],
     scratch: &mut QueryScratch,
     out: &mut [f64],
 ) {
     let (rows, cols, width) = (tables.rows, tables.cols, tables.width);
+    let groups = spectra.len();
+    for (spec, dst) in spectra
+        .iter()
+        .zip(scratch.g.as_mut_slice().chunks_exact_mut(width))
+    {
+        // ||M||^2 = sum_k w_k |F_k|^2 / D; the heatmap is scaled by
+        // 1 / (D ||M||) in f64 at the end.
+        let n2 = pack_weighted(spec.re, spec.im, Some(weights), dst);
+        let norm = (n2 / dim).sqrt();
+        let ok = norm > 0.0 && norm.is_finite();
+        scratch
+            .scales
+            .push(if ok { 1.0 / (dim * norm) } else { 0.0 });
+    }
     let pairs = rows * cols;
     let (g, a) = (scratch.g.as_slice().as_ptr(), tables.a.as_slice().as_ptr());
     let l = scratch.lhs.as_mut_slice().as_mut_ptr();
@@ -631,8 +657,20 @@ unsafe fn query_body<V: Vector>(
         start += n;
         since_flush = if flush { 0 } else { since_flush + n };
     }
-    for (o, a64) in out.iter_mut().zip(&scratch.acc64) {
-        *o = a64[..V::LANES].iter().sum();
+    let pairs_of = scratch.acc64.chunks_exact(pairs);
+    for ((o, a64), &scale) in out
+        .chunks_exact_mut(pairs)
+        .zip(pairs_of)
+        .zip(&scratch.scales)
+    {
+        for (o, a) in o.iter_mut().zip(a64) {
+            // A zero memory gives 0 (not 0 times a non-finite sum).
+            *o = if scale == 0.0 {
+                0.0
+            } else {
+                a[..V::LANES].iter().sum::<f64>() * scale
+            };
+        }
     }
 }
 
@@ -644,110 +682,146 @@ pub(crate) fn query_groups_on(
     path: Path,
     tables: &QueryTables,
     weights: &[f64],
-    groups: &[GroupSpectrum],
+    dim: f64,
+    spectra: &[GroupSpectrum],
     scratch: &mut QueryScratch,
     out: &mut [f64],
 ) {
-    let (k, width) = (tables.bins, tables.width);
+    let k = tables.bins;
     assert!(
         weights.len() == k
-            && groups.iter().all(|g| g.re.len() == k && g.im.len() == k)
-            && out.len() == groups.len() * tables.rows * tables.cols,
+            && spectra.iter().all(|g| g.re.len() == k && g.im.len() == k)
+            && out.len() == spectra.len() * tables.rows * tables.cols,
         "query shapes"
     );
     assert!(path.supported(), "path not supported here");
-    scratch.prepare(tables, groups.len());
-    for (grp, dst) in groups
-        .iter()
-        .zip(scratch.g.as_mut_slice().chunks_exact_mut(width))
-    {
-        pack_row_scaled(grp.re, grp.im, Some(weights), grp.scale, dst);
-    }
-    let n = groups.len();
+    scratch.prepare(tables, spectra.len());
     match path {
         #[cfg(all(target_arch = "x86_64", any(feature = "avx512", vsa_avx512)))]
         Path::Avx512 => {
             #[target_feature(enable = "avx512f")]
             #[allow(clippy::incompatible_msrv)]
-            unsafe fn run(t: &QueryTables, n: usize, s: &mut QueryScratch, out: &mut [f64]) {
+            unsafe fn run(
+                t: &QueryTables,
+                w: &[f64],
+                d: f64,
+                g: &[GroupSpectrum],
+                s: &mut QueryScratch,
+                out: &mut [f64],
+            ) {
                 // SAFETY: this function is compiled for AVX-512F; `s` is
-                // prepared for `n` groups.
-                unsafe { query_body::<__m512>(t, n, s, out) }
+                // prepared for `g`.
+                unsafe { query_body::<__m512>(t, w, d, g, s, out) }
             }
             // SAFETY: the CPU supports AVX-512F (asserted above).
-            unsafe { run(tables, n, scratch, out) }
+            unsafe { run(tables, weights, dim, spectra, scratch, out) }
         }
         #[cfg(target_arch = "x86_64")]
         Path::Avx2 => {
             #[target_feature(enable = "avx2,fma")]
-            unsafe fn run(t: &QueryTables, n: usize, s: &mut QueryScratch, out: &mut [f64]) {
+            unsafe fn run(
+                t: &QueryTables,
+                w: &[f64],
+                d: f64,
+                g: &[GroupSpectrum],
+                s: &mut QueryScratch,
+                out: &mut [f64],
+            ) {
                 // SAFETY: this function is compiled for AVX2 and FMA; `s`
-                // is prepared for `n` groups.
-                unsafe { query_body::<__m256>(t, n, s, out) }
+                // is prepared for `g`.
+                unsafe { query_body::<__m256>(t, w, d, g, s, out) }
             }
             // SAFETY: the CPU supports AVX2 and FMA (asserted above).
-            unsafe { run(tables, n, scratch, out) }
+            unsafe { run(tables, weights, dim, spectra, scratch, out) }
         }
         // SAFETY: portable code needs no special instructions; `scratch` is
-        // prepared for `n` groups.
-        Path::Portable => unsafe { query_body::<Portable>(tables, n, scratch, out) },
+        // prepared for `spectra`.
+        Path::Portable => unsafe {
+            query_body::<Portable>(tables, weights, dim, spectra, scratch, out)
+        },
     }
 }
 
-/// Heatmaps of a batch of tiles and classes: for group `g`,
-/// `out[g q_x q_y + i q_y + j] = Re sum_k G_k conj(A_ik) conj(B_jk)` with
-/// `G_k = w_k s_g F_gk` (`F_g` of length `K`, weights `w`, scale `s_g`), on
-/// the fastest path of this CPU (see the module docs for the precision).
-/// Each group's result does not depend on the rest of the batch.
+/// Heatmaps of a batch of tiles and classes: for memory `g` with half
+/// spectrum `F_g` (length `K`) and half-spectrum weights `w`,
+/// `out[g q_x q_y + i q_y + j] = Re sum_k w_k F_gk conj(A_ik) conj(B_jk) / (D ||M_g||)`,
+/// `||M_g||^2 = sum_k w_k |F_gk|^2 / D`, and 0 for a zero (or
+/// non-finite) memory; on the fastest path of this CPU (see the module
+/// docs for the precision). Each group's result does not depend on the
+/// rest of the batch.
 pub(crate) fn query_groups(
     tables: &QueryTables,
     weights: &[f64],
-    groups: &[GroupSpectrum],
+    dim: f64,
+    spectra: &[GroupSpectrum],
     scratch: &mut QueryScratch,
     out: &mut [f64],
 ) {
-    query_groups_on(Path::best(), tables, weights, groups, scratch, out)
+    query_groups_on(Path::best(), tables, weights, dim, spectra, scratch, out)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    /// Deterministic test data: `G`, `A`, `B` and the f64 reference.
+    /// Deterministic test data: `F`, weights, `A`, `B` and the f64
+    /// reference heatmap.
     struct Case {
         k: usize,
-        g_re: Vec<f64>,
-        g_im: Vec<f64>,
+        dim: f64,
+        f_re: Vec<f64>,
+        f_im: Vec<f64>,
+        weights: Vec<f64>,
         tables: QueryTables,
         want: Vec<f64>,
     }
 
+    impl Case {
+        fn spectrum(&self) -> GroupSpectrum<'_> {
+            GroupSpectrum {
+                re: &self.f_re,
+                im: &self.f_im,
+            }
+        }
+    }
+
     fn case(k: usize, qx: usize, qy: usize) -> Case {
         let wave = |i: usize, f: f64| (i as f64 * f).sin();
-        let g_re: Vec<f64> = (0..k).map(|i| wave(i, 0.37) * 1e-3).collect();
-        let g_im: Vec<f64> = (0..k).map(|i| wave(i, 1.91) * 1e-3).collect();
+        let f_re: Vec<f64> = (0..k).map(|i| wave(i, 0.37) * 30.0).collect();
+        let f_im: Vec<f64> = (0..k).map(|i| wave(i, 1.91) * 30.0).collect();
         let a_re: Vec<f64> = (0..qx * k).map(|i| wave(i, 0.53)).collect();
         let a_im: Vec<f64> = (0..qx * k).map(|i| wave(i, 2.17)).collect();
         let b_re: Vec<f64> = (0..qy * k).map(|i| wave(i, 0.71)).collect();
         let b_im: Vec<f64> = (0..qy * k).map(|i| wave(i, 1.13)).collect();
+        // Half-spectrum weights of an even dimension D = 2 (K - 1).
+        let weights: Vec<f64> = (0..k)
+            .map(|i| if i == 0 || i + 1 == k { 1.0 } else { 2.0 })
+            .collect();
+        let dim = (2 * k.max(2) - 2) as f64;
+        let n2: f64 = (0..k)
+            .map(|i| weights[i] * (f_re[i] * f_re[i] + f_im[i] * f_im[i]))
+            .sum();
+        let scale = 1.0 / (dim * (n2 / dim).sqrt());
         let mut want = vec![0.0; qx * qy];
         for i in 0..qx {
             for j in 0..qy {
-                // Re sum_k G_k conj(A_ik) conj(B_jk), all in f64.
+                // Re sum_k w_k F_k conj(A_ik) conj(B_jk) / (D ||M||), in f64.
                 for kk in 0..k {
-                    let (gr, gi) = (g_re[kk], g_im[kk]);
+                    let (gr, gi) = (weights[kk] * f_re[kk], weights[kk] * f_im[kk]);
                     let (ar, ai) = (a_re[i * k + kk], -a_im[i * k + kk]);
                     let (br, bi) = (b_re[j * k + kk], -b_im[j * k + kk]);
                     let (pr, pi) = (gr * ar - gi * ai, gr * ai + gi * ar);
-                    want[i * qy + j] += pr * br - pi * bi;
+                    want[i * qy + j] += (pr * br - pi * bi) * scale;
                 }
             }
         }
         let tables = QueryTables::from_parts(k, &a_re, &a_im, &b_re, &b_im);
         Case {
             k,
-            g_re,
-            g_im,
+            dim,
+            f_re,
+            f_im,
+            weights,
             tables,
             want,
         }
@@ -770,13 +844,15 @@ mod tests {
         let c = case(700, 5, 12);
         let mut out = vec![0.0; 5 * 12];
         let mut scratch = QueryScratch::new(&c.tables);
-        let ones = vec![1.0; c.k];
-        let g = GroupSpectrum {
-            re: &c.g_re,
-            im: &c.g_im,
-            scale: 1.0,
-        };
-        query_groups(&c.tables, &ones, &[g], &mut scratch, &mut out);
+        let spectra = [c.spectrum()];
+        query_groups(
+            &c.tables,
+            &c.weights,
+            c.dim,
+            &spectra,
+            &mut scratch,
+            &mut out,
+        );
         let (worst, scale) = worst_error(&out, &c.want);
         assert!(scale > 1e-3, "degenerate test data");
         assert!(worst < 1e-5 * scale, "worst {worst} against {scale}");
@@ -786,9 +862,13 @@ mod tests {
     fn every_available_path_matches_the_f64_reference() {
         let paths = Path::available();
         assert!(paths.contains(&Path::Portable));
+        #[cfg(all(target_arch = "x86_64", any(feature = "avx512", vsa_avx512)))]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            assert!(paths.contains(&Path::Avx512) && Path::best() == Path::Avx512);
+        }
         // Shapes: every row-block size 1..=4 and column-block size 1..=5 of
         // each path occurs; K = 33 is mostly padding, K = 2049 the
-        // MarsExplorer spectrum (several flushes of 1024 terms per lane set).
+        // MarsExplorer spectrum (several flushes of 64 terms per lane).
         for (k, qx, qy) in [
             (2049, 10, 10),
             (33, 13, 13),
@@ -799,42 +879,60 @@ mod tests {
             (64, 2, 3),
         ] {
             let c = case(k, qx, qy);
+            let cells = qx * qy;
             let mut scratch = QueryScratch::new(&c.tables);
-            // Weights 2 and scale 1/2 must cancel up to rounding.
-            let w = vec![2.0; k];
             for &path in &paths {
-                let mut out = vec![f64::NAN; qx * qy];
-                let g = GroupSpectrum {
-                    re: &c.g_re,
-                    im: &c.g_im,
-                    scale: 0.5,
-                };
-                query_groups_on(path, &c.tables, &w, &[g], &mut scratch, &mut out);
+                let mut out = vec![f64::NAN; cells];
+                let spectra = [c.spectrum()];
+                query_groups_on(
+                    path,
+                    &c.tables,
+                    &c.weights,
+                    c.dim,
+                    &spectra,
+                    &mut scratch,
+                    &mut out,
+                );
                 let (worst, scale) = worst_error(&out, &c.want);
                 assert!(scale > 1e-4, "degenerate test data for {k} {qx} {qy}");
                 assert!(
                     worst <= 1e-5 * scale,
                     "{path:?} K {k} {qx}x{qy}: worst {worst} against {scale}"
                 );
-                // In a batch (after a zero and a doubled spectrum, with a
-                // reused scratch) the group gives bitwise the same result.
+                // In a batch, after a zero and a doubled spectrum (which
+                // normalises to the same heatmap, exactly: scaling by 2 is
+                // exact) and with a reused scratch, the group gives
+                // bitwise the same result.
                 let zero = vec![0.0; k];
+                let (re2, im2): (Vec<f64>, Vec<f64>) = c
+                    .f_re
+                    .iter()
+                    .zip(&c.f_im)
+                    .map(|(r, i)| (2.0 * r, 2.0 * i))
+                    .unzip();
                 let batch = [
                     GroupSpectrum {
                         re: &zero,
                         im: &zero,
-                        scale: 1.0,
                     },
-                    GroupSpectrum { scale: 1.0, ..g },
-                    g,
+                    GroupSpectrum { re: &re2, im: &im2 },
+                    c.spectrum(),
                 ];
-                let mut again = vec![f64::NAN; 3 * qx * qy];
-                query_groups_on(path, &c.tables, &w, &batch, &mut scratch, &mut again);
-                let cells = qx * qy;
-                assert!(again[..cells].iter().all(|&v| v == 0.0));
-                for (d, o) in again[cells..2 * cells].iter().zip(&out) {
-                    assert!((d - 2.0 * o).abs() <= 1e-5 * scale, "{path:?} doubled");
-                }
+                let mut again = vec![f64::NAN; 3 * cells];
+                query_groups_on(
+                    path,
+                    &c.tables,
+                    &c.weights,
+                    c.dim,
+                    &batch,
+                    &mut scratch,
+                    &mut again,
+                );
+                assert!(
+                    again[..cells].iter().all(|&v| v == 0.0),
+                    "{path:?} zero memory"
+                );
+                assert_eq!(&again[cells..2 * cells], &out[..], "{path:?} doubled");
                 assert_eq!(
                     &again[2 * cells..],
                     &out[..],
