@@ -504,6 +504,7 @@ unsafe fn form_lhs<V: Vector>(
 /// # Safety
 /// As [`form_lhs`]; all rows valid for `n` values from the pointers.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 unsafe fn block<V: Vector, const R: usize, const C: usize>(
     l: *const f32,
     r: *const f32,
