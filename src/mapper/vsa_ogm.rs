@@ -603,14 +603,23 @@ impl VsaOgm {
         }
     }
 
+    /// The world heatmap of `class` from the tile heatmaps, copied tile
+    /// row by tile row (cropped at the grid's edge).
     fn assemble(&self, class: usize) -> Array2<f64> {
         let (qx, qy) = (self.layout.q_x, self.layout.q_y);
         let n_tiles = self.layout.n_tiles();
-        Array2::from_shape_fn(self.spec.shape(), |(ix, iy)| {
-            let (tx, ty) = self.layout.tile_of_cell(ix, iy);
-            let g = class * n_tiles + self.layout.tile_index(tx, ty);
-            self.heat[g * qx * qy + (ix - tx * qx) * qy + (iy - ty * qy)]
-        })
+        let (nx, ny) = self.spec.shape();
+        let mut out = Array2::zeros((nx, ny));
+        let dst = out.as_slice_mut().expect("standard layout");
+        for (ix, row) in dst.chunks_exact_mut(ny).enumerate() {
+            let tx = ix / qx;
+            for (ty, part) in row.chunks_mut(qy).enumerate() {
+                let g = class * n_tiles + self.layout.tile_index(tx, ty);
+                let src = g * qx * qy + (ix - tx * qx) * qy;
+                part.copy_from_slice(&self.heat[src..src + part.len()]);
+            }
+        }
+        out
     }
 
     /// Loads a mapper written by [`Mapper::save`].
