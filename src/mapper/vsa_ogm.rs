@@ -29,10 +29,15 @@
 //! tile's heatmap is `Re sum_k w_k F_k conj(A_ik) conj(B_jk) / (D ||M||)`
 //! with per-axis cell phasor tables `A_ik = e^{i phi^X_k c_i / l}`,
 //! `B_jk = e^{i phi^Y_k c_j / l}`: one real matrix product
-//! `(q_x x 2K) (2K x q_y)` per tile and class, in f32 with f64 sums across
-//! blocks of 512 terms (heatmaps within ~1e-7 of the f64 values; tested to
-//! 1e-5 of the heatmap maximum). Only tiles touched since the
-//! last query are recomputed. [`Mapper::update_scan`] sums the evenly spaced
+//! `(q_x x 2K) (2K x q_y)` per tile and class (`vsa_query`): f32 tables,
+//! `L = w F conj(A)` formed in f32 one L1-sized chunk of bins at a time,
+//! f32 products, f32 lane sums of at most 64 terms added in f64, and the
+//! factor `1 / (D ||M||)` applied in f64 (heatmaps within ~1e-7 of the f64
+//! values; tested to 1e-5 of the heatmap maximum on every path). An
+//! AVX-512 kernel (4 x 5 register blocks of 16 lanes) is chosen at run
+//! time, else AVX2 + FMA, else portable code. Only tiles touched since the
+//! last query are recomputed, in fixed batches of two tile-classes.
+//! [`Mapper::update_scan`] sums the evenly spaced
 //! interpolated points of a ray in closed form (a geometric series per run
 //! of points in one tile). Work is split in fixed chunks (frequency bins,
 //! tiles) over the current rayon pool, so results are bitwise identical at
