@@ -320,7 +320,7 @@ trait Vector: Copy {
 #[allow(clippy::incompatible_msrv)]
 impl Vector for __m512 {
     const LANES: usize = 16;
-    const MAX_ROWS: usize = 5;
+    const MAX_ROWS: usize = 4;
     const MAX_COLS: usize = 5;
     #[inline(always)]
     unsafe fn zero() -> Self {
@@ -562,7 +562,7 @@ fn split(n: usize, max: usize) -> impl Iterator<Item = (usize, usize)> {
 /// Calls `block::<V, r, c>` for run-time `r <= 4`, `c <= 5`.
 macro_rules! block_dispatch {
     ($v:ty, $r:expr, $c:expr, $args:tt) => {
-        block_dispatch!(@rows $v, $r, $c, $args, [1, 2, 3, 4, 5])
+        block_dispatch!(@rows $v, $r, $c, $args, [1, 2, 3, 4])
     };
     (@rows $v:ty, $r:expr, $c:expr, $args:tt, [$($rr:literal),*]) => {
         match $r {
