@@ -1,12 +1,16 @@
 //! Query kernel of the exact VSA-OGM mapper: tile heatmaps from memories.
 //!
 //! The heatmap of one tile and class is
-//! `out[i q_y + j] = Re sum_k G_k conj(A_ik) conj(B_jk)` for the weighted,
-//! normalised half spectrum `G` (length `K`) of the memory and the cell
-//! phasors `A` (`q_x x K`) and `B` (`q_y x K`). With
+//! `out[i q_y + j] = s Re sum_k G_k conj(A_ik) conj(B_jk)` for the weighted
+//! half spectrum `G_k = w_k F_k` (length `K`) of the memory, the cell
+//! phasors `A` (`q_x x K`) and `B` (`q_y x K`), and `s = 1 / (D ||M||)`,
+//! `||M||^2 = sum_k w_k |F_k|^2 / D` (0 for a zero memory). With
 //! `L_ik = G_k conj(A_ik)` this is the real matrix product
-//! `out[i][j] = sum_t L[i][t] R[j][t]` over `2K` terms
-//! (`Re L Re B + Im L Im B`).
+//! `out[i][j] = s sum_t L[i][t] R[j][t]` over `2K` terms
+//! (`Re L Re B + Im L Im B`). A call handles a batch of memories, chunk by
+//! chunk of the `2K` terms, so the chunk of the tables is reused from L1
+//! by every memory of the batch; each memory's operations are the same
+//! whatever the batch.
 //!
 //! # Layout
 //!
@@ -20,11 +24,12 @@
 //!
 //! # Precision and order of operations
 //!
-//! `G` and the phasor tables are rounded to f32, `L` is formed in f32 (one
-//! multiply and one fused multiply-add per part), the products are f32.
+//! `G` (formed in f64) and the phasor tables are rounded to f32, `L` is
+//! formed in f32 (one multiply and one fused multiply-add per part), the
+//! products are f32.
 //! Each vector lane sums at most [`LANE_TERMS`] (64) products in f32 before
 //! its partial sum is added to an f64 lane accumulator; the lanes are summed
-//! in f64 at the end. Heatmaps are within ~1e-7 of the f64 values (tested to
+//! in f64 at the end and multiplied by `s`. Heatmaps are within ~1e-7 of the f64 values (tested to
 //! 1e-5 of the maximum on every path). The blocking is fixed by the shapes,
 //! so results depend only on the inputs and on the path chosen for the CPU
 //! (AVX-512F, AVX2 + FMA or portable), never on the thread count.
