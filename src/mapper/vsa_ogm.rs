@@ -29,10 +29,15 @@
 //! tile's heatmap is `Re sum_k w_k F_k conj(A_ik) conj(B_jk) / (D ||M||)`
 //! with per-axis cell phasor tables `A_ik = e^{i phi^X_k c_i / l}`,
 //! `B_jk = e^{i phi^Y_k c_j / l}`: one real matrix product
-//! `(q_x x 2K) (2K x q_y)` per tile and class, in f32 with f64 sums across
-//! blocks of 512 terms (heatmaps within ~1e-7 of the f64 values; tested to
-//! 1e-5 of the heatmap maximum). Only tiles touched since the
-//! last query are recomputed. [`Mapper::update_scan`] sums the evenly spaced
+//! `(q_x x 2K) (2K x q_y)` per tile and class (`vsa_query`): f32 tables,
+//! `L = w F conj(A)` formed in f32 one L1-sized chunk of bins at a time,
+//! f32 products, f32 lane sums of at most 64 terms added in f64, and the
+//! factor `1 / (D ||M||)` applied in f64 (heatmaps within ~1e-7 of the f64
+//! values; tested to 1e-5 of the heatmap maximum on every path). An
+//! AVX-512 kernel (4 x 5 register blocks of 16 lanes) is chosen at run
+//! time, else AVX2 + FMA, else portable code. Only tiles touched since the
+//! last query are recomputed, in fixed batches of two tile-classes.
+//! [`Mapper::update_scan`] sums the evenly spaced
 //! interpolated points of a ray in closed form (a geometric series per run
 //! of points in one tile). Work is split in fixed chunks (frequency bins,
 //! tiles) over the current rayon pool, so results are bitwise identical at
@@ -40,9 +45,11 @@
 
 use super::decode::{decode_grid, MAX_ENTROPY_RADIUS};
 use super::vsa_kernels::{self as kernels, Ray, Run, CHUNK};
+use super::vsa_query::{query_groups, GroupSpectrum, QueryScratch, QueryTables};
 use super::{validate_batch, Heatmaps, Mapper, UpdateReport};
 use crate::error::{require_positive, Error, Result};
 use crate::geometry::{GridSpec, Scan};
+use crate::parallel::map_items_with;
 use crate::persist::{expect_eq, StateReader, StateWriter};
 use crate::vsa::fastmath::MAX_PHASE;
 use crate::vsa::{half_len, half_weight, AxisPair};
@@ -52,6 +59,10 @@ use std::f64::consts::PI;
 
 const STATE_KIND: &str = "VsaOgm";
 const STATE_VERSION: u32 = 1;
+/// Groups per query work item: the kernel passes over the cell tables once
+/// per batch; larger batches measured no faster (their f64 accumulators
+/// leave L1).
+const QUERY_BATCH: usize = 2;
 /// Refuse configurations whose state would exceed this many bytes.
 const MAX_STATE_BYTES: usize = 1 << 32;
 
@@ -220,12 +231,8 @@ pub struct VsaOgm {
     rate_y: Vec<f64>,
     /// `w_k` of the half spectrum.
     weights: Vec<f64>,
-    /// `A_ik` as `(q_x, K)` real and imaginary parts.
-    cell_x_re: Array2<f64>,
-    cell_x_im: Array2<f64>,
-    /// `[Re B_j, Im B_j]` per local cell row `j`, `q_y` rows of `2K` f32
-    /// (the transposed right-hand side of the query product).
-    query_rhs_t: Vec<f32>,
+    /// The cell phasors `A_ik`, `B_jk` packed in f32 for the query kernel.
+    query: QueryTables,
     /// Half spectra, group-major: group `g` at `[2 K g, 2 K (g + 1))`,
     /// real parts then imaginary parts.
     memory: Vec<f64>,
@@ -295,16 +302,7 @@ impl VsaOgm {
         let res = spec.resolution_m();
         let px = cell_encoding_phases(&axes.x, layout.q_x, res, l);
         let py = cell_encoding_phases(&axes.y, layout.q_y, res, l);
-        let cell_x_re = px.mapv(f64::cos);
-        let cell_x_im = px.mapv(f64::sin);
-        let mut query_rhs_t = vec![0.0f32; 2 * k * layout.q_y];
-        for j in 0..layout.q_y {
-            for i in 0..k {
-                let (s, c) = py[[j, i]].sin_cos();
-                query_rhs_t[2 * k * j + i] = c as f32;
-                query_rhs_t[2 * k * j + k + i] = s as f32;
-            }
-        }
+        let query = QueryTables::from_phases(px.view(), py.view());
         Ok(VsaOgm {
             spec,
             config,
@@ -313,9 +311,7 @@ impl VsaOgm {
             rate_x,
             rate_y,
             weights,
-            cell_x_re,
-            cell_x_im,
-            query_rhs_t,
+            query,
             memory: vec![0.0; groups * 2 * k],
             filled: vec![false; groups],
             heat: vec![0.0; groups * layout.q_x * layout.q_y],
@@ -385,6 +381,14 @@ impl VsaOgm {
         let g = if occupied { 0 } else { self.layout.n_tiles() } + tile;
         let k = self.half();
         self.memory[2 * k * g..2 * k * (g + 1)].split_at(k)
+    }
+
+    /// Forgets the cached heatmaps and grid, so the next
+    /// [`Mapper::heatmaps`] or [`Mapper::grid`] recomputes every tile that
+    /// holds data (for benchmarks of the query; results are unchanged).
+    pub fn invalidate_heatmaps(&mut self) {
+        self.stale.copy_from_slice(&self.filled);
+        self.decoded = None;
     }
 
     fn half(&self) -> usize {
@@ -561,75 +565,66 @@ impl VsaOgm {
         Some(report)
     }
 
-    /// Recomputes the heatmaps of stale groups, one group per work item:
-    /// `L = [Re; Im] of G_k conj(A_ik)` (`q_x x 2K`, built in f64, stored in
-    /// f32), then `h = L R` with `R = [Re B^T; Im B^T]` by the f32 kernel
-    /// [`kernels::query_group`] (f32 products, f32 sums over blocks of 512
-    /// terms, f64 across blocks). Per-group work keeps results independent
-    /// of the thread count.
+    /// Recomputes the heatmaps of stale groups with the f32 query kernel
+    /// [`query_groups`] (`G_k = w_k F_k`, `L = G conj(A)` formed in f32,
+    /// `h = L R / (D ||M||)` with f32 products, f32 lane sums of at most 64
+    /// terms, f64 beyond) over fixed batches of [`QUERY_BATCH`] groups. A
+    /// group's result does not depend on its batch, so results are
+    /// independent of the thread count; small jobs (MarsExplorer) run in
+    /// the calling thread ([`map_items_with`]).
     fn refresh(&mut self) {
         let stale: Vec<usize> = (0..self.stale.len()).filter(|&g| self.stale[g]).collect();
         if stale.is_empty() {
             return;
         }
         let k = self.half();
-        let (qx, qy) = (self.layout.q_x, self.layout.q_y);
+        let cells = self.layout.q_x * self.layout.q_y;
         let d = self.config.dim as f64;
         let this = &*self;
-        let maps: Vec<Option<Vec<f64>>> = stale
-            .par_iter()
-            .map_init(
-                || vec![0.0f32; qx * 2 * k],
-                |lhs, &g| {
-                    let (re, im) = this.memory[2 * k * g..2 * k * (g + 1)].split_at(k);
-                    let mut n2 = 0.0;
-                    for i in 0..k {
-                        n2 += this.weights[i] * (re[i] * re[i] + im[i] * im[i]);
-                    }
-                    let norm = (n2 / d).sqrt();
-                    if !(norm > 0.0 && norm.is_finite()) {
-                        return None; // zero memory -> zero heatmap
-                    }
-                    let scale = 1.0 / (d * norm);
-                    let (gr, gi): (Vec<f64>, Vec<f64>) = (0..k)
-                        .map(|kk| {
-                            let s = this.weights[kk] * scale;
-                            (s * re[kk], s * im[kk])
-                        })
-                        .unzip();
-                    let mut out = vec![0.0f64; qx * qy];
-                    kernels::query_group(
-                        &gr,
-                        &gi,
-                        this.cell_x_re.as_slice().expect("standard layout"),
-                        this.cell_x_im.as_slice().expect("standard layout"),
-                        &this.query_rhs_t,
-                        lhs,
-                        &mut out,
-                    );
-                    Some(out)
-                },
-            )
-            .collect();
-        let cells = qx * qy;
-        for (&g, map) in stale.iter().zip(maps) {
-            let dst = &mut self.heat[g * cells..(g + 1) * cells];
-            match map {
-                Some(v) => dst.copy_from_slice(&v),
-                None => dst.fill(0.0),
-            }
+        // ~32 multiply-adds per ns on one AVX-512 core.
+        let work = QUERY_BATCH * this.query.work_per_group() / 32;
+        let maps: Vec<Vec<f64>> = map_items_with(
+            stale.len().div_ceil(QUERY_BATCH),
+            work,
+            || QueryScratch::new(&this.query),
+            |scratch, item| {
+                let batch = &stale[item * QUERY_BATCH..((item + 1) * QUERY_BATCH).min(stale.len())];
+                let spectra: Vec<GroupSpectrum> = batch
+                    .iter()
+                    .map(|&g| {
+                        let (re, im) = this.memory[2 * k * g..2 * k * (g + 1)].split_at(k);
+                        GroupSpectrum { re, im }
+                    })
+                    .collect();
+                let mut out = vec![0.0f64; batch.len() * cells];
+                query_groups(&this.query, &this.weights, d, &spectra, scratch, &mut out);
+                out
+            },
+        );
+        let heat = maps.iter().flat_map(|m| m.chunks_exact(cells));
+        for (&g, map) in stale.iter().zip(heat) {
+            self.heat[g * cells..(g + 1) * cells].copy_from_slice(map);
             self.stale[g] = false;
         }
     }
 
+    /// The world heatmap of `class` from the tile heatmaps, copied tile
+    /// row by tile row (cropped at the grid's edge).
     fn assemble(&self, class: usize) -> Array2<f64> {
         let (qx, qy) = (self.layout.q_x, self.layout.q_y);
         let n_tiles = self.layout.n_tiles();
-        Array2::from_shape_fn(self.spec.shape(), |(ix, iy)| {
-            let (tx, ty) = self.layout.tile_of_cell(ix, iy);
-            let g = class * n_tiles + self.layout.tile_index(tx, ty);
-            self.heat[g * qx * qy + (ix - tx * qx) * qy + (iy - ty * qy)]
-        })
+        let (nx, ny) = self.spec.shape();
+        let mut out = Array2::zeros((nx, ny));
+        let dst = out.as_slice_mut().expect("standard layout");
+        for (ix, row) in dst.chunks_exact_mut(ny).enumerate() {
+            let tx = ix / qx;
+            for (ty, part) in row.chunks_mut(qy).enumerate() {
+                let g = class * n_tiles + self.layout.tile_index(tx, ty);
+                let src = g * qx * qy + (ix - tx * qx) * qy;
+                part.copy_from_slice(&self.heat[src..src + part.len()]);
+            }
+        }
+        out
     }
 
     /// Loads a mapper written by [`Mapper::save`].
