@@ -187,9 +187,12 @@ fn ray_shortcut_equals_flattened_points() {
         let r2 = flat.update(p.view(), l.view()).unwrap();
         assert_eq!(r1, r2);
         assert_eq!(rays.dropped_points(), flat.dropped_points());
+        // Both paths add f32 terms (run sums vs single points) to f64
+        // memories: equal to the f32 rounding of the terms, ~1e-7 of the
+        // point count per bin (documented in vsa_kernels).
         let diff = max_rel_memory_diff(&rays, &flat);
-        assert!(diff < 1e-9, "memory differs by {diff}");
-        // Heatmaps: f32 query of memories equal to ~1e-12 (see above).
+        println!("memory difference {diff:.2e}");
+        assert!(diff < 2e-6, "memory differs by {diff}");
         assert!(rel_diff(&flat.heatmaps().occupied, &rays.heatmaps().occupied) < 1e-6);
         assert!(rel_diff(&flat.heatmaps().empty, &rays.heatmaps().empty) < 1e-6);
     }
@@ -243,6 +246,22 @@ fn two_batches_equal_one_and_threads_do_not_matter() {
         })
     };
     assert_eq!(run(1), run(2));
+    // A job big enough to be split over the threads (the race car scan).
+    let (race_spec, race) = workloads::race_car();
+    let run_race = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut m = VsaOgm::new(race_spec, VsaOgmConfig { dim: 1000, ..cfg }).unwrap();
+            m.update_scan(&race).unwrap();
+            saved(&m)
+        })
+    };
+    let one = run_race(1);
+    assert_eq!(one, run_race(2));
+    assert_eq!(one, run_race(3));
 }
 
 #[test]
@@ -520,16 +539,10 @@ fn standard_drive_is_mapped_accurately() {
 }
 
 #[test]
-fn far_reaching_rays_fall_back_to_the_flattened_points() {
-    // Rays of 1e6 m at l = 0.5 m would need phases beyond the accurate range
-    // of the fast sincos; update_scan must then use the per-point path.
+fn far_reaching_rays_and_tiles_too_large_for_f32() {
+    // Rays of 1e6 m: runs of single points whose phases are tile-local, so
+    // the f32 ray path still applies and matches the flattened points.
     let spec = GridSpec::new([0.0, 10.0, 0.0, 10.0], 1.0).unwrap();
-    let cfg = VsaOgmConfig {
-        dim: 64,
-        length_scale_m: 0.5,
-        tiles: 2,
-        ..VsaOgmConfig::default()
-    };
     let scan = scan_to_points(
         &[3.0, 1e6, 2.0],
         &[0.0, 1.0, 2.0],
@@ -539,12 +552,36 @@ fn far_reaching_rays_fall_back_to_the_flattened_points() {
         AngleConvention::Standard,
     )
     .unwrap();
+    let cfg = VsaOgmConfig {
+        dim: 64,
+        length_scale_m: 0.5,
+        tiles: 2,
+        ..VsaOgmConfig::default()
+    };
+    let (p, l) = scan.points();
     let mut rays = VsaOgm::new(spec, cfg).unwrap();
     let mut flat = VsaOgm::new(spec, cfg).unwrap();
     let r1 = rays.update_scan(&scan).unwrap();
-    let (p, l) = scan.points();
     let r2 = flat.update(p.view(), l.view()).unwrap();
     assert_eq!(r1, r2);
     assert!(r1.dropped_outside > 0);
+    assert!(max_rel_memory_diff(&rays, &flat) < 2e-6);
+    // With l = 0.02 m a 5 m tile spans pi (5 + 5) / 0.02 = 1571 rad of
+    // phase, beyond the f32 kernel's range: both updates use the f64
+    // per-point path, so they agree bit for bit, and match the plain
+    // implementation.
+    let cfg = VsaOgmConfig {
+        length_scale_m: 0.02,
+        ..cfg
+    };
+    let mut rays = VsaOgm::new(spec, cfg).unwrap();
+    let mut flat = VsaOgm::new(spec, cfg).unwrap();
+    assert_eq!(rays.update_scan(&scan).unwrap(), r1);
+    flat.update(p.view(), l.view()).unwrap();
     assert_eq!(saved(&rays), saved(&flat));
+    let (occ, emp) = plain_heatmaps(&spec, &cfg, &p, &l);
+    let h = rays.heatmaps();
+    let (e_occ, e_emp) = (rel_diff(&occ, &h.occupied), rel_diff(&emp, &h.empty));
+    println!("f64 path against the plain implementation: {e_occ:.2e} / {e_emp:.2e}");
+    assert!(e_occ < 1e-5 && e_emp < 1e-5);
 }

@@ -1,11 +1,39 @@
 //! Fourier-domain accumulation kernels of the exact VSA-OGM mapper.
 //!
-//! A memory vector is held as its half spectrum `F_k`, `k = 0..K`. Adding a
-//! point with tile-local coordinates `(x, y)` adds
+//! A memory vector is held as its half spectrum `F_k`, `k = 0..K` (f64).
+//! Adding a point with tile-local coordinates `(x, y)` adds
 //! `e^{i (a_k x + b_k y)}` to every bin, with `a_k = phi^X_k / l`,
 //! `b_k = phi^Y_k / l`. Work is cut into fixed chunks of [`CHUNK`] bins;
 //! inside a chunk every bin's sum is accumulated in input order, so results
 //! do not depend on how chunks are spread over threads.
+//!
+//! # Ray runs ([`add_runs`], single precision)
+//!
+//! A run is `n` consecutive, evenly spaced points of one ray in one tile:
+//! points `m_0 + (j - (n - 1)/2) s` for `j = 0..n`, with midpoint `m_0`
+//! (tile-local) and ray step `s`. Its contribution to bin `k` is, exactly,
+//!
+//! `sum_j e^{i (theta_k + (j - (n-1)/2) delta_k)} = e^{i theta_k} U_{n-1}(cos(delta_k / 2))`
+//!
+//! with `theta_k = a_k m_x + b_k m_y`, `delta_k = a_k s_x + b_k s_y` and
+//! `U_{n-1}(cos h) = sin(n h) / sin(h)` the Chebyshev polynomial of the
+//! second kind (`U_0 = 1`, `U_1 = 2c`, `U_{m+1} = 2c U_m - U_{m-1}`): no
+//! division and no singular case at `delta_k = 0 mod 2 pi`. It is evaluated
+//! in Reinsch's form (see `chebyshev_u`) from `e = 1 - |cos(delta_k/2)|`
+//! `= 2 min(sin^2 g, cos^2 g)`, `g = delta_k / 4`, and
+//! `U_m(-c) = (-1)^m U_m(c)`: `2 (n - 1)` operations per bin, accurate near
+//! `cos = +-1` too. A single point is a run of one (`U_0 = 1`). Per run and
+//! bin this costs one sincos (of the midpoint's phase) plus the recurrence,
+//! plus one sincos per ray with runs longer than one.
+//!
+//! Phasors and run sums are computed in f32 (16 lanes under AVX-512) with
+//! [`sincos32`], then widened and added to the f64 memory bin by bin, run
+//! by run. Precision contract: each term carries the f32 rounding of its
+//! phase argument (`|theta| 2^-23` at most, the argument being bounded by
+//! the caller to [`MAX_PHASE_F32`] via the tile size) plus ~2e-7 from the
+//! sincos and `O(n)` f32 ulp from the recurrence; runs are capped at
+//! [`MAX_RUN`] points. Sums over terms are f64, so
+//! errors do not grow with the number of points beyond their random sum.
 //!
 //! The loops over bins are written to vectorise: on x86-64 with AVX2 and
 //! FMA the same code is compiled a second time with those features (and
@@ -14,44 +42,99 @@
 //! bits between machines with and without FMA. An AVX-512 build is added
 //! as well when the compiler supports it (Rust >= 1.89, detected by
 //! `build.rs`; the cargo feature `avx512` forces it); it gives the same
-//! results as the AVX2 + FMA build (same fused operations).
+//! results as the AVX2 + FMA build (same fused operations). The `_on`
+//! variants run an explicitly chosen path, so tests cover every path the
+//! machine has.
 
-use crate::vsa::fastmath::{sincos_with, Fused, MulAdd, Unfused};
+use crate::vsa::fastmath::{sincos32, sincos_with, Fused, MulAdd, Unfused};
+
+#[cfg(doc)]
+use crate::vsa::fastmath::MAX_PHASE_F32;
 
 /// Frequency bins per work item.
 pub(crate) const CHUNK: usize = 256;
 
-/// Below this `|sin(delta/2)|` the closed-form ray sum is ill-conditioned and
-/// the bin is recomputed by the stable Dirichlet-kernel form.
-const SINGULAR_SIN: f64 = 1e-6;
+/// Bins per inner block of the f32 run kernel: four 16-lane vectors, so the
+/// recurrence has four independent dependency chains in flight.
+const BLOCK: usize = 64;
 
-/// One run of consecutive interpolated points `j0..=j1` of a ray that fall in
-/// one tile; `slot` is the accumulator slot (class and tile) they go to.
+/// Longest run [`add_runs`] is given (the mapper splits longer ones): bounds
+/// the rounding of the Chebyshev recurrence (see the module docs).
+pub(crate) const MAX_RUN: u32 = 32;
+
+/// `n` consecutive points of a ray lying in one tile, centred on `mid`
+/// (tile-local metres); `slot` is the accumulator slot (class and tile).
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Run {
-    pub j0: u32,
-    pub j1: u32,
+    pub mid: [f32; 2],
+    pub n: u32,
     pub slot: u32,
 }
 
-/// A ray of a scan: point `j` sits at phase `Phi_o + j delta_k` with
-/// `delta_k = a_k step[0] + b_k step[1]` (`Phi_o`, the phase of the sensor
-/// origin, is applied per slot afterwards). `runs` indexes the run list;
-/// `end` is the slot and index (`M + 1`) of the end point, if in the world.
+/// A ray of a scan: its runs are `runs` (indices into the run list), its
+/// points are `4 quarter_step` (metres) apart. Lone points (batch updates) are
+/// runs of one in a ray whose `quarter_step` is unused.
 #[derive(Debug, Clone)]
 pub(crate) struct Ray {
-    pub step: [f64; 2],
+    pub quarter_step: [f32; 2],
     pub runs: std::ops::Range<usize>,
-    pub end: Option<(u32, u32)>,
+}
+
+/// An instruction-set path of the kernels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum SimdPath {
+    /// AVX-512F + FMA (only in builds with `vsa_avx512`).
+    Avx512,
+    /// AVX2 + FMA.
+    Avx2,
+    /// Whatever the build's baseline target allows, unfused multiply-adds.
+    Portable,
+}
+
+impl SimdPath {
+    /// The fastest path this build and CPU can run.
+    #[inline]
+    pub(crate) fn best() -> SimdPath {
+        #[cfg(all(target_arch = "x86_64", any(feature = "avx512", vsa_avx512)))]
+        if std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("fma")
+        {
+            return SimdPath::Avx512;
+        }
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            return SimdPath::Avx2;
+        }
+        SimdPath::Portable
+    }
+
+    /// Every path this build and CPU can run, fastest first.
+    #[cfg(test)]
+    pub(crate) fn available() -> Vec<SimdPath> {
+        [SimdPath::Avx512, SimdPath::Avx2, SimdPath::Portable]
+            .into_iter()
+            .filter(|&p| p as u8 >= SimdPath::best() as u8)
+            .collect()
+    }
 }
 
 macro_rules! simd_dispatch {
-    ($(#[$m:meta])* $vis:vis fn $name:ident / $body:ident ($($arg:ident : $ty:ty),* $(,)?)) => {
+    ($(#[$m:meta])* $vis:vis fn $name:ident / $on:ident / $body:ident ($($arg:ident : $ty:ty),* $(,)?)) => {
         $(#[$m])*
+        #[inline]
         $vis fn $name($($arg: $ty),*) {
+            $on(SimdPath::best(), $($arg),*)
+        }
+
+        /// The same on an explicit path; a path the CPU lacks runs the
+        /// portable code.
+        #[allow(clippy::too_many_arguments)]
+        $vis fn $on(path: SimdPath, $($arg: $ty),*) {
             #[cfg(all(target_arch = "x86_64", any(feature = "avx512", vsa_avx512)))]
-            {
+            if path == SimdPath::Avx512 {
                 #[target_feature(enable = "avx512f,avx2,fma")]
+                #[allow(clippy::too_many_arguments)]
                 unsafe fn avx512($($arg: $ty),*) {
                     $body::<Fused>($($arg),*)
                 }
@@ -63,8 +146,9 @@ macro_rules! simd_dispatch {
                 }
             }
             #[cfg(target_arch = "x86_64")]
-            {
+            if path != SimdPath::Portable {
                 #[target_feature(enable = "avx2,fma")]
+                #[allow(clippy::too_many_arguments)]
                 unsafe fn avx2($($arg: $ty),*) {
                     $body::<Fused>($($arg),*)
                 }
@@ -75,16 +159,10 @@ macro_rules! simd_dispatch {
                     return unsafe { avx2($($arg),*) };
                 }
             }
+            let _ = path;
             $body::<Unfused>($($arg),*)
         }
     };
-}
-
-/// Accumulator layout: slot `s` holds the real parts of the chunk's bins at
-/// `acc[2 s n .. 2 s n + n]` and the imaginary parts right after.
-#[inline(always)]
-fn slot_mut(acc: &mut [f64], slot: usize, n: usize) -> (&mut [f64], &mut [f64]) {
-    acc[2 * slot * n..2 * (slot + 1) * n].split_at_mut(n)
 }
 
 #[inline(always)]
@@ -108,215 +186,101 @@ fn points_body<A: MulAdd>(
 }
 
 simd_dispatch! {
-    /// `(re, im) += sum_p e^{i (a_k x_p + b_k y_p)}`, point by point in order.
-    pub(crate) fn add_points / points_body(
+    /// `(re, im) += sum_p e^{i (a_k x_p + b_k y_p)}`, point by point in
+    /// order, in f64 (the accurate path, for phases beyond
+    /// [`MAX_PHASE_F32`]).
+    pub(crate) fn add_points / add_points_on / points_body(
         a: &[f64], b: &[f64], points: &[[f64; 2]], re: &mut [f64], im: &mut [f64],
     )
 }
 
+/// `U_m(c) = U_m(1 - e)` per lane from `m2e = -2e`, `0 <= e <= 1`, by
+/// Reinsch's form of the recurrence: with `D_k = U_k - U_{k-1}`,
+/// `D_{k+1} = D_k - 2e U_k`, `U_{k+1} = U_k + D_{k+1}` (`U_0 = D_0 = 1`).
+/// Near `c = 1` (small `e`, where `U_m` is most sensitive to `c`) this
+/// keeps the rounding at `O(m)` ulp; the plain `2c U_k - U_{k-1}` would
+/// lose `O(m^3)` ulp to the rounding of `c` itself.
 #[inline(always)]
-fn phasors_into<A: MulAdd>(delta: &[f64], factor: f64, re: &mut [f64], im: &mut [f64]) {
-    let n = delta.len();
-    let (re, im) = (&mut re[..n], &mut im[..n]);
-    for k in 0..n {
-        let (s, c) = sincos_with::<A>(factor * delta[k]);
-        re[k] = c;
-        im[k] = s;
-    }
-}
-
-/// Stable `sum_{j=j0}^{j1} e^{i j delta} = e^{i (j0 + j1) delta / 2} D_n(delta/2)`
-/// with the Dirichlet kernel `D_n(h) = sin(n h) / sin(h)`, `n = j1 - j0 + 1`,
-/// evaluated after reducing `h` modulo pi (exact at `sin h = 0`).
-fn run_sum_stable(delta: f64, j0: u32, j1: u32) -> (f64, f64) {
-    let n = (j1 - j0 + 1) as f64;
-    let h = 0.5 * delta;
-    let m = (h / std::f64::consts::PI).round();
-    let hr = h - m * std::f64::consts::PI;
-    // sin(n (hr + m pi)) / sin(hr + m pi) = (-1)^{m (n - 1)} sin(n hr) / sin(hr)
-    let odd = (m.abs() as u64 % 2 == 1) && ((j1 - j0) % 2 == 1);
-    let sign = if odd { -1.0 } else { 1.0 };
-    let dirichlet = if hr == 0.0 {
-        sign * n
-    } else {
-        sign * (n * hr).sin() / hr.sin()
-    };
-    let (s, c) = (0.5 * (j0 + j1) as f64 * delta).sin_cos();
-    (c * dirichlet, s * dirichlet)
-}
-
-/// Sets `buf`, which holds `r^cur`, to `r^j`: by one complex multiplication
-/// with `r` when `j = cur + 1` and `r` is known (rounding ~1 ulp, cheaper
-/// than a sincos), else by `e^{i j delta}`. Returns whether `buf` now holds
-/// `r` itself (`j = 1`).
-#[inline(always)]
-fn step_to<A: MulAdd>(
-    delta: &[f64],
-    j: u32,
-    cur: Option<u32>,
-    r: Option<&[[f64; CHUNK]; 2]>,
-    buf: &mut [[f64; CHUNK]; 2],
-) -> bool {
-    let n = delta.len();
-    let [re, im] = buf;
-    match (cur, r) {
-        (Some(c), Some([rr, ri])) if c + 1 == j => {
-            let (re, im, rr, ri) = (&mut re[..n], &mut im[..n], &rr[..n], &ri[..n]);
-            for k in 0..n {
-                let (x, y) = (re[k], im[k]);
-                re[k] = x * rr[k] - y * ri[k];
-                im[k] = x * ri[k] + y * rr[k];
-            }
+fn chebyshev_u<A: MulAdd>(m2e: &[f32; BLOCK], m: u32) -> [f32; BLOCK] {
+    let mut u = [1.0f32; BLOCK];
+    let mut d = [1.0f32; BLOCK];
+    for _ in 0..m {
+        for i in 0..BLOCK {
+            d[i] = A::mul_add32(m2e[i], u[i], d[i]);
+            u[i] += d[i];
         }
-        _ => phasors_into::<A>(delta, j as f64, re, im),
     }
-    j == 1
+    u
 }
 
 #[inline(always)]
-fn rays_body<A: MulAdd>(a: &[f64], b: &[f64], rays: &[Ray], runs: &[Run], acc: &mut [f64]) {
+fn runs_body<A: MulAdd>(a: &[f32], b: &[f32], rays: &[Ray], runs: &[Run], out: &mut [&mut [f64]]) {
     let n = a.len();
     let b = &b[..n];
-    let mut delta = [0.0f64; CHUNK];
-    let mut f_re = [0.0f64; CHUNK];
-    let mut f_im = [0.0f64; CHUNK];
-    // Double buffer of boundary phasors r^j: `bufs[cur_buf]` holds r^cur.
-    let mut bufs = [[[0.0f64; CHUNK]; 2]; 2];
-    // `r = e^{i delta}` of the current ray, once known (`have_r`).
-    let mut r_buf = [[0.0f64; CHUNK]; 2];
-    for ray in rays {
-        let mut have_r = false;
-        let delta = &mut delta[..n];
-        for k in 0..n {
-            delta[k] = A::mul_add(a[k], ray.step[0], b[k] * ray.step[1]);
-        }
-        let ray_runs = &runs[ray.runs.clone()];
-        let mut singular = false;
-        let mut cur: Option<u32> = None;
-        let mut cur_buf = 0usize;
-        // Runs of one point are added directly; only longer runs need the
-        // closed-form factor, derived from r = e^{i delta}:
-        // sum_{j0}^{j1} r^j = (r^{j0} - r^{j1+1}) / (1 - r),
-        // 1 / (1 - r) = 1/2 + (i/2) cot(delta/2), cot(delta/2) = (1 + cos delta) / sin delta.
-        if ray_runs.iter().any(|r| r.j1 > r.j0) {
-            let [re1, im1] = &mut bufs[0];
-            phasors_into::<A>(delta, 1.0, re1, im1);
-            r_buf[0][..n].copy_from_slice(&re1[..n]);
-            r_buf[1][..n].copy_from_slice(&im1[..n]);
-            have_r = true;
-            cur = Some(1);
-            let (f_re, f_im) = (&mut f_re[..n], &mut f_im[..n]);
-            let (re1, im1) = (&re1[..n], &im1[..n]);
-            for k in 0..n {
-                let (s, c) = (im1[k], re1[k]);
-                let ok = s.abs() > SINGULAR_SIN;
-                let mask = if ok { 0.5 } else { 0.0 };
-                f_re[k] = mask;
-                f_im[k] = mask * (1.0 + c) / if ok { s } else { 1.0 };
-            }
-            singular = f_re.contains(&0.0);
-        }
-        for run in ray_runs {
-            if cur != Some(run.j0) {
-                let r = have_r.then_some(&r_buf);
-                if step_to::<A>(delta, run.j0, cur, r, &mut bufs[cur_buf]) && !have_r {
-                    r_buf = bufs[cur_buf];
-                    have_r = true;
+    let mut start = 0;
+    while start < n {
+        let w = BLOCK.min(n - start);
+        let (mut ab, mut bb) = ([0.0f32; BLOCK], [0.0f32; BLOCK]);
+        ab[..w].copy_from_slice(&a[start..start + w]);
+        bb[..w].copy_from_slice(&b[start..start + w]);
+        // Per lane, for the current ray: `-2e` with `e = 1 - |cos(delta/2)|`
+        // and the sign of `cos(delta/2)`.
+        let (mut m2e, mut sign) = ([0.0f32; BLOCK], [1.0f32; BLOCK]);
+        for ray in rays {
+            let ray_runs = &runs[ray.runs.clone()];
+            if ray_runs.iter().any(|r| r.n > 1) {
+                let [qx, qy] = ray.quarter_step;
+                for i in 0..BLOCK {
+                    // g = delta/4: cos(delta/2) = 1 - 2 sin^2 g = 2 cos^2 g - 1,
+                    // so e = 2 min(sin^2 g, cos^2 g) without cancellation.
+                    let (sg, cg) = sincos32::<A>(A::mul_add32(ab[i], qx, bb[i] * qy));
+                    let (s2, c2) = (sg * sg, cg * cg);
+                    m2e[i] = -4.0 * s2.min(c2);
+                    sign[i] = if c2 >= s2 { 1.0 } else { -1.0 };
                 }
             }
-            if run.j1 == run.j0 {
-                let [pr, pi] = &bufs[cur_buf];
-                let (re, im) = slot_mut(acc, run.slot as usize, n);
-                for k in 0..n {
-                    re[k] += pr[k];
-                    im[k] += pi[k];
+            for run in ray_runs {
+                let [mx, my] = run.mid;
+                let (mut re, mut im) = ([0.0f32; BLOCK], [0.0f32; BLOCK]);
+                for i in 0..BLOCK {
+                    let (s, c) = sincos32::<A>(A::mul_add32(ab[i], mx, bb[i] * my));
+                    re[i] = c;
+                    im[i] = s;
                 }
-                cur = Some(run.j0);
-                continue;
-            }
-            let next = 1 - cur_buf;
-            {
-                let [re, im] = &mut bufs[next];
-                phasors_into::<A>(delta, (run.j1 + 1) as f64, re, im);
-            }
-            let [pr, pi] = &bufs[cur_buf];
-            let [qr, qi] = &bufs[next];
-            let (re, im) = slot_mut(acc, run.slot as usize, n);
-            let (fr, fi) = (&f_re[..n], &f_im[..n]);
-            let (pr, pi, qr, qi) = (&pr[..n], &pi[..n], &qr[..n], &qi[..n]);
-            for k in 0..n {
-                let (dr, di) = (pr[k] - qr[k], pi[k] - qi[k]);
-                re[k] += dr * fr[k] - di * fi[k];
-                im[k] += dr * fi[k] + di * fr[k];
-            }
-            cur_buf = next;
-            cur = Some(run.j1 + 1);
-        }
-        if singular {
-            for k in 0..n {
-                if f_re[k] != 0.0 {
-                    continue;
+                if run.n > 1 {
+                    // U_m(-c) = (-1)^m U_m(c).
+                    let m = run.n - 1;
+                    let mut u = chebyshev_u::<A>(&m2e, m);
+                    if m % 2 == 1 {
+                        for i in 0..BLOCK {
+                            u[i] *= sign[i];
+                        }
+                    }
+                    for i in 0..BLOCK {
+                        re[i] *= u[i];
+                        im[i] *= u[i];
+                    }
                 }
-                for run in ray_runs.iter().filter(|r| r.j1 > r.j0) {
-                    let (sr, si) = run_sum_stable(delta[k], run.j0, run.j1);
-                    let (re, im) = slot_mut(acc, run.slot as usize, n);
-                    re[k] += sr;
-                    im[k] += si;
+                let s = 2 * run.slot as usize;
+                for (d, v) in out[s][start..start + w].iter_mut().zip(&re[..w]) {
+                    *d += *v as f64;
+                }
+                for (d, v) in out[s + 1][start..start + w].iter_mut().zip(&im[..w]) {
+                    *d += *v as f64;
                 }
             }
         }
-        if let Some((slot, j)) = ray.end {
-            if cur != Some(j) {
-                step_to::<A>(delta, j, cur, have_r.then_some(&r_buf), &mut bufs[cur_buf]);
-            }
-            let [pr, pi] = &bufs[cur_buf];
-            let (re, im) = slot_mut(acc, slot as usize, n);
-            for k in 0..n {
-                re[k] += pr[k];
-                im[k] += pi[k];
-            }
-        }
+        start += BLOCK;
     }
 }
 
 simd_dispatch! {
-    /// Adds the rays' points (without the origin phase) to the slots of `acc`
-    /// (layout of `slot_mut`), ray by ray, run by run.
-    pub(crate) fn add_rays / rays_body(
-        a: &[f64], b: &[f64], rays: &[Ray], runs: &[Run], acc: &mut [f64],
-    )
-}
-
-#[inline(always)]
-fn rotate_add_body<A: MulAdd>(
-    a: &[f64],
-    b: &[f64],
-    origin: [f64; 2],
-    src_re: &[f64],
-    src_im: &[f64],
-    re: &mut [f64],
-    im: &mut [f64],
-) {
-    let n = a.len();
-    let (b, src_re, src_im, re, im) = (
-        &b[..n],
-        &src_re[..n],
-        &src_im[..n],
-        &mut re[..n],
-        &mut im[..n],
-    );
-    for k in 0..n {
-        let (s, c) = sincos_with::<A>(A::mul_add(a[k], origin[0], b[k] * origin[1]));
-        re[k] += c * src_re[k] - s * src_im[k];
-        im[k] += c * src_im[k] + s * src_re[k];
-    }
-}
-
-simd_dispatch! {
-    /// `(re, im) += e^{i (a_k o_x + b_k o_y)} (src_re + i src_im)`.
-    #[allow(clippy::too_many_arguments)]
-    pub(crate) fn rotate_add / rotate_add_body(
-        a: &[f64], b: &[f64], origin: [f64; 2], src_re: &[f64], src_im: &[f64], re: &mut [f64], im: &mut [f64],
+    /// Adds the runs of `rays` (see the module docs) to the chunk's memory
+    /// slices: `out[2 s]`, `out[2 s + 1]` are the real and imaginary parts
+    /// of slot `s` for the bins of `a`, `b` (f32 rates). Ray by ray, run by
+    /// run, in order.
+    pub(crate) fn add_runs / add_runs_on / runs_body(
+        a: &[f32], b: &[f32], rays: &[Ray], runs: &[Run], out: &mut [&mut [f64]],
     )
 }
 
@@ -491,26 +455,164 @@ pub(crate) fn query_group(
 mod tests {
     use super::*;
 
+    /// Direct f64 sum of the run's points `mid + (j - (n-1)/2) 4 quarter`.
+    fn direct(a: f64, b: f64, mid: [f64; 2], quarter: [f64; 2], n: u32) -> (f64, f64) {
+        let (mut re, mut im) = (0.0, 0.0);
+        for j in 0..n {
+            let o = 2.0 * (2.0 * j as f64 - (n - 1) as f64);
+            let ph = a * (mid[0] + o * quarter[0]) + b * (mid[1] + o * quarter[1]);
+            re += ph.cos();
+            im += ph.sin();
+        }
+        (re, im)
+    }
+
     #[test]
-    fn closed_form_run_sums_match_direct_sums_including_singular_steps() {
-        for &delta in &[
-            0.3,
-            -2.9,
-            0.0,
-            2.0 * std::f64::consts::PI,
-            4.0 * std::f64::consts::PI + 1e-9,
-            1e-8,
-        ] {
-            for &(j0, j1) in &[(1u32, 1u32), (1, 20), (3, 8), (5, 6)] {
-                let (sr, si) = run_sum_stable(delta, j0, j1);
-                let (mut dr, mut di) = (0.0, 0.0);
-                for j in j0..=j1 {
-                    dr += (j as f64 * delta).cos();
-                    di += (j as f64 * delta).sin();
+    fn run_sums_match_direct_f64_sums_on_every_path() {
+        // Rates chosen so that the step phase delta = 4 (a qx + b qy) hits
+        // 0, tiny values, and +-2 pi k (exactly and nearly), and generic values.
+        use std::f64::consts::PI;
+        let quarter = [0.125f32, -0.0625f32];
+        let mut deltas = vec![0.0, 1e-7, -3e-5, 1e-3, 0.3, -2.9, PI, -PI];
+        for k in 1..=3 {
+            let k = k as f64 * 2.0 * PI;
+            deltas.extend([k, -k, k + 1e-6, k - 2e-4, k + 0.05]);
+        }
+        // a = delta / (2 hx) with b = 0; plus bins with b != 0.
+        let mut a: Vec<f32> = deltas.iter().map(|d| (d / 0.5) as f32).collect();
+        let mut b: Vec<f32> = vec![0.0; a.len()];
+        for k in 0..50 {
+            a.push((k as f32 * 0.77).sin() * 3.0);
+            b.push((k as f32 * 1.31).cos() * 3.0);
+        }
+        let n_bins = a.len(); // 71: one full block and a partial one
+        let mid = [1.3f32, 0.45f32];
+        for path in SimdPath::available() {
+            let mut worst: f64 = 0.0;
+            for n in 1..=21u32 {
+                let runs = [Run { mid, n, slot: 1 }];
+                let rays = [Ray {
+                    quarter_step: quarter,
+                    runs: 0..1,
+                }];
+                let mut mem = vec![vec![0.5; n_bins]; 4];
+                {
+                    let mut out: Vec<&mut [f64]> = mem.iter_mut().map(|v| &mut v[..]).collect();
+                    add_runs_on(path, &a, &b, &rays, &runs, &mut out);
+                }
+                for k in 0..n_bins {
+                    let (re, im) = direct(
+                        a[k] as f64,
+                        b[k] as f64,
+                        [mid[0] as f64, mid[1] as f64],
+                        [quarter[0] as f64, quarter[1] as f64],
+                        n,
+                    );
+                    assert_eq!(mem[0][k], 0.5, "slot 0 untouched");
+                    // Error model (module docs): per point the f32 rounding
+                    // of the phase (<= |theta| 2^-23) and the sincos (2e-7),
+                    // plus O(n) ulp of the sum from the recurrence.
+                    let theta = (a[k] * mid[0]).abs() as f64 + (b[k] * mid[1]).abs() as f64;
+                    let tol = n as f64 * (2e-7 + theta * 1.2e-7) + 1e-8 * (n * n) as f64;
+                    let err = (mem[2][k] - 0.5 - re)
+                        .abs()
+                        .max((mem[3][k] - 0.5 - im).abs());
+                    assert!(err < tol, "{path:?} n {n} bin {k}: err {err} > {tol}");
+                    worst = worst.max(err / n as f64);
+                }
+            }
+            println!("{path:?}: worst error per point {worst:.2e}");
+        }
+    }
+
+    #[test]
+    fn runs_go_to_their_slots_in_order_on_every_path() {
+        // Two rays, several slots, single points and runs; against f64
+        // point-by-point sums. A slot that receives nothing stays as it was.
+        let n_bins = 200;
+        let a: Vec<f32> = (0..n_bins).map(|k| (k as f32 * 0.37).sin() * 3.1).collect();
+        let b: Vec<f32> = (0..n_bins).map(|k| (k as f32 * 1.91).cos() * 3.1).collect();
+        let runs = vec![
+            Run {
+                mid: [0.5, 0.25],
+                n: 4,
+                slot: 0,
+            },
+            Run {
+                mid: [2.0, 1.0],
+                n: 1,
+                slot: 2,
+            },
+            Run {
+                mid: [0.1, 0.2],
+                n: 1,
+                slot: 0,
+            },
+            Run {
+                mid: [3.0, 0.5],
+                n: 7,
+                slot: 2,
+            },
+        ];
+        let rays = vec![
+            Ray {
+                quarter_step: [0.1, 0.05],
+                runs: 0..2,
+            },
+            Ray {
+                quarter_step: [-0.2, 0.15],
+                runs: 2..4,
+            },
+        ];
+        for path in SimdPath::available() {
+            let mut mem = vec![vec![0.0; n_bins]; 6];
+            {
+                let mut out: Vec<&mut [f64]> = mem.iter_mut().map(|v| &mut v[..]).collect();
+                add_runs_on(path, &a, &b, &rays, &runs, &mut out);
+            }
+            let mut want = vec![vec![0.0; n_bins]; 6];
+            for ray in &rays {
+                for run in &runs[ray.runs.clone()] {
+                    for k in 0..n_bins {
+                        let f = |v: [f32; 2]| [v[0] as f64, v[1] as f64];
+                        let (re, im) = direct(
+                            a[k] as f64,
+                            b[k] as f64,
+                            f(run.mid),
+                            f(ray.quarter_step),
+                            run.n,
+                        );
+                        want[2 * run.slot as usize][k] += re;
+                        want[2 * run.slot as usize + 1][k] += im;
+                    }
+                }
+            }
+            assert!(mem[2].iter().chain(&mem[3]).all(|&v| v == 0.0));
+            for (g, w) in mem.iter().flatten().zip(want.iter().flatten()) {
+                assert!((g - w).abs() < 2e-5, "{path:?}: {g} vs {w}");
+            }
+        }
+    }
+
+    #[test]
+    fn f64_points_match_libm_on_every_path() {
+        let n = 37;
+        let a: Vec<f64> = (0..n).map(|k| (k as f64 * 0.77).sin() * 3.0).collect();
+        let b: Vec<f64> = (0..n).map(|k| (k as f64 * 1.31).cos() * 3.0).collect();
+        let pts = [[0.3, 7.5], [-120.0, 44.0], [1e4, -3e3]];
+        for path in SimdPath::available() {
+            let (mut re, mut im) = (vec![1.0; n], vec![0.0; n]);
+            add_points_on(path, &a, &b, &pts, &mut re, &mut im);
+            for k in 0..n {
+                let (mut wr, mut wi) = (1.0, 0.0);
+                for p in &pts {
+                    let ph = a[k] * p[0] + b[k] * p[1];
+                    wr += ph.cos();
+                    wi += ph.sin();
                 }
                 assert!(
-                    (sr - dr).abs() < 1e-9 && (si - di).abs() < 1e-9,
-                    "{delta} {j0} {j1}"
+                    (re[k] - wr).abs() < 1e-10 && (im[k] - wi).abs() < 1e-10,
+                    "{path:?}"
                 );
             }
         }
@@ -558,57 +660,5 @@ mod tests {
         }
         assert!(scale > 1e-3, "degenerate test data");
         assert!(worst < 1e-5 * scale, "worst {worst} against {scale}");
-    }
-
-    #[test]
-    fn ray_kernel_equals_point_by_point_sums() {
-        let n = 37;
-        let a: Vec<f64> = (0..n).map(|k| (k as f64 * 0.77).sin() * 3.0).collect();
-        let b: Vec<f64> = (0..n).map(|k| (k as f64 * 1.31).cos() * 3.0).collect();
-        // bins 0 and 5 get a zero step: singular everywhere there.
-        let mut a2 = a.clone();
-        a2[0] = 0.0;
-        let mut b2 = b.clone();
-        b2[0] = 0.0;
-        let runs = vec![
-            Run {
-                j0: 1,
-                j1: 4,
-                slot: 0,
-            },
-            Run {
-                j0: 5,
-                j1: 9,
-                slot: 1,
-            },
-            Run {
-                j0: 11,
-                j1: 12,
-                slot: 1,
-            },
-        ];
-        let rays = vec![Ray {
-            step: [0.21, -0.13],
-            runs: 0..3,
-            end: Some((0, 13)),
-        }];
-        let mut acc = vec![0.0; 2 * 2 * n];
-        add_rays(&a2, &b2, &rays, &runs, &mut acc);
-        let mut want = vec![0.0; 2 * 2 * n];
-        for (slot, js) in [
-            (0usize, vec![1, 2, 3, 4, 13]),
-            (1, vec![5, 6, 7, 8, 9, 11, 12]),
-        ] {
-            for k in 0..n {
-                for &j in &js {
-                    let ph = j as f64 * (a2[k] * 0.21 - b2[k] * 0.13);
-                    want[2 * slot * n + k] += ph.cos();
-                    want[2 * slot * n + n + k] += ph.sin();
-                }
-            }
-        }
-        for (g, w) in acc.iter().zip(&want) {
-            assert!((g - w).abs() < 1e-10, "{g} vs {w}");
-        }
     }
 }

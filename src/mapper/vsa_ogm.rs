@@ -39,12 +39,12 @@
 //! any thread count; run inside `ThreadPool::install` to choose the count.
 
 use super::decode::{decode_grid, MAX_ENTROPY_RADIUS};
-use super::vsa_kernels::{self as kernels, Ray, Run, CHUNK};
+use super::vsa_kernels::{self as kernels, Ray, Run, CHUNK, MAX_RUN};
 use super::{validate_batch, Heatmaps, Mapper, UpdateReport};
 use crate::error::{require_positive, Error, Result};
 use crate::geometry::{GridSpec, Scan};
 use crate::persist::{expect_eq, StateReader, StateWriter};
-use crate::vsa::fastmath::MAX_PHASE;
+use crate::vsa::fastmath::{MAX_PHASE, MAX_PHASE_F32};
 use crate::vsa::{half_len, half_weight, AxisPair};
 use ndarray::{Array2, ArrayView1, ArrayView2};
 use rayon::prelude::*;
@@ -218,6 +218,13 @@ pub struct VsaOgm {
     /// `phi^X_k / l`, `phi^Y_k / l` (rad per metre).
     rate_x: Vec<f64>,
     rate_y: Vec<f64>,
+    /// The same rates in f32, for the single-precision kernel.
+    rate_x32: Vec<f32>,
+    rate_y32: Vec<f32>,
+    /// Whether every encoding phase `a_k x_l + b_k y_l` of a point in its
+    /// tile stays within [`MAX_PHASE_F32`] (`pi (q_x + q_y) res / l`), so
+    /// updates may use the f32 kernel; else they use the f64 one.
+    single_precision: bool,
     /// `w_k` of the half spectrum.
     weights: Vec<f64>,
     /// `A_ik` as `(q_x, K)` real and imaginary parts.
@@ -293,6 +300,10 @@ impl VsaOgm {
         let rate_y: Vec<f64> = axes.y.iter().map(|p| p / l).collect();
         let weights = (0..k).map(|i| half_weight(config.dim, i)).collect();
         let res = spec.resolution_m();
+        // |phi_k| <= pi and 0 <= x_l < q_x res (likewise y); the margin
+        // covers rounding of the local coordinates.
+        let tile_phase = PI * (layout.q_x + layout.q_y) as f64 * res / l * (1.0 + 1e-6);
+        let single_precision = tile_phase <= MAX_PHASE_F32 as f64;
         let px = cell_encoding_phases(&axes.x, layout.q_x, res, l);
         let py = cell_encoding_phases(&axes.y, layout.q_y, res, l);
         let cell_x_re = px.mapv(f64::cos);
@@ -310,8 +321,11 @@ impl VsaOgm {
             config,
             layout,
             axes,
+            rate_x32: rate_x.iter().map(|&v| v as f32).collect(),
+            rate_y32: rate_y.iter().map(|&v| v as f32).collect(),
             rate_x,
             rate_y,
+            single_precision,
             weights,
             cell_x_re,
             cell_x_im,
@@ -399,48 +413,48 @@ impl VsaOgm {
         }
     }
 
-    /// Adds per-slot contributions computed chunk by chunk in parallel.
-    /// `work(c0, c1, acc)` fills `acc` (layout of the kernels, slot-major,
-    /// zero on entry or holding the current memory) for bins `c0..c1`.
-    fn apply_chunks<F>(&mut self, slots: &Slots, start_from_memory: bool, work: F)
+    /// Accumulates into the memories of `slots`, chunk by chunk of
+    /// [`CHUNK`] bins: `work(c0, c1, out)` adds to `out[2 s]`, `out[2 s + 1]`
+    /// (real and imaginary parts of slot `s`'s memory, bins `c0..c1`) in
+    /// place. Chunks run in parallel over the current pool when worth it
+    /// (`work_per_chunk` ~ ns, see [`crate::parallel::worth_parallel`]);
+    /// chunk boundaries do not depend on the thread count.
+    fn apply_chunks<F>(&mut self, slots: &Slots, work_per_chunk: usize, work: F)
     where
-        F: Fn(usize, usize, &mut [f64]) + Sync,
+        F: Fn(usize, usize, &mut [&mut [f64]]) + Sync,
     {
         let k = self.half();
-        let n_slots = slots.groups.len();
-        if n_slots == 0 {
+        if slots.groups.is_empty() || k == 0 {
             return;
         }
-        let (memory, filled) = (&self.memory, &self.filled);
-        let chunks: Vec<Vec<f64>> = (0..k.div_ceil(CHUNK))
-            .into_par_iter()
-            .map(|c| {
-                let (c0, c1) = (c * CHUNK, ((c + 1) * CHUNK).min(k));
-                let n = c1 - c0;
-                let mut acc = vec![0.0; 2 * n * n_slots];
-                if start_from_memory {
-                    // Groups without points hold zeros (reset or new): nothing to copy.
-                    for (s, &g) in slots.groups.iter().enumerate().filter(|(_, &g)| filled[g]) {
-                        let base = 2 * k * g;
-                        acc[2 * s * n..2 * s * n + n]
-                            .copy_from_slice(&memory[base + c0..base + c1]);
-                        acc[2 * s * n + n..2 * (s + 1) * n]
-                            .copy_from_slice(&memory[base + k + c0..base + k + c1]);
-                    }
-                }
-                work(c0, c1, &mut acc);
-                acc
-            })
+        let n_chunks = k.div_ceil(CHUNK);
+        // Per chunk, the slots' memory slices for its bins, in slot order.
+        let mut jobs: Vec<Vec<&mut [f64]>> = (0..n_chunks)
+            .map(|_| Vec::with_capacity(2 * slots.groups.len()))
             .collect();
-        for (c, acc) in chunks.iter().enumerate() {
-            let (c0, c1) = (c * CHUNK, ((c + 1) * CHUNK).min(k));
-            let n = c1 - c0;
-            for (s, &g) in slots.groups.iter().enumerate() {
-                let base = 2 * k * g;
-                self.memory[base + c0..base + c1].copy_from_slice(&acc[2 * s * n..2 * s * n + n]);
-                self.memory[base + k + c0..base + k + c1]
-                    .copy_from_slice(&acc[2 * s * n + n..2 * (s + 1) * n]);
+        let mut by_group: Vec<Option<&mut [f64]>> =
+            self.memory.chunks_mut(2 * k).map(Some).collect();
+        for &g in &slots.groups {
+            let (re, im) = by_group[g]
+                .take()
+                .expect("slots hold distinct groups")
+                .split_at_mut(k);
+            for (job, (r, i)) in jobs
+                .iter_mut()
+                .zip(re.chunks_mut(CHUNK).zip(im.chunks_mut(CHUNK)))
+            {
+                job.push(r);
+                job.push(i);
             }
+        }
+        let run = |(c, out): (usize, &mut Vec<&mut [f64]>)| {
+            let c0 = c * CHUNK;
+            work(c0, (c0 + CHUNK).min(k), out)
+        };
+        if crate::parallel::worth_parallel(n_chunks, work_per_chunk) {
+            jobs.par_iter_mut().enumerate().for_each(run);
+        } else {
+            jobs.iter_mut().enumerate().for_each(run);
         }
         for &g in &slots.groups {
             self.filled[g] = true;
@@ -449,116 +463,113 @@ impl VsaOgm {
         self.decoded = None;
     }
 
-    /// Ray-structured update (the closed form behind [`Mapper::update_scan`]);
-    /// `None` if the scan's geometry puts phases beyond the accurate range,
-    /// in which case the caller falls back to the flattened points.
+    /// Ray-structured update (the closed form behind [`Mapper::update_scan`]):
+    /// each ray's interpolated points are cut into runs of consecutive
+    /// points in one tile (at most [`MAX_RUN`]), each run summed by the f32
+    /// kernel from its midpoint (see [`kernels::add_runs`]); end points are
+    /// runs of one. `None` if this mapper's tiles are too large for the
+    /// f32 kernel, in which case the caller falls back to the flattened
+    /// points (f64).
     fn update_rays(&mut self, scan: &Scan) -> Option<UpdateReport> {
-        let m = scan.interpolation;
-        let [x_min, _, y_min, _] = self.spec.bounds();
-        let (ox, oy) = (scan.origin[0] - x_min, scan.origin[1] - y_min);
-        let max_rate = PI / self.config.length_scale_m;
-        let mut reach = ox.abs() + oy.abs();
-        for row in scan.ends.rows() {
-            reach = reach.max(
-                ox.abs()
-                    + oy.abs()
-                    + (row[0] - scan.origin[0]).abs()
-                    + (row[1] - scan.origin[1]).abs(),
-            );
-        }
-        // NaN-safe: a non-finite reach also falls back.
-        if max_rate * 2.0 * reach > MAX_PHASE || !reach.is_finite() {
+        if !self.single_precision {
             return None;
         }
+        let m = scan.interpolation;
+        let [x_min, _, y_min, _] = self.spec.bounds();
+        let [sx, sy] = [scan.origin[0], scan.origin[1]];
+        let tiles = self.layout.tiles;
         let mut slots = Slots::new(2 * self.layout.n_tiles());
         let mut rays = Vec::with_capacity(scan.n_rays());
-        let mut runs: Vec<Run> = Vec::new();
+        let mut runs: Vec<Run> = Vec::with_capacity(2 * scan.n_rays());
         let mut report = UpdateReport::default();
-        let inv = 1.0 / (m + 1) as f64;
+        let (mut long_rays, mut points_in_runs) = (0usize, 0usize);
         for (i, row) in scan.ends.rows().into_iter().enumerate() {
-            let (dx, dy) = (row[0] - scan.origin[0], row[1] - scan.origin[1]);
+            let (dx, dy) = (row[0] - sx, row[1] - sy);
             let first = runs.len();
-            let mut open: Option<Run> = None;
+            // The open run: (tile, slot, j0, j1).
+            let mut open: Option<(usize, u32, usize, usize)> = None;
+            let mut close = |(tile, slot, j0, j1): (usize, u32, usize, usize)| {
+                // Midpoint at t = (j0 + j1) / (2 (M + 1)), in the tile's
+                // frame; for one point the same arithmetic as `Scan::points`
+                // and `TileLayout::locate`.
+                let t = (j0 + j1) as f64 / (2 * (m + 1)) as f64;
+                let (offx, offy) = self.layout.tile_offset_m(tile % tiles, tile / tiles);
+                let x = (sx + t * dx - x_min) - offx;
+                let y = (sy + t * dy - y_min) - offy;
+                runs.push(Run {
+                    mid: [x as f32, y as f32],
+                    n: (j1 - j0 + 1) as u32,
+                    slot,
+                });
+            };
             for j in 1..=m {
                 // Same arithmetic as `Scan::points`, so points land in the same cells.
                 let t = j as f64 / (m + 1) as f64;
-                let (x, y) = (scan.origin[0] + t * dx, scan.origin[1] + t * dy);
-                match self.layout.locate(x, y) {
+                match self.layout.locate(sx + t * dx, sy + t * dy) {
                     Some((tile, _, _)) => {
                         report.accepted += 1;
                         let slot = slots.slot(self.group(0, tile));
                         match open.as_mut() {
-                            Some(r) if r.slot == slot => r.j1 = j as u32,
+                            Some(r) if r.1 == slot && r.3 + 1 - r.2 < MAX_RUN as usize => r.3 = j,
                             _ => {
                                 if let Some(r) = open.take() {
-                                    runs.push(r);
+                                    close(r);
                                 }
-                                open = Some(Run {
-                                    j0: j as u32,
-                                    j1: j as u32,
-                                    slot,
-                                });
+                                open = Some((tile, slot, j, j));
                             }
                         }
                     }
                     None => {
                         report.dropped_outside += 1;
                         if let Some(r) = open.take() {
-                            runs.push(r);
+                            close(r);
                         }
                     }
                 }
             }
             if let Some(r) = open.take() {
-                runs.push(r);
+                close(r);
             }
-            let end = match self.layout.locate(row[0], row[1]) {
-                Some((tile, _, _)) => {
+            match self.layout.locate(row[0], row[1]) {
+                Some((tile, xl, yl)) => {
                     report.accepted += 1;
-                    Some((
-                        slots.slot(self.group(scan.end_labels[i], tile)),
-                        (m + 1) as u32,
-                    ))
+                    runs.push(Run {
+                        mid: [xl as f32, yl as f32],
+                        n: 1,
+                        slot: slots.slot(self.group(scan.end_labels[i], tile)),
+                    });
                 }
-                None => {
-                    report.dropped_outside += 1;
-                    None
-                }
-            };
+                None => report.dropped_outside += 1,
+            }
+            let ray_runs = &runs[first..];
+            if ray_runs.iter().any(|r| r.n > 1) {
+                long_rays += 1;
+                points_in_runs += ray_runs.iter().map(|r| r.n as usize).sum::<usize>();
+            }
+            let quarter = 0.25 / (m + 1) as f64;
             rays.push(Ray {
-                step: [dx * inv, dy * inv],
+                quarter_step: [(dx * quarter) as f32, (dy * quarter) as f32],
                 runs: first..runs.len(),
-                end,
             });
         }
-        // Per slot, the origin's phase in the slot's tile frame.
-        let n_tiles = self.layout.n_tiles();
-        let origins: Vec<[f64; 2]> = slots
-            .groups
-            .iter()
-            .map(|&g| {
-                let tile = g % n_tiles;
-                let (offx, offy) = self
-                    .layout
-                    .tile_offset_m(tile % self.layout.tiles, tile / self.layout.tiles);
-                [ox - offx, oy - offy]
-            })
-            .collect();
-        let (rate_x, rate_y) = (self.rate_x.clone(), self.rate_y.clone());
-        let n_slots = slots.groups.len();
-        self.apply_chunks(&slots, true, |c0, c1, acc| {
-            let n = c1 - c0;
-            let (a, b) = (&rate_x[c0..c1], &rate_y[c0..c1]);
-            let mut sums = vec![0.0; 2 * n * n_slots];
-            kernels::add_rays(a, b, &rays, &runs, &mut sums);
-            for (s, origin) in origins.iter().enumerate() {
-                let (src_re, src_im) = sums[2 * s * n..2 * (s + 1) * n].split_at(n);
-                let (re, im) = acc[2 * s * n..2 * (s + 1) * n].split_at_mut(n);
-                kernels::rotate_add(a, b, *origin, src_re, src_im, re, im);
-            }
-        });
+        // ~ns per chunk: a sincos per run and per long ray, an FMA per point.
+        let work = CHUNK * (runs.len() + long_rays + points_in_runs / 16) / 2;
+        self.apply_runs(&slots, &rays, &runs, work);
         self.dropped += report.dropped_outside as u64;
         Some(report)
+    }
+
+    /// Adds `runs` (grouped by `rays`) to the memories of `slots` with the
+    /// f32 kernel.
+    fn apply_runs(&mut self, slots: &Slots, rays: &[Ray], runs: &[Run], work_per_chunk: usize) {
+        let (rate_x, rate_y) = (
+            std::mem::take(&mut self.rate_x32),
+            std::mem::take(&mut self.rate_y32),
+        );
+        self.apply_chunks(slots, work_per_chunk, |c0, c1, out| {
+            kernels::add_runs(&rate_x[c0..c1], &rate_y[c0..c1], rays, runs, out);
+        });
+        (self.rate_x32, self.rate_y32) = (rate_x, rate_y);
     }
 
     /// Recomputes the heatmaps of stale groups, one group per work item:
@@ -698,28 +709,45 @@ impl Mapper for VsaOgm {
     fn update(&mut self, points: ArrayView2<f64>, labels: ArrayView1<u8>) -> Result<UpdateReport> {
         let batch = validate_batch(&self.spec, points, labels)?;
         let mut slots = Slots::new(2 * self.layout.n_tiles());
-        let mut per_slot: Vec<Vec<[f64; 2]>> = Vec::new();
+        let mut located = Vec::with_capacity(batch.occupied.len() + batch.empty.len());
         for (label, indices) in [(1u8, &batch.occupied), (0u8, &batch.empty)] {
             for &i in indices.iter() {
                 let (tile, xl, yl) = self
                     .layout
                     .locate(points[[i, 0]], points[[i, 1]])
                     .expect("validated points lie in the world");
-                let s = slots.slot(self.group(label, tile)) as usize;
-                if s == per_slot.len() {
-                    per_slot.push(Vec::new());
-                }
-                per_slot[s].push([xl, yl]);
+                located.push((slots.slot(self.group(label, tile)), [xl, yl]));
             }
         }
-        let (rate_x, rate_y) = (self.rate_x.clone(), self.rate_y.clone());
-        self.apply_chunks(&slots, true, |c0, c1, acc| {
-            let n = c1 - c0;
-            for (s, pts) in per_slot.iter().enumerate() {
-                let (re, im) = acc[2 * s * n..2 * (s + 1) * n].split_at_mut(n);
-                kernels::add_points(&rate_x[c0..c1], &rate_y[c0..c1], pts, re, im);
+        if self.single_precision {
+            // Lone points: runs of one in a single pseudo-ray.
+            let runs: Vec<Run> = located
+                .iter()
+                .map(|&(slot, [x, y])| Run {
+                    mid: [x as f32, y as f32],
+                    n: 1,
+                    slot,
+                })
+                .collect();
+            let rays = [Ray {
+                quarter_step: [0.0; 2],
+                runs: 0..runs.len(),
+            }];
+            self.apply_runs(&slots, &rays, &runs, CHUNK * runs.len() / 2);
+        } else {
+            let mut per_slot: Vec<Vec<[f64; 2]>> = vec![Vec::new(); slots.groups.len()];
+            for &(slot, p) in &located {
+                per_slot[slot as usize].push(p);
             }
-        });
+            // (`half()` reads `rate_x`, so it is cloned rather than taken.)
+            let (rate_x, rate_y) = (self.rate_x.clone(), self.rate_y.clone());
+            self.apply_chunks(&slots, CHUNK * located.len() * 2, |c0, c1, out| {
+                for (s, pts) in per_slot.iter().enumerate() {
+                    let (re, im) = out[2 * s..2 * s + 2].split_at_mut(1);
+                    kernels::add_points(&rate_x[c0..c1], &rate_y[c0..c1], pts, re[0], im[0]);
+                }
+            });
+        }
         self.dropped += batch.dropped_outside as u64;
         Ok(UpdateReport {
             accepted: batch.occupied.len() + batch.empty.len(),

@@ -7,6 +7,14 @@
 //! compile to SIMD code. Accuracy: a few ulp (absolute error < 1e-15) for
 //! `|x| <= 1e6`; beyond that the Cody-Waite reduction degrades (callers
 //! bound their phases, see [`MAX_PHASE`]).
+//!
+//! [`sincos32`] is the single-precision counterpart (twice the SIMD lanes):
+//! Cody-Waite reduction `x = n pi/2 + r`, `|r| <= pi/4`, with pi/2 split in
+//! three f32 parts of which the first two have 16 significant bits (so
+//! `n * part` is exact for `|n| <= 256`), then Taylor polynomials to `r^9`
+//! (sin) and `r^8` (cos), truncation error < 3e-8. Absolute error against
+//! the exact `sin`/`cos` of the f32 argument: < 2e-7 for
+//! `|x| <= MAX_PHASE_F32` (tested); beyond that the reduction is wrong.
 
 /// Largest phase magnitude (rad) for which [`sincos`] keeps its accuracy.
 pub const MAX_PHASE: f64 = 1.0e6;
@@ -37,6 +45,17 @@ const C10: f64 = -1.0 / 3_628_800.0;
 const C12: f64 = 1.0 / 479_001_600.0;
 const C14: f64 = -1.0 / 87_178_291_200.0;
 const C16: f64 = 1.0 / 20_922_789_888_000.0;
+
+/// Largest phase magnitude (rad) for which [`sincos32`] keeps its accuracy
+/// (`|n| <= 256` quadrants).
+pub const MAX_PHASE_F32: f32 = 400.0;
+
+const FRAC_2_PI_F32: f32 = std::f32::consts::FRAC_2_PI;
+const PIO2_A_F32: f32 = 1.570_770_3; // 16 significant bits
+const PIO2_B_F32: f32 = 2.606_306_2e-5; // 16 significant bits
+const PIO2_C_F32: f32 = 6.077_094_4e-11;
+/// 1.5 * 2^23, the f32 counterpart of `ROUND_MAGIC`.
+const ROUND_MAGIC_F32: f32 = 12_582_912.0;
 
 /// How a kernel evaluates `a * b + c`: fused (one rounding, needs the FMA
 /// instruction to be fast) or as a separate multiply and add.
@@ -120,6 +139,38 @@ pub fn sincos_with<A: MulAdd>(x: f64) -> (f64, f64) {
     (f64::from_bits(sin_bits), f64::from_bits(cos_bits))
 }
 
+/// `(sin x, cos x)` in single precision with the multiply-adds evaluated
+/// by `A` (see the module docs; `|x| <= MAX_PHASE_F32`).
+#[inline(always)]
+pub fn sincos32<A: MulAdd>(x: f32) -> (f32, f32) {
+    let f = A::mul_add32;
+    let t = f(x, FRAC_2_PI_F32, ROUND_MAGIC_F32);
+    let quadrant = t.to_bits();
+    let n = t - ROUND_MAGIC_F32;
+    // x - n PIO2_A is exact (Sterbenz), the two smaller parts round once each.
+    let r = f(-n, PIO2_C_F32, f(-n, PIO2_B_F32, f(-n, PIO2_A_F32, x)));
+    let z = r * r;
+    let ps = f(
+        z,
+        f(z, f(z, 1.0 / 362_880.0, -1.0 / 5040.0), 1.0 / 120.0),
+        -1.0 / 6.0,
+    );
+    let s = f(r * z, ps, r);
+    let pc = f(
+        z,
+        f(z, f(z, 1.0 / 40_320.0, -1.0 / 720.0), 1.0 / 24.0),
+        -0.5,
+    );
+    let c = f(z, pc, 1.0);
+    let odd = quadrant & 1;
+    let hi = (quadrant >> 1) & 1;
+    let swap = 0u32.wrapping_sub(odd);
+    let (sb, cb) = (s.to_bits(), c.to_bits());
+    let sin_bits = ((cb & swap) | (sb & !swap)) ^ (hi << 31);
+    let cos_bits = ((sb & swap) | (cb & !swap)) ^ ((odd ^ hi) << 31);
+    (f32::from_bits(sin_bits), f32::from_bits(cos_bits))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -149,6 +200,48 @@ mod tests {
                 (s - x.sin()).abs() < 1e-13 && (c - x.cos()).abs() < 1e-13,
                 "{x}"
             );
+        }
+    }
+
+    fn worst_f32_error<A: MulAdd>() -> f64 {
+        let mut worst: f64 = 0.0;
+        let mut check = |x: f32| {
+            let (s, c) = sincos32::<A>(x);
+            let xd = x as f64;
+            worst = worst
+                .max((s as f64 - xd.sin()).abs())
+                .max((c as f64 - xd.cos()).abs());
+        };
+        // A uniform grid over [-MAX, MAX] (quadrant boundaries included at
+        // this density) and bit patterns (dense near zero).
+        let n = 600_000;
+        for i in -n..=n {
+            check(MAX_PHASE_F32 * (i as f32 / n as f32));
+        }
+        let top = MAX_PHASE_F32.to_bits();
+        for bits in (0..=top).step_by(4099) {
+            check(f32::from_bits(bits));
+            check(-f32::from_bits(bits));
+        }
+        for x in [
+            MAX_PHASE_F32,
+            -MAX_PHASE_F32,
+            std::f32::consts::FRAC_PI_4,
+            1e-30,
+        ] {
+            check(x);
+        }
+        worst
+    }
+
+    #[test]
+    fn single_precision_matches_libm_over_the_allowed_range() {
+        for (name, worst) in [
+            ("unfused", worst_f32_error::<Unfused>()),
+            ("fused", worst_f32_error::<Fused>()),
+        ] {
+            println!("{name}: worst abs error {worst:.3e}");
+            assert!(worst < 2e-7, "{name}: worst abs error {worst}");
         }
     }
 }
