@@ -56,7 +56,7 @@ pub(crate) const CHUNK: usize = 256;
 
 /// Bins per inner block of the f32 run kernel: four 16-lane vectors, so the
 /// recurrence has four independent dependency chains in flight.
-const BLOCK: usize = 64;
+const BLOCK: usize = 128;
 
 /// Longest run [`add_runs`] is given (the mapper splits longer ones): bounds
 /// the rounding of the Chebyshev recurrence (see the module docs).
@@ -214,9 +214,31 @@ fn chebyshev_u<A: MulAdd>(m2e: &[f32; BLOCK], m: u32) -> [f32; BLOCK] {
 }
 
 #[inline(always)]
-fn runs_body<A: MulAdd>(a: &[f32], b: &[f32], rays: &[Ray], runs: &[Run], out: &mut [&mut [f64]]) {
+fn runs_body<A: MulAdd>(
+    a: &[f32],
+    b: &[f32],
+    rays: &[Ray],
+    runs: &[Run],
+    flush_terms: u32,
+    out: &mut [&mut [f64]],
+) {
     let n = a.len();
     let b = &b[..n];
+    let n_slots = out.len() / 2;
+    // Per slot, f32 partial sums of the current block and their term count.
+    let mut acc = vec![0.0f32; 2 * BLOCK * n_slots];
+    let mut terms = vec![0u32; n_slots];
+    let flush = |s: usize, start: usize, w: usize, acc: &mut [f32], out: &mut [&mut [f64]]| {
+        let (ar, ai) = acc[2 * s * BLOCK..2 * (s + 1) * BLOCK].split_at_mut(BLOCK);
+        for (d, v) in out[2 * s][start..start + w].iter_mut().zip(&ar[..w]) {
+            *d += *v as f64;
+        }
+        for (d, v) in out[2 * s + 1][start..start + w].iter_mut().zip(&ai[..w]) {
+            *d += *v as f64;
+        }
+        ar.fill(0.0);
+        ai.fill(0.0);
+    };
     let mut start = 0;
     while start < n {
         let w = BLOCK.min(n - start);
@@ -261,13 +283,23 @@ fn runs_body<A: MulAdd>(a: &[f32], b: &[f32], rays: &[Ray], runs: &[Run], out: &
                         im[i] *= u[i];
                     }
                 }
-                let s = 2 * run.slot as usize;
-                for (d, v) in out[s][start..start + w].iter_mut().zip(&re[..w]) {
-                    *d += *v as f64;
+                let s = run.slot as usize;
+                let (ar, ai) = acc[2 * s * BLOCK..2 * (s + 1) * BLOCK].split_at_mut(BLOCK);
+                for i in 0..BLOCK {
+                    ar[i] += re[i];
+                    ai[i] += im[i];
                 }
-                for (d, v) in out[s + 1][start..start + w].iter_mut().zip(&im[..w]) {
-                    *d += *v as f64;
+                terms[s] += 1;
+                if terms[s] >= flush_terms {
+                    flush(s, start, w, &mut acc, out);
+                    terms[s] = 0;
                 }
+            }
+        }
+        for s in 0..n_slots {
+            if terms[s] > 0 {
+                flush(s, start, w, &mut acc, out);
+                terms[s] = 0;
             }
         }
         start += BLOCK;
@@ -278,9 +310,11 @@ simd_dispatch! {
     /// Adds the runs of `rays` (see the module docs) to the chunk's memory
     /// slices: `out[2 s]`, `out[2 s + 1]` are the real and imaginary parts
     /// of slot `s` for the bins of `a`, `b` (f32 rates). Ray by ray, run by
-    /// run, in order.
+    /// run, in order; per slot, up to `flush_terms` (>= 1) consecutive terms
+    /// are summed in f32 before being added to the f64 memory (1: every
+    /// term goes straight to f64, so splitting a batch changes nothing).
     pub(crate) fn add_runs / add_runs_on / runs_body(
-        a: &[f32], b: &[f32], rays: &[Ray], runs: &[Run], out: &mut [&mut [f64]],
+        a: &[f32], b: &[f32], rays: &[Ray], runs: &[Run], flush_terms: u32, out: &mut [&mut [f64]],
     )
 }
 
@@ -498,7 +532,7 @@ mod tests {
                 let mut mem = vec![vec![0.5; n_bins]; 4];
                 {
                     let mut out: Vec<&mut [f64]> = mem.iter_mut().map(|v| &mut v[..]).collect();
-                    add_runs_on(path, &a, &b, &rays, &runs, &mut out);
+                    add_runs_on(path, &a, &b, &rays, &runs, 1, &mut out);
                 }
                 for k in 0..n_bins {
                     let (re, im) = direct(
@@ -564,11 +598,14 @@ mod tests {
                 runs: 2..4,
             },
         ];
-        for path in SimdPath::available() {
+        for (path, flush) in SimdPath::available()
+            .into_iter()
+            .flat_map(|p| [(p, 1), (p, 2), (p, 64)])
+        {
             let mut mem = vec![vec![0.0; n_bins]; 6];
             {
                 let mut out: Vec<&mut [f64]> = mem.iter_mut().map(|v| &mut v[..]).collect();
-                add_runs_on(path, &a, &b, &rays, &runs, &mut out);
+                add_runs_on(path, &a, &b, &rays, &runs, flush, &mut out);
             }
             let mut want = vec![vec![0.0; n_bins]; 6];
             for ray in &rays {
@@ -589,7 +626,7 @@ mod tests {
             }
             assert!(mem[2].iter().chain(&mem[3]).all(|&v| v == 0.0));
             for (g, w) in mem.iter().flatten().zip(want.iter().flatten()) {
-                assert!((g - w).abs() < 2e-5, "{path:?}: {g} vs {w}");
+                assert!((g - w).abs() < 2e-5, "{path:?}, flush {flush}: {g} vs {w}");
             }
         }
     }

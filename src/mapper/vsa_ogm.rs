@@ -52,6 +52,10 @@ use std::f64::consts::PI;
 
 const STATE_KIND: &str = "VsaOgm";
 const STATE_VERSION: u32 = 1;
+/// Scan updates sum up to this many run sums per slot in f32 before adding
+/// them to the f64 memory (relative rounding ~`SCAN_FLUSH_TERMS` 2^-24 of
+/// the partial sum at worst, ~8 2^-24 typically).
+const SCAN_FLUSH_TERMS: u32 = 64;
 /// Refuse configurations whose state would exceed this many bytes.
 const MAX_STATE_BYTES: usize = 1 << 32;
 
@@ -554,20 +558,34 @@ impl VsaOgm {
         }
         // ~ns per chunk: a sincos per run and per long ray, an FMA per point.
         let work = CHUNK * (runs.len() + long_rays + points_in_runs / 16) / 2;
-        self.apply_runs(&slots, &rays, &runs, work);
+        self.apply_runs(&slots, &rays, &runs, SCAN_FLUSH_TERMS, work);
         self.dropped += report.dropped_outside as u64;
         Some(report)
     }
 
     /// Adds `runs` (grouped by `rays`) to the memories of `slots` with the
-    /// f32 kernel.
-    fn apply_runs(&mut self, slots: &Slots, rays: &[Ray], runs: &[Run], work_per_chunk: usize) {
+    /// f32 kernel, `flush_terms` terms per f32 partial sum.
+    fn apply_runs(
+        &mut self,
+        slots: &Slots,
+        rays: &[Ray],
+        runs: &[Run],
+        flush_terms: u32,
+        work_per_chunk: usize,
+    ) {
         let (rate_x, rate_y) = (
             std::mem::take(&mut self.rate_x32),
             std::mem::take(&mut self.rate_y32),
         );
         self.apply_chunks(slots, work_per_chunk, |c0, c1, out| {
-            kernels::add_runs(&rate_x[c0..c1], &rate_y[c0..c1], rays, runs, out);
+            kernels::add_runs(
+                &rate_x[c0..c1],
+                &rate_y[c0..c1],
+                rays,
+                runs,
+                flush_terms,
+                out,
+            );
         });
         (self.rate_x32, self.rate_y32) = (rate_x, rate_y);
     }
@@ -733,7 +751,9 @@ impl Mapper for VsaOgm {
                 quarter_step: [0.0; 2],
                 runs: 0..runs.len(),
             }];
-            self.apply_runs(&slots, &rays, &runs, CHUNK * runs.len() / 2);
+            // One term per f32 sum: the memory is the f64 sum of the points'
+            // f32 phasors in input order, however the batch is split.
+            self.apply_runs(&slots, &rays, &runs, 1, CHUNK * runs.len() / 2);
         } else {
             let mut per_slot: Vec<Vec<[f64; 2]>> = vec![Vec::new(); slots.groups.len()];
             for &(slot, p) in &located {
