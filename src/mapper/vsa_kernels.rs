@@ -296,10 +296,10 @@ fn runs_body<A: MulAdd>(
                 }
             }
         }
-        for s in 0..n_slots {
-            if terms[s] > 0 {
+        for (s, t) in terms.iter_mut().enumerate() {
+            if *t > 0 {
                 flush(s, start, w, &mut acc, out);
-                terms[s] = 0;
+                *t = 0;
             }
         }
         start += BLOCK;
