@@ -33,10 +33,31 @@
 //! blocks of 512 terms (heatmaps within ~1e-7 of the f64 values; tested to
 //! 1e-5 of the heatmap maximum). Only tiles touched since the
 //! last query are recomputed. [`Mapper::update_scan`] sums the evenly spaced
-//! interpolated points of a ray in closed form (a geometric series per run
-//! of points in one tile). Work is split in fixed chunks (frequency bins,
+//! interpolated points of a ray in closed form (per run of points in one
+//! tile, see below). Work is split in fixed chunks (frequency bins,
 //! tiles) over the current rayon pool, so results are bitwise identical at
 //! any thread count; run inside `ThreadPool::install` to choose the count.
+//!
+//! Updates add `e^{i (a_k x_l + b_k y_l)}` (`a_k = phi^X_k / l`,
+//! `b_k = phi^Y_k / l`) to every bin of the point's memory, accumulating
+//! straight into the memory in fixed chunks of 256 bins. A scan's ray is
+//! cut into runs of at most 32 consecutive interpolated points in one tile;
+//! a run of `n` points with tile-local midpoint `m` and step `s` adds
+//! `e^{i (a_k m_x + b_k m_y)} U_{n-1}(cos(delta_k / 2))`,
+//! `delta_k = a_k s_x + b_k s_y`, with `U` the Chebyshev polynomial of the
+//! second kind (`U_{n-1}(cos h) = sin(n h) / sin h`; exact, no singular
+//! case), and the end point is a run of one. Phasors and run sums are
+//! computed in f32 (`fastmath::sincos32`, see `vsa_kernels` for the error
+//! terms) and summed in f64 (scans: up to 64 run sums per memory in f32
+//! first; batches of points: each phasor added to the f64 memory in input
+//! order, so splitting a batch changes nothing). Precision contract: each
+//! point's phasor carries an absolute error of about `2e-7 + |phase| 2^-23`
+//! with `|phase| <= pi (q_x + q_y) res / l`; memories equal the f64 sums to
+//! ~1e-6 of the point count (tested: scan and flattened points agree to
+//! 2e-6, heatmaps match a plain f64 implementation to 1e-5 of their
+//! maximum). When a tile's phase range `pi (q_x + q_y) res / l` exceeds
+//! 400 rad (`fastmath::MAX_PHASE_F32`), both update paths use the f64
+//! per-point kernel instead (accurate to ~1e-15 per phasor).
 
 use super::decode::{decode_grid, MAX_ENTROPY_RADIUS};
 use super::vsa_kernels::{self as kernels, Ray, Run, CHUNK, MAX_RUN};
@@ -776,7 +797,8 @@ impl Mapper for VsaOgm {
     }
 
     /// Closed-form ray sums (see the module docs); equal to updating with
-    /// `scan.points()` up to rounding (~1e-12 relative).
+    /// `scan.points()` up to the f32 rounding of the terms (~1e-6 of the
+    /// point count per bin).
     fn update_scan(&mut self, scan: &Scan) -> Result<UpdateReport> {
         let n = scan.n_rays();
         if scan.ends.ncols() != 2 || scan.end_labels.len() != n {
