@@ -54,8 +54,8 @@ use crate::vsa::fastmath::MAX_PHASE_F32;
 /// Frequency bins per work item.
 pub(crate) const CHUNK: usize = 256;
 
-/// Bins per inner block of the f32 run kernel: four 16-lane vectors, so the
-/// recurrence has four independent dependency chains in flight.
+/// Bins per inner block of the f32 run kernel: eight 16-lane vectors, so the
+/// recurrence has eight independent dependency chains in flight.
 const BLOCK: usize = 128;
 
 /// Longest run [`add_runs`] is given (the mapper splits longer ones): bounds
@@ -201,16 +201,119 @@ simd_dispatch! {
 /// keeps the rounding at `O(m)` ulp; the plain `2c U_k - U_{k-1}` would
 /// lose `O(m^3)` ulp to the rounding of `c` itself.
 #[inline(always)]
-fn chebyshev_u<A: MulAdd>(m2e: &[f32; BLOCK], m: u32) -> [f32; BLOCK] {
-    let mut u = [1.0f32; BLOCK];
-    let mut d = [1.0f32; BLOCK];
+fn chebyshev_u<A: MulAdd, const W: usize>(m2e: &[f32; W], m: u32) -> [f32; W] {
+    let mut u = [1.0f32; W];
+    let mut d = [1.0f32; W];
     for _ in 0..m {
-        for i in 0..BLOCK {
+        for i in 0..W {
             d[i] = A::mul_add32(m2e[i], u[i], d[i]);
             u[i] += d[i];
         }
     }
     u
+}
+
+/// Bins per block of the tail of a chunk that does not fill a [`BLOCK`]
+/// (one 16-lane vector), so that e.g. the single last bin of `K = 2049`
+/// does not cost a whole block.
+const TAIL_BLOCK: usize = 16;
+
+/// Per-slot f32 partial sums of one block and their term counts.
+struct Partials {
+    acc: Vec<f32>,
+    terms: Vec<u32>,
+}
+
+impl Partials {
+    /// Adds slot `s`'s partial sums (block width `W`, `w` valid bins from
+    /// bin `start`) to the f64 memory and clears them.
+    #[inline(always)]
+    fn flush<const W: usize>(&mut self, s: usize, start: usize, w: usize, out: &mut [&mut [f64]]) {
+        let (ar, ai) = self.acc[2 * s * W..2 * (s + 1) * W].split_at_mut(W);
+        for (d, v) in out[2 * s][start..start + w].iter_mut().zip(&ar[..w]) {
+            *d += *v as f64;
+        }
+        for (d, v) in out[2 * s + 1][start..start + w].iter_mut().zip(&ai[..w]) {
+            *d += *v as f64;
+        }
+        ar.fill(0.0);
+        ai.fill(0.0);
+        self.terms[s] = 0;
+    }
+}
+
+/// One block of `W` bins (`w <= W` valid, from bin `start`) of [`add_runs`].
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn block_body<A: MulAdd, const W: usize>(
+    a: &[f32],
+    b: &[f32],
+    start: usize,
+    rays: &[Ray],
+    runs: &[Run],
+    flush_terms: u32,
+    partials: &mut Partials,
+    out: &mut [&mut [f64]],
+) {
+    let w = W.min(a.len() - start);
+    let (mut ab, mut bb) = ([0.0f32; W], [0.0f32; W]);
+    ab[..w].copy_from_slice(&a[start..start + w]);
+    bb[..w].copy_from_slice(&b[start..start + w]);
+    // Per lane, for the current ray: `-2e` with `e = 1 - |cos(delta/2)|`
+    // and the sign of `cos(delta/2)`.
+    let (mut m2e, mut sign) = ([0.0f32; W], [1.0f32; W]);
+    for ray in rays {
+        let ray_runs = &runs[ray.runs.clone()];
+        if ray_runs.iter().any(|r| r.n > 1) {
+            let [qx, qy] = ray.quarter_step;
+            for i in 0..W {
+                // g = delta/4: cos(delta/2) = 1 - 2 sin^2 g = 2 cos^2 g - 1,
+                // so e = 2 min(sin^2 g, cos^2 g) without cancellation.
+                let (sg, cg) = sincos32::<A>(A::mul_add32(ab[i], qx, bb[i] * qy));
+                let (s2, c2) = (sg * sg, cg * cg);
+                m2e[i] = -4.0 * s2.min(c2);
+                sign[i] = if c2 >= s2 { 1.0 } else { -1.0 };
+            }
+        }
+        for run in ray_runs {
+            let [mx, my] = run.mid;
+            let (mut re, mut im) = ([0.0f32; W], [0.0f32; W]);
+            for i in 0..W {
+                let (s, c) = sincos32::<A>(A::mul_add32(ab[i], mx, bb[i] * my));
+                re[i] = c;
+                im[i] = s;
+            }
+            if run.n > 1 {
+                // U_m(-c) = (-1)^m U_m(c).
+                let m = run.n - 1;
+                let mut u = chebyshev_u::<A, W>(&m2e, m);
+                if m % 2 == 1 {
+                    for i in 0..W {
+                        u[i] *= sign[i];
+                    }
+                }
+                for i in 0..W {
+                    re[i] *= u[i];
+                    im[i] *= u[i];
+                }
+            }
+            let s = run.slot as usize;
+            let (ar, ai) = partials.acc[2 * s * W..2 * (s + 1) * W].split_at_mut(W);
+            for i in 0..W {
+                ar[i] += re[i];
+                ai[i] += im[i];
+            }
+            partials.terms[s] += 1;
+            if partials.terms[s] >= flush_terms {
+                partials.flush::<W>(s, start, w, out);
+            }
+        }
+    }
+    for s in 0..partials.terms.len() {
+        if partials.terms[s] > 0 {
+            partials.flush::<W>(s, start, w, out);
+        }
+    }
 }
 
 #[inline(always)]
@@ -225,84 +328,18 @@ fn runs_body<A: MulAdd>(
     let n = a.len();
     let b = &b[..n];
     let n_slots = out.len() / 2;
-    // Per slot, f32 partial sums of the current block and their term count.
-    let mut acc = vec![0.0f32; 2 * BLOCK * n_slots];
-    let mut terms = vec![0u32; n_slots];
-    let flush = |s: usize, start: usize, w: usize, acc: &mut [f32], out: &mut [&mut [f64]]| {
-        let (ar, ai) = acc[2 * s * BLOCK..2 * (s + 1) * BLOCK].split_at_mut(BLOCK);
-        for (d, v) in out[2 * s][start..start + w].iter_mut().zip(&ar[..w]) {
-            *d += *v as f64;
-        }
-        for (d, v) in out[2 * s + 1][start..start + w].iter_mut().zip(&ai[..w]) {
-            *d += *v as f64;
-        }
-        ar.fill(0.0);
-        ai.fill(0.0);
+    let mut partials = Partials {
+        acc: vec![0.0f32; 2 * BLOCK * n_slots],
+        terms: vec![0u32; n_slots],
     };
     let mut start = 0;
-    while start < n {
-        let w = BLOCK.min(n - start);
-        let (mut ab, mut bb) = ([0.0f32; BLOCK], [0.0f32; BLOCK]);
-        ab[..w].copy_from_slice(&a[start..start + w]);
-        bb[..w].copy_from_slice(&b[start..start + w]);
-        // Per lane, for the current ray: `-2e` with `e = 1 - |cos(delta/2)|`
-        // and the sign of `cos(delta/2)`.
-        let (mut m2e, mut sign) = ([0.0f32; BLOCK], [1.0f32; BLOCK]);
-        for ray in rays {
-            let ray_runs = &runs[ray.runs.clone()];
-            if ray_runs.iter().any(|r| r.n > 1) {
-                let [qx, qy] = ray.quarter_step;
-                for i in 0..BLOCK {
-                    // g = delta/4: cos(delta/2) = 1 - 2 sin^2 g = 2 cos^2 g - 1,
-                    // so e = 2 min(sin^2 g, cos^2 g) without cancellation.
-                    let (sg, cg) = sincos32::<A>(A::mul_add32(ab[i], qx, bb[i] * qy));
-                    let (s2, c2) = (sg * sg, cg * cg);
-                    m2e[i] = -4.0 * s2.min(c2);
-                    sign[i] = if c2 >= s2 { 1.0 } else { -1.0 };
-                }
-            }
-            for run in ray_runs {
-                let [mx, my] = run.mid;
-                let (mut re, mut im) = ([0.0f32; BLOCK], [0.0f32; BLOCK]);
-                for i in 0..BLOCK {
-                    let (s, c) = sincos32::<A>(A::mul_add32(ab[i], mx, bb[i] * my));
-                    re[i] = c;
-                    im[i] = s;
-                }
-                if run.n > 1 {
-                    // U_m(-c) = (-1)^m U_m(c).
-                    let m = run.n - 1;
-                    let mut u = chebyshev_u::<A>(&m2e, m);
-                    if m % 2 == 1 {
-                        for i in 0..BLOCK {
-                            u[i] *= sign[i];
-                        }
-                    }
-                    for i in 0..BLOCK {
-                        re[i] *= u[i];
-                        im[i] *= u[i];
-                    }
-                }
-                let s = run.slot as usize;
-                let (ar, ai) = acc[2 * s * BLOCK..2 * (s + 1) * BLOCK].split_at_mut(BLOCK);
-                for i in 0..BLOCK {
-                    ar[i] += re[i];
-                    ai[i] += im[i];
-                }
-                terms[s] += 1;
-                if terms[s] >= flush_terms {
-                    flush(s, start, w, &mut acc, out);
-                    terms[s] = 0;
-                }
-            }
-        }
-        for (s, t) in terms.iter_mut().enumerate() {
-            if *t > 0 {
-                flush(s, start, w, &mut acc, out);
-                *t = 0;
-            }
-        }
+    while start + BLOCK <= n {
+        block_body::<A, BLOCK>(a, b, start, rays, runs, flush_terms, &mut partials, out);
         start += BLOCK;
+    }
+    while start < n {
+        block_body::<A, TAIL_BLOCK>(a, b, start, rays, runs, flush_terms, &mut partials, out);
+        start += TAIL_BLOCK;
     }
 }
 
@@ -515,11 +552,13 @@ mod tests {
         // a = delta / (2 hx) with b = 0; plus bins with b != 0.
         let mut a: Vec<f32> = deltas.iter().map(|d| (d / 0.5) as f32).collect();
         let mut b: Vec<f32> = vec![0.0; a.len()];
-        for k in 0..50 {
+        for k in 0..120 {
             a.push((k as f32 * 0.77).sin() * 3.0);
             b.push((k as f32 * 1.31).cos() * 3.0);
         }
-        let n_bins = a.len(); // 71: one full block and a partial one
+        // 141 bins: one full block, then a full and a partial tail block.
+        let n_bins = a.len();
+        assert!(n_bins > BLOCK && (n_bins - BLOCK) % TAIL_BLOCK != 0);
         let mid = [1.3f32, 0.45f32];
         for path in SimdPath::available() {
             let mut worst: f64 = 0.0;
