@@ -26,6 +26,14 @@
 //! bin this costs one sincos (of the midpoint's phase) plus the recurrence,
 //! plus one sincos per ray with runs longer than one.
 //!
+//! A ray's end point usually lies one step past the last point of the run
+//! before it, in the same tile, `(n + 1) h` (`h = delta_k / 2`) past that
+//! run's midpoint. Its phasor is then derived without a sincos:
+//! `e^{i theta_k} (T_{n+1}(cos h) + i sin h U_n(cos h))`, with the
+//! Chebyshev polynomial of the first kind `T_{n+1} = D_n - e U_n` in the
+//! same Reinsch variables (`D_n = U_n - U_{n-1}`) and
+//! `sin h = 2 sin g cos g`.
+//!
 //! Phasors and run sums are computed in f32 (16 lanes under AVX-512) with
 //! [`sincos32`], then widened and added to the f64 memory bin by bin, run
 //! by run. Precision contract: each term carries the f32 rounding of its
@@ -64,6 +72,9 @@ pub(crate) const MAX_RUN: u32 = 32;
 
 /// `n` consecutive points of a ray lying in one tile, centred on `mid`
 /// (tile-local metres); `slot` is the accumulator slot (class and tile).
+/// `n = 0` marks a single point one ray step past the last point of the
+/// run before it in the same ray and tile (the ray's end point): its
+/// phasor is derived from that run's (see the module docs), `mid` unused.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Run {
     pub mid: [f32; 2],
@@ -200,8 +211,9 @@ simd_dispatch! {
 /// Near `c = 1` (small `e`, where `U_m` is most sensitive to `c`) this
 /// keeps the rounding at `O(m)` ulp; the plain `2c U_k - U_{k-1}` would
 /// lose `O(m^3)` ulp to the rounding of `c` itself.
+/// Returns `(U_m, D_m)`.
 #[inline(always)]
-fn chebyshev_u<A: MulAdd, const W: usize>(m2e: &[f32; W], m: u32) -> [f32; W] {
+fn chebyshev_u<A: MulAdd, const W: usize>(m2e: &[f32; W], m: u32) -> ([f32; W], [f32; W]) {
     let mut u = [1.0f32; W];
     let mut d = [1.0f32; W];
     for _ in 0..m {
@@ -210,7 +222,7 @@ fn chebyshev_u<A: MulAdd, const W: usize>(m2e: &[f32; W], m: u32) -> [f32; W] {
             u[i] += d[i];
         }
     }
-    u
+    (u, d)
 }
 
 /// Bins per block of the tail of a chunk that does not fill a [`BLOCK`]
@@ -259,12 +271,14 @@ fn block_body<A: MulAdd, const W: usize>(
     let (mut ab, mut bb) = ([0.0f32; W], [0.0f32; W]);
     ab[..w].copy_from_slice(&a[start..start + w]);
     bb[..w].copy_from_slice(&b[start..start + w]);
-    // Per lane, for the current ray: `-2e` with `e = 1 - |cos(delta/2)|`
-    // and the sign of `cos(delta/2)`.
-    let (mut m2e, mut sign) = ([0.0f32; W], [1.0f32; W]);
+    // Per lane, for the current ray: `-2e` with `e = 1 - |cos(delta/2)|`,
+    // the sign of `cos(delta/2)` and `sin(delta/2)`.
+    let (mut m2e, mut sign, mut sin_h) = ([0.0f32; W], [1.0f32; W], [0.0f32; W]);
+    // The phasor of a derived end point (`n = 0`), made with the run before it.
+    let (mut end_re, mut end_im) = ([0.0f32; W], [0.0f32; W]);
     for ray in rays {
         let ray_runs = &runs[ray.runs.clone()];
-        if ray_runs.iter().any(|r| r.n > 1) {
+        if ray_runs.iter().any(|r| r.n != 1) {
             let [qx, qy] = ray.quarter_step;
             for i in 0..W {
                 // g = delta/4: cos(delta/2) = 1 - 2 sin^2 g = 2 cos^2 g - 1,
@@ -273,28 +287,52 @@ fn block_body<A: MulAdd, const W: usize>(
                 let (s2, c2) = (sg * sg, cg * cg);
                 m2e[i] = -4.0 * s2.min(c2);
                 sign[i] = if c2 >= s2 { 1.0 } else { -1.0 };
+                sin_h[i] = 2.0 * sg * cg;
             }
         }
-        for run in ray_runs {
-            let [mx, my] = run.mid;
-            let (mut re, mut im) = ([0.0f32; W], [0.0f32; W]);
-            for i in 0..W {
-                let (s, c) = sincos32::<A>(A::mul_add32(ab[i], mx, bb[i] * my));
-                re[i] = c;
-                im[i] = s;
-            }
-            if run.n > 1 {
-                // U_m(-c) = (-1)^m U_m(c).
-                let m = run.n - 1;
-                let mut u = chebyshev_u::<A, W>(&m2e, m);
-                if m % 2 == 1 {
-                    for i in 0..W {
-                        u[i] *= sign[i];
-                    }
-                }
+        for (idx, run) in ray_runs.iter().enumerate() {
+            let (mut re, mut im) = (end_re, end_im);
+            if run.n > 0 {
+                let [mx, my] = run.mid;
                 for i in 0..W {
-                    re[i] *= u[i];
-                    im[i] *= u[i];
+                    let (s, c) = sincos32::<A>(A::mul_add32(ab[i], mx, bb[i] * my));
+                    re[i] = c;
+                    im[i] = s;
+                }
+                let derive_next = ray_runs.get(idx + 1).is_some_and(|r| r.n == 0);
+                if run.n > 1 || derive_next {
+                    // U_m(-c) = (-1)^m U_m(c), likewise T_m.
+                    let m = run.n - 1;
+                    let (mut u, d) = chebyshev_u::<A, W>(&m2e, m);
+                    if derive_next {
+                        // The next point sits (n + 1) h past the midpoint
+                        // (h = delta/2): e^{i (n+1) h} = T_{n+1}(c) + i sin h U_n(c),
+                        // with U_n = U_{n-1} + D_n, D_n = D_{n-1} - 2e U_{n-1},
+                        // T_{n+1}(1 - e) = D_n - e U_n.
+                        for i in 0..W {
+                            let dn = A::mul_add32(m2e[i], u[i], d[i]);
+                            let un = u[i] + dn;
+                            let t = A::mul_add32(0.5 * m2e[i], un, dn);
+                            // sign^(n+1) on T, sign^n on U.
+                            let (t, un) = if m % 2 == 0 {
+                                (t, un * sign[i])
+                            } else {
+                                (t * sign[i], un)
+                            };
+                            let fi = sin_h[i] * un;
+                            end_re[i] = A::mul_add32(re[i], t, -(im[i] * fi));
+                            end_im[i] = A::mul_add32(re[i], fi, im[i] * t);
+                        }
+                    }
+                    if m % 2 == 1 {
+                        for i in 0..W {
+                            u[i] *= sign[i];
+                        }
+                    }
+                    for i in 0..W {
+                        re[i] *= u[i];
+                        im[i] *= u[i];
+                    }
                 }
             }
             let s = run.slot as usize;
@@ -560,13 +598,22 @@ mod tests {
         let n_bins = a.len();
         assert!(n_bins > BLOCK && (n_bins - BLOCK) % TAIL_BLOCK != 0);
         let mid = [1.3f32, 0.45f32];
+        let theta_of = |k: usize| (a[k] * mid[0]).abs() as f64 + (b[k] * mid[1]).abs() as f64;
         for path in SimdPath::available() {
-            let mut worst: f64 = 0.0;
+            let (mut worst, mut worst_end): (f64, f64) = (0.0, 0.0);
             for n in 1..=21u32 {
-                let runs = [Run { mid, n, slot: 1 }];
+                // The run, then a derived end point one step past it (slot 0).
+                let runs = [
+                    Run { mid, n, slot: 1 },
+                    Run {
+                        mid: [f32::NAN; 2],
+                        n: 0,
+                        slot: 0,
+                    },
+                ];
                 let rays = [Ray {
                     quarter_step: quarter,
-                    runs: 0..1,
+                    runs: 0..2,
                 }];
                 let mut mem = vec![vec![0.5; n_bins]; 4];
                 {
@@ -581,11 +628,24 @@ mod tests {
                         [quarter[0] as f64, quarter[1] as f64],
                         n,
                     );
-                    assert_eq!(mem[0][k], 0.5, "slot 0 untouched");
+                    // The end point: index n of the run's spacing.
+                    let o = 2.0 * (n + 1) as f64;
+                    let f = |v: f32| v as f64;
+                    let ph = f(a[k]) * (f(mid[0]) + o * f(quarter[0]))
+                        + f(b[k]) * (f(mid[1]) + o * f(quarter[1]));
+                    let end_err = (mem[0][k] - 0.5 - ph.cos())
+                        .abs()
+                        .max((mem[1][k] - 0.5 - ph.sin()).abs());
+                    let end_tol = 2e-7 + theta_of(k) * 1.2e-7 + 1e-8 * (n * n) as f64;
+                    assert!(
+                        end_err < end_tol,
+                        "{path:?} end after n {n} bin {k}: err {end_err} > {end_tol}"
+                    );
+                    worst_end = worst_end.max(end_err);
                     // Error model (module docs): per point the f32 rounding
                     // of the phase (<= |theta| 2^-23) and the sincos (2e-7),
                     // plus O(n) ulp of the sum from the recurrence.
-                    let theta = (a[k] * mid[0]).abs() as f64 + (b[k] * mid[1]).abs() as f64;
+                    let theta = theta_of(k);
                     let tol = n as f64 * (2e-7 + theta * 1.2e-7) + 1e-8 * (n * n) as f64;
                     let err = (mem[2][k] - 0.5 - re)
                         .abs()
@@ -594,7 +654,7 @@ mod tests {
                     worst = worst.max(err / n as f64);
                 }
             }
-            println!("{path:?}: worst error per point {worst:.2e}");
+            println!("{path:?}: worst error per point {worst:.2e}, derived end {worst_end:.2e}");
         }
     }
 

@@ -552,15 +552,21 @@ impl VsaOgm {
                     }
                 }
             }
+            // (tile, n) of a run that ends with point M, the one before the end point.
+            let last = open.map(|(tile, _, j0, j1)| (tile, j1 + 1 - j0));
             if let Some(r) = open.take() {
                 close(r);
             }
             match self.layout.locate(row[0], row[1]) {
                 Some((tile, xl, yl)) => {
                     report.accepted += 1;
+                    // After a run of >= 2 points in the same tile (the ray's
+                    // step phase is computed anyway), the kernel derives the
+                    // end point's phasor from that run's (`n = 0`).
+                    let derived = last.is_some_and(|(t, n)| t == tile && n >= 2);
                     runs.push(Run {
                         mid: [xl as f32, yl as f32],
-                        n: 1,
+                        n: if derived { 0 } else { 1 },
                         slot: slots.slot(self.group(scan.end_labels[i], tile)),
                     });
                 }
@@ -569,7 +575,7 @@ impl VsaOgm {
             let ray_runs = &runs[first..];
             if ray_runs.iter().any(|r| r.n > 1) {
                 long_rays += 1;
-                points_in_runs += ray_runs.iter().map(|r| r.n as usize).sum::<usize>();
+                points_in_runs += ray_runs.iter().map(|r| r.n as usize + 1).sum::<usize>();
             }
             let quarter = 0.25 / (m + 1) as f64;
             rays.push(Ray {
