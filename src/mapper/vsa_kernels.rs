@@ -285,8 +285,11 @@ fn block_body<A: MulAdd, const W: usize>(
                 // so e = 2 min(sin^2 g, cos^2 g) without cancellation.
                 let (sg, cg) = sincos32::<A>(A::mul_add32(ab[i], qx, bb[i] * qy));
                 let (s2, c2) = (sg * sg, cg * cg);
-                m2e[i] = -4.0 * s2.min(c2);
-                sign[i] = if c2 >= s2 { 1.0 } else { -1.0 };
+                // (A plain compare: `f32::min`'s NaN rules cost extra
+                // instructions, and the squares are finite.)
+                let cos_positive = c2 >= s2;
+                m2e[i] = -4.0 * if cos_positive { s2 } else { c2 };
+                sign[i] = if cos_positive { 1.0 } else { -1.0 };
                 sin_h[i] = 2.0 * sg * cg;
             }
         }
