@@ -92,6 +92,8 @@ pub(crate) struct Ray {
 }
 
 /// An instruction-set path of the kernels.
+// Builds without the AVX-512 (or any x86) code never construct some variants.
+#[allow(dead_code)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum SimdPath {
     /// AVX-512F + FMA (only in builds with `vsa_avx512`).
