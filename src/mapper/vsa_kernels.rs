@@ -34,14 +34,16 @@
 //! same Reinsch variables (`D_n = U_n - U_{n-1}`) and
 //! `sin h = 2 sin g cos g`.
 //!
-//! Phasors and run sums are computed in f32 (16 lanes under AVX-512) with
-//! [`sincos32`], then widened and added to the f64 memory bin by bin, run
-//! by run. Precision contract: each term carries the f32 rounding of its
-//! phase argument (`|theta| 2^-23` at most, the argument being bounded by
-//! the caller to [`MAX_PHASE_F32`] via the tile size) plus ~2e-7 from the
-//! sincos and `O(n)` f32 ulp from the recurrence; runs are capped at
-//! [`MAX_RUN`] points. Sums over terms are f64, so
-//! errors do not grow with the number of points beyond their random sum.
+//! Phasors and run sums are computed in f32 (16 lanes under AVX-512, in
+//! blocks of 128 bins) with [`sincos32`]; per slot, up to `flush_terms`
+//! consecutive terms are summed in f32, then widened and added to the f64
+//! memory, in input order. Precision contract: each term carries the f32
+//! rounding of its phase argument (`|theta| 2^-23` at most, the argument
+//! being bounded by the caller to [`MAX_PHASE_F32`] via the tile size) plus
+//! ~2e-7 from the sincos and `O(n)` f32 ulp from the recurrence (runs are
+//! capped at [`MAX_RUN`] points); an f32 partial sum of `t` terms adds at
+//! most `t 2^-24` of its magnitude. Beyond `flush_terms` the sums are f64,
+//! so errors do not grow with the number of points beyond their random sum.
 //!
 //! The loops over bins are written to vectorise: on x86-64 with AVX2 and
 //! FMA the same code is compiled a second time with those features (and
