@@ -1,11 +1,49 @@
 //! Fourier-domain accumulation kernels of the exact VSA-OGM mapper.
 //!
-//! A memory vector is held as its half spectrum `F_k`, `k = 0..K`. Adding a
-//! point with tile-local coordinates `(x, y)` adds
+//! A memory vector is held as its half spectrum `F_k`, `k = 0..K` (f64).
+//! Adding a point with tile-local coordinates `(x, y)` adds
 //! `e^{i (a_k x + b_k y)}` to every bin, with `a_k = phi^X_k / l`,
 //! `b_k = phi^Y_k / l`. Work is cut into fixed chunks of [`CHUNK`] bins;
 //! inside a chunk every bin's sum is accumulated in input order, so results
 //! do not depend on how chunks are spread over threads.
+//!
+//! # Ray runs ([`add_runs`], single precision)
+//!
+//! A run is `n` consecutive, evenly spaced points of one ray in one tile:
+//! points `m_0 + (j - (n - 1)/2) s` for `j = 0..n`, with midpoint `m_0`
+//! (tile-local) and ray step `s`. Its contribution to bin `k` is, exactly,
+//!
+//! `sum_j e^{i (theta_k + (j - (n-1)/2) delta_k)} = e^{i theta_k} U_{n-1}(cos(delta_k / 2))`
+//!
+//! with `theta_k = a_k m_x + b_k m_y`, `delta_k = a_k s_x + b_k s_y` and
+//! `U_{n-1}(cos h) = sin(n h) / sin(h)` the Chebyshev polynomial of the
+//! second kind (`U_0 = 1`, `U_1 = 2c`, `U_{m+1} = 2c U_m - U_{m-1}`): no
+//! division and no singular case at `delta_k = 0 mod 2 pi`. It is evaluated
+//! in Reinsch's form (see `chebyshev_u`) from `e = 1 - |cos(delta_k/2)|`
+//! `= 2 min(sin^2 g, cos^2 g)`, `g = delta_k / 4`, and
+//! `U_m(-c) = (-1)^m U_m(c)`: `2 (n - 1)` operations per bin, accurate near
+//! `cos = +-1` too. A single point is a run of one (`U_0 = 1`). Per run and
+//! bin this costs one sincos (of the midpoint's phase) plus the recurrence,
+//! plus one sincos per ray with runs longer than one.
+//!
+//! A ray's end point usually lies one step past the last point of the run
+//! before it, in the same tile, `(n + 1) h` (`h = delta_k / 2`) past that
+//! run's midpoint. Its phasor is then derived without a sincos:
+//! `e^{i theta_k} (T_{n+1}(cos h) + i sin h U_n(cos h))`, with the
+//! Chebyshev polynomial of the first kind `T_{n+1} = D_n - e U_n` in the
+//! same Reinsch variables (`D_n = U_n - U_{n-1}`) and
+//! `sin h = 2 sin g cos g`.
+//!
+//! Phasors and run sums are computed in f32 (16 lanes under AVX-512, in
+//! blocks of 128 bins) with [`sincos32`]; per slot, up to `flush_terms`
+//! consecutive terms are summed in f32, then widened and added to the f64
+//! memory, in input order. Precision contract: each term carries the f32
+//! rounding of its phase argument (`|theta| 2^-23` at most, the argument
+//! being bounded by the caller to [`MAX_PHASE_F32`] via the tile size) plus
+//! ~2e-7 from the sincos and `O(n)` f32 ulp from the recurrence (runs are
+//! capped at [`MAX_RUN`] points); an f32 partial sum of `t` terms adds at
+//! most `t 2^-24` of its magnitude. Beyond `flush_terms` the sums are f64,
+//! so errors do not grow with the number of points beyond their random sum.
 //!
 //! The loops over bins are written to vectorise: on x86-64 with AVX2 and
 //! FMA the same code is compiled a second time with those features (and
@@ -14,44 +52,104 @@
 //! bits between machines with and without FMA. An AVX-512 build is added
 //! as well when the compiler supports it (Rust >= 1.89, detected by
 //! `build.rs`; the cargo feature `avx512` forces it); it gives the same
-//! results as the AVX2 + FMA build (same fused operations).
+//! results as the AVX2 + FMA build (same fused operations). The `_on`
+//! variants run an explicitly chosen path, so tests cover every path the
+//! machine has.
 
-use crate::vsa::fastmath::{sincos_with, Fused, MulAdd, Unfused};
+use crate::vsa::fastmath::{sincos32, sincos_with, Fused, MulAdd, Unfused};
+
+#[cfg(doc)]
+use crate::vsa::fastmath::MAX_PHASE_F32;
 
 /// Frequency bins per work item.
 pub(crate) const CHUNK: usize = 256;
 
-/// Below this `|sin(delta/2)|` the closed-form ray sum is ill-conditioned and
-/// the bin is recomputed by the stable Dirichlet-kernel form.
-const SINGULAR_SIN: f64 = 1e-6;
+/// Bins per inner block of the f32 run kernel: eight 16-lane vectors, so the
+/// recurrence has eight independent dependency chains in flight.
+const BLOCK: usize = 128;
 
-/// One run of consecutive interpolated points `j0..=j1` of a ray that fall in
-/// one tile; `slot` is the accumulator slot (class and tile) they go to.
+/// Longest run [`add_runs`] is given (the mapper splits longer ones): bounds
+/// the rounding of the Chebyshev recurrence (see the module docs).
+pub(crate) const MAX_RUN: u32 = 32;
+
+/// `n` consecutive points of a ray lying in one tile, centred on `mid`
+/// (tile-local metres); `slot` is the accumulator slot (class and tile).
+/// `n = 0` marks a single point one ray step past the last point of the
+/// run before it in the same ray and tile (the ray's end point): its
+/// phasor is derived from that run's (see the module docs), `mid` unused.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Run {
-    pub j0: u32,
-    pub j1: u32,
+    pub mid: [f32; 2],
+    pub n: u32,
     pub slot: u32,
 }
 
-/// A ray of a scan: point `j` sits at phase `Phi_o + j delta_k` with
-/// `delta_k = a_k step[0] + b_k step[1]` (`Phi_o`, the phase of the sensor
-/// origin, is applied per slot afterwards). `runs` indexes the run list;
-/// `end` is the slot and index (`M + 1`) of the end point, if in the world.
+/// A ray of a scan: its runs are `runs` (indices into the run list), its
+/// points are `4 quarter_step` (metres) apart. Lone points (batch updates) are
+/// runs of one in a ray whose `quarter_step` is unused.
 #[derive(Debug, Clone)]
 pub(crate) struct Ray {
-    pub step: [f64; 2],
+    pub quarter_step: [f32; 2],
     pub runs: std::ops::Range<usize>,
-    pub end: Option<(u32, u32)>,
+}
+
+/// An instruction-set path of the kernels.
+// Builds without the AVX-512 (or any x86) code never construct some variants.
+#[allow(dead_code)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum SimdPath {
+    /// AVX-512F + FMA (only in builds with `vsa_avx512`).
+    Avx512,
+    /// AVX2 + FMA.
+    Avx2,
+    /// Whatever the build's baseline target allows, unfused multiply-adds.
+    Portable,
+}
+
+impl SimdPath {
+    /// The fastest path this build and CPU can run.
+    #[inline]
+    pub(crate) fn best() -> SimdPath {
+        #[cfg(all(target_arch = "x86_64", any(feature = "avx512", vsa_avx512)))]
+        if std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("fma")
+        {
+            return SimdPath::Avx512;
+        }
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            return SimdPath::Avx2;
+        }
+        SimdPath::Portable
+    }
+
+    /// Every path this build and CPU can run, fastest first.
+    #[cfg(test)]
+    pub(crate) fn available() -> Vec<SimdPath> {
+        [SimdPath::Avx512, SimdPath::Avx2, SimdPath::Portable]
+            .into_iter()
+            .filter(|&p| p as u8 >= SimdPath::best() as u8)
+            .collect()
+    }
 }
 
 macro_rules! simd_dispatch {
-    ($(#[$m:meta])* $vis:vis fn $name:ident / $body:ident ($($arg:ident : $ty:ty),* $(,)?)) => {
+    ($(#[$m:meta])* $vis:vis fn $name:ident / $on:ident / $body:ident ($($arg:ident : $ty:ty),* $(,)?)) => {
         $(#[$m])*
+        #[inline]
         $vis fn $name($($arg: $ty),*) {
+            $on(SimdPath::best(), $($arg),*)
+        }
+
+        /// The same on an explicit path; a path the CPU lacks runs the
+        /// portable code.
+        #[allow(clippy::too_many_arguments)]
+        $vis fn $on(path: SimdPath, $($arg: $ty),*) {
             #[cfg(all(target_arch = "x86_64", any(feature = "avx512", vsa_avx512)))]
-            {
+            if path == SimdPath::Avx512 {
                 #[target_feature(enable = "avx512f,avx2,fma")]
+                #[allow(clippy::too_many_arguments)]
                 unsafe fn avx512($($arg: $ty),*) {
                     $body::<Fused>($($arg),*)
                 }
@@ -63,8 +161,9 @@ macro_rules! simd_dispatch {
                 }
             }
             #[cfg(target_arch = "x86_64")]
-            {
+            if path != SimdPath::Portable {
                 #[target_feature(enable = "avx2,fma")]
+                #[allow(clippy::too_many_arguments)]
                 unsafe fn avx2($($arg: $ty),*) {
                     $body::<Fused>($($arg),*)
                 }
@@ -75,16 +174,10 @@ macro_rules! simd_dispatch {
                     return unsafe { avx2($($arg),*) };
                 }
             }
+            let _ = path;
             $body::<Unfused>($($arg),*)
         }
     };
-}
-
-/// Accumulator layout: slot `s` holds the real parts of the chunk's bins at
-/// `acc[2 s n .. 2 s n + n]` and the imaginary parts right after.
-#[inline(always)]
-fn slot_mut(acc: &mut [f64], slot: usize, n: usize) -> (&mut [f64], &mut [f64]) {
-    acc[2 * slot * n..2 * (slot + 1) * n].split_at_mut(n)
 }
 
 #[inline(always)]
@@ -108,215 +201,202 @@ fn points_body<A: MulAdd>(
 }
 
 simd_dispatch! {
-    /// `(re, im) += sum_p e^{i (a_k x_p + b_k y_p)}`, point by point in order.
-    pub(crate) fn add_points / points_body(
+    /// `(re, im) += sum_p e^{i (a_k x_p + b_k y_p)}`, point by point in
+    /// order, in f64 (the accurate path, for phases beyond
+    /// [`MAX_PHASE_F32`]).
+    pub(crate) fn add_points / add_points_on / points_body(
         a: &[f64], b: &[f64], points: &[[f64; 2]], re: &mut [f64], im: &mut [f64],
     )
 }
 
+/// `U_m(c) = U_m(1 - e)` per lane from `m2e = -2e`, `0 <= e <= 1`, by
+/// Reinsch's form of the recurrence: with `D_k = U_k - U_{k-1}`,
+/// `D_{k+1} = D_k - 2e U_k`, `U_{k+1} = U_k + D_{k+1}` (`U_0 = D_0 = 1`).
+/// Near `c = 1` (small `e`, where `U_m` is most sensitive to `c`) this
+/// keeps the rounding at `O(m)` ulp; the plain `2c U_k - U_{k-1}` would
+/// lose `O(m^3)` ulp to the rounding of `c` itself.
+/// Returns `(U_m, D_m)`.
 #[inline(always)]
-fn phasors_into<A: MulAdd>(delta: &[f64], factor: f64, re: &mut [f64], im: &mut [f64]) {
-    let n = delta.len();
-    let (re, im) = (&mut re[..n], &mut im[..n]);
-    for k in 0..n {
-        let (s, c) = sincos_with::<A>(factor * delta[k]);
-        re[k] = c;
-        im[k] = s;
-    }
-}
-
-/// Stable `sum_{j=j0}^{j1} e^{i j delta} = e^{i (j0 + j1) delta / 2} D_n(delta/2)`
-/// with the Dirichlet kernel `D_n(h) = sin(n h) / sin(h)`, `n = j1 - j0 + 1`,
-/// evaluated after reducing `h` modulo pi (exact at `sin h = 0`).
-fn run_sum_stable(delta: f64, j0: u32, j1: u32) -> (f64, f64) {
-    let n = (j1 - j0 + 1) as f64;
-    let h = 0.5 * delta;
-    let m = (h / std::f64::consts::PI).round();
-    let hr = h - m * std::f64::consts::PI;
-    // sin(n (hr + m pi)) / sin(hr + m pi) = (-1)^{m (n - 1)} sin(n hr) / sin(hr)
-    let odd = (m.abs() as u64 % 2 == 1) && ((j1 - j0) % 2 == 1);
-    let sign = if odd { -1.0 } else { 1.0 };
-    let dirichlet = if hr == 0.0 {
-        sign * n
-    } else {
-        sign * (n * hr).sin() / hr.sin()
-    };
-    let (s, c) = (0.5 * (j0 + j1) as f64 * delta).sin_cos();
-    (c * dirichlet, s * dirichlet)
-}
-
-/// Sets `buf`, which holds `r^cur`, to `r^j`: by one complex multiplication
-/// with `r` when `j = cur + 1` and `r` is known (rounding ~1 ulp, cheaper
-/// than a sincos), else by `e^{i j delta}`. Returns whether `buf` now holds
-/// `r` itself (`j = 1`).
-#[inline(always)]
-fn step_to<A: MulAdd>(
-    delta: &[f64],
-    j: u32,
-    cur: Option<u32>,
-    r: Option<&[[f64; CHUNK]; 2]>,
-    buf: &mut [[f64; CHUNK]; 2],
-) -> bool {
-    let n = delta.len();
-    let [re, im] = buf;
-    match (cur, r) {
-        (Some(c), Some([rr, ri])) if c + 1 == j => {
-            let (re, im, rr, ri) = (&mut re[..n], &mut im[..n], &rr[..n], &ri[..n]);
-            for k in 0..n {
-                let (x, y) = (re[k], im[k]);
-                re[k] = x * rr[k] - y * ri[k];
-                im[k] = x * ri[k] + y * rr[k];
-            }
+fn chebyshev_u<A: MulAdd, const W: usize>(m2e: &[f32; W], m: u32) -> ([f32; W], [f32; W]) {
+    let mut u = [1.0f32; W];
+    let mut d = [1.0f32; W];
+    for _ in 0..m {
+        for i in 0..W {
+            d[i] = A::mul_add32(m2e[i], u[i], d[i]);
+            u[i] += d[i];
         }
-        _ => phasors_into::<A>(delta, j as f64, re, im),
     }
-    j == 1
+    (u, d)
 }
 
+/// Bins per block of the tail of a chunk that does not fill a [`BLOCK`]
+/// (one 16-lane vector), so that e.g. the single last bin of `K = 2049`
+/// does not cost a whole block.
+const TAIL_BLOCK: usize = 16;
+
+/// Per-slot f32 partial sums of one block and their term counts.
+struct Partials {
+    acc: Vec<f32>,
+    terms: Vec<u32>,
+}
+
+impl Partials {
+    /// Adds slot `s`'s partial sums (block width `W`, `w` valid bins from
+    /// bin `start`) to the f64 memory and clears them.
+    #[inline(always)]
+    fn flush<const W: usize>(&mut self, s: usize, start: usize, w: usize, out: &mut [&mut [f64]]) {
+        let (ar, ai) = self.acc[2 * s * W..2 * (s + 1) * W].split_at_mut(W);
+        for (d, v) in out[2 * s][start..start + w].iter_mut().zip(&ar[..w]) {
+            *d += *v as f64;
+        }
+        for (d, v) in out[2 * s + 1][start..start + w].iter_mut().zip(&ai[..w]) {
+            *d += *v as f64;
+        }
+        ar.fill(0.0);
+        ai.fill(0.0);
+        self.terms[s] = 0;
+    }
+}
+
+/// One block of `W` bins (`w <= W` valid, from bin `start`) of [`add_runs`].
 #[inline(always)]
-fn rays_body<A: MulAdd>(a: &[f64], b: &[f64], rays: &[Ray], runs: &[Run], acc: &mut [f64]) {
-    let n = a.len();
-    let b = &b[..n];
-    let mut delta = [0.0f64; CHUNK];
-    let mut f_re = [0.0f64; CHUNK];
-    let mut f_im = [0.0f64; CHUNK];
-    // Double buffer of boundary phasors r^j: `bufs[cur_buf]` holds r^cur.
-    let mut bufs = [[[0.0f64; CHUNK]; 2]; 2];
-    // `r = e^{i delta}` of the current ray, once known (`have_r`).
-    let mut r_buf = [[0.0f64; CHUNK]; 2];
+#[allow(clippy::too_many_arguments)]
+fn block_body<A: MulAdd, const W: usize>(
+    a: &[f32],
+    b: &[f32],
+    start: usize,
+    rays: &[Ray],
+    runs: &[Run],
+    flush_terms: u32,
+    partials: &mut Partials,
+    out: &mut [&mut [f64]],
+) {
+    let w = W.min(a.len() - start);
+    let (mut ab, mut bb) = ([0.0f32; W], [0.0f32; W]);
+    ab[..w].copy_from_slice(&a[start..start + w]);
+    bb[..w].copy_from_slice(&b[start..start + w]);
+    // Per lane, for the current ray: `-2e` with `e = 1 - |cos(delta/2)|`,
+    // the sign of `cos(delta/2)` and `sin(delta/2)`.
+    let (mut m2e, mut sign, mut sin_h) = ([0.0f32; W], [1.0f32; W], [0.0f32; W]);
+    // The phasor of a derived end point (`n = 0`), made with the run before it.
+    let (mut end_re, mut end_im) = ([0.0f32; W], [0.0f32; W]);
     for ray in rays {
-        let mut have_r = false;
-        let delta = &mut delta[..n];
-        for k in 0..n {
-            delta[k] = A::mul_add(a[k], ray.step[0], b[k] * ray.step[1]);
-        }
         let ray_runs = &runs[ray.runs.clone()];
-        let mut singular = false;
-        let mut cur: Option<u32> = None;
-        let mut cur_buf = 0usize;
-        // Runs of one point are added directly; only longer runs need the
-        // closed-form factor, derived from r = e^{i delta}:
-        // sum_{j0}^{j1} r^j = (r^{j0} - r^{j1+1}) / (1 - r),
-        // 1 / (1 - r) = 1/2 + (i/2) cot(delta/2), cot(delta/2) = (1 + cos delta) / sin delta.
-        if ray_runs.iter().any(|r| r.j1 > r.j0) {
-            let [re1, im1] = &mut bufs[0];
-            phasors_into::<A>(delta, 1.0, re1, im1);
-            r_buf[0][..n].copy_from_slice(&re1[..n]);
-            r_buf[1][..n].copy_from_slice(&im1[..n]);
-            have_r = true;
-            cur = Some(1);
-            let (f_re, f_im) = (&mut f_re[..n], &mut f_im[..n]);
-            let (re1, im1) = (&re1[..n], &im1[..n]);
-            for k in 0..n {
-                let (s, c) = (im1[k], re1[k]);
-                let ok = s.abs() > SINGULAR_SIN;
-                let mask = if ok { 0.5 } else { 0.0 };
-                f_re[k] = mask;
-                f_im[k] = mask * (1.0 + c) / if ok { s } else { 1.0 };
-            }
-            singular = f_re.contains(&0.0);
-        }
-        for run in ray_runs {
-            if cur != Some(run.j0) {
-                let r = have_r.then_some(&r_buf);
-                if step_to::<A>(delta, run.j0, cur, r, &mut bufs[cur_buf]) && !have_r {
-                    r_buf = bufs[cur_buf];
-                    have_r = true;
-                }
-            }
-            if run.j1 == run.j0 {
-                let [pr, pi] = &bufs[cur_buf];
-                let (re, im) = slot_mut(acc, run.slot as usize, n);
-                for k in 0..n {
-                    re[k] += pr[k];
-                    im[k] += pi[k];
-                }
-                cur = Some(run.j0);
-                continue;
-            }
-            let next = 1 - cur_buf;
-            {
-                let [re, im] = &mut bufs[next];
-                phasors_into::<A>(delta, (run.j1 + 1) as f64, re, im);
-            }
-            let [pr, pi] = &bufs[cur_buf];
-            let [qr, qi] = &bufs[next];
-            let (re, im) = slot_mut(acc, run.slot as usize, n);
-            let (fr, fi) = (&f_re[..n], &f_im[..n]);
-            let (pr, pi, qr, qi) = (&pr[..n], &pi[..n], &qr[..n], &qi[..n]);
-            for k in 0..n {
-                let (dr, di) = (pr[k] - qr[k], pi[k] - qi[k]);
-                re[k] += dr * fr[k] - di * fi[k];
-                im[k] += dr * fi[k] + di * fr[k];
-            }
-            cur_buf = next;
-            cur = Some(run.j1 + 1);
-        }
-        if singular {
-            for k in 0..n {
-                if f_re[k] != 0.0 {
-                    continue;
-                }
-                for run in ray_runs.iter().filter(|r| r.j1 > r.j0) {
-                    let (sr, si) = run_sum_stable(delta[k], run.j0, run.j1);
-                    let (re, im) = slot_mut(acc, run.slot as usize, n);
-                    re[k] += sr;
-                    im[k] += si;
-                }
+        if ray_runs.iter().any(|r| r.n != 1) {
+            let [qx, qy] = ray.quarter_step;
+            for i in 0..W {
+                // g = delta/4: cos(delta/2) = 1 - 2 sin^2 g = 2 cos^2 g - 1,
+                // so e = 2 min(sin^2 g, cos^2 g) without cancellation.
+                let (sg, cg) = sincos32::<A>(A::mul_add32(ab[i], qx, bb[i] * qy));
+                let (s2, c2) = (sg * sg, cg * cg);
+                // (A plain compare: `f32::min`'s NaN rules cost extra
+                // instructions, and the squares are finite.)
+                let cos_positive = c2 >= s2;
+                m2e[i] = -4.0 * if cos_positive { s2 } else { c2 };
+                sign[i] = if cos_positive { 1.0 } else { -1.0 };
+                sin_h[i] = 2.0 * sg * cg;
             }
         }
-        if let Some((slot, j)) = ray.end {
-            if cur != Some(j) {
-                step_to::<A>(delta, j, cur, have_r.then_some(&r_buf), &mut bufs[cur_buf]);
+        for (idx, run) in ray_runs.iter().enumerate() {
+            let (mut re, mut im) = (end_re, end_im);
+            if run.n > 0 {
+                let [mx, my] = run.mid;
+                for i in 0..W {
+                    let (s, c) = sincos32::<A>(A::mul_add32(ab[i], mx, bb[i] * my));
+                    re[i] = c;
+                    im[i] = s;
+                }
+                let derive_next = ray_runs.get(idx + 1).is_some_and(|r| r.n == 0);
+                if run.n > 1 || derive_next {
+                    // U_m(-c) = (-1)^m U_m(c), likewise T_m.
+                    let m = run.n - 1;
+                    let (mut u, d) = chebyshev_u::<A, W>(&m2e, m);
+                    if derive_next {
+                        // The next point sits (n + 1) h past the midpoint
+                        // (h = delta/2): e^{i (n+1) h} = T_{n+1}(c) + i sin h U_n(c),
+                        // with U_n = U_{n-1} + D_n, D_n = D_{n-1} - 2e U_{n-1},
+                        // T_{n+1}(1 - e) = D_n - e U_n.
+                        for i in 0..W {
+                            let dn = A::mul_add32(m2e[i], u[i], d[i]);
+                            let un = u[i] + dn;
+                            let t = A::mul_add32(0.5 * m2e[i], un, dn);
+                            // sign^(n+1) on T, sign^n on U.
+                            let (t, un) = if m % 2 == 0 {
+                                (t, un * sign[i])
+                            } else {
+                                (t * sign[i], un)
+                            };
+                            let fi = sin_h[i] * un;
+                            end_re[i] = A::mul_add32(re[i], t, -(im[i] * fi));
+                            end_im[i] = A::mul_add32(re[i], fi, im[i] * t);
+                        }
+                    }
+                    if m % 2 == 1 {
+                        for i in 0..W {
+                            u[i] *= sign[i];
+                        }
+                    }
+                    for i in 0..W {
+                        re[i] *= u[i];
+                        im[i] *= u[i];
+                    }
+                }
             }
-            let [pr, pi] = &bufs[cur_buf];
-            let (re, im) = slot_mut(acc, slot as usize, n);
-            for k in 0..n {
-                re[k] += pr[k];
-                im[k] += pi[k];
+            let s = run.slot as usize;
+            let (ar, ai) = partials.acc[2 * s * W..2 * (s + 1) * W].split_at_mut(W);
+            for i in 0..W {
+                ar[i] += re[i];
+                ai[i] += im[i];
             }
+            partials.terms[s] += 1;
+            if partials.terms[s] >= flush_terms {
+                partials.flush::<W>(s, start, w, out);
+            }
+        }
+    }
+    for s in 0..partials.terms.len() {
+        if partials.terms[s] > 0 {
+            partials.flush::<W>(s, start, w, out);
         }
     }
 }
 
-simd_dispatch! {
-    /// Adds the rays' points (without the origin phase) to the slots of `acc`
-    /// (layout of `slot_mut`), ray by ray, run by run.
-    pub(crate) fn add_rays / rays_body(
-        a: &[f64], b: &[f64], rays: &[Ray], runs: &[Run], acc: &mut [f64],
-    )
-}
-
 #[inline(always)]
-fn rotate_add_body<A: MulAdd>(
-    a: &[f64],
-    b: &[f64],
-    origin: [f64; 2],
-    src_re: &[f64],
-    src_im: &[f64],
-    re: &mut [f64],
-    im: &mut [f64],
+fn runs_body<A: MulAdd>(
+    a: &[f32],
+    b: &[f32],
+    rays: &[Ray],
+    runs: &[Run],
+    flush_terms: u32,
+    out: &mut [&mut [f64]],
 ) {
     let n = a.len();
-    let (b, src_re, src_im, re, im) = (
-        &b[..n],
-        &src_re[..n],
-        &src_im[..n],
-        &mut re[..n],
-        &mut im[..n],
-    );
-    for k in 0..n {
-        let (s, c) = sincos_with::<A>(A::mul_add(a[k], origin[0], b[k] * origin[1]));
-        re[k] += c * src_re[k] - s * src_im[k];
-        im[k] += c * src_im[k] + s * src_re[k];
+    let b = &b[..n];
+    let n_slots = out.len() / 2;
+    let mut partials = Partials {
+        acc: vec![0.0f32; 2 * BLOCK * n_slots],
+        terms: vec![0u32; n_slots],
+    };
+    let mut start = 0;
+    while start + BLOCK <= n {
+        block_body::<A, BLOCK>(a, b, start, rays, runs, flush_terms, &mut partials, out);
+        start += BLOCK;
+    }
+    while start < n {
+        block_body::<A, TAIL_BLOCK>(a, b, start, rays, runs, flush_terms, &mut partials, out);
+        start += TAIL_BLOCK;
     }
 }
 
 simd_dispatch! {
-    /// `(re, im) += e^{i (a_k o_x + b_k o_y)} (src_re + i src_im)`.
-    #[allow(clippy::too_many_arguments)]
-    pub(crate) fn rotate_add / rotate_add_body(
-        a: &[f64], b: &[f64], origin: [f64; 2], src_re: &[f64], src_im: &[f64], re: &mut [f64], im: &mut [f64],
+    /// Adds the runs of `rays` (see the module docs) to the chunk's memory
+    /// slices: `out[2 s]`, `out[2 s + 1]` are the real and imaginary parts
+    /// of slot `s` for the bins of `a`, `b` (f32 rates). Ray by ray, run by
+    /// run, in order; per slot, up to `flush_terms` (>= 1) consecutive terms
+    /// are summed in f32 before being added to the f64 memory (1: every
+    /// term goes straight to f64, so splitting a batch changes nothing).
+    pub(crate) fn add_runs / add_runs_on / runs_body(
+        a: &[f32], b: &[f32], rays: &[Ray], runs: &[Run], flush_terms: u32, out: &mut [&mut [f64]],
     )
 }
 
@@ -324,80 +404,193 @@ simd_dispatch! {
 mod tests {
     use super::*;
 
+    /// Direct f64 sum of the run's points `mid + (j - (n-1)/2) 4 quarter`.
+    fn direct(a: f64, b: f64, mid: [f64; 2], quarter: [f64; 2], n: u32) -> (f64, f64) {
+        let (mut re, mut im) = (0.0, 0.0);
+        for j in 0..n {
+            let o = 2.0 * (2.0 * j as f64 - (n - 1) as f64);
+            let ph = a * (mid[0] + o * quarter[0]) + b * (mid[1] + o * quarter[1]);
+            re += ph.cos();
+            im += ph.sin();
+        }
+        (re, im)
+    }
+
     #[test]
-    fn closed_form_run_sums_match_direct_sums_including_singular_steps() {
-        for &delta in &[
-            0.3,
-            -2.9,
-            0.0,
-            2.0 * std::f64::consts::PI,
-            4.0 * std::f64::consts::PI + 1e-9,
-            1e-8,
-        ] {
-            for &(j0, j1) in &[(1u32, 1u32), (1, 20), (3, 8), (5, 6)] {
-                let (sr, si) = run_sum_stable(delta, j0, j1);
-                let (mut dr, mut di) = (0.0, 0.0);
-                for j in j0..=j1 {
-                    dr += (j as f64 * delta).cos();
-                    di += (j as f64 * delta).sin();
+    fn run_sums_match_direct_f64_sums_on_every_path() {
+        // Rates chosen so that the step phase delta = 4 (a qx + b qy) hits
+        // 0, tiny values, and +-2 pi k (exactly and nearly), and generic values.
+        use std::f64::consts::PI;
+        let quarter = [0.125f32, -0.0625f32];
+        let mut deltas = vec![0.0, 1e-7, -3e-5, 1e-3, 0.3, -2.9, PI, -PI];
+        for k in 1..=3 {
+            let k = k as f64 * 2.0 * PI;
+            deltas.extend([k, -k, k + 1e-6, k - 2e-4, k + 0.05]);
+        }
+        // a = delta / (2 hx) with b = 0; plus bins with b != 0.
+        let mut a: Vec<f32> = deltas.iter().map(|d| (d / 0.5) as f32).collect();
+        let mut b: Vec<f32> = vec![0.0; a.len()];
+        for k in 0..120 {
+            a.push((k as f32 * 0.77).sin() * 3.0);
+            b.push((k as f32 * 1.31).cos() * 3.0);
+        }
+        // 141 bins: one full block, then a full and a partial tail block.
+        let n_bins = a.len();
+        assert!(n_bins > BLOCK && (n_bins - BLOCK) % TAIL_BLOCK != 0);
+        let mid = [1.3f32, 0.45f32];
+        let theta_of = |k: usize| (a[k] * mid[0]).abs() as f64 + (b[k] * mid[1]).abs() as f64;
+        for path in SimdPath::available() {
+            let (mut worst, mut worst_end): (f64, f64) = (0.0, 0.0);
+            for n in 1..=21u32 {
+                // The run, then a derived end point one step past it (slot 0).
+                let runs = [
+                    Run { mid, n, slot: 1 },
+                    Run {
+                        mid: [f32::NAN; 2],
+                        n: 0,
+                        slot: 0,
+                    },
+                ];
+                let rays = [Ray {
+                    quarter_step: quarter,
+                    runs: 0..2,
+                }];
+                let mut mem = vec![vec![0.5; n_bins]; 4];
+                {
+                    let mut out: Vec<&mut [f64]> = mem.iter_mut().map(|v| &mut v[..]).collect();
+                    add_runs_on(path, &a, &b, &rays, &runs, 1, &mut out);
                 }
-                assert!(
-                    (sr - dr).abs() < 1e-9 && (si - di).abs() < 1e-9,
-                    "{delta} {j0} {j1}"
-                );
+                for k in 0..n_bins {
+                    let (re, im) = direct(
+                        a[k] as f64,
+                        b[k] as f64,
+                        [mid[0] as f64, mid[1] as f64],
+                        [quarter[0] as f64, quarter[1] as f64],
+                        n,
+                    );
+                    // The end point: index n of the run's spacing.
+                    let o = 2.0 * (n + 1) as f64;
+                    let f = |v: f32| v as f64;
+                    let ph = f(a[k]) * (f(mid[0]) + o * f(quarter[0]))
+                        + f(b[k]) * (f(mid[1]) + o * f(quarter[1]));
+                    let end_err = (mem[0][k] - 0.5 - ph.cos())
+                        .abs()
+                        .max((mem[1][k] - 0.5 - ph.sin()).abs());
+                    let end_tol = 2e-7 + theta_of(k) * 1.2e-7 + 1e-8 * (n * n) as f64;
+                    assert!(
+                        end_err < end_tol,
+                        "{path:?} end after n {n} bin {k}: err {end_err} > {end_tol}"
+                    );
+                    worst_end = worst_end.max(end_err);
+                    // Error model (module docs): per point the f32 rounding
+                    // of the phase (<= |theta| 2^-23) and the sincos (2e-7),
+                    // plus O(n) ulp of the sum from the recurrence.
+                    let theta = theta_of(k);
+                    let tol = n as f64 * (2e-7 + theta * 1.2e-7) + 1e-8 * (n * n) as f64;
+                    let err = (mem[2][k] - 0.5 - re)
+                        .abs()
+                        .max((mem[3][k] - 0.5 - im).abs());
+                    assert!(err < tol, "{path:?} n {n} bin {k}: err {err} > {tol}");
+                    worst = worst.max(err / n as f64);
+                }
+            }
+            println!("{path:?}: worst error per point {worst:.2e}, derived end {worst_end:.2e}");
+        }
+    }
+
+    #[test]
+    fn runs_go_to_their_slots_in_order_on_every_path() {
+        // Two rays, several slots, single points and runs; against f64
+        // point-by-point sums. A slot that receives nothing stays as it was.
+        let n_bins = 200;
+        let a: Vec<f32> = (0..n_bins).map(|k| (k as f32 * 0.37).sin() * 3.1).collect();
+        let b: Vec<f32> = (0..n_bins).map(|k| (k as f32 * 1.91).cos() * 3.1).collect();
+        let runs = vec![
+            Run {
+                mid: [0.5, 0.25],
+                n: 4,
+                slot: 0,
+            },
+            Run {
+                mid: [2.0, 1.0],
+                n: 1,
+                slot: 2,
+            },
+            Run {
+                mid: [0.1, 0.2],
+                n: 1,
+                slot: 0,
+            },
+            Run {
+                mid: [3.0, 0.5],
+                n: 7,
+                slot: 2,
+            },
+        ];
+        let rays = vec![
+            Ray {
+                quarter_step: [0.1, 0.05],
+                runs: 0..2,
+            },
+            Ray {
+                quarter_step: [-0.2, 0.15],
+                runs: 2..4,
+            },
+        ];
+        for (path, flush) in SimdPath::available()
+            .into_iter()
+            .flat_map(|p| [(p, 1), (p, 2), (p, 64)])
+        {
+            let mut mem = vec![vec![0.0; n_bins]; 6];
+            {
+                let mut out: Vec<&mut [f64]> = mem.iter_mut().map(|v| &mut v[..]).collect();
+                add_runs_on(path, &a, &b, &rays, &runs, flush, &mut out);
+            }
+            let mut want = vec![vec![0.0; n_bins]; 6];
+            for ray in &rays {
+                for run in &runs[ray.runs.clone()] {
+                    for k in 0..n_bins {
+                        let f = |v: [f32; 2]| [v[0] as f64, v[1] as f64];
+                        let (re, im) = direct(
+                            a[k] as f64,
+                            b[k] as f64,
+                            f(run.mid),
+                            f(ray.quarter_step),
+                            run.n,
+                        );
+                        want[2 * run.slot as usize][k] += re;
+                        want[2 * run.slot as usize + 1][k] += im;
+                    }
+                }
+            }
+            assert!(mem[2].iter().chain(&mem[3]).all(|&v| v == 0.0));
+            for (g, w) in mem.iter().flatten().zip(want.iter().flatten()) {
+                assert!((g - w).abs() < 2e-5, "{path:?}, flush {flush}: {g} vs {w}");
             }
         }
     }
 
     #[test]
-    fn ray_kernel_equals_point_by_point_sums() {
+    fn f64_points_match_libm_on_every_path() {
         let n = 37;
         let a: Vec<f64> = (0..n).map(|k| (k as f64 * 0.77).sin() * 3.0).collect();
         let b: Vec<f64> = (0..n).map(|k| (k as f64 * 1.31).cos() * 3.0).collect();
-        // bins 0 and 5 get a zero step: singular everywhere there.
-        let mut a2 = a.clone();
-        a2[0] = 0.0;
-        let mut b2 = b.clone();
-        b2[0] = 0.0;
-        let runs = vec![
-            Run {
-                j0: 1,
-                j1: 4,
-                slot: 0,
-            },
-            Run {
-                j0: 5,
-                j1: 9,
-                slot: 1,
-            },
-            Run {
-                j0: 11,
-                j1: 12,
-                slot: 1,
-            },
-        ];
-        let rays = vec![Ray {
-            step: [0.21, -0.13],
-            runs: 0..3,
-            end: Some((0, 13)),
-        }];
-        let mut acc = vec![0.0; 2 * 2 * n];
-        add_rays(&a2, &b2, &rays, &runs, &mut acc);
-        let mut want = vec![0.0; 2 * 2 * n];
-        for (slot, js) in [
-            (0usize, vec![1, 2, 3, 4, 13]),
-            (1, vec![5, 6, 7, 8, 9, 11, 12]),
-        ] {
+        let pts = [[0.3, 7.5], [-120.0, 44.0], [1e4, -3e3]];
+        for path in SimdPath::available() {
+            let (mut re, mut im) = (vec![1.0; n], vec![0.0; n]);
+            add_points_on(path, &a, &b, &pts, &mut re, &mut im);
             for k in 0..n {
-                for &j in &js {
-                    let ph = j as f64 * (a2[k] * 0.21 - b2[k] * 0.13);
-                    want[2 * slot * n + k] += ph.cos();
-                    want[2 * slot * n + n + k] += ph.sin();
+                let (mut wr, mut wi) = (1.0, 0.0);
+                for p in &pts {
+                    let ph = a[k] * p[0] + b[k] * p[1];
+                    wr += ph.cos();
+                    wi += ph.sin();
                 }
+                assert!(
+                    (re[k] - wr).abs() < 1e-10 && (im[k] - wi).abs() < 1e-10,
+                    "{path:?}"
+                );
             }
-        }
-        for (g, w) in acc.iter().zip(&want) {
-            assert!((g - w).abs() < 1e-10, "{g} vs {w}");
         }
     }
 }
