@@ -101,6 +101,9 @@ fn gather_disk(
     n
 }
 
+/// Interior cells handled together by the pairwise path.
+const INTERIOR_BLOCK: usize = 32;
+
 /// `sum_i log2 c_i` over `vals` (see [`local_entropy`]).
 #[inline(always)]
 fn sum_log2_counts(vals: &[u8], log2: &[f64]) -> f64 {
@@ -132,26 +135,62 @@ fn local_entropy_pairwise<const N: usize>(
     // its `n log2 N` term is `N log2 N`.
     let full = N as f64 * log2[N];
     let inv_n = 1.0 / N as f64;
-    // Interior pixels read the disk through flat offsets into a contiguous copy.
+    // Interior pixels read the disk from a contiguous copy.
     let flat = levels.as_standard_layout();
     let flat = flat.as_slice().expect("standard layout");
-    let flat_offsets: [isize; N] =
-        std::array::from_fn(|i| offsets[i].0 * ny as isize + offsets[i].1);
     let mut out = vec![0.0f64; nx * ny];
     let mut vals = [0u8; N];
+    let mut border = |out: &mut [f64], ix: usize, iy: usize| {
+        let n = gather_disk(&levels, offsets, ix, iy, &mut vals);
+        let s = sum_log2_counts(&vals[..n], &log2);
+        out[ix * ny + iy] = ((n as f64 * log2[N] - s) * inv_n).max(0.0);
+    };
     for ix in 0..nx {
-        let row_inside = ix >= r && ix + r < nx;
-        for iy in 0..ny {
-            let (n, s) = if row_inside && iy >= r && iy + r < ny {
-                let centre = ix * ny + iy;
-                let v: [u8; N] =
-                    std::array::from_fn(|i| flat[centre.wrapping_add_signed(flat_offsets[i])]);
-                (full, sum_log2_counts(&v, &log2))
-            } else {
-                let n = gather_disk(&levels, offsets, ix, iy, &mut vals);
-                (n as f64 * log2[N], sum_log2_counts(&vals[..n], &log2))
-            };
-            out[ix * ny + iy] = ((n - s) * inv_n).max(0.0);
+        if ix < r || ix + r >= nx || ny <= 2 * r {
+            for iy in 0..ny {
+                border(&mut out, ix, iy);
+            }
+            continue;
+        }
+        for iy in (0..r).chain(ny - r..ny) {
+            border(&mut out, ix, iy);
+        }
+        // Interior run iy in [r, ny - r): every disk pixel exists, and
+        // pixel i of cell iy sits at `start[i] + (iy - r)` in `flat`.
+        let start: [usize; N] = std::array::from_fn(|i| {
+            let (dx, dy) = offsets[i];
+            (ix as isize + dx) as usize * ny + (r as isize + dy) as usize
+        });
+        let len = ny - 2 * r;
+        let mut t = 0;
+        while t < len {
+            let w = INTERIOR_BLOCK.min(len - t);
+            let mut v = [[0u8; INTERIOR_BLOCK]; N];
+            for (row, &s0) in v.iter_mut().zip(&start) {
+                row[..w].copy_from_slice(&flat[s0 + t..s0 + t + w]);
+            }
+            // c_i = 1 + #{j != i : v_j = v_i}, pair by pair over whole lanes
+            // of cells (byte compares that vectorise).
+            let mut count = [[1u8; INTERIOR_BLOCK]; N];
+            for i in 0..N {
+                for j in i + 1..N {
+                    for l in 0..INTERIOR_BLOCK {
+                        let same = u8::from(v[i][l] == v[j][l]);
+                        count[i][l] += same;
+                        count[j][l] += same;
+                    }
+                }
+            }
+            let dst = &mut out[ix * ny + r + t..ix * ny + r + t + w];
+            for (l, o) in dst.iter_mut().enumerate() {
+                // Same order of terms as `sum_log2_counts`.
+                let mut s = 0.0;
+                for c in &count {
+                    s += log2[c[l] as usize];
+                }
+                *o = ((full - s) * inv_n).max(0.0);
+            }
+            t += w;
         }
     }
     Array2::from_shape_vec((nx, ny), out).expect("nx * ny values")
@@ -297,7 +336,7 @@ mod tests {
     #[test]
     fn both_entropy_paths_equal_the_plain_definition() {
         let mut rng = crate::rng::Rng::new(7);
-        for &(nx, ny) in &[(1usize, 1usize), (2, 7), (9, 4), (23, 31)] {
+        for &(nx, ny) in &[(1usize, 1usize), (2, 7), (9, 4), (23, 31), (6, 75)] {
             for &levels_used in &[2u64, 5, 256] {
                 let levels = Array2::from_shape_fn((nx, ny), |_| rng.below(levels_used) as u8);
                 // Radii 0..=2 take the pairwise path, 3 and 4 the histogram.
