@@ -87,10 +87,24 @@ pub(crate) struct Run {
 /// A ray of a scan: its runs are `runs` (indices into the run list), its
 /// points are `4 quarter_step` (metres) apart. Lone points (batch updates) are
 /// runs of one in a ray whose `quarter_step` is unused.
+///
+/// `end_origin: Some(o)` marks a ray whose last run is a single point `p`
+/// followed by an end point `2 p - v` (in the end's tile frame, with
+/// `v = origins[o].v`) that is not in `runs`: it goes to origin `o`'s slot,
+/// derived by doubling (see the module docs).
 #[derive(Debug, Clone)]
 pub(crate) struct Ray {
     pub quarter_step: [f32; 2],
     pub runs: std::ops::Range<usize>,
+    pub end_origin: Option<u32>,
+}
+
+/// A virtual origin `v` (tile-local metres, see the module docs) and the
+/// slot of the end points derived from it.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Origin {
+    pub v: [f32; 2],
+    pub slot: u32,
 }
 
 /// An instruction-set path of the kernels.
@@ -234,10 +248,14 @@ fn chebyshev_u<A: MulAdd, const W: usize>(m2e: &[f32; W], m: u32) -> ([f32; W], 
 /// does not cost a whole block.
 const TAIL_BLOCK: usize = 16;
 
-/// Per-slot f32 partial sums of one block and their term counts.
+/// Per-slot f32 partial sums of one block and their term counts, and per
+/// origin the f32 sums `sum sin^2 theta_p`, `sum sin theta_p cos theta_p`
+/// over the points before its end points, and their count.
 struct Partials {
     acc: Vec<f32>,
     terms: Vec<u32>,
+    squares: Vec<f32>,
+    doubled: Vec<u32>,
 }
 
 impl Partials {
@@ -256,6 +274,62 @@ impl Partials {
         ai.fill(0.0);
         self.terms[s] = 0;
     }
+
+    /// Counts a term added to slot `s`, flushing after `flush_terms`.
+    #[inline(always)]
+    fn count_term<const W: usize>(
+        &mut self,
+        s: usize,
+        flush_terms: u32,
+        start: usize,
+        w: usize,
+        out: &mut [&mut [f64]],
+    ) {
+        self.terms[s] += 1;
+        if self.terms[s] >= flush_terms {
+            self.flush::<W>(s, start, w, out);
+        }
+    }
+}
+
+/// Adds the phasor `e^{i theta}` of the point `mid` to `(ar, ai)`.
+#[inline(always)]
+fn add_point<A: MulAdd, const W: usize>(
+    ab: &[f32; W],
+    bb: &[f32; W],
+    [mx, my]: [f32; 2],
+    ar: &mut [f32],
+    ai: &mut [f32],
+) {
+    let (ar, ai) = (&mut ar[..W], &mut ai[..W]);
+    for i in 0..W {
+        let (s, c) = sincos32::<A>(A::mul_add32(ab[i], mx, bb[i] * my));
+        ar[i] += c;
+        ai[i] += s;
+    }
+}
+
+/// [`add_point`], and adds `sin^2 theta` and `sin theta cos theta` to the
+/// halves of `squares` (see the module docs on doubled end points).
+#[inline(always)]
+fn add_point_and_square<A: MulAdd, const W: usize>(
+    ab: &[f32; W],
+    bb: &[f32; W],
+    [mx, my]: [f32; 2],
+    ar: &mut [f32],
+    ai: &mut [f32],
+    squares: &mut [f32],
+) {
+    let (ar, ai) = (&mut ar[..W], &mut ai[..W]);
+    let (ss, sc) = squares.split_at_mut(W);
+    let (ss, sc) = (&mut ss[..W], &mut sc[..W]);
+    for i in 0..W {
+        let (s, c) = sincos32::<A>(A::mul_add32(ab[i], mx, bb[i] * my));
+        ar[i] += c;
+        ai[i] += s;
+        ss[i] = A::mul_add32(s, s, ss[i]);
+        sc[i] = A::mul_add32(s, c, sc[i]);
+    }
 }
 
 /// One block of `W` bins (`w <= W` valid, from bin `start`) of [`add_runs`].
@@ -267,6 +341,7 @@ fn block_body<A: MulAdd, const W: usize>(
     start: usize,
     rays: &[Ray],
     runs: &[Run],
+    origins: &[Origin],
     flush_terms: u32,
     partials: &mut Partials,
     out: &mut [&mut [f64]],
@@ -282,82 +357,134 @@ fn block_body<A: MulAdd, const W: usize>(
     let (mut end_re, mut end_im) = ([0.0f32; W], [0.0f32; W]);
     for ray in rays {
         let ray_runs = &runs[ray.runs.clone()];
-        if ray_runs.iter().any(|r| r.n != 1) {
-            let [qx, qy] = ray.quarter_step;
-            for i in 0..W {
-                // g = delta/4: cos(delta/2) = 1 - 2 sin^2 g = 2 cos^2 g - 1,
-                // so e = 2 min(sin^2 g, cos^2 g) without cancellation.
-                let (sg, cg) = sincos32::<A>(A::mul_add32(ab[i], qx, bb[i] * qy));
-                let (s2, c2) = (sg * sg, cg * cg);
-                // (A plain compare: `f32::min`'s NaN rules cost extra
-                // instructions, and the squares are finite.)
-                let cos_positive = c2 >= s2;
-                m2e[i] = -4.0 * if cos_positive { s2 } else { c2 };
-                sign[i] = if cos_positive { 1.0 } else { -1.0 };
-                sin_h[i] = 2.0 * sg * cg;
+        let last = ray_runs.len().wrapping_sub(1);
+        if ray_runs.iter().all(|r| r.n == 1) {
+            // Single points (and maybe a doubled end) need no step phase:
+            // kept apart from the general loop below, whose set-up the
+            // compiler would otherwise run for every ray.
+            for (idx, run) in ray_runs.iter().enumerate() {
+                let s = run.slot as usize;
+                let (ar, ai) = partials.acc[2 * s * W..2 * (s + 1) * W].split_at_mut(W);
+                match ray.end_origin.filter(|_| idx == last) {
+                    Some(o) => {
+                        let o = o as usize;
+                        let sq = &mut partials.squares[2 * W * o..2 * W * (o + 1)];
+                        add_point_and_square::<A, W>(&ab, &bb, run.mid, ar, ai, sq);
+                        partials.doubled[o] += 1;
+                    }
+                    None => add_point::<A, W>(&ab, &bb, run.mid, ar, ai),
+                }
+                partials.count_term::<W>(s, flush_terms, start, w, out);
             }
+            continue;
+        }
+        let [qx, qy] = ray.quarter_step;
+        for i in 0..W {
+            // g = delta/4: cos(delta/2) = 1 - 2 sin^2 g = 2 cos^2 g - 1,
+            // so e = 2 min(sin^2 g, cos^2 g) without cancellation.
+            let (sg, cg) = sincos32::<A>(A::mul_add32(ab[i], qx, bb[i] * qy));
+            let (s2, c2) = (sg * sg, cg * cg);
+            // (A plain compare: `f32::min`'s NaN rules cost extra
+            // instructions, and the squares are finite.)
+            let cos_positive = c2 >= s2;
+            m2e[i] = -4.0 * if cos_positive { s2 } else { c2 };
+            sign[i] = if cos_positive { 1.0 } else { -1.0 };
+            sin_h[i] = 2.0 * sg * cg;
         }
         for (idx, run) in ray_runs.iter().enumerate() {
-            let (mut re, mut im) = (end_re, end_im);
-            if run.n > 0 {
+            let s = run.slot as usize;
+            let (ar, ai) = partials.acc[2 * s * W..2 * (s + 1) * W].split_at_mut(W);
+            let derive_next = ray_runs.get(idx + 1).is_some_and(|r| r.n == 0);
+            let doubled = ray.end_origin.filter(|_| idx == last);
+            debug_assert!(doubled.is_none() || run.n == 1, "doubling needs one point");
+            // The loops add the term straight to the partial sums where they
+            // can: the block's arrays do not fit in registers, so every extra
+            // pass over them costs loads and stores.
+            if run.n == 0 {
+                for i in 0..W {
+                    ar[i] += end_re[i];
+                    ai[i] += end_im[i];
+                }
+            } else if let (Some(o), 1) = (doubled, run.n) {
+                let o = o as usize;
+                let sq = &mut partials.squares[2 * W * o..2 * W * (o + 1)];
+                add_point_and_square::<A, W>(&ab, &bb, run.mid, ar, ai, sq);
+                partials.doubled[o] += 1;
+            } else if run.n == 1 && !derive_next {
+                add_point::<A, W>(&ab, &bb, run.mid, ar, ai);
+            } else {
                 let [mx, my] = run.mid;
+                let (mut re, mut im) = ([0.0f32; W], [0.0f32; W]);
                 for i in 0..W {
                     let (s, c) = sincos32::<A>(A::mul_add32(ab[i], mx, bb[i] * my));
                     re[i] = c;
                     im[i] = s;
                 }
-                let derive_next = ray_runs.get(idx + 1).is_some_and(|r| r.n == 0);
-                if run.n > 1 || derive_next {
-                    // U_m(-c) = (-1)^m U_m(c), likewise T_m.
-                    let m = run.n - 1;
-                    let (mut u, d) = chebyshev_u::<A, W>(&m2e, m);
-                    if derive_next {
-                        // The next point sits (n + 1) h past the midpoint
-                        // (h = delta/2): e^{i (n+1) h} = T_{n+1}(c) + i sin h U_n(c),
-                        // with U_n = U_{n-1} + D_n, D_n = D_{n-1} - 2e U_{n-1},
-                        // T_{n+1}(1 - e) = D_n - e U_n.
-                        for i in 0..W {
-                            let dn = A::mul_add32(m2e[i], u[i], d[i]);
-                            let un = u[i] + dn;
-                            let t = A::mul_add32(0.5 * m2e[i], un, dn);
-                            // sign^(n+1) on T, sign^n on U.
-                            let (t, un) = if m % 2 == 0 {
-                                (t, un * sign[i])
-                            } else {
-                                (t * sign[i], un)
-                            };
-                            let fi = sin_h[i] * un;
-                            end_re[i] = A::mul_add32(re[i], t, -(im[i] * fi));
-                            end_im[i] = A::mul_add32(re[i], fi, im[i] * t);
-                        }
-                    }
-                    if m % 2 == 1 {
-                        for i in 0..W {
-                            u[i] *= sign[i];
-                        }
-                    }
+                // U_m(-c) = (-1)^m U_m(c), likewise T_m.
+                let m = run.n - 1;
+                let (mut u, d) = chebyshev_u::<A, W>(&m2e, m);
+                if derive_next {
+                    // The next point sits (n + 1) h past the midpoint
+                    // (h = delta/2): e^{i (n+1) h} = T_{n+1}(c) + i sin h U_n(c),
+                    // with U_n = U_{n-1} + D_n, D_n = D_{n-1} - 2e U_{n-1},
+                    // T_{n+1}(1 - e) = D_n - e U_n.
                     for i in 0..W {
-                        re[i] *= u[i];
-                        im[i] *= u[i];
+                        let dn = A::mul_add32(m2e[i], u[i], d[i]);
+                        let un = u[i] + dn;
+                        let t = A::mul_add32(0.5 * m2e[i], un, dn);
+                        // sign^(n+1) on T, sign^n on U.
+                        let (t, un) = if m % 2 == 0 {
+                            (t, un * sign[i])
+                        } else {
+                            (t * sign[i], un)
+                        };
+                        let fi = sin_h[i] * un;
+                        end_re[i] = A::mul_add32(re[i], t, -(im[i] * fi));
+                        end_im[i] = A::mul_add32(re[i], fi, im[i] * t);
                     }
                 }
+                if m % 2 == 1 {
+                    for i in 0..W {
+                        u[i] *= sign[i];
+                    }
+                }
+                for i in 0..W {
+                    ar[i] += re[i] * u[i];
+                    ai[i] += im[i] * u[i];
+                }
             }
-            let s = run.slot as usize;
-            let (ar, ai) = partials.acc[2 * s * W..2 * (s + 1) * W].split_at_mut(W);
-            for i in 0..W {
-                ar[i] += re[i];
-                ai[i] += im[i];
-            }
-            partials.terms[s] += 1;
-            if partials.terms[s] >= flush_terms {
-                partials.flush::<W>(s, start, w, out);
-            }
+            partials.count_term::<W>(s, flush_terms, start, w, out);
         }
     }
     for s in 0..partials.terms.len() {
         if partials.terms[s] > 0 {
             partials.flush::<W>(s, start, w, out);
         }
+    }
+    // The doubled end points: e^{-i theta_v} sum_p (e^{i theta_p})^2 per origin.
+    let sums = partials.squares.chunks_exact_mut(2 * W);
+    for ((origin, sq), count) in origins.iter().zip(sums).zip(&mut partials.doubled) {
+        let [vx, vy] = origin.v;
+        let n = *count as f32;
+        *count = 0;
+        let (ss, sc) = sq.split_at_mut(W);
+        let (mut re, mut im) = ([0.0f32; W], [0.0f32; W]);
+        for i in 0..W {
+            let sr = A::mul_add32(-2.0, ss[i], n);
+            let si = 2.0 * sc[i];
+            let (s, c) = sincos32::<A>(A::mul_add32(ab[i], vx, bb[i] * vy));
+            re[i] = A::mul_add32(sr, c, si * s);
+            im[i] = A::mul_add32(si, c, -(sr * s));
+        }
+        let slot = origin.slot as usize;
+        for (d, v) in out[2 * slot][start..start + w].iter_mut().zip(&re[..w]) {
+            *d += *v as f64;
+        }
+        for (d, v) in out[2 * slot + 1][start..start + w].iter_mut().zip(&im[..w]) {
+            *d += *v as f64;
+        }
+        ss.fill(0.0);
+        sc.fill(0.0);
     }
 }
 
@@ -367,6 +494,7 @@ fn runs_body<A: MulAdd>(
     b: &[f32],
     rays: &[Ray],
     runs: &[Run],
+    origins: &[Origin],
     flush_terms: u32,
     out: &mut [&mut [f64]],
 ) {
@@ -376,14 +504,36 @@ fn runs_body<A: MulAdd>(
     let mut partials = Partials {
         acc: vec![0.0f32; 2 * BLOCK * n_slots],
         terms: vec![0u32; n_slots],
+        squares: vec![0.0f32; 2 * BLOCK * origins.len()],
+        doubled: vec![0u32; origins.len()],
     };
     let mut start = 0;
     while start + BLOCK <= n {
-        block_body::<A, BLOCK>(a, b, start, rays, runs, flush_terms, &mut partials, out);
+        block_body::<A, BLOCK>(
+            a,
+            b,
+            start,
+            rays,
+            runs,
+            origins,
+            flush_terms,
+            &mut partials,
+            out,
+        );
         start += BLOCK;
     }
     while start < n {
-        block_body::<A, TAIL_BLOCK>(a, b, start, rays, runs, flush_terms, &mut partials, out);
+        block_body::<A, TAIL_BLOCK>(
+            a,
+            b,
+            start,
+            rays,
+            runs,
+            origins,
+            flush_terms,
+            &mut partials,
+            out,
+        );
         start += TAIL_BLOCK;
     }
 }
@@ -395,8 +545,16 @@ simd_dispatch! {
     /// run, in order; per slot, up to `flush_terms` (>= 1) consecutive terms
     /// are summed in f32 before being added to the f64 memory (1: every
     /// term goes straight to f64, so splitting a batch changes nothing).
+    /// `origins` are the virtual origins the rays' `end_origin` fields
+    /// index; their end points are added after the block's runs.
     pub(crate) fn add_runs / add_runs_on / runs_body(
-        a: &[f32], b: &[f32], rays: &[Ray], runs: &[Run], flush_terms: u32, out: &mut [&mut [f64]],
+        a: &[f32],
+        b: &[f32],
+        rays: &[Ray],
+        runs: &[Run],
+        origins: &[Origin],
+        flush_terms: u32,
+        out: &mut [&mut [f64]],
     )
 }
 
@@ -454,11 +612,12 @@ mod tests {
                 let rays = [Ray {
                     quarter_step: quarter,
                     runs: 0..2,
+                    end_origin: None,
                 }];
                 let mut mem = vec![vec![0.5; n_bins]; 4];
                 {
                     let mut out: Vec<&mut [f64]> = mem.iter_mut().map(|v| &mut v[..]).collect();
-                    add_runs_on(path, &a, &b, &rays, &runs, 1, &mut out);
+                    add_runs_on(path, &a, &b, &rays, &runs, &[], 1, &mut out);
                 }
                 for k in 0..n_bins {
                     let (re, im) = direct(
@@ -531,10 +690,12 @@ mod tests {
             Ray {
                 quarter_step: [0.1, 0.05],
                 runs: 0..2,
+                end_origin: None,
             },
             Ray {
                 quarter_step: [-0.2, 0.15],
                 runs: 2..4,
+                end_origin: None,
             },
         ];
         for (path, flush) in SimdPath::available()
@@ -544,7 +705,7 @@ mod tests {
             let mut mem = vec![vec![0.0; n_bins]; 6];
             {
                 let mut out: Vec<&mut [f64]> = mem.iter_mut().map(|v| &mut v[..]).collect();
-                add_runs_on(path, &a, &b, &rays, &runs, flush, &mut out);
+                add_runs_on(path, &a, &b, &rays, &runs, &[], flush, &mut out);
             }
             let mut want = vec![vec![0.0; n_bins]; 6];
             for ray in &rays {

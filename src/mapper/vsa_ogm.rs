@@ -65,7 +65,7 @@
 //! per-point kernel instead (accurate to ~1e-15 per phasor).
 
 use super::decode::{decode_grid, MAX_ENTROPY_RADIUS};
-use super::vsa_kernels::{self as kernels, Ray, Run, CHUNK, MAX_RUN};
+use super::vsa_kernels::{self as kernels, Origin, Ray, Run, CHUNK, MAX_RUN};
 use super::vsa_query::{query_groups, GroupSpectrum, QueryScratch, QueryTables};
 use super::{validate_batch, Heatmaps, Mapper, UpdateReport};
 use crate::error::{require_positive, Error, Result};
@@ -512,6 +512,9 @@ impl VsaOgm {
         let mut runs: Vec<Run> = Vec::with_capacity(2 * scan.n_rays());
         let mut report = UpdateReport::default();
         let (mut long_rays, mut points_in_runs) = (0usize, 0usize);
+        // M = 1: rays whose end may be derived from their free point and the
+        // sensor origin, as ((free tile, end tile, end slot), ray).
+        let mut doubling: Vec<((usize, usize, u32), usize)> = Vec::new();
         for (i, row) in scan.ends.rows().into_iter().enumerate() {
             let (dx, dy) = (row[0] - sx, row[1] - sy);
             let first = runs.len();
@@ -568,10 +571,14 @@ impl VsaOgm {
                     // step phase is computed anyway), the kernel derives the
                     // end point's phasor from that run's (`n = 0`).
                     let derived = last.is_some_and(|(t, n)| t == tile && n >= 2);
+                    let slot = slots.slot(self.group(scan.end_labels[i], tile));
+                    if let Some((free_tile, 1)) = last.filter(|_| m == 1) {
+                        doubling.push(((free_tile, tile, slot), i));
+                    }
                     runs.push(Run {
                         mid: [xl as f32, yl as f32],
                         n: if derived { 0 } else { 1 },
-                        slot: slots.slot(self.group(scan.end_labels[i], tile)),
+                        slot,
                     });
                 }
                 None => report.dropped_outside += 1,
@@ -585,22 +592,88 @@ impl VsaOgm {
             rays.push(Ray {
                 quarter_step: [(dx * quarter) as f32, (dy * quarter) as f32],
                 runs: first..runs.len(),
+                end_origin: None,
             });
         }
-        // ~ns per chunk: a sincos per run and per long ray, an FMA per point.
-        let work = CHUNK * (runs.len() + long_rays + points_in_runs / 16) / 2;
-        self.apply_runs(&slots, &rays, &runs, SCAN_FLUSH_TERMS, work);
+        let origins = self.derive_ends_by_doubling([sx, sy], &mut doubling, &mut rays, &mut runs);
+        // ~ns per chunk: a sincos per run, origin and long ray, an FMA per point.
+        let work = CHUNK * (runs.len() + origins.len() + long_rays + points_in_runs / 16) / 2;
+        self.apply_runs(&slots, &rays, &runs, &origins, SCAN_FLUSH_TERMS, work);
         self.dropped += report.dropped_outside as u64;
         Some(report)
     }
 
-    /// Adds `runs` (grouped by `rays`) to the memories of `slots` with the
-    /// f32 kernel, `flush_terms` terms per f32 partial sum.
+    /// Interpolation M = 1: a ray's end `e` is twice its free point `p` (a
+    /// run of one) minus the sensor origin `o`, so in the tile frames of `p`
+    /// (tile `t`) and `e` (tile `t'`), `e_l = 2 p_l - v` with the virtual
+    /// origin `v = (o - w_min) + O_t' - 2 O_t` (`O` = tile offsets, `w_min` =
+    /// world minimum; `v = o_l` when `t = t'`). Rays are grouped by `(t, t',
+    /// end slot)`; each group of at least two rays (one gains nothing: a
+    /// sincos either way), cut into groups of at most [`SCAN_FLUSH_TERMS`]
+    /// (the terms of one f32 sum), with `|v_x| + |v_y| <= 2 (q_x + q_y) res`
+    /// (`|theta_v|` at most twice the tile phase bound, and within
+    /// [`MAX_PHASE_F32`]) gets an origin: its rays' end runs are removed
+    /// and derived by the kernel instead (see [`kernels::Ray`]).
+    fn derive_ends_by_doubling(
+        &self,
+        [sx, sy]: [f64; 2],
+        candidates: &mut [((usize, usize, u32), usize)],
+        rays: &mut [Ray],
+        runs: &mut Vec<Run>,
+    ) -> Vec<Origin> {
+        let [x_min, _, y_min, _] = self.spec.bounds();
+        let res = self.spec.resolution_m();
+        let (tiles, q_x, q_y) = (self.layout.tiles, self.layout.q_x, self.layout.q_y);
+        let max_l1 = ((2 * (q_x + q_y)) as f64 * res)
+            .min(MAX_PHASE_F32 as f64 * self.config.length_scale_m / PI);
+        let mut origins = Vec::new();
+        candidates.sort_unstable();
+        for same in candidates.chunk_by(|a, b| a.0 == b.0) {
+            let (t, t_end, slot) = same[0].0;
+            let (ox, oy) = self.layout.tile_offset_m(t % tiles, t / tiles);
+            let (ex, ey) = self.layout.tile_offset_m(t_end % tiles, t_end / tiles);
+            let vx = (sx - x_min) + ex - 2.0 * ox;
+            let vy = (sy - y_min) + ey - 2.0 * oy;
+            // (The margin covers the rounding of the local coordinates.)
+            if (vx.abs() + vy.abs()) * (1.0 + 1e-6) > max_l1 {
+                continue;
+            }
+            for group in same.chunks(SCAN_FLUSH_TERMS as usize) {
+                if group.len() < 2 {
+                    continue;
+                }
+                let origin = origins.len() as u32;
+                origins.push(Origin {
+                    v: [vx as f32, vy as f32],
+                    slot,
+                });
+                for &(_, ray) in group {
+                    rays[ray].end_origin = Some(origin);
+                }
+            }
+        }
+        if !origins.is_empty() {
+            // Drop the derived end runs (each the last run of its ray).
+            let all = std::mem::take(runs);
+            for ray in rays.iter_mut() {
+                let first = runs.len();
+                let end = ray.runs.end - usize::from(ray.end_origin.is_some());
+                runs.extend_from_slice(&all[ray.runs.start..end]);
+                ray.runs = first..runs.len();
+            }
+        }
+        origins
+    }
+
+    /// Adds `runs` (grouped by `rays`, with the rays' `origins`) to the
+    /// memories of `slots` with the f32 kernel, `flush_terms` terms per f32
+    /// partial sum.
     fn apply_runs(
         &mut self,
         slots: &Slots,
         rays: &[Ray],
         runs: &[Run],
+        origins: &[Origin],
         flush_terms: u32,
         work_per_chunk: usize,
     ) {
@@ -614,6 +687,7 @@ impl VsaOgm {
                 &rate_y[c0..c1],
                 rays,
                 runs,
+                origins,
                 flush_terms,
                 out,
             );
@@ -772,10 +846,11 @@ impl Mapper for VsaOgm {
             let rays = [Ray {
                 quarter_step: [0.0; 2],
                 runs: 0..runs.len(),
+                end_origin: None,
             }];
             // One term per f32 sum: the memory is the f64 sum of the points'
             // f32 phasors in input order, however the batch is split.
-            self.apply_runs(&slots, &rays, &runs, 1, CHUNK * runs.len() / 2);
+            self.apply_runs(&slots, &rays, &runs, &[], 1, CHUNK * runs.len() / 2);
         } else {
             let mut per_slot: Vec<Vec<[f64; 2]>> = vec![Vec::new(); slots.groups.len()];
             for &(slot, p) in &located {
