@@ -179,7 +179,12 @@ fn ray_shortcut_equals_flattened_points() {
     let awkward = awkward_scan(&spec);
     let mut no_interp = awkward.clone();
     no_interp.interpolation = 0;
-    for scan in [&race, &awkward, &no_interp] {
+    // M = 1: end points derived from the free points' phasors by doubling.
+    let mut one_interp = awkward.clone();
+    one_interp.interpolation = 1;
+    let mut race_one = race.clone();
+    race_one.interpolation = 1;
+    for scan in [&race, &awkward, &no_interp, &one_interp, &race_one] {
         let mut rays = VsaOgm::new(spec, cfg).unwrap();
         let mut flat = VsaOgm::new(spec, cfg).unwrap();
         let r1 = rays.update_scan(scan).unwrap();
@@ -189,12 +194,18 @@ fn ray_shortcut_equals_flattened_points() {
         assert_eq!(rays.dropped_points(), flat.dropped_points());
         // Both paths add f32 terms (run sums vs single points) to f64
         // memories: equal to the f32 rounding of the terms, ~1e-7 of the
-        // point count per bin (documented in vsa_kernels).
+        // point count per bin (documented in vsa_kernels). At M = 1 most end
+        // points are derived by doubling their free point's phasor, which
+        // doubles its phase rounding (up to 2 (|theta| 2^-23 + 2e-7) per
+        // term, |theta| <= pi 26 m / 1 m here): memories of a few such points
+        // differ by a few 1e-6 of their count.
+        let tol = if scan.interpolation == 1 { 1e-5 } else { 2e-6 };
         let diff = max_rel_memory_diff(&rays, &flat);
-        println!("memory difference {diff:.2e}");
-        assert!(diff < 2e-6, "memory differs by {diff}");
-        assert!(rel_diff(&flat.heatmaps().occupied, &rays.heatmaps().occupied) < 1e-6);
-        assert!(rel_diff(&flat.heatmaps().empty, &rays.heatmaps().empty) < 1e-6);
+        println!("M = {}: memory difference {diff:.2e}", scan.interpolation);
+        assert!(diff < tol, "memory differs by {diff}");
+        let tol = tol / 2.0;
+        assert!(rel_diff(&flat.heatmaps().occupied, &rays.heatmaps().occupied) < tol);
+        assert!(rel_diff(&flat.heatmaps().empty, &rays.heatmaps().empty) < tol);
     }
     assert!(awkward
         .points()
@@ -202,6 +213,24 @@ fn ray_shortcut_equals_flattened_points() {
         .rows()
         .into_iter()
         .any(|r| !spec.contains(r[0], r[1])));
+}
+
+#[test]
+fn mars_explorer_scan_equals_flattened_points() {
+    // M = 1 with most free points and end points sharing tiles: the end
+    // points are derived by doubling (see `vsa_kernels`).
+    let (spec, scan) = workloads::mars_explorer();
+    let mut rays = VsaOgm::new(spec, VsaOgmConfig::default()).unwrap();
+    let mut flat = VsaOgm::new(spec, VsaOgmConfig::default()).unwrap();
+    assert_eq!(scan.interpolation, 1);
+    let r1 = rays.update_scan(&scan).unwrap();
+    let (p, l) = scan.points();
+    assert_eq!(r1, flat.update(p.view(), l.view()).unwrap());
+    let diff = max_rel_memory_diff(&rays, &flat);
+    println!("memory difference {diff:.2e}");
+    assert!(diff < 2e-6, "memory differs by {diff}");
+    assert!(rel_diff(&flat.heatmaps().occupied, &rays.heatmaps().occupied) < 1e-6);
+    assert!(rel_diff(&flat.heatmaps().empty, &rays.heatmaps().empty) < 1e-6);
 }
 
 #[test]
@@ -248,6 +277,9 @@ fn two_batches_equal_one_and_threads_do_not_matter() {
     assert_eq!(run(1), run(2));
     // A job big enough to be split over the threads (the race car scan).
     let (race_spec, race) = workloads::race_car();
+    // Also at M = 1 (end points derived by doubling).
+    let mut race_one = race.clone();
+    race_one.interpolation = 1;
     let run_race = |threads: usize| {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -256,7 +288,9 @@ fn two_batches_equal_one_and_threads_do_not_matter() {
         pool.install(|| {
             let mut m = VsaOgm::new(race_spec, VsaOgmConfig { dim: 1000, ..cfg }).unwrap();
             m.update_scan(&race).unwrap();
-            saved(&m)
+            let mut m1 = VsaOgm::new(race_spec, VsaOgmConfig { dim: 1000, ..cfg }).unwrap();
+            m1.update_scan(&race_one).unwrap();
+            (saved(&m), saved(&m1))
         })
     };
     let one = run_race(1);

@@ -61,6 +61,12 @@ use crate::vsa::fastmath::{sincos32, sincos_with, Fused, MulAdd, Unfused};
 #[cfg(doc)]
 use crate::vsa::fastmath::MAX_PHASE_F32;
 
+/// `1 / (2 pi)`.
+const FRAC_1_TAU: f64 = 1.0 / std::f64::consts::TAU;
+const TAU: f64 = std::f64::consts::TAU;
+/// `x + ROUND_MAGIC - ROUND_MAGIC` rounds `|x| < 2^51` to an integer.
+const ROUND_MAGIC: f64 = 6_755_399_441_055_744.0;
+
 /// Frequency bins per work item.
 pub(crate) const CHUNK: usize = 256;
 
@@ -100,10 +106,12 @@ pub(crate) struct Ray {
 }
 
 /// A virtual origin `v` (tile-local metres, see the module docs) and the
-/// slot of the end points derived from it.
+/// slot of the end points derived from it. `v` is kept in f64: its phase
+/// enters every end point derived from it alike, so its rounding would not
+/// average out.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Origin {
-    pub v: [f32; 2],
+    pub v: [f64; 2],
     pub slot: u32,
 }
 
@@ -472,7 +480,12 @@ fn block_body<A: MulAdd, const W: usize>(
         for i in 0..W {
             let sr = A::mul_add32(-2.0, ss[i], n);
             let si = 2.0 * sc[i];
-            let (s, c) = sincos32::<A>(A::mul_add32(ab[i], vx, bb[i] * vy));
+            // theta_v in f64, reduced to [-pi, pi] there (round to nearest
+            // by the 1.5 2^52 trick), so its f32 argument rounds by 2e-7 at most.
+            let theta = A::mul_add(ab[i] as f64, vx, bb[i] as f64 * vy);
+            let turns = A::mul_add(theta, FRAC_1_TAU, ROUND_MAGIC) - ROUND_MAGIC;
+            let reduced = A::mul_add(-turns, TAU, theta) as f32;
+            let (s, c) = sincos32::<A>(reduced);
             re[i] = A::mul_add32(sr, c, si * s);
             im[i] = A::mul_add32(si, c, -(sr * s));
         }
@@ -727,6 +740,133 @@ mod tests {
             assert!(mem[2].iter().chain(&mem[3]).all(|&v| v == 0.0));
             for (g, w) in mem.iter().flatten().zip(want.iter().flatten()) {
                 assert!((g - w).abs() < 2e-5, "{path:?}, flush {flush}: {g} vs {w}");
+            }
+        }
+    }
+
+    #[test]
+    fn doubled_end_points_match_direct_f64_sums_on_every_path() {
+        // Rays of a sensor at world `o` with one free point p = o + s and
+        // end e = o + 2 s (interpolation M = 1) in 2 m tiles: e = 2 p_l - v
+        // in the end's tile frame, v = o + O_t' - 2 O_t (`O`: tile origins,
+        // t / t' the tiles of p / e). Against direct f64 sums of the points;
+        // the error bound of a doubled end is twice its free point's.
+        let n_bins = 141;
+        let a: Vec<f32> = (0..n_bins).map(|k| (k as f32 * 0.77).sin() * 9.0).collect();
+        let b: Vec<f32> = (0..n_bins).map(|k| (k as f32 * 1.31).cos() * 9.0).collect();
+        let tile = 2.0f64;
+        let tile_of = |p: [f64; 2]| [(p[0] / tile).floor(), (p[1] / tile).floor()];
+        let local = |p: [f64; 2], t: [f64; 2]| [p[0] - t[0] * tile, p[1] - t[1] * tile];
+        let sensors: [([f64; 2], Vec<[f64; 2]>); 3] = [
+            // Origin inside the tile of the points and ends; the last ray
+            // keeps a plain end point (a run of one), into a doubled slot.
+            (
+                [0.5, 0.25],
+                vec![[0.3, 0.4], [0.5, -0.1], [-0.2, 0.6], [0.1, 0.1]],
+            ),
+            // Origin outside the points' tile, ends one tile further (t != t').
+            ([1.9, 0.5], vec![[1.2, 0.2], [1.3, 0.6], [1.25, -0.1]]),
+            // Origin far away, points and ends in diagonal neighbours.
+            ([-3.1, 5.3], vec![[2.3, -1.1], [2.25, -1.15], [2.2, -1.2]]),
+        ];
+        let (mut rays, mut runs, mut origins) = (Vec::new(), Vec::new(), Vec::new());
+        let mut keys: Vec<([i64; 4], u32)> = Vec::new();
+        // Per slot, the f64 points (tile-local) it should hold and their
+        // error bounds (module docs: 2e-7 + |theta| 2^-23 per phasor; a
+        // doubled end twice its free point's, plus 4e-7 for its origin's).
+        let mut want: Vec<Vec<([f64; 2], f64)>> = vec![Vec::new(); 4];
+        let (mut crossing, mut outside) = (0, 0);
+        for (si, (o, steps)) in sensors.iter().enumerate() {
+            for (r, step) in steps.iter().enumerate() {
+                let p = [o[0] + step[0], o[1] + step[1]];
+                let e = [o[0] + 2.0 * step[0], o[1] + 2.0 * step[1]];
+                let (tp, te) = (tile_of(p), tile_of(e));
+                crossing += usize::from(tp != te);
+                outside += usize::from(tile_of(*o) != tp);
+                let f = |x: [f64; 2]| [x[0] as f32 as f64, x[1] as f32 as f64];
+                let pl = f(local(p, tp));
+                let v = [
+                    o[0] + (te[0] - 2.0 * tp[0]) * tile,
+                    o[1] + (te[1] - 2.0 * tp[1]) * tile,
+                ];
+                // The end, exactly, from the kernel's f32 inputs.
+                let el = [2.0 * pl[0] - v[0], 2.0 * pl[1] - v[1]];
+                let el_direct = local(e, te);
+                assert!((el[0] - el_direct[0]).abs() + (el[1] - el_direct[1]).abs() < 1e-6);
+                let (free_slot, end_slot) = ((si % 2) as u32, 2 + (r % 2) as u32);
+                let eps = |p: [f64; 2]| {
+                    let theta = (a.iter().map(|x| x.abs()).fold(0.0, f32::max) as f64)
+                        * (p[0].abs() + p[1].abs());
+                    2e-7 + theta * 1.2e-7
+                };
+                let first = runs.len();
+                runs.push(Run {
+                    mid: [pl[0] as f32, pl[1] as f32],
+                    n: 1,
+                    slot: free_slot,
+                });
+                want[free_slot as usize].push((pl, eps(pl)));
+                let end_origin = if si == 0 && r == 3 {
+                    runs.push(Run {
+                        mid: [el[0] as f32, el[1] as f32],
+                        n: 1,
+                        slot: end_slot,
+                    });
+                    want[end_slot as usize].push((el, eps(el)));
+                    None
+                } else {
+                    let key = [si as i64, tp[0] as i64, tp[1] as i64, end_slot as i64];
+                    let o = match keys.iter().find(|k| k.0 == key) {
+                        Some(k) => k.1,
+                        None => {
+                            origins.push(Origin { v, slot: end_slot });
+                            keys.push((key, origins.len() as u32 - 1));
+                            origins.len() as u32 - 1
+                        }
+                    };
+                    // (theta_v: f64, reduced, then 2e-7 + 2e-7 in f32.)
+                    want[end_slot as usize].push((el, 2.0 * eps(pl) + 5e-7));
+                    Some(o)
+                };
+                rays.push(Ray {
+                    quarter_step: [f32::NAN; 2],
+                    runs: first..runs.len(),
+                    end_origin,
+                });
+            }
+        }
+        assert!(crossing >= 4 && outside >= 6, "{crossing} {outside}");
+        assert!(origins.len() < rays.len() - 1, "origins are shared");
+        for path in SimdPath::available() {
+            for flush in [1, 2, 64] {
+                let mut mem = vec![vec![0.25; n_bins]; 8];
+                {
+                    let mut out: Vec<&mut [f64]> = mem.iter_mut().map(|v| &mut v[..]).collect();
+                    add_runs_on(path, &a, &b, &rays, &runs, &origins, flush, &mut out);
+                }
+                let mut worst: f64 = 0.0;
+                for k in 0..n_bins {
+                    let phase = |p: [f64; 2]| a[k] as f64 * p[0] + b[k] as f64 * p[1];
+                    for (slot, points) in want.iter().enumerate() {
+                        let (mut re, mut im, mut tol) = (0.0, 0.0, 0.0);
+                        for &(p, eps) in points {
+                            re += phase(p).cos();
+                            im += phase(p).sin();
+                            tol += eps;
+                        }
+                        // The f32 sums: t terms, at most t 2^-24 each.
+                        tol += (points.len() * points.len()) as f64 * 6e-8;
+                        let err = (mem[2 * slot][k] - 0.25 - re)
+                            .abs()
+                            .max((mem[2 * slot + 1][k] - 0.25 - im).abs());
+                        assert!(
+                            err < tol,
+                            "{path:?} flush {flush} slot {slot} bin {k}: {err} > {tol}"
+                        );
+                        worst = worst.max(err);
+                    }
+                }
+                println!("{path:?} flush {flush}: worst error {worst:.2e}");
             }
         }
     }

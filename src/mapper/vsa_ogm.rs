@@ -607,13 +607,12 @@ impl VsaOgm {
     /// run of one) minus the sensor origin `o`, so in the tile frames of `p`
     /// (tile `t`) and `e` (tile `t'`), `e_l = 2 p_l - v` with the virtual
     /// origin `v = (o - w_min) + O_t' - 2 O_t` (`O` = tile offsets, `w_min` =
-    /// world minimum; `v = o_l` when `t = t'`). Rays are grouped by `(t, t',
-    /// end slot)`; each group of at least two rays (one gains nothing: a
-    /// sincos either way), cut into groups of at most [`SCAN_FLUSH_TERMS`]
-    /// (the terms of one f32 sum), with `|v_x| + |v_y| <= 2 (q_x + q_y) res`
-    /// (`|theta_v|` at most twice the tile phase bound, and within
-    /// [`MAX_PHASE_F32`]) gets an origin: its rays' end runs are removed
-    /// and derived by the kernel instead (see [`kernels::Ray`]).
+    /// world minimum; `v = o_l` when `t = t'`; `p` and `e` lie in the world,
+    /// so `|v|` is at most a few world extents). Rays are grouped by `(t,
+    /// t', end slot)`; each group of at least two rays (one gains nothing:
+    /// a sincos either way), cut into groups of at most [`SCAN_FLUSH_TERMS`]
+    /// (the terms of one f32 sum), gets an origin: its rays' end runs are
+    /// removed and derived by the kernel instead (see [`kernels::Ray`]).
     fn derive_ends_by_doubling(
         &self,
         [sx, sy]: [f64; 2],
@@ -622,31 +621,20 @@ impl VsaOgm {
         runs: &mut Vec<Run>,
     ) -> Vec<Origin> {
         let [x_min, _, y_min, _] = self.spec.bounds();
-        let res = self.spec.resolution_m();
-        let (tiles, q_x, q_y) = (self.layout.tiles, self.layout.q_x, self.layout.q_y);
-        let max_l1 = ((2 * (q_x + q_y)) as f64 * res)
-            .min(MAX_PHASE_F32 as f64 * self.config.length_scale_m / PI);
+        let tiles = self.layout.tiles;
         let mut origins = Vec::new();
         candidates.sort_unstable();
         for same in candidates.chunk_by(|a, b| a.0 == b.0) {
             let (t, t_end, slot) = same[0].0;
             let (ox, oy) = self.layout.tile_offset_m(t % tiles, t / tiles);
             let (ex, ey) = self.layout.tile_offset_m(t_end % tiles, t_end / tiles);
-            let vx = (sx - x_min) + ex - 2.0 * ox;
-            let vy = (sy - y_min) + ey - 2.0 * oy;
-            // (The margin covers the rounding of the local coordinates.)
-            if (vx.abs() + vy.abs()) * (1.0 + 1e-6) > max_l1 {
-                continue;
-            }
+            let v = [(sx - x_min) + ex - 2.0 * ox, (sy - y_min) + ey - 2.0 * oy];
             for group in same.chunks(SCAN_FLUSH_TERMS as usize) {
                 if group.len() < 2 {
                     continue;
                 }
                 let origin = origins.len() as u32;
-                origins.push(Origin {
-                    v: [vx as f32, vy as f32],
-                    slot,
-                });
+                origins.push(Origin { v, slot });
                 for &(_, ray) in group {
                     rays[ray].end_origin = Some(origin);
                 }
