@@ -34,6 +34,30 @@
 //! same Reinsch variables (`D_n = U_n - U_{n-1}`) and
 //! `sin h = 2 sin g cos g`.
 //!
+//! # Doubled end points (interpolation `M = 1`)
+//!
+//! With one free point per ray, `p = (o + e) / 2` for sensor origin `o`
+//! and end point `e`, so in the end's tile frame `e_l = 2 p_l - v` with
+//! the virtual origin `v = o + O_t' - 2 O_t` (`O_t`, `O_t'`: tile origins
+//! of `p` and `e`; `v = o_l` when both share a tile), and
+//!
+//! `e^{i theta_e} = (e^{i theta_p})^2 e^{-i theta_v}`,
+//! `(e^{i theta_p})^2 = 1 - 2 sin^2 theta_p + 2 i sin theta_p cos theta_p`.
+//!
+//! The rays sharing an [`Origin`] (same tiles and end slot) therefore add
+//! only `sin^2 theta_p` and `sin theta_p cos theta_p` (one FMA each) to
+//! per-origin f32 sums while their free point's phasor is made; after the
+//! block's runs, `e^{-i theta_v} (n - 2 sum sin^2 + 2 i sum sin cos)` goes
+//! to the end slot: one sincos per origin and bin instead of one per end
+//! point. `theta_v` is computed in f64 and reduced to `[-pi, pi]` before
+//! the f32 sincos, as its rounding is common to all the origin's rays.
+//! Error: the square doubles the free point's phase error, so a doubled
+//! end point carries up to `2 (|theta_p| 2^-23 + 2e-7) + 4e-7` (twice the
+//! per-point bound below, `|theta_p|` within the tile bound), plus the f32
+//! rounding of the sums (`t 2^-24` of their magnitude for `t` rays).
+//!
+//! # Precision
+//!
 //! Phasors and run sums are computed in f32 (16 lanes under AVX-512, in
 //! blocks of 128 bins) with [`sincos32`]; per slot, up to `flush_terms`
 //! consecutive terms are summed in f32, then widened and added to the f64
@@ -477,15 +501,18 @@ fn block_body<A: MulAdd, const W: usize>(
         *count = 0;
         let (ss, sc) = sq.split_at_mut(W);
         let (mut re, mut im) = ([0.0f32; W], [0.0f32; W]);
+        // theta_v in f64, reduced to [-pi, pi] there (round to nearest by
+        // the 1.5 2^52 trick), so its f32 argument rounds by 2e-7 at most.
+        let mut reduced = [0.0f32; W];
+        for i in 0..W {
+            let theta = A::mul_add(ab[i] as f64, vx, bb[i] as f64 * vy);
+            let turns = A::mul_add(theta, FRAC_1_TAU, ROUND_MAGIC) - ROUND_MAGIC;
+            reduced[i] = A::mul_add(-turns, TAU, theta) as f32;
+        }
         for i in 0..W {
             let sr = A::mul_add32(-2.0, ss[i], n);
             let si = 2.0 * sc[i];
-            // theta_v in f64, reduced to [-pi, pi] there (round to nearest
-            // by the 1.5 2^52 trick), so its f32 argument rounds by 2e-7 at most.
-            let theta = A::mul_add(ab[i] as f64, vx, bb[i] as f64 * vy);
-            let turns = A::mul_add(theta, FRAC_1_TAU, ROUND_MAGIC) - ROUND_MAGIC;
-            let reduced = A::mul_add(-turns, TAU, theta) as f32;
-            let (s, c) = sincos32::<A>(reduced);
+            let (s, c) = sincos32::<A>(reduced[i]);
             re[i] = A::mul_add32(sr, c, si * s);
             im[i] = A::mul_add32(si, c, -(sr * s));
         }

@@ -51,16 +51,22 @@
 //! `e^{i (a_k m_x + b_k m_y)} U_{n-1}(cos(delta_k / 2))`,
 //! `delta_k = a_k s_x + b_k s_y`, with `U` the Chebyshev polynomial of the
 //! second kind (`U_{n-1}(cos h) = sin(n h) / sin h`; exact, no singular
-//! case), and the end point is a run of one. Phasors and run sums are
+//! case), and the end point is a run of one, or derived from the run
+//! before it: for a run of `n >= 2` from the ray's step, for `M = 1` (one
+//! free point `p` per ray, `e = 2 p - o`) from `p`'s squared phasor and one
+//! phasor per pair of tiles and end slot shared by several rays (its
+//! error is twice the free point's). Phasors and run sums are
 //! computed in f32 (`fastmath::sincos32`, see `vsa_kernels` for the error
 //! terms) and summed in f64 (scans: up to 64 run sums per memory in f32
 //! first; batches of points: each phasor added to the f64 memory in input
 //! order, so splitting a batch changes nothing). Precision contract: each
 //! point's phasor carries an absolute error of about `2e-7 + |phase| 2^-23`
-//! with `|phase| <= pi (q_x + q_y) res / l`; memories equal the f64 sums to
-//! ~1e-6 of the point count (tested: scan and flattened points agree to
-//! 2e-6, heatmaps match a plain f64 implementation to 1e-5 of their
-//! maximum). When a tile's phase range `pi (q_x + q_y) res / l` exceeds
+//! with `|phase| <= pi (q_x + q_y) res / l` (a doubled end point at `M = 1`:
+//! up to twice that, `2 (2e-7 + |phase_p| 2^-23) + 4e-7`); memories equal
+//! the f64 sums to ~1e-6 of the point count (tested: scan and flattened
+//! points agree to 2e-6, at `M = 1` to 1e-5 where memories hold only a
+//! few doubled points; heatmaps match a plain f64 implementation to 1e-5
+//! of their maximum). When a tile's phase range `pi (q_x + q_y) res / l` exceeds
 //! 400 rad (`fastmath::MAX_PHASE_F32`), both update paths use the f64
 //! per-point kernel instead (accurate to ~1e-15 per phasor).
 
