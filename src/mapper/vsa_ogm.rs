@@ -61,14 +61,15 @@
 //! first; batches of points: each phasor added to the f64 memory in input
 //! order, so splitting a batch changes nothing). Precision contract: each
 //! point's phasor carries an absolute error of about `2e-7 + |phase| 2^-23`
-//! with `|phase| <= pi (q_x + q_y) res / l` (a doubled end point at `M = 1`:
-//! up to twice that, `2 (2e-7 + |phase_p| 2^-23) + 4e-7`); memories equal
-//! the f64 sums to ~1e-6 of the point count (tested: scan and flattened
-//! points agree to 2e-6, at `M = 1` to 1e-5 where memories hold only a
-//! few doubled points; heatmaps match a plain f64 implementation to 1e-5
-//! of their maximum). When a tile's phase range `pi (q_x + q_y) res / l` exceeds
-//! 400 rad (`fastmath::MAX_PHASE_F32`), both update paths use the f64
-//! per-point kernel instead (accurate to ~1e-15 per phasor).
+//! with `|phase| <= pi (q_x + q_y) res / l` (a doubled end point at
+//! `M = 1`: up to twice that, `2 (2e-7 + |phase_p| 2^-23) + 4e-7`);
+//! memories equal the f64 sums to ~1e-6 of the point count (tested: scan
+//! and flattened points agree to 2e-6, at `M = 1` to 1e-5 where memories
+//! hold only a few doubled points; heatmaps match a plain f64
+//! implementation to 1e-5 of their maximum). When a tile's phase range
+//! `pi (q_x + q_y) res / l` exceeds 400 rad (`fastmath::MAX_PHASE_F32`),
+//! both update paths use the f64 per-point kernel instead (accurate to
+//! ~1e-15 per phasor).
 
 use super::decode::{decode_grid, MAX_ENTROPY_RADIUS};
 use super::vsa_kernels::{self as kernels, Origin, Ray, Run, CHUNK, MAX_RUN};
