@@ -34,6 +34,30 @@
 //! same Reinsch variables (`D_n = U_n - U_{n-1}`) and
 //! `sin h = 2 sin g cos g`.
 //!
+//! # Doubled end points (interpolation `M = 1`)
+//!
+//! With one free point per ray, `p = (o + e) / 2` for sensor origin `o`
+//! and end point `e`, so in the end's tile frame `e_l = 2 p_l - v` with
+//! the virtual origin `v = o + O_t' - 2 O_t` (`O_t`, `O_t'`: tile origins
+//! of `p` and `e`; `v = o_l` when both share a tile), and
+//!
+//! `e^{i theta_e} = (e^{i theta_p})^2 e^{-i theta_v}`,
+//! `(e^{i theta_p})^2 = 1 - 2 sin^2 theta_p + 2 i sin theta_p cos theta_p`.
+//!
+//! The rays sharing an [`Origin`] (same tiles and end slot) therefore add
+//! only `sin^2 theta_p` and `sin theta_p cos theta_p` (one FMA each) to
+//! per-origin f32 sums while their free point's phasor is made; after the
+//! block's runs, `e^{-i theta_v} (n - 2 sum sin^2 + 2 i sum sin cos)` goes
+//! to the end slot: one sincos per origin and bin instead of one per end
+//! point. `theta_v` is computed in f64 and reduced to `[-pi, pi]` before
+//! the f32 sincos, as its rounding is common to all the origin's rays.
+//! Error: the square doubles the free point's phase error, so a doubled
+//! end point carries up to `2 (|theta_p| 2^-23 + 2e-7) + 4e-7` (twice the
+//! per-point bound below, `|theta_p|` within the tile bound), plus the f32
+//! rounding of the sums (`t 2^-24` of their magnitude for `t` rays).
+//!
+//! # Precision
+//!
 //! Phasors and run sums are computed in f32 (16 lanes under AVX-512, in
 //! blocks of 128 bins) with [`sincos32`]; per slot, up to `flush_terms`
 //! consecutive terms are summed in f32, then widened and added to the f64
@@ -61,6 +85,12 @@ use crate::vsa::fastmath::{sincos32, sincos_with, Fused, MulAdd, Unfused};
 #[cfg(doc)]
 use crate::vsa::fastmath::MAX_PHASE_F32;
 
+/// `1 / (2 pi)`.
+const FRAC_1_TAU: f64 = 1.0 / std::f64::consts::TAU;
+const TAU: f64 = std::f64::consts::TAU;
+/// `x + ROUND_MAGIC - ROUND_MAGIC` rounds `|x| < 2^51` to an integer.
+const ROUND_MAGIC: f64 = 6_755_399_441_055_744.0;
+
 /// Frequency bins per work item.
 pub(crate) const CHUNK: usize = 256;
 
@@ -87,10 +117,26 @@ pub(crate) struct Run {
 /// A ray of a scan: its runs are `runs` (indices into the run list), its
 /// points are `4 quarter_step` (metres) apart. Lone points (batch updates) are
 /// runs of one in a ray whose `quarter_step` is unused.
+///
+/// `end_origin: Some(o)` marks a ray whose last run is a single point `p`
+/// followed by an end point `2 p - v` (in the end's tile frame, with
+/// `v = origins[o].v`) that is not in `runs`: it goes to origin `o`'s slot,
+/// derived by doubling (see the module docs).
 #[derive(Debug, Clone)]
 pub(crate) struct Ray {
     pub quarter_step: [f32; 2],
     pub runs: std::ops::Range<usize>,
+    pub end_origin: Option<u32>,
+}
+
+/// A virtual origin `v` (tile-local metres, see the module docs) and the
+/// slot of the end points derived from it. `v` is kept in f64: its phase
+/// enters every end point derived from it alike, so its rounding would not
+/// average out.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Origin {
+    pub v: [f64; 2],
+    pub slot: u32,
 }
 
 /// An instruction-set path of the kernels.
@@ -234,10 +280,14 @@ fn chebyshev_u<A: MulAdd, const W: usize>(m2e: &[f32; W], m: u32) -> ([f32; W], 
 /// does not cost a whole block.
 const TAIL_BLOCK: usize = 16;
 
-/// Per-slot f32 partial sums of one block and their term counts.
+/// Per-slot f32 partial sums of one block and their term counts, and per
+/// origin the f32 sums `sum sin^2 theta_p`, `sum sin theta_p cos theta_p`
+/// over the points before its end points, and their count.
 struct Partials {
     acc: Vec<f32>,
     terms: Vec<u32>,
+    squares: Vec<f32>,
+    doubled: Vec<u32>,
 }
 
 impl Partials {
@@ -256,6 +306,62 @@ impl Partials {
         ai.fill(0.0);
         self.terms[s] = 0;
     }
+
+    /// Counts a term added to slot `s`, flushing after `flush_terms`.
+    #[inline(always)]
+    fn count_term<const W: usize>(
+        &mut self,
+        s: usize,
+        flush_terms: u32,
+        start: usize,
+        w: usize,
+        out: &mut [&mut [f64]],
+    ) {
+        self.terms[s] += 1;
+        if self.terms[s] >= flush_terms {
+            self.flush::<W>(s, start, w, out);
+        }
+    }
+}
+
+/// Adds the phasor `e^{i theta}` of the point `mid` to `(ar, ai)`.
+#[inline(always)]
+fn add_point<A: MulAdd, const W: usize>(
+    ab: &[f32; W],
+    bb: &[f32; W],
+    [mx, my]: [f32; 2],
+    ar: &mut [f32],
+    ai: &mut [f32],
+) {
+    let (ar, ai) = (&mut ar[..W], &mut ai[..W]);
+    for i in 0..W {
+        let (s, c) = sincos32::<A>(A::mul_add32(ab[i], mx, bb[i] * my));
+        ar[i] += c;
+        ai[i] += s;
+    }
+}
+
+/// [`add_point`], and adds `sin^2 theta` and `sin theta cos theta` to the
+/// halves of `squares` (see the module docs on doubled end points).
+#[inline(always)]
+fn add_point_and_square<A: MulAdd, const W: usize>(
+    ab: &[f32; W],
+    bb: &[f32; W],
+    [mx, my]: [f32; 2],
+    ar: &mut [f32],
+    ai: &mut [f32],
+    squares: &mut [f32],
+) {
+    let (ar, ai) = (&mut ar[..W], &mut ai[..W]);
+    let (ss, sc) = squares.split_at_mut(W);
+    let (ss, sc) = (&mut ss[..W], &mut sc[..W]);
+    for i in 0..W {
+        let (s, c) = sincos32::<A>(A::mul_add32(ab[i], mx, bb[i] * my));
+        ar[i] += c;
+        ai[i] += s;
+        ss[i] = A::mul_add32(s, s, ss[i]);
+        sc[i] = A::mul_add32(s, c, sc[i]);
+    }
 }
 
 /// One block of `W` bins (`w <= W` valid, from bin `start`) of [`add_runs`].
@@ -267,6 +373,7 @@ fn block_body<A: MulAdd, const W: usize>(
     start: usize,
     rays: &[Ray],
     runs: &[Run],
+    origins: &[Origin],
     flush_terms: u32,
     partials: &mut Partials,
     out: &mut [&mut [f64]],
@@ -282,82 +389,142 @@ fn block_body<A: MulAdd, const W: usize>(
     let (mut end_re, mut end_im) = ([0.0f32; W], [0.0f32; W]);
     for ray in rays {
         let ray_runs = &runs[ray.runs.clone()];
-        if ray_runs.iter().any(|r| r.n != 1) {
-            let [qx, qy] = ray.quarter_step;
-            for i in 0..W {
-                // g = delta/4: cos(delta/2) = 1 - 2 sin^2 g = 2 cos^2 g - 1,
-                // so e = 2 min(sin^2 g, cos^2 g) without cancellation.
-                let (sg, cg) = sincos32::<A>(A::mul_add32(ab[i], qx, bb[i] * qy));
-                let (s2, c2) = (sg * sg, cg * cg);
-                // (A plain compare: `f32::min`'s NaN rules cost extra
-                // instructions, and the squares are finite.)
-                let cos_positive = c2 >= s2;
-                m2e[i] = -4.0 * if cos_positive { s2 } else { c2 };
-                sign[i] = if cos_positive { 1.0 } else { -1.0 };
-                sin_h[i] = 2.0 * sg * cg;
+        let last = ray_runs.len().wrapping_sub(1);
+        if ray_runs.iter().all(|r| r.n == 1) {
+            // Single points (and maybe a doubled end) need no step phase:
+            // kept apart from the general loop below, whose set-up the
+            // compiler would otherwise run for every ray.
+            for (idx, run) in ray_runs.iter().enumerate() {
+                let s = run.slot as usize;
+                let (ar, ai) = partials.acc[2 * s * W..2 * (s + 1) * W].split_at_mut(W);
+                match ray.end_origin.filter(|_| idx == last) {
+                    Some(o) => {
+                        let o = o as usize;
+                        let sq = &mut partials.squares[2 * W * o..2 * W * (o + 1)];
+                        add_point_and_square::<A, W>(&ab, &bb, run.mid, ar, ai, sq);
+                        partials.doubled[o] += 1;
+                    }
+                    None => add_point::<A, W>(&ab, &bb, run.mid, ar, ai),
+                }
+                partials.count_term::<W>(s, flush_terms, start, w, out);
             }
+            continue;
+        }
+        let [qx, qy] = ray.quarter_step;
+        for i in 0..W {
+            // g = delta/4: cos(delta/2) = 1 - 2 sin^2 g = 2 cos^2 g - 1,
+            // so e = 2 min(sin^2 g, cos^2 g) without cancellation.
+            let (sg, cg) = sincos32::<A>(A::mul_add32(ab[i], qx, bb[i] * qy));
+            let (s2, c2) = (sg * sg, cg * cg);
+            // (A plain compare: `f32::min`'s NaN rules cost extra
+            // instructions, and the squares are finite.)
+            let cos_positive = c2 >= s2;
+            m2e[i] = -4.0 * if cos_positive { s2 } else { c2 };
+            sign[i] = if cos_positive { 1.0 } else { -1.0 };
+            sin_h[i] = 2.0 * sg * cg;
         }
         for (idx, run) in ray_runs.iter().enumerate() {
-            let (mut re, mut im) = (end_re, end_im);
-            if run.n > 0 {
+            let s = run.slot as usize;
+            let (ar, ai) = partials.acc[2 * s * W..2 * (s + 1) * W].split_at_mut(W);
+            let derive_next = ray_runs.get(idx + 1).is_some_and(|r| r.n == 0);
+            let doubled = ray.end_origin.filter(|_| idx == last);
+            debug_assert!(doubled.is_none() || run.n == 1, "doubling needs one point");
+            // The loops add the term straight to the partial sums where they
+            // can: the block's arrays do not fit in registers, so every extra
+            // pass over them costs loads and stores.
+            if run.n == 0 {
+                for i in 0..W {
+                    ar[i] += end_re[i];
+                    ai[i] += end_im[i];
+                }
+            } else if let (Some(o), 1) = (doubled, run.n) {
+                let o = o as usize;
+                let sq = &mut partials.squares[2 * W * o..2 * W * (o + 1)];
+                add_point_and_square::<A, W>(&ab, &bb, run.mid, ar, ai, sq);
+                partials.doubled[o] += 1;
+            } else if run.n == 1 && !derive_next {
+                add_point::<A, W>(&ab, &bb, run.mid, ar, ai);
+            } else {
                 let [mx, my] = run.mid;
+                let (mut re, mut im) = ([0.0f32; W], [0.0f32; W]);
                 for i in 0..W {
                     let (s, c) = sincos32::<A>(A::mul_add32(ab[i], mx, bb[i] * my));
                     re[i] = c;
                     im[i] = s;
                 }
-                let derive_next = ray_runs.get(idx + 1).is_some_and(|r| r.n == 0);
-                if run.n > 1 || derive_next {
-                    // U_m(-c) = (-1)^m U_m(c), likewise T_m.
-                    let m = run.n - 1;
-                    let (mut u, d) = chebyshev_u::<A, W>(&m2e, m);
-                    if derive_next {
-                        // The next point sits (n + 1) h past the midpoint
-                        // (h = delta/2): e^{i (n+1) h} = T_{n+1}(c) + i sin h U_n(c),
-                        // with U_n = U_{n-1} + D_n, D_n = D_{n-1} - 2e U_{n-1},
-                        // T_{n+1}(1 - e) = D_n - e U_n.
-                        for i in 0..W {
-                            let dn = A::mul_add32(m2e[i], u[i], d[i]);
-                            let un = u[i] + dn;
-                            let t = A::mul_add32(0.5 * m2e[i], un, dn);
-                            // sign^(n+1) on T, sign^n on U.
-                            let (t, un) = if m % 2 == 0 {
-                                (t, un * sign[i])
-                            } else {
-                                (t * sign[i], un)
-                            };
-                            let fi = sin_h[i] * un;
-                            end_re[i] = A::mul_add32(re[i], t, -(im[i] * fi));
-                            end_im[i] = A::mul_add32(re[i], fi, im[i] * t);
-                        }
-                    }
-                    if m % 2 == 1 {
-                        for i in 0..W {
-                            u[i] *= sign[i];
-                        }
-                    }
+                // U_m(-c) = (-1)^m U_m(c), likewise T_m.
+                let m = run.n - 1;
+                let (mut u, d) = chebyshev_u::<A, W>(&m2e, m);
+                if derive_next {
+                    // The next point sits (n + 1) h past the midpoint
+                    // (h = delta/2): e^{i (n+1) h} = T_{n+1}(c) + i sin h U_n(c),
+                    // with U_n = U_{n-1} + D_n, D_n = D_{n-1} - 2e U_{n-1},
+                    // T_{n+1}(1 - e) = D_n - e U_n.
                     for i in 0..W {
-                        re[i] *= u[i];
-                        im[i] *= u[i];
+                        let dn = A::mul_add32(m2e[i], u[i], d[i]);
+                        let un = u[i] + dn;
+                        let t = A::mul_add32(0.5 * m2e[i], un, dn);
+                        // sign^(n+1) on T, sign^n on U.
+                        let (t, un) = if m % 2 == 0 {
+                            (t, un * sign[i])
+                        } else {
+                            (t * sign[i], un)
+                        };
+                        let fi = sin_h[i] * un;
+                        end_re[i] = A::mul_add32(re[i], t, -(im[i] * fi));
+                        end_im[i] = A::mul_add32(re[i], fi, im[i] * t);
                     }
                 }
+                if m % 2 == 1 {
+                    for i in 0..W {
+                        u[i] *= sign[i];
+                    }
+                }
+                for i in 0..W {
+                    ar[i] += re[i] * u[i];
+                    ai[i] += im[i] * u[i];
+                }
             }
-            let s = run.slot as usize;
-            let (ar, ai) = partials.acc[2 * s * W..2 * (s + 1) * W].split_at_mut(W);
-            for i in 0..W {
-                ar[i] += re[i];
-                ai[i] += im[i];
-            }
-            partials.terms[s] += 1;
-            if partials.terms[s] >= flush_terms {
-                partials.flush::<W>(s, start, w, out);
-            }
+            partials.count_term::<W>(s, flush_terms, start, w, out);
         }
     }
     for s in 0..partials.terms.len() {
         if partials.terms[s] > 0 {
             partials.flush::<W>(s, start, w, out);
         }
+    }
+    // The doubled end points: e^{-i theta_v} sum_p (e^{i theta_p})^2 per origin.
+    let sums = partials.squares.chunks_exact_mut(2 * W);
+    for ((origin, sq), count) in origins.iter().zip(sums).zip(&mut partials.doubled) {
+        let [vx, vy] = origin.v;
+        let n = *count as f32;
+        *count = 0;
+        let (ss, sc) = sq.split_at_mut(W);
+        let (mut re, mut im) = ([0.0f32; W], [0.0f32; W]);
+        // theta_v in f64, reduced to [-pi, pi] there (round to nearest by
+        // the 1.5 2^52 trick), so its f32 argument rounds by 2e-7 at most.
+        let mut reduced = [0.0f32; W];
+        for i in 0..W {
+            let theta = A::mul_add(ab[i] as f64, vx, bb[i] as f64 * vy);
+            let turns = A::mul_add(theta, FRAC_1_TAU, ROUND_MAGIC) - ROUND_MAGIC;
+            reduced[i] = A::mul_add(-turns, TAU, theta) as f32;
+        }
+        for i in 0..W {
+            let sr = A::mul_add32(-2.0, ss[i], n);
+            let si = 2.0 * sc[i];
+            let (s, c) = sincos32::<A>(reduced[i]);
+            re[i] = A::mul_add32(sr, c, si * s);
+            im[i] = A::mul_add32(si, c, -(sr * s));
+        }
+        let slot = origin.slot as usize;
+        for (d, v) in out[2 * slot][start..start + w].iter_mut().zip(&re[..w]) {
+            *d += *v as f64;
+        }
+        for (d, v) in out[2 * slot + 1][start..start + w].iter_mut().zip(&im[..w]) {
+            *d += *v as f64;
+        }
+        ss.fill(0.0);
+        sc.fill(0.0);
     }
 }
 
@@ -367,6 +534,7 @@ fn runs_body<A: MulAdd>(
     b: &[f32],
     rays: &[Ray],
     runs: &[Run],
+    origins: &[Origin],
     flush_terms: u32,
     out: &mut [&mut [f64]],
 ) {
@@ -376,14 +544,36 @@ fn runs_body<A: MulAdd>(
     let mut partials = Partials {
         acc: vec![0.0f32; 2 * BLOCK * n_slots],
         terms: vec![0u32; n_slots],
+        squares: vec![0.0f32; 2 * BLOCK * origins.len()],
+        doubled: vec![0u32; origins.len()],
     };
     let mut start = 0;
     while start + BLOCK <= n {
-        block_body::<A, BLOCK>(a, b, start, rays, runs, flush_terms, &mut partials, out);
+        block_body::<A, BLOCK>(
+            a,
+            b,
+            start,
+            rays,
+            runs,
+            origins,
+            flush_terms,
+            &mut partials,
+            out,
+        );
         start += BLOCK;
     }
     while start < n {
-        block_body::<A, TAIL_BLOCK>(a, b, start, rays, runs, flush_terms, &mut partials, out);
+        block_body::<A, TAIL_BLOCK>(
+            a,
+            b,
+            start,
+            rays,
+            runs,
+            origins,
+            flush_terms,
+            &mut partials,
+            out,
+        );
         start += TAIL_BLOCK;
     }
 }
@@ -395,8 +585,16 @@ simd_dispatch! {
     /// run, in order; per slot, up to `flush_terms` (>= 1) consecutive terms
     /// are summed in f32 before being added to the f64 memory (1: every
     /// term goes straight to f64, so splitting a batch changes nothing).
+    /// `origins` are the virtual origins the rays' `end_origin` fields
+    /// index; their end points are added after the block's runs.
     pub(crate) fn add_runs / add_runs_on / runs_body(
-        a: &[f32], b: &[f32], rays: &[Ray], runs: &[Run], flush_terms: u32, out: &mut [&mut [f64]],
+        a: &[f32],
+        b: &[f32],
+        rays: &[Ray],
+        runs: &[Run],
+        origins: &[Origin],
+        flush_terms: u32,
+        out: &mut [&mut [f64]],
     )
 }
 
@@ -454,11 +652,12 @@ mod tests {
                 let rays = [Ray {
                     quarter_step: quarter,
                     runs: 0..2,
+                    end_origin: None,
                 }];
                 let mut mem = vec![vec![0.5; n_bins]; 4];
                 {
                     let mut out: Vec<&mut [f64]> = mem.iter_mut().map(|v| &mut v[..]).collect();
-                    add_runs_on(path, &a, &b, &rays, &runs, 1, &mut out);
+                    add_runs_on(path, &a, &b, &rays, &runs, &[], 1, &mut out);
                 }
                 for k in 0..n_bins {
                     let (re, im) = direct(
@@ -531,10 +730,12 @@ mod tests {
             Ray {
                 quarter_step: [0.1, 0.05],
                 runs: 0..2,
+                end_origin: None,
             },
             Ray {
                 quarter_step: [-0.2, 0.15],
                 runs: 2..4,
+                end_origin: None,
             },
         ];
         for (path, flush) in SimdPath::available()
@@ -544,7 +745,7 @@ mod tests {
             let mut mem = vec![vec![0.0; n_bins]; 6];
             {
                 let mut out: Vec<&mut [f64]> = mem.iter_mut().map(|v| &mut v[..]).collect();
-                add_runs_on(path, &a, &b, &rays, &runs, flush, &mut out);
+                add_runs_on(path, &a, &b, &rays, &runs, &[], flush, &mut out);
             }
             let mut want = vec![vec![0.0; n_bins]; 6];
             for ray in &rays {
@@ -566,6 +767,133 @@ mod tests {
             assert!(mem[2].iter().chain(&mem[3]).all(|&v| v == 0.0));
             for (g, w) in mem.iter().flatten().zip(want.iter().flatten()) {
                 assert!((g - w).abs() < 2e-5, "{path:?}, flush {flush}: {g} vs {w}");
+            }
+        }
+    }
+
+    #[test]
+    fn doubled_end_points_match_direct_f64_sums_on_every_path() {
+        // Rays of a sensor at world `o` with one free point p = o + s and
+        // end e = o + 2 s (interpolation M = 1) in 2 m tiles: e = 2 p_l - v
+        // in the end's tile frame, v = o + O_t' - 2 O_t (`O`: tile origins,
+        // t / t' the tiles of p / e). Against direct f64 sums of the points;
+        // the error bound of a doubled end is twice its free point's.
+        let n_bins = 141;
+        let a: Vec<f32> = (0..n_bins).map(|k| (k as f32 * 0.77).sin() * 9.0).collect();
+        let b: Vec<f32> = (0..n_bins).map(|k| (k as f32 * 1.31).cos() * 9.0).collect();
+        let tile = 2.0f64;
+        let tile_of = |p: [f64; 2]| [(p[0] / tile).floor(), (p[1] / tile).floor()];
+        let local = |p: [f64; 2], t: [f64; 2]| [p[0] - t[0] * tile, p[1] - t[1] * tile];
+        let sensors: [([f64; 2], Vec<[f64; 2]>); 3] = [
+            // Origin inside the tile of the points and ends; the last ray
+            // keeps a plain end point (a run of one), into a doubled slot.
+            (
+                [0.5, 0.25],
+                vec![[0.3, 0.4], [0.5, -0.1], [-0.2, 0.6], [0.1, 0.1]],
+            ),
+            // Origin outside the points' tile, ends one tile further (t != t').
+            ([1.9, 0.5], vec![[1.2, 0.2], [1.3, 0.6], [1.25, -0.1]]),
+            // Origin far away, points and ends in diagonal neighbours.
+            ([-3.1, 5.3], vec![[2.3, -1.1], [2.25, -1.15], [2.2, -1.2]]),
+        ];
+        let (mut rays, mut runs, mut origins) = (Vec::new(), Vec::new(), Vec::new());
+        let mut keys: Vec<([i64; 4], u32)> = Vec::new();
+        // Per slot, the f64 points (tile-local) it should hold and their
+        // error bounds (module docs: 2e-7 + |theta| 2^-23 per phasor; a
+        // doubled end twice its free point's, plus 4e-7 for its origin's).
+        let mut want: Vec<Vec<([f64; 2], f64)>> = vec![Vec::new(); 4];
+        let (mut crossing, mut outside) = (0, 0);
+        for (si, (o, steps)) in sensors.iter().enumerate() {
+            for (r, step) in steps.iter().enumerate() {
+                let p = [o[0] + step[0], o[1] + step[1]];
+                let e = [o[0] + 2.0 * step[0], o[1] + 2.0 * step[1]];
+                let (tp, te) = (tile_of(p), tile_of(e));
+                crossing += usize::from(tp != te);
+                outside += usize::from(tile_of(*o) != tp);
+                let f = |x: [f64; 2]| [x[0] as f32 as f64, x[1] as f32 as f64];
+                let pl = f(local(p, tp));
+                let v = [
+                    o[0] + (te[0] - 2.0 * tp[0]) * tile,
+                    o[1] + (te[1] - 2.0 * tp[1]) * tile,
+                ];
+                // The end, exactly, from the kernel's f32 inputs.
+                let el = [2.0 * pl[0] - v[0], 2.0 * pl[1] - v[1]];
+                let el_direct = local(e, te);
+                assert!((el[0] - el_direct[0]).abs() + (el[1] - el_direct[1]).abs() < 1e-6);
+                let (free_slot, end_slot) = ((si % 2) as u32, 2 + (r % 2) as u32);
+                let eps = |p: [f64; 2]| {
+                    let theta = (a.iter().map(|x| x.abs()).fold(0.0, f32::max) as f64)
+                        * (p[0].abs() + p[1].abs());
+                    2e-7 + theta * 1.2e-7
+                };
+                let first = runs.len();
+                runs.push(Run {
+                    mid: [pl[0] as f32, pl[1] as f32],
+                    n: 1,
+                    slot: free_slot,
+                });
+                want[free_slot as usize].push((pl, eps(pl)));
+                let end_origin = if si == 0 && r == 3 {
+                    runs.push(Run {
+                        mid: [el[0] as f32, el[1] as f32],
+                        n: 1,
+                        slot: end_slot,
+                    });
+                    want[end_slot as usize].push((el, eps(el)));
+                    None
+                } else {
+                    let key = [si as i64, tp[0] as i64, tp[1] as i64, end_slot as i64];
+                    let o = match keys.iter().find(|k| k.0 == key) {
+                        Some(k) => k.1,
+                        None => {
+                            origins.push(Origin { v, slot: end_slot });
+                            keys.push((key, origins.len() as u32 - 1));
+                            origins.len() as u32 - 1
+                        }
+                    };
+                    // (theta_v: f64, reduced, then 2e-7 + 2e-7 in f32.)
+                    want[end_slot as usize].push((el, 2.0 * eps(pl) + 5e-7));
+                    Some(o)
+                };
+                rays.push(Ray {
+                    quarter_step: [f32::NAN; 2],
+                    runs: first..runs.len(),
+                    end_origin,
+                });
+            }
+        }
+        assert!(crossing >= 4 && outside >= 6, "{crossing} {outside}");
+        assert!(origins.len() < rays.len() - 1, "origins are shared");
+        for path in SimdPath::available() {
+            for flush in [1, 2, 64] {
+                let mut mem = vec![vec![0.25; n_bins]; 8];
+                {
+                    let mut out: Vec<&mut [f64]> = mem.iter_mut().map(|v| &mut v[..]).collect();
+                    add_runs_on(path, &a, &b, &rays, &runs, &origins, flush, &mut out);
+                }
+                let mut worst: f64 = 0.0;
+                for k in 0..n_bins {
+                    let phase = |p: [f64; 2]| a[k] as f64 * p[0] + b[k] as f64 * p[1];
+                    for (slot, points) in want.iter().enumerate() {
+                        let (mut re, mut im, mut tol) = (0.0, 0.0, 0.0);
+                        for &(p, eps) in points {
+                            re += phase(p).cos();
+                            im += phase(p).sin();
+                            tol += eps;
+                        }
+                        // The f32 sums: t terms, at most t 2^-24 each.
+                        tol += (points.len() * points.len()) as f64 * 6e-8;
+                        let err = (mem[2 * slot][k] - 0.25 - re)
+                            .abs()
+                            .max((mem[2 * slot + 1][k] - 0.25 - im).abs());
+                        assert!(
+                            err < tol,
+                            "{path:?} flush {flush} slot {slot} bin {k}: {err} > {tol}"
+                        );
+                        worst = worst.max(err);
+                    }
+                }
+                println!("{path:?} flush {flush}: worst error {worst:.2e}");
             }
         }
     }
