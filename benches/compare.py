@@ -186,8 +186,18 @@ class NumpyBhm:
 # ----------------------------------------------------------------------------
 
 
+WARMUP_S = 0.3
+
+
 def median_ms(run: Callable[[], object], repeats: int) -> float:
-    run()  # warm-up (plans, caches, page faults)
+    # Warm-up (plans, caches, page faults, and the core's clock: the first
+    # ~100 calls of a sub-millisecond AVX-512 kernel run up to 1.5x slower
+    # than the steady state an RL loop sees): at least one call, then calls
+    # until WARMUP_S have passed.
+    start = time.perf_counter()
+    run()
+    while time.perf_counter() - start < WARMUP_S:
+        run()
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()

@@ -24,6 +24,7 @@ pub mod parallel;
 pub mod persist;
 pub mod rng;
 pub mod scene;
+pub mod simd;
 pub mod snn;
 pub mod vsa;
 

@@ -139,46 +139,7 @@ pub(crate) struct Origin {
     pub slot: u32,
 }
 
-/// An instruction-set path of the kernels.
-// Builds without the AVX-512 (or any x86) code never construct some variants.
-#[allow(dead_code)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) enum SimdPath {
-    /// AVX-512F + FMA (only in builds with `vsa_avx512`).
-    Avx512,
-    /// AVX2 + FMA.
-    Avx2,
-    /// Whatever the build's baseline target allows, unfused multiply-adds.
-    Portable,
-}
-
-impl SimdPath {
-    /// The fastest path this build and CPU can run.
-    #[inline]
-    pub(crate) fn best() -> SimdPath {
-        #[cfg(all(target_arch = "x86_64", any(feature = "avx512", vsa_avx512)))]
-        if std::arch::is_x86_feature_detected!("avx512f")
-            && std::arch::is_x86_feature_detected!("fma")
-        {
-            return SimdPath::Avx512;
-        }
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            return SimdPath::Avx2;
-        }
-        SimdPath::Portable
-    }
-
-    /// Every path this build and CPU can run, fastest first.
-    #[cfg(test)]
-    pub(crate) fn available() -> Vec<SimdPath> {
-        [SimdPath::Avx512, SimdPath::Avx2, SimdPath::Portable]
-            .into_iter()
-            .filter(|&p| p as u8 >= SimdPath::best() as u8)
-            .collect()
-    }
-}
+pub(crate) use crate::simd::SimdPath;
 
 macro_rules! simd_dispatch {
     ($(#[$m:meta])* $vis:vis fn $name:ident / $on:ident / $body:ident ($($arg:ident : $ty:ty),* $(,)?)) => {

@@ -232,72 +232,7 @@ pub(crate) struct GroupSpectrum<'a> {
     pub im: &'a [f64],
 }
 
-/// Instruction set of a query.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) enum Path {
-    /// 16-lane AVX-512F kernel (4 x 5 register blocks); built with Rust
-    /// >= 1.89 (cfg `vsa_avx512` from `build.rs`, or the feature `avx512`).
-    #[cfg(all(target_arch = "x86_64", any(feature = "avx512", vsa_avx512)))]
-    Avx512,
-    /// 8-lane AVX2 + FMA kernel (2 x 5 register blocks).
-    #[cfg(target_arch = "x86_64")]
-    Avx2,
-    /// 8-lane portable code (2 x 4 blocks, unfused multiply-adds).
-    Portable,
-}
-
-impl Path {
-    /// The paths this CPU can run, fastest first.
-    #[cfg(test)]
-    pub(crate) fn available() -> Vec<Path> {
-        let mut paths = Vec::new();
-        #[cfg(target_arch = "x86_64")]
-        {
-            #[cfg(all(target_arch = "x86_64", any(feature = "avx512", vsa_avx512)))]
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                paths.push(Path::Avx512);
-            }
-            if std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
-                paths.push(Path::Avx2);
-            }
-        }
-        paths.push(Path::Portable);
-        paths
-    }
-
-    /// Whether this CPU can run the path.
-    pub(crate) fn supported(self) -> bool {
-        match self {
-            #[cfg(all(target_arch = "x86_64", any(feature = "avx512", vsa_avx512)))]
-            Path::Avx512 => std::arch::is_x86_feature_detected!("avx512f"),
-            #[cfg(target_arch = "x86_64")]
-            Path::Avx2 => {
-                std::arch::is_x86_feature_detected!("avx2")
-                    && std::arch::is_x86_feature_detected!("fma")
-            }
-            Path::Portable => true,
-        }
-    }
-
-    /// The fastest path this CPU can run.
-    pub(crate) fn best() -> Path {
-        #[cfg(target_arch = "x86_64")]
-        {
-            #[cfg(all(target_arch = "x86_64", any(feature = "avx512", vsa_avx512)))]
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                return Path::Avx512;
-            }
-            if std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
-                return Path::Avx2;
-            }
-        }
-        Path::Portable
-    }
-}
+use crate::simd::SimdPath as Path;
 
 /// A vector of f32 lanes. All methods are `unsafe`: the caller must run on
 /// a CPU with the vector's instruction set, and pointers must be valid for
@@ -740,6 +675,11 @@ pub(crate) fn query_groups_on(
             // SAFETY: the CPU supports AVX2 and FMA (asserted above).
             unsafe { run(tables, weights, dim, spectra, scratch, out) }
         }
+        // Paths this build lacks are never `supported()` (asserted above).
+        #[cfg(not(all(target_arch = "x86_64", any(feature = "avx512", vsa_avx512))))]
+        Path::Avx512 => unreachable!("AVX-512 is not built in"),
+        #[cfg(not(target_arch = "x86_64"))]
+        Path::Avx2 => unreachable!("AVX2 needs x86-64"),
         // SAFETY: portable code needs no special instructions; `scratch` is
         // prepared for `spectra`.
         Path::Portable => unsafe {
@@ -870,7 +810,7 @@ mod tests {
         assert!(paths.contains(&Path::Portable));
         #[cfg(all(target_arch = "x86_64", any(feature = "avx512", vsa_avx512)))]
         if std::arch::is_x86_feature_detected!("avx512f") {
-            assert!(paths.contains(&Path::Avx512) && Path::best() == Path::Avx512);
+            assert!(paths.contains(&Path::Avx512));
         }
         // Shapes: every row-block size 1..=4 and column-block size 1..=5 of
         // each path occurs; K = 33 is mostly padding, K = 2049 the
