@@ -35,7 +35,8 @@
 //! factor `1 / (D ||M||)` applied in f64 (heatmaps within ~1e-7 of the f64
 //! values; tested to 1e-5 of the heatmap maximum on every path). An
 //! AVX-512 kernel (4 x 5 register blocks of 16 lanes) is chosen at run
-//! time, else AVX2 + FMA, else portable code. Only tiles touched since the
+//! time, else AVX2 + FMA, else portable code (capped by the environment
+//! variable `SPIKEMAP_SIMD`, see [`crate::simd`]). Only tiles touched since the
 //! last query are recomputed, in fixed batches of two tile-classes.
 //! [`Mapper::update_scan`] sums the evenly spaced
 //! interpolated points of a ray in closed form (per run of points in one
