@@ -47,7 +47,7 @@
 //!    memory's label), and its push-pull soma fires a signed count `n_c` over
 //!    `readout_cycles` cycles. The heatmap value is `n_c / (W P)`.
 //!
-//! The grid is [`entropy_decode`] of the two rate heatmaps, as in the exact
+//! The grid is [`entropy_decode`](super::entropy_decode) of the two rate heatmaps, as in the exact
 //! mapper. Only tiles touched since the last query are read out again.
 //!
 //! # Two integration paths, the same spikes
