@@ -12,13 +12,7 @@ fn bench(c: &mut Criterion) {
     let (mars_spec, mars_scan) = workloads::mars_explorer();
     let mut mars = VsaOgm::new(mars_spec, VsaOgmConfig::default()).expect("valid config");
     let (race_spec, race_scan) = workloads::race_car();
-    let race_cfg = VsaOgmConfig {
-        dim: 10_000,
-        length_scale_m: 1.0,
-        tiles: 8,
-        entropy_radius_cells: [1, 1],
-        seed: 0,
-    };
+    let race_cfg = VsaOgmConfig::race_car();
     let mut race = VsaOgm::new(race_spec, race_cfg).expect("valid config");
     let (race_pts, race_labels) = race_scan.points();
 

@@ -15,13 +15,7 @@ fn main() {
         .unwrap_or(20);
     let (mars_spec, mars_scan) = workloads::mars_explorer();
     let (race_spec, race_scan) = workloads::race_car();
-    let race_cfg = VsaOgmConfig {
-        dim: 10_000,
-        length_scale_m: 1.0,
-        tiles: 8,
-        entropy_radius_cells: [1, 1],
-        seed: 0,
-    };
+    let race_cfg = VsaOgmConfig::race_car();
     let cases = [
         (
             "MarsExplorer (64 pts, D 4096, 4x4 tiles)",

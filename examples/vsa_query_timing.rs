@@ -65,13 +65,7 @@ fn main() {
         return;
     }
     let (race_spec, race_scan) = workloads::race_car();
-    let race_cfg = VsaOgmConfig {
-        dim: 10_000,
-        length_scale_m: 1.0,
-        tiles: 8,
-        entropy_radius_cells: [1, 1],
-        seed: 0,
-    };
+    let race_cfg = VsaOgmConfig::race_car();
     let mut race = VsaOgm::new(race_spec, race_cfg).expect("valid config");
     report("race car", &mut race, &race_scan, 20);
 }

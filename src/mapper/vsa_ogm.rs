@@ -128,6 +128,20 @@ impl Default for VsaOgmConfig {
     }
 }
 
+impl VsaOgmConfig {
+    /// The paper's race-car settings: D = 10000, l = 1 m, 8 tiles per axis,
+    /// entropy radii 1 and 1, seed 0 (the race-car benchmark workload,
+    /// [`crate::scene::workloads::race_car`]).
+    pub fn race_car() -> Self {
+        VsaOgmConfig {
+            dim: 10_000,
+            length_scale_m: 1.0,
+            tiles: 8,
+            ..VsaOgmConfig::default()
+        }
+    }
+}
+
 /// How the grid is cut into tiles (see the module docs).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TileLayout {
