@@ -30,8 +30,8 @@ impl SimdPath {
     /// Whether this build has the path and this CPU can run it.
     pub fn supported(self) -> bool {
         match self {
-            SimdPath::Avx512 => avx512_built() && cpu_has("avx512"),
-            SimdPath::Avx2 => cpu_has("avx2"),
+            SimdPath::Avx512 => avx512_built() && cpu_has_avx512_fma(),
+            SimdPath::Avx2 => cpu_has_avx2_fma(),
             SimdPath::Portable => true,
         }
     }
@@ -98,16 +98,22 @@ fn avx512_built() -> bool {
 }
 
 #[cfg(target_arch = "x86_64")]
-fn cpu_has(set: &str) -> bool {
-    let fma = std::arch::is_x86_feature_detected!("fma");
-    match set {
-        "avx512" => fma && std::arch::is_x86_feature_detected!("avx512f"),
-        _ => fma && std::arch::is_x86_feature_detected!("avx2"),
-    }
+fn cpu_has_avx512_fma() -> bool {
+    std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("fma")
+}
+
+#[cfg(target_arch = "x86_64")]
+fn cpu_has_avx2_fma() -> bool {
+    std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
 }
 
 #[cfg(not(target_arch = "x86_64"))]
-fn cpu_has(_set: &str) -> bool {
+fn cpu_has_avx512_fma() -> bool {
+    false
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+fn cpu_has_avx2_fma() -> bool {
     false
 }
 

@@ -45,6 +45,8 @@
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;
 
+use crate::simd::SimdPath as Path;
+
 /// Bins per packed block (one AVX-512 register of f32).
 pub(crate) const BLOCK: usize = 16;
 /// Products summed per f32 lane before the lane is flushed to f64: bounds
@@ -231,8 +233,6 @@ pub(crate) struct GroupSpectrum<'a> {
     pub re: &'a [f64],
     pub im: &'a [f64],
 }
-
-use crate::simd::SimdPath as Path;
 
 /// A vector of f32 lanes. All methods are `unsafe`: the caller must run on
 /// a CPU with the vector's instruction set, and pointers must be valid for
