@@ -160,9 +160,7 @@ macro_rules! simd_dispatch {
                 unsafe fn avx512($($arg: $ty),*) {
                     $body::<Fused>($($arg),*)
                 }
-                if std::arch::is_x86_feature_detected!("avx512f")
-                    && std::arch::is_x86_feature_detected!("fma")
-                {
+                if SimdPath::Avx512.supported() {
                     // SAFETY: the CPU supports AVX-512F and FMA, checked just above.
                     return unsafe { avx512($($arg),*) };
                 }
@@ -174,9 +172,7 @@ macro_rules! simd_dispatch {
                 unsafe fn avx2($($arg: $ty),*) {
                     $body::<Fused>($($arg),*)
                 }
-                if std::arch::is_x86_feature_detected!("avx2")
-                    && std::arch::is_x86_feature_detected!("fma")
-                {
+                if SimdPath::Avx2.supported() {
                     // SAFETY: the CPU supports AVX2 and FMA, checked just above.
                     return unsafe { avx2($($arg),*) };
                 }
