@@ -88,8 +88,9 @@ fn bitwise_identical_at_one_and_two_threads() {
     for noise in [
         Noise::default(),
         Noise {
-            jitter_steps: 3,
+            jitter_ms: 0.3,
             drop_prob: 0.2,
+            payload_bits: 0,
         },
     ] {
         let (mut a, ra) = small_cuba(1, noise);
@@ -126,8 +127,8 @@ fn noise_changes_only_what_targets_receive() {
     let (mut noisy, rn) = small_cuba(
         1,
         Noise {
-            jitter_steps: 0,
             drop_prob: 0.5,
+            ..Noise::default()
         },
     );
     clean.run(2000);
@@ -170,8 +171,10 @@ fn jitter_is_uniform_in_range_and_dropout_has_the_given_rate() {
     b.set_noise(
         src,
         Noise {
-            jitter_steps: 4,
+            // round(u / dt) for u uniform in [-0.45, 0.45] ms: -4..=4, each 1/9.
+            jitter_ms: 0.45,
             drop_prob: 0.25,
+            payload_bits: 0,
         },
     )
     .unwrap();
@@ -469,8 +472,8 @@ fn bad_parameters_give_typed_errors() {
         b.set_noise(
             src,
             Noise {
-                jitter_steps: 0,
-                drop_prob: 1.5
+                drop_prob: 1.5,
+                ..Noise::default()
             }
         ),
         Err(Error::InvalidParameter { .. })

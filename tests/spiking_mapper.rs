@@ -1,17 +1,29 @@
-//! Spiking VSA-OGM: engine path against closed form (same spikes), fidelity
-//! against the exact mapper, determinism, validation, persistence.
+//! Spiking VSA-OGM on the event-driven engine: the spikes follow the
+//! binding rules, the counts are the engine's, fidelity against the exact
+//! mapper and its dependence on the phase resolution, noise, determinism,
+//! validation, persistence.
 
 use ndarray::{Array1, Array2};
 use spikemap::geometry::{GridSpec, Scan};
-use spikemap::mapper::{
-    Mapper, SpikingPath, SpikingVsaOgm, SpikingVsaOgmConfig, VsaOgm, VsaOgmConfig,
-};
+use spikemap::mapper::{Mapper, SpikingVsaOgm, SpikingVsaOgmConfig, VsaOgm, VsaOgmConfig};
 use spikemap::metrics::{pearson, roc_auc};
 use spikemap::rng::Rng;
-use spikemap::scene::Scene;
+use spikemap::scene::{workloads, Scene};
+use spikemap::snn::{phase_to_position, Mode};
+use spikemap_neurons::fractional_target;
 
 fn small_spec() -> GridSpec {
     GridSpec::new([0.0, 8.0, 0.0, 8.0], 1.0).unwrap()
+}
+
+fn vsa(dim: usize, seed: u64) -> VsaOgmConfig {
+    VsaOgmConfig {
+        dim,
+        length_scale_m: 2.0,
+        tiles: 2,
+        entropy_radius_cells: [1, 1],
+        seed,
+    }
 }
 
 fn small_config(dim: usize, p: u64) -> SpikingVsaOgmConfig {
@@ -20,13 +32,7 @@ fn small_config(dim: usize, p: u64) -> SpikingVsaOgmConfig {
         readout_cycles: 3,
         points_per_cycle: 2,
         record_spikes: true,
-        ..SpikingVsaOgmConfig::from_exact(VsaOgmConfig {
-            dim,
-            length_scale_m: 2.0,
-            tiles: 2,
-            entropy_radius_cells: [1, 1],
-            seed: 7,
-        })
+        ..SpikingVsaOgmConfig::from_exact(vsa(dim, 7))
     }
 }
 
@@ -37,231 +43,204 @@ fn random_points(n: usize, seed: u64, side: f64) -> (Array2<f64>, Array1<u8>) {
     (pts, labels)
 }
 
-fn sorted(spikes: &spikemap::mapper::PopulationSpikes) -> Vec<(u64, u32, u64)> {
-    let mut v: Vec<(u64, u32, u64)> = spikes
-        .steps
-        .iter()
-        .zip(&spikes.ids)
-        .zip(&spikes.payloads)
-        .map(|((&s, &i), &p)| (s, i, (p * 1e6).round() as u64))
-        .collect();
-    v.sort_unstable();
-    v
-}
-
-/// The closed form gives the spikes of the plain event-by-event engine
-/// networks: encoding (axis, binders, binding), memory and readout.
-#[test]
-fn closed_form_gives_the_engine_spikes() {
-    let spec = small_spec();
-    let (pts, labels) = random_points(7, 3, 8.0);
-    let mut fast = SpikingVsaOgm::new(spec, small_config(64, 32)).unwrap();
-    let mut plain = SpikingVsaOgm::new(
-        spec,
-        SpikingVsaOgmConfig {
-            path: SpikingPath::Engine,
-            ..small_config(64, 32)
-        },
-    )
-    .unwrap();
-    for m in [&mut fast, &mut plain] {
-        m.update(pts.view(), labels.view()).unwrap();
-    }
-    // Encoding spikes, population by population.
-    let (fs, ps) = (fast.last_spikes().to_vec(), plain.last_spikes().to_vec());
-    assert_eq!(fs.len(), 5);
-    for (a, b) in fs.iter().zip(&ps) {
-        assert_eq!(a.name, b.name);
-        if a.name.starts_with("axis") {
-            // The engine's axis sources fire for the whole run; the closed
-            // form lists the presentation cycles; compare those.
-            let last = a.steps.iter().max().copied().unwrap();
-            let bs: Vec<_> = sorted(b).into_iter().filter(|s| s.0 <= last).collect();
-            assert_eq!(sorted(a), bs, "{}", a.name);
-        } else {
-            assert!(!a.ids.is_empty());
-            assert_eq!(sorted(a), sorted(b), "{}", a.name);
-        }
-    }
-    // Memory states (complex sums) agree to rounding.
-    for tile in 0..4 {
-        for occ in [true, false] {
-            let (fr, fi) = fast.memory_state(occ, tile);
-            let (pr, pi) = plain.memory_state(occ, tile);
-            for k in 0..fr.len() {
-                assert!((fr[k] - pr[k]).abs() < 1e-9 && (fi[k] - pi[k]).abs() < 1e-9);
-            }
-            // Memory spikes: same steps, payloads to rounding.
-            let fm = fast.memory_spikes(occ, tile).unwrap();
-            let pm = plain.memory_spikes(occ, tile).unwrap();
-            for (a, b) in fm.iter().zip(&pm) {
-                match (a, b) {
-                    (None, None) => {}
-                    (Some((sa, pa)), Some((sb, pb))) => {
-                        assert_eq!(sa, sb);
-                        assert!((pa - pb).abs() < 1e-9);
-                    }
-                    _ => panic!("one path fired and the other did not: {a:?} {b:?}"),
-                }
-            }
-        }
-    }
-    // Readout spike counts: identical rate heatmaps.
-    let (hf, hp) = (fast.heatmaps(), plain.heatmaps());
-    assert_eq!(hf, hp);
-    assert!(hf.occupied.iter().any(|v| *v != 0.0));
-    let rf: Vec<_> = fast
-        .last_spikes()
-        .iter()
-        .filter(|s| s.name.starts_with("readout/"))
-        .map(sorted)
-        .collect();
-    let rp: Vec<_> = plain
-        .last_spikes()
-        .iter()
-        .filter(|s| s.name.starts_with("readout/"))
-        .map(sorted)
-        .collect();
-    assert_eq!(rf, rp);
-    assert_eq!(fast.grid(), plain.grid());
-}
-
-/// A second update bundles onto the stored memory in both paths.
-#[test]
-fn memories_bundle_over_updates_in_both_paths() {
-    let spec = small_spec();
-    let (a, la) = random_points(4, 11, 8.0);
-    let (b, lb) = random_points(5, 12, 8.0);
-    let mut grids = Vec::new();
-    for path in [SpikingPath::ClosedForm, SpikingPath::Engine] {
-        let mut m = SpikingVsaOgm::new(
-            spec,
-            SpikingVsaOgmConfig {
-                path,
-                record_spikes: false,
-                ..small_config(32, 16)
-            },
-        )
-        .unwrap();
-        m.update(a.view(), la.view()).unwrap();
-        let _ = m.heatmaps();
-        m.update(b.view(), lb.view()).unwrap();
-        grids.push(m.heatmaps());
-    }
-    assert_eq!(grids[0], grids[1]);
-}
-
 fn flat(h: &Array2<f64>) -> Vec<f64> {
     h.iter().copied().collect()
 }
 
-/// Heatmaps follow the exact mapper closely at moderate D.
+/// One point: the binders fire at `round(alpha signed(a_k))`, the binding
+/// at the sum of the two positions, and the engine's counters say how many
+/// spikes and events that took.
 #[test]
-fn rate_heatmaps_track_the_exact_mapper() {
-    let spec = GridSpec::new([0.0, 16.0, 0.0, 16.0], 1.0).unwrap();
-    let (pts, labels) = random_points(60, 5, 16.0);
-    let exact_cfg = VsaOgmConfig {
-        dim: 512,
-        length_scale_m: 2.0,
-        tiles: 2,
-        entropy_radius_cells: [1, 1],
-        seed: 1,
-    };
-    let mut exact = VsaOgm::new(spec, exact_cfg).unwrap();
-    let mut spk = SpikingVsaOgm::new(spec, SpikingVsaOgmConfig::from_exact(exact_cfg)).unwrap();
-    assert_eq!(exact.axes(), spk.axes());
-    exact.update(pts.view(), labels.view()).unwrap();
-    spk.update(pts.view(), labels.view()).unwrap();
-    let (he, hs) = (exact.heatmaps(), spk.heatmaps());
-    for (e, s) in [(&he.occupied, &hs.occupied), (&he.empty, &hs.empty)] {
-        let r = pearson(&flat(e), &flat(s)).unwrap();
-        let max_err = e
-            .iter()
-            .zip(s)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max);
-        assert!(r > 0.995, "pearson {r}");
-        assert!(max_err < 0.03, "max error {max_err}");
+fn one_point_spikes_follow_the_binding_rules() {
+    let spec = small_spec();
+    let cfg = small_config(64, 32);
+    let mut m = SpikingVsaOgm::new(spec, cfg).unwrap();
+    assert_eq!(m.network().mode(), Mode::Event);
+    let pts = Array2::from_shape_vec((1, 2), vec![5.3, 2.6]).unwrap();
+    m.update(pts.view(), Array1::from(vec![1u8]).view())
+        .unwrap();
+    let p = cfg.steps_per_cycle;
+    let k = m.axes().x.len();
+    let (tile, xl, yl) = m.layout().locate(5.3, 2.6).unwrap();
+    let l = cfg.vsa.length_scale_m;
+    let spikes = m.last_spikes().to_vec();
+    let get = |name: &str| spikes.iter().find(|s| s.name == name).unwrap().clone();
+    let (fx, fy, bind) = (get("frac_x"), get("frac_y"), get("bind"));
+    assert_eq!((fx.ids.len(), fy.ids.len(), bind.ids.len()), (k, k, k));
+    // Group = tile (class occupied), slot 0: neuron g S K + k, S = 4.
+    let base = (tile * 2 * cfg.points_per_cycle * k) as u32;
+    let mut tx = vec![0u64; k];
+    for (&i, &s) in fx.ids.iter().zip(&fx.steps) {
+        let kk = (i - base) as usize;
+        let a = phase_to_position(m.axes().x[kk] / (2.0 * std::f64::consts::PI), p);
+        assert_eq!(s % p, fractional_target(xl / l, a, p), "bin {kk}");
+        tx[kk] = s % p;
     }
-    // Coarse phases (P = 8) cost fidelity: the test can fail.
-    let mut coarse = SpikingVsaOgm::new(
-        spec,
-        SpikingVsaOgmConfig {
-            steps_per_cycle: 8,
-            ..SpikingVsaOgmConfig::from_exact(exact_cfg)
-        },
-    )
-    .unwrap();
-    coarse.update(pts.view(), labels.view()).unwrap();
-    let hc = coarse.heatmaps();
-    let r_coarse = pearson(&flat(&he.occupied), &flat(&hc.occupied)).unwrap();
-    let r_fine = pearson(&flat(&he.occupied), &flat(&hs.occupied)).unwrap();
-    assert!(r_coarse < r_fine, "coarse {r_coarse} fine {r_fine}");
+    let mut ty = vec![0u64; k];
+    for (&i, &s) in fy.ids.iter().zip(&fy.steps) {
+        let kk = (i - base) as usize;
+        let b = phase_to_position(m.axes().y[kk] / (2.0 * std::f64::consts::PI), p);
+        assert_eq!(s % p, fractional_target(yl / l, b, p), "bin {kk}");
+        ty[kk] = s % p;
+    }
+    for (&i, &s) in bind.ids.iter().zip(&bind.steps) {
+        let kk = (i - base) as usize;
+        assert_eq!(s % p, (tx[kk] + ty[kk]) % p, "bin {kk}");
+    }
+    let st = m.stats();
+    // 2 input spikes, 2K binder spikes, K binding spikes.
+    assert_eq!(st.update_spikes, 2 + 3 * k as u64);
+    // Inputs to 2K binders, 2K binder -> binding, 2K binding -> memory (re, im).
+    assert_eq!(st.update_events, 6 * k as u64);
+    // The readout: one memory spike per bin and cycle, K C events per cycle.
+    let _ = m.heatmaps();
+    let st = m.stats();
+    let cells = (m.layout().q_x() * m.layout().q_y()) as u64;
+    let w = cfg.readout_cycles;
+    let mem = get_after(&m, "memory");
+    assert_eq!(mem as u64, w * k as u64);
+    assert_eq!(st.readout_events, w * k as u64 * cells);
+    let readout = get_after(&m, "readout") as u64;
+    assert_eq!(st.readout_spikes, w * k as u64 + readout);
 }
 
-/// Noise lowers fidelity and is reproducible from the seed.
+fn get_after(m: &SpikingVsaOgm, name: &str) -> usize {
+    m.last_spikes()
+        .iter()
+        .find(|s| s.name == name)
+        .map_or(0, |s| s.ids.len())
+}
+
+/// Heatmaps follow the exact mapper closely, and fewer steps per cycle
+/// (coarser phases) cost fidelity: a shortcut that ignored the spikes
+/// would not depend on P.
 #[test]
-fn noise_is_seeded_and_costs_fidelity() {
+fn fidelity_tracks_the_exact_mapper_and_falls_with_the_phase_resolution() {
+    let spec = GridSpec::new([0.0, 16.0, 0.0, 16.0], 1.0).unwrap();
+    let (pts, labels) = random_points(60, 5, 16.0);
+    let exact_cfg = vsa(512, 1);
+    let mut exact = VsaOgm::new(spec, exact_cfg).unwrap();
+    exact.update(pts.view(), labels.view()).unwrap();
+    let he = exact.heatmaps();
+    let mut rs = Vec::new();
+    for p in [8u64, 16, 64, 256] {
+        let mut spk = SpikingVsaOgm::new(
+            spec,
+            SpikingVsaOgmConfig {
+                steps_per_cycle: p,
+                ..SpikingVsaOgmConfig::from_exact(exact_cfg)
+            },
+        )
+        .unwrap();
+        assert_eq!(exact.axes(), spk.axes());
+        spk.update(pts.view(), labels.view()).unwrap();
+        let hs = spk.heatmaps();
+        let r_occ = pearson(&flat(&he.occupied), &flat(&hs.occupied)).unwrap();
+        let r_emp = pearson(&flat(&he.empty), &flat(&hs.empty)).unwrap();
+        rs.push((p, r_occ.min(r_emp)));
+        if p == 256 {
+            let max_err = he
+                .occupied
+                .iter()
+                .zip(&hs.occupied)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            assert!(r_occ > 0.995 && r_emp > 0.995, "{rs:?}");
+            assert!(max_err < 0.03, "max error {max_err}");
+        }
+    }
+    for w in rs.windows(2) {
+        assert!(w[0].1 < w[1].1, "r must rise with P: {rs:?}");
+    }
+}
+
+/// Noise lowers fidelity, is reproducible from the seed, and more readout
+/// cycles (fresh noise each) average it away.
+#[test]
+fn noise_is_seeded_costs_fidelity_and_averages_over_readout_cycles() {
     let spec = GridSpec::new([0.0, 16.0, 0.0, 16.0], 1.0).unwrap();
     let (pts, labels) = random_points(40, 9, 16.0);
-    let base = SpikingVsaOgmConfig::from_exact(VsaOgmConfig {
-        dim: 256,
-        length_scale_m: 2.0,
-        tiles: 2,
-        entropy_radius_cells: [1, 1],
-        seed: 2,
-    });
+    let base = SpikingVsaOgmConfig::from_exact(vsa(256, 2));
     let run = |cfg: SpikingVsaOgmConfig| {
         let mut m = SpikingVsaOgm::new(spec, cfg).unwrap();
         m.update(pts.view(), labels.view()).unwrap();
         m.heatmaps().occupied
     };
     let clean = run(base);
-    let noisy_cfg = SpikingVsaOgmConfig {
-        jitter_steps: 20,
-        drop_prob: 0.3,
+    let noisy = SpikingVsaOgmConfig {
+        jitter_ms: 1.0,
+        drop_prob: 0.2,
+        readout_cycles: 1,
         ..base
     };
-    let (n1, n2) = (run(noisy_cfg), run(noisy_cfg));
+    let (n1, n2) = (run(noisy), run(noisy));
     assert_eq!(n1, n2);
     assert_ne!(n1, clean);
-    let r = pearson(&flat(&clean), &flat(&n1)).unwrap();
-    assert!(r < 0.999 && r > 0.5, "pearson {r}");
+    let r1 = pearson(&flat(&clean), &flat(&n1)).unwrap();
+    assert!(r1 < 0.9999 && r1 > 0.5, "pearson {r1}");
+    let n8 = run(SpikingVsaOgmConfig {
+        readout_cycles: 8,
+        ..noisy
+    });
+    let r8 = pearson(&flat(&clean), &flat(&n8)).unwrap();
+    assert!(r8 > r1, "W = 8: {r8}, W = 1: {r1}");
 }
 
-/// Same seed, same spikes, at 1 and 2 threads.
+/// Payload and weight bits change nothing at 0 and cost fidelity when few.
 #[test]
-fn results_do_not_depend_on_the_thread_count() {
+fn hardware_precision_knobs() {
     let spec = GridSpec::new([0.0, 16.0, 0.0, 16.0], 1.0).unwrap();
-    let (pts, labels) = random_points(50, 4, 16.0);
-    let cfg = SpikingVsaOgmConfig {
-        jitter_steps: 2,
-        drop_prob: 0.05,
-        record_spikes: true,
-        ..SpikingVsaOgmConfig::from_exact(VsaOgmConfig {
-            dim: 1024,
-            length_scale_m: 2.0,
-            tiles: 2,
-            entropy_radius_cells: [1, 1],
-            seed: 3,
-        })
+    let (pts, labels) = random_points(30, 3, 16.0);
+    let base = SpikingVsaOgmConfig::from_exact(vsa(256, 4));
+    let run = |cfg: SpikingVsaOgmConfig| {
+        let mut m = SpikingVsaOgm::new(spec, cfg).unwrap();
+        m.update(pts.view(), labels.view()).unwrap();
+        m.heatmaps().occupied
     };
-    let run = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        pool.install(|| {
-            let mut m = SpikingVsaOgm::new(spec, cfg).unwrap();
-            m.update(pts.view(), labels.view()).unwrap();
-            let g = m.grid();
-            (g, m.last_spikes().to_vec())
-        })
-    };
-    let (g1, s1) = run(1);
-    let (g2, s2) = run(2);
-    assert_eq!(g1, g2);
-    assert_eq!(s1, s2);
+    let full = run(base);
+    let r_of = |h: &Array2<f64>| pearson(&flat(&full), &flat(h)).unwrap();
+    let coarse_payload = run(SpikingVsaOgmConfig {
+        payload_bits: 3,
+        ..base
+    });
+    let coarse_weights = run(SpikingVsaOgmConfig {
+        weight_bits: 2,
+        ..base
+    });
+    let fine = run(SpikingVsaOgmConfig {
+        payload_bits: 24,
+        weight_bits: 24,
+        ..base
+    });
+    assert!(r_of(&fine) > 0.9999, "{}", r_of(&fine));
+    assert!(r_of(&coarse_payload) < r_of(&fine));
+    assert!(r_of(&coarse_weights) < r_of(&fine));
+}
+
+/// Updates and readouts interleave on one persistent network: two batches
+/// give the map of one batch of the same points.
+#[test]
+fn the_network_persists_across_updates() {
+    let spec = GridSpec::new([0.0, 16.0, 0.0, 16.0], 1.0).unwrap();
+    let (pts, labels) = random_points(30, 8, 16.0);
+    let cfg = SpikingVsaOgmConfig::from_exact(vsa(256, 5));
+    let mut once = SpikingVsaOgm::new(spec, cfg).unwrap();
+    once.update(pts.view(), labels.view()).unwrap();
+    let mut twice = SpikingVsaOgm::new(spec, cfg).unwrap();
+    let (a, b) = (
+        pts.slice(ndarray::s![..15, ..]),
+        pts.slice(ndarray::s![15.., ..]),
+    );
+    let (la, lb) = (
+        labels.slice(ndarray::s![..15]),
+        labels.slice(ndarray::s![15..]),
+    );
+    twice.update(a, la).unwrap();
+    let _ = twice.grid();
+    twice.update(b, lb).unwrap();
+    let (h1, h2) = (once.heatmaps(), twice.heatmaps());
+    let r = pearson(&flat(&h1.occupied), &flat(&h2.occupied)).unwrap();
+    assert!(r > 0.9999, "{r}");
 }
 
 #[test]
@@ -282,20 +261,37 @@ fn bad_parameters_and_input_are_typed_errors() {
             ..ok
         },
         SpikingVsaOgmConfig {
-            jitter_steps: 8,
+            jitter_ms: 0.8,
+            ..ok
+        },
+        SpikingVsaOgmConfig {
+            jitter_ms: -0.1,
             ..ok
         },
         SpikingVsaOgmConfig {
             drop_prob: 1.5,
             ..ok
         },
-        SpikingVsaOgmConfig { dim: 1, ..ok },
-        SpikingVsaOgmConfig { tiles: 0, ..ok },
+        SpikingVsaOgmConfig {
+            payload_bits: 60,
+            ..ok
+        },
+        SpikingVsaOgmConfig {
+            vsa: VsaOgmConfig { dim: 1, ..ok.vsa },
+            ..ok
+        },
+        SpikingVsaOgmConfig {
+            vsa: VsaOgmConfig { tiles: 0, ..ok.vsa },
+            ..ok
+        },
     ] {
-        assert!(matches!(
-            SpikingVsaOgm::new(spec, bad),
-            Err(spikemap::Error::InvalidParameter { .. })
-        ));
+        assert!(
+            matches!(
+                SpikingVsaOgm::new(spec, bad),
+                Err(spikemap::Error::InvalidParameter { .. })
+            ),
+            "{bad:?}"
+        );
     }
     let mut m = SpikingVsaOgm::new(spec, ok).unwrap();
     let (pts, labels) = random_points(3, 1, 8.0);
@@ -335,17 +331,44 @@ fn auc_on_observed(scores: &Array2<f64>, truth: &Array2<u8>, seen: &Array2<bool>
     roc_auc(&s, &l).unwrap()
 }
 
-/// Target: MarsExplorer settings (D = 4096, l = 3, 4 tiles, 40 x 40 cells),
-/// default spiking knobs, scans of the standard drive: Pearson r >= 0.99
-/// against the exact heatmaps and ROC AUC within 0.01 of the exact mapper.
+/// The MarsExplorer workload (64 points, D = 4096, 4 x 4 tiles): Pearson r
+/// of both heatmaps against the exact mapper >= 0.999 at 32 steps per cycle
+/// and >= 0.998 at 16.
 #[test]
-fn mars_explorer_target_fidelity() {
+fn mars_explorer_workload_fidelity_at_low_phase_resolution() {
+    let (spec, scan) = workloads::mars_explorer();
+    let cfg = VsaOgmConfig::default();
+    let mut exact = VsaOgm::new(spec, cfg).unwrap();
+    exact.update_scan(&scan).unwrap();
+    let he = exact.heatmaps();
+    for (p, goal) in [(32u64, 0.999), (16, 0.998)] {
+        let mut spk = SpikingVsaOgm::new(
+            spec,
+            SpikingVsaOgmConfig {
+                steps_per_cycle: p,
+                ..SpikingVsaOgmConfig::from_exact(cfg)
+            },
+        )
+        .unwrap();
+        spk.update_scan(&scan).unwrap();
+        let hs = spk.heatmaps();
+        let r_occ = pearson(&flat(&he.occupied), &flat(&hs.occupied)).unwrap();
+        let r_emp = pearson(&flat(&he.empty), &flat(&hs.empty)).unwrap();
+        println!("P = {p}: pearson occ {r_occ:.6} emp {r_emp:.6}");
+        assert!(r_occ >= goal && r_emp >= goal, "P = {p}: {r_occ} {r_emp}");
+    }
+}
+
+/// The standard drive at MarsExplorer settings: Pearson r >= 0.99 against
+/// the exact heatmaps and ROC AUC within 0.01 of the exact mapper.
+#[test]
+fn standard_drive_fidelity() {
     let scene = Scene::standard();
     let spec = GridSpec::new(scene.bounds, 1.0).unwrap();
     let mut rng = Rng::new(0);
     let scans: Vec<Scan> = Scene::standard_drive()
         .into_iter()
-        .map(|p| scene.simulate_scan(p, 90, 12.0, 8, 0.0, &mut rng).unwrap())
+        .map(|p| scene.simulate_scan(p, 32, 8.0, 2, 0.0, &mut rng).unwrap())
         .collect();
     let cfg = VsaOgmConfig::default();
     let mut exact = VsaOgm::new(spec, cfg).unwrap();

@@ -10,9 +10,17 @@
 //! | [`PhaseSum`] binding (phase addition) | `phase_sum.rs` | `a`, `b` | per event |
 //! | [`PhaseDiff`] unbinding (phase difference) | `phase_diff.rs` | `a`, `b` | per event |
 //! | [`PhaseMult`] fractional binding (phase x alpha) | `phase_mult.rs` | `in` | per event |
+//! | [`FractionalBinder`] one-shot fractional binding, graded exponent | `binder.rs` | `axis`, `alpha` | per event |
+//! | [`RateReadout`] rate-coded phase demodulator | `rate_readout.rs` | `in` | per event |
 //! | [`PeriodicSource`] one spike per cycle at a phase | `periodic.rs` | none | - |
 //! | [`PoissonSource`] Poisson spike trains | `poisson.rs` | none | - |
 //! | [`SpikeTimesSource`] explicit spike times | `spike_times.rs` | none | - |
+//! | [`SpikeInput`] spikes injected by the host at run time | `spike_input.rs` | none | - |
+//!
+//! Every model but [`CubaLif`] and [`PoissonSource`] is
+//! [event-driven](NeuronModel::EVENT_DRIVEN): its state between inputs has
+//! a closed form, so the engine can skip the steps in which nothing
+//! happens to it.
 //!
 //! # Time convention (shared by every model)
 //!
@@ -30,6 +38,7 @@
 
 use std::fmt;
 
+pub mod binder;
 pub mod lif;
 pub mod periodic;
 pub mod phase;
@@ -37,16 +46,21 @@ pub mod phase_diff;
 pub mod phase_mult;
 pub mod phase_sum;
 pub mod poisson;
+pub mod rate_readout;
 pub mod resonator;
+pub mod spike_input;
 pub mod spike_times;
 
+pub use binder::{fractional_target, round_half_away, FractionalBinder, FractionalBinderState};
 pub use lif::{CubaLif, LifParams, LifState};
 pub use periodic::{PeriodicSource, PeriodicState};
 pub use phase_diff::{PhaseDiff, PhaseDiffState};
 pub use phase_mult::{PhaseMult, PhaseMultState};
 pub use phase_sum::{PhaseSum, PhaseSumState};
 pub use poisson::{PoissonSource, PoissonState};
+pub use rate_readout::{readout_cosines, RateReadout, RateReadoutState};
 pub use resonator::{Resonator, ResonatorParams, ResonatorState};
+pub use spike_input::SpikeInput;
 pub use spike_times::{SpikeTimesSource, SpikeTimesState};
 
 /// A model parameter is invalid (the engine maps it to its own typed error).
@@ -175,6 +189,30 @@ pub trait NeuronModel: Clone + Send + Sync + 'static {
     /// the next one (nothing touches the state in between). Empty: no such
     /// shortcut.
     const ADDITIVE_INPUT: &'static [usize] = &[];
+
+    /// True when the model can run event-driven (see the engine's docs):
+    /// [`advance`](NeuronModel::advance) propagates an input-free state
+    /// over a gap of steps in closed form and
+    /// [`next_spike`](NeuronModel::next_spike) predicts the next spike, so
+    /// a neuron is touched only when an input reaches it or a spike is due.
+    const EVENT_DRIVEN: bool = false;
+
+    /// Propagates `state` over the input-free steps `from..to` (`from <=
+    /// to`), in which the engine guarantees no spike is due: the state at
+    /// the start of step `to` given the state at the start of step `from`.
+    /// It must equal `to - from` input-free calls of
+    /// [`step`](NeuronModel::step): exactly for models whose state only
+    /// changes at events (the default, which does nothing), and to float
+    /// rounding for models whose state rotates or decays in closed form.
+    fn advance(&self, _state: &mut Self::State, _index: usize, _from: u64, _to: u64) {}
+
+    /// First step `n >= from` at which [`step`](NeuronModel::step) fires
+    /// if no input arrives from `from` on (`state` holds at the start of
+    /// `from`); `None` when it never fires. Only called for
+    /// [`EVENT_DRIVEN`](NeuronModel::EVENT_DRIVEN) models.
+    fn next_spike(&self, _state: &Self::State, _index: usize, _from: u64) -> Option<u64> {
+        None
+    }
 
     /// Validates the parameters and precomputes the step's propagators for
     /// time step `dt_ms`. Called once, when the population is added.

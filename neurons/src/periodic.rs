@@ -84,6 +84,7 @@ impl NeuronModel for PeriodicSource {
     const NAME: &'static str = "PeriodicSource";
     const STATE_VARS: &'static [&'static str] = &["position", "payload"];
     const CHANNELS: &'static [&'static str] = &[];
+    const EVENT_DRIVEN: bool = true;
 
     fn prepare(&mut self, dt_ms: f64) -> Result<(), ParamError> {
         self.steps = whole_steps("period_ms", self.period_ms, dt_ms)?;
@@ -165,5 +166,15 @@ impl NeuronModel for PeriodicSource {
         } else {
             None
         }
+    }
+
+    fn next_spike(&self, s: &PeriodicState, _index: usize, from: u64) -> Option<u64> {
+        if s.payload == 0.0 || s.position < 0.0 || s.position >= self.steps as f64 {
+            return None;
+        }
+        let from = from.max(self.start_step);
+        let n = crate::phase::next_at_position(from, s.position as u64, self.steps);
+        // A non-integer position never matches a step.
+        (n < self.stop_step && s.position.fract() == 0.0).then_some(n)
     }
 }

@@ -33,6 +33,12 @@ pub fn signed_position(position: u64, steps_per_cycle: u64) -> i64 {
     }
 }
 
+/// First step `n >= from` with `n mod P == position` (`position < P`).
+pub fn next_at_position(from: u64, position: u64, steps_per_cycle: u64) -> u64 {
+    let x = from % steps_per_cycle;
+    from + (position + steps_per_cycle - x) % steps_per_cycle
+}
+
 /// Synaptic delay (steps, in `[1, P]`) that shifts a phase by `phase`
 /// cycles: `round(phase P) mod P`, with 0 replaced by a whole cycle `P`
 /// (delays are at least one step, and a whole cycle is the same phase).

@@ -69,6 +69,7 @@ impl NeuronModel for PhaseDiff {
     const STATE_VARS: &'static [&'static str] = &["last_b", "b_value", "target", "payload"];
     const CHANNELS: &'static [&'static str] = &["a", "b"];
     const PER_EVENT: bool = true;
+    const EVENT_DRIVEN: bool = true;
 
     fn prepare(&mut self, dt_ms: f64) -> Result<(), ParamError> {
         self.steps = whole_steps("period_ms", self.period_ms, dt_ms)?;
@@ -121,5 +122,16 @@ impl NeuronModel for PhaseDiff {
         } else {
             None
         }
+    }
+
+    fn next_spike(&self, s: &PhaseDiffState, _index: usize, from: u64) -> Option<u64> {
+        if s.target < 0.0 || s.target >= self.steps as f64 || s.target.fract() != 0.0 {
+            return None;
+        }
+        Some(crate::phase::next_at_position(
+            from,
+            s.target as u64,
+            self.steps,
+        ))
     }
 }

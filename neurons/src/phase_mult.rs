@@ -73,6 +73,7 @@ impl NeuronModel for PhaseMult {
     const STATE_VARS: &'static [&'static str] = &["target", "payload"];
     const CHANNELS: &'static [&'static str] = &["in"];
     const PER_EVENT: bool = true;
+    const EVENT_DRIVEN: bool = true;
 
     fn prepare(&mut self, dt_ms: f64) -> Result<(), ParamError> {
         require_finite("alpha", self.alpha)?;
@@ -120,5 +121,16 @@ impl NeuronModel for PhaseMult {
         } else {
             None
         }
+    }
+
+    fn next_spike(&self, s: &PhaseMultState, _index: usize, from: u64) -> Option<u64> {
+        if s.target < 0.0 || s.target >= self.steps as f64 || s.target.fract() != 0.0 {
+            return None;
+        }
+        Some(crate::phase::next_at_position(
+            from,
+            s.target as u64,
+            self.steps,
+        ))
     }
 }

@@ -79,6 +79,7 @@ impl NeuronModel for PhaseSum {
     const STATE_VARS: &'static [&'static str] = &["stored", "stored_value", "fire_at", "payload"];
     const CHANNELS: &'static [&'static str] = &["a", "b"];
     const PER_EVENT: bool = true;
+    const EVENT_DRIVEN: bool = true;
 
     fn prepare(&mut self, dt_ms: f64) -> Result<(), ParamError> {
         self.steps = whole_steps("period_ms", self.period_ms, dt_ms)?;
@@ -133,5 +134,9 @@ impl NeuronModel for PhaseSum {
         } else {
             None
         }
+    }
+
+    fn next_spike(&self, s: &PhaseSumState, _index: usize, from: u64) -> Option<u64> {
+        (s.fire_at >= from as f64).then_some(s.fire_at as u64)
     }
 }

@@ -7,9 +7,27 @@
 //! dz/dt = (-1/tau + i omega) z + input,    omega = 2 pi f
 //! on an input of value w on channel re / im:  z += w / z += i w
 //! spike in a step when Im z goes from < 0 to >= 0 with Re z > 0 (the phase
-//! arg z passes upwards through 0) and |z| > v_th; payload = |z|
+//! arg z passes upwards through 0), |z| > v_th and gate > 0; payload = |z|
 //! no reset: the oscillator keeps its state (it is a memory)
 //! ```
+//!
+//! `gate` (a state variable, 1 by default) is a modulatory enable: a
+//! memory keeps integrating while its output is gated off, and a host
+//! opens the gate for as many cycles as it wants the memory read.
+//!
+//! # Event-driven integration
+//!
+//! Between inputs `z(t_n) = z(t_a) (rho e^{i omega dt})^{n - a}`, so the
+//! event-driven mode rotates and decays a neuron over a gap in one complex
+//! product, `rho^m (cos m omega dt + i sin m omega dt)`, and predicts the
+//! next spike from the phase: with `phi = arg z(t_a)` and
+//! `theta = omega dt`, the upward crossing of 0 falls in step
+//! `a + ceil((2 pi k - phi) / theta) - 1` (`k = 0` for `phi < 0`, else
+//! 1), which is then checked with the step's own test (and the amplitude
+//! `|z| rho^{m+1} > v_th`). The closed-form rotation equals the clock
+//! mode's repeated one-step rotation to float rounding (relative 1e-15
+//! per step), so the two modes give the same spike steps except where
+//! `Im z` lies within rounding of 0 at a step boundary.
 //!
 //! # Integration: exact rotation and decay (never forward Euler)
 //!
@@ -61,12 +79,24 @@ pub struct ResonatorParams {
 }
 
 /// State of one [`Resonator`] neuron: `z = re + i im`.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ResonatorState {
     /// Real part of z.
     pub re: f64,
     /// Imaginary part of z.
     pub im: f64,
+    /// Output gate: the neuron fires only while `gate > 0`.
+    pub gate: f64,
+}
+
+impl Default for ResonatorState {
+    fn default() -> Self {
+        ResonatorState {
+            re: 0.0,
+            im: 0.0,
+            gate: 1.0,
+        }
+    }
 }
 
 /// Resonate-and-fire neuron; see the module docs.
@@ -76,6 +106,10 @@ pub struct Resonator {
     pub params: ResonatorParams,
     rot_re: f64,
     rot_im: f64,
+    /// `omega dt` (rad per step).
+    angle: f64,
+    /// `-dt / tau` (0 when undamped).
+    log_rho: f64,
 }
 
 impl Resonator {
@@ -85,6 +119,8 @@ impl Resonator {
             params,
             rot_re: 1.0,
             rot_im: 0.0,
+            angle: 0.0,
+            log_rho: 0.0,
         }
     }
 
@@ -93,14 +129,38 @@ impl Resonator {
     pub fn propagator(&self) -> (f64, f64) {
         (self.rot_re, self.rot_im)
     }
+
+    /// The `m`-step propagator `rho^m e^{i m omega dt}` as (re, im).
+    fn propagator_pow(&self, m: u64) -> (f64, f64) {
+        let rho = if self.log_rho == 0.0 {
+            1.0
+        } else {
+            (self.log_rho * m as f64).exp()
+        };
+        let (s, c) = (self.angle * m as f64).sin_cos();
+        (rho * c, rho * s)
+    }
+
+    fn rotated(&self, s: &ResonatorState, m: u64) -> ResonatorState {
+        if m == 0 {
+            return *s;
+        }
+        let (a, b) = self.propagator_pow(m);
+        ResonatorState {
+            re: s.re * a - s.im * b,
+            im: s.re * b + s.im * a,
+            gate: s.gate,
+        }
+    }
 }
 
 impl NeuronModel for Resonator {
     type State = ResonatorState;
     const NAME: &'static str = "Resonator";
-    const STATE_VARS: &'static [&'static str] = &["re", "im"];
+    const STATE_VARS: &'static [&'static str] = &["re", "im", "gate"];
     const CHANNELS: &'static [&'static str] = &["re", "im"];
     const ADDITIVE_INPUT: &'static [usize] = &[0, 1];
+    const EVENT_DRIVEN: bool = true;
 
     fn prepare(&mut self, dt_ms: f64) -> Result<(), ParamError> {
         let p = &self.params;
@@ -120,6 +180,12 @@ impl NeuronModel for Resonator {
         let angle = 2.0 * std::f64::consts::PI * p.freq_hz * dt_ms * 1e-3;
         self.rot_re = rho * angle.cos();
         self.rot_im = rho * angle.sin();
+        self.angle = angle;
+        self.log_rho = if p.tau_ms.is_infinite() {
+            0.0
+        } else {
+            -dt_ms / p.tau_ms
+        };
         Ok(())
     }
 
@@ -128,18 +194,18 @@ impl NeuronModel for Resonator {
     }
 
     fn read(s: &ResonatorState, var: usize) -> f64 {
-        if var == 0 {
-            s.re
-        } else {
-            s.im
+        match var {
+            0 => s.re,
+            1 => s.im,
+            _ => s.gate,
         }
     }
 
     fn write(s: &mut ResonatorState, var: usize, value: f64) {
-        if var == 0 {
-            s.re = value
-        } else {
-            s.im = value
+        match var {
+            0 => s.re = value,
+            1 => s.im = value,
+            _ => s.gate = value,
         }
     }
 
@@ -165,11 +231,62 @@ impl NeuronModel for Resonator {
         let im = s.re * self.rot_im + s.im * self.rot_re;
         s.re = re;
         s.im = im;
-        if im_before < 0.0 && im >= 0.0 && re > 0.0 {
+        if im_before < 0.0 && im >= 0.0 && re > 0.0 && s.gate > 0.0 {
             let amp = re.hypot(im);
             if amp > self.params.v_th {
                 return Some(amp);
             }
+        }
+        None
+    }
+
+    fn advance(&self, s: &mut ResonatorState, _index: usize, from: u64, to: u64) {
+        *s = self.rotated(s, to.saturating_sub(from));
+    }
+
+    fn next_spike(&self, s: &ResonatorState, index: usize, from: u64) -> Option<u64> {
+        let amp = s.re.hypot(s.im);
+        if s.gate <= 0.0 || !(amp > 0.0) || !amp.is_finite() || self.angle <= 0.0 {
+            return None;
+        }
+        // The step's own test on the state the engine will have at `from + j`.
+        let fires = |j: u64| {
+            let mut z = self.rotated(s, j);
+            let ctx = StepCtx {
+                step: from + j,
+                dt_ms: 0.0,
+            };
+            self.step(&mut z, index, 0.0, &ctx).is_some()
+        };
+        let two_pi = 2.0 * std::f64::consts::PI;
+        let theta = self.angle;
+        let steps_per_turn = (two_pi / theta).ceil() as u64;
+        if theta > std::f64::consts::FRAC_PI_2 {
+            // Fewer than 4 steps a cycle: the phase test is unreliable; scan.
+            return (0..4 * steps_per_turn + 4)
+                .find(|&j| fires(j))
+                .map(|j| from + j);
+        }
+        let phi = s.im.atan2(s.re);
+        let mut k = if phi < 0.0 { 0.0 } else { 1.0 };
+        // Crossings come once a turn; the amplitude only falls (or stays).
+        for _ in 0..3 {
+            let c = (two_pi * k - phi) / theta;
+            let j = (c.ceil() - 1.0).max(0.0) as u64;
+            if self.log_rho != 0.0 {
+                let reach = amp * (self.log_rho * (j + 1) as f64).exp();
+                if reach <= self.params.v_th {
+                    return None;
+                }
+            } else if amp <= self.params.v_th {
+                return None;
+            }
+            for jj in [j.saturating_sub(1), j, j + 1] {
+                if fires(jj) {
+                    return Some(from + jj);
+                }
+            }
+            k += 1.0;
         }
         None
     }

@@ -56,6 +56,7 @@ impl NeuronModel for SpikeTimesSource {
     const NAME: &'static str = "SpikeTimesSource";
     const STATE_VARS: &'static [&'static str] = &["next"];
     const CHANNELS: &'static [&'static str] = &[];
+    const EVENT_DRIVEN: bool = true;
 
     fn prepare(&mut self, dt_ms: f64) -> Result<(), ParamError> {
         if !self.given_in_steps {
@@ -117,5 +118,22 @@ impl NeuronModel for SpikeTimesSource {
         }
         s.next = k as f64;
         fired.then_some(1.0)
+    }
+
+    fn advance(&self, s: &mut SpikeTimesState, index: usize, from: u64, to: u64) {
+        if to > from {
+            let list = &self.steps[index];
+            let mut k = s.next as usize;
+            while k < list.len() && list[k] < to {
+                k += 1;
+            }
+            s.next = k as f64;
+        }
+    }
+
+    fn next_spike(&self, s: &SpikeTimesState, index: usize, from: u64) -> Option<u64> {
+        let list = &self.steps[index];
+        let k = (s.next as usize).min(list.len());
+        list[k..].iter().copied().find(|&t| t >= from)
     }
 }

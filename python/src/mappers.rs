@@ -8,7 +8,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyType};
 use spikemap::geometry::GridSpec;
 use spikemap::mapper::{Bhm, BhmConfig, Mapper, VsaOgm, VsaOgmConfig};
-use spikemap::mapper::{SpikingPath, SpikingVsaOgm, SpikingVsaOgmConfig};
+use spikemap::mapper::{SpikingVsaOgm, SpikingVsaOgmConfig};
 use std::io::Write;
 use std::path::PathBuf;
 
@@ -400,19 +400,16 @@ pub struct PySpikingVsaOgm {
     inner: SpikingVsaOgm,
 }
 
-fn spiking_path(name: &str) -> PyResult<SpikingPath> {
-    match name {
-        "closed_form" => Ok(SpikingPath::ClosedForm),
-        "engine" => Ok(SpikingPath::Engine),
-        _ => Err(invalid_parameter(format!(
-            "`path` must be \"closed_form\" or \"engine\", got {name:?}"
-        ))),
-    }
+fn bits(name: &str, v: i64) -> PyResult<u8> {
+    u8::try_from(v)
+        .ok()
+        .filter(|&b| b <= 52)
+        .ok_or_else(|| invalid_parameter(format!("`{name}` must lie in 0..=52, got {v}")))
 }
 
 py_mapper!(PySpikingVsaOgm, SpikingVsaOgm, {
     #[new]
-    #[pyo3(signature = (world_bounds, resolution=1.0, dim=4096, length_scale=3.0, tiles=4, entropy_radius=(1, 1), seed=0, steps_per_cycle=256, readout_cycles=4, jitter=0, dropout=0.0, points_per_cycle=1, dt_ms=0.1, path="closed_form", record_spikes=false))]
+    #[pyo3(signature = (world_bounds, resolution=1.0, dim=4096, length_scale=3.0, tiles=4, entropy_radius=(1, 1), seed=0, steps_per_cycle=256, readout_cycles=4, jitter_ms=0.0, dropout=0.0, points_per_cycle=1, dt_ms=0.1, payload_bits=0, weight_bits=0, record_spikes=false))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         world_bounds: &Bound<'_, PyAny>,
@@ -424,79 +421,79 @@ py_mapper!(PySpikingVsaOgm, SpikingVsaOgm, {
         seed: i64,
         steps_per_cycle: i64,
         readout_cycles: i64,
-        jitter: i64,
+        jitter_ms: f64,
         dropout: f64,
         points_per_cycle: i64,
         dt_ms: f64,
-        path: &str,
+        payload_bits: i64,
+        weight_bits: i64,
         record_spikes: bool,
     ) -> PyResult<Self> {
         let exact = vsa_config(dim, length_scale, tiles, entropy_radius, seed)?;
-        let jitter = u16::try_from(jitter).map_err(|_| {
-            invalid_parameter(format!("`jitter` must lie in 0..=65535, got {jitter}"))
-        })?;
         let config = SpikingVsaOgmConfig {
             steps_per_cycle: count("steps_per_cycle", steps_per_cycle)? as u64,
             readout_cycles: count("readout_cycles", readout_cycles)? as u64,
-            jitter_steps: jitter,
+            jitter_ms,
             drop_prob: dropout,
             points_per_cycle: count("points_per_cycle", points_per_cycle)?,
             dt_ms,
-            path: spiking_path(path)?,
+            payload_bits: bits("payload_bits", payload_bits)?,
+            weight_bits: bits("weight_bits", weight_bits)?,
             record_spikes,
             ..SpikingVsaOgmConfig::from_exact(exact)
         };
-        let inner = SpikingVsaOgm::new(spec(world_bounds, resolution)?, config).map_err(to_py)?;
+        let spec = spec(world_bounds, resolution)?;
+        let inner = SpikingVsaOgm::new(spec, config).map_err(to_py)?;
         Ok(PySpikingVsaOgm { inner })
     }
 
     /// Hypervector dimension D.
     #[getter]
     fn dim(&self) -> usize {
-        self.inner.config().dim
+        self.inner.config().vsa.dim
     }
     /// Kernel length scale (m).
     #[getter]
     fn length_scale(&self) -> f64 {
-        self.inner.config().length_scale_m
+        self.inner.config().vsa.length_scale_m
     }
     /// Tiles per axis.
     #[getter]
     fn tiles(&self) -> usize {
-        self.inner.config().tiles
+        self.inner.config().vsa.tiles
     }
     /// Entropy disk radii `(occupied, empty)` in cells.
     #[getter]
     fn entropy_radius(&self) -> (usize, usize) {
-        let r = self.inner.config().entropy_radius_cells;
+        let r = self.inner.config().vsa.entropy_radius_cells;
         (r[0], r[1])
     }
     /// Seed of the axis vectors (same axes as `VsaOgm` with this seed) and noise.
     #[getter]
     fn seed(&self) -> u64 {
-        self.inner.config().seed
+        self.inner.config().vsa.seed
     }
     /// Steps per cycle P (phase resolution 2 pi / P).
     #[getter]
     fn steps_per_cycle(&self) -> u64 {
         self.inner.config().steps_per_cycle
     }
-    /// Readout window in cycles.
+    /// Readout window in cycles (memories relayed with fresh noise each cycle).
     #[getter]
     fn readout_cycles(&self) -> u64 {
         self.inner.config().readout_cycles
     }
-    /// Spike-time jitter (steps).
+    /// Spike-time jitter (ms).
     #[getter]
-    fn jitter(&self) -> u16 {
-        self.inner.config().jitter_steps
+    fn jitter_ms(&self) -> f64 {
+        self.inner.config().jitter_ms
     }
     /// Spike drop-out probability.
     #[getter]
     fn dropout(&self) -> f64 {
         self.inner.config().drop_prob
     }
-    /// Points presented per cycle.
+    /// Points each tile's encoder takes per cycle.
     #[getter]
     fn points_per_cycle(&self) -> usize {
         self.inner.config().points_per_cycle
@@ -506,18 +503,15 @@ py_mapper!(PySpikingVsaOgm, SpikingVsaOgm, {
     fn dt_ms(&self) -> f64 {
         self.inner.config().dt_ms
     }
-    /// Integration path: "closed_form" or "engine" (same spikes).
+    /// Significant bits of graded payloads (0: f64).
     #[getter]
-    fn get_path(&self) -> &'static str {
-        match self.inner.config().path {
-            SpikingPath::ClosedForm => "closed_form",
-            SpikingPath::Engine => "engine",
-        }
+    fn payload_bits(&self) -> u8 {
+        self.inner.config().payload_bits
     }
-    #[setter]
-    fn set_path(&mut self, path: &str) -> PyResult<()> {
-        self.inner.set_path(spiking_path(path)?);
-        Ok(())
+    /// Significant bits of synaptic weights (0: f64).
+    #[getter]
+    fn weight_bits(&self) -> u8 {
+        self.inner.config().weight_bits
     }
     /// Whether the spikes of the last update and readout are kept.
     #[getter]
@@ -525,16 +519,16 @@ py_mapper!(PySpikingVsaOgm, SpikingVsaOgm, {
         self.inner.config().record_spikes
     }
     #[setter]
-    fn set_record_spikes(&mut self, on: bool) {
-        self.inner.set_record_spikes(on);
+    fn set_record_spikes(&mut self, on: bool) -> PyResult<()> {
+        self.inner.set_record_spikes(on).map_err(to_py)
     }
 
     /// The spikes of the last update and readout per population (recording
     /// must be on): `{name: (ids uint32, steps uint64, payloads float64)}`.
-    /// Names: `axis_x`, `axis_y`, `frac_x`, `frac_y`, `bind` (neuron
-    /// `j * K + k` is point `j`, bin `k`), `memory/<class>/<tile>`,
-    /// `readout/<class>/<tile>` (neuron = local cell `i * q_y + j`, payload
-    /// +1 / -1 for the ON / OFF unit).
+    /// Names and neuron indices as in `populations()`: `axis_x`, `axis_y`
+    /// (bin k), `points` ((g S + s) 2 + axis), `frac_x`, `frac_y`, `bind`
+    /// ((g S + s) K + k), `memory` (g K + k), `readout` (g C + c, payload
+    /// +1 / -1 for the ON / OFF unit); steps on the network's clock.
     fn spikes<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
         let d = pyo3::types::PyDict::new(py);
         for s in self.inner.last_spikes() {
@@ -550,6 +544,43 @@ py_mapper!(PySpikingVsaOgm, SpikingVsaOgm, {
         Ok(d)
     }
 
+    /// The populations of the mapper's network, in creation order:
+    /// `[{"name", "len", "model", "state_vars", "channels"}, ...]`.
+    fn populations<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, pyo3::types::PyList>> {
+        let net = self.inner.network();
+        let out = pyo3::types::PyList::empty(py);
+        for k in 0..net.population_count() {
+            let i = net.population(spikemap::snn::PopId(k)).map_err(to_py)?;
+            let d = pyo3::types::PyDict::new(py);
+            d.set_item("name", i.name)?;
+            d.set_item("len", i.len)?;
+            d.set_item("model", i.model)?;
+            d.set_item("state_vars", i.state_vars.to_vec())?;
+            d.set_item("channels", i.channels.to_vec())?;
+            out.append(d)?;
+        }
+        Ok(out)
+    }
+
+    /// Engine counters since the mapper was built, per population:
+    /// `{name: {"spikes", "dropped", "events", "updates"}}`.
+    fn network_stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
+        let net = self.inner.network();
+        let d = pyo3::types::PyDict::new(py);
+        for (k, p) in net.stats().populations.iter().enumerate() {
+            let e = pyo3::types::PyDict::new(py);
+            e.set_item("spikes", p.spikes)?;
+            e.set_item("dropped", p.dropped)?;
+            e.set_item("events", p.events)?;
+            e.set_item("updates", p.updates)?;
+            d.set_item(
+                net.population(spikemap::snn::PopId(k)).map_err(to_py)?.name,
+                e,
+            )?;
+        }
+        Ok(d)
+    }
+
     /// The rate grids before decoding, `(occupied, empty)`, each (nx, ny):
     /// signed readout spike counts divided by the window length in steps.
     fn rate_grid<'py>(&mut self, py: Python<'py>) -> (Grid<'py>, Grid<'py>) {
@@ -558,8 +589,8 @@ py_mapper!(PySpikingVsaOgm, SpikingVsaOgm, {
         (h.occupied.into_pyarray(py), h.empty.into_pyarray(py))
     }
 
-    /// Activity of the last update and readout: spikes, synaptic events,
-    /// biological time (ms).
+    /// Activity of the last update and readout, counted by the engine:
+    /// spikes, synaptic events, biological time (ms).
     fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
         let s = self.inner.stats();
         let d = pyo3::types::PyDict::new(py);
@@ -575,8 +606,7 @@ py_mapper!(PySpikingVsaOgm, SpikingVsaOgm, {
     /// Cycle period (ms) = steps_per_cycle * dt_ms.
     #[getter]
     fn period_ms(&self) -> f64 {
-        let c = self.inner.config();
-        c.steps_per_cycle as f64 * c.dt_ms
+        self.inner.config().period_ms()
     }
 
     /// Tile layout `(tiles per axis, q_x, q_y)`.
@@ -589,10 +619,10 @@ py_mapper!(PySpikingVsaOgm, SpikingVsaOgm, {
     fn __repr__(&self) -> String {
         let c = self.inner.config();
         format!(
-            "SpikingVsaOgm(world_bounds={:?}, resolution={}, dim={}, length_scale={}, tiles={}, entropy_radius=({}, {}), seed={}, steps_per_cycle={}, readout_cycles={}, jitter={}, dropout={}, points_per_cycle={})",
-            self.inner.grid_spec().bounds(), self.inner.grid_spec().resolution_m(), c.dim, c.length_scale_m,
-            c.tiles, c.entropy_radius_cells[0], c.entropy_radius_cells[1], c.seed, c.steps_per_cycle,
-            c.readout_cycles, c.jitter_steps, c.drop_prob, c.points_per_cycle
+            "SpikingVsaOgm(world_bounds={:?}, resolution={}, dim={}, length_scale={}, tiles={}, entropy_radius=({}, {}), seed={}, steps_per_cycle={}, readout_cycles={}, jitter_ms={}, dropout={}, points_per_cycle={}, payload_bits={}, weight_bits={})",
+            self.inner.grid_spec().bounds(), self.inner.grid_spec().resolution_m(), c.vsa.dim, c.vsa.length_scale_m,
+            c.vsa.tiles, c.vsa.entropy_radius_cells[0], c.vsa.entropy_radius_cells[1], c.vsa.seed, c.steps_per_cycle,
+            c.readout_cycles, c.jitter_ms, c.drop_prob, c.points_per_cycle, c.payload_bits, c.weight_bits
         )
     }
 });

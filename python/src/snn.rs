@@ -10,9 +10,10 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use spikemap::snn::{
-    Connectivity, CubaLif, Delays, LifParams, Network as RsNetwork, NetworkBuilder, Noise,
-    PeriodicSource, PhaseDiff, PhaseMult, PhaseSum, PoissonSource, PopId, Resonator,
-    ResonatorParams, SpikeRecId, SpikeTimesSource, StateRecId, Weights,
+    Connectivity, CubaLif, Delays, FractionalBinder, LifParams, Mode, Network as RsNetwork,
+    NetworkBuilder, Noise, PeriodicSource, PhaseDiff, PhaseMult, PhaseSum, PoissonSource, PopId,
+    RateReadout, Resonator, ResonatorParams, SpikeInput, SpikeRecId, SpikeTimesSource, StateRecId,
+    Weights,
 };
 
 use crate::errors::{invalid_parameter, shape_error, to_py};
@@ -66,6 +67,18 @@ fn whole(values: &[f64], name: &str, lo: f64, hi: f64) -> PyResult<Vec<u64>> {
             }
         })
         .collect()
+}
+
+/// Checks that a per-synapse array has exactly `shape` (a scalar is uniform).
+fn check_shape(name: &str, a: &Floats<'_>, shape: &[usize]) -> PyResult<()> {
+    if a.ndim() == 0 || a.shape() == shape {
+        Ok(())
+    } else {
+        Err(shape_error(format!(
+            "`{name}` has shape {:?}; this projection needs a scalar or shape {shape:?}",
+            a.shape()
+        )))
+    }
 }
 
 fn weights_of(w: &Floats<'_>) -> Weights {
@@ -124,15 +137,22 @@ impl PyNetwork {
         }
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn connect(
         &mut self,
         pre: usize,
         post: usize,
         channel: &str,
         conn: Connectivity,
-        weights: Weights,
-        delays: Delays,
+        weights: &Floats<'_>,
+        delays: &Floats<'_>,
+        shape: Option<&[usize]>,
     ) -> PyResult<usize> {
+        if let Some(shape) = shape {
+            check_shape("weights", weights, shape)?;
+            check_shape("delays", delays, shape)?;
+        }
+        let (weights, delays) = (weights_of(weights), delays_of(delays)?);
         let b = self.builder()?;
         b.connect(PopId(pre), PopId(post), channel, conn, weights, delays)
             .map(|p| p.0)
@@ -147,18 +167,23 @@ impl PyNetwork {
     /// `seed` seeds every random stream (Poisson sources, noise); `threads`
     /// is the size of the rayon pool (results do not depend on it);
     /// `max_delay_steps` caps the delay ring; populations smaller than
-    /// `parallel_min_neurons` are updated on one thread.
+    /// `parallel_min_neurons` are updated on one thread. `mode` is
+    /// `"clock"` (every neuron every step), `"event"` (a neuron is touched
+    /// only when an input reaches it or its predicted spike is due; every
+    /// model must support it) or `"auto"` (event when every model can):
+    /// the same spikes either way.
     #[new]
-    #[pyo3(signature = (dt_ms=0.1, seed=0, threads=1, max_delay_steps=65535, parallel_min_neurons=8192))]
+    #[pyo3(signature = (dt_ms=0.1, seed=0, threads=1, max_delay_steps=65535, parallel_min_neurons=8192, mode="auto"))]
     fn new(
         dt_ms: f64,
         seed: u64,
         threads: usize,
         max_delay_steps: u64,
         parallel_min_neurons: usize,
+        mode: &str,
     ) -> PyResult<Self> {
         let mut b = NetworkBuilder::new(dt_ms).map_err(to_py)?;
-        b.seed(seed);
+        b.seed(seed).mode(Mode::from_name(mode).map_err(to_py)?);
         b.threads(threads).map_err(to_py)?;
         b.max_delay_steps(max_delay_steps).map_err(to_py)?;
         b.parallel_min_neurons(parallel_min_neurons);
@@ -203,8 +228,9 @@ impl PyNetwork {
     }
 
     /// Adds `n` resonate-and-fire neurons (channels `"re"`, `"im"`; state
-    /// `re`, `im`). `tau_ms=inf` is undamped. They fire at the upward zero
-    /// crossing of their phase when |z| > `v_th`, with payload |z|.
+    /// `re`, `im`, `gate`). `tau_ms=inf` is undamped. They fire at the
+    /// upward zero crossing of their phase when |z| > `v_th` and `gate` > 0
+    /// (1 by default), with payload |z|.
     #[pyo3(signature = (name, n, freq_hz, tau_ms=f64::INFINITY, v_th=0.0))]
     fn add_resonator(
         &mut self,
@@ -221,6 +247,43 @@ impl PyNetwork {
         });
         self.builder()?
             .add_population(name, n, model)
+            .map(|p| p.0)
+            .map_err(to_py)
+    }
+
+    /// Adds `n` one-shot fractional binders on a cycle of `period_ms`
+    /// (channels `"axis"`: latches the cycle position x of the spike;
+    /// `"alpha"`: a graded spike of value alpha makes it fire once at
+    /// position round(alpha signed(x)) mod P; state `axis`, `fire_at`).
+    fn add_fractional_binder(&mut self, name: &str, n: usize, period_ms: f64) -> PyResult<usize> {
+        self.builder()?
+            .add_population(name, n, FractionalBinder::new(period_ms))
+            .map(|p| p.0)
+            .map_err(to_py)
+    }
+
+    /// Adds `n` rate-coded phase demodulators on a cycle of `period_ms`
+    /// (channel `"in"`; state `u`, `gain`, `v`, `anchor`, `win_start`,
+    /// `win_end`): inputs add `value cos(2 pi (n + offset_steps) / P)` to
+    /// `u`; in the window the soma fires +1/-1 spikes at the rate `gain u`.
+    #[pyo3(signature = (name, n, period_ms, offset_steps=0.0))]
+    fn add_rate_readout(
+        &mut self,
+        name: &str,
+        n: usize,
+        period_ms: f64,
+        offset_steps: f64,
+    ) -> PyResult<usize> {
+        self.builder()?
+            .add_population(name, n, RateReadout::new(period_ms, offset_steps))
+            .map(|p| p.0)
+            .map_err(to_py)
+    }
+
+    /// Adds `n` host-input neurons: they fire only when `inject` says so.
+    fn add_spike_input(&mut self, name: &str, n: usize) -> PyResult<usize> {
+        self.builder()?
+            .add_population(name, n, SpikeInput)
             .map(|p| p.0)
             .map_err(to_py)
     }
@@ -303,7 +366,7 @@ impl PyNetwork {
     }
 
     /// All-to-all projection into `channel` of `post`. `weights` and
-    /// `delays` (steps, >= 1) are scalars or arrays of shape
+    /// `delays` (steps, >= 1) are scalars or arrays of shape exactly
     /// (n_pre, n_post). Returns the projection id.
     fn connect_dense(
         &mut self,
@@ -313,8 +376,16 @@ impl PyNetwork {
         weights: Floats<'_>,
         delays: Floats<'_>,
     ) -> PyResult<usize> {
-        let (w, d) = (weights_of(&weights), delays_of(&delays)?);
-        self.connect(pre, post, channel, Connectivity::Dense, w, d)
+        let shape = [self.len_of(pre)?, self.len_of(post)?];
+        self.connect(
+            pre,
+            post,
+            channel,
+            Connectivity::Dense,
+            &weights,
+            &delays,
+            Some(&shape),
+        )
     }
 
     /// One-to-one projection (equal sizes); weights/delays scalars or (n,).
@@ -326,8 +397,41 @@ impl PyNetwork {
         weights: Floats<'_>,
         delays: Floats<'_>,
     ) -> PyResult<usize> {
-        let (w, d) = (weights_of(&weights), delays_of(&delays)?);
-        self.connect(pre, post, channel, Connectivity::OneToOne, w, d)
+        let shape = [self.len_of(pre)?];
+        self.connect(
+            pre,
+            post,
+            channel,
+            Connectivity::OneToOne,
+            &weights,
+            &delays,
+            Some(&shape),
+        )
+    }
+
+    /// Block-diagonal projection: `blocks` equal blocks, source block b
+    /// all-to-all to target block b, every block with the same local
+    /// weights and delays (scalars or arrays of shape (n_pre / blocks,
+    /// n_post / blocks)).
+    #[allow(clippy::too_many_arguments)]
+    fn connect_blocks(
+        &mut self,
+        pre: usize,
+        post: usize,
+        channel: &str,
+        blocks: usize,
+        weights: Floats<'_>,
+        delays: Floats<'_>,
+    ) -> PyResult<usize> {
+        let (np, nq) = (self.len_of(pre)?, self.len_of(post)?);
+        if blocks == 0 || np % blocks != 0 || nq % blocks != 0 {
+            return Err(shape_error(format!(
+                "{blocks} diagonal blocks do not divide {np} sources and {nq} targets"
+            )));
+        }
+        let shape = [np / blocks, nq / blocks];
+        let conn = Connectivity::BlockDiagonal { blocks };
+        self.connect(pre, post, channel, conn, &weights, &delays, Some(&shape))
     }
 
     /// Sparse projection from the synapse list (`pre_idx[k]`,
@@ -345,12 +449,12 @@ impl PyNetwork {
     ) -> PyResult<usize> {
         let pi = whole(&floats(&pre_idx), "pre_idx", 0.0, u32::MAX as f64)?;
         let po = whole(&floats(&post_idx), "post_idx", 0.0, u32::MAX as f64)?;
+        let m = pi.len();
         let conn = Connectivity::Pairs {
             pre: pi.into_iter().map(|x| x as u32).collect(),
             post: po.into_iter().map(|x| x as u32).collect(),
         };
-        let (w, d) = (weights_of(&weights), delays_of(&delays)?);
-        self.connect(pre, post, channel, conn, w, d)
+        self.connect(pre, post, channel, conn, &weights, &delays, Some(&[m]))
     }
 
     /// Random projection: every pair (i, j), i in [pre_start, pre_stop),
@@ -380,30 +484,113 @@ impl PyNetwork {
         }
         let conn =
             Connectivity::bernoulli(pre_start..stop, n_post as u32, p, seed).map_err(to_py)?;
-        self.connect(
-            pre,
-            post,
-            channel,
-            conn,
-            Weights::Uniform(weights),
-            Delays::Uniform(delays),
-        )
+        self.builder()?
+            .connect(
+                PopId(pre),
+                PopId(post),
+                channel,
+                conn,
+                Weights::Uniform(weights),
+                Delays::Uniform(delays),
+            )
+            .map(|p| p.0)
+            .map_err(to_py)
     }
 
     /// Transmission noise on `pop`'s outgoing spikes: each spike is dropped
-    /// with probability `drop_prob`, else its delays shift by a uniform
-    /// integer in [-jitter_steps, jitter_steps] (clamped to >= 1 step).
-    #[pyo3(signature = (pop, jitter_steps=0, drop_prob=0.0))]
-    fn set_noise(&mut self, pop: usize, jitter_steps: u16, drop_prob: f64) -> PyResult<()> {
+    /// with probability `drop_prob`, else its delays shift by a jitter
+    /// uniform in [-jitter_ms, jitter_ms] rounded to whole steps (delays
+    /// clamped to >= 1 step); `payload_bits` > 0 rounds graded payloads to
+    /// that many significant bits.
+    #[pyo3(signature = (pop, jitter_ms=0.0, drop_prob=0.0, payload_bits=0))]
+    fn set_noise(
+        &mut self,
+        pop: usize,
+        jitter_ms: f64,
+        drop_prob: f64,
+        payload_bits: u8,
+    ) -> PyResult<()> {
         self.builder()?
             .set_noise(
                 PopId(pop),
                 Noise {
-                    jitter_steps,
+                    jitter_ms,
                     drop_prob,
+                    payload_bits,
                 },
             )
             .map_err(to_py)
+    }
+
+    /// Schedules host spikes of `pop`: neuron `neurons[i]` fires at step
+    /// `steps[i]` (>= the current step) with payload `payloads[i]` (1 when
+    /// omitted). Builds the network if needed.
+    #[pyo3(signature = (pop, neurons, steps, payloads=None))]
+    fn inject(
+        &mut self,
+        pop: usize,
+        neurons: Floats<'_>,
+        steps: Floats<'_>,
+        payloads: Option<Floats<'_>>,
+    ) -> PyResult<()> {
+        let ids = whole(&floats(&neurons), "neurons", 0.0, u32::MAX as f64)?;
+        let st = whole(&floats(&steps), "steps", 0.0, 2f64.powi(53))?;
+        let pl = payloads
+            .map(|p| floats(&p))
+            .unwrap_or_else(|| vec![1.0; ids.len()]);
+        if st.len() != ids.len() || pl.len() != ids.len() {
+            return Err(shape_error(format!(
+                "neurons, steps and payloads have {}, {} and {} entries",
+                ids.len(),
+                st.len(),
+                pl.len()
+            )));
+        }
+        let spikes: Vec<(u32, u64, f64)> = ids
+            .iter()
+            .zip(&st)
+            .zip(&pl)
+            .map(|((&i, &s), &p)| (i as u32, s, p))
+            .collect();
+        self.built()?.inject(PopId(pop), &spikes).map_err(to_py)
+    }
+
+    /// Engine counters: `{"steps", "active_steps", "populations": [{"name",
+    /// "spikes", "dropped", "events", "updates"}, ...]}` (builds the network
+    /// if needed).
+    fn stats<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let net = self.built()?;
+        let s = net.stats().clone();
+        let d = PyDict::new(py);
+        d.set_item("steps", s.steps)?;
+        d.set_item("active_steps", s.active_steps)?;
+        let pops = pyo3::types::PyList::empty(py);
+        for (k, p) in s.populations.iter().enumerate() {
+            let e = PyDict::new(py);
+            e.set_item("name", net.population(PopId(k)).map_err(to_py)?.name)?;
+            e.set_item("spikes", p.spikes)?;
+            e.set_item("dropped", p.dropped)?;
+            e.set_item("events", p.events)?;
+            e.set_item("updates", p.updates)?;
+            pops.append(e)?;
+        }
+        d.set_item("populations", pops)?;
+        Ok(d)
+    }
+
+    /// Sets every engine counter to 0.
+    fn reset_stats(&mut self) -> PyResult<()> {
+        self.built()?.reset_stats();
+        Ok(())
+    }
+
+    /// The integration mode in use: "clock" or "event" ("auto" before build).
+    #[getter]
+    fn mode(&self) -> &'static str {
+        match &self.inner {
+            Inner::Built(n) => n.mode().name(),
+            _ => Mode::Auto.name(),
+        }
     }
 
     /// Records every spike of `pop`; returns the recorder id.
@@ -431,12 +618,27 @@ impl PyNetwork {
             .map_err(to_py)
     }
 
-    /// Sets state variable `var` of every neuron of `pop`.
-    fn set_state(&mut self, pop: usize, var: &str, values: Floats<'_>) -> PyResult<()> {
+    /// Sets state variable `var` of every neuron of `pop`, or (after build,
+    /// with `first`) of neurons `first .. first + len(values)`.
+    #[pyo3(signature = (pop, var, values, first=None))]
+    fn set_state(
+        &mut self,
+        pop: usize,
+        var: &str,
+        values: Floats<'_>,
+        first: Option<usize>,
+    ) -> PyResult<()> {
         let v = floats(&values);
         match &mut self.inner {
-            Inner::Building(b) => b.set_state(PopId(pop), var, &v).map_err(to_py),
-            Inner::Built(n) => n.set_state(PopId(pop), var, &v).map_err(to_py),
+            Inner::Building(b) if first.is_none() => {
+                b.set_state(PopId(pop), var, &v).map_err(to_py)
+            }
+            Inner::Building(_) => Err(invalid_parameter(
+                "`first` needs a built network (call build first)",
+            )),
+            Inner::Built(n) => n
+                .set_state_range(PopId(pop), var, first.unwrap_or(0), &v)
+                .map_err(to_py),
             Inner::Poisoned => Err(invalid_parameter("the network failed to build")),
         }
     }
@@ -450,11 +652,7 @@ impl PyNetwork {
         var: &str,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let net = self.built()?;
-        Ok(net
-            .state(PopId(pop), var)
-            .map_err(to_py)?
-            .to_vec()
-            .into_pyarray(py))
+        Ok(net.state(PopId(pop), var).map_err(to_py)?.into_pyarray(py))
     }
 
     /// Builds the network now (the first `run` does it otherwise).
@@ -533,8 +731,12 @@ impl PyNetwork {
         to_step: u64,
     ) -> PyResult<Bound<'py, PyArray1<u32>>> {
         let net = self.built_ref()?;
+        let n = net
+            .recorded_population(SpikeRecId(rec))
+            .and_then(|p| net.population(p))
+            .map_err(to_py)?
+            .len;
         let r = net.try_spikes(SpikeRecId(rec)).map_err(to_py)?;
-        let n = r.ids.iter().map(|&i| i as usize + 1).max().unwrap_or(0);
         Ok(r.counts(n, from_step, to_step).into_pyarray(py))
     }
 
@@ -616,6 +818,12 @@ impl PyNetwork {
     #[getter]
     fn built_flag(&self) -> bool {
         matches!(self.inner, Inner::Built(_))
+    }
+}
+
+impl PyNetwork {
+    fn len_of(&mut self, pop: usize) -> PyResult<usize> {
+        b_len(self.builder()?, pop)
     }
 }
 

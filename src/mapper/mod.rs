@@ -180,8 +180,7 @@ mod tests {
     }
 }
 
-pub mod spiking_neurons;
-pub mod spiking_vsa_ogm;
-pub use spiking_vsa_ogm::{
-    PopulationSpikes, SpikeStats, SpikingPath, SpikingVsaOgm, SpikingVsaOgmConfig,
+pub mod spiking;
+pub use spiking::{
+    MapperPopulations, PopulationSpikes, SpikeStats, SpikingVsaOgm, SpikingVsaOgmConfig,
 };

@@ -59,20 +59,24 @@
 //! synapse of delay [`phase_to_delay`]`(theta, P)` (in `[1, P]`) and weight
 //! `r`; the ring then needs at least `P + 1` slots, i.e. one full cycle.
 
+mod event;
 mod network;
 mod noise;
 mod population;
 mod projection;
 mod recorder;
 
-pub use network::{Network, NetworkBuilder, PopId, PopulationInfo, ProjId, SpikeRecId, StateRecId};
-pub use noise::Noise;
+pub use network::{
+    Mode, Network, NetworkBuilder, NetworkStats, PopId, PopulationInfo, PopulationStats, ProjId,
+    SpikeRecId, StateRecId,
+};
+pub use noise::{quantize_significant, Noise};
 pub use projection::{Connectivity, Delays, Weights};
 pub use recorder::{SpikeRecord, StateRecord};
 pub use spikemap_neurons::phase::{
     phase_to_delay, phase_to_position, position_to_phase, signed_position,
 };
 pub use spikemap_neurons::{
-    CubaLif, LifParams, NeuronModel, PeriodicSource, PhaseDiff, PhaseMult, PhaseSum, PoissonSource,
-    Resonator, ResonatorParams, SpikeTimesSource,
+    CubaLif, FractionalBinder, LifParams, NeuronModel, PeriodicSource, PhaseDiff, PhaseMult,
+    PhaseSum, PoissonSource, RateReadout, Resonator, ResonatorParams, SpikeInput, SpikeTimesSource,
 };

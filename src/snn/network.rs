@@ -2,8 +2,11 @@
 
 use spikemap_neurons::{NeuronModel, StepCtx};
 
-use super::noise::Noise;
-use super::population::{Population, PopulationDyn};
+use std::collections::BTreeMap;
+
+use super::event::{EventPopDyn, Scheduler};
+use super::noise::{quantize_significant, Noise};
+use super::population::{PopMeta, Population, PopulationDyn};
 use super::projection::{Connectivity, Delays, Layout, Projection, Weights};
 use super::recorder::{SpikeRecord, SpikeRecorder, StateRecord, StateRecorder};
 use crate::error::{require_positive, require_probability, Error, Result};
@@ -40,6 +43,87 @@ pub struct PopulationInfo {
     pub channels: &'static [&'static str],
 }
 
+/// How a network advances its neurons (the same spikes either way; see
+/// [`crate::snn`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Mode {
+    /// Every neuron is stepped at every step (dense drive: LIF networks
+    /// like CUBA, Poisson sources).
+    Clock,
+    /// A neuron is touched only when an input reaches it or its predicted
+    /// spike is due, and steps where nothing happens are skipped; every
+    /// model must be [`NeuronModel::EVENT_DRIVEN`].
+    Event,
+    /// `Event` when every population's model can run event-driven (and
+    /// draws no per-step random numbers), else `Clock`.
+    #[default]
+    Auto,
+}
+
+impl Mode {
+    /// The mode's name (`clock`, `event`, `auto`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Clock => "clock",
+            Mode::Event => "event",
+            Mode::Auto => "auto",
+        }
+    }
+
+    /// Parses a name given by [`name`](Mode::name).
+    pub fn from_name(name: &str) -> Result<Mode> {
+        match name {
+            "clock" => Ok(Mode::Clock),
+            "event" => Ok(Mode::Event),
+            "auto" => Ok(Mode::Auto),
+            _ => Err(Error::param(
+                "mode",
+                format!("must be \"clock\", \"event\" or \"auto\", got {name:?}"),
+            )),
+        }
+    }
+}
+
+/// Activity of one population, counted by the engine.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct PopulationStats {
+    /// Spikes the population emitted (before transmission noise).
+    pub spikes: u64,
+    /// Of those, spikes dropped by its transmission noise.
+    pub dropped: u64,
+    /// Synaptic events delivered into it (one per spike per synapse).
+    pub events: u64,
+    /// Neuron updates computed (every neuron every step in the clock
+    /// mode; the touched neurons in the event mode).
+    pub updates: u64,
+}
+
+/// Activity counted by the engine since it was built or last reset.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct NetworkStats {
+    /// Steps run.
+    pub steps: u64,
+    /// Steps in which anything was computed (all of them in the clock mode).
+    pub active_steps: u64,
+    /// Per population, in creation order.
+    pub populations: Vec<PopulationStats>,
+}
+
+impl NetworkStats {
+    /// Spikes emitted by every population.
+    pub fn spikes(&self) -> u64 {
+        self.populations.iter().map(|p| p.spikes).sum()
+    }
+    /// Synaptic events delivered into every population.
+    pub fn events(&self) -> u64 {
+        self.populations.iter().map(|p| p.events).sum()
+    }
+    /// Neuron updates computed.
+    pub fn updates(&self) -> u64 {
+        self.populations.iter().map(|p| p.updates).sum()
+    }
+}
+
 /// Below this many synapse visits in one step a dense emission stays on one
 /// thread (thread hand-off costs more than it saves).
 const PARALLEL_MIN_SYNAPSE_OPS: usize = 1 << 16;
@@ -69,6 +153,7 @@ pub struct NetworkBuilder {
     max_delay_steps: u64,
     parallel_min_neurons: usize,
     direct_delivery: bool,
+    mode: Mode,
     pops: Vec<Box<dyn PopulationDyn>>,
     projections: Vec<Projection>,
     noise: Vec<Noise>,
@@ -87,6 +172,7 @@ impl NetworkBuilder {
             max_delay_steps: u16::MAX as u64,
             parallel_min_neurons: 8192,
             direct_delivery: true,
+            mode: Mode::Auto,
             pops: Vec::new(),
             projections: Vec::new(),
             noise: Vec::new(),
@@ -119,6 +205,12 @@ impl NetworkBuilder {
     /// (default 8192). Results do not depend on it.
     pub fn parallel_min_neurons(&mut self, n: usize) -> &mut Self {
         self.parallel_min_neurons = n.max(1);
+        self
+    }
+
+    /// The integration mode (default [`Mode::Auto`]).
+    pub fn mode(&mut self, mode: Mode) -> &mut Self {
+        self.mode = mode;
         self
     }
 
@@ -155,7 +247,7 @@ impl NetworkBuilder {
     fn max_delay_in_use(&self) -> Option<u64> {
         self.projections
             .iter()
-            .map(|p| p.delays.max() as u64 + self.noise[p.pre].jitter_steps as u64)
+            .map(|p| p.delays.max() as u64 + self.noise[p.pre].max_shift_steps(self.dt_ms))
             .max()
     }
 
@@ -251,7 +343,7 @@ impl NetworkBuilder {
             weights,
             delays,
         )?;
-        let longest = proj.delays.max() as u64 + self.noise[pre.0].jitter_steps as u64;
+        let longest = proj.delays.max() as u64 + self.noise[pre.0].max_shift_steps(self.dt_ms);
         if longest > self.max_delay_steps {
             return Err(Error::param(
                 "delays",
@@ -269,6 +361,7 @@ impl NetworkBuilder {
     pub fn set_noise(&mut self, pop: PopId, noise: Noise) -> Result<()> {
         self.check_pop(pop)?;
         require_probability("drop_prob", noise.drop_prob)?;
+        crate::error::require_non_negative("jitter_ms", noise.jitter_ms)?;
         let longest = self
             .projections
             .iter()
@@ -276,10 +369,10 @@ impl NetworkBuilder {
             .map(|p| p.delays.max() as u64)
             .max()
             .unwrap_or(0)
-            + noise.jitter_steps as u64;
+            + noise.max_shift_steps(self.dt_ms);
         if longest > self.max_delay_steps {
             return Err(Error::param(
-                "jitter_steps",
+                "jitter_ms",
                 format!(
                     "delay plus jitter of {longest} steps is longer than the ring allows ({} steps)",
                     self.max_delay_steps
@@ -311,7 +404,7 @@ impl NetworkBuilder {
     ) -> Result<StateRecId> {
         self.check_pop(pop)?;
         let p = &self.pops[pop.0];
-        let var = var_index(p.as_ref(), var)?;
+        let var = var_index(p.as_meta(), var)?;
         if let Some(&bad) = neurons.iter().find(|&&i| i as usize >= p.len()) {
             return Err(Error::IndexOutOfRange(format!(
                 "neuron {bad} in population `{}` of {}",
@@ -340,15 +433,35 @@ impl NetworkBuilder {
         set_column(self.pops[pop.0].as_mut(), var, values)
     }
 
-    /// Allocates the delay rings and the thread pool.
+    /// Allocates the delay rings, the thread pool and, in the event mode,
+    /// the scheduler (every neuron's first spike is predicted here).
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] (`mode`) when [`Mode::Event`] is asked
+    /// for a population whose model can not run event-driven.
     pub fn build(self) -> Result<Network> {
+        let capable = self.pops.iter().all(|p| p.event_capable());
+        let mode = match self.mode {
+            Mode::Clock => Mode::Clock,
+            Mode::Auto if capable && !self.pops.is_empty() => Mode::Event,
+            Mode::Auto => Mode::Clock,
+            Mode::Event => {
+                if let Some(p) = self.pops.iter().find(|p| !p.event_capable()) {
+                    return Err(Error::param(
+                        "mode",
+                        format!(
+                            "population `{}` ({}) can not run event-driven; use the clock mode",
+                            p.name(),
+                            p.model_name()
+                        ),
+                    ));
+                }
+                Mode::Event
+            }
+        };
         let longest = self.max_delay_in_use().unwrap_or(1).max(1);
         let slots = longest as usize + 1;
-        let mut pops = self.pops;
-        for p in pops.iter_mut() {
-            p.alloc_rings(slots);
-        }
-        let pool = if self.threads > 1 {
+        let pool = if self.threads > 1 && mode == Mode::Clock {
             Some(
                 rayon::ThreadPoolBuilder::new()
                     .num_threads(self.threads)
@@ -358,13 +471,29 @@ impl NetworkBuilder {
         } else {
             None
         };
-        let noise_rngs = (0..pops.len() as u64)
+        let n = self.pops.len();
+        let noise_rngs = (0..n as u64)
             .map(|i| Rng::stream(self.seed ^ 0x0015_E0F5_91CE, i))
             .collect();
-        let n = pops.len();
         let mut outgoing = vec![Vec::new(); n];
         for (k, p) in self.projections.iter().enumerate() {
             outgoing[p.pre].push(k);
+        }
+        let mut clock = Vec::new();
+        let mut event = Vec::new();
+        let mut sched = Scheduler::new(2 * slots);
+        if mode == Mode::Event {
+            for (k, p) in self.pops.into_iter().enumerate() {
+                let mut e = p.into_event(self.dt_ms);
+                e.alloc_slots(slots);
+                e.schedule_all(0, &mut sched, k as u32);
+                event.push(e);
+            }
+        } else {
+            for mut p in self.pops {
+                p.alloc_rings(slots);
+                clock.push(p);
+            }
         }
         Ok(Network {
             dt_ms: self.dt_ms,
@@ -374,7 +503,12 @@ impl NetworkBuilder {
             parallel_min_neurons: self.parallel_min_neurons,
             direct_delivery: self.direct_delivery,
             pool,
-            pops,
+            mode,
+            clock,
+            event,
+            sched,
+            slot_busy: vec![false; if mode == Mode::Event { slots } else { 0 }],
+            due: Vec::new(),
             projections: self.projections,
             outgoing,
             noise: self.noise,
@@ -383,12 +517,16 @@ impl NetworkBuilder {
             state_recs: self.state_recs,
             spikes: vec![Vec::new(); n],
             jittered: Vec::new(),
-            synaptic_events: 0,
+            injected: vec![BTreeMap::new(); n],
+            stats: NetworkStats {
+                populations: vec![PopulationStats::default(); n],
+                ..NetworkStats::default()
+            },
         })
     }
 }
 
-fn var_index(p: &dyn PopulationDyn, var: &str) -> Result<usize> {
+fn var_index(p: &dyn PopMeta, var: &str) -> Result<usize> {
     p.vars().iter().position(|v| *v == var).ok_or_else(|| {
         Error::param(
             "var",
@@ -401,11 +539,13 @@ fn var_index(p: &dyn PopulationDyn, var: &str) -> Result<usize> {
     })
 }
 
-fn set_column(p: &mut dyn PopulationDyn, var: &str, values: &[f64]) -> Result<()> {
-    let k = var_index(p, var)?;
-    if values.len() != p.len() {
+fn check_values(p: &dyn PopMeta, first: usize, values: &[f64]) -> Result<()> {
+    if first
+        .checked_add(values.len())
+        .is_none_or(|end| end > p.len())
+    {
         return Err(Error::Shape(format!(
-            "{} values for population `{}` of {}",
+            "{} values from neuron {first} for population `{}` of {}",
             values.len(),
             p.name(),
             p.len()
@@ -418,6 +558,20 @@ fn set_column(p: &mut dyn PopulationDyn, var: &str, values: &[f64]) -> Result<()
             count: bad,
         });
     }
+    Ok(())
+}
+
+fn set_column(p: &mut dyn PopulationDyn, var: &str, values: &[f64]) -> Result<()> {
+    let k = var_index(p.as_meta(), var)?;
+    if values.len() != p.len() {
+        return Err(Error::Shape(format!(
+            "{} values for population `{}` of {}",
+            values.len(),
+            p.name(),
+            p.len()
+        )));
+    }
+    check_values(p.as_meta(), 0, values)?;
     p.column_mut(k).copy_from_slice(values);
     Ok(())
 }
@@ -432,7 +586,15 @@ pub struct Network {
     parallel_min_neurons: usize,
     direct_delivery: bool,
     pool: Option<rayon::ThreadPool>,
-    pops: Vec<Box<dyn PopulationDyn>>,
+    mode: Mode,
+    /// Populations of the clock mode (empty in the event mode).
+    clock: Vec<Box<dyn PopulationDyn>>,
+    /// Populations of the event mode (empty in the clock mode).
+    event: Vec<Box<dyn EventPopDyn>>,
+    sched: Scheduler,
+    /// Event mode: ring slots that hold inputs of some population.
+    slot_busy: Vec<bool>,
+    due: Vec<(u32, u32)>,
     projections: Vec<Projection>,
     outgoing: Vec<Vec<usize>>,
     noise: Vec<Noise>,
@@ -441,13 +603,20 @@ pub struct Network {
     state_recs: Vec<StateRecorder>,
     spikes: Vec<Vec<(u32, f64)>>,
     jittered: Vec<(u32, f64, i32)>,
-    synaptic_events: u64,
+    /// Host-injected spikes per population, by step.
+    injected: Vec<BTreeMap<u64, Vec<(u32, f64)>>>,
+    stats: NetworkStats,
 }
 
 impl Network {
     /// The time step (ms).
     pub fn dt_ms(&self) -> f64 {
         self.dt_ms
+    }
+
+    /// The integration mode in use ([`Mode::Clock`] or [`Mode::Event`]).
+    pub fn mode(&self) -> Mode {
+        self.mode
     }
 
     /// Steps run so far (the index of the next step).
@@ -460,14 +629,29 @@ impl Network {
         self.slots
     }
 
-    /// Size of the thread pool.
+    /// Size of the thread pool (the event mode runs on one thread).
     pub fn threads(&self) -> usize {
         self.threads
     }
 
-    /// Synapse visits so far (one per spike per outgoing synapse delivered).
+    /// Synaptic events delivered so far (one per spike per outgoing synapse).
     pub fn synaptic_events(&self) -> u64 {
-        self.synaptic_events
+        self.stats.events()
+    }
+
+    /// Activity counted since the network was built or
+    /// [`reset_stats`](Network::reset_stats) was called.
+    pub fn stats(&self) -> &NetworkStats {
+        &self.stats
+    }
+
+    /// Sets every counter of [`stats`](Network::stats) to 0.
+    pub fn reset_stats(&mut self) {
+        let n = self.stats.populations.len();
+        self.stats = NetworkStats {
+            populations: vec![PopulationStats::default(); n],
+            ..NetworkStats::default()
+        };
     }
 
     /// Number of synapses of every projection.
@@ -475,9 +659,11 @@ impl Network {
         self.projections.iter().map(|p| p.synapse_count()).sum()
     }
 
-    /// Bytes held by states, rings and synapses.
+    /// Bytes held by states, rings, schedules and synapses.
     pub fn memory_bytes(&self) -> usize {
-        self.pops.iter().map(|p| p.memory_bytes()).sum::<usize>()
+        self.clock.iter().map(|p| p.memory_bytes()).sum::<usize>()
+            + self.event.iter().map(|p| p.memory_bytes()).sum::<usize>()
+            + self.sched.memory_bytes()
             + self
                 .projections
                 .iter()
@@ -487,12 +673,12 @@ impl Network {
 
     /// Number of populations.
     pub fn population_count(&self) -> usize {
-        self.pops.len()
+        self.spikes.len()
     }
 
     /// A summary of population `pop`.
     pub fn population(&self, pop: PopId) -> Result<PopulationInfo> {
-        let p = self.pop(pop)?;
+        let p = self.meta(pop)?;
         Ok(PopulationInfo {
             name: p.name().to_string(),
             len: p.len(),
@@ -502,27 +688,115 @@ impl Network {
         })
     }
 
-    fn pop(&self, pop: PopId) -> Result<&dyn PopulationDyn> {
-        self.pops.get(pop.0).map(|p| p.as_ref()).ok_or_else(|| {
+    /// The population called `name`.
+    pub fn population_id(&self, name: &str) -> Option<PopId> {
+        (0..self.population_count())
+            .find(|&k| self.meta(PopId(k)).is_ok_and(|p| p.name() == name))
+            .map(PopId)
+    }
+
+    fn meta(&self, pop: PopId) -> Result<&dyn PopMeta> {
+        let found = match self.mode {
+            Mode::Event => self.event.get(pop.0).map(|p| p.as_meta()),
+            _ => self.clock.get(pop.0).map(|p| p.as_meta()),
+        };
+        found.ok_or_else(|| {
             Error::IndexOutOfRange(format!(
                 "population {} (the network has {})",
                 pop.0,
-                self.pops.len()
+                self.population_count()
             ))
         })
     }
 
-    /// Current values of state variable `var` of every neuron of `pop`.
-    pub fn state(&self, pop: PopId, var: &str) -> Result<&[f64]> {
-        let p = self.pop(pop)?;
-        let k = var_index(p, var)?;
-        Ok(p.column(k))
+    /// Current values of state variable `var` of every neuron of `pop`
+    /// (at the start of step [`current_step`](Network::current_step)).
+    pub fn state(&self, pop: PopId, var: &str) -> Result<Vec<f64>> {
+        let k = var_index(self.meta(pop)?, var)?;
+        Ok(match self.mode {
+            Mode::Event => {
+                let p = &self.event[pop.0];
+                (0..p.len()).map(|i| p.read_at(i, k, self.step)).collect()
+            }
+            _ => self.clock[pop.0].column(k).to_vec(),
+        })
     }
 
     /// Overwrites state variable `var` of every neuron of `pop`.
     pub fn set_state(&mut self, pop: PopId, var: &str, values: &[f64]) -> Result<()> {
-        self.pop(pop)?;
-        set_column(self.pops[pop.0].as_mut(), var, values)
+        self.set_state_range(pop, var, 0, values)
+    }
+
+    /// Overwrites state variable `var` of neurons `first .. first +
+    /// values.len()` of `pop` (the rest keep theirs), as of the start of
+    /// step [`current_step`](Network::current_step).
+    pub fn set_state_range(
+        &mut self,
+        pop: PopId,
+        var: &str,
+        first: usize,
+        values: &[f64],
+    ) -> Result<()> {
+        let meta = self.meta(pop)?;
+        let k = var_index(meta, var)?;
+        check_values(meta, first, values)?;
+        match self.mode {
+            Mode::Event => {
+                self.sched.set_now(self.step);
+                self.event[pop.0].write_range(
+                    k,
+                    first,
+                    values,
+                    self.step,
+                    &mut self.sched,
+                    pop.0 as u32,
+                );
+            }
+            _ => {
+                self.clock[pop.0].column_mut(k)[first..first + values.len()]
+                    .copy_from_slice(values);
+            }
+        }
+        Ok(())
+    }
+
+    /// Schedules host spikes `(neuron, step, payload)` of population `pop`:
+    /// at that step the population emits them (after its own spikes, in
+    /// the order given), through its noise and projections like any other
+    /// spike. Meant for [`spikemap_neurons::SpikeInput`] populations.
+    ///
+    /// # Errors
+    /// [`Error::IndexOutOfRange`] for an unknown population or neuron,
+    /// [`Error::InvalidParameter`] for a step before
+    /// [`current_step`](Network::current_step), [`Error::NonFinite`] for a
+    /// non-finite payload; nothing is scheduled then.
+    pub fn inject(&mut self, pop: PopId, spikes: &[(u32, u64, f64)]) -> Result<()> {
+        let n = self.meta(pop)?.len();
+        if let Some(&(i, _, _)) = spikes.iter().find(|s| s.0 as usize >= n) {
+            return Err(Error::IndexOutOfRange(format!(
+                "neuron {i} in a population of {n}"
+            )));
+        }
+        if let Some(&(_, s, _)) = spikes.iter().find(|s| s.1 < self.step) {
+            return Err(Error::param(
+                "step",
+                format!("step {s} has already run (the next step is {})", self.step),
+            ));
+        }
+        let bad = spikes.iter().filter(|s| !s.2.is_finite()).count();
+        if bad > 0 {
+            return Err(Error::NonFinite {
+                name: "payloads",
+                count: bad,
+            });
+        }
+        for &(i, s, payload) in spikes {
+            self.injected[pop.0]
+                .entry(s)
+                .or_default()
+                .push((i, payload));
+        }
+        Ok(())
     }
 
     /// What spike recorder `rec` holds.
@@ -551,6 +825,14 @@ impl Network {
             .ok_or_else(|| Error::IndexOutOfRange(format!("state recorder {}", rec.0)))
     }
 
+    /// The population spike recorder `rec` records.
+    pub fn recorded_population(&self, rec: SpikeRecId) -> Result<PopId> {
+        self.spike_recs
+            .get(rec.0)
+            .map(|r| PopId(r.pop))
+            .ok_or_else(|| Error::IndexOutOfRange(format!("spike recorder {}", rec.0)))
+    }
+
     /// Empties every recorder (the network state is kept).
     pub fn clear_records(&mut self) {
         for r in &mut self.spike_recs {
@@ -562,6 +844,18 @@ impl Network {
         }
     }
 
+    /// Empties spike recorder `rec` (the others keep their spikes).
+    pub fn clear_spikes(&mut self, rec: SpikeRecId) -> Result<()> {
+        let r = self
+            .spike_recs
+            .get_mut(rec.0)
+            .ok_or_else(|| Error::IndexOutOfRange(format!("spike recorder {}", rec.0)))?;
+        r.record.ids.clear();
+        r.record.steps.clear();
+        r.record.payloads.clear();
+        Ok(())
+    }
+
     /// Runs for `duration_ms`, rounded to the nearest whole step.
     pub fn run_ms(&mut self, duration_ms: f64) -> Result<()> {
         crate::error::require_non_negative("duration_ms", duration_ms)?;
@@ -571,12 +865,19 @@ impl Network {
 
     /// Runs `steps` steps.
     pub fn run(&mut self, steps: u64) {
-        for _ in 0..steps {
-            self.step_once();
+        let end = self.step.saturating_add(steps);
+        self.stats.steps += end - self.step;
+        match self.mode {
+            Mode::Event => self.run_event(end),
+            _ => {
+                while self.step < end {
+                    self.step_clock();
+                }
+            }
         }
     }
 
-    fn step_once(&mut self) {
+    fn step_clock(&mut self) {
         let n = self.step;
         let slot = (n % self.slots as u64) as usize;
         let ctx = StepCtx {
@@ -584,67 +885,39 @@ impl Network {
             dt_ms: self.dt_ms,
         };
         // 1-3. Deliver what is due now, update, threshold, reset.
-        for (p, spikes) in self.pops.iter_mut().zip(self.spikes.iter_mut()) {
+        for (k, (p, spikes)) in self
+            .clock
+            .iter_mut()
+            .zip(self.spikes.iter_mut())
+            .enumerate()
+        {
             spikes.clear();
             let chunks = match &self.pool {
                 Some(_) if p.len() >= self.parallel_min_neurons => 2 * self.threads,
                 _ => 1,
             };
             p.step(&ctx, slot, self.pool.as_ref(), chunks, spikes);
+            self.stats.populations[k].updates += p.len() as u64;
         }
-        // 4. Record.
-        for r in &mut self.spike_recs {
-            for &(i, payload) in &self.spikes[r.pop] {
-                r.record.ids.push(i);
-                r.record.steps.push(n);
-                r.record.payloads.push(payload);
-            }
-        }
-        for r in &mut self.state_recs {
-            if n % r.every == 0 {
-                let col = self.pops[r.pop].column(r.var);
-                r.record.steps.push(n);
-                r.record
-                    .values
-                    .extend(r.record.neurons.iter().map(|&i| col[i as usize]));
-            }
-        }
+        self.stats.active_steps += 1;
+        self.after_update(n);
         // 5. Emit into the targets' rings (noise first).
-        for pre in 0..self.pops.len() {
-            if self.spikes[pre].is_empty() || self.outgoing[pre].is_empty() {
+        for pre in 0..self.clock.len() {
+            if !self.apply_noise(pre) {
                 continue;
             }
             let noise = self.noise[pre];
-            let rng = &mut self.noise_rngs[pre];
-            self.jittered.clear();
-            for &(i, payload) in &self.spikes[pre] {
-                if noise.drop_prob > 0.0 && rng.bernoulli(noise.drop_prob) {
-                    continue;
-                }
-                let shift = if noise.jitter_steps > 0 {
-                    let j = noise.jitter_steps as u64;
-                    rng.below(2 * j + 1) as i32 - j as i32
-                } else {
-                    0
-                };
-                self.jittered.push((i, payload, shift));
-            }
             for &k in &self.outgoing[pre] {
                 let proj = &self.projections[k];
-                let target = &mut self.pops[proj.post];
-                let ops: usize = self
-                    .jittered
-                    .iter()
-                    .map(|s| proj.row_len(s.0 as usize))
-                    .sum();
-                self.synaptic_events += ops as u64;
+                let target = &mut self.clock[proj.post];
+                self.stats.populations[proj.post].events += emitted_events(proj, &self.jittered);
                 if target.per_event() {
-                    proj.emit_events(&self.jittered, n, target.event_ring());
+                    proj.emit_events(&self.jittered, n, target.event_ring(), false, None);
                     continue;
                 }
                 // Delay-1 synapses into an additive target (no jitter):
                 // add into the state now, as delivery at step n + 1 would.
-                if self.direct_delivery && noise.jitter_steps == 0 && proj.all_delays_one() {
+                if self.direct_delivery && noise.jitter_ms == 0.0 && proj.all_delays_one() {
                     if let Some(col) = target.additive_column(proj.channel) {
                         proj.emit_direct(&self.jittered, target.column_mut(col));
                         continue;
@@ -656,7 +929,8 @@ impl Network {
                 proj.mark_slots(&self.jittered, n, dirty);
                 match (&self.pool, &proj.layout) {
                     (Some(pool), Layout::Dense)
-                        if ops >= PARALLEL_MIN_SYNAPSE_OPS && n_post >= 2 * self.threads =>
+                        if self.jittered.len() * n_post >= PARALLEL_MIN_SYNAPSE_OPS
+                            && n_post >= 2 * self.threads =>
                     {
                         emit_dense_parallel(
                             proj,
@@ -676,6 +950,197 @@ impl Network {
         }
         self.step += 1;
     }
+
+    /// Host spikes, spike counts and recorders after the update of step `n`.
+    fn after_update(&mut self, n: u64) {
+        for (k, inj) in self.injected.iter_mut().enumerate() {
+            if inj.first_key_value().is_some_and(|(&s, _)| s == n) {
+                let (_, list) = inj.pop_first().expect("checked");
+                self.spikes[k].extend(list);
+            }
+        }
+        for (st, sp) in self.stats.populations.iter_mut().zip(&self.spikes) {
+            st.spikes += sp.len() as u64;
+        }
+        // 4. Record.
+        for r in &mut self.spike_recs {
+            for &(i, payload) in &self.spikes[r.pop] {
+                r.record.ids.push(i);
+                r.record.steps.push(n);
+                r.record.payloads.push(payload);
+            }
+        }
+        for r in &mut self.state_recs {
+            if n % r.every == 0 {
+                r.record.steps.push(n);
+                match self.mode {
+                    Mode::Event => {
+                        let p = &self.event[r.pop];
+                        r.record.values.extend(
+                            r.record
+                                .neurons
+                                .iter()
+                                .map(|&i| p.read_at(i as usize, r.var, n + 1)),
+                        );
+                    }
+                    _ => {
+                        let col = self.clock[r.pop].column(r.var);
+                        r.record
+                            .values
+                            .extend(r.record.neurons.iter().map(|&i| col[i as usize]));
+                    }
+                }
+            }
+        }
+    }
+
+    /// Passes population `pre`'s spikes through its noise into
+    /// `self.jittered`; false when nothing is to be emitted.
+    fn apply_noise(&mut self, pre: usize) -> bool {
+        if self.spikes[pre].is_empty() || self.outgoing[pre].is_empty() {
+            return false;
+        }
+        let noise = self.noise[pre];
+        let rng = &mut self.noise_rngs[pre];
+        self.jittered.clear();
+        let mut dropped = 0;
+        for &(i, payload) in &self.spikes[pre] {
+            if noise.drop_prob > 0.0 && rng.bernoulli(noise.drop_prob) {
+                dropped += 1;
+                continue;
+            }
+            let shift = if noise.jitter_ms > 0.0 {
+                let u = rng.uniform_range(-noise.jitter_ms, noise.jitter_ms);
+                (u / self.dt_ms).round() as i32
+            } else {
+                0
+            };
+            let payload = quantize_significant(payload, noise.payload_bits);
+            self.jittered.push((i, payload, shift));
+        }
+        self.stats.populations[pre].dropped += dropped;
+        !self.jittered.is_empty()
+    }
+
+    /// The event mode's loop: from one step with work to the next.
+    fn run_event(&mut self, end: u64) {
+        while self.step < end {
+            match self.next_active_step(end) {
+                Some(n) => {
+                    self.step = n;
+                    self.step_event(n);
+                    self.step = n + 1;
+                }
+                None => self.step = end,
+            }
+        }
+        self.sched.set_now(self.step);
+    }
+
+    /// The first step in `[current, end)` with inputs due, a predicted
+    /// spike, host spikes or a state sample.
+    fn next_active_step(&mut self, end: u64) -> Option<u64> {
+        let mut m = self.step;
+        while m < end {
+            self.sched.set_now(m);
+            let mut limit = end.min(m + self.sched_span());
+            let mut exact = None;
+            for inj in &self.injected {
+                if let Some((&s, _)) = inj.first_key_value() {
+                    if s < limit {
+                        limit = s;
+                        exact = Some(s);
+                    }
+                }
+            }
+            for r in &self.state_recs {
+                let s = m.div_ceil(r.every) * r.every;
+                if s < limit {
+                    limit = s;
+                    exact = Some(s);
+                }
+            }
+            if let Some(s) = self.sched.overflow_min() {
+                if s < limit {
+                    limit = s;
+                    exact = Some(s);
+                }
+            }
+            let r = self.slots as u64;
+            for s in m..limit {
+                if self.slot_busy[(s % r) as usize] || self.sched.has(s) {
+                    return Some(s);
+                }
+            }
+            if exact.is_some() {
+                return exact;
+            }
+            m = limit;
+        }
+        None
+    }
+
+    /// How far ahead one scan may look: the wheel's horizon and one ring turn.
+    fn sched_span(&self) -> u64 {
+        self.slots as u64
+    }
+
+    fn step_event(&mut self, n: u64) {
+        let slot = (n % self.slots as u64) as usize;
+        self.slot_busy[slot] = false;
+        self.sched.set_now(n);
+        let mut due = std::mem::take(&mut self.due);
+        self.sched.take(n, &mut due);
+        for &(p, i) in &due {
+            self.event[p as usize].push_due(i, n);
+        }
+        self.sched.give_back(n, due);
+        // 1-3. Deliver, update, threshold, reset: only touched and due neurons.
+        for (k, (p, spikes)) in self
+            .event
+            .iter_mut()
+            .zip(self.spikes.iter_mut())
+            .enumerate()
+        {
+            spikes.clear();
+            self.stats.populations[k].updates +=
+                p.process(n, slot, spikes, &mut self.sched, k as u32);
+        }
+        self.stats.active_steps += 1;
+        self.after_update(n);
+        // 5. Emit into the targets' input lists (noise first).
+        for pre in 0..self.event.len() {
+            if !self.apply_noise(pre) {
+                continue;
+            }
+            let noise = self.noise[pre];
+            for &k in &self.outgoing[pre] {
+                let proj = &self.projections[k];
+                let target = &mut self.event[proj.post];
+                self.stats.populations[proj.post].events += emitted_events(proj, &self.jittered);
+                let direct = self.direct_delivery
+                    && noise.jitter_ms == 0.0
+                    && proj.all_delays_one()
+                    && !target.per_event()
+                    && target.additive_column(proj.channel).is_some();
+                proj.emit_events(
+                    &self.jittered,
+                    n,
+                    target.slots_mut(),
+                    direct,
+                    Some(&mut self.slot_busy),
+                );
+            }
+        }
+    }
+}
+
+/// Synaptic events the spikes make through `proj`.
+fn emitted_events(proj: &Projection, spikes: &[(u32, f64, i32)]) -> u64 {
+    spikes
+        .iter()
+        .map(|s| proj.row_len(s.0 as usize) as u64)
+        .sum()
 }
 
 /// Splits the targets of a dense projection over the pool: thread `t` owns

@@ -3,11 +3,12 @@
 use rayon::prelude::*;
 use spikemap_neurons::{NeuronModel, StepCtx};
 
+use super::event::{EventPopDyn, EventPopulation};
 use super::projection::Event;
 use crate::rng::Rng;
 
-/// The engine's view of a population, whatever its model.
-pub(crate) trait PopulationDyn: Send {
+/// What the engine knows of a population in either integration mode.
+pub(crate) trait PopMeta {
     fn name(&self) -> &str;
     fn len(&self) -> usize;
     fn model_name(&self) -> &'static str;
@@ -17,6 +18,17 @@ pub(crate) trait PopulationDyn: Send {
     /// The state column that channel `channel` adds into, for models whose
     /// input is a plain addition (see `NeuronModel::ADDITIVE_INPUT`).
     fn additive_column(&self, channel: usize) -> Option<usize>;
+}
+
+/// The engine's view of a clock-driven population, whatever its model.
+pub(crate) trait PopulationDyn: PopMeta + Send + Sync {
+    /// True when the model can run event-driven (and draws no random
+    /// numbers per step).
+    fn as_meta(&self) -> &dyn PopMeta;
+    fn event_capable(&self) -> bool;
+    /// The same neurons as an event-driven population (only when
+    /// [`event_capable`](PopulationDyn::event_capable)).
+    fn into_event(self: Box<Self>, dt_ms: f64) -> Box<dyn EventPopDyn>;
     /// Allocates the input rings with `slots` slots.
     fn alloc_rings(&mut self, slots: usize);
     /// The accumulation ring, slot-major: `[(slot * C + c) * n + j]`, and
@@ -100,7 +112,7 @@ impl<M: NeuronModel> Population<M> {
     }
 }
 
-impl<M: NeuronModel> PopulationDyn for Population<M> {
+impl<M: NeuronModel> PopMeta for Population<M> {
     fn name(&self) -> &str {
         &self.name
     }
@@ -121,6 +133,22 @@ impl<M: NeuronModel> PopulationDyn for Population<M> {
     }
     fn additive_column(&self, channel: usize) -> Option<usize> {
         M::ADDITIVE_INPUT.get(channel).copied()
+    }
+}
+
+impl<M: NeuronModel> PopulationDyn for Population<M> {
+    fn as_meta(&self) -> &dyn PopMeta {
+        self
+    }
+
+    fn event_capable(&self) -> bool {
+        M::EVENT_DRIVEN && !M::USES_RANDOM
+    }
+
+    fn into_event(self: Box<Self>, dt_ms: f64) -> Box<dyn EventPopDyn> {
+        debug_assert!(self.event_capable());
+        let states = (0..self.n).map(|j| self.gather(j)).collect();
+        Box::new(EventPopulation::new(self.name, self.model, states, dt_ms))
     }
 
     fn alloc_rings(&mut self, slots: usize) {

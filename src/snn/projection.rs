@@ -25,6 +25,16 @@ pub enum Connectivity {
     /// Source `i` to target `i` (the populations must have the same size);
     /// per-synapse arrays are indexed by `i`.
     OneToOne,
+    /// `blocks` equal diagonal blocks: the sources of block `b` (indices
+    /// `b n_pre / blocks ..`) connect all-to-all to the targets of block
+    /// `b`. Per-synapse arrays describe one block, row-major
+    /// (`local_pre * (n_post / blocks) + local_post`), and every block
+    /// shares them: the same local wiring repeated without copies (one
+    /// readout per memory tile, say).
+    BlockDiagonal {
+        /// Number of blocks (divides both population sizes).
+        blocks: usize,
+    },
     /// Explicit synapse list `(pre[k], post[k])`; per-synapse arrays follow
     /// this list's order. Stored as CSR by source, keeping the list's order
     /// within each source's row (which fixes the delivery order).
@@ -103,6 +113,7 @@ impl Delays {
 pub(crate) enum Layout {
     Dense,
     OneToOne,
+    Blocks { pre_b: usize, post_b: usize },
     Csr { row_ptr: Vec<usize>, cols: Vec<u32> },
 }
 
@@ -163,6 +174,9 @@ pub(crate) struct Projection {
 pub(crate) struct Event {
     pub target: u32,
     pub channel: u16,
+    /// A delay-1 input into an additive model, added on its own (the
+    /// clock mode's direct shortcut) rather than summed with the slot.
+    pub direct: bool,
     pub value: f64,
 }
 
@@ -187,6 +201,15 @@ impl Projection {
                     )));
                 }
                 (Layout::OneToOne, n_pre, None)
+            }
+            Connectivity::BlockDiagonal { blocks } => {
+                if blocks == 0 || n_pre % blocks != 0 || n_post % blocks != 0 {
+                    return Err(Error::Shape(format!(
+                        "{blocks} diagonal blocks do not divide {n_pre} sources and {n_post} targets"
+                    )));
+                }
+                let (pre_b, post_b) = (n_pre / blocks, n_post / blocks);
+                (Layout::Blocks { pre_b, post_b }, pre_b * post_b, None)
             }
             Connectivity::Pairs { pre: pi, post: po } => {
                 if pi.len() != po.len() {
@@ -303,6 +326,7 @@ impl Projection {
         match &self.layout {
             Layout::Dense => self.n_pre * self.n_post,
             Layout::OneToOne => self.n_pre,
+            Layout::Blocks { post_b, .. } => self.n_pre * post_b,
             Layout::Csr { cols, .. } => cols.len(),
         }
     }
@@ -336,6 +360,13 @@ impl Projection {
                 }
             }
             Layout::OneToOne => f(i, i),
+            Layout::Blocks { pre_b, post_b } => {
+                let (b, local) = (i / pre_b, i % pre_b);
+                let (first, base) = (b * post_b, local * post_b);
+                for c in 0..*post_b {
+                    f(first + c, base + c);
+                }
+            }
             Layout::Csr { row_ptr, cols } => {
                 let start = row_ptr[i];
                 for (off, &j) in cols[start..row_ptr[i + 1]].iter().enumerate() {
@@ -350,6 +381,7 @@ impl Projection {
         match &self.layout {
             Layout::Dense => self.n_post,
             Layout::OneToOne => 1,
+            Layout::Blocks { post_b, .. } => *post_b,
             Layout::Csr { row_ptr, .. } => row_ptr[i + 1] - row_ptr[i],
         }
     }
@@ -456,15 +488,21 @@ impl Projection {
         spikes: &[(u32, f64, i32)],
         step: u64,
         ring: &mut [Vec<Event>],
+        direct: bool,
+        mut busy: Option<&mut [bool]>,
     ) {
         let slots = ring.len() as u64;
         for &(i, payload, shift) in spikes {
             self.for_row(i as usize, |j, k| {
                 let d = effective_delay(self.delays.get(k), shift);
                 let slot = ((step + d) % slots) as usize;
+                if let Some(b) = busy.as_deref_mut() {
+                    b[slot] = true;
+                }
                 ring[slot].push(Event {
                     target: j as u32,
                     channel: self.channel as u16,
+                    direct,
                     value: self.weights.get(k) * payload,
                 });
             });

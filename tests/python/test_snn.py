@@ -87,7 +87,7 @@ def test_noise_is_seeded() -> None:
         src = net.add_poisson("p", 50, rate_hz=100.0)
         res = net.add_lif("lif", 50, v_rest_mv=-65.0, v_init_mv=-65.0)
         net.connect_one_to_one(src, res, "exc", weights=20.0, delays=5)
-        net.set_noise(src, jitter_steps=2, drop_prob=0.3)
+        net.set_noise(src, jitter_ms=0.2, drop_prob=0.3)
         rec = net.record_spikes(res)
         net.run(2000)
         return net.spikes(rec)[1]

@@ -1,0 +1,142 @@
+//! Parameters of the spiking mapper.
+
+use crate::error::{require_non_negative, require_positive, require_probability, Error, Result};
+use crate::mapper::vsa_ogm::VsaOgmConfig;
+
+/// Largest steps per cycle: delays are `u16` steps and a readout needs one
+/// cycle of delay range.
+pub const MAX_STEPS_PER_CYCLE: u64 = 16_384;
+/// Largest readout window (cycles).
+pub const MAX_READOUT_CYCLES: u64 = 4096;
+/// Largest number of presentation slots per tile encoder.
+pub const MAX_POINTS_PER_CYCLE: usize = 64;
+
+/// Parameters of [`super::SpikingVsaOgm`]: the exact mapper's parameters
+/// (the same axes for the same seed) plus the spiking knobs.
+///
+/// The hardware knobs (`payload_bits`, `weight_bits`) default to 0, which
+/// changes nothing: full f64 payloads and weights.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SpikingVsaOgmConfig {
+    /// The VSA-OGM parameters (dimension, length scale, tiles, entropy
+    /// radii, seed of the axes and of the noise).
+    pub vsa: VsaOgmConfig,
+    /// Steps per cycle `P` (phase resolution `2 pi / P`), 4..=16384.
+    pub steps_per_cycle: u64,
+    /// Readout window `W` in cycles (>= 1): the memories are relayed for
+    /// `W` cycles with fresh noise each, and the readout counts for `W P`
+    /// steps.
+    pub readout_cycles: u64,
+    /// Time step (ms); the cycle period is `P dt`.
+    pub dt_ms: f64,
+    /// Spike-time jitter (ms, uniform in `[-j, j]`, rounded to steps per
+    /// spike) on the binding and memory spikes; below `P dt / 2`.
+    pub jitter_ms: f64,
+    /// Probability that a binding or memory spike is lost.
+    pub drop_prob: f64,
+    /// Points each tile's encoder takes per cycle (>= 1).
+    pub points_per_cycle: usize,
+    /// Significant bits of graded spike payloads (0: f64): the point
+    /// coordinates and the memory amplitudes.
+    pub payload_bits: u8,
+    /// Significant bits of synaptic weights (0: f64): the memory kicks and
+    /// the readout weights.
+    pub weight_bits: u8,
+    /// Keep every spike of the last update and readout (for rasters).
+    pub record_spikes: bool,
+}
+
+impl Default for SpikingVsaOgmConfig {
+    /// The exact mapper's defaults with `P = 256`, `W = 4`, `dt = 0.1 ms`,
+    /// no noise, one point per cycle per tile, full precision.
+    fn default() -> Self {
+        SpikingVsaOgmConfig::from_exact(VsaOgmConfig::default())
+    }
+}
+
+impl SpikingVsaOgmConfig {
+    /// The default spiking knobs on top of an exact mapper's parameters.
+    pub fn from_exact(vsa: VsaOgmConfig) -> Self {
+        SpikingVsaOgmConfig {
+            vsa,
+            steps_per_cycle: 256,
+            readout_cycles: 4,
+            dt_ms: 0.1,
+            jitter_ms: 0.0,
+            drop_prob: 0.0,
+            points_per_cycle: 1,
+            payload_bits: 0,
+            weight_bits: 0,
+            record_spikes: false,
+        }
+    }
+
+    /// The cycle period `P dt` (ms).
+    pub fn period_ms(&self) -> f64 {
+        self.steps_per_cycle as f64 * self.dt_ms
+    }
+
+    /// The largest jitter in whole steps.
+    pub fn jitter_steps(&self) -> u64 {
+        (self.jitter_ms / self.dt_ms).round() as u64
+    }
+
+    /// Checks the spiking knobs (the VSA parameters are checked by the
+    /// exact mapper's constructor).
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming the first bad knob.
+    pub fn validate(&self) -> Result<()> {
+        let p = self.steps_per_cycle;
+        if !(4..=MAX_STEPS_PER_CYCLE).contains(&p) {
+            return Err(Error::param(
+                "steps_per_cycle",
+                format!("must lie in 4..={MAX_STEPS_PER_CYCLE}, got {p}"),
+            ));
+        }
+        if self.readout_cycles == 0 || self.readout_cycles > MAX_READOUT_CYCLES {
+            return Err(Error::param(
+                "readout_cycles",
+                format!(
+                    "must lie in 1..={MAX_READOUT_CYCLES}, got {}",
+                    self.readout_cycles
+                ),
+            ));
+        }
+        if self.points_per_cycle == 0 || self.points_per_cycle > MAX_POINTS_PER_CYCLE {
+            return Err(Error::param(
+                "points_per_cycle",
+                format!(
+                    "must lie in 1..={MAX_POINTS_PER_CYCLE}, got {}",
+                    self.points_per_cycle
+                ),
+            ));
+        }
+        require_positive("dt_ms", self.dt_ms)?;
+        require_non_negative("jitter_ms", self.jitter_ms)?;
+        require_probability("drop_prob", self.drop_prob)?;
+        if 2 * self.jitter_steps() >= p {
+            return Err(Error::param(
+                "jitter_ms",
+                format!(
+                    "must round to fewer than P / 2 = {} steps of {} ms, got {} ms",
+                    p / 2,
+                    self.dt_ms,
+                    self.jitter_ms
+                ),
+            ));
+        }
+        for (name, bits) in [
+            ("payload_bits", self.payload_bits),
+            ("weight_bits", self.weight_bits),
+        ] {
+            if bits > 52 {
+                return Err(Error::param(
+                    name,
+                    format!("must lie in 0..=52, got {bits}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,353 @@
+//! The event-driven mode against the clock mode: random networks of every
+//! event-driven model, with delays, graded spikes, jitter and drop-out,
+//! give the same spikes in both.
+
+use spikemap::rng::Rng;
+use spikemap::snn::{
+    Connectivity, Delays, FractionalBinder, Mode, Network, NetworkBuilder, Noise, PeriodicSource,
+    PhaseDiff, PhaseMult, PhaseSum, PopId, RateReadout, Resonator, ResonatorParams, SpikeInput,
+    SpikeRecId, SpikeTimesSource, Weights,
+};
+
+const P: u64 = 16;
+const DT: f64 = 0.5;
+
+struct Built {
+    net: Network,
+    recs: Vec<SpikeRecId>,
+    /// Populations whose payloads carry a resonator's rounding.
+    inexact: Vec<bool>,
+}
+
+/// A random network; the same `seed` gives the same network in either mode.
+fn random_network(seed: u64, mode: Mode) -> Built {
+    let mut rng = Rng::new(seed);
+    let period = P as f64 * DT;
+    let mut b = NetworkBuilder::new(DT).unwrap();
+    b.seed(seed).mode(mode);
+    let mut pops: Vec<(PopId, usize, &'static str)> = Vec::new();
+    let mut inexact = Vec::new();
+    let n_pops = 3 + rng.below(5) as usize;
+    // Sources first, so every target has something upstream.
+    let n = 1 + rng.below(6) as usize;
+    let phases = (0..n).map(|_| rng.uniform()).collect();
+    let payloads = (0..n).map(|_| 0.5 + rng.uniform()).collect();
+    let src = PeriodicSource::new(period, phases)
+        .with_payloads(payloads)
+        .active_between(0.0, period * (1 + rng.below(6)) as f64);
+    pops.push((b.add_population("periodic", n, src).unwrap(), n, "src"));
+    inexact.push(false);
+    let n = 1 + rng.below(4) as usize;
+    let times = (0..n)
+        .map(|_| {
+            let mut t: Vec<u64> = (0..rng.below(6)).map(|_| rng.below(120)).collect();
+            t.sort_unstable();
+            t
+        })
+        .collect();
+    pops.push((
+        b.add_population("times", n, SpikeTimesSource::from_steps(times))
+            .unwrap(),
+        n,
+        "src",
+    ));
+    inexact.push(false);
+    let n = 1 + rng.below(4) as usize;
+    pops.push((
+        b.add_population("input", n, SpikeInput).unwrap(),
+        n,
+        "input",
+    ));
+    inexact.push(false);
+    for k in 0..n_pops {
+        let n = 1 + rng.below(7) as usize;
+        let name = format!("p{k}");
+        let (id, kind) = match rng.below(6) {
+            0 => (
+                b.add_population(&name, n, PhaseSum::new(period)).unwrap(),
+                "ab",
+            ),
+            1 => (
+                b.add_population(&name, n, PhaseDiff::new(period)).unwrap(),
+                "ab",
+            ),
+            2 => (
+                b.add_population(&name, n, PhaseMult::new(period, 0.5 + 2.0 * rng.uniform()))
+                    .unwrap(),
+                "in",
+            ),
+            3 => (
+                b.add_population(&name, n, FractionalBinder::new(period))
+                    .unwrap(),
+                "binder",
+            ),
+            4 => {
+                // Frequencies off the step grid: no crossing sits on a boundary.
+                let freq_hz = 1000.0 / period * (0.7 + 0.6 * rng.uniform());
+                let tau_ms = if rng.bernoulli(0.5) {
+                    f64::INFINITY
+                } else {
+                    5.0 + 50.0 * rng.uniform()
+                };
+                let r = Resonator::new(ResonatorParams {
+                    freq_hz,
+                    tau_ms,
+                    v_th: 0.05,
+                });
+                (b.add_population(&name, n, r).unwrap(), "reim")
+            }
+            _ => {
+                let id = b
+                    .add_population(&name, n, RateReadout::new(period, 0.25))
+                    .unwrap();
+                let ws = rng.below(60) as f64;
+                b.set_state(id, "gain", &vec![0.3 + rng.uniform(); n])
+                    .unwrap();
+                b.set_state(id, "win_start", &vec![ws; n]).unwrap();
+                b.set_state(id, "win_end", &vec![ws + 20.0 + rng.below(80) as f64; n])
+                    .unwrap();
+                (id, "in")
+            }
+        };
+        pops.push((id, n, kind));
+        inexact.push(kind == "reim");
+    }
+    // Every non-source population gets one to three inputs from earlier ones.
+    for t in 3..pops.len() {
+        let (post, n_post, kind) = pops[t];
+        let channels: &[&str] = match kind {
+            "ab" => &["a", "b"],
+            "reim" => &["re", "im"],
+            "binder" => &["axis", "alpha"],
+            _ => &["in"],
+        };
+        for _ in 0..1 + rng.below(3) {
+            let (pre, n_pre, _) = pops[rng.below(t as u64) as usize];
+            if inexact[pops.iter().position(|p| p.0 == pre).unwrap()] {
+                inexact[t] = true;
+            }
+            let channel = channels[rng.below(channels.len() as u64) as usize];
+            let (conn, n_syn) = match rng.below(4) {
+                0 if n_pre == n_post => (Connectivity::OneToOne, n_pre),
+                1 => {
+                    let m = 1 + rng.below(8) as usize;
+                    let pre_i = (0..m).map(|_| rng.below(n_pre as u64) as u32).collect();
+                    let post_i = (0..m).map(|_| rng.below(n_post as u64) as u32).collect();
+                    (
+                        Connectivity::Pairs {
+                            pre: pre_i,
+                            post: post_i,
+                        },
+                        m,
+                    )
+                }
+                2 if n_pre % 2 == 0 && n_post % 2 == 0 => (
+                    Connectivity::BlockDiagonal { blocks: 2 },
+                    n_pre / 2 * n_post / 2,
+                ),
+                _ => (Connectivity::Dense, n_pre * n_post),
+            };
+            let weights = if rng.bernoulli(0.5) {
+                Weights::Uniform(0.2 + rng.uniform())
+            } else {
+                Weights::PerSynapse((0..n_syn).map(|_| rng.uniform() * 2.0 - 0.5).collect())
+            };
+            let delays = if rng.bernoulli(0.4) {
+                Delays::Uniform(1 + rng.below(2 * P))
+            } else {
+                Delays::PerSynapse((0..n_syn).map(|_| 1 + rng.below(2 * P) as u16).collect())
+            };
+            b.connect(pre, post, channel, conn, weights, delays)
+                .unwrap();
+        }
+    }
+    for &(id, _, _) in &pops {
+        if rng.bernoulli(0.3) {
+            b.set_noise(
+                id,
+                Noise {
+                    jitter_ms: DT * 2.5 * rng.uniform(),
+                    drop_prob: 0.2 * rng.uniform(),
+                    payload_bits: [0u8, 0, 4, 12][rng.below(4) as usize],
+                },
+            )
+            .unwrap();
+        }
+    }
+    let recs = pops.iter().map(|p| b.record_spikes(p.0).unwrap()).collect();
+    let mut net = b.build().unwrap();
+    let (input, n_in, _) = pops[2];
+    let injected: Vec<(u32, u64, f64)> = (0..rng.below(12))
+        .map(|_| {
+            (
+                rng.below(n_in as u64) as u32,
+                rng.below(150),
+                rng.uniform() * 3.0 - 1.0,
+            )
+        })
+        .collect();
+    net.inject(input, &injected).unwrap();
+    Built { net, recs, inexact }
+}
+
+#[test]
+fn event_mode_gives_the_clock_modes_spikes_on_random_networks() {
+    let mut total_spikes = 0;
+    for seed in 0..300 {
+        let mut clock = random_network(seed, Mode::Clock);
+        let mut event = random_network(seed, Mode::Event);
+        assert_eq!(clock.net.mode(), Mode::Clock);
+        assert_eq!(event.net.mode(), Mode::Event);
+        // Two runs: persistent state across calls.
+        for steps in [97, 143] {
+            clock.net.run(steps);
+            event.net.run(steps);
+        }
+        for (k, (&rc, &re)) in clock.recs.iter().zip(&event.recs).enumerate() {
+            let (a, b) = (clock.net.spikes(rc), event.net.spikes(re));
+            assert_eq!(a.ids, b.ids, "seed {seed} population {k}: ids");
+            assert_eq!(a.steps, b.steps, "seed {seed} population {k}: steps");
+            for (x, y) in a.payloads.iter().zip(&b.payloads) {
+                if clock.inexact[k] {
+                    assert!(
+                        (x - y).abs() <= 1e-9 * x.abs().max(1.0),
+                        "seed {seed}: {x} {y}"
+                    );
+                } else {
+                    assert_eq!(x, y, "seed {seed} population {k}: payloads");
+                }
+            }
+            total_spikes += a.len();
+        }
+        let (sc, se) = (clock.net.stats(), event.net.stats());
+        assert_eq!(sc.spikes(), se.spikes(), "seed {seed}");
+        assert_eq!(sc.events(), se.events(), "seed {seed}");
+        assert!(se.updates() <= sc.updates(), "seed {seed}");
+    }
+    // The networks are not silent.
+    assert!(total_spikes > 3000, "{total_spikes}");
+}
+
+#[test]
+fn event_mode_skips_work_and_counts_it() {
+    // One periodic source of 8 neurons into 8 resonators, 100 cycles.
+    let period = P as f64 * DT;
+    let build = |mode| {
+        let mut b = NetworkBuilder::new(DT).unwrap();
+        b.mode(mode);
+        let src = b
+            .add_population(
+                "src",
+                8,
+                PeriodicSource::new(period, (0..8).map(|k| k as f64 / 8.0).collect())
+                    .active_between(0.0, period),
+            )
+            .unwrap();
+        let res = b
+            .add_population(
+                "res",
+                8,
+                Resonator::new(ResonatorParams {
+                    freq_hz: 1000.0 / period,
+                    tau_ms: f64::INFINITY,
+                    v_th: 0.1,
+                }),
+            )
+            .unwrap();
+        // A kick of phase -0.2 rad: crossings fall inside steps, not on
+        // their boundaries (where rounding decides the step).
+        for (channel, w) in [("re", 0.2f64.cos()), ("im", -(0.2f64.sin()))] {
+            b.connect(
+                src,
+                res,
+                channel,
+                Connectivity::OneToOne,
+                Weights::Uniform(w),
+                Delays::Uniform(1),
+            )
+            .unwrap();
+        }
+        let rec = b.record_spikes(res).unwrap();
+        (b.build().unwrap(), rec)
+    };
+    let (mut clock, rc) = build(Mode::Clock);
+    let (mut event, re) = build(Mode::Event);
+    clock.run(100 * P);
+    event.run(100 * P);
+    assert_eq!(clock.spikes(rc).steps, event.spikes(re).steps);
+    // Each resonator fires once a cycle from its kick on.
+    let fired = event.spikes(re).len() as u64;
+    assert!((8 * 99..=8 * 100).contains(&fired), "{fired}");
+    let st = event.stats();
+    assert_eq!(st.populations[0].spikes, 8);
+    assert_eq!(st.populations[1].events, 16);
+    assert_eq!(st.populations[1].spikes, fired);
+    assert_eq!(clock.stats().updates(), 16 * 100 * P);
+    // Event mode: 8 source spikes and the resonators' spikes (the kick,
+    // 0.2 rad before the crossing, lands in the step of the first spike).
+    assert_eq!(st.updates(), 8 + fired);
+    assert!(st.active_steps < 100 * P / 2);
+}
+
+#[test]
+fn auto_mode_picks_event_only_when_every_model_can() {
+    let mut b = NetworkBuilder::new(0.1).unwrap();
+    b.add_population("in", 2, SpikeInput).unwrap();
+    assert_eq!(b.build().unwrap().mode(), Mode::Event);
+    let mut b = NetworkBuilder::new(0.1).unwrap();
+    b.add_population(
+        "lif",
+        2,
+        spikemap::snn::CubaLif::new(spikemap::snn::LifParams::cuba()),
+    )
+    .unwrap();
+    assert_eq!(b.build().unwrap().mode(), Mode::Clock);
+    let mut b = NetworkBuilder::new(0.1).unwrap();
+    b.mode(Mode::Event);
+    b.add_population(
+        "lif",
+        2,
+        spikemap::snn::CubaLif::new(spikemap::snn::LifParams::cuba()),
+    )
+    .unwrap();
+    let err = b.build().err().expect("LIF is clock-driven");
+    assert!(err.to_string().contains("event-driven"), "{err}");
+}
+
+#[test]
+fn state_reads_and_writes_agree_between_modes() {
+    let period = P as f64 * DT;
+    for mode in [Mode::Clock, Mode::Event] {
+        let mut b = NetworkBuilder::new(DT).unwrap();
+        b.mode(mode);
+        let r = b
+            .add_population(
+                "res",
+                3,
+                Resonator::new(ResonatorParams {
+                    freq_hz: 1000.0 / period * 1.01,
+                    tau_ms: 40.0,
+                    v_th: 0.0,
+                }),
+            )
+            .unwrap();
+        let mut net = b.build().unwrap();
+        net.set_state(r, "re", &[1.0, 0.0, -2.0]).unwrap();
+        net.set_state_range(r, "im", 1, &[1.0, 0.5]).unwrap();
+        net.run(37);
+        let re = net.state(r, "re").unwrap();
+        let im = net.state(r, "im").unwrap();
+        // Exact solution: z(t) = z0 e^{(-1/tau + i omega) t}.
+        let t = 37.0 * DT;
+        let omega = 2.0 * std::f64::consts::PI * 1000.0 / period * 1.01 * 1e-3;
+        let decay = (-t / 40.0).exp();
+        for (k, (z_re, z_im)) in [(1.0, 0.0), (0.0, 1.0), (-2.0, 0.5)].iter().enumerate() {
+            let (c, s) = ((omega * t).cos(), (omega * t).sin());
+            let want = (decay * (z_re * c - z_im * s), decay * (z_re * s + z_im * c));
+            assert!((re[k] - want.0).abs() < 1e-9, "{mode:?} {k}");
+            assert!((im[k] - want.1).abs() < 1e-9, "{mode:?} {k}");
+        }
+        assert!(net.set_state_range(r, "im", 2, &[1.0, 1.0]).is_err());
+        assert!(net.inject(r, &[(0, 3, 1.0)]).is_err(), "step 3 has run");
+    }
+}
