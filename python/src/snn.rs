@@ -660,24 +660,19 @@ impl PyNetwork {
         self.built().map(|_| ())
     }
 
-    /// Runs `steps` steps (the GIL is released meanwhile).
+    /// Runs `steps` steps (the GIL is released meanwhile; Ctrl-C stops the
+    /// run between slices of about a tenth of a second, keeping the steps
+    /// already run).
     fn run(&mut self, py: Python<'_>, steps: u64) -> PyResult<()> {
         let net = self.built()?;
-        py.detach(|| net.run(steps));
-        Ok(())
+        run_interruptibly(py, net, steps)
     }
 
-    /// Runs for `duration_ms`, rounded to whole steps.
+    /// Runs for `duration_ms`, rounded to whole steps (interruptible as `run`).
     fn run_ms(&mut self, py: Python<'_>, duration_ms: f64) -> PyResult<()> {
         let net = self.built()?;
-        if !(duration_ms >= 0.0 && duration_ms.is_finite()) {
-            return Err(invalid_parameter(format!(
-                "invalid parameter `duration_ms`: must be finite and >= 0, got {duration_ms}"
-            )));
-        }
-        let steps = (duration_ms / net.dt_ms()).round() as u64;
-        py.detach(|| net.run(steps));
-        Ok(())
+        let steps = net.steps_for_ms(duration_ms).map_err(to_py)?;
+        run_interruptibly(py, net, steps)
     }
 
     /// Spikes of recorder `rec` as numpy arrays `(ids uint32, steps uint64,
@@ -819,6 +814,29 @@ impl PyNetwork {
     fn built_flag(&self) -> bool {
         matches!(self.inner, Inner::Built(_))
     }
+}
+
+/// Runs `steps` steps in slices sized to take about 0.1 s each, checking
+/// for signals (KeyboardInterrupt) between slices.
+fn run_interruptibly(py: Python<'_>, net: &mut RsNetwork, steps: u64) -> PyResult<()> {
+    let mut left = steps;
+    let mut slice: u64 = 64;
+    while left > 0 {
+        let n = slice.min(left);
+        let t0 = std::time::Instant::now();
+        py.detach(|| net.run(n));
+        left -= n;
+        py.check_signals()?;
+        let took = t0.elapsed().as_secs_f64();
+        // Aim each slice at ~0.1 s (within a factor of 4 per adjustment).
+        let scale = if took > 0.0 {
+            (0.1 / took).clamp(0.25, 4.0)
+        } else {
+            4.0
+        };
+        slice = ((n as f64 * scale) as u64).max(1);
+    }
+    Ok(())
 }
 
 impl PyNetwork {

@@ -337,8 +337,10 @@ impl<M: NeuronModel> EventPopDyn for EventPopulation<M> {
         if self.touched.is_empty() {
             return 0;
         }
+        // Neurons are independent within a step: step them in touch order
+        // and put only the spikes in index order.
         let mut touched = std::mem::take(&mut self.touched);
-        touched.sort_unstable();
+        let first = spikes.len();
         for &j in &touched {
             let j = j as usize;
             if let Some(p) = self.model.step(&mut self.states[j], j, 0.0, &ctx) {
@@ -347,6 +349,7 @@ impl<M: NeuronModel> EventPopDyn for EventPopulation<M> {
             self.last[j] = n + 1;
             self.reschedule(j, n + 1, sched, pop);
         }
+        spikes[first..].sort_unstable_by_key(|s| s.0);
         let stepped = touched.len() as u64;
         touched.clear();
         self.touched = touched;

@@ -38,10 +38,37 @@
 //! then projection creation order, then source neuron index, then synapse
 //! order within the source's row. It does not depend on the thread count.
 //!
+//! # Integration modes ([`Mode`])
+//!
+//! * **Clock**: every neuron of every population is stepped at every step
+//!   (dense drive: the CUBA LIF network, Poisson sources).
+//! * **Event**: every model in the network is
+//!   [`NeuronModel::EVENT_DRIVEN`]: its input-free state has a closed form
+//!   between events ([`NeuronModel::advance`]) and its next spike can be
+//!   predicted ([`NeuronModel::next_spike`]). A neuron is touched only in
+//!   a step in which an input reaches it or its predicted spike is due;
+//!   inputs wait in the delay ring as sparse lists, predicted spikes in a
+//!   timing wheel, and steps in which nothing happens are skipped, so the
+//!   cost follows the synaptic events, not neurons x steps. The order of
+//!   operations above is kept (touched neurons stepped in index order),
+//!   so both modes give the same spikes: bitwise for every model whose
+//!   state changes only at events, and to float rounding of the closed-form
+//!   rotation for resonators (the same spike steps except where `Im z`
+//!   lies within rounding of 0 at a step boundary). Runs on one thread.
+//! * **Auto** (default): event when every model can, else clock.
+//!
+//! Host input: [`Network::inject`] schedules spikes of a population
+//! (normally a [`SpikeInput`]) at given steps; they are emitted after the
+//! population's own spikes of that step. The engine counts spikes,
+//! dropped spikes, synaptic events and neuron updates per population
+//! ([`Network::stats`]).
+//!
 //! # Delivery kinds
 //!
 //! * Accumulated (linear targets: LIF, resonator): one `f64` per slot,
-//!   channel and neuron; `R` = longest delay (plus jitter) + 1 slots.
+//!   channel and neuron; `R` = longest delay (plus jitter) + 1 slots
+//!   (clock mode; the event mode keeps sparse lists and sums them per
+//!   target and channel in ring order when the slot is due).
 //! * Per event (phase operators, whose handlers read their own state): one
 //!   list of `(target, channel, value)` per slot.
 //!
@@ -68,7 +95,7 @@ mod recorder;
 
 pub use network::{
     Mode, Network, NetworkBuilder, NetworkStats, PopId, PopulationInfo, PopulationStats, ProjId,
-    SpikeRecId, StateRecId,
+    SpikeRecId, StateRecId, MAX_DT_MS, MAX_POPULATION, MAX_RUN_STEPS, MAX_THREADS, MIN_DT_MS,
 };
 pub use noise::{quantize_significant, Noise};
 pub use projection::{Connectivity, Delays, Weights};

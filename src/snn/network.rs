@@ -124,6 +124,18 @@ impl NetworkStats {
     }
 }
 
+/// Smallest time step (ms): finer steps make any run of biological length
+/// astronomically long.
+pub const MIN_DT_MS: f64 = 1e-6;
+/// Largest time step (ms).
+pub const MAX_DT_MS: f64 = 1e3;
+/// Largest rayon pool a network may ask for.
+pub const MAX_THREADS: usize = 1024;
+/// Largest population (neurons), checked before anything is allocated.
+pub const MAX_POPULATION: usize = 1 << 27;
+/// Largest number of steps one `run_ms` call may ask for.
+pub const MAX_RUN_STEPS: u64 = 1 << 40;
+
 /// Below this many synapse visits in one step a dense emission stays on one
 /// thread (thread hand-off costs more than it saves).
 const PARALLEL_MIN_SYNAPSE_OPS: usize = 1 << 16;
@@ -163,8 +175,17 @@ pub struct NetworkBuilder {
 
 impl NetworkBuilder {
     /// A builder for a network stepped at `dt_ms` (> 0).
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] unless `MIN_DT_MS <= dt_ms <= MAX_DT_MS`.
     pub fn new(dt_ms: f64) -> Result<Self> {
         require_positive("dt_ms", dt_ms)?;
+        if !(MIN_DT_MS..=MAX_DT_MS).contains(&dt_ms) {
+            return Err(Error::param(
+                "dt_ms",
+                format!("must lie in [{MIN_DT_MS}, {MAX_DT_MS}] ms, got {dt_ms}"),
+            ));
+        }
         Ok(NetworkBuilder {
             dt_ms,
             seed: 0,
@@ -194,8 +215,11 @@ impl NetworkBuilder {
 
     /// Size of the rayon pool (>= 1; default 1). Results do not depend on it.
     pub fn threads(&mut self, threads: usize) -> Result<&mut Self> {
-        if threads == 0 {
-            return Err(Error::param("threads", "must be >= 1"));
+        if threads == 0 || threads > MAX_THREADS {
+            return Err(Error::param(
+                "threads",
+                format!("must lie in 1..={MAX_THREADS}, got {threads}"),
+            ));
         }
         self.threads = threads;
         Ok(self)
@@ -259,6 +283,12 @@ impl NetworkBuilder {
         n: usize,
         mut model: M,
     ) -> Result<PopId> {
+        if n > MAX_POPULATION {
+            return Err(Error::param(
+                "n",
+                format!("at most {MAX_POPULATION} neurons per population, got {n}"),
+            ));
+        }
         model
             .prepare(self.dt_ms)
             .map_err(|e| Error::param(e.name, e.reason))?;
@@ -825,6 +855,17 @@ impl Network {
             .ok_or_else(|| Error::IndexOutOfRange(format!("state recorder {}", rec.0)))
     }
 
+    /// Adds a recorder of every spike of `pop` from the current step on
+    /// (the builder's [`NetworkBuilder::record_spikes`] for a built network).
+    pub fn record_spikes(&mut self, pop: PopId) -> Result<SpikeRecId> {
+        self.meta(pop)?;
+        self.spike_recs.push(SpikeRecorder {
+            pop: pop.0,
+            record: SpikeRecord::default(),
+        });
+        Ok(SpikeRecId(self.spike_recs.len() - 1))
+    }
+
     /// The population spike recorder `rec` records.
     pub fn recorded_population(&self, rec: SpikeRecId) -> Result<PopId> {
         self.spike_recs
@@ -857,10 +898,31 @@ impl Network {
     }
 
     /// Runs for `duration_ms`, rounded to the nearest whole step.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] for a negative or non-finite duration or
+    /// one of more than [`MAX_RUN_STEPS`] steps.
     pub fn run_ms(&mut self, duration_ms: f64) -> Result<()> {
-        crate::error::require_non_negative("duration_ms", duration_ms)?;
-        self.run((duration_ms / self.dt_ms).round() as u64);
+        let steps = self.steps_for_ms(duration_ms)?;
+        self.run(steps);
         Ok(())
+    }
+
+    /// The whole number of steps in `duration_ms` (checked as by
+    /// [`run_ms`](Network::run_ms)).
+    pub fn steps_for_ms(&self, duration_ms: f64) -> Result<u64> {
+        crate::error::require_non_negative("duration_ms", duration_ms)?;
+        let steps = (duration_ms / self.dt_ms).round();
+        if steps > MAX_RUN_STEPS as f64 {
+            return Err(Error::param(
+                "duration_ms",
+                format!(
+                    "{duration_ms} ms is {steps:e} steps of {} ms; at most {MAX_RUN_STEPS} per call",
+                    self.dt_ms
+                ),
+            ));
+        }
+        Ok(steps as u64)
     }
 
     /// Runs `steps` steps.
