@@ -290,7 +290,7 @@ fn event_mode_skips_work_and_counts_it() {
 }
 
 #[test]
-fn auto_mode_picks_event_only_when_every_model_can() {
+fn auto_mode_picks_event_only_when_every_model_can_and_nothing_is_dense() {
     let mut b = NetworkBuilder::new(0.1).unwrap();
     b.add_population("in", 2, SpikeInput).unwrap();
     assert_eq!(b.build().unwrap().mode(), Mode::Event);
@@ -299,6 +299,20 @@ fn auto_mode_picks_event_only_when_every_model_can() {
         "lif",
         2,
         spikemap::snn::CubaLif::new(spikemap::snn::LifParams::cuba()),
+    )
+    .unwrap();
+    assert_eq!(b.build().unwrap().mode(), Mode::Clock);
+    // All event-driven, but all-to-all: the clock mode's dense ring.
+    let mut b = NetworkBuilder::new(0.1).unwrap();
+    let a = b.add_population("in", 2, SpikeInput).unwrap();
+    let r = b.add_population("sum", 2, PhaseSum::new(10.0)).unwrap();
+    b.connect(
+        a,
+        r,
+        "a",
+        Connectivity::Dense,
+        Weights::Uniform(1.0),
+        Delays::Uniform(1),
     )
     .unwrap();
     assert_eq!(b.build().unwrap().mode(), Mode::Clock);

@@ -125,7 +125,7 @@ impl NeuronModel for FractionalBinder {
         ctx: &StepCtx,
     ) {
         let p = self.steps;
-        let x = ctx.step % p;
+        let x = crate::phase::cycle_position(ctx.step, p);
         if channel == 0 {
             s.axis = x as f64;
         } else if s.axis >= 0.0 {

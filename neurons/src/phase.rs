@@ -33,6 +33,16 @@ pub fn signed_position(position: u64, steps_per_cycle: u64) -> i64 {
     }
 }
 
+/// Cycle position `n mod P` of step `n` (a mask when `P` is a power of two).
+#[inline(always)]
+pub fn cycle_position(step: u64, steps_per_cycle: u64) -> u64 {
+    if steps_per_cycle.is_power_of_two() {
+        step & (steps_per_cycle - 1)
+    } else {
+        step % steps_per_cycle
+    }
+}
+
 /// First step `n >= from` with `n mod P == position` (`position < P`).
 pub fn next_at_position(from: u64, position: u64, steps_per_cycle: u64) -> u64 {
     let x = from % steps_per_cycle;

@@ -116,7 +116,7 @@ impl NeuronModel for PhaseSum {
         value: f64,
         ctx: &StepCtx,
     ) {
-        let x = (ctx.step % self.steps) as f64;
+        let x = crate::phase::cycle_position(ctx.step, self.steps) as f64;
         if s.stored < 0.0 {
             s.stored = x;
             s.stored_value = value;

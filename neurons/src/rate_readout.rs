@@ -138,7 +138,7 @@ impl NeuronModel for RateReadout {
         s.v = Self::v_at(s, n);
         s.anchor = n as f64;
         let p = self.cosines.len() as u64;
-        s.u += value * self.cosines[(n % p) as usize];
+        s.u += value * self.cosines[crate::phase::cycle_position(n, p) as usize];
     }
 
     #[inline]

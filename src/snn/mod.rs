@@ -55,7 +55,9 @@
 //!   state changes only at events, and to float rounding of the closed-form
 //!   rotation for resonators (the same spike steps except where `Im z`
 //!   lies within rounding of 0 at a step boundary). Runs on one thread.
-//! * **Auto** (default): event when every model can, else clock.
+//! * **Auto** (default): event when every model can and no projection is
+//!   dense (all-to-all drive reaches every target from every spike), else
+//!   clock.
 //!
 //! Host input: [`Network::inject`] schedules spikes of a population
 //! (normally a [`SpikeInput`]) at given steps; they are emitted after the

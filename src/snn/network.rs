@@ -55,7 +55,10 @@ pub enum Mode {
     /// model must be [`NeuronModel::EVENT_DRIVEN`].
     Event,
     /// `Event` when every population's model can run event-driven (and
-    /// draws no per-step random numbers), else `Clock`.
+    /// draws no per-step random numbers) and no projection is
+    /// [`Connectivity::Dense`] (all-to-all drive touches every target from
+    /// every spike, which the clock mode's dense ring delivers faster),
+    /// else `Clock`.
     #[default]
     Auto,
 }
@@ -471,9 +474,13 @@ impl NetworkBuilder {
     /// for a population whose model can not run event-driven.
     pub fn build(self) -> Result<Network> {
         let capable = self.pops.iter().all(|p| p.event_capable());
+        let dense = self
+            .projections
+            .iter()
+            .any(|p| matches!(p.layout, Layout::Dense));
         let mode = match self.mode {
             Mode::Clock => Mode::Clock,
-            Mode::Auto if capable && !self.pops.is_empty() => Mode::Event,
+            Mode::Auto if capable && !dense && !self.pops.is_empty() => Mode::Event,
             Mode::Auto => Mode::Clock,
             Mode::Event => {
                 if let Some(p) = self.pops.iter().find(|p| !p.event_capable()) {

@@ -491,11 +491,18 @@ impl Projection {
         direct: bool,
         mut busy: Option<&mut [bool]>,
     ) {
-        let slots = ring.len() as u64;
+        let slots = ring.len();
+        // Delays plus jitter are below the ring's length (the builder
+        // sizes it so): one conditional subtraction instead of a division.
+        let base = (step % slots as u64) as usize;
         for &(i, payload, shift) in spikes {
             self.for_row(i as usize, |j, k| {
-                let d = effective_delay(self.delays.get(k), shift);
-                let slot = ((step + d) % slots) as usize;
+                let d = effective_delay(self.delays.get(k), shift) as usize;
+                debug_assert!(d < slots);
+                let mut slot = base + d;
+                if slot >= slots {
+                    slot -= slots;
+                }
                 if let Some(b) = busy.as_deref_mut() {
                     b[slot] = true;
                 }
