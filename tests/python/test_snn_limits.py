@@ -1,0 +1,76 @@
+"""Input safety of the simulator: caps checked before anything is
+allocated, wrong shapes refused, long runs interruptible."""
+
+from __future__ import annotations
+
+import signal
+import time
+
+import numpy as np
+import pytest
+
+import spikemap
+from spikemap.snn import Network
+
+
+def test_time_step_and_pool_size_are_capped() -> None:
+    with pytest.raises(spikemap.InvalidParameterError, match="dt_ms"):
+        Network(dt_ms=1e-300)
+    with pytest.raises(spikemap.InvalidParameterError, match="threads"):
+        Network(threads=100_000)
+    with pytest.raises(spikemap.InvalidParameterError, match="mode"):
+        Network(mode="euler")
+
+
+def test_population_size_is_capped_before_allocation() -> None:
+    net = Network()
+    with pytest.raises(spikemap.InvalidParameterError, match="neurons per population"):
+        net.add_lif("a", 10**9)
+
+
+def test_run_length_is_capped() -> None:
+    net = Network(dt_ms=1e-6)
+    net.add_lif("a", 1)
+    with pytest.raises(spikemap.InvalidParameterError, match="duration_ms"):
+        net.run_ms(1e12)
+
+
+def test_dense_weights_must_have_the_projection_shape() -> None:
+    net = Network()
+    a = net.add_lif("a", 2)
+    b = net.add_lif("b", 3)
+    for bad in (np.ones((3, 2)), np.ones((6, 1)), np.ones(6)):
+        with pytest.raises(spikemap.ShapeError):
+            net.connect_dense(a, b, "exc", weights=bad, delays=1)
+    net.connect_dense(a, b, "exc", weights=np.ones((2, 3)), delays=1)
+
+
+def test_spike_counts_cover_the_whole_population() -> None:
+    net = Network()
+    src = net.add_spike_times("in", [[0.2], [], [], []])
+    rec = net.record_spikes(src)
+    net.run(10)
+    counts = net.spike_counts(rec, 0, 10)
+    assert counts.tolist() == [1, 0, 0, 0]
+
+
+def test_a_long_run_stops_on_ctrl_c_within_a_second() -> None:
+    net = Network(mode="clock")
+    net.add_poisson("p", 20_000, rate_hz=10.0)
+    fired = []
+
+    def interrupt(*_: object) -> None:
+        fired.append(time.perf_counter())
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGALRM, interrupt)
+    signal.setitimer(signal.ITIMER_REAL, 0.3)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            net.run(2**40)
+        stopped = time.perf_counter()
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+    assert fired and stopped - fired[0] < 1.0
+    assert 0 < net.current_step < 2**40
