@@ -13,14 +13,24 @@
 //!
 //! A reader checks magic, kind, version, length and checksum before it
 //! decodes a single field, so a truncated, corrupt or mismatched file is
-//! rejected with [`Error::StateFormat`] and never half-loaded.
+//! rejected with [`Error::StateFormat`] and never half-loaded. Memory
+//! follows the bytes actually present, not the declared length: the payload
+//! is read in pieces (a header claiming 2^33 bytes in front of a short file
+//! costs at most one piece), a declared length above [`MAX_PAYLOAD_BYTES`]
+//! is refused before any read, and anything after the checksum is an error.
 
 use crate::error::{Error, Result};
+use std::fs::File;
 use std::io::{Read, Write};
+use std::path::Path;
 
 const MAGIC: &[u8; 8] = b"SPKMAP\0\x01";
-/// Refuse payloads above this size (corrupt length fields).
-const MAX_PAYLOAD_BYTES: u64 = 1 << 34;
+/// The largest payload a state file may declare (16 GiB); a larger length
+/// field is treated as corruption.
+pub const MAX_PAYLOAD_BYTES: u64 = 1 << 34;
+/// Payload bytes read (and allocated) per step, so that the buffer only
+/// grows as far as the file really reaches.
+const READ_PIECE_BYTES: u64 = 1 << 20;
 
 fn fnv1a64(bytes: &[u8]) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
@@ -29,6 +39,52 @@ fn fnv1a64(bytes: &[u8]) -> u64 {
         h = h.wrapping_mul(0x0000_0100_0000_01b3);
     }
     h
+}
+
+/// Opens `path` for reading if it is a regular file (after following
+/// symlinks). A FIFO, device or directory is refused before it is opened:
+/// opening a FIFO blocks until a writer appears, reading a device may never
+/// end.
+///
+/// # Errors
+/// [`Error::Io`] if the file cannot be opened; [`Error::InvalidParameter`]
+/// (named `what`) if it is not a regular file.
+pub fn open_regular_file(path: &Path, what: &'static str) -> Result<File> {
+    let not_regular = || {
+        Error::param(
+            what,
+            format!("{} is not a regular file", path.display()),
+        )
+    };
+    if !std::fs::metadata(path)?.is_file() {
+        return Err(not_regular());
+    }
+    let file = File::open(path)?;
+    // The path may have been swapped between the two calls.
+    if !file.metadata()?.is_file() {
+        return Err(not_regular());
+    }
+    Ok(file)
+}
+
+/// Reads a regular file (see [`open_regular_file`]) of at most `max_bytes`
+/// bytes; `what` names it in the error for a longer one.
+///
+/// # Errors
+/// Errors as [`open_regular_file`], [`Error::Io`] for read failures and
+/// [`Error::InvalidParameter`] (named `what`) if the file is longer.
+pub fn read_regular_file(path: &Path, max_bytes: u64, what: &'static str) -> Result<Vec<u8>> {
+    let file = open_regular_file(path, what)?;
+    let mut bytes = Vec::new();
+    file.take(max_bytes.saturating_add(1))
+        .read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > max_bytes {
+        return Err(Error::param(
+            what,
+            format!("{} is larger than {max_bytes} bytes", path.display()),
+        ));
+    }
+    Ok(bytes)
 }
 
 /// Accumulates the payload of a state file.
@@ -106,6 +162,19 @@ fn read_exact(r: &mut dyn Read, n: usize, what: &str) -> Result<Vec<u8>> {
     Ok(v)
 }
 
+/// Reads exactly `len` payload bytes, growing the buffer piece by piece.
+fn read_payload(r: &mut dyn Read, len: u64) -> Result<Vec<u8>> {
+    let mut buf = Vec::new();
+    while (buf.len() as u64) < len {
+        let piece = (len - buf.len() as u64).min(READ_PIECE_BYTES);
+        let got = Read::take(&mut *r, piece).read_to_end(&mut buf)?;
+        if (got as u64) < piece {
+            return Err(Error::StateFormat("file ends inside the payload".into()));
+        }
+    }
+    Ok(buf)
+}
+
 fn arr<const N: usize>(v: &[u8]) -> [u8; N] {
     let mut a = [0u8; N];
     a.copy_from_slice(&v[..N]);
@@ -161,12 +230,25 @@ impl StateReader {
                 "implausible payload length {len}"
             )));
         }
-        let buf = read_exact(r, len as usize, "payload")?;
+        let buf = read_payload(r, len)?;
         let sum = u64::from_le_bytes(arr(&read_exact(r, 8, "checksum")?));
         if sum != fnv1a64(&buf) {
             return Err(Error::StateFormat(
                 "checksum mismatch (file is corrupt)".into(),
             ));
+        }
+        let mut extra = [0u8; 1];
+        loop {
+            match r.read(&mut extra) {
+                Ok(0) => break,
+                Ok(_) => {
+                    return Err(Error::StateFormat(
+                        "unexpected bytes after the checksum".into(),
+                    ))
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                Err(e) => return Err(Error::Io(e)),
+            }
         }
         Ok(StateReader { buf, pos: 0 })
     }
@@ -287,5 +369,54 @@ mod tests {
             err(b"garbage!garbage!", "Test", 3),
             Error::StateFormat(_)
         ));
+    }
+
+    /// A header for kind "Test" v3 declaring `len` payload bytes.
+    fn header(len: u64) -> Vec<u8> {
+        let mut h = MAGIC.to_vec();
+        h.extend_from_slice(&4u32.to_le_bytes());
+        h.extend_from_slice(b"Test");
+        h.extend_from_slice(&3u32.to_le_bytes());
+        h.extend_from_slice(&len.to_le_bytes());
+        h
+    }
+
+    /// Fails the test if a read asks for a buffer above 2 MiB: memory must
+    /// follow the bytes present, not a declared length.
+    struct SmallReads<'a>(&'a [u8]);
+    impl Read for SmallReads<'_> {
+        fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+            assert!(buf.len() <= 1 << 21, "read into a {} byte buffer", buf.len());
+            self.0.read(buf)
+        }
+    }
+
+    #[test]
+    fn a_declared_length_is_not_allocated_before_the_bytes_arrive() {
+        let mut file = header(1 << 33);
+        file.extend_from_slice(&[0u8; 100]);
+        let e = StateReader::open(&mut SmallReads(&file), "Test", 3).unwrap_err();
+        assert!(matches!(e, Error::StateFormat(m) if m.contains("ends inside the payload")));
+        let e = StateReader::open(&mut &header(MAX_PAYLOAD_BYTES + 1)[..], "Test", 3).unwrap_err();
+        assert!(matches!(e, Error::StateFormat(m) if m.contains("implausible")));
+    }
+
+    #[test]
+    fn a_large_valid_payload_round_trips_through_small_reads() {
+        let mut w = StateWriter::new();
+        w.bytes(&vec![7u8; 3 << 20]);
+        let mut out = Vec::new();
+        w.finish("Test", 3, &mut out).unwrap();
+        let mut r = StateReader::open(&mut SmallReads(&out), "Test", 3).unwrap();
+        assert_eq!(r.bytes().unwrap().len(), 3 << 20);
+        r.finish().unwrap();
+    }
+
+    #[test]
+    fn bytes_after_the_checksum_are_rejected() {
+        let mut bytes = sample();
+        bytes.push(0);
+        let e = StateReader::open(&mut &bytes[..], "Test", 3).unwrap_err();
+        assert!(matches!(e, Error::StateFormat(m) if m.contains("after the checksum")));
     }
 }

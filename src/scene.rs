@@ -168,6 +168,7 @@ impl Scene {
         noise_frac: f64,
         rng: &mut Rng,
     ) -> Result<Scan> {
+        crate::geometry::check_ray_count("n_rays", n_rays)?;
         self.simulate_scan_at(
             pose,
             &full_circle_angles(n_rays),

@@ -14,6 +14,7 @@ Example:
 from spikemap._core import (
     Bhm,
     IndexOutOfRangeError,
+    InternalError,
     InvalidInputError,
     InvalidLabelError,
     InvalidParameterError,
@@ -50,4 +51,5 @@ __all__ = [
     "InvalidLabelError",
     "IndexOutOfRangeError",
     "StateFileError",
+    "InternalError",
 ]

@@ -329,10 +329,37 @@ def plot(rows: list[dict[str, Any]], out: Path) -> list[Path]:
     return paths
 
 
+def output_dir(value: str) -> Path:
+    """An ``argparse`` type: a folder that exists or can be created (no part
+    of the path may be an existing non-folder).
+
+    Example:
+        >>> import tempfile, pathlib
+        >>> with tempfile.NamedTemporaryFile() as f:
+        ...     try:
+        ...         output_dir(f.name)
+        ...     except argparse.ArgumentTypeError as e:
+        ...         print("refused")
+        refused
+        >>> output_dir("out/fidelity") == pathlib.Path("out/fidelity")
+        True
+    """
+    path = Path(value)
+    for part in (path, *path.parents):
+        if part.exists():
+            if not part.is_dir():
+                raise argparse.ArgumentTypeError(f"{part} exists and is not a folder")
+            break
+    return path
+
+
 def main(argv: Optional[Iterable[str]] = None) -> int:
-    """CLI: ``python -m spikemap.fidelity [--quick] [--out DIR] [--dim D] ...``."""
+    """CLI: ``python -m spikemap.fidelity [--quick] [--out DIR] [--dim D] ...``.
+    Bad options end in an argparse error (status 2), not a traceback."""
+    from spikemap import InvalidInputError
+
     ap = argparse.ArgumentParser(prog="spikemap fidelity", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", default="out/fidelity", help="output directory")
+    ap.add_argument("--out", type=output_dir, default="out/fidelity", help="output directory")
     ap.add_argument("--quick", action="store_true", help="small sweep (a few settings, fewer scans)")
     ap.add_argument("--dim", type=int, default=None, help="override the base D")
     ap.add_argument("--rays", type=int, default=90, help="rays per scan")
@@ -340,14 +367,17 @@ def main(argv: Optional[Iterable[str]] = None) -> int:
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(list(argv) if argv is not None else None)
     overrides = {} if args.dim is None else {"dim": args.dim}
-    rows = sweep(
-        axes=QUICK_AXES if args.quick else None,
-        n_rays=args.rays,
-        poses=args.poses if args.poses is not None else (4 if args.quick else None),
-        out_dir=args.out,
-        progress=not args.no_progress,
-        **overrides,
-    )
+    try:
+        rows = sweep(
+            axes=QUICK_AXES if args.quick else None,
+            n_rays=args.rays,
+            poses=args.poses if args.poses is not None else (4 if args.quick else None),
+            out_dir=args.out,
+            progress=not args.no_progress,
+            **overrides,
+        )
+    except InvalidInputError as exc:
+        ap.error(str(exc))
     print(f"{len(rows)} settings -> {args.out}/fidelity.csv, summary.md, fidelity_*.png")
     return 0
 

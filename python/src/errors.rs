@@ -9,11 +9,13 @@
 //! |   +-- InvalidLabelError          labels other than 0 / 1
 //! |   +-- IndexOutOfRangeError       neuron / population / cell index
 //! |   +-- StateFileError             corrupt or mismatched saved state
+//! +-- InternalError (SpikemapError, RuntimeError)
+//!                                    a Rust panic (a bug), caught at the binding
 //! ```
 //! I/O failures become the built-in `OSError`.
 
 use pyo3::create_exception;
-use pyo3::exceptions::{PyException, PyOSError, PyValueError};
+use pyo3::exceptions::{PyException, PyOSError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
@@ -80,6 +82,17 @@ fn classes(py: Python<'_>) -> PyResult<&Vec<Py<PyAny>>> {
         for (name, doc) in CHILDREN {
             out.push(make_class(py, name, std::slice::from_ref(&invalid), doc)?.unbind());
         }
+        let base = py.get_type::<SpikemapError>().into_any();
+        let runtime_error = py.get_type::<PyRuntimeError>().into_any();
+        out.push(
+            make_class(
+                py,
+                "InternalError",
+                &[base, runtime_error],
+                "A Rust panic caught at the binding boundary: a bug in spikemap, not bad input.",
+            )?
+            .unbind(),
+        );
         Ok(out)
     })
 }
@@ -132,6 +145,14 @@ pub fn label_error(msg: impl Into<String>) -> PyErr {
     Python::attach(|py| raise(py, 4, msg.into()))
 }
 
+/// Index of `InternalError` in [`classes`] (after the base and the children).
+const INTERNAL: usize = CHILDREN.len() + 1;
+
+/// Raises `InternalError` (a caught panic).
+pub fn internal_error(msg: impl Into<String>) -> PyErr {
+    Python::attach(|py| raise(py, INTERNAL, msg.into()))
+}
+
 /// Adds the exception classes to the module.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
@@ -140,5 +161,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     for (i, (name, _)) in CHILDREN.iter().enumerate() {
         m.add(*name, classes(py)?[i + 1].bind(py))?;
     }
+    m.add("InternalError", classes(py)?[INTERNAL].bind(py))?;
     Ok(())
 }

@@ -4,6 +4,7 @@ use crate::convert;
 use crate::errors::{invalid_parameter, to_py};
 use numpy::{IntoPyArray, PyArray1, PyArray2};
 use pyo3::prelude::*;
+use spikemap_python_macros::guarded;
 use spikemap::geometry::{self, AngleConvention};
 
 pub fn convention(name: &str) -> PyResult<AngleConvention> {
@@ -19,6 +20,7 @@ pub fn convention(name: &str) -> PyResult<AngleConvention> {
 pub type PointsAndLabels<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<u8>>);
 
 /// Converts a scan to world-frame labelled points; see `spikemap.geometry`.
+#[guarded]
 #[pyfunction]
 #[pyo3(signature = (ranges, angles, max_range, interpolation=1, pose=None, convention="standard"))]
 pub fn scan_to_points<'py>(
@@ -56,12 +58,15 @@ pub fn scan_to_points<'py>(
 }
 
 /// `n` ray angles evenly over the full circle.
+#[guarded]
 #[pyfunction]
-pub fn full_circle_angles<'py>(py: Python<'py>, n_rays: usize) -> Bound<'py, PyArray1<f64>> {
-    geometry::full_circle_angles(n_rays).into_pyarray(py)
+pub fn full_circle_angles<'py>(py: Python<'py>, n_rays: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    geometry::check_ray_count("n_rays", n_rays).map_err(to_py)?;
+    Ok(geometry::full_circle_angles(n_rays).into_pyarray(py))
 }
 
 /// `n` ray angles over a limited field of view.
+#[guarded]
 #[pyfunction]
 #[pyo3(signature = (n_rays, start, span, clockwise=false))]
 pub fn fov_angles<'py>(
@@ -70,11 +75,21 @@ pub fn fov_angles<'py>(
     start: f64,
     span: f64,
     clockwise: bool,
-) -> Bound<'py, PyArray1<f64>> {
-    geometry::fov_angles(n_rays, start, span, clockwise).into_pyarray(py)
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    geometry::check_ray_count("n_rays", n_rays).map_err(to_py)?;
+    Ok(geometry::fov_angles(n_rays, start, span, clockwise).into_pyarray(py))
+}
+
+/// Panics with `message`: lets the tests check that a Rust panic reaches
+/// Python as `spikemap.InternalError`, not as a `BaseException`.
+#[guarded]
+#[pyfunction]
+pub fn _panic_for_tests(message: &str) -> PyResult<()> {
+    panic!("{message}")
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(_panic_for_tests, m)?)?;
     m.add_function(wrap_pyfunction!(scan_to_points, m)?)?;
     m.add_function(wrap_pyfunction!(full_circle_angles, m)?)?;
     m.add_function(wrap_pyfunction!(fov_angles, m)?)?;

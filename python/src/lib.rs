@@ -7,6 +7,7 @@ mod convert;
 mod envs;
 mod errors;
 mod geometry;
+mod guard;
 mod mappers;
 mod racecar;
 mod scene;

@@ -5,6 +5,7 @@ use crate::convert;
 use crate::errors::{invalid_parameter, to_py};
 use numpy::{IntoPyArray, PyArray2};
 use pyo3::prelude::*;
+use spikemap_python_macros::guarded;
 use pyo3::types::{PyBytes, PyType};
 use spikemap::geometry::GridSpec;
 use spikemap::mapper::{Bhm, BhmConfig, Mapper, VsaOgm, VsaOgmConfig};
@@ -51,7 +52,7 @@ fn vsa_config(
     length_scale: f64,
     tiles: i64,
     entropy_radius: (i64, i64),
-    seed: i64,
+    seed: u64,
 ) -> PyResult<VsaOgmConfig> {
     Ok(VsaOgmConfig {
         dim: count("dim", dim)?,
@@ -61,7 +62,7 @@ fn vsa_config(
             count("entropy_radius", entropy_radius.0)?,
             count("entropy_radius", entropy_radius.1)?,
         ],
-        seed: count("seed", seed)? as u64,
+        seed,
     })
 }
 
@@ -69,6 +70,7 @@ fn vsa_config(
 /// `inner: $inner` where `$inner: Mapper` and has `fn load(&mut dyn Read)`.
 macro_rules! py_mapper {
     ($py:ident, $inner:ty, { $($extra:tt)* }) => {
+        #[guarded]
         #[pymethods]
         impl $py {
             $($extra)*
@@ -196,8 +198,10 @@ macro_rules! py_mapper {
             /// mismatched file raises `StateFileError`.
             #[classmethod]
             fn load(_cls: &Bound<'_, PyType>, path: PathBuf) -> PyResult<Self> {
-                let bytes = std::fs::read(&path).map_err(|e| to_py(spikemap::Error::Io(e)))?;
-                let inner = <$inner>::load(&mut &bytes[..]).map_err(to_py)?;
+                // Streamed: the header is checked before the payload is read.
+                let file = spikemap::persist::open_regular_file(&path, "path").map_err(to_py)?;
+                let mut reader = std::io::BufReader::new(file);
+                let inner = <$inner>::load(&mut reader).map_err(to_py)?;
                 Ok($py { inner })
             }
 
@@ -247,7 +251,7 @@ py_mapper!(PyVsaOgm, VsaOgm, {
         length_scale: f64,
         tiles: i64,
         entropy_radius: (i64, i64),
-        seed: i64,
+        seed: u64,
     ) -> PyResult<Self> {
         let config = vsa_config(dim, length_scale, tiles, entropy_radius, seed)?;
         let inner = VsaOgm::new(spec(world_bounds, resolution)?, config).map_err(to_py)?;
@@ -421,7 +425,7 @@ py_mapper!(PySpikingVsaOgm, SpikingVsaOgm, {
         length_scale: f64,
         tiles: i64,
         entropy_radius: (i64, i64),
-        seed: i64,
+        seed: u64,
         steps_per_cycle: i64,
         readout_cycles: i64,
         jitter: i64,

@@ -5,6 +5,7 @@
 use crate::errors::{invalid_parameter, to_py};
 use numpy::{IntoPyArray, PyArray1, PyArray3};
 use pyo3::prelude::*;
+use spikemap_python_macros::guarded;
 use pyo3::types::PyDict;
 use spikemap::envs::racecar::{
     mapfile, procedural, render, LidarParams, ProceduralParams, RaceCar, RaceCarConfig, StartMode,
@@ -15,7 +16,9 @@ use std::path::Path;
 
 /// Race-car simulator (see the Rust docs of `spikemap::envs::racecar`).
 ///
-/// `map_yaml=None` generates the procedural track `procedural_seed`.
+/// `map_yaml=None` generates the procedural track `procedural_seed`. A map
+/// YAML's `image` must lie in the YAML's folder unless
+/// `allow_image_outside_map_folder=True` (for trusted maps only).
 /// `step(steering, motor)` returns `(reward, terminated, truncated,
 /// collision)`; `lidar()` is the latest scan.
 ///
@@ -42,6 +45,7 @@ fn finite(name: &str, v: f64) -> PyResult<f64> {
     }
 }
 
+#[guarded]
 #[pymethods]
 impl PyRaceCar {
     #[new]
@@ -49,7 +53,7 @@ impl PyRaceCar {
                         seed=0, lidar_beams=1080, lidar_range_m=15.0, lidar_noise=0.05,
                         lidar_every_n_steps=1, lidar_parallel=false, pose_noise_std=0.0, velocity_noise_std=0.0,
                         time_limit_s=120.0, laps=1.0, terminate_on_collision=true,
-                        random_start_clearance_m=0.5))]
+                        random_start_clearance_m=0.5, allow_image_outside_map_folder=false))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         map_yaml: Option<&str>,
@@ -68,6 +72,7 @@ impl PyRaceCar {
         laps: f64,
         terminate_on_collision: bool,
         random_start_clearance_m: f64,
+        allow_image_outside_map_folder: bool,
     ) -> PyResult<Self> {
         let start = match start_pose {
             Some((x, y, yaw)) => Pose::new(
@@ -78,7 +83,14 @@ impl PyRaceCar {
             None => Pose::default(),
         };
         let track = match map_yaml {
-            Some(path) => mapfile::load_map_yaml(Path::new(path), start).map_err(to_py)?,
+            Some(path) => {
+                let images = if allow_image_outside_map_folder {
+                    mapfile::ImagePaths::Anywhere
+                } else {
+                    mapfile::ImagePaths::InsideMapFolder
+                };
+                mapfile::load_map_yaml_with(Path::new(path), start, images).map_err(to_py)?
+            }
             None => {
                 if start_pose.is_some() {
                     return Err(invalid_parameter(

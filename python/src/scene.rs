@@ -5,6 +5,7 @@ use crate::errors::{invalid_parameter, to_py};
 use crate::geometry::PointsAndLabels;
 use numpy::{IntoPyArray, PyArray2};
 use pyo3::prelude::*;
+use spikemap_python_macros::guarded;
 use pyo3::types::PyDict;
 use spikemap::geometry::GridSpec;
 use spikemap::rng::Rng;
@@ -27,6 +28,7 @@ pub struct PyScene {
     inner: spikemap::scene::Scene,
 }
 
+#[guarded]
 #[pymethods]
 impl PyScene {
     /// The standard 40 m x 40 m scene (walls, a doorway, five boxes).
@@ -126,6 +128,7 @@ impl PyScene {
 /// `"race_car"`) as a dict of `world_bounds`, `resolution`, `points`,
 /// `labels`, and the reading behind them (`ranges`, `angles`, `max_range`,
 /// `interpolation`, `pose`) for `update_scan`.
+#[guarded]
 #[pyfunction]
 pub fn workload<'py>(py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyDict>> {
     let (spec, reading) = match name {
@@ -155,6 +158,7 @@ pub fn workload<'py>(py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyDict>
 
 /// ROC AUC of `scores` against 0/1 `labels` (Mann-Whitney, ties count one
 /// half); `None` when only one class is present.
+#[guarded]
 #[pyfunction]
 pub fn roc_auc(scores: &Bound<'_, PyAny>, labels: &Bound<'_, PyAny>) -> PyResult<Option<f64>> {
     let s = convert::vector(scores, "scores", None)?;

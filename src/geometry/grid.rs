@@ -30,16 +30,37 @@ pub struct GridSpec {
     ny: usize,
 }
 
+/// The most cells a grid may have (`nx * ny`), so that one grid of `f64`
+/// is at most 512 MiB.
+pub const MAX_CELLS: usize = 1 << 26;
+
+/// The least number of representable `f64` steps a cell must span at the
+/// largest world coordinate (|x| or |y|). With fewer, coordinates near the
+/// bounds are rounded by a sizeable fraction of a cell and points are filed
+/// into the wrong cells (at 1e17 m adjacent floats are 16 m apart).
+pub const MIN_FLOAT_STEPS_PER_CELL: f64 = 1024.0;
+
 /// Number of cells covering `extent` (tolerant to rounding: 10.0 / 0.1 gives
-/// 100, not 101).
-fn cells_for(extent: f64, res: f64) -> usize {
+/// 100, not 101; never 0 for a positive extent), or `None` above
+/// [`MAX_CELLS`] (checked in floating point, before any cast).
+fn cells_for(extent: f64, res: f64) -> Option<usize> {
     let n = extent / res;
-    let rounded = n.round();
-    if (n - rounded).abs() < 1e-9 * rounded.max(1.0) {
-        rounded as usize
-    } else {
-        n.ceil() as usize
+    if !(n <= MAX_CELLS as f64) {
+        return None;
     }
+    let rounded = n.round();
+    let cells = if (n - rounded).abs() < 1e-9 * rounded.max(1.0) {
+        rounded
+    } else {
+        n.ceil()
+    };
+    Some((cells as usize).max(1))
+}
+
+/// Distance from `|v|` to the next larger `f64` (the float spacing there).
+fn float_step(v: f64) -> f64 {
+    let a = v.abs();
+    f64::from_bits(a.to_bits() + 1) - a
 }
 
 impl GridSpec {
@@ -48,7 +69,9 @@ impl GridSpec {
     ///
     /// # Errors
     /// [`Error::InvalidParameter`] for non-finite bounds, an empty or
-    /// inverted extent, a non-positive resolution, or more than 2^26 cells.
+    /// inverted extent, a non-positive resolution, more than [`MAX_CELLS`]
+    /// cells, or a resolution below [`MIN_FLOAT_STEPS_PER_CELL`] float
+    /// steps at the largest coordinate.
     pub fn new(bounds: [f64; 4], resolution_m: f64) -> Result<Self> {
         let [x_min, x_max, y_min, y_max] = bounds;
         if bounds.iter().any(|b| !b.is_finite()) {
@@ -64,13 +87,42 @@ impl GridSpec {
             ));
         }
         require_positive("resolution", resolution_m)?;
-        let nx = cells_for(x_max - x_min, resolution_m);
-        let ny = cells_for(y_max - y_min, resolution_m);
-        if nx.saturating_mul(ny) > 1 << 26 {
+        let largest = bounds.iter().fold(0.0f64, |m, b| m.max(b.abs()));
+        let step = float_step(largest);
+        if resolution_m < MIN_FLOAT_STEPS_PER_CELL * step {
             return Err(Error::param(
                 "resolution",
-                format!("{nx} x {ny} cells is too many; use a coarser resolution"),
+                format!(
+                    "{resolution_m} m is too fine for coordinates up to {largest} m, where \
+                     floats are {step} m apart; shift the world towards the origin or use \
+                     cells of at least {} m",
+                    MIN_FLOAT_STEPS_PER_CELL * step
+                ),
             ));
+        }
+        let too_many = || {
+            Error::param(
+                "resolution",
+                format!(
+                    "{} x {} m at {resolution_m} m gives more than {MAX_CELLS} cells; \
+                     use a coarser resolution",
+                    x_max - x_min,
+                    y_max - y_min
+                ),
+            )
+        };
+        let extent_x = x_max - x_min;
+        let extent_y = y_max - y_min;
+        if !(extent_x.is_finite() && extent_y.is_finite()) {
+            return Err(Error::param(
+                "world_bounds",
+                format!("the extent overflows, got {bounds:?}"),
+            ));
+        }
+        let nx = cells_for(extent_x, resolution_m).ok_or_else(too_many)?;
+        let ny = cells_for(extent_y, resolution_m).ok_or_else(too_many)?;
+        if nx.checked_mul(ny).is_none_or(|n| n > MAX_CELLS) {
+            return Err(too_many());
         }
         Ok(GridSpec {
             x_min,
@@ -156,5 +208,65 @@ mod tests {
         assert!(GridSpec::new([0.0, 1.0, 0.0, 1.0], 0.0).is_err());
         assert!(GridSpec::new([0.0, 1.0, 0.0, 1.0], -1.0).is_err());
         assert!(GridSpec::new([0.0, 1e6, 0.0, 1e6], 0.01).is_err());
+    }
+
+    #[test]
+    fn a_tiny_axis_counts_one_cell_so_the_cap_holds() {
+        // 1e12 x 1e-10 m at 1 m: the y axis is 1e-10 cells, which rounds to
+        // 0 and would let 1e12 x 0 cells pass the cap.
+        let e = GridSpec::new([0.0, 1e12, 0.0, 1e-10], 1.0).unwrap_err();
+        assert!(e.to_string().contains("more than"), "{e}");
+        let g = GridSpec::new([0.0, 4.0, 0.0, 1e-10], 1.0).unwrap();
+        assert_eq!(g.shape(), (4, 1));
+        assert!(GridSpec::new([-1e300, 1e300, 0.0, 1.0], 1.0).is_err());
+    }
+
+    #[test]
+    fn a_resolution_below_the_float_spacing_is_rejected() {
+        let e = GridSpec::new([1e17, 1e17 + 64.0, 0.0, 8.0], 1.0).unwrap_err();
+        assert!(e.to_string().contains("too fine"), "{e}");
+        assert!(GridSpec::new([1e6, 1e6 + 10.0, 0.0, 10.0], 0.001).is_ok());
+    }
+
+    mod properties {
+        use super::*;
+        use proptest::prelude::*;
+
+        /// Bounds spanning many magnitudes, offsets included.
+        fn coord() -> impl Strategy<Value = f64> {
+            prop_oneof![
+                -1e3..1e3f64,
+                (-20i32..20, -1.0..1.0f64).prop_map(|(e, m)| m * 10f64.powi(e * 15)),
+                Just(0.0),
+            ]
+        }
+
+        fn positive() -> impl Strategy<Value = f64> {
+            (-40i32..40, 1.0..10.0f64).prop_map(|(e, m)| m * 10f64.powi(e))
+        }
+
+        proptest! {
+            #![proptest_config(ProptestConfig::with_cases(4096))]
+
+            /// A grid is refused or has 1..=MAX_CELLS cells, and every cell
+            /// centre inside the world maps back to its own cell.
+            #[test]
+            fn accepted_grids_are_small_and_index_consistently(
+                x0 in coord(), dx in positive(), y0 in coord(), dy in positive(),
+                res in positive(), fx in 0.0..1.0f64, fy in 0.0..1.0f64,
+            ) {
+                let Ok(g) = GridSpec::new([x0, x0 + dx, y0, y0 + dy], res) else {
+                    return Ok(());
+                };
+                let (nx, ny) = g.shape();
+                prop_assert!(nx >= 1 && ny >= 1 && nx * ny <= MAX_CELLS);
+                let ix = ((fx * nx as f64) as usize).min(nx - 1);
+                let iy = ((fy * ny as f64) as usize).min(ny - 1);
+                let (cx, cy) = g.cell_centre(ix, iy);
+                if g.contains(cx, cy) {
+                    prop_assert_eq!(g.cell_of(cx, cy), Some((ix, iy)));
+                }
+            }
+        }
     }
 }

@@ -24,6 +24,31 @@ use crate::error::{require_positive, Error, Result};
 use nalgebra::{Isometry2, Point2, Vector2};
 use ndarray::{Array1, Array2};
 
+/// Most free points interpolated per ray.
+pub const MAX_INTERPOLATION: usize = 10_000;
+/// Most points (end points plus interpolated ones) one scan may expand to:
+/// 2^26, 1 GiB of coordinates.
+pub const MAX_SCAN_POINTS: usize = 1 << 26;
+
+/// Most rays one scan may have (2^20; the race-car LiDAR has 1080).
+pub const MAX_RAYS: usize = 1 << 20;
+
+/// Checks a ray count from input against `1..=MAX_RAYS` before anything is
+/// sized by it.
+///
+/// # Errors
+/// [`Error::InvalidParameter`] naming `name` outside that range.
+pub fn check_ray_count(name: &'static str, n_rays: usize) -> Result<()> {
+    if (1..=MAX_RAYS).contains(&n_rays) {
+        Ok(())
+    } else {
+        Err(Error::param(
+            name,
+            format!("must lie in [1, {MAX_RAYS}], got {n_rays}"),
+        ))
+    }
+}
+
 /// How a ray angle maps to a direction in the sensor frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum AngleConvention {
@@ -108,8 +133,9 @@ impl Scan {
 /// # Errors
 /// [`Error::Shape`] if `ranges` and `angles` differ in length;
 /// [`Error::NonFinite`] for NaN/inf ranges, angles or pose;
-/// [`Error::InvalidParameter`] for negative ranges or a non-positive
-/// `max_range`.
+/// [`Error::InvalidParameter`] for negative ranges, a non-positive
+/// `max_range`, more than [`MAX_INTERPOLATION`] points per ray, or more than
+/// [`MAX_SCAN_POINTS`] points in all.
 pub fn scan_to_points(
     ranges: &[f64],
     angles_rad: &[f64],
@@ -148,10 +174,21 @@ pub fn scan_to_points(
             format!("must be >= 0, found {} at index {i}", ranges[i]),
         ));
     }
-    if interpolation > 10_000 {
+    if interpolation > MAX_INTERPOLATION {
         return Err(Error::param(
             "interpolation",
-            "more than 10000 points per ray",
+            format!("more than {MAX_INTERPOLATION} points per ray, got {interpolation}"),
+        ));
+    }
+    let total = (interpolation + 1).checked_mul(ranges.len());
+    if total.is_none_or(|t| t > MAX_SCAN_POINTS) {
+        return Err(Error::param(
+            "interpolation",
+            format!(
+                "{} rays x {} points per ray exceeds {MAX_SCAN_POINTS} points per scan",
+                ranges.len(),
+                interpolation + 1
+            ),
         ));
     }
     let iso = pose.isometry();
@@ -264,5 +301,15 @@ mod tests {
         assert!(scan_to_points(&[-1.0], &[0.0], 5.0, 1, p, c).is_err());
         assert!(scan_to_points(&[1.0], &[0.0], 0.0, 1, p, c).is_err());
         assert!(scan_to_points(&[1.0], &[0.0], 5.0, 1, Pose::new(f64::NAN, 0.0, 0.0), c).is_err());
+    }
+
+    #[test]
+    fn the_total_point_count_is_capped() {
+        let n = MAX_SCAN_POINTS / 100 + 1;
+        let (r, a) = (vec![1.0; n], vec![0.0; n]);
+        let p = Pose::default();
+        let e = scan_to_points(&r, &a, 5.0, 99, p, AngleConvention::Standard).unwrap_err();
+        assert!(e.to_string().contains("points per scan"), "{e}");
+        assert!(scan_to_points(&r, &a, 5.0, 98, p, AngleConvention::Standard).is_ok());
     }
 }

@@ -101,6 +101,22 @@ pub const MAX_HINGES_FULL: usize = 4096;
 pub const MAX_SUPPORT_PER_AXIS: usize = 1024;
 /// Most variational iterations per update accepted.
 pub const MAX_ITERATIONS: usize = 1000;
+/// Smallest weight variance (prior or loaded posterior) accepted: updates
+/// add precision `1 / var`, which must stay far from overflow (a variance of
+/// 5e-324 has an infinite precision and turns cells into NaN after one
+/// update). A posterior this certain needs ~1e150 points.
+pub const MIN_VARIANCE: f64 = 1e-150;
+/// Largest weight variance accepted (`1 / MIN_VARIANCE`), so that the
+/// precision stays far from underflow.
+pub const MAX_VARIANCE: f64 = 1e150;
+/// Largest |posterior mean| a loaded state may hold: far beyond any logit
+/// weight an update produces, and small enough that `mean / var` is finite.
+pub const MAX_ABS_MEAN: f64 = 1e100;
+
+/// Checks a weight variance against [`MIN_VARIANCE`] and [`MAX_VARIANCE`].
+fn variance_in_range(v: f64) -> bool {
+    (MIN_VARIANCE..=MAX_VARIANCE).contains(&v)
+}
 
 const STATE_KIND: &str = "Bhm";
 const STATE_VERSION: u32 = 1;
@@ -243,6 +259,15 @@ impl Bhm {
         require_positive("gamma_per_m2", config.gamma_per_m2)?;
         require_positive("hinge_spacing_m", config.hinge_spacing_m)?;
         require_positive("prior_variance", config.prior_variance)?;
+        if !variance_in_range(config.prior_variance) {
+            return Err(Error::param(
+                "prior_variance",
+                format!(
+                    "must lie in [{MIN_VARIANCE:e}, {MAX_VARIANCE:e}], got {:e}",
+                    config.prior_variance
+                ),
+            ));
+        }
         if !(1..=MAX_ITERATIONS).contains(&config.iterations) {
             return Err(Error::param(
                 "iterations",
@@ -444,8 +469,10 @@ impl Bhm {
         let d = bhm.n_features();
         let mean = rd.f64s()?;
         expect_eq("mean length", mean.len(), d)?;
-        if mean.iter().any(|v| !v.is_finite()) {
-            return Err(Error::StateFormat("non-finite posterior mean".into()));
+        if mean.iter().any(|v| !(v.abs() <= MAX_ABS_MEAN)) {
+            return Err(Error::StateFormat(format!(
+                "posterior mean outside [-{MAX_ABS_MEAN:e}, {MAX_ABS_MEAN:e}] or not finite"
+            )));
         }
         bhm.posterior = if config.full_covariance {
             let prec = rd.f64s()?;
@@ -470,10 +497,10 @@ impl Bhm {
         } else {
             let var = rd.f64s()?;
             expect_eq("variance length", var.len(), d)?;
-            if var.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
-                return Err(Error::StateFormat(
-                    "posterior variances must be finite and > 0".into(),
-                ));
+            if !var.iter().all(|&v| variance_in_range(v)) {
+                return Err(Error::StateFormat(format!(
+                    "posterior variances must lie in [{MIN_VARIANCE:e}, {MAX_VARIANCE:e}]"
+                )));
             }
             Posterior::Diag(DiagPosterior { mean, var })
         };

@@ -98,6 +98,9 @@ const QUERY_BATCH: usize = 2;
 const SCAN_FLUSH_TERMS: u32 = 64;
 /// Refuse configurations whose state would exceed this many bytes.
 const MAX_STATE_BYTES: usize = 1 << 32;
+/// Largest hypervector dimension accepted (2^24), checked before any size
+/// is derived from it so that no size arithmetic can overflow.
+pub const MAX_DIM: usize = 1 << 24;
 
 /// Parameters of [`VsaOgm`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -303,16 +306,16 @@ impl VsaOgm {
     /// A mapper over `spec` with `config`.
     ///
     /// # Errors
-    /// [`Error::InvalidParameter`] if `dim < 2`, `length_scale_m` is not
+    /// [`Error::InvalidParameter`] if `dim` is outside `[2, MAX_DIM]`, `length_scale_m` is not
     /// finite and positive, `tiles` is outside `[1, min(nx, ny)]`, an
     /// entropy radius exceeds 64, the state would exceed 4 GiB, or the
     /// length scale is so small against the world that encoding phases
     /// exceed 1e6 rad.
     pub fn new(spec: GridSpec, config: VsaOgmConfig) -> Result<Self> {
-        if config.dim < 2 {
+        if !(2..=MAX_DIM).contains(&config.dim) {
             return Err(Error::param(
                 "dim",
-                format!("must be >= 2, got {}", config.dim),
+                format!("must lie in [2, {MAX_DIM}], got {}", config.dim),
             ));
         }
         require_positive("length_scale_m", config.length_scale_m)?;

@@ -67,12 +67,11 @@ impl Lidar {
     /// i.e. [`fov_angles`]`(n, start, fov, true)`.
     ///
     /// # Errors
-    /// [`Error::InvalidParameter`] for zero beams, a non-positive range or
+    /// [`Error::InvalidParameter`] for a beam count outside
+    /// `1..=geometry::MAX_RAYS`, a non-positive range or
     /// span, or noise outside [0, 1).
     pub fn new(params: LidarParams) -> Result<Lidar> {
-        if params.n_beams == 0 {
-            return Err(Error::param("n_beams", "must be at least 1"));
-        }
+        crate::geometry::check_ray_count("n_beams", params.n_beams)?;
         require_positive("max_range_m", params.max_range_m)?;
         require_positive("fov_rad", params.fov_rad)?;
         require_non_negative("noise_frac", params.noise_frac)?;

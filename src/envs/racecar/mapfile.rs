@@ -13,11 +13,55 @@
 //! when `occ < free_thresh`, occupied when `occ > occupied_thresh`, unknown
 //! otherwise. Unknown pixels are not drivable. Colour images are averaged
 //! to grey; 16-bit images are reduced to 8 bits.
+//!
+//! # Limits on input
+//! Only regular files are read (a FIFO would block forever). The YAML may
+//! hold at most [`MAX_YAML_BYTES`], the image file [`MAX_IMAGE_FILE_BYTES`];
+//! an image may declare at most [`MAX_MAP_PIXELS`] pixels, checked against
+//! its header (and, for PGM, against the bytes present) before any pixel
+//! buffer is allocated; PNGs are decoded under the decoder's own memory
+//! limit. The image path is resolved relative to the YAML's folder and must
+//! stay inside it (after following symlinks) unless the caller opts in with
+//! [`ImagePaths::Anywhere`].
 
 use super::track::Track;
 use crate::error::{Error, Result};
 use crate::geometry::Pose;
+use crate::persist::read_regular_file;
 use std::path::Path;
+
+/// Most pixels a map image may declare (2^26, e.g. 8192 x 8192; a 100 m
+/// track at 5 cm per pixel has 2000 x 2000).
+pub const MAX_MAP_PIXELS: usize = 1 << 26;
+/// Largest map YAML read (1 MiB).
+pub const MAX_YAML_BYTES: u64 = 1 << 20;
+/// Largest image file read (256 MiB: an uncompressed 16-bit PGM of
+/// [`MAX_MAP_PIXELS`] is 128 MiB).
+pub const MAX_IMAGE_FILE_BYTES: u64 = 1 << 28;
+
+/// Where a map YAML's `image` may point.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ImagePaths {
+    /// Only inside the YAML file's folder (or below it).
+    #[default]
+    InsideMapFolder,
+    /// Anywhere the process can read (an explicit opt-in for trusted maps).
+    Anywhere,
+}
+
+/// Checks declared image dimensions against [`MAX_MAP_PIXELS`].
+fn checked_pixels(width: usize, height: usize, format: &str) -> Result<usize> {
+    match width.checked_mul(height) {
+        Some(n) if n > 0 && n <= MAX_MAP_PIXELS => Ok(n),
+        _ => Err(Error::param(
+            "image",
+            format!(
+                "{format} declares {width} x {height} pixels; at most {MAX_MAP_PIXELS} \
+                 (and at least 1) are accepted"
+            ),
+        )),
+    }
+}
 
 /// The parsed `map_server` YAML header.
 #[derive(Debug, Clone, PartialEq)]
@@ -149,10 +193,30 @@ pub struct GreyImage {
 /// # Errors
 /// [`Error::InvalidParameter`] for a corrupt image.
 pub fn decode_png(bytes: &[u8]) -> Result<GreyImage> {
-    let mut decoder = png::Decoder::new(std::io::Cursor::new(bytes));
+    // RGBA at 8 bits, the largest output of `normalize_to_color8`.
+    let limits = png::Limits {
+        bytes: MAX_MAP_PIXELS * 4,
+    };
+    let mut decoder = png::Decoder::new_with_limits(std::io::Cursor::new(bytes), limits);
     decoder.set_transformations(png::Transformations::normalize_to_color8());
     let bad = |e: png::DecodingError| Error::param("image", format!("PNG decoding failed: {e}"));
     let mut reader = decoder.read_info().map_err(bad)?;
+    let (w, h) = (reader.info().width as usize, reader.info().height as usize);
+    checked_pixels(w, h, "the PNG header")?;
+    // Deflate expands at most 1032:1, so a short file cannot hold a large
+    // image: refuse before allocating the output.
+    let raw = reader.info().raw_bytes() as u64;
+    let holds = 1032 * bytes.len() as u64 + 4096;
+    if raw > holds {
+        return Err(Error::param(
+            "image",
+            format!(
+                "the PNG header declares {w} x {h} pixels ({raw} bytes), more than its {} \
+                 bytes can hold",
+                bytes.len()
+            ),
+        ));
+    }
     let mut buf = vec![0u8; reader.output_buffer_size()];
     let info = reader.next_frame(&mut buf).map_err(bad)?;
     let (w, h) = (info.width as usize, info.height as usize);
@@ -208,20 +272,34 @@ pub fn decode_pgm(bytes: &[u8]) -> Result<GreyImage> {
             .and_then(|t| t.parse::<usize>().ok())
             .ok_or_else(|| bad("bad header number"))
     };
+    if magic != "P5" && magic != "P2" {
+        return Err(bad(&format!("unsupported magic `{magic}`")));
+    }
     let w = num(&mut pos)?;
     let h = num(&mut pos)?;
     let maxval = num(&mut pos)?;
-    if w == 0 || h == 0 || maxval == 0 || maxval > 65535 {
-        return Err(bad("bad size or maxval"));
+    if maxval == 0 || maxval > 65535 {
+        return Err(bad("maxval must lie in [1, 65535]"));
+    }
+    let n = checked_pixels(w, h, "the PGM header")?;
+    let bpp = if maxval > 255 { 2 } else { 1 };
+    // The single whitespace after maxval, then the pixels: a binary PGM
+    // holds `bpp` bytes per pixel, an ASCII one at least two (a digit and
+    // a separator, the last one's optional).
+    let available = bytes.len().saturating_sub(pos + 1);
+    let needed = if magic == "P5" { n * bpp } else { 2 * n - 1 };
+    if available < needed {
+        return Err(bad(&format!(
+            "{w} x {h} pixels need {needed} bytes, the file holds {available}"
+        )));
     }
     let scale = |v: usize| ((v.min(maxval) * 255 + maxval / 2) / maxval) as u8;
-    let mut pixels = Vec::with_capacity(w * h);
+    let mut pixels = Vec::with_capacity(n);
     match magic.as_str() {
         "P5" => {
             pos += 1; // the single whitespace after maxval
-            let bpp = if maxval > 255 { 2 } else { 1 };
             let data = bytes
-                .get(pos..pos + w * h * bpp)
+                .get(pos..pos + n * bpp)
                 .ok_or_else(|| bad("truncated pixel data"))?;
             for px in data.chunks_exact(bpp) {
                 let v = if bpp == 2 {
@@ -232,12 +310,11 @@ pub fn decode_pgm(bytes: &[u8]) -> Result<GreyImage> {
                 pixels.push(scale(v));
             }
         }
-        "P2" => {
-            for _ in 0..w * h {
+        _ => {
+            for _ in 0..n {
                 pixels.push(scale(num(&mut pos)?));
             }
         }
-        other => return Err(bad(&format!("unsupported magic `{other}`"))),
     }
     Ok(GreyImage {
         width: w,
@@ -262,22 +339,53 @@ pub fn free_mask(image: &GreyImage, yaml: &MapYaml) -> Vec<bool> {
     mask
 }
 
-/// Loads a track from a map_server YAML file and its image.
+/// Loads a track from a map_server YAML file and its image, which must lie
+/// in the YAML's folder (see [`load_map_yaml_with`] to allow others).
 ///
 /// The start pose is the YAML's `start_pose` if present, else `start`.
 ///
 /// # Errors
 /// [`Error::Io`] if a file cannot be read; [`Error::InvalidParameter`] for a
-/// malformed YAML or image, or a map whose free area around the start is not
-/// a closed loop.
+/// malformed YAML or image, a file that is not regular or is over the limits
+/// in the module docs, an image outside the YAML's folder, or a map whose
+/// free area around the start is not a closed loop.
 pub fn load_map_yaml(path: &Path, start: Pose) -> Result<Track> {
-    let text = std::fs::read_to_string(path)?;
+    load_map_yaml_with(path, start, ImagePaths::InsideMapFolder)
+}
+
+/// [`load_map_yaml`] with a choice of where the image may lie.
+///
+/// # Errors
+/// As [`load_map_yaml`].
+pub fn load_map_yaml_with(path: &Path, start: Pose, images: ImagePaths) -> Result<Track> {
+    let raw = read_regular_file(path, MAX_YAML_BYTES, "map_yaml")?;
+    let text = String::from_utf8(raw)
+        .map_err(|_| Error::param("map_yaml", format!("{} is not UTF-8", path.display())))?;
     let yaml = MapYaml::parse(&text)?;
-    let image_path = path
-        .parent()
-        .unwrap_or_else(|| Path::new("."))
-        .join(&yaml.image);
-    let bytes = std::fs::read(&image_path)?;
+    let folder = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    let image_path = folder.join(&yaml.image);
+    if images == ImagePaths::InsideMapFolder {
+        let outside = || {
+            Error::param(
+                "image",
+                format!(
+                    "`{}` lies outside the map's folder {}; pass the opt-in to load \
+                     images from elsewhere",
+                    yaml.image,
+                    folder.display()
+                ),
+            )
+        };
+        let dir = folder.canonicalize()?;
+        let img = image_path.canonicalize()?;
+        if !img.starts_with(&dir) {
+            return Err(outside());
+        }
+    }
+    let bytes = read_regular_file(&image_path, MAX_IMAGE_FILE_BYTES, "image")?;
     let image = if bytes.starts_with(b"\x89PNG") {
         decode_png(&bytes)?
     } else if bytes.starts_with(b"P5") || bytes.starts_with(b"P2") {
@@ -339,6 +447,59 @@ mod tests {
     }
 
     #[test]
+    fn image_headers_are_checked_before_allocation() {
+        // w x h wraps to 0 in 64 bits.
+        let e = decode_pgm(b"P5 4294967296 4294967296 255\n").unwrap_err();
+        assert!(e.to_string().contains("declares"), "{e}");
+        // Within the pixel cap but far more than the file holds.
+        let e = decode_pgm(b"P5 8000 8000 255\n\x00\x00").unwrap_err();
+        assert!(e.to_string().contains("the file holds"), "{e}");
+        let e = decode_pgm(b"P2 8000 8000 255\n0 0").unwrap_err();
+        assert!(e.to_string().contains("the file holds"), "{e}");
+        assert!(decode_pgm(b"P2 2 1 255\n0 7").is_ok());
+        assert!(decode_pgm(b"P6 2 1 255\n000000").is_err());
+    }
+
+    /// A PNG of `w x h` grey pixels whose IDAT is empty: a header only.
+    fn png_header_only(w: u32, h: u32) -> Vec<u8> {
+        fn chunk(out: &mut Vec<u8>, kind: &[u8; 4], data: &[u8]) {
+            out.extend_from_slice(&(data.len() as u32).to_be_bytes());
+            let start = out.len();
+            out.extend_from_slice(kind);
+            out.extend_from_slice(data);
+            let crc = crc32(&out[start..]);
+            out.extend_from_slice(&crc.to_be_bytes());
+        }
+        fn crc32(bytes: &[u8]) -> u32 {
+            let mut c = 0xFFFF_FFFFu32;
+            for &b in bytes {
+                c ^= b as u32;
+                for _ in 0..8 {
+                    c = if c & 1 == 1 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
+                }
+            }
+            !c
+        }
+        let mut out = b"\x89PNG\r\n\x1a\n".to_vec();
+        let mut ihdr = Vec::new();
+        ihdr.extend_from_slice(&w.to_be_bytes());
+        ihdr.extend_from_slice(&h.to_be_bytes());
+        ihdr.extend_from_slice(&[8, 0, 0, 0, 0]);
+        chunk(&mut out, b"IHDR", &ihdr);
+        chunk(&mut out, b"IDAT", &[]);
+        chunk(&mut out, b"IEND", &[]);
+        out
+    }
+
+    #[test]
+    fn a_png_declaring_huge_dimensions_is_refused_before_decoding() {
+        let png = png_header_only(200_000, 200_000);
+        assert!(png.len() < 100);
+        let e = decode_png(&png).unwrap_err();
+        assert!(e.to_string().contains("declares"), "{e}");
+    }
+
+    #[test]
     fn thresholds_and_row_flip() {
         let img = GreyImage {
             width: 2,
@@ -353,5 +514,56 @@ mod tests {
         let m = free_mask(&img, &yaml);
         // iy = 0 is the bottom row.
         assert_eq!(m, vec![false, true, true, false]);
+    }
+
+    mod properties {
+        use super::*;
+        use proptest::prelude::*;
+
+        fn dimension() -> impl Strategy<Value = u64> {
+            prop_oneof![0u64..64, 0u64..100_000, Just(1u64 << 32), any::<u64>()]
+        }
+
+        proptest! {
+            #![proptest_config(ProptestConfig::with_cases(2048))]
+
+            /// Any PGM header over any tail decodes to exactly `w * h`
+            /// pixels or is refused; it never panics or over-allocates.
+            #[test]
+            fn pgm_headers(
+                ascii in any::<bool>(), w in dimension(), h in dimension(),
+                maxval in prop_oneof![0u64..70_000, any::<u64>()],
+                tail in proptest::collection::vec(any::<u8>(), 0..256),
+            ) {
+                let mut bytes = format!("{} {w} {h} {maxval}\n", if ascii { "P2" } else { "P5" })
+                    .into_bytes();
+                bytes.extend_from_slice(&tail);
+                if let Ok(img) = decode_pgm(&bytes) {
+                    prop_assert_eq!((img.width as u64, img.height as u64), (w, h));
+                    prop_assert_eq!(img.pixels.len() as u64, w * h);
+                }
+            }
+
+            /// A PNG header declaring any size is decoded or refused, never
+            /// allocated beyond the pixel cap.
+            #[test]
+            fn png_headers(w in 0u32..=u32::MAX, h in 0u32..=u32::MAX) {
+                let png = png_header_only(w, h);
+                if let Ok(img) = decode_png(&png) {
+                    prop_assert!(img.width * img.height <= MAX_MAP_PIXELS);
+                }
+            }
+
+            /// Arbitrary text never panics the YAML parser, and what it
+            /// accepts is valid.
+            #[test]
+            fn yaml_text(text in "(image|resolution|origin|negate|start_pose|free_thresh|occupied_thresh|[a-z#]{0,4})(: ?)([-0-9.e\\[\\], ]{0,24}|[a-z./]{0,10})(\n(image: m.png|resolution: [-0-9.e]{1,6}|origin: \\[[-0-9., ]{0,16}\\]|[^\n]{0,20}))*") {
+                if let Ok(y) = MapYaml::parse(&text) {
+                    prop_assert!(y.resolution_m.is_finite() && y.resolution_m > 0.0);
+                    prop_assert!(y.origin.iter().all(|v| v.is_finite()));
+                    prop_assert!(y.free_thresh <= y.occupied_thresh);
+                }
+            }
+        }
     }
 }
