@@ -20,7 +20,7 @@ test-rust:
 	cargo test --workspace --exclude spikemap-python
 
 test-python: $(EXT_STAMP)
-	$(PY) -m pytest tests/python -q $(PYTEST_ARGS)
+	HYPOTHESIS_PROFILE=ci $(PY) -m pytest tests/python -q $(PYTEST_ARGS)
 
 examples: $(EXT_STAMP)
 	$(PY) -m spikemap.examples --out out/examples

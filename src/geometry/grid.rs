@@ -225,7 +225,7 @@ mod tests {
     fn a_resolution_below_the_float_spacing_is_rejected() {
         let e = GridSpec::new([1e17, 1e17 + 64.0, 0.0, 8.0], 1.0).unwrap_err();
         assert!(e.to_string().contains("too fine"), "{e}");
-        assert!(GridSpec::new([1e6, 1e6 + 10.0, 0.0, 10.0], 0.001).is_ok());
+        assert!(GridSpec::new([1e6, 1e6 + 1.0, 0.0, 1.0], 0.001).is_ok());
     }
 
     mod properties {

@@ -235,9 +235,11 @@ impl Clone for Scratch {
 
 fn hinge_counts(spec: &GridSpec, spacing: f64) -> Result<(usize, usize)> {
     let [x_min, x_max, y_min, y_max] = spec.bounds();
-    let hx = hinges_for(x_max - x_min, spacing);
-    let hy = hinges_for(y_max - y_min, spacing);
-    if hx * hy > MAX_HINGES_DIAG as f64 {
+    // At least one hinge per axis: an axis far below the spacing must not
+    // round to 0 and so slip a huge other axis past the cap.
+    let hx = hinges_for(x_max - x_min, spacing).max(1.0);
+    let hy = hinges_for(y_max - y_min, spacing).max(1.0);
+    if !(hx * hy <= MAX_HINGES_DIAG as f64) {
         return Err(Error::param(
             "hinge_spacing_m",
             format!("{hx} x {hy} hinges is too many; use a coarser spacing"),
@@ -464,19 +466,32 @@ impl Bhm {
             },
         };
         let dropped = rd.u64()?;
+        let mean = rd.f64s()?;
+        // Precision (full) or variances (diagonal).
+        let second = rd.f64s()?;
+        rd.finish()?;
+        // The arrays must have the sizes the parameters imply before the
+        // parameters size anything: a few bytes of header must not make
+        // `Bhm::new` allocate a large posterior.
+        let (hx, hy) = hinge_counts(&spec, config.hinge_spacing_m)
+            .map_err(|e| Error::StateFormat(format!("stored parameters: {e}")))?;
+        let d = hx * hy + 1;
+        expect_eq("mean length", mean.len(), d)?;
+        if config.full_covariance {
+            expect_eq("precision length", second.len() as u128, (d as u128).pow(2))?;
+        } else {
+            expect_eq("variance length", second.len(), d)?;
+        }
         let mut bhm = Bhm::new(spec, config)
             .map_err(|e| Error::StateFormat(format!("stored parameters: {e}")))?;
-        let d = bhm.n_features();
-        let mean = rd.f64s()?;
-        expect_eq("mean length", mean.len(), d)?;
+        expect_eq("mean length", mean.len(), bhm.n_features())?;
         if mean.iter().any(|v| !(v.abs() <= MAX_ABS_MEAN)) {
             return Err(Error::StateFormat(format!(
                 "posterior mean outside [-{MAX_ABS_MEAN:e}, {MAX_ABS_MEAN:e}] or not finite"
             )));
         }
         bhm.posterior = if config.full_covariance {
-            let prec = rd.f64s()?;
-            expect_eq("precision length", prec.len(), d * d)?;
+            let prec = second;
             let m = DMatrix::from_row_slice(d, d, &prec);
             if prec.iter().any(|v| !v.is_finite()) || m != m.transpose() {
                 return Err(Error::StateFormat(
@@ -495,8 +510,7 @@ impl Bhm {
                 )?,
             )
         } else {
-            let var = rd.f64s()?;
-            expect_eq("variance length", var.len(), d)?;
+            let var = second;
             if !var.iter().all(|&v| variance_in_range(v)) {
                 return Err(Error::StateFormat(format!(
                     "posterior variances must lie in [{MIN_VARIANCE:e}, {MAX_VARIANCE:e}]"
@@ -504,7 +518,6 @@ impl Bhm {
             }
             Posterior::Diag(DiagPosterior { mean, var })
         };
-        rd.finish()?;
         bhm.dropped = dropped;
         Ok(bhm)
     }

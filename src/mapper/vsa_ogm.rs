@@ -803,6 +803,22 @@ impl VsaOgm {
             entropy_radius_cells: [to_usize(r_occ)?, to_usize(r_emp)?],
             seed,
         };
+        // The memory must have the length the parameters imply before they
+        // size anything (`new` allocates per-tile tables from them).
+        let implied = config.tiles.checked_mul(config.tiles).and_then(|t| {
+            t.checked_mul(4)?
+                .checked_mul(half_len(config.dim.min(MAX_DIM)))
+        });
+        if config.dim > MAX_DIM || implied != Some(memory.len()) {
+            return Err(Error::StateFormat(format!(
+                "memory length mismatch: the file holds {} values, dim {} and tiles {} \
+                 imply {}",
+                memory.len(),
+                config.dim,
+                config.tiles,
+                implied.map_or("more than fit in memory".into(), |n| n.to_string())
+            )));
+        }
         let mut m = VsaOgm::new(spec, config).map_err(bad)?;
         expect_eq("memory length", memory.len(), m.memory.len())?;
         expect_eq("group count", filled.len(), m.filled.len())?;

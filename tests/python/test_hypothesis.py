@@ -1,13 +1,23 @@
-"""Random arrays, shapes and dtypes at every entry point: only the
-documented exceptions (ValueError subclasses of spikemap, TypeError for a
-wrong argument type) may come out, never a crash or a PanicException."""
+"""Random arrays, shapes, dtypes, integers, crafted state files and crafted
+map files at the entry points: only the documented exceptions (ValueError
+subclasses of spikemap, TypeError for a wrong argument type, OSError for a
+missing file) may come out, never a crash, a PanicException or an
+OverflowError. Example counts come from the Hypothesis profile (conftest.py,
+TESTING.md)."""
+
+import pickle
+import struct
+import tempfile
+import zlib
+from pathlib import Path
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 import spikemap
+from spikemap._core import RaceCarSim, fov_angles, full_circle_angles
 from spikemap.geometry import scan_to_points
 
 DTYPES = st.sampled_from(
@@ -33,7 +43,8 @@ def allowed(exc: BaseException) -> bool:
     return isinstance(exc, spikemap.InvalidInputError) or type(exc) is TypeError
 
 
-SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# Example counts and health checks come from the active profile.
+SETTINGS = settings()
 MAPPERS = [
     lambda: spikemap.VsaOgm((0.0, 8.0, 0.0, 8.0), 1.0, dim=64, tiles=2),
     lambda: spikemap.Bhm((0.0, 8.0, 0.0, 8.0), 1.0),
@@ -99,3 +110,185 @@ def test_loading_random_bytes_raises_state_file_error(data) -> None:
             cls.from_bytes(data)
         except spikemap.StateFileError:
             pass
+
+
+# --- integers out of every Rust integer type's range --------------------------
+
+OUT_OF_RANGE = st.one_of(st.integers(max_value=-1), st.integers(min_value=2**64))
+_SIM: list[RaceCarSim] = []
+
+
+def _sim() -> RaceCarSim:
+    """One procedural race car for the method calls (building one is slow)."""
+    if not _SIM:
+        _SIM.append(RaceCarSim(None))
+    return _SIM[0]
+
+
+SCENE = spikemap.Scene.standard()
+INT_ENTRY_POINTS = [
+    lambda v: spikemap.VsaOgm((0.0, 8.0, 0.0, 8.0), 1.0, dim=v),
+    lambda v: spikemap.VsaOgm((0.0, 8.0, 0.0, 8.0), 1.0, tiles=v),
+    lambda v: spikemap.VsaOgm((0.0, 8.0, 0.0, 8.0), 1.0, seed=v),
+    lambda v: spikemap.VsaOgm((0.0, 8.0, 0.0, 8.0), 1.0, entropy_radius=(1, v)),
+    lambda v: spikemap.Bhm((0.0, 8.0, 0.0, 8.0), 1.0, iterations=v),
+    lambda v: spikemap.SpikingVsaOgm((0.0, 8.0, 0.0, 8.0), 1.0, readout_cycles=v),
+    lambda v: spikemap.SpikingVsaOgm((0.0, 8.0, 0.0, 8.0), 1.0, jitter=v),
+    lambda v: scan_to_points([1.0], [0.0], 5.0, v),
+    lambda v: full_circle_angles(v),
+    lambda v: fov_angles(v, 0.0, 1.0),
+    lambda v: SCENE.simulate_scan((0.0, 0.0, 0.0), n_rays=v),
+    lambda v: SCENE.simulate_scan((0.0, 0.0, 0.0), seed=v),
+    lambda v: RaceCarSim(None, lidar_beams=v),
+    lambda v: RaceCarSim(None, procedural_seed=v),
+    lambda v: _sim().render(max_side_px=v),
+    lambda v: _sim().reset(seed=v),
+    lambda v: _sim().run(v, 0.0, 0.0),
+]
+
+
+@SETTINGS
+@given(value=OUT_OF_RANGE, which=st.integers(0, len(INT_ENTRY_POINTS) - 1))
+def test_out_of_range_integers_raise_invalid_input(value, which) -> None:
+    try:
+        INT_ENTRY_POINTS[which](value)
+    except spikemap.InvalidInputError:
+        pass
+    else:
+        raise AssertionError(f"{value} was accepted")
+
+
+# --- crafted state files, checksum recomputed ---------------------------------
+
+
+def _fnv1a64(data: bytes) -> int:
+    h = 0xCBF29CE484222325
+    for b in data:
+        h = ((h ^ b) * 0x100000001B3) & 0xFFFFFFFFFFFFFFFF
+    return h
+
+
+def _saved(which: int) -> bytes:
+    m = [
+        lambda: spikemap.VsaOgm((0.0, 8.0, 0.0, 8.0), 1.0, dim=64, tiles=2),
+        lambda: spikemap.Bhm((0.0, 8.0, 0.0, 8.0), 1.0),
+        lambda: spikemap.Bhm((0.0, 8.0, 0.0, 8.0), 1.0, hinge_spacing=2.0, full_covariance=True),
+        lambda: spikemap.SpikingVsaOgm((0.0, 8.0, 0.0, 8.0), 1.0, dim=64, tiles=2, steps_per_cycle=16),
+    ][which]()
+    m.update([[2.5, 2.5], [5.5, 6.5]], [1, 0])
+    return m.to_bytes()
+
+
+SAVED = [_saved(i) for i in range(4)]
+CLASSES = [spikemap.VsaOgm, spikemap.Bhm, spikemap.Bhm, spikemap.SpikingVsaOgm]
+HOSTILE_WORDS = st.one_of(
+    st.sampled_from([0, 1, 2, 3, 2**32, 2**33, 2**63, 2**64 - 1]),
+    st.integers(0, 100_000),
+    st.integers(0, 2**64 - 1),
+    st.sampled_from(
+        [5e-324, 2.2e-308, 1e-300, -1.0, 0.0, -0.0, float("nan"), float("inf"), 1e300, 1e17, 1e-10, 0.5]
+    ).map(lambda f: struct.unpack("<Q", struct.pack("<d", f))[0]),
+)
+
+
+@SETTINGS
+@given(
+    which=st.integers(0, 3),
+    edits=st.lists(st.tuples(st.integers(0, 10**6), HOSTILE_WORDS), min_size=1, max_size=3),
+    via_pickle=st.booleans(),
+)
+def test_crafted_state_files_are_rejected_or_safe(which, edits, via_pickle) -> None:
+    state = SAVED[which]
+    (n,) = struct.unpack_from("<I", state, 8)
+    head = 12 + n + 4 + 8
+    (length,) = struct.unpack_from("<Q", state, head - 8)
+    payload = bytearray(state[head : head + length])
+    for at, word in edits:
+        i = (at % (len(payload) // 8)) * 8
+        payload[i : i + 8] = struct.pack("<Q", word)
+    crafted = state[: head - 8] + struct.pack("<Q", len(payload)) + bytes(payload)
+    crafted += struct.pack("<Q", _fnv1a64(bytes(payload)))
+    cls = CLASSES[which]
+    try:
+        if via_pickle:
+            m = pickle.loads(pickle.dumps(cls.from_bytes(state)).replace(state, crafted))
+        else:
+            m = cls.from_bytes(crafted)
+    except spikemap.StateFileError:
+        return
+    m.update([[1.5, 1.5], [6.5, 2.5]], [1, 0])
+    g = m.grid()
+    assert np.all((g >= 0.0) & (g <= 1.0)), "a loaded mapper decodes outside [0, 1]"
+
+
+# --- crafted map files ----------------------------------------------------------
+
+
+def _png(width: int, height: int, depth: int, colour: int, idat: bytes) -> bytes:
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    ihdr = struct.pack(">IIBBBBB", width, height, depth, colour, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", idat) + chunk(b"IEND", b"")
+
+
+DIMENSIONS = st.one_of(st.integers(0, 40), st.integers(0, 2**32 - 1), st.sampled_from([2**31, 200_000]))
+IMAGES = st.one_of(
+    st.builds(
+        _png,
+        DIMENSIONS,
+        DIMENSIONS,
+        st.sampled_from([1, 2, 4, 8, 16]),
+        st.sampled_from([0, 2, 3, 4, 6]),
+        st.one_of(st.binary(max_size=64), st.just(zlib.compress(b"\0" * 4096))),
+    ),
+    st.builds(
+        lambda magic, w, h, maxval, tail: f"{magic} {w} {h} {maxval}\n".encode() + tail,
+        st.sampled_from(["P5", "P2", "P6"]),
+        st.one_of(DIMENSIONS, st.integers(0, 2**70)),
+        st.one_of(DIMENSIONS, st.integers(0, 2**70)),
+        st.one_of(st.integers(0, 70_000), st.integers(0, 2**70)),
+        st.binary(max_size=128),
+    ),
+    st.binary(max_size=64),
+)
+YAML_LINES = st.one_of(
+    st.sampled_from(
+        [
+            "image: m.img",
+            "image: ../m.img",
+            "image: /etc/passwd",
+            "image: ../../../../etc/passwd",
+            "resolution: 0.1",
+            "resolution: 0",
+            "resolution: -1",
+            "resolution: 1e-300",
+            "resolution: nan",
+            "origin: [0.0, 0.0, 0.0]",
+            "origin: [1e17, 0.0, 0.0]",
+            "origin: [0, 0]",
+            "origin: [nan, 0, 0]",
+            "negate: 1",
+            "free_thresh: 0.9",
+            "occupied_thresh: 0.1",
+            "start_pose: [1.0, 1.0, 0.0]",
+        ]
+    ),
+    st.text(max_size=30).map(lambda t: t.replace("\n", " ")),
+)
+
+
+@SETTINGS
+@given(image=IMAGES, lines=st.lists(YAML_LINES, max_size=8), base=st.booleans())
+def test_crafted_map_files_only_raise_documented_errors(image, lines, base) -> None:
+    head = ["image: m.img", "resolution: 0.1", "origin: [0.0, 0.0, 0.0]"] if base else []
+    with tempfile.TemporaryDirectory() as d:
+        folder = Path(d) / "maps"
+        folder.mkdir()
+        (folder / "m.img").write_bytes(image)
+        (folder / "map.yaml").write_text("\n".join(head + lines) + "\n")
+        try:
+            sim = RaceCarSim(str(folder / "map.yaml"))
+        except (spikemap.InvalidInputError, OSError):
+            return
+        assert sim.lidar().shape == (1080,)

@@ -67,6 +67,26 @@ def test_a_huge_resolution_gives_a_one_cell_grid() -> None:
     assert m.grid().shape == (1, 1)
 
 
+# Binding files whose functions are not yet wrapped by #[guarded]: their
+# panics still surface as PanicException and their integer arguments as
+# OverflowError. Remove a file from this set when it is converted.
+UNGUARDED_FILES = {"snn.rs", "envs.rs"}
+
+
+def test_every_binding_function_is_guarded() -> None:
+    src = Path(__file__).resolve().parents[2] / "python" / "src"
+    missing = []
+    for path in sorted(src.glob("*.rs")):
+        if path.name in UNGUARDED_FILES:
+            continue
+        lines = path.read_text().splitlines()
+        for i, line in enumerate(lines):
+            if line.strip() in ("#[pymethods]", "#[pyfunction]"):
+                if i == 0 or lines[i - 1].strip() != "#[guarded]":
+                    missing.append(f"{path.name}:{i + 1}")
+    assert not missing, f"#[pymethods]/#[pyfunction] without #[guarded] above it: {missing}"
+
+
 # --- sizes from input -----------------------------------------------------
 
 
