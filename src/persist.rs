@@ -50,12 +50,7 @@ fn fnv1a64(bytes: &[u8]) -> u64 {
 /// [`Error::Io`] if the file cannot be opened; [`Error::InvalidParameter`]
 /// (named `what`) if it is not a regular file.
 pub fn open_regular_file(path: &Path, what: &'static str) -> Result<File> {
-    let not_regular = || {
-        Error::param(
-            what,
-            format!("{} is not a regular file", path.display()),
-        )
-    };
+    let not_regular = || Error::param(what, format!("{} is not a regular file", path.display()));
     if !std::fs::metadata(path)?.is_file() {
         return Err(not_regular());
     }
@@ -386,7 +381,11 @@ mod tests {
     struct SmallReads<'a>(&'a [u8]);
     impl Read for SmallReads<'_> {
         fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
-            assert!(buf.len() <= 1 << 21, "read into a {} byte buffer", buf.len());
+            assert!(
+                buf.len() <= 1 << 21,
+                "read into a {} byte buffer",
+                buf.len()
+            );
             self.0.read(buf)
         }
     }

@@ -193,5 +193,8 @@ fn a_denormal_bhm_variance_is_rejected_at_load() {
     let n = payload.len();
     payload[n - 8..].copy_from_slice(&5e-324f64.to_le_bytes());
     let e = load(1, &reseal(&head, &payload)).err().expect("rejected");
-    assert!(matches!(&e, Error::StateFormat(m) if m.contains("variances")), "{e:?}");
+    assert!(
+        matches!(&e, Error::StateFormat(m) if m.contains("variances")),
+        "{e:?}"
+    );
 }

@@ -4,8 +4,8 @@ use crate::convert;
 use crate::errors::{invalid_parameter, to_py};
 use numpy::{IntoPyArray, PyArray1, PyArray2};
 use pyo3::prelude::*;
-use spikemap_python_macros::guarded;
 use spikemap::geometry::{self, AngleConvention};
+use spikemap_python_macros::guarded;
 
 pub fn convention(name: &str) -> PyResult<AngleConvention> {
     match name {
@@ -60,7 +60,10 @@ pub fn scan_to_points<'py>(
 /// `n` ray angles evenly over the full circle.
 #[guarded]
 #[pyfunction]
-pub fn full_circle_angles<'py>(py: Python<'py>, n_rays: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
+pub fn full_circle_angles<'py>(
+    py: Python<'py>,
+    n_rays: usize,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
     geometry::check_ray_count("n_rays", n_rays).map_err(to_py)?;
     Ok(geometry::full_circle_angles(n_rays).into_pyarray(py))
 }

@@ -5,11 +5,11 @@ use crate::convert;
 use crate::errors::{invalid_parameter, to_py};
 use numpy::{IntoPyArray, PyArray2};
 use pyo3::prelude::*;
-use spikemap_python_macros::guarded;
 use pyo3::types::{PyBytes, PyType};
 use spikemap::geometry::GridSpec;
 use spikemap::mapper::{Bhm, BhmConfig, Mapper, VsaOgm, VsaOgmConfig};
 use spikemap::mapper::{SpikingPath, SpikingVsaOgm, SpikingVsaOgmConfig};
+use spikemap_python_macros::guarded;
 use std::io::Write;
 use std::path::PathBuf;
 

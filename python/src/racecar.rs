@@ -5,13 +5,13 @@
 use crate::errors::{invalid_parameter, to_py};
 use numpy::{IntoPyArray, PyArray1, PyArray3};
 use pyo3::prelude::*;
-use spikemap_python_macros::guarded;
 use pyo3::types::PyDict;
 use spikemap::envs::racecar::{
     mapfile, procedural, render, LidarParams, ProceduralParams, RaceCar, RaceCarConfig, StartMode,
     VehicleParams,
 };
 use spikemap::geometry::Pose;
+use spikemap_python_macros::guarded;
 use std::path::Path;
 
 /// Race-car simulator (see the Rust docs of `spikemap::envs::racecar`).

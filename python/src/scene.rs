@@ -5,10 +5,10 @@ use crate::errors::{invalid_parameter, to_py};
 use crate::geometry::PointsAndLabels;
 use numpy::{IntoPyArray, PyArray2};
 use pyo3::prelude::*;
-use spikemap_python_macros::guarded;
 use pyo3::types::PyDict;
 use spikemap::geometry::GridSpec;
 use spikemap::rng::Rng;
+use spikemap_python_macros::guarded;
 
 /// A synthetic scene of solid rectangles with exact ray casting and ground
 /// truth, on which every mapper can be judged on the same scans.

@@ -490,31 +490,45 @@ impl Bhm {
                 "posterior mean outside [-{MAX_ABS_MEAN:e}, {MAX_ABS_MEAN:e}] or not finite"
             )));
         }
+        let bad_variances = || {
+            Error::StateFormat(format!(
+                "posterior variances must lie in [{MIN_VARIANCE:e}, {MAX_VARIANCE:e}]"
+            ))
+        };
         bhm.posterior = if config.full_covariance {
             let prec = second;
             let m = DMatrix::from_row_slice(d, d, &prec);
-            if prec.iter().any(|v| !v.is_finite()) || m != m.transpose() {
-                return Err(Error::StateFormat(
-                    "precision matrix is not finite and symmetric".into(),
-                ));
+            if !prec.iter().all(|v| v.abs() <= 1.0 / MIN_VARIANCE) || m != m.transpose() {
+                return Err(Error::StateFormat(format!(
+                    "precision matrix is not symmetric with entries in \
+                     [-{:e}, {:e}]",
+                    1.0 / MIN_VARIANCE,
+                    1.0 / MIN_VARIANCE
+                )));
             }
-            Posterior::Full(
-                FullPosterior::from_parts(&bhm.features, DVector::from_vec(mean), m).ok_or_else(
-                    || {
-                        Error::StateFormat(
-                            "precision matrix is not positive definite or has entries \
-                             outside the band the features can produce"
-                                .into(),
-                        )
-                    },
-                )?,
-            )
+            let mut p = FullPosterior::from_parts(&bhm.features, DVector::from_vec(mean), m)
+                .ok_or_else(|| {
+                    Error::StateFormat(
+                        "precision matrix is not positive definite or has entries \
+                         outside the band the features can produce"
+                            .into(),
+                    )
+                })?;
+            // The marginal variances obey the same range as the diagonal
+            // posterior's (a tiny precision pivot means an infinite variance).
+            if !p
+                .covariance()
+                .diagonal_external()
+                .into_iter()
+                .all(variance_in_range)
+            {
+                return Err(bad_variances());
+            }
+            Posterior::Full(p)
         } else {
             let var = second;
             if !var.iter().all(|&v| variance_in_range(v)) {
-                return Err(Error::StateFormat(format!(
-                    "posterior variances must lie in [{MIN_VARIANCE:e}, {MAX_VARIANCE:e}]"
-                )));
+                return Err(bad_variances());
             }
             Posterior::Diag(DiagPosterior { mean, var })
         };

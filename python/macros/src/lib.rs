@@ -158,28 +158,21 @@ pub fn guarded(attr: TokenStream, item: TokenStream) -> TokenStream {
             module = format_ident!("__guarded_args_{}_{}", type_name(&imp.self_ty), first);
             for it in imp.items.iter_mut() {
                 if let ImplItem::Fn(f) = it {
-                    rewrite_fn(
-                        &mut f.sig,
-                        &mut f.block,
-                        &module,
-                        &mut extractors,
-                    );
+                    rewrite_fn(&mut f.sig, &mut f.block, &module, &mut extractors);
                 }
             }
         }
         Item::Fn(f) => {
             module = format_ident!("__guarded_args_{}", f.sig.ident);
-            rewrite_fn(
-                &mut f.sig,
-                &mut f.block,
-                &module,
-                &mut extractors,
-            );
+            rewrite_fn(&mut f.sig, &mut f.block, &module, &mut extractors);
         }
         other => {
-            return syn::Error::new_spanned(other, "#[guarded] goes on a #[pymethods] impl or a #[pyfunction]")
-                .to_compile_error()
-                .into();
+            return syn::Error::new_spanned(
+                other,
+                "#[guarded] goes on a #[pymethods] impl or a #[pyfunction]",
+            )
+            .to_compile_error()
+            .into();
         }
     }
     quote! {
