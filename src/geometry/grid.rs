@@ -45,7 +45,7 @@ pub const MIN_FLOAT_STEPS_PER_CELL: f64 = 1024.0;
 /// [`MAX_CELLS`] (checked in floating point, before any cast).
 fn cells_for(extent: f64, res: f64) -> Option<usize> {
     let n = extent / res;
-    if !(n <= MAX_CELLS as f64) {
+    if n.is_nan() || n > MAX_CELLS as f64 {
         return None;
     }
     let rounded = n.round();

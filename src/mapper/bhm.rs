@@ -239,7 +239,8 @@ fn hinge_counts(spec: &GridSpec, spacing: f64) -> Result<(usize, usize)> {
     // round to 0 and so slip a huge other axis past the cap.
     let hx = hinges_for(x_max - x_min, spacing).max(1.0);
     let hy = hinges_for(y_max - y_min, spacing).max(1.0);
-    if !(hx * hy <= MAX_HINGES_DIAG as f64) {
+    // `max` also maps a NaN count (NaN spacing, rejected later) to 1.
+    if hx * hy > MAX_HINGES_DIAG as f64 {
         return Err(Error::param(
             "hinge_spacing_m",
             format!("{hx} x {hy} hinges is too many; use a coarser spacing"),
@@ -485,7 +486,7 @@ impl Bhm {
         let mut bhm = Bhm::new(spec, config)
             .map_err(|e| Error::StateFormat(format!("stored parameters: {e}")))?;
         expect_eq("mean length", mean.len(), bhm.n_features())?;
-        if mean.iter().any(|v| !(v.abs() <= MAX_ABS_MEAN)) {
+        if mean.iter().any(|v| v.is_nan() || v.abs() > MAX_ABS_MEAN) {
             return Err(Error::StateFormat(format!(
                 "posterior mean outside [-{MAX_ABS_MEAN:e}, {MAX_ABS_MEAN:e}] or not finite"
             )));
