@@ -19,6 +19,7 @@ from hypothesis.extra import numpy as hnp
 import spikemap
 from spikemap._core import RaceCarSim, fov_angles, full_circle_angles
 from spikemap.geometry import scan_to_points
+from crafted import png, reseal, split
 
 DTYPES = st.sampled_from(
     [np.float64, np.float32, np.int64, np.int8, np.uint8, np.bool_, np.complex128, np.str_, object]
@@ -161,13 +162,6 @@ def test_out_of_range_integers_raise_invalid_input(value, which) -> None:
 # --- crafted state files, checksum recomputed ---------------------------------
 
 
-def _fnv1a64(data: bytes) -> int:
-    h = 0xCBF29CE484222325
-    for b in data:
-        h = ((h ^ b) * 0x100000001B3) & 0xFFFFFFFFFFFFFFFF
-    return h
-
-
 def _saved(which: int) -> bytes:
     m = [
         lambda: spikemap.VsaOgm((0.0, 8.0, 0.0, 8.0), 1.0, dim=64, tiles=2),
@@ -199,15 +193,12 @@ HOSTILE_WORDS = st.one_of(
 )
 def test_crafted_state_files_are_rejected_or_safe(which, edits, via_pickle) -> None:
     state = SAVED[which]
-    (n,) = struct.unpack_from("<I", state, 8)
-    head = 12 + n + 4 + 8
-    (length,) = struct.unpack_from("<Q", state, head - 8)
-    payload = bytearray(state[head : head + length])
+    head, original = split(state)
+    payload = bytearray(original)
     for at, word in edits:
         i = (at % (len(payload) // 8)) * 8
         payload[i : i + 8] = struct.pack("<Q", word)
-    crafted = state[: head - 8] + struct.pack("<Q", len(payload)) + bytes(payload)
-    crafted += struct.pack("<Q", _fnv1a64(bytes(payload)))
+    crafted = reseal(head, bytes(payload))
     cls = CLASSES[which]
     try:
         if via_pickle:
@@ -224,18 +215,10 @@ def test_crafted_state_files_are_rejected_or_safe(which, edits, via_pickle) -> N
 # --- crafted map files ----------------------------------------------------------
 
 
-def _png(width: int, height: int, depth: int, colour: int, idat: bytes) -> bytes:
-    def chunk(kind: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
-
-    ihdr = struct.pack(">IIBBBBB", width, height, depth, colour, 0, 0, 0)
-    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", idat) + chunk(b"IEND", b"")
-
-
 DIMENSIONS = st.one_of(st.integers(0, 40), st.integers(0, 2**32 - 1), st.sampled_from([2**31, 200_000]))
 IMAGES = st.one_of(
     st.builds(
-        _png,
+        png,
         DIMENSIONS,
         DIMENSIONS,
         st.sampled_from([1, 2, 4, 8, 16]),

@@ -9,7 +9,6 @@ import struct
 import subprocess
 import sys
 import textwrap
-import zlib
 from pathlib import Path
 
 import numpy as np
@@ -18,28 +17,7 @@ import pytest
 import spikemap
 from spikemap._core import RaceCarSim, _panic_for_tests
 from spikemap.geometry import scan_to_points
-
-MAGIC = b"SPKMAP\0\x01"
-
-
-def fnv1a64(data: bytes) -> int:
-    h = 0xCBF29CE484222325
-    for b in data:
-        h = ((h ^ b) * 0x100000001B3) & 0xFFFFFFFFFFFFFFFF
-    return h
-
-
-def split(state: bytes) -> tuple[bytes, bytes]:
-    """(header up to the length field, payload) of a state file."""
-    (n,) = struct.unpack_from("<I", state, 8)
-    head = 12 + n + 4 + 8
-    (length,) = struct.unpack_from("<Q", state, head - 8)
-    return state[: head - 8], state[head : head + length]
-
-
-def reseal(head: bytes, payload: bytes) -> bytes:
-    return head + struct.pack("<Q", len(payload)) + payload + struct.pack("<Q", fnv1a64(payload))
-
+from crafted import png, reseal, split
 
 def small_vsa() -> spikemap.VsaOgm:
     m = spikemap.VsaOgm((0.0, 8.0, 0.0, 8.0), 1.0, dim=64, tiles=2)
@@ -258,14 +236,6 @@ def test_fifos_are_refused_not_read(tmp_path: Path) -> None:
 # --- map files --------------------------------------------------------------
 
 
-def png_header_only(width: int, height: int) -> bytes:
-    def chunk(kind: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
-
-    ihdr = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)
-    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", b"") + chunk(b"IEND", b"")
-
-
 def write_map(folder: Path, image_name: str, image: bytes) -> Path:
     (folder / image_name).write_bytes(image)
     yaml = folder / "map.yaml"
@@ -274,10 +244,10 @@ def write_map(folder: Path, image_name: str, image: bytes) -> Path:
 
 
 def test_a_tiny_png_declaring_a_huge_image_is_refused(tmp_path: Path) -> None:
-    png = png_header_only(200_000, 200_000)
-    assert len(png) < 80
+    image = png(200_000, 200_000)
+    assert len(image) < 80
     with pytest.raises(spikemap.InvalidParameterError, match="declares 200000 x 200000"):
-        RaceCarSim(str(write_map(tmp_path, "m.png", png)))
+        RaceCarSim(str(write_map(tmp_path, "m.png", image)))
 
 
 def test_a_pgm_whose_size_wraps_is_refused(tmp_path: Path) -> None:
