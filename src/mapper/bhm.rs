@@ -101,6 +101,22 @@ pub const MAX_HINGES_FULL: usize = 4096;
 pub const MAX_SUPPORT_PER_AXIS: usize = 1024;
 /// Most variational iterations per update accepted.
 pub const MAX_ITERATIONS: usize = 1000;
+/// Smallest weight variance (prior or loaded posterior) accepted: updates
+/// add precision `1 / var`, which must stay far from overflow (a variance of
+/// 5e-324 has an infinite precision and turns cells into NaN after one
+/// update). A posterior this certain needs ~1e150 points.
+pub const MIN_VARIANCE: f64 = 1e-150;
+/// Largest weight variance accepted (`1 / MIN_VARIANCE`), so that the
+/// precision stays far from underflow.
+pub const MAX_VARIANCE: f64 = 1e150;
+/// Largest |posterior mean| a loaded state may hold: far beyond any logit
+/// weight an update produces, and small enough that `mean / var` is finite.
+pub const MAX_ABS_MEAN: f64 = 1e100;
+
+/// Checks a weight variance against [`MIN_VARIANCE`] and [`MAX_VARIANCE`].
+fn variance_in_range(v: f64) -> bool {
+    (MIN_VARIANCE..=MAX_VARIANCE).contains(&v)
+}
 
 const STATE_KIND: &str = "Bhm";
 const STATE_VERSION: u32 = 1;
@@ -219,8 +235,11 @@ impl Clone for Scratch {
 
 fn hinge_counts(spec: &GridSpec, spacing: f64) -> Result<(usize, usize)> {
     let [x_min, x_max, y_min, y_max] = spec.bounds();
-    let hx = hinges_for(x_max - x_min, spacing);
-    let hy = hinges_for(y_max - y_min, spacing);
+    // At least one hinge per axis: an axis far below the spacing must not
+    // round to 0 and so slip a huge other axis past the cap.
+    let hx = hinges_for(x_max - x_min, spacing).max(1.0);
+    let hy = hinges_for(y_max - y_min, spacing).max(1.0);
+    // `max` also maps a NaN count (NaN spacing, rejected later) to 1.
     if hx * hy > MAX_HINGES_DIAG as f64 {
         return Err(Error::param(
             "hinge_spacing_m",
@@ -243,6 +262,15 @@ impl Bhm {
         require_positive("gamma_per_m2", config.gamma_per_m2)?;
         require_positive("hinge_spacing_m", config.hinge_spacing_m)?;
         require_positive("prior_variance", config.prior_variance)?;
+        if !variance_in_range(config.prior_variance) {
+            return Err(Error::param(
+                "prior_variance",
+                format!(
+                    "must lie in [{MIN_VARIANCE:e}, {MAX_VARIANCE:e}], got {:e}",
+                    config.prior_variance
+                ),
+            ));
+        }
         if !(1..=MAX_ITERATIONS).contains(&config.iterations) {
             return Err(Error::param(
                 "iterations",
@@ -439,45 +467,72 @@ impl Bhm {
             },
         };
         let dropped = rd.u64()?;
+        let mean = rd.f64s()?;
+        // Precision (full) or variances (diagonal).
+        let second = rd.f64s()?;
+        rd.finish()?;
+        // The arrays must have the sizes the parameters imply before the
+        // parameters size anything: a few bytes of header must not make
+        // `Bhm::new` allocate a large posterior.
+        let (hx, hy) = hinge_counts(&spec, config.hinge_spacing_m)
+            .map_err(|e| Error::StateFormat(format!("stored parameters: {e}")))?;
+        let d = hx * hy + 1;
+        expect_eq("mean length", mean.len(), d)?;
+        if config.full_covariance {
+            expect_eq("precision length", second.len() as u128, (d as u128).pow(2))?;
+        } else {
+            expect_eq("variance length", second.len(), d)?;
+        }
         let mut bhm = Bhm::new(spec, config)
             .map_err(|e| Error::StateFormat(format!("stored parameters: {e}")))?;
-        let d = bhm.n_features();
-        let mean = rd.f64s()?;
-        expect_eq("mean length", mean.len(), d)?;
-        if mean.iter().any(|v| !v.is_finite()) {
-            return Err(Error::StateFormat("non-finite posterior mean".into()));
+        expect_eq("mean length", mean.len(), bhm.n_features())?;
+        if mean.iter().any(|v| v.is_nan() || v.abs() > MAX_ABS_MEAN) {
+            return Err(Error::StateFormat(format!(
+                "posterior mean outside [-{MAX_ABS_MEAN:e}, {MAX_ABS_MEAN:e}] or not finite"
+            )));
         }
+        let bad_variances = || {
+            Error::StateFormat(format!(
+                "posterior variances must lie in [{MIN_VARIANCE:e}, {MAX_VARIANCE:e}]"
+            ))
+        };
         bhm.posterior = if config.full_covariance {
-            let prec = rd.f64s()?;
-            expect_eq("precision length", prec.len(), d * d)?;
+            let prec = second;
             let m = DMatrix::from_row_slice(d, d, &prec);
-            if prec.iter().any(|v| !v.is_finite()) || m != m.transpose() {
-                return Err(Error::StateFormat(
-                    "precision matrix is not finite and symmetric".into(),
-                ));
+            if !prec.iter().all(|v| v.abs() <= 1.0 / MIN_VARIANCE) || m != m.transpose() {
+                return Err(Error::StateFormat(format!(
+                    "precision matrix is not symmetric with entries in \
+                     [-{:e}, {:e}]",
+                    1.0 / MIN_VARIANCE,
+                    1.0 / MIN_VARIANCE
+                )));
             }
-            Posterior::Full(
-                FullPosterior::from_parts(&bhm.features, DVector::from_vec(mean), m).ok_or_else(
-                    || {
-                        Error::StateFormat(
-                            "precision matrix is not positive definite or has entries \
-                             outside the band the features can produce"
-                                .into(),
-                        )
-                    },
-                )?,
-            )
+            let mut p = FullPosterior::from_parts(&bhm.features, DVector::from_vec(mean), m)
+                .ok_or_else(|| {
+                    Error::StateFormat(
+                        "precision matrix is not positive definite or has entries \
+                         outside the band the features can produce"
+                            .into(),
+                    )
+                })?;
+            // The marginal variances obey the same range as the diagonal
+            // posterior's (a tiny precision pivot means an infinite variance).
+            if !p
+                .covariance()
+                .diagonal_external()
+                .into_iter()
+                .all(variance_in_range)
+            {
+                return Err(bad_variances());
+            }
+            Posterior::Full(p)
         } else {
-            let var = rd.f64s()?;
-            expect_eq("variance length", var.len(), d)?;
-            if var.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
-                return Err(Error::StateFormat(
-                    "posterior variances must be finite and > 0".into(),
-                ));
+            let var = second;
+            if !var.iter().all(|&v| variance_in_range(v)) {
+                return Err(bad_variances());
             }
             Posterior::Diag(DiagPosterior { mean, var })
         };
-        rd.finish()?;
         bhm.dropped = dropped;
         Ok(bhm)
     }
