@@ -17,6 +17,7 @@ use spikemap::snn::{
 };
 
 use crate::errors::{invalid_parameter, shape_error, to_py};
+use spikemap_python_macros::guarded;
 
 type Floats<'py> = PyArrayLikeDyn<'py, f64, AllowTypeChange>;
 
@@ -160,6 +161,7 @@ impl PyNetwork {
     }
 }
 
+#[guarded]
 #[pymethods]
 impl PyNetwork {
     /// Creates an empty network stepped at `dt_ms`.
