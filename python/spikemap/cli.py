@@ -65,6 +65,7 @@ def _run_train(args: argparse.Namespace) -> int:
         seed=args.seed,
         out=args.out,
         n_steps=args.n_steps,
+        n_envs=args.n_envs,
         batch_size=args.batch_size,
         n_epochs=args.n_epochs,
         torch_threads=args.torch_threads,
@@ -94,16 +95,20 @@ def _train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--level", type=int, default=1, help="paper level: 1, 5 or 10")
     p.add_argument("--size", type=int, default=None, help="map side (overrides --level)")
     p.add_argument("--track", default=None,
-                   help="racecar: track name or map YAML (default: the procedural track)")
+                   help="racecar: track name or map YAML (default: the procedural track); "
+                        "comma-separated names train on each in turn (multi-map)")
     p.add_argument("--tracks-dir", default=None,
                    help="racecar: folder of <name>.yaml maps (else $SPIKEMAP_TRACKS_DIR)")
     p.add_argument("--mapper", choices=("none", *MAPPER_NAMES), default="vsa")
     p.add_argument("--gamma", type=float, default=0.99)
     p.add_argument("--lr", type=float, default=3e-4)
-    p.add_argument("--steps", type=int, default=100_000)
+    p.add_argument("--steps", type=int, default=100_000, help="training steps (per track)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs/default", help="run folder")
-    p.add_argument("--n-steps", type=int, default=2048, help="PPO rollout length")
+    p.add_argument("--n-envs", type=int, default=1,
+                   help="envs stepped together, each with its own mapper")
+    p.add_argument("--n-steps", type=int, default=None,
+                   help="PPO rollout steps per env (default: 2048 / n-envs)")
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--n-epochs", type=int, default=10)
     p.add_argument("--torch-threads", type=int, default=1)
@@ -116,33 +121,100 @@ def _train_args(p: argparse.ArgumentParser) -> None:
 
 
 def _run_evaluate(args: argparse.Namespace) -> int:
-    from spikemap.rl import evaluate
+    from spikemap.evaluation import evaluate, evaluate_random
+    from spikemap.rl import load_run_config
 
-    result = evaluate(
-        args.run,
-        layouts=args.layouts,
-        seed=args.seed,
-        deterministic=not args.stochastic,
-        log=print if args.verbose else None,
-    )
+    log = None if args.quiet else print
+    if args.random_policy:
+        config = load_run_config(args.run)
+        result = evaluate_random(config, args.run, args.episodes, args.seed, track=args.track,
+                                 stall_timeout_s=args.stall_seconds, log=log)
+    else:
+        result = evaluate(args.run, args.episodes, args.seed, track=args.track,
+                          deterministic=not args.stochastic, render=args.render,
+                          stall_timeout_s=args.stall_seconds, log=log)
+    seeds = result["seeds"]
     print(
         f"mean reward {result['mean_reward']:.2f} +- {result['std_reward']:.2f} "
-        f"over {result['layouts']} layouts (seeds {args.seed}..{args.seed + args.layouts - 1}); "
-        f"written to {args.run}/eval.json"
+        f"over {len(seeds)} {result['unit']} of {result['target']} (seeds {seeds[0]}..{seeds[-1]}); "
+        f"written to {args.run}/{result['file']}"
+        + (f" and {result['trajectory'].replace('.npz', '.png')}" if "trajectory" in result else "")
     )
     if args.json:
         print(json.dumps(result))
     return 0
 
 
-@command("evaluate", "Evaluate a trained run on unseen layouts.", _run_evaluate)
+@command("evaluate", "Evaluate a trained run on unseen layouts (MarsExplorer) or starts (race car).",
+         _run_evaluate)
 def _evaluate_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--run", required=True, help="run folder written by `spikemap train`")
-    p.add_argument("--layouts", type=int, default=25)
-    p.add_argument("--seed", type=int, default=1000, help="first layout seed")
+    p.add_argument("--layouts", "--starts", dest="episodes", type=int, default=None,
+                   help="unseen layouts (MarsExplorer, default 25) or random starts "
+                        "(race car, default 5)")
+    p.add_argument("--seed", type=int, default=1000, help="first reset seed")
+    p.add_argument("--track", default=None,
+                   help="racecar: evaluate on this track (default: the last training track)")
+    p.add_argument("--stall-seconds", type=float, default=10.0,
+                   help="racecar: end an episode after this many simulated seconds "
+                        "without progress")
     p.add_argument("--stochastic", action="store_true", help="sample actions")
-    p.add_argument("--verbose", action="store_true", help="print each layout")
+    p.add_argument("--random-policy", action="store_true",
+                   help="evaluate uniformly random actions instead (the baseline)")
+    p.add_argument("--render", action="store_true",
+                   help="also draw the first episode: path over the true map and the mapper's grid")
+    p.add_argument("--quiet", action="store_true", help="no line per episode")
     p.add_argument("--json", action="store_true", help="also print the result as JSON")
+
+
+# -- sweep -----------------------------------------------------------------------
+
+
+def _run_sweep(args: argparse.Namespace) -> int:
+    from spikemap.experiments.executors import LocalExecutor, RayExecutor
+    from spikemap.experiments.protocol import load_protocol
+    from spikemap.experiments.sweep import sweep
+
+    protocol = load_protocol(args.protocol, tracks_dir=args.tracks_dir)
+    try:
+        executor = RayExecutor(args.ray) if args.ray else LocalExecutor(args.jobs)
+    except ImportError as exc:
+        print(f"spikemap sweep: error: {exc}", file=sys.stderr)
+        return 2
+    counts = sweep(protocol, args.out, executor, retry_failed=args.retry_failed,
+                   progress=not args.no_progress)
+    return 1 if counts["failed"] else 0
+
+
+@command("sweep", "Run an experiment protocol (TOML) into a resumable sweep folder.", _run_sweep)
+def _sweep_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("protocol", help="protocol file, e.g. protocols/quick.toml")
+    p.add_argument("--out", required=True, help="sweep folder (created; resumed when it exists)")
+    p.add_argument("--jobs", type=int, default=None,
+                   help="local runs at once (default: the number of cores)")
+    p.add_argument("--ray", default=None, metavar="ADDRESS",
+                   help="run on Ray instead: 'auto' (the running cluster) or an address")
+    p.add_argument("--tracks-dir", default=None,
+                   help="race-car tracks folder (default: the protocol's, else $SPIKEMAP_TRACKS_DIR)")
+    p.add_argument("--retry-failed", action="store_true", help="rerun runs that failed")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+# -- report ----------------------------------------------------------------------
+
+
+def _run_report(args: argparse.Namespace) -> int:
+    from spikemap.experiments.report import report
+
+    path = report(args.runs, args.out)
+    print(f"report written to {path}")
+    return 0
+
+
+@command("report", "Tables, statistics and figures of a sweep folder.", _run_report)
+def _report_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("runs", help="sweep folder written by `spikemap sweep`")
+    p.add_argument("--out", required=True, help="report folder (report.md and PNGs)")
 
 
 # -- entry point ---------------------------------------------------------------

@@ -9,21 +9,27 @@ the value head (:func:`paper_policy_kwargs`).
 
     config.json     the run's configuration, timing and mean OGM latency
     model.zip       the trained PPO model
-    monitor.csv     episode rewards and lengths (stable-baselines3 Monitor)
+    monitor.csv     episode rewards and lengths of all ``n_envs`` envs
+                    (stable-baselines3 VecMonitor); a multi-map run writes
+                    ``<k>-<track>.monitor.csv`` per training stage instead
     tb/             TensorBoard logs
 
-and :func:`evaluate` adds ``eval.json`` (mean and std reward on unseen
-layouts).
+and :func:`spikemap.evaluation.evaluate` adds one ``eval-*.json`` per
+evaluation.
+
+Vectorised training (``n_envs > 1``) steps ``n_envs`` copies of the env, each
+with its own mapper, in one process (stable-baselines3's ``DummyVecEnv``);
+the rollout per update stays ``n_steps x n_envs`` = :data:`ROLLOUT_BATCH`
+unless ``n_steps`` is set.
 
 Example (a tiny run; real runs use 100k steps):
     >>> import tempfile
-    >>> from spikemap.rl import TrainConfig, train, evaluate
+    >>> from spikemap.rl import TrainConfig, train
     >>> out = tempfile.mkdtemp()
-    >>> summary = train(TrainConfig(mapper="none", steps=128, n_steps=64, out=out,
+    >>> summary = train(TrainConfig(mapper="none", steps=128, n_steps=32, n_envs=2, out=out,
     ...                             progress_bar=False))
-    >>> result = evaluate(out, layouts=2, seed=1000)
-    >>> result["layouts"], len(result["rewards"])
-    (2, 2)
+    >>> summary["timesteps"], summary["config"]["n_envs"]
+    (128, 2)
 """
 
 from __future__ import annotations
@@ -33,16 +39,15 @@ import json
 import os
 import time
 from pathlib import Path
-from typing import Any, Callable, Optional, Union
+from typing import Any, Optional, Union
 
 import gymnasium as gym
 import numpy as np
 import torch
 from gymnasium import spaces
 from stable_baselines3 import PPO
-from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
-from stable_baselines3.common.vec_env import DummyVecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor
 from torch import nn
 
 from spikemap.envs.mars import MarsExplorerEnv
@@ -53,6 +58,10 @@ from spikemap.wrappers import MAPPER_NAMES, OccupancyGridObservation
 ENVS = ("mars", "racecar")
 #: Mapper choices; "none" trains on the env's plain observation.
 MAPPERS = ("none", *MAPPER_NAMES)
+#: The paper's PPO rollout per update (stable-baselines3's default
+#: ``n_steps`` for one env): ``n_steps x n_envs`` keeps it when ``n_steps``
+#: is not set.
+ROLLOUT_BATCH = 2048
 
 
 class PaperCnn(BaseFeaturesExtractor):
@@ -120,7 +129,10 @@ class TrainConfig:
     steps: int = 100_000
     seed: int = 0
     out: str = "runs/default"
-    n_steps: int = 2048
+    # Rollout steps per env and update; None = ROLLOUT_BATCH // n_envs.
+    n_steps: Optional[int] = None
+    # Envs stepped together (each with its own mapper).
+    n_envs: int = 1
     batch_size: int = 64
     n_epochs: int = 10
     # One thread: the paper's network is tiny, and on a 2-core machine the
@@ -134,6 +146,8 @@ class TrainConfig:
     mapper_kwargs: dict[str, Any] = dataclasses.field(default_factory=dict)
     # Race car only: the track (None = the procedural track) and where bare
     # track names are looked up (see spikemap.envs.racecar.find_track).
+    # Several comma-separated tracks train sequentially (multi-map
+    # training), ``steps`` on each.
     track: Optional[str] = None
     tracks_dir: Optional[str] = None
 
@@ -149,27 +163,54 @@ class TrainConfig:
             raise InvalidParameterError(f"gamma must be in (0, 1], got {self.gamma}")
         if not self.lr > 0.0:
             raise InvalidParameterError(f"lr must be > 0, got {self.lr}")
-        for name in ("steps", "n_steps", "batch_size", "n_epochs", "torch_threads",
+        if self.n_steps is not None and self.n_steps < 1:
+            raise InvalidParameterError(f"n_steps must be >= 1, got {self.n_steps}")
+        if self.n_envs > ROLLOUT_BATCH:
+            raise InvalidParameterError(f"n_envs must be <= {ROLLOUT_BATCH}, got {self.n_envs}")
+        if self.env != "racecar" and self.track is not None:
+            raise InvalidParameterError("track applies to env='racecar' only")
+        if self.track is not None and not all(self.tracks()):
+            raise InvalidParameterError(f"empty track name in {self.track!r}")
+        for name in ("steps", "n_envs", "batch_size", "n_epochs", "torch_threads",
                      "mapper_threads"):
             if getattr(self, name) < 1:
                 raise InvalidParameterError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.seed < 0:
             raise InvalidParameterError(f"seed must be >= 0, got {self.seed}")
 
+    def rollout_steps(self) -> int:
+        """PPO's ``n_steps`` (per env): as set, else ``ROLLOUT_BATCH // n_envs``."""
+        return self.n_steps if self.n_steps is not None else max(ROLLOUT_BATCH // self.n_envs, 1)
 
-def make_env(
-    config: TrainConfig, monitor_dir: Optional[Union[str, Path]] = None
-) -> gym.Env:
-    """The env of a run: MarsExplorer at the configured level/size, wrapped
-    with the mapper unless ``mapper == "none"``, inside a Monitor when
-    ``monitor_dir`` is given (it writes ``monitor_dir/monitor.csv``)."""
+    def tracks(self) -> list[Optional[str]]:
+        """The training stages: ``[None]`` (MarsExplorer, or the procedural
+        track) or the race-car tracks in training order."""
+        if self.track is None:
+            return [None]
+        return [t.strip() for t in self.track.split(",")]
+
+    def training_seeds(self) -> range:
+        """Env reset seeds training draws from (PPO seeds env ``i`` with
+        ``seed + i``); evaluations must use others."""
+        return range(self.seed, self.seed + self.n_envs)
+
+
+def make_env(config: TrainConfig, track: Optional[str] = None, **env_kwargs: Any) -> gym.Env:
+    """The env of a run: MarsExplorer at the configured level/size (or the
+    race car), wrapped with the mapper unless ``mapper == "none"``.
+
+    For the race car, ``track`` overrides the configured one (default: the
+    first training track) and ``env_kwargs`` go to
+    :class:`~spikemap.envs.racecar.RaceCarEnv`; MarsExplorer passes them to
+    :class:`~spikemap.envs.mars.MarsExplorerEnv`."""
     config.validate()
     env: gym.Env
     if config.env == "racecar":
         # The race car's mapper settings differ from MarsExplorer's; the
         # mapper is built here so the wrapper's (MarsExplorer) defaults do
         # not mix in.
-        env = RaceCarEnv(config.track, tracks_dir=config.tracks_dir)
+        track = track if track is not None else config.tracks()[0]
+        env = RaceCarEnv(track, tracks_dir=config.tracks_dir, **env_kwargs)
         if config.mapper != "none":
             from spikemap import make_mapper
 
@@ -178,20 +219,68 @@ def make_env(
             env = OccupancyGridObservation(env, mapper)
     else:
         level = None if config.size is not None else config.level
-        env = MarsExplorerEnv(level=level, size=config.size)
+        env = MarsExplorerEnv(level=level, size=config.size, **env_kwargs)
         if config.mapper != "none":
             env = OccupancyGridObservation(env, config.mapper, **config.mapper_kwargs)
-    if monitor_dir is not None:
-        env = Monitor(env, str(monitor_dir))
     return env
 
 
-def _find_wrapper(env: gym.Env) -> Optional[OccupancyGridObservation]:
+def make_vec_env(
+    config: TrainConfig, monitor_file: Optional[Union[str, Path]] = None,
+    track: Optional[str] = None,
+) -> VecEnv:
+    """``config.n_envs`` envs of :func:`make_env` (each with its own mapper)
+    stepped in this process, inside a VecMonitor writing ``monitor_file``
+    when given. PPO seeds env ``i`` with ``config.seed + i``."""
+    envs = [lambda: make_env(config, track=track) for _ in range(config.n_envs)]
+    vec_env: VecEnv = DummyVecEnv(envs)
+    if monitor_file is not None:
+        vec_env = VecMonitor(vec_env, str(monitor_file))
+    return vec_env
+
+
+def mapper_wrapper(env: gym.Env) -> Optional[OccupancyGridObservation]:
+    """The :class:`OccupancyGridObservation` inside ``env``, or None."""
     while isinstance(env, gym.Wrapper):
         if isinstance(env, OccupancyGridObservation):
             return env
         env = env.env
     return None
+
+
+def _ogm_stats(vec_env: VecEnv) -> dict[str, Any]:
+    """Mapper latency (mean and sd per update, seconds) and memory over the
+    envs of ``vec_env``; ``None`` values without a mapper."""
+    wrappers = [mapper_wrapper(e) for e in vec_env.unwrapped.envs]  # type: ignore[attr-defined]
+    wrappers = [w for w in wrappers if w is not None]
+    n = sum(w.ogm_updates for w in wrappers)
+    if not wrappers or n == 0:
+        return {"ogm_mean_latency_s": None, "ogm_latency_sd_s": None, "ogm_updates": 0,
+                "ogm_memory_bytes": None}
+    total = sum(w.ogm_total_latency_s for w in wrappers)
+    total_sq = sum(w.ogm_total_sq_latency_s for w in wrappers)
+    mean = total / n
+    return {
+        "ogm_mean_latency_s": mean,
+        "ogm_latency_sd_s": float(np.sqrt(max(total_sq / n - mean * mean, 0.0))),
+        "ogm_updates": n,
+        # One mapper's memory: the per-agent figure the paper reports.
+        "ogm_memory_bytes": int(wrappers[0].mapper.memory_bytes()),
+    }
+
+
+def _monitor_rewards(path: Path) -> list[float]:
+    """Episode rewards from a (Vec)Monitor CSV."""
+    lines = path.read_text().splitlines()[2:] if path.exists() else []
+    return [float(line.split(",")[0]) for line in lines if line]
+
+
+def monitor_files(config: TrainConfig, out: Union[str, Path]) -> list[Path]:
+    """The monitor CSV of each training stage of a run, in training order."""
+    stages = config.tracks()
+    if len(stages) == 1:
+        return [Path(out) / "monitor.csv"]
+    return [Path(out) / f"{k}-{t}.monitor.csv" for k, t in enumerate(stages)]
 
 
 def train(config: TrainConfig) -> dict[str, Any]:
@@ -201,8 +290,8 @@ def train(config: TrainConfig) -> dict[str, Any]:
     _set_threads(config)
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
-    env = make_env(config, monitor_dir=out)
-    vec_env = DummyVecEnv([lambda: env])
+    stages, monitors = config.tracks(), monitor_files(config, out)
+    vec_env = make_vec_env(config, monitors[0], stages[0])
     # MarsExplorer: the paper's CNN over the grid; race car: the paper's
     # multi-input MLP over lidar, pose, velocity (and the grid).
     racecar = config.env == "racecar"
@@ -211,7 +300,7 @@ def train(config: TrainConfig) -> dict[str, Any]:
         vec_env,
         learning_rate=config.lr,
         gamma=config.gamma,
-        n_steps=config.n_steps,
+        n_steps=config.rollout_steps(),
         batch_size=config.batch_size,
         n_epochs=config.n_epochs,
         seed=config.seed,
@@ -221,13 +310,22 @@ def train(config: TrainConfig) -> dict[str, Any]:
         verbose=0,
     )
     start, start_cpu = time.perf_counter(), time.process_time()
-    model.learn(total_timesteps=config.steps, progress_bar=config.progress_bar, tb_log_name="ppo")
+    ogm: list[dict[str, Any]] = []
+    for k, track in enumerate(stages):
+        if k > 0:
+            # Multi-map training: the same model goes on to the next track.
+            ogm.append(_ogm_stats(vec_env))
+            vec_env.close()
+            vec_env = make_vec_env(config, monitors[k], track)
+            model.set_env(vec_env)
+        model.learn(total_timesteps=config.steps, progress_bar=config.progress_bar,
+                    tb_log_name="ppo", reset_num_timesteps=k == 0)
     wall = time.perf_counter() - start
     cpu = time.process_time() - start_cpu
     model.save(out / "model.zip")
-    wrapper = _find_wrapper(env)
-    episodes = [float(r) for r in env.get_episode_rewards()] if isinstance(env, Monitor) else []
+    ogm.append(_ogm_stats(vec_env))
     vec_env.close()
+    episodes = [r for m in monitors for r in _monitor_rewards(m)]
     summary = {
         "config": dataclasses.asdict(config),
         "timesteps": int(model.num_timesteps),
@@ -238,9 +336,10 @@ def train(config: TrainConfig) -> dict[str, Any]:
         "steps_per_second": model.num_timesteps / wall if wall > 0 else None,
         "episodes": len(episodes),
         "mean_episode_reward": float(np.mean(episodes)) if episodes else None,
-        "ogm_mean_latency_s": wrapper.ogm_mean_latency_s if wrapper else None,
-        "ogm_updates": wrapper.ogm_updates if wrapper else 0,
-        "ogm_memory_bytes": int(wrapper.mapper.memory_bytes()) if wrapper else None,
+        # The last (or only) training stage's mapper figures.
+        **ogm[-1],
+        "n_steps": config.rollout_steps(),
+        "monitor_files": [m.name for m in monitors],
         "versions": _versions(),
     }
     (out / "config.json").write_text(json.dumps(summary, indent=2))
@@ -269,67 +368,3 @@ def load_run_config(run: Union[str, Path]) -> TrainConfig:
     """The :class:`TrainConfig` a run folder was trained with."""
     summary = json.loads((Path(run) / "config.json").read_text())
     return TrainConfig(**summary["config"])
-
-
-def evaluate(
-    run: Union[str, Path],
-    layouts: int = 25,
-    seed: int = 1000,
-    deterministic: bool = True,
-    log: Optional[Callable[[str], None]] = None,
-) -> dict[str, Any]:
-    """Runs the trained policy of ``run`` for one episode on each of
-    ``layouts`` unseen layouts (reset seeds ``seed .. seed + layouts - 1``;
-    they must not include the training seed) and writes ``eval.json``.
-
-    Returns ``{"mean_reward", "std_reward", "rewards", "coverage", "seeds",
-    "layouts"}``. For the race car each seed is a random start on the
-    training track (``options={"mode": "random"}``: the paper's different
-    starting conditions) and ``"laps"`` (net laps driven) replaces
-    ``"coverage"``.
-
-    Raises:
-        spikemap.InvalidParameterError: for ``layouts < 1`` or seeds that
-            overlap the training seed.
-    """
-    from spikemap import InvalidParameterError
-
-    if layouts < 1:
-        raise InvalidParameterError(f"layouts must be >= 1, got {layouts}")
-    config = load_run_config(run)
-    seeds = list(range(seed, seed + layouts))
-    if config.seed in seeds:
-        raise InvalidParameterError(
-            f"evaluation seeds {seed}..{seed + layouts - 1} include the training seed {config.seed}"
-        )
-    _set_threads(config)
-    model = PPO.load(Path(run) / "model.zip", device="cpu")
-    env = make_env(config)
-    racecar = config.env == "racecar"
-    score = "laps" if racecar else "coverage"
-    options = {"mode": "random"} if racecar else None
-    rewards, coverage = [], []
-    for s in seeds:
-        obs, info = env.reset(seed=s, options=options)
-        total, done = 0.0, False
-        while not done:
-            action, _ = model.predict(obs, deterministic=deterministic)
-            obs, reward, terminated, truncated, info = env.step(action)
-            total += float(reward)
-            done = terminated or truncated
-        rewards.append(total)
-        coverage.append(float(info[score]))
-        if log is not None:
-            log(f"layout seed {s}: reward {total:.1f}, {score} {info[score]:.2f}")
-    result = {
-        "layouts": layouts,
-        "seeds": seeds,
-        "mean_reward": float(np.mean(rewards)),
-        "std_reward": float(np.std(rewards)),
-        "rewards": rewards,
-        score: coverage,
-        "deterministic": deterministic,
-    }
-    (Path(run) / "eval.json").write_text(json.dumps(result, indent=2))
-    return result
-

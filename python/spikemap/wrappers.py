@@ -100,6 +100,8 @@ class OccupancyGridObservation(gym.Wrapper):
         mapper: the mapper in use.
         ogm_updates: mapper updates since construction.
         ogm_total_latency_s: their summed latency (seconds).
+        ogm_total_sq_latency_s: the sum of squared latencies (s^2), for
+            the latency's standard deviation.
 
     Raises:
         TypeError: if the env does not implement ``LidarEnv`` or its
@@ -148,6 +150,7 @@ class OccupancyGridObservation(gym.Wrapper):
             )
         self.ogm_updates = 0
         self.ogm_total_latency_s = 0.0
+        self.ogm_total_sq_latency_s = 0.0
 
     @property
     def ogm_mean_latency_s(self) -> float:
@@ -189,6 +192,7 @@ class OccupancyGridObservation(gym.Wrapper):
         latency = time.perf_counter() - start
         self.ogm_updates += 1
         self.ogm_total_latency_s += latency
+        self.ogm_total_sq_latency_s += latency * latency
         ogm = (0.5 * grid).astype(np.float32, copy=False).reshape(1, *self._grid_shape)
         if self._mode == "replace":
             ix, iy = self._lidar.agent_cell()

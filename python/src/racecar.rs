@@ -3,7 +3,7 @@
 //! rendering).
 
 use crate::errors::{invalid_parameter, to_py};
-use numpy::{IntoPyArray, PyArray1, PyArray3};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use spikemap::envs::racecar::{
@@ -12,6 +12,9 @@ use spikemap::envs::racecar::{
 };
 use spikemap::geometry::Pose;
 use std::path::Path;
+
+/// `walls()`'s result: wall mask `[ix, iy]`, raster origin (m), cell side (m).
+type WallRaster<'py> = (Bound<'py, PyArray2<u8>>, (f64, f64), f64);
 
 /// Race-car simulator (see the Rust docs of `spikemap::envs::racecar`).
 ///
@@ -230,6 +233,23 @@ impl PyRaceCar {
         let arr = ndarray::Array3::from_shape_vec((img.height, img.width, 3), img.data)
             .map_err(|e| invalid_parameter(e.to_string()))?;
         Ok(arr.into_pyarray(py))
+    }
+
+    /// The track's wall raster as `(walls, (x0_m, y0_m), resolution_m)`:
+    /// `walls` is uint8 `(width, height)` indexed `[ix, iy]` (1 = wall), cell
+    /// `(ix, iy)` covering `[x0 + ix r, x0 + (ix + 1) r) x [y0 + iy r, ...)`.
+    fn walls<'py>(&self, py: Python<'py>) -> PyResult<WallRaster<'py>> {
+        let t = self.inner.track();
+        let (w, h) = (t.width(), t.height());
+        // The raster is stored row-major by iy; transpose to [ix, iy].
+        let rows = ndarray::Array2::from_shape_vec((h, w), t.wall_cells().to_vec())
+            .map_err(|e| invalid_parameter(e.to_string()))?;
+        let o = t.origin_m();
+        Ok((
+            rows.reversed_axes().as_standard_layout().into_owned().into_pyarray(py),
+            (o[0], o[1]),
+            t.resolution_m(),
+        ))
     }
 
     /// `(x_min, x_max, y_min, y_max)` of the drivable area (m).

@@ -207,10 +207,14 @@ def test_cli_trains_and_evaluates_on_the_race_car(tmp_path, capsys) -> None:
     for head in (model.policy.mlp_extractor.policy_net, model.policy.mlp_extractor.value_net):
         linears = [m for m in head if hasattr(m, "out_features")]
         assert [(m.in_features, m.out_features) for m in linears] == [(1086, 64)] + [(64, 64)] * 3
-    rc = cli.main(["evaluate", "--run", str(out), "--layouts", "2", "--seed", "1000", "--json"])
+    rc = cli.main(["evaluate", "--run", str(out), "--starts", "2", "--seed", "1000", "--json"])
     assert rc == 0
-    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    lines = capsys.readouterr().out.strip().splitlines()
+    result = json.loads(lines[-1])
     assert len(result["laps"]) == 2 and len(result["rewards"]) == 2
+    assert result["unit"] == "starts" and result["starts"] == 2
+    assert sum(line.startswith("start ") for line in lines) == 2
+    assert "2 starts of procedural" in lines[-2]
     assert cli.main(["train", "--env", "racecar", "--track", "no-such-track",
                      "--tracks-dir", str(tmp_path), "--out", str(tmp_path / "x")]) == 2
 

@@ -9,7 +9,8 @@ import torch
 
 import spikemap
 from spikemap import cli
-from spikemap.rl import PaperCnn, TrainConfig, evaluate, make_env, paper_policy_kwargs, train
+from spikemap.evaluation import evaluate
+from spikemap.rl import PaperCnn, TrainConfig, make_env, paper_policy_kwargs, train
 
 
 @pytest.mark.parametrize("n, maps", [(20, (9, 4)), (30, (14, 7)), (40, (19, 9))])
@@ -81,13 +82,17 @@ def test_ppo_smoke_run_writes_the_run_folder_and_evaluates(tmp_path, mapper):
     lengths = [int(r.split(",")[1]) for r in rows[2:]]
     assert len(lengths) == saved["episodes"] >= 1 and sum(lengths) <= steps
 
-    result = evaluate(out, layouts=3, seed=1000)
-    assert result["seeds"] == [1000, 1001, 1002]
+    result = evaluate(out, 3, seed=1000)
+    assert result["seeds"] == [1000, 1001, 1002] and result["unit"] == "layouts"
     assert result["mean_reward"] == pytest.approx(np.mean(result["rewards"]))
     assert result["std_reward"] == pytest.approx(np.std(result["rewards"]))
-    assert json.loads((out / "eval.json").read_text()) == result
-    # Evaluation is reproducible: same layouts, deterministic policy.
-    assert evaluate(out, layouts=3, seed=1000)["rewards"] == result["rewards"]
+    assert result["file"] == "eval-l1-det-s1000x3.json"
+    assert json.loads((out / result["file"]).read_text()) == result
+    # Evaluation is reproducible (same layouts, deterministic policy), and a
+    # second evaluation writes its own file instead of overwriting the first.
+    again = evaluate(out, 3, seed=1000)
+    assert again["rewards"] == result["rewards"] and again["file"] == "eval-l1-det-s1000x3-2.json"
+    assert json.loads((out / result["file"]).read_text()) == result
 
 
 @pytest.mark.slow
@@ -98,8 +103,11 @@ def test_cli_train_then_evaluate(tmp_path, capsys):
     assert rc == 0 and (out / "model.zip").exists()
     rc = cli.main(["evaluate", "--run", str(out), "--layouts", "2", "--seed", "1000", "--json"])
     assert rc == 0
-    printed = capsys.readouterr().out.strip().splitlines()[-1]
-    assert json.loads(printed) == json.loads((out / "eval.json").read_text())
+    lines = capsys.readouterr().out.strip().splitlines()
+    printed = json.loads(lines[-1])
+    assert printed == json.loads((out / printed["file"]).read_text())
+    # One progress line per layout.
+    assert sum(line.startswith("layout ") for line in lines) == 2
     # Seeds overlapping the training seed are refused with status 2.
     assert cli.main(["evaluate", "--run", str(out), "--layouts", "5", "--seed", "0"]) == 2
     assert cli.main(["evaluate", "--run", str(tmp_path / "missing")]) == 2

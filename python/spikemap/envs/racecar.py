@@ -27,7 +27,16 @@ Reward per step (paper): ``v/3.5`` (or -1 below 0.1 m/s) + (0.1 if
 ``|steer/5| < 0.08`` else ``-|steer|/15``) + (wall distance - 0.4) + (-100 on a
 collision). The paper prints ``-steer/15``, which would reward steering one
 way; the magnitude is used. Episodes end on a collision or after one lap
-(``terminated``) or after 120 s (``truncated``).
+(``terminated``) or after 120 s (``truncated``). With ``stall_timeout_s``
+set (evaluation sets it), an episode is also truncated once the car's best
+progress along the track has not grown by :data:`STALL_MIN_PROGRESS_M` for
+that many simulated seconds (``info["stalled"]`` is then True): a car
+stopped against nothing, or circling, would otherwise run to the time limit.
+
+Seeding: every reset draws the simulator's seed (start pose of a random
+start, LiDAR and pose noise) from gymnasium's ``np_random``, so
+``reset(seed=s)`` reproduces an episode while unseeded envs, and the copies
+in a vectorised env, differ.
 
 Example:
     >>> import gymnasium as gym
@@ -59,6 +68,8 @@ from spikemap.envs.base import LidarScan
 KNOWN_START_YAW = {"circle_ccw": math.pi}
 #: Offset of the LiDAR ahead of the centre of mass (m), as in the Rust model.
 LIDAR_FORWARD_OFFSET_M = 0.065
+#: Progress (m) that resets the stall clock (see ``stall_timeout_s``).
+STALL_MIN_PROGRESS_M = 0.5
 
 PathLike = Union[str, os.PathLike]
 
@@ -116,6 +127,8 @@ class RaceCarEnv(gym.Env):
         pose_noise_std, velocity_noise_std: Gaussian observation noise
             (default 0, as in the paper).
         time_limit_s: truncation time; laps: laps to finish.
+        stall_timeout_s: truncate when the best progress has not grown by
+            :data:`STALL_MIN_PROGRESS_M` for this long (s); None = never.
         terminate_on_collision: end on a wall hit (else the car stops there).
         map_resolution: cell size (m) of the occupancy grid the wrappers build.
         lidar_interpolation: free points per ray for the mappers (paper: 20).
@@ -139,6 +152,7 @@ class RaceCarEnv(gym.Env):
         velocity_noise_std: float = 0.0,
         time_limit_s: float = 120.0,
         laps: float = 1.0,
+        stall_timeout_s: Optional[float] = None,
         terminate_on_collision: bool = True,
         map_resolution: float = 1.0,
         lidar_interpolation: int = 20,
@@ -152,6 +166,11 @@ class RaceCarEnv(gym.Env):
             raise InvalidParameterError(f"map_resolution must be > 0, got {map_resolution}")
         if int(lidar_interpolation) < 0:
             raise InvalidParameterError(f"lidar_interpolation must be >= 0, got {lidar_interpolation}")
+        if stall_timeout_s is not None and not (stall_timeout_s > 0 and math.isfinite(stall_timeout_s)):
+            raise InvalidParameterError(f"stall_timeout_s must be > 0 or None, got {stall_timeout_s}")
+        self.stall_timeout_s = None if stall_timeout_s is None else float(stall_timeout_s)
+        self._best_progress_m = 0.0
+        self._best_progress_time_s = 0.0
         common = dict(
             lidar_noise=float(lidar_noise),
             lidar_every_n_steps=int(lidar_every_n_steps),
@@ -220,10 +239,13 @@ class RaceCarEnv(gym.Env):
         mode = (options or {}).get("mode", self.reset_mode)
         if mode not in ("grid", "random"):
             raise InvalidParameterError(f"options['mode'] must be 'grid' or 'random', got {mode!r}")
-        rust_seed = None if seed is None else int(seed) % (1 << 64)
-        self._sim.reset(seed=rust_seed, random_start=(mode == "random"))
+        self._sim.reset(
+            seed=int(self.np_random.integers(0, 2**63 - 1)), random_start=(mode == "random")
+        )
         obs = self._observe()
-        return obs, self._info(collision=False)
+        info = self._info(collision=False)
+        self._best_progress_m, self._best_progress_time_s = info["progress_m"], info["time_s"]
+        return obs, info
 
     def step(
         self, action: Any
@@ -234,7 +256,15 @@ class RaceCarEnv(gym.Env):
             raise InvalidParameterError(f"action must have 2 entries (steering, motor), got shape {a.shape}")
         reward, terminated, truncated, collision = self._sim.step(float(a[0]), float(a[1]))
         obs = self._observe()
-        return obs, float(reward), bool(terminated), bool(truncated), self._info(collision)
+        info = self._info(collision)
+        info["stalled"] = False
+        if self.stall_timeout_s is not None:
+            if info["progress_m"] >= self._best_progress_m + STALL_MIN_PROGRESS_M:
+                self._best_progress_m, self._best_progress_time_s = info["progress_m"], info["time_s"]
+            elif info["time_s"] - self._best_progress_time_s >= self.stall_timeout_s:
+                info["stalled"] = True
+                truncated = truncated or not terminated
+        return obs, float(reward), bool(terminated), bool(truncated), info
 
     def render(self) -> Optional[np.ndarray]:
         """An ``(H, W, 3)`` uint8 top view (track, beams, car) in ``rgb_array`` mode."""
@@ -271,6 +301,12 @@ class RaceCarEnv(gym.Env):
     def lap_length_m(self) -> float:
         """Lap length along the track's progress field (m)."""
         return float(self._sim.lap_length_m)
+
+    def walls(self) -> tuple[np.ndarray, tuple[float, float], float]:
+        """The track's ground truth: ``(walls, (x0, y0), resolution)`` with
+        ``walls`` uint8 ``[ix, iy]`` (1 = wall) on cells of side
+        ``resolution`` m from the world point ``(x0, y0)``."""
+        return self._sim.walls()
 
     def true_pose(self) -> tuple[float, float, float]:
         """Noise-free centre-of-mass pose ``(x, y, yaw)``."""
@@ -325,3 +361,17 @@ def racecar_policy_kwargs() -> dict[str, Any]:
         "activation_fn": nn.ReLU,
         "normalize_images": True,
     }
+
+
+def available_tracks(tracks_dir: PathLike) -> list[str]:
+    """Names of the map tracks in ``tracks_dir`` (``<name>.yaml``), sorted;
+    empty when the folder does not exist.
+
+    Example:
+        >>> available_tracks("/no/such/folder")
+        []
+    """
+    d = Path(tracks_dir)
+    if not d.is_dir():
+        return []
+    return sorted({p.stem for ext in ("*.yaml", "*.yml") for p in d.glob(ext)})

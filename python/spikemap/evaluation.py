@@ -1,0 +1,302 @@
+"""Evaluation of a trained run, or of a random policy, on unseen episodes.
+
+* MarsExplorer: one episode on each of ``episodes`` unseen *layouts*, reset
+  seeds ``seed .. seed + episodes - 1`` (disjoint from the training seeds,
+  which :func:`evaluate` checks).
+* Race car: one episode from each of ``episodes`` random *starts* (reset
+  seeds as above, ``options={"mode": "random"}``), on the training track or
+  any other map track. A car that stops making progress ends its episode
+  after :data:`STALL_TIMEOUT_S` simulated seconds (``stall_timeout_s`` of
+  :class:`~spikemap.envs.racecar.RaceCarEnv`), so every evaluation finishes
+  well before the 120 s time limit of a stalled car.
+
+Each evaluation writes its own file, named from what it evaluated::
+
+    eval-<target>-<policy>-s<first seed>x<episodes>.json
+
+(``target`` the level ``l1`` or track name, ``policy`` ``det``, ``stoch`` or
+``random``). An existing file is never overwritten: the next free
+``...-2.json``, ``...-3.json`` is written and its name returned in
+``result["file"]``. With ``render=True`` the first episode's trajectory is
+kept too (``traj-*.npz``, and a PNG from
+:func:`spikemap.experiments.figures.trajectory_figure`): the agent's path
+over the ground-truth map next to the grid the mapper built.
+
+Example:
+    >>> import tempfile
+    >>> from spikemap.rl import TrainConfig
+    >>> from spikemap.evaluation import evaluate_random
+    >>> result = evaluate_random(TrainConfig(mapper="none"), tempfile.mkdtemp(), episodes=2)
+    >>> result["unit"], len(result["rewards"]), result["file"]
+    ('layouts', 2, 'eval-l1-random-s1000x2.json')
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any, Callable, Optional, Union
+
+import numpy as np
+
+from spikemap.rl import TrainConfig, load_run_config, make_env, mapper_wrapper
+
+#: Simulated seconds without progress that end a race-car evaluation episode.
+STALL_TIMEOUT_S = 10.0
+#: First reset seed of an evaluation (training uses seeds from 0).
+EVAL_SEED = 1000
+#: The paper's evaluation sizes: 25 layouts per MarsExplorer level, 5 starts
+#: per race track.
+DEFAULT_EPISODES = {"mars": 25, "racecar": 5}
+
+Policy = Callable[[Any], Any]
+
+
+def unit(env: str) -> str:
+    """What one evaluation episode stands for: ``"layouts"`` on MarsExplorer,
+    ``"starts"`` on the race car.
+
+    Example:
+        >>> unit("racecar")
+        'starts'
+    """
+    return "starts" if env == "racecar" else "layouts"
+
+
+def target_name(config: TrainConfig, track: Optional[str] = None) -> str:
+    """The evaluated level (``l1``, or ``n25`` for a size) or track name."""
+    if config.env == "racecar":
+        name = track if track is not None else config.tracks()[-1]
+        return Path(name).stem if name is not None else "procedural"
+    return f"n{config.size}" if config.size is not None else f"l{config.level}"
+
+
+def unique_path(folder: Union[str, Path], stem: str, suffix: str) -> Path:
+    """``folder/stem.suffix``, or the first free ``stem-2.suffix``,
+    ``stem-3.suffix``... when it exists."""
+    folder = Path(folder)
+    path, k = folder / f"{stem}{suffix}", 2
+    while path.exists():
+        path, k = folder / f"{stem}-{k}{suffix}", k + 1
+    return path
+
+
+def run_episodes(
+    config: TrainConfig,
+    policy: Optional[Policy],
+    episodes: int,
+    seed: int,
+    track: Optional[str] = None,
+    stall_timeout_s: Optional[float] = STALL_TIMEOUT_S,
+    render: bool = False,
+    log: Optional[Callable[[str], None]] = None,
+) -> tuple[dict[str, Any], Optional[dict[str, Any]]]:
+    """One episode per reset seed ``seed .. seed + episodes - 1`` with
+    ``policy(obs) -> action`` (None: uniformly random actions, seeded by
+    ``seed``). Returns the result dict (without ``"file"``) and, with
+    ``render``, the first episode's trajectory (else None)."""
+    from spikemap import InvalidParameterError
+
+    if episodes < 1:
+        raise InvalidParameterError(f"episodes must be >= 1, got {episodes}")
+    racecar = config.env == "racecar"
+    env_kwargs: dict[str, Any] = {"stall_timeout_s": stall_timeout_s} if racecar else {}
+    # A random policy reads no observation: skip the mapper's work.
+    env_config = config if policy is not None else _without_mapper(config)
+    env = make_env(env_config, track=track, **env_kwargs)
+    if policy is None:
+        env.action_space.seed(seed)
+    score = "laps" if racecar else "coverage"
+    options = {"mode": "random"} if racecar else None
+    seeds = list(range(seed, seed + episodes))
+    rewards, scores, steps, stalled = [], [], [], []
+    trajectory: Optional[dict[str, Any]] = None
+    for i, s in enumerate(seeds):
+        start = time.perf_counter()
+        obs, info = env.reset(seed=s, options=options)
+        record = render and i == 0
+        path = [_position(env)] if record else []
+        total, done, n = 0.0, False, 0
+        while not done:
+            action = env.action_space.sample() if policy is None else policy(obs)
+            obs, reward, terminated, truncated, info = env.step(action)
+            total += float(reward)
+            n += 1
+            done = terminated or truncated
+            if record:
+                path.append(_position(env))
+        rewards.append(total)
+        scores.append(float(info[score]))
+        steps.append(n)
+        stalled.append(bool(info.get("stalled", False)))
+        if record:
+            trajectory = _trajectory(env, config, np.asarray(path, np.float32), total)
+        if log is not None:
+            end = " (stalled)" if stalled[-1] else ""
+            log(f"{unit(config.env)[:-1]} {i + 1}/{episodes} (seed {s}): reward {total:.1f}, "
+                f"{score} {info[score]:.2f}, {n} steps, {time.perf_counter() - start:.1f} s{end}")
+    env.close()
+    result: dict[str, Any] = {
+        "target": target_name(config, track),
+        "unit": unit(config.env),
+        unit(config.env): episodes,
+        "seeds": seeds,
+        "policy": "random" if policy is None else "trained",
+        "mean_reward": float(np.mean(rewards)),
+        "std_reward": float(np.std(rewards)),
+        "rewards": rewards,
+        score: scores,
+        "episode_steps": steps,
+    }
+    if racecar:
+        result["stall_timeout_s"] = stall_timeout_s
+        result["stalled"] = stalled
+    return result, trajectory
+
+
+def evaluate(
+    run: Union[str, Path],
+    episodes: Optional[int] = None,
+    seed: int = EVAL_SEED,
+    track: Optional[str] = None,
+    deterministic: bool = True,
+    render: bool = False,
+    stall_timeout_s: Optional[float] = STALL_TIMEOUT_S,
+    log: Optional[Callable[[str], None]] = None,
+) -> dict[str, Any]:
+    """Runs the trained policy of ``run`` on ``episodes`` unseen layouts or
+    starts (default :data:`DEFAULT_EPISODES`) and writes the result into the
+    run folder (see the module docs).
+
+    Returns ``{"target", "unit", "layouts" | "starts", "seeds", "mean_reward",
+    "std_reward", "rewards", "coverage" | "laps", "episode_steps",
+    "deterministic", "file", ...}``.
+
+    Raises:
+        spikemap.InvalidParameterError: for ``episodes < 1``, seeds that
+            overlap the training seeds, or a track given for MarsExplorer.
+        FileNotFoundError: when ``run`` has no trained model.
+    """
+    from stable_baselines3 import PPO
+
+    from spikemap import InvalidParameterError
+
+    config = load_run_config(run)
+    episodes = DEFAULT_EPISODES[config.env] if episodes is None else episodes
+    _check_seeds(config, seed, episodes)
+    if track is not None and config.env != "racecar":
+        raise InvalidParameterError("track applies to race-car runs only")
+    model_path = Path(run) / "model.zip"
+    if not model_path.exists():
+        raise FileNotFoundError(f"{model_path} does not exist: train the run first")
+    import torch
+
+    torch.set_num_threads(config.torch_threads)
+    model = PPO.load(model_path, device="cpu")
+
+    def policy(obs: Any) -> Any:
+        return model.predict(obs, deterministic=deterministic)[0]
+
+    result, trajectory = run_episodes(config, policy, episodes, seed, track, stall_timeout_s,
+                                      render, log)
+    result["deterministic"] = deterministic
+    tag = "det" if deterministic else "stoch"
+    return _write(Path(run), result, trajectory, tag, seed, episodes)
+
+
+def evaluate_random(
+    config: TrainConfig,
+    out: Union[str, Path],
+    episodes: Optional[int] = None,
+    seed: int = EVAL_SEED,
+    track: Optional[str] = None,
+    stall_timeout_s: Optional[float] = STALL_TIMEOUT_S,
+    log: Optional[Callable[[str], None]] = None,
+) -> dict[str, Any]:
+    """The random-policy baseline on the layouts or starts :func:`evaluate`
+    uses with the same ``seed`` and ``episodes``; writes its file into
+    ``out``. Only ``config``'s env, level/size, track and tracks folder
+    matter."""
+    config.validate()
+    episodes = DEFAULT_EPISODES[config.env] if episodes is None else episodes
+    result, _ = run_episodes(config, None, episodes, seed, track, stall_timeout_s, False, log)
+    Path(out).mkdir(parents=True, exist_ok=True)
+    return _write(Path(out), result, None, "random", seed, episodes)
+
+
+def _without_mapper(config: TrainConfig) -> TrainConfig:
+    import dataclasses
+
+    return dataclasses.replace(config, mapper="none", mapper_kwargs={})
+
+
+def _check_seeds(config: TrainConfig, seed: int, episodes: int) -> None:
+    from spikemap import InvalidParameterError
+
+    if episodes < 1:
+        raise InvalidParameterError(f"episodes must be >= 1, got {episodes}")
+    train_seeds = config.training_seeds()
+    overlap = sorted(set(range(seed, seed + episodes)) & set(train_seeds))
+    if overlap:
+        raise InvalidParameterError(
+            f"evaluation seeds {seed}..{seed + episodes - 1} include training seeds {overlap}"
+        )
+
+
+def _position(env: Any) -> tuple[float, float]:
+    base = env.unwrapped
+    if hasattr(base, "true_pose"):
+        x, y, _ = base.true_pose()
+        return float(x), float(y)
+    ix, iy = base.agent_cell()
+    return ix + 0.5, iy + 0.5
+
+
+def _trajectory(env: Any, config: TrainConfig, path: np.ndarray, reward: float) -> dict[str, Any]:
+    """Ground truth, path and mapper grid of the episode just ended."""
+    base = env.unwrapped
+    if hasattr(base, "walls"):
+        truth, (x0, y0), res = base.walls()
+        w, h = truth.shape
+        truth_extent = (x0, x0 + w * res, y0, y0 + h * res)
+    else:
+        truth = base.obstacles()
+        n = truth.shape[0]
+        truth_extent = (0.0, float(n), 0.0, float(n))
+    wrapper = mapper_wrapper(env)
+    traj: dict[str, Any] = {
+        "truth": np.asarray(truth, np.uint8),
+        "truth_extent": np.asarray(truth_extent, np.float64),
+        "path": path,
+        "reward": reward,
+        "env": config.env,
+        "mapper": config.mapper,
+    }
+    if wrapper is not None:
+        traj["grid"] = np.asarray(wrapper.mapper.grid(), np.float32)
+        traj["grid_extent"] = np.asarray(base.world_bounds, np.float64)
+    return traj
+
+
+def _write(
+    folder: Path,
+    result: dict[str, Any],
+    trajectory: Optional[dict[str, Any]],
+    tag: str,
+    seed: int,
+    episodes: int,
+) -> dict[str, Any]:
+    stem = f"eval-{result['target']}-{tag}-s{seed}x{episodes}"
+    path = unique_path(folder, stem, ".json")
+    result["file"] = path.name
+    if trajectory is not None:
+        from spikemap.experiments.figures import save_trajectory
+
+        npz = path.with_name(path.name.replace("eval-", "traj-", 1)).with_suffix(".npz")
+        save_trajectory(trajectory, npz, title=f"{result['target']} ({trajectory['mapper']})")
+        result["trajectory"] = npz.name
+    from spikemap.experiments.store import write_atomic
+
+    write_atomic(path, json.dumps(result, indent=2))
+    return result

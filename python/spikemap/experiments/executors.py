@@ -1,0 +1,135 @@
+"""Where a sweep's runs execute: a local process pool, or a Ray cluster.
+
+Both take run specs and yield each run's outcome (see
+:func:`spikemap.experiments.runner.execute`) as soon as it finishes, in
+completion order; the sweep writes it into the store on the calling machine.
+
+* :class:`LocalExecutor`: a ``concurrent.futures`` process pool, one fresh
+  process per run (``max_tasks_per_child=1``: no state carries over), as
+  many at once as there are cores unless ``jobs`` says otherwise. The
+  workers die with the sweep process (``PR_SET_PDEATHSIG`` on Linux), so a
+  killed sweep leaves no orphan writing behind it.
+* :class:`RayExecutor`: each run a Ray task of one CPU, retried by Ray when
+  its worker or node dies (``max_retries``); ``address="auto"`` joins the
+  running cluster, an address such as ``"ray://head:10001"`` a remote one,
+  and an already initialised Ray (``ray.init(num_cpus=2)``) is used as is.
+  Every node needs spikemap installed, and the tracks folder at the same
+  path for race-car runs.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+import sys
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from typing import Any, Iterator, Optional
+
+from spikemap import InvalidParameterError
+from spikemap.experiments.runner import RUN_THREAD_ENV, execute
+
+
+def _init_worker(parent_pid: int) -> None:
+    for k, v in RUN_THREAD_ENV.items():
+        os.environ.setdefault(k, v)
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        pr_set_pdeathsig = 1
+        ctypes.CDLL(None).prctl(pr_set_pdeathsig, signal.SIGKILL)
+    if os.getppid() != parent_pid:  # the parent died before prctl took effect
+        os._exit(1)
+
+
+class LocalExecutor:
+    """Runs specs in a local process pool of ``jobs`` processes (default: the
+    cores this process may use)."""
+
+    def __init__(self, jobs: Optional[int] = None) -> None:
+        if jobs is not None and jobs < 1:
+            raise InvalidParameterError(f"jobs must be >= 1, got {jobs}")
+        if jobs is None:
+            jobs = (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+                    else os.cpu_count() or 1)
+        self.jobs = jobs
+
+    def describe(self) -> str:
+        """One line for the progress output."""
+        return f"local pool of {self.jobs} processes"
+
+    def run(self, specs: list[dict[str, Any]]) -> Iterator[dict[str, Any]]:
+        """Yields each spec's outcome as it finishes."""
+        if not specs:
+            return
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=min(self.jobs, len(specs)), mp_context=ctx,
+                                 initializer=_init_worker, initargs=(os.getpid(),),
+                                 max_tasks_per_child=1) as pool:
+            futures: dict[Future, dict[str, Any]] = {pool.submit(execute, s): s for s in specs}
+            pending = set(futures)
+            while pending:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for f in done:
+                    yield _outcome(f, futures[f])
+
+
+def _outcome(f: Future, spec: dict[str, Any]) -> dict[str, Any]:
+    try:
+        return f.result()
+    except Exception as exc:  # the worker process died (killed, out of memory)
+        return _crashed(spec, exc)
+
+
+def _crashed(spec: dict[str, Any], exc: BaseException) -> dict[str, Any]:
+    import json
+
+    from spikemap.experiments.protocol import RunSpec
+    from spikemap.experiments.store import ERROR
+
+    path = RunSpec.from_dict(spec).path
+    error = {"path": path, "spec": spec, "status": "failed",
+             "error": f"worker died: {type(exc).__name__}: {exc}"}
+    return {"path": path, "status": "failed",
+            "files": {ERROR: json.dumps(error, indent=2).encode()}, "summary": error["error"]}
+
+
+class RayExecutor:
+    """Runs specs as Ray tasks (see the module docs).
+
+    Raises:
+        ImportError: when ray is not installed (``pip install
+            'spikemap[distributed]'``).
+    """
+
+    def __init__(self, address: Optional[str] = "auto", max_retries: int = 3) -> None:
+        try:
+            import ray
+        except ImportError as exc:
+            raise ImportError(
+                "`--ray` needs the ray package: pip install 'spikemap[distributed]'"
+            ) from exc
+        self._ray = ray
+        if not ray.is_initialized():
+            ray.init(address=address, runtime_env={"env_vars": dict(RUN_THREAD_ENV)},
+                     log_to_driver=False)
+        self._task = ray.remote(num_cpus=1, max_retries=max_retries)(execute)
+
+    def describe(self) -> str:
+        """One line for the progress output."""
+        cpus = self._ray.cluster_resources().get("CPU", 0)
+        nodes = len([n for n in self._ray.nodes() if n.get("Alive")])
+        return f"Ray cluster of {nodes} node(s), {cpus:g} CPUs"
+
+    def run(self, specs: list[dict[str, Any]]) -> Iterator[dict[str, Any]]:
+        """Yields each spec's outcome as it finishes."""
+        ray = self._ray
+        refs = {self._task.remote(s): s for s in specs}
+        pending = list(refs)
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            for ref in done:
+                try:
+                    yield ray.get(ref)
+                except Exception as exc:  # retries exhausted
+                    yield _crashed(refs[ref], exc)

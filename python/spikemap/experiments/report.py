@@ -1,0 +1,323 @@
+"""``spikemap report RUNS/ --out REPORT/``: tables, tests and figures of a
+sweep, regenerated from its run folders alone.
+
+``REPORT/report.md`` holds, per experiment:
+
+* the training table (the paper's Table II for MarsExplorer, Table III for
+  the race car): per mapper and level/track the mean training episode
+  reward over configurations and seeds with its 95% confidence interval,
+  the OGM latency per update (mean +- sd over all updates) and the mapper's
+  memory;
+* the evaluation (generalisation) table: mean reward on the unseen layouts
+  or starts per mapper and evaluation target, with 95% CIs, next to the
+  random policy's;
+* the claims: VSA vs BHM, spiking vs exact VSA, and each mapper vs none,
+  per evaluation target and over all of them: relative difference of the
+  mean evaluation reward, its bootstrap 95% CI and a permutation test's p
+  (:mod:`spikemap.experiments.stats`; the runs are the samples);
+* figures (PNG): learning curves per mapper, generalisation bars, and the
+  trajectory of the best run of each mapper over the ground truth next to
+  its grid.
+
+Also written: ``runs.csv`` and ``evaluations.csv`` (one row per run and per
+evaluation), so other tools can start from the same numbers.
+
+Example:
+    >>> import tempfile
+    >>> from spikemap.experiments.report import load_runs
+    >>> runs, evals = load_runs(tempfile.mkdtemp())
+    >>> len(runs), len(evals)
+    (0, 0)
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any, Optional, Union
+
+import numpy as np
+
+from spikemap.experiments.figures import (
+    bars_figure,
+    learning_curves_figure,
+    load_trajectory,
+    save_trajectory_png,
+)
+from spikemap.experiments.protocol import RunSpec
+from spikemap.experiments.stats import compare, mean_ci
+from spikemap.experiments.store import RESULT
+
+#: The comparisons the report tests: (A, B) reads "A against B".
+CLAIMS = (("vsa", "bhm"), ("spiking", "vsa"), ("vsa", "none"), ("bhm", "none"),
+          ("spiking", "none"))
+#: Mapper order in tables and figures.
+MAPPER_ORDER = ("none", "vsa", "spiking", "bhm")
+#: Points of a learning curve.
+CURVE_POINTS = 20
+
+
+def load_runs(root: Union[str, Path]) -> tuple[Any, Any]:
+    """Two DataFrames from the finished runs under ``root``: ``runs`` (one
+    row per run) and ``evals`` (one row per evaluation of a run)."""
+    import pandas as pd
+
+    rows, evals = [], []
+    for result_file in sorted(Path(root).glob(f"*/*/{RESULT}")):
+        r = json.loads(result_file.read_text())
+        spec, train = r["spec"], r.get("train") or {}
+        row = {
+            "path": r["path"], "folder": str(result_file.parent), "experiment": spec["experiment"],
+            "env": spec["env"], "kind": spec["kind"],
+            "target": RunSpec.from_dict(spec).target,
+            "mapper": "random" if spec["kind"] == "random" else spec["mapper"],
+            "gamma": spec["gamma"], "lr": spec["lr"], "seed": spec["seed"], "steps": spec["steps"],
+            "n_envs": spec["n_envs"],
+            "train_reward": train.get("mean_episode_reward"),
+            "episodes": train.get("episodes"),
+            "ogm_latency_s": train.get("ogm_mean_latency_s"),
+            "ogm_latency_sd_s": train.get("ogm_latency_sd_s"),
+            "ogm_updates": train.get("ogm_updates"),
+            "ogm_memory_bytes": train.get("ogm_memory_bytes"),
+            "train_seconds": train.get("train_seconds"),
+            "steps_per_second": train.get("steps_per_second"),
+            "wall_seconds": r.get("wall_seconds"),
+        }
+        rows.append(row)
+        for e in r["evaluations"]:
+            evals.append({
+                **{k: row[k] for k in ("path", "folder", "experiment", "env", "kind", "target",
+                                       "mapper", "gamma", "lr", "seed")},
+                "eval_target": e["target"], "unit": e["unit"], "episodes": len(e["rewards"]),
+                "mean_reward": e["mean_reward"], "std_reward": e["std_reward"],
+                "score": float(np.mean(e.get("coverage", e.get("laps", [math.nan])))),
+                "trajectory": e.get("trajectory"),
+            })
+    return pd.DataFrame(rows), pd.DataFrame(evals)
+
+
+def learning_curve(folder: Union[str, Path], points: int = CURVE_POINTS) -> Optional[Any]:
+    """Mean episode reward in ``points`` equal bins of training steps (all
+    stages in order; empty bins carry the previous value), or None without
+    episodes. Returns ``(bin ends, values)``."""
+    folder = Path(folder)
+    config = json.loads((folder / "config.json").read_text())
+    files = config.get("monitor_files") or ["monitor.csv"]
+    rewards, lengths = [], []
+    for name in files:
+        p = folder / name
+        if not p.exists():
+            continue
+        for line in p.read_text().splitlines()[2:]:
+            if line:
+                r, n = line.split(",")[:2]
+                rewards.append(float(r))
+                lengths.append(int(n))
+    if not rewards:
+        return None
+    ends = np.cumsum(lengths)
+    edges = np.linspace(0, max(int(config["timesteps"]), int(ends[-1])), points + 1)
+    which = np.clip(np.searchsorted(edges, ends, side="left") - 1, 0, points - 1)
+    values = np.full(points, np.nan)
+    for b in range(points):
+        sel = np.asarray(rewards)[which == b]
+        if sel.size:
+            values[b] = sel.mean()
+    for b in range(1, points):  # carry forward over bins without episode ends
+        if np.isnan(values[b]):
+            values[b] = values[b - 1]
+    return edges[1:], values
+
+
+def _fmt(x: Any, digits: int = 1) -> str:
+    return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{digits}f}"
+
+
+def _ci_cell(values: Any) -> str:
+    m, lo, hi = mean_ci(list(values))
+    if not math.isfinite(m):
+        return "n/a"
+    return f"{m:.1f} [{_fmt(lo)}, {_fmt(hi)}]" if math.isfinite(lo) else f"{m:.1f}"
+
+
+def _latency_cell(group: Any) -> str:
+    """Mean +- sd of the latency over all updates of the group's runs."""
+    g = group.dropna(subset=["ogm_latency_s"])
+    if g.empty:
+        return "-"
+    n = g["ogm_updates"].to_numpy(float)
+    mean = g["ogm_latency_s"].to_numpy(float)
+    sd = g["ogm_latency_sd_s"].fillna(0.0).to_numpy(float)
+    grand = float(np.sum(n * mean) / np.sum(n))
+    var = float(np.sum(n * (sd ** 2 + mean ** 2)) / np.sum(n) - grand ** 2)
+    return f"{grand * 1e3:.3f} +- {math.sqrt(max(var, 0.0)) * 1e3:.3f} ms"
+
+
+def _ordered(mappers: Any) -> list[str]:
+    ms = list(dict.fromkeys(mappers))
+    return sorted(ms, key=lambda m: (MAPPER_ORDER.index(m) if m in MAPPER_ORDER else 99, m))
+
+
+def _table(header: list[str], rows: list[list[str]]) -> list[str]:
+    return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)] + [
+        "| " + " | ".join(r) + " |" for r in rows]
+
+
+def report(root: Union[str, Path], out: Union[str, Path]) -> Path:
+    """Writes ``out/report.md`` with its figures and CSVs; returns the
+    Markdown's path.
+
+    Raises:
+        FileNotFoundError: when ``root`` holds no finished run.
+    """
+    plt_close = _closer()
+    root, out = Path(root), Path(out)
+    runs, evals = load_runs(root)
+    if runs.empty:
+        raise FileNotFoundError(f"no finished runs under {root} (run `spikemap sweep` first)")
+    out.mkdir(parents=True, exist_ok=True)
+    runs.to_csv(out / "runs.csv", index=False)
+    evals.to_csv(out / "evaluations.csv", index=False)
+    sweep = json.loads((root / "sweep.json").read_text()) if (root / "sweep.json").exists() else {}
+    failed = sorted(str(p.parent.relative_to(root)) for p in root.glob("*/*/error.json")
+                    if not (p.parent / RESULT).exists())
+    md = [f"# Sweep report: {sweep.get('protocol', root.name)}", "",
+          f"Regenerated from {len(runs)} finished run folders under `{root}` by "
+          f"`spikemap report {root} --out {out}`."
+          + (f" {len(sweep['runs']) - len(runs)} of the protocol's {len(sweep['runs'])} runs are "
+             "not finished." if sweep.get("runs") and len(sweep["runs"]) > len(runs) else ""),
+          "Means are over configurations (gamma, lr) and seeds; intervals are 95% (Student t "
+          "over runs); n is the number of runs.", ""]
+    if failed:
+        md += [f"Failed runs ({len(failed)}, see their error.json): " + ", ".join(failed), ""]
+    for experiment, rx in runs.groupby("experiment", sort=False):
+        ex = evals[evals["experiment"] == experiment]
+        md += _experiment_section(str(experiment), rx, ex, out)
+        plt_close()
+    md_path = out / "report.md"
+    md_path.write_text("\n".join(md) + "\n")
+    return md_path
+
+
+def _closer() -> Any:
+    def close() -> None:
+        import matplotlib.pyplot as plt
+
+        plt.close("all")
+
+    return close
+
+
+def _experiment_section(name: str, runs: Any, evals: Any, out: Path) -> list[str]:
+    trained = runs[runs["kind"] == "train"]
+    env = runs["env"].iloc[0]
+    what = "level" if env == "mars" else "track"
+    unit = "layouts" if env == "mars" else "starts"
+    md = [f"## Experiment `{name}` ({'MarsExplorer' if env == 'mars' else 'race car'})", ""]
+    if trained.empty:
+        return md + ["No finished training run.", ""]
+    steps = sorted(trained["steps"].unique())
+    md += [f"{len(trained)} training runs of {', '.join(str(s) for s in steps)} steps"
+           + (" per track" if env == "racecar" and trained["target"].str.contains(r"\+").any()
+              else "") + ".", ""]
+
+    # -- training table (Table II / III) --
+    rows = []
+    for (target, mapper), g in sorted(trained.groupby(["target", "mapper"]),
+                                      key=lambda kv: (kv[0][0], _ordered(trained["mapper"]).index(kv[0][1]))):
+        mem = g["ogm_memory_bytes"].dropna()
+        rows.append([str(target), mapper, str(len(g)), _ci_cell(g["train_reward"].dropna()),
+                     _latency_cell(g), f"{mem.mean() / 1e6:.3f} MB" if len(mem) else "-",
+                     f"{g['steps_per_second'].mean():.0f}"])
+    md += [f"### Training (the paper's Table {'II' if env == 'mars' else 'III'})", ""]
+    md += _table([what, "mapper", "n", "mean episode reward [95% CI]", "OGM latency",
+                  "OGM memory", "steps/s"], rows) + [""]
+
+    # -- learning curves --
+    for target, g in trained.groupby("target"):
+        curves = {}
+        for mapper, gm in g.groupby("mapper"):
+            per_run = [c for c in (learning_curve(f) for f in gm["folder"]) if c is not None]
+            if not per_run:
+                continue
+            vals = np.vstack([c[1] for c in per_run])
+            curves[mapper] = {"steps": per_run[0][0], "mean": np.nanmean(vals, axis=0),
+                              "sd": np.nanstd(vals, axis=0), "n": len(per_run)}
+        if curves:
+            curves = {m: curves[m] for m in _ordered(curves)}
+            fig = learning_curves_figure(curves, f"{name}: {what} {target}")
+            png = f"{name}-curves-{target}.png"
+            fig.savefig(out / png, dpi=110)
+            md += [f"![learning curves {target}]({png})", ""]
+    md += ["Learning curves: mean episode reward per bin of training steps; line = mean over "
+           "runs, band = +- 1 sd over runs.", ""]
+
+    # -- evaluation table and bars --
+    if evals.empty:
+        return md
+    targets = list(dict.fromkeys(evals["eval_target"]))
+    mappers = _ordered(evals.loc[evals["kind"] == "train", "mapper"])
+    base = evals[evals["kind"] == "random"].groupby("eval_target")["mean_reward"].mean().to_dict()
+    rows, means, cis = [], {}, {}
+    for t in targets:
+        for m in mappers:
+            sel = evals[(evals["eval_target"] == t) & (evals["mapper"] == m)
+                        & (evals["kind"] == "train")]["mean_reward"]
+            if sel.empty:
+                continue
+            mean, lo, hi = mean_ci(sel)
+            means[(t, m)], cis[(t, m)] = mean, (lo, hi)
+            rows.append([t, m, str(len(sel)), _ci_cell(sel), _fmt(base.get(t))])
+    n_eps = int(evals["episodes"].iloc[0])
+    md += [f"### Generalisation: {n_eps} unseen {unit} per {what}", ""]
+    md += _table([what, "mapper", "n runs", f"mean reward on unseen {unit} [95% CI]",
+                  "random policy"], rows) + [""]
+    fig = bars_figure(targets, mappers, means, cis, base, f"{name}: unseen {unit}")
+    png = f"{name}-generalisation.png"
+    fig.savefig(out / png, dpi=110)
+    md += [f"![generalisation]({png})", ""]
+
+    # -- claims --
+    rows = []
+    for a, b in CLAIMS:
+        if a not in mappers or b not in mappers:
+            continue
+        for t in targets + ["all"]:
+            sel = evals[evals["kind"] == "train"] if t == "all" else \
+                evals[(evals["eval_target"] == t) & (evals["kind"] == "train")]
+            # "all": each run's mean over its evaluation targets.
+            per_run = sel.groupby(["mapper", "path"])["mean_reward"].mean()
+            xa = per_run.get(a, []) if a in per_run.index.get_level_values(0) else []
+            xb = per_run.get(b, []) if b in per_run.index.get_level_values(0) else []
+            r = compare(list(xa), list(xb))
+            rows.append([f"{a} vs {b}", t, f"{r['n_a']}/{r['n_b']}", _fmt(r["mean_a"]),
+                         _fmt(r["mean_b"]), _pct(r["relative_difference"]),
+                         f"[{_pct(r['rel_ci_low'])}, {_pct(r['rel_ci_high'])}]",
+                         _fmt(r["p_value"], 3)])
+    if rows:
+        md += ["### Claims (evaluation reward, runs as samples)", "",
+               "Relative difference = (mean A - mean B) / |mean B|; CI: bootstrap (percentile, "
+               "9999 resamples); p: two-sided permutation test of the difference in means.", ""]
+        md += _table(["A vs B", what, "n A/B", "mean A", "mean B", "relative difference",
+                      "95% CI", "p"], rows) + [""]
+
+    # -- trajectories: the best run of each mapper on the first target --
+    shown = []
+    for m in mappers:
+        sel = evals[(evals["mapper"] == m) & (evals["kind"] == "train")
+                    & evals["trajectory"].notna()]
+        if sel.empty:
+            continue
+        best = sel.loc[sel["mean_reward"].idxmax()]
+        traj = load_trajectory(Path(best["folder"]) / best["trajectory"])
+        png = save_trajectory_png(traj, out / f"{name}-trajectory-{m}.png",
+                                  title=f"{best['path'].split('/')[-1]}, {best['eval_target']}")
+        shown.append(f"![trajectory {m}]({png.name})")
+    if shown:
+        md += ["### Trajectories (best run of each mapper, first unseen episode)", ""] + shown + [""]
+    return md
+
+
+def _pct(x: Any) -> str:
+    return "n/a" if x is None or not math.isfinite(x) else f"{100 * x:+.0f}%"

@@ -1,0 +1,107 @@
+"""One run of a sweep, start to end, in a scratch folder.
+
+:func:`execute` trains (``spikemap.rl.train``) and evaluates
+(``spikemap.evaluation``) one :class:`~spikemap.experiments.protocol.RunSpec`,
+or evaluates the random baseline, and returns the run folder's files as
+bytes with its ``result.json``; it never raises: a failure comes back as an
+``error.json`` with the traceback. The executor that called it hands the
+files to :class:`~spikemap.experiments.store.RunStore`, on the machine that
+owns the sweep folder, so a Ray worker needs no shared file system.
+
+``result.json`` holds the run's spec, an ``attempt`` id, the host, start
+time and wall time, the training summary (``train``: timesteps, seconds,
+mean episode reward, OGM latency mean and sd, memory) and the list of
+``evaluations`` (one per level or track).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import socket
+import tempfile
+import time
+import traceback
+import uuid
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from spikemap.experiments.protocol import RunSpec
+from spikemap.experiments.store import ERROR, RESULT
+
+#: Thread counts for every run: one torch and one rayon thread, so a
+#: machine runs as many runs at once as it has cores.
+RUN_THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "RAYON_NUM_THREADS": "1"}
+
+
+def execute(spec_dict: dict[str, Any]) -> dict[str, Any]:
+    """Runs one spec (as :meth:`RunSpec.to_dict`); returns ``{"path",
+    "status": "finished" | "failed", "files": {name: bytes}, "summary"}``."""
+    for k, v in RUN_THREAD_ENV.items():
+        os.environ.setdefault(k, v)
+    spec = RunSpec.from_dict(spec_dict)
+    started = time.perf_counter()
+    meta = {
+        "name": spec.name,
+        "path": spec.path,
+        "spec": spec.to_dict(),
+        "attempt": uuid.uuid4().hex,
+        "host": socket.gethostname(),
+        "started_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+    }
+    scratch = Path(tempfile.mkdtemp(prefix="spikemap-run-"))
+    try:
+        try:
+            result = _run(spec, scratch)
+        except Exception as exc:  # recorded, so the sweep goes on
+            error = {**meta, "status": "failed", "error": f"{type(exc).__name__}: {exc}",
+                     "traceback": traceback.format_exc(),
+                     "wall_seconds": time.perf_counter() - started}
+            return {"path": spec.path, "status": "failed",
+                    "files": {ERROR: json.dumps(error, indent=2).encode()},
+                    "summary": error["error"]}
+        result = {**meta, "status": "finished", **result,
+                  "wall_seconds": time.perf_counter() - started}
+        files = {str(p.relative_to(scratch)): p.read_bytes()
+                 for p in sorted(scratch.rglob("*")) if p.is_file()}
+        files[RESULT] = json.dumps(result, indent=2).encode()
+        return {"path": spec.path, "status": "finished", "files": files,
+                "summary": _summary(result)}
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _run(spec: RunSpec, out: Path) -> dict[str, Any]:
+    from spikemap.evaluation import evaluate, evaluate_random
+
+    evaluations = []
+    if spec.kind == "random":
+        config = spec.train_config(out)
+        for track in spec.eval_targets():
+            evaluations.append(evaluate_random(config, out, spec.eval_episodes, spec.eval_seed,
+                                               track=track))
+        return {"train": None, "evaluations": evaluations}
+    from spikemap.rl import train
+
+    summary = train(spec.train_config(out))
+    summary.pop("config", None)  # in config.json
+    for i, track in enumerate(spec.eval_targets()):
+        evaluations.append(evaluate(out, spec.eval_episodes, spec.eval_seed, track=track,
+                                    render=spec.render and i == 0))
+    return {"train": summary, "evaluations": evaluations}
+
+
+def _summary(result: dict[str, Any]) -> str:
+    parts = []
+    train = result.get("train")
+    if train:
+        parts.append(f"train reward {_fmt(train.get('mean_episode_reward'))}")
+    for e in result["evaluations"]:
+        parts.append(f"{e['target']} {_fmt(e['mean_reward'])}")
+    return ", ".join(parts) + f" ({result['wall_seconds']:.0f} s)"
+
+
+def _fmt(x: Any) -> str:
+    return "n/a" if x is None else f"{x:.1f}"

@@ -1,0 +1,131 @@
+"""The sweep folder: one folder per run, each written whole or not at all.
+
+Layout::
+
+    RUNS/
+      sweep.json                    the protocol's runs (rewritten by each sweep)
+      <experiment>/<run name>/      a finished run: result.json and its files
+      <experiment>/<run name>/      a failed run: error.json (and no result.json)
+      .partial/                     runs being written (removed at the next start)
+
+A run's files are first written into ``.partial/`` and the folder is then
+renamed into place, so a run folder exists only once it is complete: a sweep
+killed at any moment loses at most the runs that were still running, and
+never leaves a half-written run that looks finished. A lock file keeps two
+sweeps from writing one folder at once.
+
+Example:
+    >>> import tempfile
+    >>> from spikemap.experiments.store import RunStore
+    >>> store = RunStore(tempfile.mkdtemp())
+    >>> store.state("mars/run-a")
+    'pending'
+    >>> store.save("mars/run-a", {"result.json": b"{}"})
+    >>> store.state("mars/run-a")
+    'finished'
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import uuid
+from pathlib import Path
+from typing import Any, Optional, Union
+
+from spikemap import InvalidInputError
+
+RESULT = "result.json"
+ERROR = "error.json"
+
+
+class SweepLockedError(InvalidInputError):
+    """Another sweep is writing the same folder."""
+
+
+def write_atomic(path: Union[str, Path], data: Union[str, bytes]) -> None:
+    """Writes ``path`` through a temporary file and a rename: readers see
+    the old file or the whole new one, never part of it."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+    tmp.write_bytes(data.encode() if isinstance(data, str) else data)
+    os.replace(tmp, path)
+
+
+class RunStore:
+    """The run folders of one sweep under ``root`` (see the module docs)."""
+
+    def __init__(self, root: Union[str, Path]) -> None:
+        self.root = Path(root)
+        self.root.mkdir(parents=True, exist_ok=True)
+        self._lock_fd: Optional[int] = None
+
+    # -- locking -------------------------------------------------------------
+
+    def lock(self) -> None:
+        """Takes the folder's lock (released when the process ends, even by
+        SIGKILL) and clears leftovers of interrupted writes.
+
+        Raises:
+            SweepLockedError: when another live sweep holds it.
+        """
+        import fcntl
+
+        fd = os.open(self.root / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise SweepLockedError(f"another sweep is writing {self.root}") from None
+        self._lock_fd = fd
+        shutil.rmtree(self.root / ".partial", ignore_errors=True)
+
+    def unlock(self) -> None:
+        """Releases the lock."""
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)
+            self._lock_fd = None
+
+    # -- run folders ---------------------------------------------------------
+
+    def path(self, run: str) -> Path:
+        """Folder of run ``experiment/name``."""
+        return self.root / run
+
+    def state(self, run: str) -> str:
+        """``"finished"``, ``"failed"`` or ``"pending"`` (never written)."""
+        p = self.path(run)
+        if (p / RESULT).is_file():
+            return "finished"
+        if (p / ERROR).is_file():
+            return "failed"
+        return "pending"
+
+    def read(self, run: str) -> dict[str, Any]:
+        """The run's ``result.json`` or ``error.json``."""
+        p = self.path(run)
+        name = RESULT if (p / RESULT).is_file() else ERROR
+        return json.loads((p / name).read_text())
+
+    def save(self, run: str, files: dict[str, bytes]) -> None:
+        """Writes the run's folder from ``{relative path: content}`` at once
+        (replacing a failed attempt's folder)."""
+        partial = self.root / ".partial" / f"{run.replace('/', '__')}-{uuid.uuid4().hex[:8]}"
+        for rel, data in files.items():
+            target = partial / rel
+            if Path(rel).is_absolute() or ".." in Path(rel).parts:
+                raise ValueError(f"run file {rel!r} is outside the run folder")
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_bytes(data)
+        final = self.path(run)
+        final.parent.mkdir(parents=True, exist_ok=True)
+        if final.exists():
+            # Only a failed run is ever rewritten; between these two lines a
+            # kill leaves the run pending, which the next sweep reruns.
+            shutil.rmtree(final)
+        os.rename(partial, final)
+
+    def finished(self) -> list[Path]:
+        """Folders of the finished runs, sorted."""
+        return sorted(p.parent for p in self.root.glob(f"*/*/{RESULT}"))

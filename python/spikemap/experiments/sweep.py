@@ -1,0 +1,130 @@
+"""``spikemap sweep``: run a protocol's runs into a sweep folder, resumably.
+
+Finished runs are skipped; runs that never finished (the sweep was killed,
+the machine went down) run again; failed runs are kept with their error and
+skipped unless ``retry_failed``. A finished run whose recorded spec differs
+from the protocol's (the protocol file changed) is an error rather than a
+silent mix of settings. One line is printed per finished run and an overall
+progress bar shows the runs done and the estimated time left.
+
+Example:
+    >>> import tempfile
+    >>> from spikemap.experiments.protocol import parse_protocol
+    >>> from spikemap.experiments.sweep import plan
+    >>> p = parse_protocol({"experiment": [{"name": "m", "mappers": ["none"], "gammas": [0.99],
+    ...                     "lrs": [3e-4], "steps": 64, "eval": {"random_baseline": False}}]})
+    >>> [(r.path, state) for r, state in plan(p, tempfile.mkdtemp())]
+    [('m/mars-l1-none-g0.99-lr3.00e-04-s0', 'pending')]
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any, Callable, Optional, Union
+
+from spikemap import InvalidParameterError
+from spikemap.experiments.protocol import Protocol, RunSpec
+from spikemap.experiments.store import RunStore, write_atomic
+
+
+def plan(protocol: Protocol, out: Union[str, Path]) -> list[tuple[RunSpec, str]]:
+    """Each run of ``protocol`` with its state in ``out`` (``"finished"``,
+    ``"failed"`` or ``"pending"``).
+
+    Raises:
+        spikemap.InvalidParameterError: when two runs share a folder, or a
+            finished run was made with other settings than the protocol's.
+    """
+    store = RunStore(out)
+    runs = protocol.runs()
+    paths = [r.path for r in runs]
+    if len(set(paths)) != len(paths):
+        dup = sorted({p for p in paths if paths.count(p) > 1})
+        raise InvalidParameterError(f"runs share folders {dup}: make the experiment grids distinct")
+    states = []
+    for r in runs:
+        state = store.state(r.path)
+        if state != "pending":
+            recorded = store.read(r.path).get("spec")
+            if recorded is not None and RunSpec.from_dict(recorded) != r:
+                raise InvalidParameterError(
+                    f"{store.path(r.path)} was made with other settings than the protocol's "
+                    "(a changed protocol needs a new sweep folder)"
+                )
+        states.append((r, state))
+    return states
+
+
+def sweep(
+    protocol: Protocol,
+    out: Union[str, Path],
+    executor: Optional[Any] = None,
+    retry_failed: bool = False,
+    progress: bool = True,
+    log: Callable[[str], None] = print,
+) -> dict[str, Any]:
+    """Runs the protocol's unfinished runs with ``executor`` (default: a
+    :class:`~spikemap.experiments.executors.LocalExecutor`) into ``out``.
+
+    Returns counts: ``{"runs", "finished_before", "ran", "failed",
+    "skipped_failed", "skipped_experiments"}``.
+
+    Raises:
+        spikemap.experiments.store.SweepLockedError: when another sweep is
+            writing ``out``.
+        spikemap.InvalidParameterError: see :func:`plan`.
+    """
+    from spikemap.experiments.executors import LocalExecutor
+
+    store = RunStore(out)
+    store.lock()
+    try:
+        states = plan(protocol, out)
+        for name, missing in protocol.skipped().items():
+            log(f"skipping experiment {name!r}: tracks not found: {', '.join(missing)} "
+                f"(tracks folder: {protocol.tracks_dir or 'none; pass --tracks-dir'})")
+        write_atomic(store.root / "sweep.json", json.dumps({
+            "protocol": protocol.name,
+            "tracks_dir": protocol.tracks_dir,
+            "runs": [r.path for r, _ in states],
+        }, indent=2))
+        todo = [r for r, s in states if s == "pending" or (s == "failed" and retry_failed)]
+        counts = {
+            "runs": len(states),
+            "finished_before": sum(s == "finished" for _, s in states),
+            "ran": 0,
+            "failed": 0,
+            "skipped_failed": sum(s == "failed" for _, s in states) if not retry_failed else 0,
+            "skipped_experiments": sorted(protocol.skipped()),
+        }
+        executor = executor or LocalExecutor()
+        log(f"{protocol.name}: {len(states)} runs, {counts['finished_before']} finished, "
+            f"{counts['skipped_failed']} failed and kept, {len(todo)} to run on "
+            f"{executor.describe()}")
+        if todo:
+            _run_all(store, executor, todo, counts, progress, log)
+        return counts
+    finally:
+        store.unlock()
+
+
+def _run_all(store: RunStore, executor: Any, todo: list[RunSpec], counts: dict[str, Any],
+             progress: bool, log: Callable[[str], None]) -> None:
+    from tqdm import tqdm
+
+    start = time.perf_counter()
+    with tqdm(total=len(todo), desc="sweep", unit="run", disable=not progress,
+              dynamic_ncols=True) as bar:
+        for k, outcome in enumerate(executor.run([r.to_dict() for r in todo]), start=1):
+            store.save(outcome["path"], outcome["files"])
+            ok = outcome["status"] == "finished"
+            counts["ran"] += 1
+            counts["failed"] += not ok
+            line = (f"[{k}/{len(todo)}] {'done' if ok else 'FAILED'} {outcome['path']}: "
+                    f"{outcome['summary']}")
+            bar.write(line) if progress else log(line)
+            bar.update(1)
+    log(f"{counts['ran']} runs in {time.perf_counter() - start:.0f} s, {counts['failed']} failed"
+        + (" (see error.json; rerun with --retry-failed)" if counts["failed"] else ""))

@@ -1,0 +1,139 @@
+"""Evaluation: race-car seeding from np_random, the stall cap, the random
+baseline, vectorised training, trajectories."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+import spikemap
+from spikemap.envs.racecar import STALL_MIN_PROGRESS_M, RaceCarEnv, available_tracks
+from spikemap.evaluation import evaluate, evaluate_random, unique_path
+from spikemap.rl import ROLLOUT_BATCH, TrainConfig, make_vec_env, train
+
+
+def start_pose(env: RaceCarEnv, **reset) -> tuple:
+    obs, _ = env.reset(options={"mode": "random"}, **reset)
+    return tuple(np.round(obs["pose"], 4))
+
+
+def test_race_car_starts_come_from_np_random() -> None:
+    # A seed reproduces the start; unseeded envs (fresh entropy) differ, and
+    # an env's successive unseeded resets move on.
+    assert start_pose(RaceCarEnv(), seed=7) == start_pose(RaceCarEnv(), seed=7)
+    unseeded = {start_pose(RaceCarEnv()) for _ in range(4)}
+    assert len(unseeded) > 1
+    env = RaceCarEnv()
+    first = start_pose(env, seed=3)
+    assert start_pose(env) != first
+    # Vectorised copies seeded seed + i start at different spots.
+    vec = DummyVecEnv([lambda: RaceCarEnv(reset_mode="random") for _ in range(2)])
+    vec.seed(0)
+    obs = vec.reset()
+    assert not np.allclose(obs["pose"][0], obs["pose"][1])
+
+
+def test_stall_cap_ends_an_episode_of_a_car_that_does_not_move() -> None:
+    env = RaceCarEnv(stall_timeout_s=1.0)
+    env.reset(seed=0)
+    steps, truncated, info = 0, False, {}
+    while not truncated:
+        _, _, terminated, truncated, info = env.step([0.0, 0.0])
+        steps += 1
+        assert not terminated and steps < 1000
+    assert info["stalled"] and info["time_s"] == pytest.approx(1.0, abs=0.011)
+    # A car that keeps going is not stopped by the cap.
+    env.reset(seed=0)
+    for _ in range(250):
+        _, _, terminated, truncated, info = env.step([0.0, 1.0])
+        if terminated:
+            break
+        assert not info["stalled"]
+    assert info["progress_m"] > STALL_MIN_PROGRESS_M
+    with pytest.raises(spikemap.InvalidParameterError):
+        RaceCarEnv(stall_timeout_s=0.0)
+
+
+def test_walls_are_the_ground_truth_of_the_track() -> None:
+    env = RaceCarEnv()
+    env.reset(seed=0)
+    walls, (x0, y0), res = env.walls()
+    assert walls.dtype == np.uint8 and set(np.unique(walls)) == {0, 1}
+    x, y, _ = env.true_pose()
+    assert walls[int((x - x0) / res), int((y - y0) / res)] == 0  # the car is on the road
+    assert walls[0, 0] == 1  # the raster's corner is off the road
+
+
+def test_random_baseline_is_reproducible_and_names_its_unit(tmp_path) -> None:
+    cfg = TrainConfig(env="racecar", mapper="vsa")
+    a = evaluate_random(cfg, tmp_path, episodes=2, seed=1000)
+    b = evaluate_random(cfg, tmp_path, episodes=2, seed=1000)
+    assert a["rewards"] == b["rewards"] and a["unit"] == "starts" and a["policy"] == "random"
+    assert a["file"] == "eval-procedural-random-s1000x2.json"
+    assert b["file"] == "eval-procedural-random-s1000x2-2.json"
+    assert all(s for s in a["episode_steps"])
+    assert json.loads((tmp_path / a["file"]).read_text())["rewards"] == a["rewards"]
+
+
+def test_unique_path_never_reuses_a_name(tmp_path) -> None:
+    names = []
+    for _ in range(3):
+        p = unique_path(tmp_path, "eval-x", ".json")
+        p.write_text("{}")
+        names.append(p.name)
+    assert names == ["eval-x.json", "eval-x-2.json", "eval-x-3.json"]
+
+
+def test_available_tracks_lists_map_files(tmp_path) -> None:
+    for name in ("b.yaml", "a.yaml", "c.png"):
+        (tmp_path / name).write_text("")
+    assert available_tracks(tmp_path) == ["a", "b"]
+    assert available_tracks(tmp_path / "missing") == []
+
+
+def test_rollout_batch_is_kept_across_env_counts() -> None:
+    for n in (1, 4, 8):
+        cfg = TrainConfig(n_envs=n)
+        assert cfg.rollout_steps() * n == ROLLOUT_BATCH
+    assert TrainConfig(n_envs=4, n_steps=100).rollout_steps() == 100
+    assert list(TrainConfig(n_envs=3, seed=5).training_seeds()) == [5, 6, 7]
+    for bad in (dict(n_envs=0), dict(n_steps=0), dict(track="austria")):
+        with pytest.raises(spikemap.InvalidParameterError):
+            TrainConfig(**bad).validate()
+
+
+def test_vectorised_envs_each_have_their_own_mapper() -> None:
+    vec = make_vec_env(TrainConfig(mapper="vsa", n_envs=3))
+    mappers = [e.mapper for e in vec.envs]
+    assert len({id(m) for m in mappers}) == 3
+    vec.seed(0)
+    obs = vec.reset()
+    assert obs.shape == (3, 1, 20, 20)
+    # Seeds 0, 1, 2: different layouts, so different first grids.
+    assert not np.array_equal(obs[0], obs[1])
+
+
+@pytest.mark.slow
+def test_vectorised_training_and_rendered_evaluation(tmp_path) -> None:
+    out = tmp_path / "run"
+    summary = train(TrainConfig(mapper="vsa", steps=512, n_envs=4, n_steps=64, n_epochs=1,
+                                out=str(out), progress_bar=False))
+    assert summary["timesteps"] == 512 and summary["n_steps"] == 64
+    # Episodes of all four envs land in the one monitor file.
+    rows = (out / "monitor.csv").read_text().splitlines()[2:]
+    assert len(rows) == summary["episodes"] and sum(int(r.split(",")[1]) for r in rows) <= 512
+    # Four mappers' updates: at least one per step and env.
+    assert summary["ogm_updates"] >= 512 and summary["ogm_latency_sd_s"] >= 0
+    with pytest.raises(spikemap.InvalidParameterError, match="training seeds"):
+        evaluate(out, 2, seed=2)  # seeds 2, 3 are env 2 and 3's training seeds
+    result = evaluate(out, 2, seed=1000, render=True)
+    traj = np.load(out / result["trajectory"])
+    assert traj["truth"].shape == (20, 20) and traj["grid"].shape == (20, 20)
+    assert len(traj["path"]) == result["episode_steps"][0] + 1
+    # The path moves in unit steps over the grid's cells.
+    steps = np.abs(np.diff(traj["path"], axis=0)).sum(axis=1)
+    assert set(np.round(steps, 6)) <= {0.0, 1.0}
+    assert (out / result["trajectory"].replace(".npz", ".png")).stat().st_size > 1000
+    assert math.isfinite(result["mean_reward"])
