@@ -5,10 +5,12 @@ Both take run specs and yield each run's outcome (see
 completion order; the sweep writes it into the store on the calling machine.
 
 * :class:`LocalExecutor`: a ``concurrent.futures`` process pool, one fresh
-  process per run (``max_tasks_per_child=1``: no state carries over), as
+  process per run (``max_tasks_per_child=1``: no state carries over; forked
+  from a server that has the libraries imported), as
   many at once as there are cores unless ``jobs`` says otherwise. The
   workers die with the sweep process (``PR_SET_PDEATHSIG`` on Linux), so a
-  killed sweep leaves no orphan writing behind it.
+  killed sweep leaves no orphans computing behind it (and only the sweep
+  process writes the sweep folder).
 * :class:`RayExecutor`: each run a Ray task of one CPU, retried by Ray when
   its worker or node dies (``max_retries``); ``address="auto"`` joins the
   running cluster, an address such as ``"ray://head:10001"`` a remote one,
@@ -30,15 +32,19 @@ from spikemap import InvalidParameterError
 from spikemap.experiments.runner import RUN_THREAD_ENV, execute
 
 
-def _init_worker(parent_pid: int) -> None:
+def _init_worker(sweep_pid: int) -> None:
     for k, v in RUN_THREAD_ENV.items():
         os.environ.setdefault(k, v)
     if sys.platform.startswith("linux"):
         import ctypes
 
+        # Die with the parent: the fork server, which exits when the sweep
+        # process does.
         pr_set_pdeathsig = 1
         ctypes.CDLL(None).prctl(pr_set_pdeathsig, signal.SIGKILL)
-    if os.getppid() != parent_pid:  # the parent died before prctl took effect
+    try:
+        os.kill(sweep_pid, 0)
+    except ProcessLookupError:  # the sweep died before prctl took effect
         os._exit(1)
 
 
@@ -62,7 +68,14 @@ class LocalExecutor:
         """Yields each spec's outcome as it finishes."""
         if not specs:
             return
-        ctx = multiprocessing.get_context("spawn")
+        # Workers fork from a server that has imported torch and
+        # stable-baselines3 once (seconds per run otherwise); the server
+        # itself runs nothing, so no threads are forked.
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload(["spikemap.rl", "spikemap.evaluation",
+                                    "spikemap.experiments.runner"])
+        for k, v in RUN_THREAD_ENV.items():
+            os.environ.setdefault(k, v)
         with ProcessPoolExecutor(max_workers=min(self.jobs, len(specs)), mp_context=ctx,
                                  initializer=_init_worker, initargs=(os.getpid(),),
                                  max_tasks_per_child=1) as pool:

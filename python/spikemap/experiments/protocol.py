@@ -207,8 +207,10 @@ class Experiment:
                 runs.append(RunSpec(kind="train", mapper=mapper, gamma=gamma, lr=lr, seed=seed,
                                     render=self.render, **common))
             if self.random_baseline:
-                runs.append(RunSpec(kind="random", mapper="none", gamma=0.0, lr=0.0, seed=0,
-                                    render=False, **common))
+                # gamma, lr and seed do not matter to a random policy (its
+                # actions are seeded by the evaluation seed).
+                runs.append(RunSpec(kind="random", mapper="none", gamma=self.gammas[0],
+                                    lr=self.lrs[0], seed=0, render=False, **common))
         return runs
 
 
@@ -316,7 +318,7 @@ def _experiment(t: dict[str, Any], index: int) -> Experiment:
     eval_tracks: Any = ev.get("tracks", ())
     if env != "racecar" and eval_tracks:
         raise InvalidParameterError(f"{where}: eval.tracks applies to the race car only")
-    if eval_tracks != "all":
+    if eval_tracks != "all" and eval_tracks != ():
         eval_tracks = tuple(str(v) for v in _list(eval_tracks, where, "eval.tracks"))
     exp = Experiment(
         name=str(t.get("name", f"{env}{index}")),

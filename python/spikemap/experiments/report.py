@@ -283,7 +283,7 @@ def _experiment_section(name: str, runs: Any, evals: Any, out: Path) -> list[str
     for a, b in CLAIMS:
         if a not in mappers or b not in mappers:
             continue
-        for t in targets + ["all"]:
+        for t in targets + (["all"] if len(targets) > 1 else []):
             sel = evals[evals["kind"] == "train"] if t == "all" else \
                 evals[(evals["eval_target"] == t) & (evals["kind"] == "train")]
             # "all": each run's mean over its evaluation targets.

@@ -35,7 +35,8 @@ def plan(protocol: Protocol, out: Union[str, Path]) -> list[tuple[RunSpec, str]]
 
     Raises:
         spikemap.InvalidParameterError: when two runs share a folder, or a
-            finished run was made with other settings than the protocol's.
+            finished run was made with other settings than the protocol's
+            (a failed one is rerun with the protocol's settings).
     """
     store = RunStore(out)
     runs = protocol.runs()
@@ -46,7 +47,7 @@ def plan(protocol: Protocol, out: Union[str, Path]) -> list[tuple[RunSpec, str]]
     states = []
     for r in runs:
         state = store.state(r.path)
-        if state != "pending":
+        if state == "finished":
             recorded = store.read(r.path).get("spec")
             if recorded is not None and RunSpec.from_dict(recorded) != r:
                 raise InvalidParameterError(

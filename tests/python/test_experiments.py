@@ -1,0 +1,259 @@
+"""Experiment machinery: protocols, the sweep folder, statistics, resumable
+sweeps (killed with SIGKILL half-way), failures, Ray, and sweep -> report."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import spikemap
+from spikemap.experiments.executors import LocalExecutor
+from spikemap.experiments.protocol import load_protocol, parse_protocol
+from spikemap.experiments.stats import compare, mean_ci
+from spikemap.experiments.store import RunStore, SweepLockedError
+from spikemap.experiments.sweep import plan, sweep
+
+REPO = Path(__file__).resolve().parents[2]
+PROTOCOLS = REPO / "protocols"
+
+
+def tiny(name="m", lrs=(3e-4,), seeds=(0,), **eval_):
+    """A protocol of fast MarsExplorer runs (mapper none, 128 steps)."""
+    return {"name": name, "experiment": [{
+        "name": "mars", "env": "mars", "levels": [1], "mappers": ["none"], "gammas": [0.99],
+        "lrs": list(lrs), "seeds": list(seeds), "steps": 128, "n_steps": 64, "n_epochs": 1,
+        "eval": {"layouts": 1, "random_baseline": False, "render": False, **eval_},
+    }]}
+
+
+def write_protocol(path: Path, data: dict) -> Path:
+    def value(v):
+        return json.dumps(v) if not isinstance(v, bool) else str(v).lower()
+
+    lines = [f"name = {value(data['name'])}"]
+    for e in data["experiment"]:
+        lines.append("[[experiment]]")
+        lines += [f"{k} = {value(v)}" for k, v in e.items() if k != "eval"]
+        lines.append("[experiment.eval]")
+        lines += [f"{k} = {value(v)}" for k, v in e["eval"].items()]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+# -- protocols ---------------------------------------------------------------------
+
+
+def test_the_paper_protocol_expands_to_its_grid() -> None:
+    p = load_protocol(PROTOCOLS / "mars_full.toml")
+    runs = p.runs()
+    train = [r for r in runs if r.kind == "train"]
+    # 3 levels x 3 mappers x 9 configs, plus spiking x 9 at level 1.
+    assert len(train) == 3 * 3 * 9 + 9
+    assert len({r.path for r in runs}) == len(runs)
+    assert sum(r.kind == "random" for r in runs) == 3
+    assert {(r.gamma, r.lr) for r in train} == {(g, lr) for g in (0.95, 0.99, 0.999)
+                                               for lr in (3e-4, 1.98e-4, 9.9e-5)}
+    assert all(r.eval_episodes == 25 and r.eval_seed == 1000 and r.steps == 100_000 for r in train)
+    assert "mars/mars-l10-bhm-g0.999-lr9.90e-05-s0" in {r.path for r in runs}
+
+
+def test_race_car_protocols_expand_multi_map_and_all_tracks(tmp_path) -> None:
+    for name in ("austria", "berlin", "treitlstrasse", "gbr", "monza"):
+        (tmp_path / f"{name}.yaml").write_text("")
+    p = load_protocol(PROTOCOLS / "racecar_reduced.toml", tracks_dir=str(tmp_path))
+    assert p.skipped() == {}
+    multi = [r for r in p.runs() if r.experiment == "racecar-multimap" and r.kind == "train"]
+    assert len(multi) == 9 and multi[0].track == "austria,berlin,treitlstrasse"
+    assert multi[0].eval_tracks == ("austria", "berlin", "treitlstrasse", "gbr", "monza")
+    assert multi[0].name == "racecar-austria+berlin+treitlstrasse-none-g0.99-lr3.00e-04-s0"
+    assert multi[0].train_config("x").tracks() == ["austria", "berlin", "treitlstrasse"]
+    single = [r for r in p.runs() if r.experiment == "racecar-single" and r.kind == "train"]
+    assert {r.eval_tracks for r in single} == {("austria",)}
+
+
+def test_missing_tracks_skip_their_experiments_cleanly(tmp_path) -> None:
+    p = load_protocol(PROTOCOLS / "racecar_reduced.toml", tracks_dir=str(tmp_path / "none"))
+    assert set(p.skipped()) == {"racecar-single", "racecar-multimap"}
+    assert p.runs() == []
+
+
+@pytest.mark.parametrize("bad", [
+    {"experiment": []},
+    {"experiment": [{"env": "atari"}]},
+    {"experiment": [{"mappers": ["octomap"]}]},
+    {"experiment": [{"levels": [3]}]},
+    {"experiment": [{"gammas": [1.5]}]},
+    {"experiment": [{"lr": [3e-4]}]},
+    {"experiment": [{"eval": {"layouts": 2, "starts": 2}}]},
+    {"experiment": [{"seeds": [1000], "eval": {"seed": 1000}}]},
+    {"experiment": [{"n_envs": 4, "eval": {"seed": 2}}]},
+    {"experiment": [{"name": "a"}, {"name": "a"}]},
+    {"experiment": [{"env": "mars", "tracks": ["austria"]}]},
+])
+def test_invalid_protocols_are_rejected_before_anything_runs(bad) -> None:
+    with pytest.raises(spikemap.InvalidParameterError):
+        parse_protocol(bad)
+
+
+# -- the sweep folder ----------------------------------------------------------------
+
+
+def test_store_writes_run_folders_whole_and_locks(tmp_path) -> None:
+    store = RunStore(tmp_path)
+    store.lock()
+    with pytest.raises(SweepLockedError):
+        RunStore(tmp_path).lock()
+    store.save("e/a", {"error.json": b'{"error": "x"}'})
+    assert store.state("e/a") == "failed"
+    store.save("e/a", {"result.json": b"{}", "sub/f.txt": b"1"})
+    assert store.state("e/a") == "finished" and not (tmp_path / "e/a/error.json").exists()
+    assert (tmp_path / "e/a/sub/f.txt").read_text() == "1"
+    with pytest.raises(ValueError):
+        store.save("e/b", {"../escape": b""})
+    store.unlock()
+    RunStore(tmp_path).lock()  # free again
+
+
+# -- statistics ---------------------------------------------------------------------------
+
+
+def test_statistics_detect_a_difference_and_not_a_non_difference() -> None:
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(150, 10, 9), rng.normal(100, 10, 9)
+    r = compare(a, b)
+    assert r["p_value"] < 0.01
+    assert r["rel_ci_low"] < r["relative_difference"] < r["rel_ci_high"]
+    assert r["rel_ci_low"] > 0.2 and r["rel_ci_high"] < 0.9  # true value 0.5
+    same = compare(rng.normal(100, 10, 9), rng.normal(100, 10, 9))
+    assert same["p_value"] > 0.05 and same["rel_ci_low"] < 0 < same["rel_ci_high"]
+    # Too few runs: no interval, no test, but the means are there.
+    one = compare([1.0], [2.0, 3.0])
+    assert one["mean_a"] == 1.0 and np.isnan(one["p_value"])
+    m, lo, hi = mean_ci([2.0])
+    assert m == 2.0 and np.isnan(lo)
+
+
+# -- sweeps ---------------------------------------------------------------------------------
+
+
+def finished_attempts(out: Path) -> dict:
+    return {str(p.parent.relative_to(out)): json.loads(p.read_text())["attempt"]
+            for p in out.glob("*/*/result.json")}
+
+
+@pytest.mark.slow
+def test_a_sweep_killed_half_way_resumes_without_losing_or_redoing_runs(tmp_path) -> None:
+    proto = write_protocol(tmp_path / "p.toml", tiny(lrs=(3e-4, 1.98e-4, 9.9e-5)))
+    out = tmp_path / "runs"
+    proc = subprocess.Popen([sys.executable, "-m", "spikemap", "sweep", str(proto), "--out",
+                             str(out), "--jobs", "1", "--no-progress"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 300
+    while not finished_attempts(out) and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    before = finished_attempts(out)
+    assert 1 <= len(before) < 3, "the sweep should be killed half-way"
+    counts = sweep(load_protocol(proto), out, LocalExecutor(jobs=2), progress=False,
+                   log=lambda _: None)
+    assert counts["finished_before"] == len(before) and counts["ran"] == 3 - len(before)
+    after = finished_attempts(out)
+    assert len(after) == 3
+    # Nothing finished was lost or redone: the same attempts are still there.
+    assert {k: after[k] for k in before} == before
+    assert not (out / ".partial").exists() or not any((out / ".partial").iterdir())
+    # A third sweep has nothing left to do.
+    again = sweep(load_protocol(proto), out, LocalExecutor(jobs=2), progress=False,
+                  log=lambda _: None)
+    assert again["ran"] == 0 and finished_attempts(out) == after
+
+
+@pytest.mark.slow
+def test_a_failing_run_is_recorded_and_does_not_stop_the_sweep(tmp_path) -> None:
+    tracks = tmp_path / "tracks"
+    tracks.mkdir()
+    (tracks / "broken.yaml").write_text("image: missing.png\nresolution: 0.05\n")
+    data = tiny()
+    data["experiment"].append({
+        "name": "car", "env": "racecar", "tracks": ["broken"], "mappers": ["none"],
+        "gammas": [0.99], "lrs": [3e-4], "steps": 64, "n_steps": 64, "n_epochs": 1,
+        "eval": {"starts": 1, "random_baseline": False}})
+    protocol = parse_protocol(data, tracks_dir=str(tracks))
+    out = tmp_path / "runs"
+    counts = sweep(protocol, out, LocalExecutor(jobs=2), progress=False, log=lambda _: None)
+    assert counts["ran"] == 2 and counts["failed"] == 1
+    states = dict((r.path, s) for r, s in plan(protocol, out))
+    assert sorted(states.values()) == ["failed", "finished"]
+    failed = next(p for p, s in states.items() if s == "failed")
+    error = json.loads((out / failed / "error.json").read_text())
+    assert "broken" in error["error"] or "missing" in error["error"]
+    assert "Traceback" in error["traceback"]
+    # Kept and skipped by default; rerun with retry_failed (and fails again).
+    counts = sweep(protocol, out, LocalExecutor(jobs=2), progress=False, log=lambda _: None)
+    assert counts["ran"] == 0 and counts["skipped_failed"] == 1
+    counts = sweep(protocol, out, LocalExecutor(jobs=2), retry_failed=True, progress=False,
+                   log=lambda _: None)
+    assert counts["ran"] == 1 and counts["failed"] == 1
+    assert json.loads((out / failed / "error.json").read_text())["attempt"] != error["attempt"]
+
+
+def test_a_changed_protocol_is_refused_on_an_existing_sweep(tmp_path) -> None:
+    p1 = parse_protocol(tiny())
+    store = RunStore(tmp_path)
+    run = p1.runs()[0]
+    store.save(run.path, {"result.json": json.dumps({"spec": run.to_dict()}).encode()})
+    assert plan(p1, tmp_path)[0][1] == "finished"
+    changed = tiny()
+    changed["experiment"][0]["n_epochs"] = 3
+    with pytest.raises(spikemap.InvalidParameterError, match="other settings"):
+        plan(parse_protocol(changed), tmp_path)
+
+
+@pytest.mark.slow
+def test_a_two_run_sweep_on_local_ray(tmp_path) -> None:
+    ray = pytest.importorskip("ray", reason="ray is not installed (pip install 'spikemap[distributed]')")
+    from spikemap.experiments.executors import RayExecutor
+
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        protocol = parse_protocol(tiny(lrs=(3e-4, 9.9e-5)))
+        counts = sweep(protocol, tmp_path, RayExecutor(), progress=False, log=lambda _: None)
+    finally:
+        ray.shutdown()
+    assert counts["ran"] == 2 and counts["failed"] == 0
+    assert len(finished_attempts(tmp_path)) == 2
+
+
+# -- sweep -> report --------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_quick_protocol_sweep_then_report(tmp_path) -> None:
+    from spikemap import cli
+
+    runs, rep = tmp_path / "runs", tmp_path / "report"
+    assert cli.main(["sweep", str(PROTOCOLS / "quick.toml"), "--out", str(runs),
+                     "--no-progress"]) == 0
+    assert len(finished_attempts(runs)) == 5
+    assert cli.main(["report", str(runs), "--out", str(rep)]) == 0
+    md = (rep / "report.md").read_text()
+    assert "### Training (the paper's Table II)" in md and "vsa vs none" in md
+    assert "unseen layouts" in md and "random policy" in md
+    for png in ("mars-curves-l1.png", "mars-generalisation.png", "mars-trajectory-vsa.png"):
+        assert (rep / png).stat().st_size > 5000, png
+        assert png in md
+    import pandas as pd
+
+    table = pd.read_csv(rep / "evaluations.csv")
+    assert len(table) == 5 and set(table["mapper"]) == {"none", "vsa", "random"}
+    assert (table["episodes"] == 3).all()
+    # The report is a function of the run folders: regenerating gives the same text.
+    assert cli.main(["report", str(runs), "--out", str(tmp_path / "again")]) == 0
+    assert (tmp_path / "again" / "report.md").read_text().replace("again", "report") == md
