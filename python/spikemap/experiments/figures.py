@@ -15,8 +15,8 @@ Example:
     ...                          "truth_extent": np.array([0, 4, 0, 4.0]),
     ...                          "path": np.array([[0.5, 0.5], [1.5, 0.5]]),
     ...                          "grid": np.full((4, 4), 0.5), "grid_extent": np.array([0, 4, 0, 4.0])})
-    >>> len(fig.axes)
-    2
+    >>> [ax.get_title() for ax in fig.axes[:2]]
+    ['ground truth', 'mapper grid (occupancy probability)']
 """
 
 from __future__ import annotations

@@ -36,7 +36,7 @@ Example:
     ...     {"name": "m", "env": "mars", "levels": [1], "mappers": ["none", "vsa"],
     ...      "gammas": [0.99], "lrs": [3e-4], "steps": 512, "eval": {"episodes": 2}}]})
     >>> [r.name for r in p.runs()]
-    ['mars-l1-none-g0.99-lr3.00e-04-s0', 'mars-l1-vsa-g0.99-lr3.00e-04-s0']
+    ['mars-l1-none-g0.99-lr3.00e-04-s0', 'mars-l1-vsa-g0.99-lr3.00e-04-s0', 'mars-l1-random']
 """
 
 from __future__ import annotations
