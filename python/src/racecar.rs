@@ -246,7 +246,10 @@ impl PyRaceCar {
             .map_err(|e| invalid_parameter(e.to_string()))?;
         let o = t.origin_m();
         Ok((
-            rows.reversed_axes().as_standard_layout().into_owned().into_pyarray(py),
+            rows.reversed_axes()
+                .as_standard_layout()
+                .into_owned()
+                .into_pyarray(py),
             (o[0], o[1]),
             t.resolution_m(),
         ))
