@@ -73,6 +73,7 @@ def _run_train(args: argparse.Namespace) -> int:
         progress_bar=not args.no_progress,
         track=args.track,
         tracks_dir=args.tracks_dir,
+        ogm_shape=_shape(args.ogm_shape),
     )
     summary = train(config)
     latency = summary["ogm_mean_latency_s"]
@@ -84,6 +85,18 @@ def _run_train(args: argparse.Namespace) -> int:
         + f"; run in {config.out}"
     )
     return 0
+
+
+def _shape(text: Optional[str]) -> Optional[tuple[int, int]]:
+    if text is None:
+        return None
+    from spikemap import InvalidParameterError
+
+    try:
+        nx, ny = (int(v) for v in text.split(","))
+    except ValueError:
+        raise InvalidParameterError(f"--ogm-shape must be NX,NY, got {text!r}") from None
+    return nx, ny
 
 
 @command("train", "Train PPO on an environment, optionally through a mapper.", _run_train)
@@ -100,6 +113,8 @@ def _train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tracks-dir", default=None,
                    help="racecar: folder of <name>.yaml maps (else $SPIKEMAP_TRACKS_DIR)")
     p.add_argument("--mapper", choices=("none", *MAPPER_NAMES), default="vsa")
+    p.add_argument("--ogm-shape", default=None, metavar="NX,NY",
+                   help="grid shape the policy sees (padded/cropped; for runs over several tracks)")
     p.add_argument("--gamma", type=float, default=0.99)
     p.add_argument("--lr", type=float, default=3e-4)
     p.add_argument("--steps", type=int, default=100_000, help="training steps (per track)")
@@ -182,7 +197,7 @@ def _run_sweep(args: argparse.Namespace) -> int:
         print(f"spikemap sweep: error: {exc}", file=sys.stderr)
         return 2
     counts = sweep(protocol, args.out, executor, retry_failed=args.retry_failed,
-                   progress=not args.no_progress)
+                   progress=not args.no_progress, log=lambda line: print(line, flush=True))
     return 1 if counts["failed"] else 0
 
 

@@ -150,6 +150,10 @@ class TrainConfig:
     # training), ``steps`` on each.
     track: Optional[str] = None
     tracks_dir: Optional[str] = None
+    # (nx, ny) of the grid the policy sees (None: the mapper's own). A run
+    # that meets several race tracks needs one shape for all of them; see
+    # OccupancyGridObservation's obs_shape.
+    ogm_shape: Optional[tuple[int, int]] = None
 
     def validate(self) -> None:
         """Raises :class:`spikemap.InvalidParameterError` for bad values."""
@@ -216,12 +220,13 @@ def make_env(config: TrainConfig, track: Optional[str] = None, **env_kwargs: Any
 
             kwargs = {**RACECAR_MAPPER_SETTINGS.get(config.mapper, {}), **config.mapper_kwargs}
             mapper = make_mapper(config.mapper, env.world_bounds, env.map_resolution, **kwargs)
-            env = OccupancyGridObservation(env, mapper)
+            env = OccupancyGridObservation(env, mapper, obs_shape=config.ogm_shape)
     else:
         level = None if config.size is not None else config.level
         env = MarsExplorerEnv(level=level, size=config.size, **env_kwargs)
         if config.mapper != "none":
-            env = OccupancyGridObservation(env, config.mapper, **config.mapper_kwargs)
+            env = OccupancyGridObservation(env, config.mapper, obs_shape=config.ogm_shape,
+                                           **config.mapper_kwargs)
     return env
 
 
@@ -367,4 +372,18 @@ def _versions() -> dict[str, str]:
 def load_run_config(run: Union[str, Path]) -> TrainConfig:
     """The :class:`TrainConfig` a run folder was trained with."""
     summary = json.loads((Path(run) / "config.json").read_text())
-    return TrainConfig(**summary["config"])
+    config = summary["config"]
+    if config.get("ogm_shape") is not None:
+        config["ogm_shape"] = tuple(config["ogm_shape"])
+    return TrainConfig(**config)
+
+
+def racecar_grid_shape(tracks: list[str], tracks_dir: Optional[str] = None,
+                       resolution: float = 1.0) -> tuple[int, int]:
+    """The smallest grid shape holding the occupancy grid of every track in
+    ``tracks`` (the ``ogm_shape`` of a run that meets them all)."""
+    shapes = []
+    for t in tracks:
+        x0, x1, y0, y1 = RaceCarEnv(t, tracks_dir=tracks_dir, map_resolution=resolution).world_bounds
+        shapes.append((int(round((x1 - x0) / resolution)), int(round((y1 - y0) / resolution))))
+    return max(s[0] for s in shapes), max(s[1] for s in shapes)

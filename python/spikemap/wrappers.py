@@ -93,6 +93,11 @@ class OccupancyGridObservation(gym.Wrapper):
         env: an env whose ``unwrapped`` implements
             :class:`~spikemap.envs.base.LidarEnv`.
         mapper: ``"vsa"``, ``"bhm"``, ``"spiking"`` or a mapper instance.
+        obs_shape: ``(nx, ny)`` of the observed grid; default the mapper's.
+            A larger shape pads the grid with "unknown" (0.25 after
+            scaling) beyond its ``x_max``/``y_max`` edges, a smaller one
+            crops it there, so one policy can see the maps of different
+            worlds (multi-map training).
         **mapper_kwargs: constructor arguments overriding the paper's
             settings (only with a name).
 
@@ -108,7 +113,13 @@ class OccupancyGridObservation(gym.Wrapper):
             observation space is neither ``Box`` nor ``Dict``.
     """
 
-    def __init__(self, env: gym.Env, mapper: Union[str, Any] = "vsa", **mapper_kwargs: Any) -> None:
+    def __init__(
+        self,
+        env: gym.Env,
+        mapper: Union[str, Any] = "vsa",
+        obs_shape: Optional[tuple[int, int]] = None,
+        **mapper_kwargs: Any,
+    ) -> None:
         super().__init__(env)
         base = env.unwrapped
         if not isinstance(base, LidarEnv):
@@ -129,6 +140,13 @@ class OccupancyGridObservation(gym.Wrapper):
         grid_shape = tuple(np.asarray(self.mapper.grid()).shape)
         if len(grid_shape) != 2:
             raise TypeError(f"mapper grid must be 2-D, got shape {grid_shape}")
+        self._mapper_shape = grid_shape
+        if obs_shape is not None:
+            if len(obs_shape) != 2 or min(int(v) for v in obs_shape) < 1:
+                from spikemap import InvalidParameterError
+
+                raise InvalidParameterError(f"obs_shape must be (nx >= 1, ny >= 1), got {obs_shape}")
+            grid_shape = (int(obs_shape[0]), int(obs_shape[1]))
         self._grid_shape = grid_shape
         inner = env.observation_space
         if isinstance(inner, spaces.Box):
@@ -193,7 +211,13 @@ class OccupancyGridObservation(gym.Wrapper):
         self.ogm_updates += 1
         self.ogm_total_latency_s += latency
         self.ogm_total_sq_latency_s += latency * latency
-        ogm = (0.5 * grid).astype(np.float32, copy=False).reshape(1, *self._grid_shape)
+        if self._grid_shape == self._mapper_shape:
+            ogm = (0.5 * grid).astype(np.float32, copy=False).reshape(1, *self._grid_shape)
+        else:
+            ogm = np.full((1, *self._grid_shape), 0.25, dtype=np.float32)
+            nx = min(self._grid_shape[0], self._mapper_shape[0])
+            ny = min(self._grid_shape[1], self._mapper_shape[1])
+            ogm[0, :nx, :ny] = 0.5 * grid[:nx, :ny]
         if self._mode == "replace":
             ix, iy = self._lidar.agent_cell()
             ogm[0, ix, iy] = 1.0

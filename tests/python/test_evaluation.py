@@ -137,3 +137,36 @@ def test_vectorised_training_and_rendered_evaluation(tmp_path) -> None:
     assert set(np.round(steps, 6)) <= {0.0, 1.0}
     assert (out / result["trajectory"].replace(".npz", ".png")).stat().st_size > 1000
     assert math.isfinite(result["mean_reward"])
+
+
+def test_obs_shape_pads_and_crops_the_grid_with_unknown() -> None:
+    from spikemap.envs.mars import MarsExplorerEnv
+    from spikemap.wrappers import OccupancyGridObservation
+
+    plain = OccupancyGridObservation(MarsExplorerEnv(level=1), "bhm")
+    big = OccupancyGridObservation(MarsExplorerEnv(level=1), "bhm", obs_shape=(25, 18))
+    a, _ = plain.reset(seed=0)
+    b, _ = big.reset(seed=0)
+    assert b.shape == (1, 25, 18) and big.observation_space.contains(b)
+    np.testing.assert_array_equal(b[0, :20, :18], a[0, :20, :18])
+    assert (b[0, 20:, :] == 0.25).all()
+    with pytest.raises(spikemap.InvalidParameterError):
+        OccupancyGridObservation(MarsExplorerEnv(level=1), "bhm", obs_shape=(0, 3))
+
+
+TRACKS = __import__("pathlib").Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "tracks"
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not (TRACKS / "berlin.yaml").exists(), reason="no ../shared/data/tracks")
+def test_a_mapped_policy_evaluates_on_another_track_through_one_grid_shape(tmp_path) -> None:
+    from spikemap.rl import racecar_grid_shape
+
+    shape = racecar_grid_shape(["austria", "berlin"], str(TRACKS))
+    out = tmp_path / "run"
+    train(TrainConfig(env="racecar", track="austria", tracks_dir=str(TRACKS), mapper="vsa",
+                      mapper_kwargs={"dim": 256, "tiles": 2}, ogm_shape=shape, steps=64,
+                      n_steps=64, n_epochs=1, out=str(out), progress_bar=False))
+    result = evaluate(out, 1, track="berlin", stall_timeout_s=1.0)
+    assert result["target"] == "berlin" and result["unit"] == "starts"
+    assert result["file"] == "eval-berlin-det-s1000x1.json"

@@ -112,16 +112,28 @@ class RunSpec:
         """Folder of the run relative to the sweep's: ``experiment/name``."""
         return f"{self.experiment}/{self.name}"
 
-    def train_config(self, out: Union[str, Path]) -> Any:
+    def train_config(self, out: Union[str, Path], ogm_shape: Optional[tuple[int, int]] = None
+                     ) -> Any:
         """The :class:`spikemap.rl.TrainConfig` of a training run."""
         from spikemap.rl import TrainConfig
 
         return TrainConfig(
+            ogm_shape=ogm_shape,
             env=self.env, level=self.level, mapper=self.mapper, gamma=self.gamma, lr=self.lr,
             steps=self.steps, seed=self.seed, out=str(out), n_steps=self.n_steps,
             n_envs=self.n_envs, n_epochs=self.n_epochs, batch_size=self.batch_size,
             progress_bar=False, track=self.track, tracks_dir=self.tracks_dir,
         )
+
+    def ogm_shape(self) -> Optional[tuple[int, int]]:
+        """One grid shape for every track a mapped race-car run meets (its
+        training and evaluation tracks), or None when it meets one only."""
+        from spikemap.rl import racecar_grid_shape
+
+        if self.env != "racecar" or self.mapper == "none":
+            return None
+        tracks = list(dict.fromkeys((self.track or "procedural").split(",") + list(self.eval_tracks)))
+        return racecar_grid_shape(tracks, self.tracks_dir) if len(tracks) > 1 else None
 
     def eval_targets(self) -> list[Optional[str]]:
         """Where the run is evaluated: ``[None]`` (its level) or tracks."""

@@ -85,7 +85,7 @@ def _run(spec: RunSpec, out: Path) -> dict[str, Any]:
         return {"train": None, "evaluations": evaluations}
     from spikemap.rl import train
 
-    summary = train(spec.train_config(out))
+    summary = train(spec.train_config(out, spec.ogm_shape()))
     summary.pop("config", None)  # in config.json
     for i, track in enumerate(spec.eval_targets()):
         evaluations.append(evaluate(out, spec.eval_episodes, spec.eval_seed, track=track,
