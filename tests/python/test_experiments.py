@@ -147,7 +147,36 @@ def finished_attempts(out: Path) -> dict:
             for p in out.glob("*/*/result.json")}
 
 
+def descendants(pid: int) -> list[int]:
+    """Live descendants of ``pid`` (from /proc)."""
+    parents = {}
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                parents[int(d.name)] = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                pass
+    out, frontier = [], [pid]
+    while frontier:
+        kids = [p for p, pp in parents.items() if pp in frontier]
+        out += kids
+        frontier = kids
+    return out
+
+
+def alive(pids: list[int]) -> bool:
+    """Whether any of ``pids`` still runs (zombies count as ended)."""
+    for p in pids:
+        try:
+            if (Path("/proc") / str(p) / "stat").read_text().rsplit(")", 1)[1].split()[0] != "Z":
+                return True
+        except OSError:
+            pass
+    return False
+
+
 @pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads processes from /proc")
 def test_a_sweep_killed_half_way_resumes_without_losing_or_redoing_runs(tmp_path) -> None:
     proto = write_protocol(tmp_path / "p.toml", tiny(lrs=(3e-4, 1.98e-4, 9.9e-5)))
     out = tmp_path / "runs"
@@ -157,9 +186,15 @@ def test_a_sweep_killed_half_way_resumes_without_losing_or_redoing_runs(tmp_path
     deadline = time.monotonic() + 300
     while not finished_attempts(out) and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.1)
+    helpers = descendants(proc.pid)  # the fork server and the running worker
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     before = finished_attempts(out)
+    # They end with the sweep instead of computing on as orphans.
+    deadline = time.monotonic() + 10
+    while alive(helpers) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert helpers and not alive(helpers)
     assert 1 <= len(before) < 3, "the sweep should be killed half-way"
     counts = sweep(load_protocol(proto), out, LocalExecutor(jobs=2), progress=False,
                    log=lambda _: None)

@@ -7,10 +7,10 @@ completion order; the sweep writes it into the store on the calling machine.
 * :class:`LocalExecutor`: a ``concurrent.futures`` process pool, one fresh
   process per run (``max_tasks_per_child=1``: no state carries over; forked
   from a server that has the libraries imported), as
-  many at once as there are cores unless ``jobs`` says otherwise. The
-  workers die with the sweep process (``PR_SET_PDEATHSIG`` on Linux), so a
-  killed sweep leaves no orphans computing behind it (and only the sweep
-  process writes the sweep folder).
+  many at once as there are cores unless ``jobs`` says otherwise. A worker
+  ends itself within a second of the sweep process's death (a watchdog
+  thread), so a killed sweep leaves no orphans computing behind it; only the
+  sweep process writes the sweep folder in any case.
 * :class:`RayExecutor`: each run a Ray task of one CPU, retried by Ray when
   its worker or node dies (``max_retries``); ``address="auto"`` joins the
   running cluster, an address such as ``"ray://head:10001"`` a remote one,
@@ -23,8 +23,8 @@ from __future__ import annotations
 
 import multiprocessing
 import os
-import signal
-import sys
+import threading
+import time
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any, Iterator, Optional
 
@@ -35,17 +35,18 @@ from spikemap.experiments.runner import RUN_THREAD_ENV, execute
 def _init_worker(sweep_pid: int) -> None:
     for k, v in RUN_THREAD_ENV.items():
         os.environ.setdefault(k, v)
-    if sys.platform.startswith("linux"):
-        import ctypes
+    # A worker's parent is the fork server, which outlives a killed sweep:
+    # a watchdog thread ends the worker once the sweep process is gone.
+    threading.Thread(target=_watch, args=(sweep_pid,), daemon=True).start()
 
-        # Die with the parent: the fork server, which exits when the sweep
-        # process does.
-        pr_set_pdeathsig = 1
-        ctypes.CDLL(None).prctl(pr_set_pdeathsig, signal.SIGKILL)
-    try:
-        os.kill(sweep_pid, 0)
-    except ProcessLookupError:  # the sweep died before prctl took effect
-        os._exit(1)
+
+def _watch(sweep_pid: int, period_s: float = 1.0) -> None:
+    while True:
+        try:
+            os.kill(sweep_pid, 0)
+        except ProcessLookupError:
+            os._exit(1)
+        time.sleep(period_s)
 
 
 class LocalExecutor:
