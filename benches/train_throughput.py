@@ -11,7 +11,8 @@ C cores does C runs' CPU-seconds per second.
     .venv/bin/python benches/train_throughput.py --json out.json     # + raw rows
     .venv/bin/python benches/train_throughput.py --cost out.json     # cost table from rows
 
-Race-car rows need ../shared/data/tracks (else the procedural track is used).
+Race-car rows need ../shared/data/tracks (else the procedural track is used);
+mapped race-car rows are estimated (see `estimated_row`).
 """
 
 from __future__ import annotations
@@ -40,8 +41,38 @@ def measure(env: str, target, mapper: str, n_envs: int, steps: int) -> dict:
     return {
         "env": env, "target": target, "mapper": mapper, "n_envs": n_envs,
         "steps": s["timesteps"], "wall_s": s["train_seconds"], "cpu_s": s["train_cpu_seconds"],
-        "ogm_latency_ms": None if s["ogm_mean_latency_s"] is None else s["ogm_mean_latency_s"] * 1e3,
+        "ogm_latency_ms": (None if s["ogm_mean_latency_s"] is None
+                           else s["ogm_mean_latency_s"] * 1e3),
     }
+
+
+def env_step_cpu_s(env: str, target, mapper: str, steps: int = 30) -> float:
+    """CPU seconds per env step (env + mapper, constant action, no policy)."""
+    import time
+
+    from spikemap.rl import make_env
+
+    kw = dict(level=target) if env == "mars" else dict(
+        track=target, tracks_dir=str(TRACKS) if target != "procedural" else None)
+    e = make_env(TrainConfig(env=env, mapper=mapper, **kw))
+    e.reset(seed=0)
+    start = time.process_time()
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = e.step([0.0, 0.3] if env == "racecar" else 0)
+        if terminated or truncated:
+            e.reset()
+    return (time.process_time() - start) / steps
+
+
+def estimated_row(base: dict, mapper: str, steps: int = 30) -> dict:
+    """A PPO row for ``mapper`` from a measured mapper-free PPO row: its CPU
+    per step plus the mapper's extra CPU per env step (a mapped race-car
+    PPO run of even one rollout takes many minutes)."""
+    extra = (env_step_cpu_s(base["env"], base["target"], mapper, steps)
+             - env_step_cpu_s(base["env"], base["target"], "none", steps))
+    cpu = base["cpu_s"] + max(extra, 0.0) * base["steps"]
+    return {**base, "mapper": mapper, "cpu_s": cpu, "wall_s": float("nan"),
+            "ogm_latency_ms": None, "estimated": True}
 
 
 def print_rows(rows: list[dict]) -> None:
@@ -50,7 +81,8 @@ def print_rows(rows: list[dict]) -> None:
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         lat = "-" if r["ogm_latency_ms"] is None else f"{r['ogm_latency_ms']:.3f}"
-        print(f"| {r['env']} | {r['target']} | {r['mapper']} | {r['n_envs']} | {r['steps']} | "
+        mapper = r["mapper"] + (" (estimated)" if r.get("estimated") else "")
+        print(f"| {r['env']} | {r['target']} | {mapper} | {r['n_envs']} | {r['steps']} | "
               f"{r['wall_s']:.1f} | {r['cpu_s']:.1f} | {r['steps'] / r['wall_s']:.0f} | "
               f"{r['steps'] / r['cpu_s']:.0f} | {lat} |")
 
@@ -101,7 +133,10 @@ def main(argv=None) -> int:
     p.add_argument("--racecar-steps", type=int, default=2048, help="race-car steps per row")
     p.add_argument("--n-envs", default="1,4,8")
     p.add_argument("--mappers", default="none,vsa,bhm,spiking")
-    p.add_argument("--racecar-mappers", default="none,bhm,vsa")
+    p.add_argument("--racecar-mappers", default="bhm,vsa",
+                   help="mapped race-car rows, estimated from the mapper-free PPO row")
+    p.add_argument("--append", default=None,
+                   help="race-car rows only, added to the rows of this --json file")
     p.add_argument("--levels", default="1,10", help="levels at n_envs = 1 (level 1 gets every N)")
     p.add_argument("--json", default=None, help="write the rows here")
     p.add_argument("--cost", default=None, help="print the cost table from a --json file")
@@ -110,8 +145,8 @@ def main(argv=None) -> int:
     if args.cost:
         print_cost(json.loads(Path(args.cost).read_text()), args.cores, (1, 4, 16))
         return 0
-    rows = []
-    for mapper in args.mappers.split(","):
+    rows = json.loads(Path(args.append).read_text()) if args.append else []
+    for mapper in [] if args.append else args.mappers.split(","):
         for n in (int(v) for v in args.n_envs.split(",")):
             rows.append(measure("mars", 1, mapper, n, args.steps))
             print(rows[-1], file=sys.stderr, flush=True)
@@ -120,8 +155,11 @@ def main(argv=None) -> int:
                 rows.append(measure("mars", level, mapper, 1, args.steps))
                 print(rows[-1], file=sys.stderr, flush=True)
     track = "austria" if (TRACKS / "austria.yaml").exists() else "procedural"
+    base = measure("racecar", track, "none", 1, args.racecar_steps)
+    rows.append(base)
     for mapper in filter(None, args.racecar_mappers.split(",")):
-        rows.append(measure("racecar", track, mapper, 1, args.racecar_steps))
+        if mapper != "none":
+            rows.append(estimated_row(base, mapper))
         print(rows[-1], file=sys.stderr, flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2))
