@@ -285,7 +285,7 @@ def monitor_files(config: TrainConfig, out: Union[str, Path]) -> list[Path]:
     stages = config.tracks()
     if len(stages) == 1:
         return [Path(out) / "monitor.csv"]
-    return [Path(out) / f"{k}-{t}.monitor.csv" for k, t in enumerate(stages)]
+    return [Path(out) / f"{k}-{Path(str(t)).stem}.monitor.csv" for k, t in enumerate(stages)]
 
 
 def train(config: TrainConfig) -> dict[str, Any]:

@@ -170,3 +170,15 @@ def test_a_mapped_policy_evaluates_on_another_track_through_one_grid_shape(tmp_p
     result = evaluate(out, 1, track="berlin", stall_timeout_s=1.0)
     assert result["target"] == "berlin" and result["unit"] == "starts"
     assert result["file"] == "eval-berlin-det-s1000x1.json"
+
+
+@pytest.mark.slow
+def test_multi_map_training_goes_on_with_one_model_over_the_tracks(tmp_path) -> None:
+    out = tmp_path / "run"
+    summary = train(TrainConfig(env="racecar", track="procedural, procedural", mapper="none",
+                                steps=64, n_steps=64, n_epochs=1, out=str(out),
+                                progress_bar=False))
+    # `steps` per track, one model: the step count carries on across stages.
+    assert summary["timesteps"] == 128
+    assert summary["monitor_files"] == ["0-procedural.monitor.csv", "1-procedural.monitor.csv"]
+    assert all((out / f).exists() for f in summary["monitor_files"])
