@@ -140,14 +140,15 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     from spikemap.rl import load_run_config
 
     log = None if args.quiet else print
+    stall = {} if args.stall_seconds is None else {"stall_timeout_s": args.stall_seconds}
     if args.random_policy:
         config = load_run_config(args.run)
         result = evaluate_random(config, args.run, args.episodes, args.seed, track=args.track,
-                                 stall_timeout_s=args.stall_seconds, log=log)
+                                 log=log, **stall)
     else:
         result = evaluate(args.run, args.episodes, args.seed, track=args.track,
-                          deterministic=not args.stochastic, render=args.render,
-                          stall_timeout_s=args.stall_seconds, log=log)
+                          deterministic=not args.stochastic, render=args.render, log=log,
+                          **stall)
     seeds = result["seeds"]
     print(
         f"mean reward {result['mean_reward']:.2f} +- {result['std_reward']:.2f} "
@@ -170,9 +171,9 @@ def _evaluate_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=1000, help="first reset seed")
     p.add_argument("--track", default=None,
                    help="racecar: evaluate on this track (default: the last training track)")
-    p.add_argument("--stall-seconds", type=float, default=10.0,
+    p.add_argument("--stall-seconds", type=float, default=None,
                    help="racecar: end an episode after this many simulated seconds "
-                        "without progress")
+                        "without progress (default: spikemap.evaluation.STALL_TIMEOUT_S, 10)")
     p.add_argument("--stochastic", action="store_true", help="sample actions")
     p.add_argument("--random-policy", action="store_true",
                    help="evaluate uniformly random actions instead (the baseline)")
