@@ -220,7 +220,8 @@ class OccupancyGridObservation(gym.Wrapper):
             ogm[0, :nx, :ny] = 0.5 * grid[:nx, :ny]
         if self._mode == "replace":
             ix, iy = self._lidar.agent_cell()
-            ogm[0, ix, iy] = 1.0
+            if ix < self._grid_shape[0] and iy < self._grid_shape[1]:  # not cropped away
+                ogm[0, ix, iy] = 1.0
             new_obs: Any = ogm
         else:
             new_obs = dict(obs)
