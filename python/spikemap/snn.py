@@ -6,6 +6,27 @@ and sampled state back as numpy arrays. This module adds pure-Python helpers
 for phase codes (complex weights as delay + magnitude, phase readout), rate
 readout, spike statistics, the CUBA benchmark network and raster plots.
 
+Populations: LIF with exponential current synapses (``add_lif``),
+resonate-and-fire (``add_resonator``, with an output ``gate``), the phase
+operators (``add_phase_sum`` / ``add_phase_diff`` / ``add_phase_mult``), the
+one-shot fractional binder (``add_fractional_binder``: an axis phase latched
+from one spike, raised to the power carried by a graded spike), the
+rate-coded phase demodulator (``add_rate_readout``), and sources (periodic,
+Poisson, spike times, and ``add_spike_input``: neurons that fire when the
+host calls ``inject``). Projections: dense, one-to-one, block-diagonal
+(``connect_blocks``), sparse pairs and random; weights and delays are
+scalars or arrays of exactly the projection's shape (else ``ShapeError``).
+``set_noise(pop, jitter_ms, drop_prob, payload_bits)`` makes a population's
+outgoing spikes unreliable (seeded per population).
+
+Integration: ``mode="clock"`` updates every neuron every step; ``"event"``
+touches a neuron only when an input reaches it or its predicted spike is
+due (its state is propagated in closed form over the gap; spikes wait in a
+timing wheel keyed by delivery step); ``"auto"`` takes ``"event"`` when
+every model supports it. Both give the same spikes; ``stats()`` returns the
+engine's counters (spikes, dropped spikes, synaptic events and neuron
+updates per population).
+
 Order of operations within step ``n``: deliver what is due (per-event
 targets event by event, linear targets as per-channel sums) -> update every
 neuron over ``(t_n, t_{n+1}]`` with its exact step -> threshold -> reset
@@ -27,6 +48,20 @@ of their complex sum):
 >>> z = first_spike_phases(net, rec, 1, start_step=2000, steps_per_cycle=1000)
 >>> round(float(np.angle(z[0]) / (2 * np.pi)), 2), round(float(abs(z[0])), 3)
 (0.18, 2.774)
+
+Host input and counters (two spikes injected into an input neuron reach a
+LIF neuron; the engine counts them):
+
+>>> net = Network(dt_ms=0.1, mode="event")
+>>> host = net.add_spike_input("host", 1)
+>>> lif = net.add_lif("lif", 1, v_rest_mv=-70.0, v_init_mv=-70.0)
+>>> _ = net.connect_dense(host, lif, "exc", weights=50.0, delays=1)
+>>> net.inject(host, [0, 0], [10, 20])
+>>> net.run(100)
+>>> [(p["name"], p["spikes"], p["events"]) for p in net.stats()["populations"]]
+[('host', 2, 0), ('lif', ..., 2)]
+>>> net.mode
+'event'
 """
 
 from __future__ import annotations
