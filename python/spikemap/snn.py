@@ -49,17 +49,17 @@ of their complex sum):
 >>> round(float(np.angle(z[0]) / (2 * np.pi)), 2), round(float(abs(z[0])), 3)
 (0.18, 2.774)
 
-Host input and counters (two spikes injected into an input neuron reach a
-LIF neuron; the engine counts them):
+Host input and counters (two spikes injected into an input neuron kick an
+undamped resonator, which then fires once a cycle; the engine counts them):
 
 >>> net = Network(dt_ms=0.1, mode="event")
 >>> host = net.add_spike_input("host", 1)
->>> lif = net.add_lif("lif", 1, v_rest_mv=-70.0, v_init_mv=-70.0)
->>> _ = net.connect_dense(host, lif, "exc", weights=50.0, delays=1)
+>>> res = net.add_resonator("res", 1, freq_hz=100.0)
+>>> _ = net.connect_dense(host, res, "re", weights=1.0, delays=1)
 >>> net.inject(host, [0, 0], [10, 20])
->>> net.run(100)
+>>> net.run(1000)
 >>> [(p["name"], p["spikes"], p["events"]) for p in net.stats()["populations"]]
-[('host', 2, 0), ('lif', ..., 2)]
+[('host', 2, 0), ('res', 9, 2)]
 >>> net.mode
 'event'
 """

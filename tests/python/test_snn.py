@@ -140,3 +140,142 @@ def test_bad_input_raises_typed_errors() -> None:
         net.add_lif("late", 1)
     with pytest.raises(spikemap.IndexOutOfRangeError):
         net.spikes(rec + 10)
+
+
+def test_inject_drives_fractional_binders() -> None:
+    P = 100
+    net = Network(dt_ms=0.1)
+    host = net.add_spike_input("host", 3)
+    binder = net.add_fractional_binder("frac", 2, period_ms=P * 0.1)
+    # Host neuron 0 sets both binders' axis phase; 1 and 2 carry the exponents.
+    net.connect_sparse(host, binder, "axis", [0, 0], [0, 1], weights=1.0, delays=P)
+    net.connect_sparse(host, binder, "alpha", [1, 2], [0, 1], weights=1.0, delays=P)
+    rec = net.record_spikes(binder)
+    net.inject(host, [0], [30])  # latched at step 130: position 30
+    net.inject(host, [1, 2], [200, 200], payloads=[0.5, -1.5])
+    net.run(4 * P)
+    ids, steps, _ = net.spikes(rec)
+    # Arrival at 300; targets round(0.5 * 30) = 15 and round(-1.5 * 30) mod P = 55.
+    assert sorted(zip(ids.tolist(), steps.tolist())) == [(0, 315), (1, 355)]
+    assert net.get_state(binder, "axis").tolist() == [30.0, 30.0]
+    with pytest.raises(spikemap.InvalidInputError):
+        net.inject(host, [0], [5])  # in the past
+    with pytest.raises(spikemap.ShapeError):
+        net.inject(host, [0, 1], [500])
+    with pytest.raises(spikemap.IndexOutOfRangeError):
+        net.inject(host, [7], [500])
+
+
+def test_rate_readout_demodulates_and_counts() -> None:
+    P = 100
+    net = Network(dt_ms=0.1)
+    host = net.add_spike_input("host", 2)
+    out = net.add_rate_readout("out", 1, period_ms=P * 0.1)
+    net.connect_dense(host, out, "in", weights=np.array([[2.0], [1.0]]), delays=P)
+    rec = net.record_spikes(out)
+    # Arrivals at cycle positions 0 and 50: u = 2 cos 0 + 1 cos pi = 1.
+    net.inject(host, [0, 1], [100, 150])
+    net.run(3 * P)
+    assert net.get_state(out, "u")[0] == pytest.approx(1.0, abs=1e-12)
+    now = net.current_step
+    for var, value in (("gain", 0.1), ("v", 0.0), ("anchor", now), ("win_start", now + 10), ("win_end", now + 60)):
+        net.set_state(out, var, [value], first=0)
+    net.run(P)
+    ids, steps, payloads = net.spikes(rec)
+    # Signed count over the 50-step window: round(50 * 0.1 * 1) = 5 ON spikes.
+    assert payloads.tolist() == [1.0] * 5
+    assert np.all((steps >= now + 10) & (steps < now + 60))
+
+
+def test_connect_blocks_is_block_diagonal() -> None:
+    P = 100
+    net = Network(dt_ms=0.1)
+    host = net.add_spike_input("host", 4)
+    out = net.add_rate_readout("out", 2, period_ms=P * 0.1)
+    with pytest.raises(spikemap.ShapeError):
+        net.connect_blocks(host, out, "in", 3, weights=1.0, delays=P)
+    with pytest.raises(spikemap.ShapeError):
+        net.connect_blocks(host, out, "in", 2, weights=np.ones((1, 2)), delays=P)
+    # Two blocks of 2 sources -> 1 target, local weights (1, 10).
+    net.connect_blocks(host, out, "in", 2, weights=np.array([[1.0], [10.0]]), delays=P)
+    net.inject(host, [0, 3], [0, 0])
+    net.run(2 * P)
+    np.testing.assert_allclose(net.get_state(out, "u"), [1.0, 10.0], atol=1e-12)
+    assert net.synapse_count == 4
+
+
+def phase_network(mode: str, noise: bool) -> tuple[Network, dict[str, int]]:
+    P = 64
+    rng = np.random.default_rng(2)
+    net = Network(dt_ms=0.1, seed=9, mode=mode)
+    a = net.add_periodic("a", rng.random(6), period_ms=P * 0.1)
+    b = net.add_periodic("b", rng.random(6), period_ms=P * 0.1)
+    bind = net.add_phase_sum("bind", 6, period_ms=P * 0.1)
+    net.connect_one_to_one(a, bind, "a", weights=1.0, delays=P)
+    net.connect_one_to_one(b, bind, "b", weights=1.0, delays=rng.integers(1, P, 6).astype(float))
+    res = net.add_resonator("res", 2, freq_hz=1000.0 / (P * 0.1), v_th=0.5)
+    net.connect_dense(bind, res, "re", weights=rng.normal(size=(6, 2)), delays=rng.integers(1, 2 * P, (6, 2)).astype(float))
+    if noise:
+        net.set_noise(bind, jitter_ms=0.3, drop_prob=0.2, payload_bits=8)
+    recs = {name: net.record_spikes(pop) for name, pop in (("a", a), ("bind", bind), ("res", res))}
+    net.run(12 * P)
+    return net, recs
+
+
+@pytest.mark.parametrize("noise", [False, True])
+def test_clock_and_event_modes_give_the_same_spikes(noise: bool) -> None:
+    clock, recs = phase_network("clock", noise)
+    event, _ = phase_network("event", noise)
+    assert (clock.mode, event.mode) == ("clock", "event")
+    assert Network().mode == "auto"
+    for name, rec in recs.items():
+        (ci, cs, cp), (ei, es, ep) = clock.spikes(rec), event.spikes(rec)
+        np.testing.assert_array_equal(ci, ei, err_msg=name)
+        np.testing.assert_array_equal(cs, es, err_msg=name)
+        # Resonator payloads |z|: stepped rotation vs closed-form gap agree to rounding.
+        np.testing.assert_allclose(cp, ep, rtol=1e-12, err_msg=name)
+    assert len(clock.spikes(recs["res"])[0]) > 0
+    sc, se = clock.stats(), event.stats()
+    counts = lambda s: [(p["name"], p["spikes"], p["dropped"], p["events"]) for p in s["populations"]]  # noqa: E731
+    assert counts(sc) == counts(se)
+    # The event mode touches fewer neurons than every neuron every step.
+    assert sum(p["updates"] for p in se["populations"]) < sum(p["updates"] for p in sc["populations"])
+    with pytest.raises(spikemap.InvalidParameterError):
+        Network(mode="lazy")
+
+
+def test_stats_count_spikes_events_and_drops() -> None:
+    net, recs = phase_network("event", True)
+    s = net.stats()
+    assert [p["name"] for p in s["populations"]] == ["a", "b", "bind", "res"]
+    by = {p["name"]: p for p in s["populations"]}
+    assert by["a"]["spikes"] == len(net.spikes(recs["a"])[0]) == 6 * 12
+    assert by["bind"]["spikes"] == len(net.spikes(recs["bind"])[0])
+    assert by["bind"]["dropped"] > 0 and by["a"]["dropped"] == 0
+    assert sum(p["events"] for p in s["populations"]) == net.synaptic_events > 0
+    assert s["steps"] == 12 * 64
+    net.reset_stats()
+    assert all(p["spikes"] == p["events"] == 0 for p in net.stats()["populations"])
+
+
+def test_shape_and_noise_errors() -> None:
+    net = Network(dt_ms=0.1)
+    src = net.add_periodic("s", [0.1, 0.2], period_ms=10.0)
+    lif = net.add_lif("l", 3)
+    for w, d in ((np.ones((3, 2)), 1), (np.ones(6), 1), (1.0, np.ones((2, 2)))):
+        with pytest.raises(spikemap.ShapeError):
+            net.connect_dense(src, lif, "exc", weights=w, delays=d)
+    with pytest.raises(spikemap.ShapeError):
+        net.connect_one_to_one(src, src, "exc", weights=np.ones(3), delays=1)
+    with pytest.raises(spikemap.ShapeError):
+        net.connect_sparse(src, lif, "exc", [0, 1], [0, 1], weights=np.ones(3), delays=1)
+    with pytest.raises(spikemap.InvalidParameterError, match="jitter"):
+        net.set_noise(src, jitter_ms=-0.1)
+    with pytest.raises(spikemap.InvalidParameterError):
+        net.set_noise(src, drop_prob=1.5)
+    with pytest.raises(spikemap.InvalidParameterError):
+        net.set_state(lif, "v", [1.0], first=0)  # `first` needs a built network
+    # Nothing was stored: a dense projection of the right shape builds and runs.
+    net.connect_dense(src, lif, "exc", weights=np.ones((2, 3)), delays=np.full((2, 3), 2.0))
+    net.run(10)
+    assert net.synapse_count == 6
