@@ -2,32 +2,68 @@
 
 Runs the exact, spiking and BHM mappers on the same scans of the standard
 scene and sweeps one spiking knob at a time around a base setting: D, steps
-per cycle P, readout cycles W, spike-time jitter, drop-out, and tile size /
-length scale (large coordinates over l amplify phase error). For each
-setting it records the Pearson r and max abs error of the spiking heatmaps
-against the exact heatmaps, the ROC AUC of each mapper against ground truth
-(on observed cells), the spikes emitted and the latency per update. Output:
-``fidelity.csv``, PNG plots and ``summary.md`` in ``out_dir``.
+per cycle P, readout cycles W (with drop-out on, so that averaging has
+something to remove), spike-time jitter (ms), drop-out, payload bits, weight
+bits, length scale and tiles. For each setting it records the Pearson r and
+max abs error of the spiking heatmaps against the exact heatmaps, the ROC
+AUC of each mapper against ground truth (on observed cells), the spikes and
+synaptic events the engine counted and the latency per update, and the
+predicted ``1 - r`` (:func:`predict_one_minus_r`). Output: ``fidelity.csv``,
+PNG plots (``1 - r`` on a log axis, measured and predicted) and
+``summary.md`` in ``out_dir``.
 
-Theory (phase quantisation): a phase rounded to a step of ``2 pi / P`` and
-amplified by ``alpha`` has an error uniform in ``+-alpha pi / P``, so a
-similarity keeps ``E[cos e] ~ 1 - (alpha pi / P)^2 / 6``; the plots show it
-for the mean amplification of the binding (``alpha^2 = 1 + E[a_x^2 + a_y^2]``
-over tile-local coordinates / l, plus the memory and readout roundings).
+Theory (:func:`noise_variance`, :func:`predict_one_minus_r`): the spiking
+heatmap of a cell is ``h(c) = sum_k w_k |M_k| cos(theta_k - psi_k(c)) /
+(D ||M||)``. A zero-mean phase error of variance ``s2`` on the terms (or a
+relative amplitude error of variance ``s2``) adds to ``h`` a noise of
+variance ``s2 / D`` (half-spectrum weights ``w_k = 2``; ``sin^2`` and
+``cos^2`` average 1/2 over cells), so with the exact heatmap's variance
+``V`` over the map and the fraction ``f`` of cells in tiles that hold
+points, ``r = (1 + f N / V)^(-1/2)`` for the total noise variance ``N``.
+The sources:
+
+=====================  ===========================================================
+rounding to steps      four roundings of ``2 pi / P`` each (x and y fractional
+                       binders, the memory's spike step, the readout delay):
+                       ``4 (2 pi / P)^2 / 12``
+rounded axis phases    encoder and readout share the rounded axis phases, so a
+                       term's error is the rounding times the point-cell distance
+                       over ``l`` per axis: ``(t^2 / 3) (2 pi / P)^2 / 12`` for a
+                       tile of ``t`` length scales (points and cells uniform)
+rate coding            the signed count over ``L = W P`` steps rounds:
+                       ``1 / (12 L^2)`` (added to ``N``, not divided by ``D``)
+jitter                 ``(2 pi / P)^2 Var(round(U(-j, j) / dt))`` on the binding
+                       spikes plus ``1 / W`` of it on the memory relays
+drop-out ``d``         ``d / (1 - d)`` on the binding spikes plus
+                       ``d / ((1 - d) W)`` on the memory relays
+payload bits ``B``     graded payloads rounded to ``B`` significant bits, relative
+                       error variance ``e_B = (3 / (2 ln 2)) 4^-B / 12`` (mantissa
+                       log-uniform): on the memory payloads an amplitude error
+                       ``e_B``; on the points' values ``x / l`` a phase error
+                       ``(t^2 / 3) e_B (pi^2 / 3)`` per axis (times the bin's
+                       signed axis phase, uniform in ``[-pi, pi)``)
+weight bits            the weights are a common gain per projection: no change in r
+=====================  ===========================================================
+
+Phase errors of total variance ``s2`` enter as ``exp(s2) - 1`` (the noise
+over the squared mean gain ``E[cos e]^2`` of a Gaussian error; ``~ s2`` when
+small). The per-point terms (binders, binding jitter and drop-out, the
+points' payloads) assume the points of a tile add incoherently (``|M_k|^2 ~
+n``); coherent points (a wall) make them an upper estimate.
 
 Example:
     >>> from spikemap.fidelity import sweep
     >>> rows = sweep(axes={"steps_per_cycle": [16, 64]}, dim=256, n_rays=24, poses=2, out_dir=None, progress=False)
     >>> [r["steps_per_cycle"] for r in rows]
     [16, 64]
-    >>> rows[1]["pearson_occ"] > rows[0]["pearson_occ"] - 0.05
+    >>> rows[1]["pearson_occ"] > rows[0]["pearson_occ"]
     True
 
 AUCs are over the observed cells (cells holding at least one scan point,
 hit or free), where every mapper has data; BHM fits those points closely, so
 its AUC there is near 1 and says little about generalisation between rays.
 
-Run ``python -m spikemap.fidelity --quick`` for a small sweep.
+Run ``spikemap fidelity --quick`` for a small sweep.
 """
 
 from __future__ import annotations
@@ -35,7 +71,6 @@ from __future__ import annotations
 import argparse
 import csv
 import math
-import sys
 import time
 from pathlib import Path
 from typing import Any, Iterable, Optional, Sequence
@@ -48,43 +83,53 @@ BASE: dict[str, Any] = {
     "dim": 4096,
     "steps_per_cycle": 256,
     "readout_cycles": 4,
-    "jitter": 0,
+    "jitter_ms": 0.0,
     "dropout": 0.0,
+    "payload_bits": 0,
+    "weight_bits": 0,
     "length_scale": 3.0,
     "tiles": 4,
 }
 """The base setting (MarsExplorer: D 4096, l 3, 4 tiles; default spiking knobs)."""
 
+KNOB_BASE: dict[str, dict[str, Any]] = {"readout_cycles": {"dropout": 0.2}}
+"""Base overrides while one knob is swept: W with drop-out on, so that the
+readout's averaging over cycles has noise to remove."""
+
 DEFAULT_AXES: dict[str, list[Any]] = {
-    "dim": [512, 1024, 2048, 4096],
+    "dim": [512, 1024, 2048, 4096, 8192],
     "steps_per_cycle": [8, 16, 32, 64, 128, 256, 512],
-    "readout_cycles": [1, 2, 4, 8],
-    "jitter": [0, 1, 2, 4, 8, 16],
+    "readout_cycles": [1, 2, 4, 8, 16],
+    "jitter_ms": [0.0, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0],
     "dropout": [0.0, 0.05, 0.1, 0.2, 0.4],
+    "payload_bits": [2, 3, 4, 6, 8, 16, 0],
+    "weight_bits": [2, 3, 4, 8, 16, 0],
     "length_scale": [1.0, 2.0, 3.0, 5.0],
     "tiles": [1, 2, 4, 8],
 }
-"""Values swept per knob (one knob at a time, the others at ``BASE``)."""
+"""Values swept per knob (one knob at a time, the others at ``BASE``;
+bits 0 means full f64 precision)."""
 
 QUICK_AXES: dict[str, list[Any]] = {
-    "steps_per_cycle": [8, 32, 256],
-    "readout_cycles": [1, 4],
-    "jitter": [0, 4],
-    "dropout": [0.0, 0.2],
-    "length_scale": [1.0, 3.0],
+    "steps_per_cycle": [8, 16, 64, 256],
+    "readout_cycles": [1, 2, 4, 8],
+    "jitter_ms": [0.0, 0.1, 0.5, 2.0],
+    "dropout": [0.0, 0.1, 0.2, 0.4],
+    "payload_bits": [2, 4, 8, 0],
+    "weight_bits": [2, 4, 8, 0],
+    "dim": [512, 1024, 2048, 4096],
+    "length_scale": [1.0, 2.0, 3.0, 5.0],
+    "tiles": [1, 2, 4, 8],
 }
+"""The quick sweep: four values per knob."""
 
 FIELDS = [
     "knob",
-    "dim",
-    "steps_per_cycle",
-    "readout_cycles",
-    "jitter",
-    "dropout",
-    "length_scale",
-    "tiles",
+    *BASE,
     "pearson_occ",
     "pearson_emp",
+    "theory_one_minus_r_occ",
+    "theory_one_minus_r_emp",
     "max_err_occ",
     "max_err_emp",
     "gain_occ",
@@ -96,8 +141,11 @@ FIELDS = [
     "events_per_update",
     "ms_per_update_spiking",
     "ms_per_update_exact",
-    "theory_similarity",
 ]
+
+BIT_KNOBS = ("payload_bits", "weight_bits")
+FULL_PRECISION_BITS = 53
+"""Where bits = 0 (full f64 precision) is drawn on a bits axis."""
 
 
 def standard_scans(n_rays: int = 90, interpolation: int = 8, poses: Optional[int] = None):
@@ -127,36 +175,85 @@ def _run(mapper, scans) -> tuple[float, Any]:
     return (time.perf_counter() - t0) * 1e3 / len(scans), mapper
 
 
-def theory_similarity(steps_per_cycle: int, tile_m: float, length_scale: float) -> float:
-    """``1 - (alpha pi / P)^2 / 6``: the expected ``cos`` of a phase error
-    uniform in ``+-alpha pi / P``. A bound phase carries the axis rounding
-    amplified by ``a = x_l / l`` per axis (``a ~ U[0, tile / l]``) plus the
-    roundings of the two binders, the memory's spike label and the readout
-    delay (one step each): ``alpha^2 = 2 E[a^2] + 4`` (an upper estimate:
-    bundling averages the per-point errors)."""
-    a2 = (tile_m / length_scale) ** 2 / 3.0
-    alpha2 = 4.0 + 2.0 * a2
-    return 1.0 - alpha2 * (math.pi / steps_per_cycle) ** 2 / 6.0
+def jitter_step_variance(jitter_ms: float, dt_ms: float) -> float:
+    """``Var(round(u / dt))`` for ``u`` uniform in ``[-jitter_ms, jitter_ms]``
+    (the engine's per-spike jitter in steps).
+
+    >>> jitter_step_variance(0.0, 0.1)
+    0.0
+    >>> round(jitter_step_variance(0.1, 0.1), 4)  # steps -1, 0, 1 with 1/4, 1/2, 1/4
+    0.5
+    """
+    a = jitter_ms / dt_ms
+    if a <= 0.0:
+        return 0.0
+    n = int(math.floor(a + 0.5))
+    k = np.arange(-n, n + 1, dtype=np.float64)
+    prob = (np.minimum(k + 0.5, a) - np.maximum(k - 0.5, -a)) / (2.0 * a)
+    return float(np.sum(prob * k * k))
 
 
-class _Progress:
-    def __init__(self, total: int, enabled: bool) -> None:
-        self.total, self.done, self.enabled, self.t0 = total, 0, enabled, time.perf_counter()
+def noise_variance(
+    dim: int,
+    steps_per_cycle: int,
+    readout_cycles: int,
+    jitter_ms: float = 0.0,
+    dropout: float = 0.0,
+    payload_bits: int = 0,
+    dt_ms: float = 0.1,
+    tile_over_l: float = 0.0,
+) -> float:
+    """Variance the spiking pipeline adds to a heatmap value of a filled
+    tile of ``tile_over_l`` length scales (see the module docs for the
+    sources).
 
-    def step(self, label: str) -> None:
-        self.done += 1
-        if not self.enabled:
-            return
-        width = 30
-        filled = int(width * self.done / max(self.total, 1))
-        elapsed = time.perf_counter() - self.t0
-        eta = elapsed / self.done * (self.total - self.done)
-        sys.stderr.write(
-            f"\r[{'#' * filled}{'.' * (width - filled)}] {self.done}/{self.total} {label:<28} eta {eta:5.0f} s"
-        )
-        if self.done == self.total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
+    >>> v256 = noise_variance(4096, 256, 4)
+    >>> v16 = noise_variance(4096, 16, 4)
+    >>> v16 > 100 * v256
+    True
+    """
+    p, w = float(steps_per_cycle), float(readout_cycles)
+    step = 2.0 * math.pi / p
+    a2 = tile_over_l**2 / 3.0  # E[(x / l)^2] over a tile, per axis
+    phase = (4.0 + a2) * step * step / 12.0
+    phase += step * step * jitter_step_variance(jitter_ms, dt_ms) * (1.0 + 1.0 / w)
+    amplitude = 0.0
+    if dropout > 0.0:
+        amplitude += dropout / (1.0 - dropout) * (1.0 + 1.0 / w) if dropout < 1.0 else math.inf
+    if payload_bits > 0:
+        rel = 1.5 / math.log(2.0) * 4.0 ** (-payload_bits) / 12.0
+        amplitude += rel
+        phase += 2.0 * a2 * rel * math.pi**2 / 3.0
+    rate = 1.0 / (12.0 * (w * p) ** 2)
+    return (math.expm1(phase) + amplitude) / dim + rate
+
+
+def predict_one_minus_r(exact_heatmap: np.ndarray, noise_var: float) -> float:
+    """``1 - r`` predicted for a spiking heatmap that is ``exact_heatmap``
+    plus a noise of variance ``noise_var`` on the cells of filled tiles
+    (the nonzero cells of the exact map): ``r = (1 + f N / V)^(-1/2)``.
+
+    >>> h = np.zeros((10, 10)); h[:5] = np.linspace(-1, 1, 50).reshape(5, 10)
+    >>> f"{predict_one_minus_r(h, 1e-4):.2e}"
+    '1.44e-04'
+    """
+    h = np.asarray(exact_heatmap, dtype=np.float64)
+    var = float(np.var(h))
+    if var == 0.0:
+        return float("nan")
+    filled = float(np.mean(h != 0.0))
+    return 1.0 - (1.0 + filled * noise_var / var) ** -0.5
+
+
+def _settings(axes: dict[str, Sequence[Any]], base: dict[str, Any]) -> list[tuple[str, dict[str, Any]]]:
+    out = []
+    for knob, values in axes.items():
+        for v in values:
+            s = dict(base)
+            s.update(KNOB_BASE.get(knob, {}))
+            s[knob] = v
+            out.append((knob, s))
+    return out
 
 
 def sweep(
@@ -176,13 +273,16 @@ def sweep(
         base: the base setting (default ``BASE``); ``base_overrides`` update it.
         n_rays, interpolation, poses: the scans of the standard drive.
         out_dir: where the CSV, plots and summary go (``None``: write nothing).
-        progress: show a progress bar on stderr.
+        progress: show a tqdm progress bar on stderr.
     """
     axes = dict(DEFAULT_AXES if axes is None else axes)
     b = dict(BASE if base is None else base)
     b.update(base_overrides)
+    unknown = sorted(set(axes) - set(BASE))
+    if unknown:
+        raise spikemap.InvalidParameterError(f"unknown fidelity knob(s) {unknown}; known: {list(BASE)}")
     scene, scans = standard_scans(n_rays, interpolation, poses)
-    bounds = tuple(scene.bounds) if hasattr(scene, "bounds") else (0.0, 40.0, 0.0, 40.0)
+    bounds = tuple(scene.world_bounds)
     truth = scene.ground_truth(1.0)
     seen = _observed(scans, truth.shape)
 
@@ -192,12 +292,16 @@ def sweep(
     _, bhm = _run(spikemap.Bhm(bounds, 1.0), scans)
     auc_bhm = auc(bhm.grid())
     exact_cache: dict[tuple, tuple] = {}
-    settings = [(knob, v) for knob, values in axes.items() for v in values]
-    bar = _Progress(len(settings), progress)
+    settings = _settings(axes, b)
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(settings), desc="fidelity", unit="setting")
     rows = []
-    for knob, value in settings:
-        s = dict(b)
-        s[knob] = value
+    for knob, s in settings:
+        if bar is not None:
+            bar.set_postfix_str(f"{knob}={s[knob]}")
         key = (s["dim"], s["length_scale"], s["tiles"])
         if key not in exact_cache:
             ms, ex = _run(
@@ -206,17 +310,7 @@ def sweep(
             )
             exact_cache[key] = (ms, ex.heatmaps(), auc(ex.grid()))
         ms_exact, h_exact, auc_exact = exact_cache[key]
-        spk = spikemap.SpikingVsaOgm(
-            bounds,
-            1.0,
-            dim=s["dim"],
-            length_scale=s["length_scale"],
-            tiles=s["tiles"],
-            steps_per_cycle=s["steps_per_cycle"],
-            readout_cycles=s["readout_cycles"],
-            jitter=s["jitter"],
-            dropout=s["dropout"],
-        )
+        spk = spikemap.SpikingVsaOgm(bounds, 1.0, **s)
         spikes = events = 0
         t0 = time.perf_counter()
         for pts, lab in scans:
@@ -227,10 +321,15 @@ def sweep(
             events += st["update_events"] + st["readout_events"]
         ms_spk = (time.perf_counter() - t0) * 1e3 / len(scans)
         h_spk = spk.heatmaps()
-        row = {k: s[k] for k in BASE}
+        nv = noise_variance(
+            s["dim"], s["steps_per_cycle"], s["readout_cycles"], s["jitter_ms"], s["dropout"], s["payload_bits"],
+            spk.dt_ms, spk.tile_shape[1] * spk.resolution / s["length_scale"],
+        )
+        row: dict[str, Any] = {k: s[k] for k in BASE}
         row["knob"] = knob
         for name, e, sp in (("occ", h_exact[0], h_spk[0]), ("emp", h_exact[1], h_spk[1])):
             row[f"pearson_{name}"] = float(np.corrcoef(e.ravel(), sp.ravel())[0, 1])
+            row[f"theory_one_minus_r_{name}"] = predict_one_minus_r(e, nv)
             row[f"max_err_{name}"] = float(np.max(np.abs(e - sp)))
             # Least-squares gain of spiking on exact: the similarity kept.
             row[f"gain_{name}"] = float(np.sum(e * sp) / max(np.sum(e * e), 1e-300))
@@ -242,13 +341,20 @@ def sweep(
             events_per_update=events / len(scans),
             ms_per_update_spiking=ms_spk,
             ms_per_update_exact=ms_exact,
-            theory_similarity=theory_similarity(s["steps_per_cycle"], 40.0 / s["tiles"], s["length_scale"]),
         )
         rows.append(row)
-        bar.step(f"{knob}={value}")
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
     if out_dir is not None:
         write_outputs(rows, Path(out_dir), b)
     return rows
+
+
+def _value(row: dict[str, Any]) -> str:
+    v = row[row["knob"]]
+    return "f64" if row["knob"] in BIT_KNOBS and v == 0 else str(v)
 
 
 def write_outputs(rows: list[dict[str, Any]], out: Path, base: dict[str, Any]) -> None:
@@ -260,67 +366,73 @@ def write_outputs(rows: list[dict[str, Any]], out: Path, base: dict[str, Any]) -
         for r in rows:
             w.writerow({k: r[k] for k in FIELDS})
     plots = plot(rows, out)
+    overrides = "; ".join(f"while {k} is swept: {v}" for k, v in KNOB_BASE.items())
     lines = [
         "# Spiking VSA-OGM fidelity",
         "",
-        f"Base: {', '.join(f'{k}={v}' for k, v in base.items())}. One knob varied at a time.",
-        "Pearson r / max error / gain (least-squares slope, the similarity kept): spiking rate heatmaps against the exact heatmaps (occupied class).",
+        f"Base: {', '.join(f'{k}={v}' for k, v in base.items())} ({overrides}). One knob varied at a time.",
+        "1 - r: one minus the Pearson r of the spiking rate heatmaps against the exact heatmaps "
+        "(measured, and predicted by the noise model of `spikemap.fidelity`); gain: least-squares slope "
+        "(the similarity kept); AUCs on the observed cells.",
         "",
-        "| knob | value | r occ | max err occ | gain occ | theory | AUC exact | AUC spiking | AUC BHM | spikes/update | ms/update |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| knob | value | 1 - r occ | predicted | 1 - r emp | predicted | gain occ | max err occ "
+        "| AUC exact | AUC spiking | AUC BHM | spikes/update | events/update | ms/update |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['knob']} | {r[r['knob']]} | {r['pearson_occ']:.4f} | {r['max_err_occ']:.4f} | "
-            f"{r['gain_occ']:.4f} | {r['theory_similarity']:.4f} | "
-            f"{r['auc_exact']:.4f} | {r['auc_spiking']:.4f} | {r['auc_bhm']:.4f} | "
-            f"{r['spikes_per_update']:.3g} | {r['ms_per_update_spiking']:.1f} |"
+            f"| {r['knob']} | {_value(r)} | {1 - r['pearson_occ']:.3e} | {r['theory_one_minus_r_occ']:.3e} | "
+            f"{1 - r['pearson_emp']:.3e} | {r['theory_one_minus_r_emp']:.3e} | {r['gain_occ']:.4f} | "
+            f"{r['max_err_occ']:.4f} | {r['auc_exact']:.4f} | {r['auc_spiking']:.4f} | {r['auc_bhm']:.4f} | "
+            f"{r['spikes_per_update']:.4g} | {r['events_per_update']:.4g} | {r['ms_per_update_spiking']:.1f} |"
         )
     lines += ["", "Plots: " + ", ".join(p.name for p in plots), ""]
     (out / "summary.md").write_text("\n".join(lines))
 
 
+LOG_X = ("steps_per_cycle", "readout_cycles", "dim")
+
+
 def plot(rows: list[dict[str, Any]], out: Path) -> list[Path]:
-    """Fidelity vs steps per cycle / readout cycles / jitter / drop-out / D /
-    length scale, and the AUC of the three mappers; returns the PNG paths."""
+    """One figure per swept knob: ``1 - r`` (log axis) measured and
+    predicted for both classes, and the AUC of the three mappers; returns
+    the PNG paths."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     paths = []
-    for knob, log in (
-        ("steps_per_cycle", True),
-        ("readout_cycles", True),
-        ("jitter", False),
-        ("dropout", False),
-        ("dim", True),
-        ("length_scale", False),
-        ("tiles", False),
-    ):
+    for knob in BASE:
         sel = [r for r in rows if r["knob"] == knob]
         if not sel:
             continue
-        x = [r[knob] for r in sel]
-        fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.8))
-        a1.plot(x, [r["pearson_occ"] for r in sel], "o-", label="Pearson r (occupied)")
-        a1.plot(x, [r["pearson_emp"] for r in sel], "s-", label="Pearson r (empty)")
-        a1.plot(x, [r["gain_occ"] for r in sel], "d-", label="gain (similarity kept, occupied)")
-        if knob in ("steps_per_cycle", "length_scale", "tiles"):
-            a1.plot(x, [r["theory_similarity"] for r in sel], "k--", label="theory gain 1-(alpha pi/P)^2/6")
+        x = [FULL_PRECISION_BITS if knob in BIT_KNOBS and r[knob] == 0 else r[knob] for r in sel]
+        fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.0))
+        for cls, marker, color in (("occ", "o", "C0"), ("emp", "s", "C1")):
+            word = "occupied" if cls == "occ" else "empty"
+            a1.plot(x, [max(1 - r[f"pearson_{cls}"], 1e-12) for r in sel], marker + "-", color=color,
+                    label=f"measured ({word})")
+            a1.plot(x, [r[f"theory_one_minus_r_{cls}"] for r in sel], "--", color=color,
+                    label=f"predicted ({word})")
+        a1.set_yscale("log")
         a1.set_xlabel(knob)
-        a1.set_ylabel("spiking vs exact")
+        a1.set_ylabel("1 - Pearson r (spiking vs exact)")
+        a1.grid(True, which="both", alpha=0.3)
         a1.legend(fontsize=8)
-        a2.plot(x, [r["auc_exact"] for r in sel], "o-", label="exact")
-        a2.plot(x, [r["auc_spiking"] for r in sel], "s-", label="spiking")
+        a2.plot(x, [r["auc_exact"] for r in sel], "o-", label="exact VSA-OGM")
+        a2.plot(x, [r["auc_spiking"] for r in sel], "s-", label="spiking VSA-OGM")
         a2.plot(x, [r["auc_bhm"] for r in sel], "^-", label="BHM")
         a2.set_xlabel(knob)
-        a2.set_ylabel("ROC AUC vs ground truth")
+        a2.set_ylabel("ROC AUC vs ground truth (observed cells)")
         a2.legend(fontsize=8)
-        if log:
-            a1.set_xscale("log", base=2)
-            a2.set_xscale("log", base=2)
-        fig.suptitle(f"Spiking VSA-OGM fidelity vs {knob}")
+        for a in (a1, a2):
+            if knob in LOG_X:
+                a.set_xscale("log", base=2)
+            if knob in BIT_KNOBS:
+                a.set_xticks(x, [("f64" if v == FULL_PRECISION_BITS else str(v)) for v in x])
+        extra = ", ".join(f"{k}={v}" for k, v in KNOB_BASE.get(knob, {}).items())
+        fig.suptitle(f"Spiking VSA-OGM fidelity vs {knob}" + (f" ({extra})" if extra else ""))
         fig.tight_layout()
         p = out / f"fidelity_{knob}.png"
         fig.savefig(p, dpi=110)
@@ -330,18 +442,22 @@ def plot(rows: list[dict[str, Any]], out: Path) -> list[Path]:
 
 
 def main(argv: Optional[Iterable[str]] = None) -> int:
-    """CLI: ``python -m spikemap.fidelity [--quick] [--out DIR] [--dim D] ...``."""
+    """CLI: ``spikemap fidelity [--quick] [--out DIR] [--dim D] ...``."""
     ap = argparse.ArgumentParser(prog="spikemap fidelity", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default="out/fidelity", help="output directory")
-    ap.add_argument("--quick", action="store_true", help="small sweep (a few settings, fewer scans)")
+    ap.add_argument("--quick", action="store_true", help="small sweep (four values per knob, four poses)")
+    ap.add_argument("--knobs", nargs="+", default=None, choices=list(BASE), help="sweep only these knobs")
     ap.add_argument("--dim", type=int, default=None, help="override the base D")
     ap.add_argument("--rays", type=int, default=90, help="rays per scan")
     ap.add_argument("--poses", type=int, default=None, help="use only the first N poses of the drive")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(list(argv) if argv is not None else None)
     overrides = {} if args.dim is None else {"dim": args.dim}
+    axes = dict(QUICK_AXES if args.quick else DEFAULT_AXES)
+    if args.knobs:
+        axes = {k: axes[k] for k in args.knobs}
     rows = sweep(
-        axes=QUICK_AXES if args.quick else None,
+        axes=axes,
         n_rays=args.rays,
         poses=args.poses if args.poses is not None else (4 if args.quick else None),
         out_dir=args.out,

@@ -1,44 +1,72 @@
-"""The fidelity sweep: rows, CSV, plots, summary; coarse phases cost fidelity."""
+"""The fidelity sweep: rows, CSV, plots, summary; the noise model predicts
+the measured 1 - r; coarse phases cost fidelity."""
 
 import csv
+import math
 
+import numpy as np
 import pytest
 
 from spikemap import fidelity
 
 
-def test_sweep_writes_outputs_and_orders_fidelity(tmp_path):
+def test_sweep_writes_outputs_and_the_theory_predicts_r(tmp_path):
     pytest.importorskip("matplotlib")
     rows = fidelity.sweep(
-        axes={"steps_per_cycle": [8, 64], "dropout": [0.0, 0.3]},
-        dim=512,
-        n_rays=30,
-        poses=3,
+        axes={"steps_per_cycle": [8, 16, 64], "dropout": [0.0, 0.3], "payload_bits": [2]},
+        dim=256,
+        n_rays=20,
+        poses=2,
         out_dir=tmp_path,
         progress=False,
     )
     assert [(r["knob"], r[r["knob"]]) for r in rows] == [
         ("steps_per_cycle", 8),
+        ("steps_per_cycle", 16),
         ("steps_per_cycle", 64),
         ("dropout", 0.0),
         ("dropout", 0.3),
+        ("payload_bits", 2),
     ]
-    coarse, fine = rows[0], rows[1]
-    assert fine["pearson_occ"] > coarse["pearson_occ"]
-    assert fine["gain_occ"] > coarse["gain_occ"]
-    # Phase quantisation costs similarity on the scale of the estimate
-    # 1 - (alpha pi / P)^2 / 6 (an upper estimate of the loss for a bundle).
-    est_loss = 1.0 - coarse["theory_similarity"]
-    loss = 1.0 - coarse["gain_occ"]
-    assert 0.3 * est_loss < loss < est_loss + 0.1
-    assert rows[3]["max_err_occ"] > rows[2]["max_err_occ"]
+    p8, p16, p64 = rows[0], rows[1], rows[2]
+    # r falls as the phase resolution falls, as predicted.
+    assert p64["pearson_occ"] > p16["pearson_occ"] > p8["pearson_occ"]
+    assert p64["theory_one_minus_r_occ"] < p16["theory_one_minus_r_occ"] < p8["theory_one_minus_r_occ"]
+    # Where the predicted noise dominates, the prediction holds within a factor 3.
+    for r in (p8, p16, rows[4], rows[5]):
+        for cls in ("occ", "emp"):
+            ratio = (1.0 - r[f"pearson_{cls}"]) / r[f"theory_one_minus_r_{cls}"]
+            assert 1 / 3 < ratio < 3, (r["knob"], r[r["knob"]], cls, ratio)
+    assert rows[4]["max_err_occ"] > rows[3]["max_err_occ"]
     with open(tmp_path / "fidelity.csv") as f:
         table = list(csv.DictReader(f))
-    assert len(table) == 4 and set(fidelity.FIELDS) == set(table[0])
-    for name in ("fidelity_steps_per_cycle.png", "fidelity_dropout.png", "summary.md"):
-        assert (tmp_path / name).stat().st_size > 500
+    assert len(table) == len(rows) and set(fidelity.FIELDS) == set(table[0])
+    summary = (tmp_path / "summary.md").read_text()
+    assert f"{1 - p8['pearson_occ']:.3e}" in summary and "| payload_bits | 2 |" in summary
+    for name in ("fidelity_steps_per_cycle.png", "fidelity_dropout.png", "fidelity_payload_bits.png"):
+        assert (tmp_path / name).stat().st_size > 5000
 
 
-def test_main_parses_arguments(tmp_path):
+def test_noise_model_terms():
+    base = fidelity.noise_variance(4096, 256, 4)
+    # Rounding: four roundings of 2 pi / P over D, plus the rate coding's count rounding.
+    want = 4 * (2 * math.pi / 256) ** 2 / 12 / 4096 + 1 / (12 * 1024**2)
+    assert base == pytest.approx(want, rel=1e-4)
+    # More readout cycles remove the relay part of the drop-out only.
+    d1 = fidelity.noise_variance(4096, 256, 1, dropout=0.2) - fidelity.noise_variance(4096, 256, 1)
+    d8 = fidelity.noise_variance(4096, 256, 8, dropout=0.2) - fidelity.noise_variance(4096, 256, 8)
+    assert d1 == pytest.approx(2 * 0.25 / 4096) and d8 == pytest.approx(1.125 * 0.25 / 4096)
+    # Jitter of one step's width: steps -1, 0, 1 with probabilities 1/4, 1/2, 1/4.
+    assert fidelity.jitter_step_variance(0.1, 0.1) == pytest.approx(0.5)
+    assert fidelity.jitter_step_variance(1.0, 0.1) == pytest.approx(100 / 3 + 1 / 12, rel=0.02)
+    h = np.zeros((4, 4))
+    assert math.isnan(fidelity.predict_one_minus_r(h, 1e-3))
+
+
+def test_main_parses_arguments():
     with pytest.raises(SystemExit):
         fidelity.main(["--bogus"])
+    with pytest.raises(SystemExit):
+        fidelity.main(["--knobs", "no_such_knob"])
+    with pytest.raises(fidelity.spikemap.InvalidParameterError):
+        fidelity.sweep(axes={"jitter": [0]}, out_dir=None, progress=False)
