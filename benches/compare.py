@@ -261,12 +261,17 @@ def main() -> None:
 
 
 def spiking_table(settings: dict, repeats: int) -> None:
-    """The spiking VSA-OGM mapper (default knobs, closed-form path) on the
-    same workloads: latency of update + grid, spikes and synaptic events per
-    update (encoding + readout of the touched tiles), events per second."""
+    """The spiking VSA-OGM mapper (default knobs) on the engine, on the same
+    workloads: latency of update + grid and its ratio to the exact mapper
+    timed in the same run, and the spikes and synaptic events per update
+    (encoding + readout of the touched tiles) as counted by the engine, per
+    update and per second of wall time."""
     print()
-    print("| workload | points | spiking (ms) | exact (ms) | spikes / update | events / update | events / s |")
-    print("|---|---|---|---|---|---|---|")
+    print(
+        "| workload | points | spiking (ms) | exact (ms) | spiking / exact | spikes / update | events / update "
+        "| spikes / s | events / s |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
     for name, kw in settings.items():
         w = spikemap.workload(name)
         pts, lab = w["points"], w["labels"]
@@ -285,7 +290,10 @@ def spiking_table(settings: dict, repeats: int) -> None:
         st = spk.stats()
         spikes = st["update_spikes"] + st["readout_spikes"]
         events = st["update_events"] + st["readout_events"]
-        print(f"| {name} | {len(pts)} | {t_spk:.2f} | {t_exact:.2f} | {spikes:.3g} | {events:.3g} | {events / t_spk * 1e3:.3g} |")
+        print(
+            f"| {name} | {len(pts)} | {t_spk:.2f} | {t_exact:.2f} | {t_spk / t_exact:.2f}x | {spikes:.4g} "
+            f"| {events:.4g} | {spikes / t_spk * 1e3:.3g} | {events / t_spk * 1e3:.3g} |"
+        )
 
 
 if __name__ == "__main__":
