@@ -79,21 +79,28 @@ def phase_raster(out_dir: Path) -> Dict[str, object]:
                                       gridspec_kw=dict(height_ratios=[3, 1]))
     t_max = cycles * p["period_ms"]
     offset = 0
-    for name, color in (("A", "tab:blue"), ("B", "tab:orange"), ("A*B", "tab:green")):
+    for name, label, color in (("A", "A: phasor vector (periodic sources)", "tab:blue"),
+                               ("B", "B: phasor vector (periodic sources)", "tab:orange"),
+                               ("A*B", "A (*) B: binding (phase-sum neurons)", "tab:green")):
         ids, steps, _ = spikes[name]
         raster(top, ids, steps, p["dt_ms"], offset=offset, cycle_ms=p["period_ms"], t_max_ms=t_max,
-               label=name, color=color, s=40)
+               label=label, color=color, s=40)
         offset += dim
+    top.set_yticks([dim * (g + 0.5) - 0.5 for g in range(3)], ["A", "B", "A (*) B"])
+    top.set_ylabel(f"vector ({dim} components each)")
     top.set_title("binding: phase-sum neurons fire at phase(A) + phase(B)")
-    top.legend(loc="upper right", fontsize=8)
+    top.set_ylim(-1, 3 * dim + 3)  # room for the legend
+    top.legend(loc="upper right", fontsize=8, ncol=3)
     ids, steps, _ = spikes["items"]
-    raster(bottom, ids, steps, p["dt_ms"], cycle_ms=p["period_ms"], t_max_ms=t_max, label="inputs", color="tab:purple",
-           s=60)
+    raster(bottom, ids, steps, p["dt_ms"], cycle_ms=p["period_ms"], t_max_ms=t_max, label="inputs (one cycle)",
+           color="tab:purple", s=60)
     ids, steps, payloads = spikes["bundle"]
-    raster(bottom, ids, steps, p["dt_ms"], offset=3, label="resonator", color="tab:red", s=90)
-    bottom.set_yticks([0, 1, 2, 3], ["0.10", "0.20", "0.25", "bundle"])
+    raster(bottom, ids, steps, p["dt_ms"], offset=3, label="bundle (undamped resonator)", color="tab:red", s=90)
+    bottom.set_yticks([0, 1, 2, 3], ["input 0.10", "input 0.20", "input 0.25", "bundle"])
+    bottom.set_ylabel("")
     bottom.set_title("bundling: a resonator fires at the phase of the complex sum (0.184)")
-    bottom.legend(loc="upper right", fontsize=8)
+    bottom.set_ylim(-0.5, 5.0)
+    bottom.legend(loc="upper right", fontsize=8, ncol=2)
     bottom.set_xlim(0, t_max)
     fig.tight_layout()
     out_dir.mkdir(parents=True, exist_ok=True)
