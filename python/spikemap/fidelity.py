@@ -49,7 +49,12 @@ Phase errors of total variance ``s2`` enter as ``exp(s2) - 1`` (the noise
 over the squared mean gain ``E[cos e]^2`` of a Gaussian error; ``~ s2`` when
 small). The per-point terms (binders, binding jitter and drop-out, the
 points' payloads) assume the points of a tile add incoherently (``|M_k|^2 ~
-n``); coherent points (a wall) make them an upper estimate.
+n``). On the quick sweep (standard scene, D 1024, two poses) measured over
+predicted ``1 - r`` lies in 0.6-1.3 for the occupied class under jitter,
+drop-out, readout cycles and weight bits, but 2-4 at P <= 64 and at 2-4
+payload bits (a phase error the model misses); the empty class lies in
+0.2-1.3 (the per-point terms overestimate its noise), 2.5-4 at P = 8 and
+2-4 payload bits.
 
 Example:
     >>> from spikemap.fidelity import sweep
