@@ -62,9 +62,12 @@ SMOKE_MAPPERS = [
 def test_ppo_smoke_run_writes_the_run_folder_and_evaluates(tmp_path, mapper):
     out = tmp_path / mapper
     steps = 2048
+    # The spiking mapper runs its network every step: a small one keeps the
+    # smoke run short (the default D 4096 costs about a second a step here).
+    small = dict(dim=128, steps_per_cycle=8, readout_cycles=1) if mapper == "spiking" else {}
     summary = train(
         TrainConfig(mapper=mapper, steps=steps, n_steps=512, n_epochs=2, out=str(out),
-                    progress_bar=False)
+                    progress_bar=False, mapper_kwargs=small)
     )
     assert summary["timesteps"] == steps
     saved = json.loads((out / "config.json").read_text())
