@@ -12,11 +12,12 @@ import zlib
 from pathlib import Path
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 import spikemap
+import spikemap.snn
 from spikemap._core import RaceCarSim, fov_angles, full_circle_angles
 from spikemap.geometry import scan_to_points
 from crafted import png, reseal, split
@@ -134,7 +135,11 @@ INT_ENTRY_POINTS = [
     lambda v: spikemap.VsaOgm((0.0, 8.0, 0.0, 8.0), 1.0, entropy_radius=(1, v)),
     lambda v: spikemap.Bhm((0.0, 8.0, 0.0, 8.0), 1.0, iterations=v),
     lambda v: spikemap.SpikingVsaOgm((0.0, 8.0, 0.0, 8.0), 1.0, readout_cycles=v),
-    lambda v: spikemap.SpikingVsaOgm((0.0, 8.0, 0.0, 8.0), 1.0, jitter=v),
+    lambda v: spikemap.SpikingVsaOgm((0.0, 8.0, 0.0, 8.0), 1.0, points_per_cycle=v),
+    lambda v: spikemap.SpikingVsaOgm((0.0, 8.0, 0.0, 8.0), 1.0, payload_bits=v),
+    lambda v: spikemap.snn.Network(seed=v),
+    lambda v: spikemap.snn.Network(threads=v),
+    lambda v: spikemap.snn.Network().add_lif("a", v),
     lambda v: scan_to_points([1.0], [0.0], 5.0, v),
     lambda v: full_circle_angles(v),
     lambda v: fov_angles(v, 0.0, 1.0),
@@ -275,3 +280,31 @@ def test_crafted_map_files_only_raise_documented_errors(image, lines, base) -> N
         except (spikemap.InvalidInputError, OSError):
             return
         assert sim.lidar().shape == (1080,)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    steps_per_cycle=st.integers(-2, 40),
+    readout_cycles=st.integers(-1, 4),
+    jitter_ms=st.floats(allow_nan=True, allow_infinity=True),
+    dropout=st.floats(allow_nan=True, allow_infinity=True),
+    payload_bits=st.integers(-2, 60),
+    weight_bits=st.integers(-2, 60),
+    points_per_cycle=st.integers(-1, 3),
+    dt_ms=st.floats(allow_nan=True, allow_infinity=True),
+)
+def test_spiking_knobs_only_raise_documented_errors(
+    steps_per_cycle, readout_cycles, jitter_ms, dropout, payload_bits, weight_bits, points_per_cycle, dt_ms
+) -> None:
+    try:
+        m = spikemap.SpikingVsaOgm(
+            (0.0, 8.0, 0.0, 8.0), 1.0, dim=16, tiles=2, steps_per_cycle=steps_per_cycle,
+            readout_cycles=readout_cycles, jitter_ms=jitter_ms, dropout=dropout, payload_bits=payload_bits,
+            weight_bits=weight_bits, points_per_cycle=points_per_cycle, dt_ms=dt_ms,
+        )
+    except BaseException as exc:  # noqa: BLE001
+        assert allowed(exc), f"{type(exc).__name__}: {exc}"
+    else:
+        assert m.jitter_ms == jitter_ms and m.payload_bits == payload_bits
+        m.update(np.array([[1.5, 2.5], [6.0, 6.5]]), np.array([1, 0], dtype=np.uint8))
+        assert np.all(np.isfinite(m.grid())) and m.grid().shape == (8, 8)
