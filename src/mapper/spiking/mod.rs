@@ -398,10 +398,12 @@ impl SpikingVsaOgm {
             jitter_ms: floats[3],
             record_spikes: false,
         };
-        let mut m = SpikingVsaOgm::new(spec, config).map_err(bad)?;
+        // Sizes against what the file holds before the network is built.
+        let groups = 2 * config.vsa.tiles.saturating_mul(config.vsa.tiles);
         let k = half_len(config.vsa.dim);
-        expect_eq("memory length", memory.len(), 2 * m.filled.len() * k)?;
-        expect_eq("group count", filled.len(), m.filled.len())?;
+        expect_eq("group count", filled.len(), groups)?;
+        expect_eq("memory length", memory.len(), groups.saturating_mul(2 * k))?;
+        let mut m = SpikingVsaOgm::new(spec, config).map_err(bad)?;
         if memory.iter().any(|v| !v.is_finite()) || filled.iter().any(|&f| f > 1) {
             return Err(Error::StateFormat("memory holds invalid values".into()));
         }
