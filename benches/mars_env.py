@@ -95,7 +95,7 @@ def main() -> int:
     for name in [m for m in args.mappers.split(",") if m]:
         for level in (1, 5, 10):
             try:
-                env = OccupancyGridObservation(MarsExplorerEnv(level=level), name)
+                env = OccupancyGridObservation(MarsExplorerEnv(level=level), name, record_latency=True)
             except Exception as exc:  # a mapper missing from this build
                 print(f"| env + {name} | {level} | n/a ({exc}) | - |")
                 continue

@@ -205,9 +205,13 @@ def mars_level_size(level: int) -> int: ...
 class MarsExplorerCore:
     def __init__(
         self,
-        size: int,
+        size: Optional[int] = None,
+        level: Optional[int] = None,
+        layout: Optional[str] = None,
+        grid: Optional[tuple[int, int]] = None,
+        noise: Optional[int] = None,
         n_blocks: Optional[int] = None,
-        block_size: tuple[int, int] = (2, 2),
+        block_size: Optional[tuple[int, int]] = None,
         margin: int = 1,
         n_rays: int = 32,
         lidar_range: float = 6.0,
@@ -225,6 +229,8 @@ class MarsExplorerCore:
     def obstacles(self) -> npt.NDArray[np.uint8]: ...
     def agent_cell(self) -> tuple[int, int]: ...
     def agent_pose(self) -> tuple[float, float, float]: ...
+    @property
+    def layout(self) -> dict[str, Any]: ...
     @property
     def size(self) -> int: ...
     @property

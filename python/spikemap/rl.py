@@ -42,7 +42,7 @@ from gymnasium import spaces
 from stable_baselines3 import PPO
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
-from stable_baselines3.common.vec_env import DummyVecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 from torch import nn
 
 from spikemap.envs.mars import MarsExplorerEnv
@@ -61,6 +61,13 @@ class PaperCnn(BaseFeaturesExtractor):
     ``H, W >= 6`` (the two strided convolutions need it); 20 x 20 gives
     9 x 9 then 4 x 4 feature maps, 40 x 40 gives 19 x 19 then 9 x 9.
 
+    Without padding (the paper states none, and PyTorch pads nothing by
+    default) the strided convolutions drop the trailing rows and columns
+    their strides do not reach (:func:`cnn_blind_cells`): on 20 x 20, rows
+    and columns 17-19 never reach the features, so the policy cannot see
+    the agent, or an obstacle, there. ``padding=1`` on the first
+    convolution makes every cell visible (20 x 20 gives 10 x 10, 5 x 5).
+
     Example:
         >>> import torch
         >>> from gymnasium import spaces
@@ -69,7 +76,9 @@ class PaperCnn(BaseFeaturesExtractor):
         torch.Size([2, 256])
     """
 
-    def __init__(self, observation_space: spaces.Box, features_dim: int = 256) -> None:
+    def __init__(
+        self, observation_space: spaces.Box, features_dim: int = 256, padding: int = 0
+    ) -> None:
         if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 3:
             raise ValueError(
                 f"PaperCnn needs a (C, H, W) Box observation space, got {observation_space}"
@@ -79,7 +88,7 @@ class PaperCnn(BaseFeaturesExtractor):
             raise ValueError(f"PaperCnn needs H, W >= 6, got {h} x {w}")
         super().__init__(observation_space, features_dim)
         self.cnn = nn.Sequential(
-            nn.Conv2d(c, 8, kernel_size=3, stride=2),
+            nn.Conv2d(c, 8, kernel_size=3, stride=2, padding=padding),
             nn.ReLU(),
             nn.Conv2d(8, 16, kernel_size=2, stride=2),
             nn.ReLU(),
@@ -94,12 +103,26 @@ class PaperCnn(BaseFeaturesExtractor):
         return self.linear(self.cnn(observations))
 
 
-def paper_policy_kwargs() -> dict[str, Any]:
+def cnn_blind_cells(n: int, padding: int = 0) -> int:
+    """How many trailing rows (and columns) of an ``n x n`` input
+    :class:`PaperCnn` never reads.
+
+    Example:
+        >>> cnn_blind_cells(20), cnn_blind_cells(20, padding=1)
+        (3, 0)
+    """
+    n1 = (n + 2 * padding - 3) // 2 + 1  # first conv: 3x3, stride 2
+    n2 = (n1 - 2) // 2 + 1  # second conv: 2x2, stride 2
+    last_read = 2 * (2 * (n2 - 1) + 1) + 2 - padding  # last input index reached
+    return max(0, n - 1 - last_read)
+
+
+def paper_policy_kwargs(cnn_padding: int = 0) -> dict[str, Any]:
     """``policy_kwargs`` for PPO's ``"CnnPolicy"`` with the paper's network.
     Images are not rescaled: the observations are already in [0, 1]."""
     return {
         "features_extractor_class": PaperCnn,
-        "features_extractor_kwargs": {"features_dim": 256},
+        "features_extractor_kwargs": {"features_dim": 256, "padding": cnn_padding},
         "net_arch": {"pi": [64] * 4, "vf": [64] * 4},
         "activation_fn": nn.ReLU,
         "normalize_images": False,
@@ -136,6 +159,18 @@ class TrainConfig:
     # track names are looked up (see spikemap.envs.racecar.find_track).
     track: Optional[str] = None
     tracks_dir: Optional[str] = None
+    # Learning knobs beyond the paper's stated protocol (the defaults are the
+    # paper's: SB3 PPO defaults, unpadded CNN, raw rewards, the env's
+    # defaults); benches/learning.py measures what each one changes.
+    #: Extra keyword arguments for SB3's PPO (e.g. ``ent_coef``).
+    ppo_kwargs: dict[str, Any] = dataclasses.field(default_factory=dict)
+    #: Extra keyword arguments for the MarsExplorer env (e.g. ``max_steps``).
+    env_kwargs: dict[str, Any] = dataclasses.field(default_factory=dict)
+    #: Padding of the CNN's first convolution (see :class:`PaperCnn`).
+    cnn_padding: int = 0
+    #: Scale rewards by a running estimate of the return's std
+    #: (SB3 ``VecNormalize(norm_obs=False)``); monitor.csv stays unscaled.
+    normalize_reward: bool = False
 
     def validate(self) -> None:
         """Raises :class:`spikemap.InvalidParameterError` for bad values."""
@@ -155,6 +190,8 @@ class TrainConfig:
                 raise InvalidParameterError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.seed < 0:
             raise InvalidParameterError(f"seed must be >= 0, got {self.seed}")
+        if self.cnn_padding not in (0, 1):
+            raise InvalidParameterError(f"cnn_padding must be 0 or 1, got {self.cnn_padding}")
 
 
 def make_env(
@@ -178,7 +215,7 @@ def make_env(
             env = OccupancyGridObservation(env, mapper)
     else:
         level = None if config.size is not None else config.level
-        env = MarsExplorerEnv(level=level, size=config.size)
+        env = MarsExplorerEnv(level=level, size=config.size, **config.env_kwargs)
         if config.mapper != "none":
             env = OccupancyGridObservation(env, config.mapper, **config.mapper_kwargs)
     if monitor_dir is not None:
@@ -202,7 +239,9 @@ def train(config: TrainConfig) -> dict[str, Any]:
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     env = make_env(config, monitor_dir=out)
-    vec_env = DummyVecEnv([lambda: env])
+    vec_env: Any = DummyVecEnv([lambda: env])
+    if config.normalize_reward:
+        vec_env = VecNormalize(vec_env, norm_obs=False, norm_reward=True, gamma=config.gamma)
     # MarsExplorer: the paper's CNN over the grid; race car: the paper's
     # multi-input MLP over lidar, pose, velocity (and the grid).
     racecar = config.env == "racecar"
@@ -215,10 +254,11 @@ def train(config: TrainConfig) -> dict[str, Any]:
         batch_size=config.batch_size,
         n_epochs=config.n_epochs,
         seed=config.seed,
-        policy_kwargs=racecar_policy_kwargs() if racecar else paper_policy_kwargs(),
+        policy_kwargs=racecar_policy_kwargs() if racecar else paper_policy_kwargs(config.cnn_padding),
         tensorboard_log=str(out / "tb"),
         device="cpu",
         verbose=0,
+        **config.ppo_kwargs,
     )
     start, start_cpu = time.perf_counter(), time.process_time()
     model.learn(total_timesteps=config.steps, progress_bar=config.progress_bar, tb_log_name="ppo")
@@ -271,6 +311,15 @@ def load_run_config(run: Union[str, Path]) -> TrainConfig:
     return TrainConfig(**summary["config"])
 
 
+def episode_ending(terminated: bool, info: dict[str, Any]) -> str:
+    """How an episode ended, from its last step: ``"invalid"`` (a collision
+    or a move off the map), ``"goal"`` (terminated otherwise: coverage
+    reached, or the race car's laps), or ``"truncated"`` (the step limit)."""
+    if info.get("collision") or info.get("out_of_bounds"):
+        return "invalid"
+    return "goal" if terminated else "truncated"
+
+
 def evaluate(
     run: Union[str, Path],
     layouts: int = 25,
@@ -282,8 +331,9 @@ def evaluate(
     ``layouts`` unseen layouts (reset seeds ``seed .. seed + layouts - 1``;
     they must not include the training seed) and writes ``eval.json``.
 
-    Returns ``{"mean_reward", "std_reward", "rewards", "coverage", "seeds",
-    "layouts"}``. For the race car each seed is a random start on the
+    Returns ``{"mean_reward", "std_reward", "rewards", "coverage",
+    "lengths", "endings", "seeds", "layouts"}`` (``endings``: see
+    :func:`episode_ending`). For the race car each seed is a random start on the
     training track (``options={"mode": "random"}``: the paper's different
     starting conditions) and ``"laps"`` (net laps driven) replaces
     ``"coverage"``.
@@ -308,17 +358,20 @@ def evaluate(
     racecar = config.env == "racecar"
     score = "laps" if racecar else "coverage"
     options = {"mode": "random"} if racecar else None
-    rewards, coverage = [], []
+    rewards, coverage, lengths, endings = [], [], [], []
     for s in seeds:
         obs, info = env.reset(seed=s, options=options)
-        total, done = 0.0, False
+        total, done, length = 0.0, False, 0
         while not done:
             action, _ = model.predict(obs, deterministic=deterministic)
             obs, reward, terminated, truncated, info = env.step(action)
             total += float(reward)
+            length += 1
             done = terminated or truncated
         rewards.append(total)
         coverage.append(float(info[score]))
+        lengths.append(length)
+        endings.append(episode_ending(terminated, info))
         if log is not None:
             log(f"layout seed {s}: reward {total:.1f}, {score} {info[score]:.2f}")
     result = {
@@ -328,6 +381,8 @@ def evaluate(
         "std_reward": float(np.std(rewards)),
         "rewards": rewards,
         score: coverage,
+        "lengths": lengths,
+        "endings": endings,
         "deterministic": deterministic,
     }
     (Path(run) / "eval.json").write_text(json.dumps(result, indent=2))

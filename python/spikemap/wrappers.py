@@ -14,8 +14,17 @@ the mapper and reads the mapper's grid back:
 * for a ``Dict`` space an ``"ogm"`` key with the grid scaled to
   ``[0, 0.5]``, float32 ``(1, nx, ny)``, is added (the paper's race car).
 
-``info`` carries ``ogm_latency_s`` (the mapper's update plus grid read for
-that step, seconds) and ``ogm_memory_bytes`` (the mapper's memory size).
+``info`` carries ``ogm_memory_bytes`` (the mapper's memory size) and, with
+``record_latency=True``, ``ogm_latency_s`` (the mapper's update plus grid
+read for that step, wall-clock seconds). The latency is opt-in because it is
+the one value that differs between two identical runs: gymnasium's
+``check_env`` compares infos for determinism. The running totals
+``ogm_updates`` / ``ogm_mean_latency_s`` are kept either way.
+
+The wrapper records its constructor arguments
+(``gymnasium.utils.RecordConstructorArgs``), so ``gym.make(env.spec)``
+rebuilds it with the same mapper. A mapper *instance* is recorded as the
+instance itself, so such a rebuilt env shares it.
 
 Example:
     >>> import gymnasium as gym
@@ -24,7 +33,10 @@ Example:
     >>> env = OccupancyGridObservation(gym.make("spikemap/MarsExplorer-v0", level=1), "vsa")
     >>> obs, info = env.reset(seed=0)
     >>> obs.shape, float(obs[0, 0, 0]), sorted(k for k in info if k.startswith("ogm"))
-    ((1, 20, 20), 1.0, ['ogm_latency_s', 'ogm_memory_bytes'])
+    ((1, 20, 20), 1.0, ['ogm_memory_bytes'])
+    >>> again = gym.make(env.spec)  # the spec keeps the mapper
+    >>> type(again.mapper).__name__
+    'VsaOgm'
 """
 
 from __future__ import annotations
@@ -85,7 +97,7 @@ def resolve_mapper(
     return instance
 
 
-class OccupancyGridObservation(gym.Wrapper):
+class OccupancyGridObservation(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Replaces (``Box``) or augments (``Dict``) the observation with the
     occupancy grid a mapper builds from the env's LiDAR; see the module docs.
 
@@ -93,6 +105,8 @@ class OccupancyGridObservation(gym.Wrapper):
         env: an env whose ``unwrapped`` implements
             :class:`~spikemap.envs.base.LidarEnv`.
         mapper: ``"vsa"``, ``"bhm"``, ``"spiking"`` or a mapper instance.
+        record_latency: add ``info["ogm_latency_s"]`` each step (wall
+            clock, so two identical runs differ in it).
         **mapper_kwargs: constructor arguments overriding the paper's
             settings (only with a name).
 
@@ -106,8 +120,18 @@ class OccupancyGridObservation(gym.Wrapper):
             observation space is neither ``Box`` nor ``Dict``.
     """
 
-    def __init__(self, env: gym.Env, mapper: Union[str, Any] = "vsa", **mapper_kwargs: Any) -> None:
-        super().__init__(env)
+    def __init__(
+        self,
+        env: gym.Env,
+        mapper: Union[str, Any] = "vsa",
+        record_latency: bool = False,
+        **mapper_kwargs: Any,
+    ) -> None:
+        gym.utils.RecordConstructorArgs.__init__(
+            self, mapper=mapper, record_latency=record_latency, **mapper_kwargs
+        )
+        gym.Wrapper.__init__(self, env)
+        self.record_latency = bool(record_latency)
         base = env.unwrapped
         if not isinstance(base, LidarEnv):
             raise TypeError(
@@ -198,6 +222,7 @@ class OccupancyGridObservation(gym.Wrapper):
             new_obs = dict(obs)
             new_obs["ogm"] = ogm
         info = dict(info)
-        info["ogm_latency_s"] = latency
+        if self.record_latency:
+            info["ogm_latency_s"] = latency
         info["ogm_memory_bytes"] = int(self.mapper.memory_bytes())
         return new_obs, info

@@ -4,7 +4,7 @@
 use crate::errors::{invalid_parameter, shape_error, to_py};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray2};
 use pyo3::prelude::*;
-use spikemap::envs::{Action, MarsConfig, MarsExplorer, MarsReward};
+use spikemap::envs::{Action, LayoutKind, MarsConfig, MarsExplorer, MarsReward};
 
 fn non_negative(name: &str, value: i64) -> PyResult<usize> {
     usize::try_from(value)
@@ -21,18 +21,27 @@ pub struct PyMarsExplorer {
 
 #[pymethods]
 impl PyMarsExplorer {
-    /// `reward` is `"paper"` or `"original"`; `n_blocks=None` scales the
-    /// original 12 blocks on 21 x 21 with the area; `max_steps=None` is
+    /// Either `level` (1, 5, 10: the paper's sides with the original
+    /// levels' grid layouts) or `size` (random layout, `n_blocks=None`
+    /// scaling the original 12 blocks on 21 x 21 with the area). The other
+    /// arguments override: `layout` `"random"` or `"grid"`, `grid=(rows,
+    /// cols)` and `noise` of the grid layout, `block_size=(min, max)`
+    /// inclusive; `reward` is `"paper"` or `"original"`; `max_steps=None` is
     /// `size**2`.
     #[new]
-    #[pyo3(signature = (size, n_blocks=None, block_size=(2, 2), margin=1, n_rays=32,
+    #[pyo3(signature = (size=None, level=None, layout=None, grid=None, noise=None,
+                        n_blocks=None, block_size=None, margin=1, n_rays=32,
                         lidar_range=6.0, ray_samples=200, start=(0, 0), max_steps=None,
                         reward="paper"))]
     #[allow(clippy::too_many_arguments)]
     fn new(
-        size: i64,
+        size: Option<i64>,
+        level: Option<i64>,
+        layout: Option<&str>,
+        grid: Option<(i64, i64)>,
+        noise: Option<i64>,
         n_blocks: Option<i64>,
-        block_size: (i64, i64),
+        block_size: Option<(i64, i64)>,
         margin: i64,
         n_rays: i64,
         lidar_range: f64,
@@ -41,12 +50,73 @@ impl PyMarsExplorer {
         max_steps: Option<i64>,
         reward: &str,
     ) -> PyResult<Self> {
-        let mut cfg = MarsConfig::for_size(non_negative("size", size)?);
+        let mut cfg = match (size, level) {
+            (Some(_), Some(_)) => {
+                return Err(invalid_parameter("pass either level or size, not both"))
+            }
+            (Some(n), None) => MarsConfig::for_size(non_negative("size", n)?),
+            (None, l) => {
+                let l = l.unwrap_or(1);
+                let l = u32::try_from(l)
+                    .map_err(|_| invalid_parameter(format!("level must be 1, 5 or 10, got {l}")))?;
+                MarsConfig::level(l).map_err(to_py)?
+            }
+        };
+        let (default_grid, default_noise) = match cfg.layout {
+            LayoutKind::Grid { rows, cols, noise } => ((rows, cols), noise),
+            LayoutKind::Random => ((3, 3), 1),
+        };
+        let kind = match layout {
+            None => cfg.layout,
+            Some("random") => LayoutKind::Random,
+            Some("grid") => LayoutKind::Grid {
+                rows: default_grid.0,
+                cols: default_grid.1,
+                noise: default_noise,
+            },
+            Some(other) => {
+                return Err(invalid_parameter(format!(
+                    "layout must be \"random\" or \"grid\", got {other:?}"
+                )))
+            }
+        };
+        cfg.layout = match kind {
+            LayoutKind::Grid {
+                rows,
+                cols,
+                noise: n,
+            } => {
+                let (rows, cols) = match grid {
+                    Some((r, c)) => (non_negative("grid", r)?, non_negative("grid", c)?),
+                    None => (rows, cols),
+                };
+                let noise = match noise {
+                    Some(v) => non_negative("noise", v)?,
+                    None => n,
+                };
+                LayoutKind::Grid { rows, cols, noise }
+            }
+            LayoutKind::Random => {
+                if grid.is_some() || noise.is_some() {
+                    return Err(invalid_parameter(
+                        "grid and noise apply to the grid layout only",
+                    ));
+                }
+                LayoutKind::Random
+            }
+        };
         if let Some(n) = n_blocks {
+            if !matches!(cfg.layout, LayoutKind::Random) {
+                return Err(invalid_parameter(
+                    "n_blocks applies to the random layout only",
+                ));
+            }
             cfg.n_blocks = non_negative("n_blocks", n)?;
         }
-        cfg.block_min = non_negative("block_size", block_size.0)?;
-        cfg.block_max = non_negative("block_size", block_size.1)?;
+        if let Some((lo, hi)) = block_size {
+            cfg.block_min = non_negative("block_size", lo)?;
+            cfg.block_max = non_negative("block_size", hi)?;
+        }
         cfg.margin = non_negative("margin", margin)?;
         cfg.n_rays = non_negative("n_rays", n_rays)?;
         cfg.lidar_range_cells = lidar_range;
@@ -146,6 +216,27 @@ impl PyMarsExplorer {
     /// The agent's pose `(x, y, yaw)`: its cell's centre, yaw 0.
     fn agent_pose(&self) -> (f64, f64, f64) {
         self.inner.agent_pose()
+    }
+
+    /// The layout kind: `("random", n_blocks)` or `("grid", rows, cols,
+    /// noise)` as a dict.
+    #[getter]
+    fn layout<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
+        let d = pyo3::types::PyDict::new(py);
+        let cfg = self.inner.config();
+        match cfg.layout {
+            LayoutKind::Random => {
+                d.set_item("kind", "random")?;
+                d.set_item("n_blocks", cfg.n_blocks)?;
+            }
+            LayoutKind::Grid { rows, cols, noise } => {
+                d.set_item("kind", "grid")?;
+                d.set_item("grid", (rows, cols))?;
+                d.set_item("noise", noise)?;
+            }
+        }
+        d.set_item("block_size", (cfg.block_min, cfg.block_max))?;
+        Ok(d)
     }
 
     /// Map side in cells.

@@ -9,13 +9,29 @@
 //! `(0, N, 0, N)` and 1 m cells, cell `(ix, iy)` covers `[ix, ix+1) x [iy, iy+1)`
 //! and the agent stands at its centre `(ix + 0.5, iy + 0.5)`, heading 0.
 //!
-//! # Layout (the original generator's random mode)
-//! `n_blocks` rectangular blocks; block `b` has its anchor (lowest corner)
-//! uniform in `[margin, N-1-margin)^2` and sides uniform in
-//! `[block_min, block_max]` (inclusive), clipped to the map; blocks may
-//! overlap. [`MarsConfig::for_size`] scales the original 12 blocks of 2 x 2 on
-//! 21 x 21 (density about 10%) with the area, so the density stays about the
-//! same. The start cell is always cleared.
+//! # Layouts (the original generator's two modes)
+//! Rectangular blocks with sides uniform in `[block_min, block_max]`
+//! (inclusive) from their anchor (lowest corner), clipped to the map; blocks
+//! may overlap. The start cell is always cleared (the original can start the
+//! agent inside an obstacle, about a quarter of its level episodes).
+//!
+//! * [`LayoutKind::Random`]: `n_blocks` anchors uniform in
+//!   `[margin, N-1-margin)^2`. [`MarsConfig::for_size`] scales the
+//!   original's 12 blocks of 2 x 2 on 21 x 21 (density about 10%) with the
+//!   area.
+//! * [`LayoutKind::Grid`] (the original's "levels"): `rows x cols` anchors
+//!   at `trunc(linspace(margin, N-1-margin, rows))` (same for columns), each
+//!   moved along each axis by an offset uniform in `{-noise, ..., noise-1}`
+//!   (`{0}` for noise 0: the original's asymmetric range) and clipped into
+//!   the map.
+//!
+//! The paper names its levels 1, 5 and 10 after the original's training
+//! levels and changes only the map side (20, 30, 40), so
+//! [`MarsConfig::level`] uses those levels' layouts: a 3 x 3 grid with noise
+//! 1 and 1 x 1 blocks (level 1), noise 2 and 1 x 1 (level 5), noise 3 and
+//! 1..3 x 1..3 blocks (level 10; the original's `obstacle_size` bounds are
+//! exclusive, so its `[2, 2]` is 1 x 1 and `[4, 4]` is 1..3). Level 1 is
+//! then about 2% obstacles, against 10% for the random mode.
 //!
 //! # LiDAR
 //! `n_rays` rays at `theta_k = 2 pi k / n_rays`, direction `(cos, sin)` in
@@ -45,6 +61,29 @@
 //! obstacle or off the map) leaves the agent in place and ends the episode.
 //! The reward is given by [`MarsReward`]; the episode is truncated after
 //! `max_steps` steps.
+//!
+//! # What the paper fixes and what is chosen here
+//! The paper states: the map sides of levels 1, 5, 10; 32 rays over 360
+//! degrees; the observation values (0 unknown, 0.3 free, 1.0 obstacle, 0.6
+//! agent); four moves; the reward pieces (new cells, -0.5 per move, +100 on
+//! reaching 95% coverage, -100 for an invalid move overriding the rest).
+//! It is silent on the rest, taken from the original code unless said:
+//!
+//! * layouts: the original training levels of the paper's level numbers
+//!   (above). This choice matters most: on the random mode (about 10%
+//!   obstacles) PPO with the paper's protocol stays far below the paper's
+//!   level-1 rewards, on the level layouts it reaches them (measured in
+//!   `results/README.md`, `benches/learning.py`);
+//! * start at the corner `(0, 0)`, never inside an obstacle;
+//! * LiDAR range 6 cells (the original default), every ray's cells up to
+//!   and including the first obstacle become explored;
+//! * `max_steps = size^2` (400 at level 1, the original's 400 on 21 x 21);
+//!   the limit truncates (`truncated`, not `terminated`);
+//! * coverage counts every explored cell, obstacles included; the first
+//!   scan at reset is not rewarded;
+//! * the bonus is added to the step's reward (the paper's "increased
+//!   reward"; the original replaces it, [`MarsReward::original`]);
+//! * an invalid move leaves the agent in place and terminates.
 
 use crate::error::{require_positive, Error, Result};
 use crate::rng::Rng;
@@ -172,12 +211,31 @@ impl MarsReward {
     }
 }
 
+/// How [`MarsExplorer::reset`] places the obstacle blocks (see the module
+/// docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LayoutKind {
+    /// `n_blocks` anchors uniform in the margin box.
+    Random,
+    /// `rows x cols` anchors on an even grid, each moved by up to `noise`.
+    Grid {
+        /// Anchor rows (along x).
+        rows: usize,
+        /// Anchor columns (along y).
+        cols: usize,
+        /// Offsets are uniform in `{-noise, ..., noise - 1}` per axis.
+        noise: usize,
+    },
+}
+
 /// Configuration of a [`MarsExplorer`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct MarsConfig {
     /// Side of the square map in cells.
     pub size: usize,
-    /// Number of obstacle blocks per layout.
+    /// How layouts are drawn.
+    pub layout: LayoutKind,
+    /// Number of obstacle blocks per layout ([`LayoutKind::Random`] only).
     pub n_blocks: usize,
     /// Smallest block side (cells).
     pub block_min: usize,
@@ -224,6 +282,7 @@ impl MarsConfig {
         let area = (size * size) as f64;
         MarsConfig {
             size,
+            layout: LayoutKind::Random,
             n_blocks: (12.0 * area / 441.0).round() as usize,
             block_min: 2,
             block_max: 2,
@@ -237,12 +296,28 @@ impl MarsConfig {
         }
     }
 
-    /// [`MarsConfig::for_size`] for one of the paper's levels (1, 5, 10).
+    /// One of the paper's levels (1, 5, 10): [`MarsConfig::for_size`] at
+    /// the level's side with the original level's grid layout (module docs).
     ///
     /// # Errors
     /// See [`level_size`].
     pub fn level(level: u32) -> Result<Self> {
-        Ok(Self::for_size(level_size(level)?))
+        let size = level_size(level)?;
+        let (noise, block_max) = match level {
+            1 => (1, 1),
+            5 => (2, 1),
+            _ => (3, 3),
+        };
+        Ok(MarsConfig {
+            layout: LayoutKind::Grid {
+                rows: 3,
+                cols: 3,
+                noise,
+            },
+            block_min: 1,
+            block_max,
+            ..Self::for_size(size)
+        })
     }
 
     /// Checks every field.
@@ -264,6 +339,23 @@ impl MarsConfig {
                     self.margin, self.size
                 ),
             ));
+        }
+        if let LayoutKind::Grid { rows, cols, noise } = self.layout {
+            if rows == 0 || cols == 0 || rows > self.size || cols > self.size {
+                return Err(Error::param(
+                    "grid",
+                    format!(
+                        "needs 1..={} anchor rows and columns, got {rows} x {cols}",
+                        self.size
+                    ),
+                ));
+            }
+            if noise >= self.size {
+                return Err(Error::param(
+                    "noise",
+                    format!("must be below the map side {}, got {noise}", self.size),
+                ));
+            }
         }
         if self.block_min == 0 || self.block_min > self.block_max {
             return Err(Error::param(
@@ -307,6 +399,17 @@ impl MarsConfig {
         }
         self.reward.validate()
     }
+}
+
+/// `n` evenly spaced values from `lo` to `hi` (inclusive), truncated to
+/// integers (numpy's `linspace(lo, hi, n, dtype=int)`).
+fn grid_line(lo: usize, hi: usize, n: usize) -> Vec<usize> {
+    if n == 1 {
+        return vec![lo];
+    }
+    (0..n)
+        .map(|k| (lo as f64 + (hi - lo) as f64 * k as f64 / (n - 1) as f64) as usize)
+        .collect()
 }
 
 /// One cell a ray passes, relative to the agent's cell, with the ray's
@@ -447,11 +550,40 @@ impl MarsExplorer {
         let mut rng = Rng::new(seed);
         let size = self.config.size;
         self.obstacles.fill(0);
-        let span = (size - 1 - 2 * self.config.margin) as u64;
+        let margin = self.config.margin;
         let sides = (self.config.block_max - self.config.block_min + 1) as u64;
-        for _ in 0..self.config.n_blocks {
-            let ax = self.config.margin + rng.below(span) as usize;
-            let ay = self.config.margin + rng.below(span) as usize;
+        let anchors: Vec<(usize, usize)> = match self.config.layout {
+            LayoutKind::Random => {
+                let span = (size - 1 - 2 * margin) as u64;
+                (0..self.config.n_blocks)
+                    .map(|_| {
+                        let ax = margin + rng.below(span) as usize;
+                        (ax, margin + rng.below(span) as usize)
+                    })
+                    .collect()
+            }
+            LayoutKind::Grid { rows, cols, noise } => {
+                let xs = grid_line(margin, size - 1 - margin, rows);
+                let ys = grid_line(margin, size - 1 - margin, cols);
+                let mut offset = || {
+                    if noise == 0 {
+                        0
+                    } else {
+                        rng.below(2 * noise as u64) as i64 - noise as i64
+                    }
+                };
+                let mut out = Vec::with_capacity(rows * cols);
+                for &x in &xs {
+                    for &y in &ys {
+                        let ax = (x as i64 + offset()).clamp(0, size as i64 - 1);
+                        let ay = (y as i64 + offset()).clamp(0, size as i64 - 1);
+                        out.push((ax as usize, ay as usize));
+                    }
+                }
+                out
+            }
+        };
+        for (ax, ay) in anchors {
             let wx = self.config.block_min + rng.below(sides) as usize;
             let wy = self.config.block_min + rng.below(sides) as usize;
             for ix in ax..(ax + wx).min(size) {
@@ -733,9 +865,45 @@ mod tests {
     }
 
     #[test]
-    fn density_is_about_ten_percent_at_every_level_and_start_is_free() {
+    fn level_one_puts_single_cells_near_the_original_grid_anchors() {
+        // linspace(1, 18, 3) = 1, 9.5, 18 -> 1, 9, 18; offsets in {-1, 0}.
+        let mut env = MarsExplorer::new(MarsConfig::level(1).unwrap()).unwrap();
+        let near = [0, 1, 8, 9, 17, 18];
+        let mut seen = std::collections::HashSet::new();
+        for seed in 0..300 {
+            env.reset(seed);
+            let cells: Vec<usize> = (0..400).filter(|&i| env.obstacles()[i] == 1).collect();
+            assert!(
+                (8..=9).contains(&cells.len()),
+                "seed {seed}: {}",
+                cells.len()
+            );
+            for i in cells {
+                let (ix, iy) = (i / 20, i % 20);
+                assert!(near.contains(&ix) && near.contains(&iy), "({ix}, {iy})");
+                seen.insert((ix, iy));
+            }
+        }
+        // Every offset of every anchor occurs (the start cell is cleared).
+        assert_eq!(seen.len(), 36 - 1);
+        // Level 10: blocks of 1..3 cells a side.
+        let cfg = MarsConfig::level(10).unwrap();
+        assert_eq!((cfg.block_min, cfg.block_max), (1, 3));
+        assert_eq!(
+            cfg.layout,
+            LayoutKind::Grid {
+                rows: 3,
+                cols: 3,
+                noise: 3
+            }
+        );
+    }
+
+    #[test]
+    fn random_layouts_are_about_ten_percent_at_every_level_size_and_start_is_free() {
         for level in [1, 5, 10] {
-            let mut env = MarsExplorer::new(MarsConfig::level(level).unwrap()).unwrap();
+            let size = level_size(level).unwrap();
+            let mut env = MarsExplorer::new(MarsConfig::for_size(size)).unwrap();
             let n = env.config().size * env.config().size;
             let mut total = 0.0;
             for seed in 0..300 {
@@ -744,16 +912,13 @@ mod tests {
                 total += env.obstacles().iter().map(|&o| o as f64).sum::<f64>() / n as f64;
             }
             let mean = total / 300.0;
-            assert!(
-                (0.08..0.12).contains(&mean),
-                "level {level}: density {mean}"
-            );
+            assert!((0.08..0.12).contains(&mean), "size {size}: density {mean}");
         }
     }
 
     #[test]
     fn layouts_are_reproducible_and_differ_between_seeds() {
-        let mut a = MarsExplorer::new(MarsConfig::level(1).unwrap()).unwrap();
+        let mut a = MarsExplorer::new(MarsConfig::for_size(20)).unwrap();
         let mut b = a.clone();
         a.reset(3);
         b.reset(3);

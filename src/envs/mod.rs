@@ -9,4 +9,4 @@
 pub mod mars;
 pub mod racecar;
 
-pub use mars::{level_size, Action, MarsConfig, MarsExplorer, MarsReward, StepOutcome};
+pub use mars::{level_size, Action, LayoutKind, MarsConfig, MarsExplorer, MarsReward, StepOutcome};

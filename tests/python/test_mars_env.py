@@ -76,12 +76,49 @@ def test_seeded_resets_reproduce_layouts_and_unseeded_ones_vary():
     assert not np.array_equal(first, a.obstacles())
     b.reset(seed=43)
     assert not np.array_equal(first, b.obstacles())
-    densities = []
+    random_layout = MarsExplorerEnv(size=20)
+    densities, level_counts = [], []
     for seed in range(100):
         a.reset(seed=seed)
-        assert a.obstacles()[0, 0] == 0
-        densities.append(a.obstacles().mean())
+        random_layout.reset(seed=seed)
+        assert a.obstacles()[0, 0] == 0 and random_layout.obstacles()[0, 0] == 0
+        level_counts.append(int(a.obstacles().sum()))
+        densities.append(random_layout.obstacles().mean())
+    # Random mode: about 10%; level 1: nine single cells (eight when one
+    # anchor lands on the cleared start cell).
     assert 0.08 < np.mean(densities) < 0.12
+    assert set(level_counts) <= {8, 9} and 9 in level_counts
+    assert a._core.layout == {"kind": "grid", "grid": (3, 3), "noise": 1, "block_size": (1, 1)}
+    assert random_layout._core.layout["kind"] == "random"
+
+
+def test_steps_take_only_integer_actions_and_never_round():
+    env = MarsExplorerEnv(level=1)
+    env.reset(options={"layout": layout_with(20, [])})
+    for bad in [1.7, 1.0, np.float32(2.0), True, np.bool_(False), "0", None,
+                np.array([0, 1]), np.array(0.0), -1, 4, np.int64(7)]:
+        with pytest.raises(spikemap.InvalidParameterError):
+            env.step(bad)
+        assert env.agent_cell() == (0, 0) and env._core.steps == 0  # nothing changed
+    for good, cell in [(np.int64(0), (1, 0)), (np.array(2), (1, 1)), (np.array([0]), (2, 1)), (3, (2, 0))]:
+        env.step(good)
+        assert env.agent_cell() == cell
+
+
+def test_layouts_must_be_square_zero_one_arrays():
+    env = MarsExplorerEnv(level=1)
+    env.reset(seed=0)
+    before = env.obstacles().copy()
+    bad_values = [np.full((20, 20), 2), np.full((20, 20), np.nan), np.full((20, 20), 0.5),
+                  np.full((20, 20), "a")]
+    for bad in bad_values:
+        with pytest.raises(spikemap.InvalidParameterError):
+            env.reset(options={"layout": bad})
+    with pytest.raises(spikemap.ShapeError):
+        env.reset(options={"layout": np.zeros((20, 21))})
+    np.testing.assert_array_equal(env.obstacles(), before)
+    env.reset(options={"layout": layout_with(20, [(3, 3)]).astype(bool)})
+    assert env.obstacles().sum() == 1
 
 
 def test_valid_moves_reward_newly_explored_cells_minus_half():

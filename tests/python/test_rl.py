@@ -28,6 +28,38 @@ def test_paper_cnn_shapes_follow_the_strided_convolutions(n, maps):
         PaperCnn(gym.spaces.Box(0, 1, (1, 5, 5), dtype=np.float32))
 
 
+@pytest.mark.parametrize("padding, blind", [(0, 3), (1, 0)])
+def test_unpadded_cnn_cannot_see_the_last_three_rows_and_padding_fixes_it(padding, blind):
+    from spikemap.rl import cnn_blind_cells
+
+    assert cnn_blind_cells(20, padding) == blind
+    torch.manual_seed(0)
+    net = PaperCnn(gym.spaces.Box(0, 1, (1, 20, 20), dtype=np.float32), padding=padding)
+    base = torch.zeros(1, 1, 20, 20)
+    with torch.no_grad():
+        ref = net(base)
+        for i in range(20):
+            moved = base.clone()
+            moved[0, 0, i, 10] = 1.0  # e.g. the agent in row i
+            seen = not torch.equal(net(moved), ref)
+            assert seen == (i < 20 - blind), f"row {i}"
+
+
+def test_learning_knobs_reach_ppo_and_the_env(tmp_path):
+    cfg = TrainConfig(mapper="none", steps=64, n_steps=64, n_epochs=1, out=str(tmp_path),
+                      progress_bar=False, cnn_padding=1, normalize_reward=True,
+                      ppo_kwargs={"ent_coef": 0.02}, env_kwargs={"max_steps": 7})
+    assert make_env(cfg).unwrapped.max_steps == 7
+    train(cfg)
+    from stable_baselines3 import PPO
+
+    model = PPO.load(tmp_path / "model.zip", device="cpu")
+    assert model.ent_coef == 0.02
+    assert model.policy.features_extractor.cnn[0].padding == (1, 1)
+    with pytest.raises(spikemap.InvalidParameterError):
+        TrainConfig(cnn_padding=2).validate()
+
+
 def test_policy_has_four_hidden_relu_layers_of_64_per_head(tmp_path):
     from stable_baselines3 import PPO
 

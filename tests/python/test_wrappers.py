@@ -14,6 +14,15 @@ from spikemap.envs.mars import MarsExplorerEnv
 from spikemap.wrappers import OccupancyGridObservation, resolve_mapper
 
 
+REAL_MAPPERS = [
+    pytest.param(
+        name,
+        marks=pytest.mark.skipif(name not in spikemap.MAPPERS, reason=f"no {name} in this build"),
+    )
+    for name in ("vsa", "bhm", "spiking")
+]
+
+
 def mars_with_counting_mapper(layout=None, level=1):
     env = MarsExplorerEnv(level=level)
     mapper = CountingMapper(env.world_bounds, env.map_resolution)
@@ -54,8 +63,8 @@ def test_point_cloud_of_a_known_layout_matches_hand_computed_points():
 
 
 def test_observation_is_the_half_scaled_grid_with_the_agent_at_one():
-    env, mapper, _ = mars_with_counting_mapper()
-    obs, _ = env.reset(seed=3)
+    env, mapper, options = mars_with_counting_mapper(np.zeros((20, 20), dtype=np.uint8))
+    obs, _ = env.reset(seed=3, options=options)
     for action in [0, 2, 0]:
         obs, _, terminated, _, _ = env.step(action)
         assert not terminated
@@ -71,24 +80,28 @@ def test_observation_is_the_half_scaled_grid_with_the_agent_at_one():
 
 
 def test_reset_resets_the_mapper_and_info_reports_latency_and_memory():
-    env, mapper, _ = mars_with_counting_mapper()
-    _, info = env.reset(seed=0)
+    layout = np.zeros((20, 20), dtype=np.uint8)
+    layout[[4, 0, 9], [1, 4, 9]] = 1
+    env, mapper, options = mars_with_counting_mapper(layout)
+    _, info = env.reset(seed=0, options=options)
     assert mapper.reset_calls == 1
     first = mapper.hits.sum() + mapper.frees.sum()
     for action in [0, 2]:
         _, _, _, _, info = env.step(action)
     assert mapper.hits.sum() + mapper.frees.sum() > first
-    assert info["ogm_latency_s"] > 0.0
+    assert "ogm_latency_s" not in info  # opt-in: wall-clock values break determinism
     assert info["ogm_memory_bytes"] == mapper.memory_bytes()
     assert env.ogm_updates == 3 and env.ogm_mean_latency_s > 0.0
-    env.reset(seed=0)
+    env.reset(seed=0, options=options)
     assert mapper.reset_calls == 2
     assert mapper.hits.sum() + mapper.frees.sum() == first  # same layout, one scan
+    timed = OccupancyGridObservation(MarsExplorerEnv(level=1), mapper, record_latency=True)
+    _, info = timed.reset(seed=0)
+    _, _, _, _, info = timed.step(0)
+    assert info["ogm_latency_s"] > 0.0
 
 
 def test_wrapped_env_passes_the_sb3_checker():
-    # (gymnasium's checker demands identical infos for identical seeds, and
-    # a measured latency never is; the raw env passes it in test_mars_env.)
     import warnings
 
     from stable_baselines3.common.env_checker import check_env
@@ -97,6 +110,31 @@ def test_wrapped_env_passes_the_sb3_checker():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # float (1, N, N) "image"
         check_env(env, warn=True)
+
+
+@pytest.mark.parametrize("name", ["counting", *REAL_MAPPERS[:2]])
+def test_wrapped_env_passes_the_gymnasium_checker(name):
+    from gymnasium.utils.env_checker import check_env
+
+    base = gym.make("spikemap/MarsExplorer-v0", level=1)
+    if name == "counting":
+        env = OccupancyGridObservation(base, CountingMapper(base.unwrapped.world_bounds, 1.0))
+    else:
+        env = OccupancyGridObservation(base, name)
+    check_env(env, skip_render_check=True)
+
+
+def test_spec_round_trip_keeps_the_mapper_and_its_settings():
+    env = OccupancyGridObservation(gym.make("spikemap/MarsExplorer-v0", level=1), "bhm",
+                                   length_scale=2.0)
+    names = [w.name for w in env.spec.additional_wrappers]
+    assert names[-1] == "OccupancyGridObservation"
+    again = gym.make(env.spec)
+    assert isinstance(again, OccupancyGridObservation)
+    assert again.mapper.gamma == pytest.approx(1.0 / 8.0)
+    a, _ = env.reset(seed=4)
+    b, _ = again.reset(seed=4)
+    np.testing.assert_array_equal(a, b)
 
 
 def test_dict_observations_gain_an_ogm_key_without_agent_mark():
@@ -127,13 +165,6 @@ def test_envs_without_the_lidar_interface_or_bad_mappers_are_rejected():
         resolve_mapper(CountingMapper(env.world_bounds), env.world_bounds, 1.0, dim=16)
 
 
-REAL_MAPPERS = [
-    pytest.param(
-        name,
-        marks=pytest.mark.skipif(name not in spikemap.MAPPERS, reason=f"no {name} in this build"),
-    )
-    for name in ("vsa", "bhm", "spiking")
-]
 
 
 @pytest.mark.parametrize("name", REAL_MAPPERS)
@@ -161,7 +192,9 @@ def test_scan_path_maps_exactly_the_wrappers_point_cloud(name):
     the point cloud it documents (`scan_points()`) through `update`."""
     env = OccupancyGridObservation(MarsExplorerEnv(level=1), name)
     reference = pickle.loads(pickle.dumps(env.mapper))  # same parameters, same seed
-    env.reset(seed=3)
+    layout = np.zeros((20, 20), dtype=np.uint8)
+    layout[[4, 0, 3], [1, 3, 3]] = 1  # seen along the path, never on it
+    env.reset(seed=3, options={"layout": layout})
     for action in [0, 2, 0, 2]:
         reference.update(*env.scan_points())
         env.step(action)

@@ -7,6 +7,13 @@ layouts, LiDAR and rewards live in :mod:`spikemap._core`
 the spaces, gymnasium seeding and rendering, and the
 :class:`~spikemap.envs.base.LidarEnv` interface for the mapping wrappers.
 
+Levels: the paper's levels 1, 5 and 10 (20 x 20, 30 x 30, 40 x 40) take the
+original MarsExplorer training levels of the same numbers with the map side
+changed, as the paper's naming implies: a 3 x 3 grid of obstacle anchors
+moved by up to 1, 2, 3 cells, with 1 x 1 blocks (levels 1 and 5) or 1..3
+cells a side (level 10). ``size=N`` without a level gives the original's
+default random mode (2 x 2 blocks, about 10% of the cells).
+
 Observation: float32 ``(1, N, N)`` indexed ``[0, ix, iy]``: 0 unknown,
 0.3 free, 1.0 obstacle, 0.6 agent. Actions ``Discrete(4)``: 0 ``+x``,
 1 ``-x``, 2 ``+y``, 3 ``-y`` (right, left, up, down with y up). Reward (the
@@ -34,7 +41,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from spikemap._core import MarsExplorerCore, mars_level_size
+from spikemap._core import MarsExplorerCore
 from spikemap.envs.base import LidarScan
 
 # Colours of the rendered map (RGB).
@@ -45,18 +52,71 @@ _OBSTACLE = (168, 62, 36)
 _AGENT = (40, 110, 220)
 
 
+def _action_index(action: Any) -> int:
+    """The move index of ``action``: an int, a numpy integer or a 0-d (or
+    one-element 1-d, as SB3 passes) integer array. Anything else, a float
+    such as ``1.7`` included, is an error, never rounded or truncated.
+
+    Raises:
+        spikemap.InvalidParameterError: not an integer, or not in 0..3.
+    """
+    from spikemap import InvalidParameterError
+
+    value = action
+    if isinstance(value, np.ndarray) and value.size == 1 and value.ndim <= 1:
+        value = value.reshape(())[()]
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise InvalidParameterError(
+            f"action must be an integer in 0..3, got {action!r} ({type(action).__name__})"
+        )
+    if not 0 <= int(value) <= 3:
+        raise InvalidParameterError(f"action must be 0, 1, 2 or 3, got {int(value)}")
+    return int(value)
+
+
+def _layout_array(layout: Any, size: int) -> np.ndarray:
+    """A layout option as contiguous uint8 ``(size, size)``, 1 = obstacle.
+
+    Raises:
+        spikemap.ShapeError: not ``(size, size)``.
+        spikemap.InvalidParameterError: values other than 0/1 (or
+            False/True), NaN included.
+    """
+    from spikemap import InvalidParameterError, ShapeError
+
+    arr = np.asarray(layout)
+    if arr.shape != (size, size):
+        raise ShapeError(f"layout has shape {arr.shape}, expected ({size}, {size})")
+    if arr.dtype.kind not in "biuf":
+        raise InvalidParameterError(f"layout must be numeric 0/1, got dtype {arr.dtype}")
+    if not np.isin(arr, (0, 1)).all():
+        raise InvalidParameterError("layout values must be 0 (free) or 1 (obstacle)")
+    return np.ascontiguousarray(arr, dtype=np.uint8)
+
+
 class MarsExplorerEnv(gym.Env):
     """The MarsExplorer grid world; see the module docs.
 
     Args:
         level: one of the paper's levels, 1 (20 x 20), 5 (30 x 30) or 10
-            (40 x 40). Default 1 when ``size`` is not given either.
-        size: any other map side (cells); exclusive with ``level``.
-        n_blocks: obstacle blocks per layout; default keeps about 10% of
-            the cells blocked (the original's 12 blocks on 21 x 21, scaled
-            with the area).
-        block_size: ``(min, max)`` block side in cells, inclusive.
-        margin: block anchors lie in ``[margin, N - 1 - margin)``.
+            (40 x 40), with the original levels' grid layouts (3 x 3
+            anchors; noise 1, 2, 3; blocks 1 x 1, 1 x 1, 1..3 x 1..3).
+            Default 1 when ``size`` is not given either.
+        size: any other map side (cells), random layout; exclusive with
+            ``level``.
+        layout: ``"random"`` (uniform anchors, the original's default
+            mode) or ``"grid"`` (the original's level mode); default: the
+            level's grid, or random with ``size``.
+        grid: ``(rows, cols)`` anchors of the grid layout.
+        noise: anchor offsets of the grid layout, uniform in
+            ``{-noise, ..., noise - 1}`` per axis.
+        n_blocks: obstacle blocks of the random layout; default keeps about
+            10% of the cells blocked (the original's 12 blocks on 21 x 21,
+            scaled with the area).
+        block_size: ``(min, max)`` block side in cells, inclusive; default
+            the level's, ``(2, 2)`` for the random layout.
+        margin: block anchors lie in ``[margin, N - 1 - margin)`` (random)
+            or span ``margin .. N - 1 - margin`` (grid).
         n_rays: LiDAR rays over 360 degrees.
         lidar_range: LiDAR range in cells.
         start: the agent's start cell ``(ix, iy)``; never blocked.
@@ -68,8 +128,16 @@ class MarsExplorerEnv(gym.Env):
     Raises:
         spikemap.InvalidParameterError: for invalid settings.
 
-    ``reset(options={"layout": array})`` starts on a given layout (``(N, N)``,
-    nonzero = obstacle) instead of a random one.
+    ``reset(options={"layout": array})`` starts on a given layout (``(N, N)``
+    of 0 = free, 1 = obstacle) instead of a random one.
+
+    Errors follow one rule: bad input raises before anything changes.
+    ``step`` takes an integer action in 0..3 (Python or numpy integer, or a
+    one-element integer array); floats, bools and anything out of range
+    raise :class:`spikemap.InvalidParameterError`, as does stepping an
+    ended episode. A layout of the wrong shape raises
+    :class:`spikemap.ShapeError`; values other than 0/1 or a blocked start
+    cell raise :class:`spikemap.InvalidParameterError`.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 8}
@@ -78,8 +146,11 @@ class MarsExplorerEnv(gym.Env):
         self,
         level: Optional[int] = None,
         size: Optional[int] = None,
+        layout: Optional[str] = None,
+        grid: Optional[Sequence[int]] = None,
+        noise: Optional[int] = None,
         n_blocks: Optional[int] = None,
-        block_size: Sequence[int] = (2, 2),
+        block_size: Optional[Sequence[int]] = None,
         margin: int = 1,
         n_rays: int = 32,
         lidar_range: float = 6.0,
@@ -93,19 +164,21 @@ class MarsExplorerEnv(gym.Env):
 
         if level is not None and size is not None:
             raise InvalidParameterError("pass either level or size, not both")
-        if size is None:
-            size = mars_level_size(1 if level is None else int(level))
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise InvalidParameterError(
                 f"render_mode must be None or 'rgb_array', got {render_mode!r}"
             )
         if int(cell_pixels) < 1:
             raise InvalidParameterError(f"cell_pixels must be >= 1, got {cell_pixels}")
-        self.level = level
+        self.level = level if level is not None or size is not None else 1
         self._core = MarsExplorerCore(
-            int(size),
+            size=None if size is None else int(size),
+            level=None if level is None else int(level),
+            layout=layout,
+            grid=None if grid is None else (int(grid[0]), int(grid[1])),
+            noise=None if noise is None else int(noise),
             n_blocks=n_blocks,
-            block_size=(int(block_size[0]), int(block_size[1])),
+            block_size=None if block_size is None else (int(block_size[0]), int(block_size[1])),
             margin=int(margin),
             n_rays=int(n_rays),
             lidar_range=float(lidar_range),
@@ -142,10 +215,12 @@ class MarsExplorerEnv(gym.Env):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Starts an episode on a new random layout drawn from the env's
         seeded generator (or on ``options["layout"]``)."""
-        super().reset(seed=seed)
+        layout = None
         if options and options.get("layout") is not None:
-            layout = (np.asarray(options["layout"]) != 0).astype(np.uint8)
-            self._core.reset_with_layout(np.ascontiguousarray(layout))
+            layout = _layout_array(options["layout"], self.size)
+        super().reset(seed=seed)
+        if layout is not None:
+            self._core.reset_with_layout(layout)
         else:
             self._core.reset(int(self.np_random.integers(0, 2**63 - 1)))
         return self._core.observation(), self._info()
@@ -153,7 +228,7 @@ class MarsExplorerEnv(gym.Env):
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Moves one cell; see the module docs for the reward."""
         reward, terminated, truncated, new_cells, collision, out_of_bounds = self._core.step(
-            int(action)
+            _action_index(action)
         )
         info = self._info()
         info.update(new_cells=new_cells, collision=collision, out_of_bounds=out_of_bounds)
