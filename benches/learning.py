@@ -24,8 +24,10 @@ the eval layouts.
 from __future__ import annotations
 
 import argparse
+import collections
 import json
 import sys
+import warnings
 from pathlib import Path
 from typing import Any, Callable, Optional
 
@@ -139,6 +141,9 @@ def _monitor_rewards(folder: Path) -> Optional[np.ndarray]:
 def report(out: Path, level: int = 1) -> str:
     """Summary table of every finished run under ``out`` plus the
     baselines; writes ``summary.md``, ``summary.json`` and ``curves.png``."""
+    from spikemap._core import mars_level_size
+    from spikemap.rl import INVALID_ENDINGS, cnn_blind_cells
+
     rows = []
     curves: dict[str, list[np.ndarray]] = {}
     for cfg_dir in sorted(p for p in out.iterdir() if p.is_dir()):
@@ -159,6 +164,9 @@ def report(out: Path, level: int = 1) -> str:
                 continue
             means = [e["mean_reward"] for e in evals]
             endings = [x for e in evals for x in e.get("endings", [])]
+            cells = [c for e in evals for c in e.get("end_cells", [])]
+            # First row/column the unpadded CNN cannot see.
+            band = mars_level_size(level) - cnn_blind_cells(mars_level_size(level))
             lengths = [x for e in evals for x in e.get("lengths", [])]
             rows.append({
                 "config": cfg_dir.name,
@@ -170,30 +178,38 @@ def report(out: Path, level: int = 1) -> str:
                 "per_seed": means,
                 "best_seed": float(np.max(means)),
                 "coverage": float(np.mean([c for e in evals for c in e["coverage"]])),
-                "invalid_fraction": (endings.count("invalid") / len(endings)) if endings else None,
+                "invalid_fraction": (sum(x in INVALID_ENDINGS for x in endings) / len(endings))
+                if endings else None,
+                "off_map_fraction": (endings.count("off_map") / len(endings)) if endings else None,
+                "end_in_blind_band_fraction": (
+                    sum(max(c) >= band for c in cells) / len(cells)) if cells else None,
                 "goal_fraction": (endings.count("goal") / len(endings)) if endings else None,
                 "mean_length": float(np.mean(lengths)) if lengths else None,
             })
     base = baselines(level)
     lines = [
-        f"| config | mapper | steps | seeds | eval reward (mean over seeds +- std) | per seed "
-        f"| coverage | ends invalid | reaches 95% | length |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| config | mapper | steps | seeds | eval reward (mean over seeds +- std) | per seed "
+        "| coverage | ends invalid (off map) | ends where the unpadded CNN is blind "
+        "| reaches 95% | length |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        inv = "" if r["invalid_fraction"] is None else f"{100 * r['invalid_fraction']:.0f}%"
+        inv = "" if r["invalid_fraction"] is None else (
+            f"{100 * r['invalid_fraction']:.0f}% ({100 * r['off_map_fraction']:.0f}%)")
+        blind = ("" if r["end_in_blind_band_fraction"] is None
+                 else f"{100 * r['end_in_blind_band_fraction']:.0f}%")
         goal = "" if r["goal_fraction"] is None else f"{100 * r['goal_fraction']:.0f}%"
         length = "" if r["mean_length"] is None else f"{r['mean_length']:.0f}"
         per_seed = ", ".join(f"{m:.1f}" for m in r["per_seed"])
         lines.append(
             f"| {r['config']} | {r['mapper']} | {r['steps']} | {r['seeds']} | "
             f"{r['mean_reward']:.1f} +- {r['seed_std']:.1f} | {per_seed} | "
-            f"{100 * r['coverage']:.0f}% | {inv} | {goal} | {length} |"
+            f"{100 * r['coverage']:.0f}% | {inv} | {blind} | {goal} | {length} |"
         )
     for name, b in base.items():
         lines.append(
             f"| {name} | - | - | - | {b['mean_reward']:.1f} (+- {b['std_reward']:.1f} over layouts) "
-            f"| | | | | |"
+            f"| | | | | | |"
         )
     table = "\n".join(lines)
     (out / "summary.md").write_text(table + "\n")
@@ -219,7 +235,10 @@ def _plot_curves(curves: dict[str, list[np.ndarray]], path: Path, window: int = 
             x = x[len(x) - len(y):]
             grid = np.linspace(0, x[-1], 200) if grid is None else grid
             ys.append(np.interp(grid, x, y, left=np.nan))
-        ax.plot(grid, np.nanmean(ys, axis=0), label=f"{name} ({len(runs)} seeds)")
+        with warnings.catch_warnings():  # grid points before any seed's first window
+            warnings.simplefilter("ignore", RuntimeWarning)
+            mean = np.nanmean(ys, axis=0)
+        ax.plot(grid, mean, label=f"{name} ({len(runs)} seeds)")
     ax.set_xlabel("environment steps")
     ax.set_ylabel(f"training episode reward (rolling mean of {window})")
     ax.axhline(117.0, color="grey", ls="--", lw=0.8)
@@ -245,18 +264,24 @@ def roc_auc(scores: np.ndarray, labels: np.ndarray) -> float:
 
 
 def neighbourhood_auc(mapper: str, radii: tuple[int, ...] = (1, 2), level: int = 1,
-                      layouts: int = 10, **mapper_kwargs: Any) -> list[float]:
+                      layouts: int = 10, **mapper_kwargs: Any
+                      ) -> tuple[list[float], dict[str, float]]:
     """ROC AUC of the observation over the ``(2 r + 1)^2`` cells around the
     agent (in the map, agent cell excluded) for obstacle vs free, one per
     radius ``r``, along a random valid walk of 100 steps on each of the
-    first ``layouts`` eval layouts. ``mapper="none"`` scores the env's own
-    observation (unseen obstacles score 0, as unknown cells)."""
+    first ``layouts`` eval layouts, and the mean observation value of the
+    unexplored, explored-free and explored-obstacle cells (agent cell
+    excluded). ``mapper="none"`` scores the env's own observation (unseen
+    obstacles score 0, as unknown cells)."""
     from spikemap.envs.mars import MarsExplorerEnv
     from spikemap.wrappers import OccupancyGridObservation
 
     env: Any = MarsExplorerEnv(level=level, max_steps=100)
     if mapper != "none":
         env = OccupancyGridObservation(env, mapper, **mapper_kwargs)
+    # Mean observation value of the unexplored, explored-free and
+    # explored-obstacle cells (explored as the plain env has it).
+    sums = {"unknown": [0.0, 0], "free": [0.0, 0], "obstacle": [0.0, 0]}
     scores: dict[int, list[float]] = {r: [] for r in radii}
     labels: dict[int, list[int]] = {r: [] for r in radii}
     for s in range(EVAL_SEED, EVAL_SEED + layouts):
@@ -267,6 +292,15 @@ def neighbourhood_auc(mapper: str, radii: tuple[int, ...] = (1, 2), level: int =
         done = False
         while not done:
             ix, iy = env.unwrapped.agent_cell()
+            plain = env.unwrapped._core.observation()[0]
+            grid = obs[0].copy()
+            grid[ix, iy] = np.nan
+            for key, mask in (("unknown", plain == 0.0), ("free", np.isclose(plain, 0.3)),
+                              ("obstacle", plain == 1.0)):
+                vals = grid[mask]
+                vals = vals[~np.isnan(vals)]
+                sums[key][0] += float(vals.sum())
+                sums[key][1] += vals.size
             for r in radii:
                 for dx in range(-r, r + 1):
                     for dy in range(-r, r + 1):
@@ -276,7 +310,8 @@ def neighbourhood_auc(mapper: str, radii: tuple[int, ...] = (1, 2), level: int =
                             labels[r].append(int(blocked[x, y]))
             obs, _, terminated, truncated, _ = env.step(int(rng.choice(valid_actions(env))))
             done = terminated or truncated
-    return [roc_auc(np.asarray(scores[r]), np.asarray(labels[r])) for r in radii]
+    aucs = [roc_auc(np.asarray(scores[r]), np.asarray(labels[r])) for r in radii]
+    return aucs, {k: v[0] / max(v[1], 1) for k, v in sums.items()}
 
 
 #: Observations scored by ``auc``: (label, mapper, mapper keyword arguments).
@@ -317,16 +352,18 @@ def main(argv: Optional[list[str]] = None) -> int:
             for mapper in args.mappers.split(","):
                 for seed in (int(s) for s in args.seeds.split(",")):
                     r = run_one(out, cfg, mapper, seed, args.steps, args.level)
-                    print(f"{cfg} {mapper} s{seed}: eval {r['mean_reward']:.1f} "
-                          f"(invalid {r['endings'].count('invalid')}/{len(r['endings'])})", flush=True)
+                    print(f"{cfg} {mapper} s{seed}: eval {r['mean_reward']:.1f}, endings "
+                          f"{dict(collections.Counter(r['endings']))}", flush=True)
         return 0
     if args.cmd == "report":
         print(report(Path(args.out), args.level))
         return 0
-    print("| observation | AUC 3x3 | AUC 5x5 |\n|---|---|---|")
+    print("| observation | AUC 3x3 | AUC 5x5 | mean obs: unexplored | free | obstacle |")
+    print("|---|---|---|---|---|---|")
     for label, mapper, kwargs in AUC_OBSERVATIONS:
-        a3, a5 = neighbourhood_auc(mapper, layouts=args.layouts, **kwargs)
-        print(f"| {label} | {a3:.3f} | {a5:.3f} |", flush=True)
+        (a3, a5), means = neighbourhood_auc(mapper, layouts=args.layouts, **kwargs)
+        print(f"| {label} | {a3:.3f} | {a5:.3f} | {means['unknown']:.3f} | {means['free']:.3f} "
+              f"| {means['obstacle']:.3f} |", flush=True)
     return 0
 
 

@@ -278,6 +278,9 @@ def train(config: TrainConfig) -> dict[str, Any]:
         "steps_per_second": model.num_timesteps / wall if wall > 0 else None,
         "episodes": len(episodes),
         "mean_episode_reward": float(np.mean(episodes)) if episodes else None,
+        # The end of training (SB3's ep_rew_mean window); the eval on unseen
+        # layouts (evaluate) is the figure to compare with the paper.
+        "mean_last_100_episode_reward": float(np.mean(episodes[-100:])) if episodes else None,
         "ogm_mean_latency_s": wrapper.ogm_mean_latency_s if wrapper else None,
         "ogm_updates": wrapper.ogm_updates if wrapper else 0,
         "ogm_memory_bytes": int(wrapper.mapper.memory_bytes()) if wrapper else None,
@@ -311,12 +314,19 @@ def load_run_config(run: Union[str, Path]) -> TrainConfig:
     return TrainConfig(**summary["config"])
 
 
+#: :func:`episode_ending` values that are invalid moves.
+INVALID_ENDINGS = ("collision", "off_map")
+
+
 def episode_ending(terminated: bool, info: dict[str, Any]) -> str:
-    """How an episode ended, from its last step: ``"invalid"`` (a collision
-    or a move off the map), ``"goal"`` (terminated otherwise: coverage
-    reached, or the race car's laps), or ``"truncated"`` (the step limit)."""
-    if info.get("collision") or info.get("out_of_bounds"):
-        return "invalid"
+    """How an episode ended, from its last step: ``"collision"``,
+    ``"off_map"`` (a MarsExplorer move off the map), ``"goal"`` (terminated
+    otherwise: coverage reached, or the race car's laps), or
+    ``"truncated"`` (the step limit)."""
+    if info.get("collision"):
+        return "collision"
+    if info.get("out_of_bounds"):
+        return "off_map"
     return "goal" if terminated else "truncated"
 
 
@@ -333,7 +343,8 @@ def evaluate(
 
     Returns ``{"mean_reward", "std_reward", "rewards", "coverage",
     "lengths", "endings", "seeds", "layouts"}`` (``endings``: see
-    :func:`episode_ending`). For the race car each seed is a random start on the
+    :func:`episode_ending`) and, for MarsExplorer, ``"end_cells"`` (the
+    agent's last cell in each episode). For the race car each seed is a random start on the
     training track (``options={"mode": "random"}``: the paper's different
     starting conditions) and ``"laps"`` (net laps driven) replaces
     ``"coverage"``.
@@ -358,7 +369,7 @@ def evaluate(
     racecar = config.env == "racecar"
     score = "laps" if racecar else "coverage"
     options = {"mode": "random"} if racecar else None
-    rewards, coverage, lengths, endings = [], [], [], []
+    rewards, coverage, lengths, endings, end_cells = [], [], [], [], []
     for s in seeds:
         obs, info = env.reset(seed=s, options=options)
         total, done, length = 0.0, False, 0
@@ -372,6 +383,8 @@ def evaluate(
         coverage.append(float(info[score]))
         lengths.append(length)
         endings.append(episode_ending(terminated, info))
+        if "agent_cell" in info:
+            end_cells.append([int(c) for c in info["agent_cell"]])
         if log is not None:
             log(f"layout seed {s}: reward {total:.1f}, {score} {info[score]:.2f}")
     result = {
@@ -385,6 +398,8 @@ def evaluate(
         "endings": endings,
         "deterministic": deterministic,
     }
+    if end_cells:
+        result["end_cells"] = end_cells
     (Path(run) / "eval.json").write_text(json.dumps(result, indent=2))
     return result
 

@@ -23,8 +23,9 @@ the one value that differs between two identical runs: gymnasium's
 
 The wrapper records its constructor arguments
 (``gymnasium.utils.RecordConstructorArgs``), so ``gym.make(env.spec)``
-rebuilds it with the same mapper. A mapper *instance* is recorded as the
-instance itself, so such a rebuilt env shares it.
+rebuilds it with the same mapper. A mapper *instance* is recorded as
+itself, so an env rebuilt from the spec shares it with the original: pass a
+name (and keyword arguments) where envs are rebuilt from specs (vector envs).
 
 Example:
     >>> import gymnasium as gym

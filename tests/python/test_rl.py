@@ -164,3 +164,19 @@ def test_training_is_reproducible_for_a_seed(tmp_path):
     a, b, c = run("a", 5), run("b", 5), run("c", 6)
     assert a[0] == b[0] and np.array_equal(a[1], b[1])
     assert not np.array_equal(a[1], c[1])
+
+
+def test_episode_endings_name_the_rule_that_ended_the_episode():
+    from spikemap.rl import episode_ending
+
+    env = make_env(TrainConfig(mapper="none"))
+    layout = np.zeros((20, 20), dtype=np.uint8)
+    layout[1, 0] = 1
+    env.reset(options={"layout": layout})
+    _, _, terminated, _, info = env.step(0)  # into the obstacle at (1, 0)
+    assert episode_ending(terminated, info) == "collision"
+    env.reset(options={"layout": layout})
+    _, _, terminated, _, info = env.step(3)  # y = -1
+    assert episode_ending(terminated, info) == "off_map"
+    assert episode_ending(True, {"collision": False, "out_of_bounds": False}) == "goal"
+    assert episode_ending(False, {"collision": False, "out_of_bounds": False}) == "truncated"
