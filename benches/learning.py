@@ -55,24 +55,6 @@ CONFIGS: dict[str, dict[str, Any]] = {
 EVAL_SEED = 1000
 EVAL_LAYOUTS = 25
 
-_MOVES = ((1, 0), (-1, 0), (0, 1), (0, -1))
-
-
-def valid_actions(env: Any) -> list[int]:
-    """The actions of a MarsExplorer env that neither hit an obstacle nor
-    leave the map (read from the ground-truth layout)."""
-    base = env.unwrapped
-    blocked = base.obstacles()
-    ix, iy = base.agent_cell()
-    n = blocked.shape[0]
-    out = []
-    for a, (dx, dy) in enumerate(_MOVES):
-        tx, ty = ix + dx, iy + dy
-        if 0 <= tx < n and 0 <= ty < n and not blocked[tx, ty]:
-            out.append(a)
-    return out
-
-
 def baseline_episode(
     env: Any, seed: int, policy: Callable[[Any, np.random.Generator], int]
 ) -> tuple[float, dict[str, Any]]:
@@ -96,7 +78,7 @@ def baselines(level: int = 1) -> dict[str, dict[str, float]]:
 
     env = MarsExplorerEnv(level=level)
     policies = {
-        "random valid walk": lambda e, rng: int(rng.choice(valid_actions(e))),
+        "random valid walk": lambda e, rng: int(rng.choice(e.unwrapped.valid_actions())),
         "uniform random": lambda e, rng: int(rng.integers(4)),
     }
     out = {}
@@ -308,7 +290,7 @@ def neighbourhood_auc(mapper: str, radii: tuple[int, ...] = (1, 2), level: int =
                         if (dx, dy) != (0, 0) and 0 <= x < n and 0 <= y < n:
                             scores[r].append(float(obs[0, x, y]))
                             labels[r].append(int(blocked[x, y]))
-            obs, _, terminated, truncated, _ = env.step(int(rng.choice(valid_actions(env))))
+            obs, _, terminated, truncated, _ = env.step(int(rng.choice(env.unwrapped.valid_actions())))
             done = terminated or truncated
     aucs = [roc_auc(np.asarray(scores[r]), np.asarray(labels[r])) for r in radii]
     return aucs, {k: v[0] / max(v[1], 1) for k, v in sums.items()}

@@ -190,6 +190,13 @@ class TrainConfig:
                 raise InvalidParameterError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.seed < 0:
             raise InvalidParameterError(f"seed must be >= 0, got {self.seed}")
+        reserved = {"policy", "env", "learning_rate", "gamma", "n_steps", "batch_size",
+                    "n_epochs", "seed", "policy_kwargs", "tensorboard_log", "device", "verbose"}
+        if reserved & set(self.ppo_kwargs):
+            raise InvalidParameterError(
+                f"ppo_kwargs may not set {sorted(reserved & set(self.ppo_kwargs))}: "
+                "TrainConfig has its own fields for them"
+            )
         if self.cnn_padding not in (0, 1):
             raise InvalidParameterError(f"cnn_padding must be 0 or 1, got {self.cnn_padding}")
 

@@ -70,10 +70,11 @@
 //! It is silent on the rest, taken from the original code unless said:
 //!
 //! * layouts: the original training levels of the paper's level numbers
-//!   (above). This choice matters most: on the random mode (about 10%
-//!   obstacles) PPO with the paper's protocol stays far below the paper's
-//!   level-1 rewards, on the level layouts it reaches them (measured in
-//!   `results/README.md`, `benches/learning.py`);
+//!   (above). This choice matters most for reaching the paper's level-1
+//!   rewards (117-119): on the random mode (about 10% obstacles) a random
+//!   walk over valid moves scores 69 on the eval layouts and PPO with the
+//!   paper's protocol 27-58; on the level layouts the walk scores 113 and
+//!   PPO passes 117 (`results/README.md`, `benches/learning.py`);
 //! * start at the corner `(0, 0)`, never inside an obstacle;
 //! * LiDAR range 6 cells (the original default), every ray's cells up to
 //!   and including the first obstacle become explored;

@@ -198,3 +198,23 @@ def test_render_shows_the_agent_at_its_cell_with_y_up():
     # Cell (0, 0) is the bottom-left 4 x 4 block.
     assert rows.min() == 76 and rows.max() == 79 and cols.min() == 0 and cols.max() == 3
     assert MarsExplorerEnv(level=1).render() is None
+
+
+def test_valid_actions_are_exactly_the_moves_that_are_not_invalid():
+    env = MarsExplorerEnv(level=1)
+    for seed in range(4):
+        env.reset(seed=seed)
+        layout, history = env.obstacles(), []
+        for _ in range(12):
+            valid = env.valid_actions()
+            for a in range(4):
+                probe = MarsExplorerEnv(level=1)
+                probe.reset(options={"layout": layout})
+                for h in history:
+                    probe.step(h)
+                *_, info = probe.step(a)
+                assert (a in valid) == (not (info["collision"] or info["out_of_bounds"]))
+            history.append(valid[seed % len(valid)])
+            _, _, terminated, truncated, _ = env.step(history[-1])
+            if terminated or truncated:
+                break

@@ -56,8 +56,9 @@ def test_learning_knobs_reach_ppo_and_the_env(tmp_path):
     model = PPO.load(tmp_path / "model.zip", device="cpu")
     assert model.ent_coef == 0.02
     assert model.policy.features_extractor.cnn[0].padding == (1, 1)
-    with pytest.raises(spikemap.InvalidParameterError):
-        TrainConfig(cnn_padding=2).validate()
+    for bad in [dict(cnn_padding=2), dict(ppo_kwargs={"gamma": 0.9})]:
+        with pytest.raises(spikemap.InvalidParameterError):
+            TrainConfig(**bad).validate()
 
 
 def test_policy_has_four_hidden_relu_layers_of_64_per_head(tmp_path):

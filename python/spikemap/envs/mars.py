@@ -3,7 +3,9 @@
 A rebuild of Koutras et al. (2021) as the seed paper uses it: explore an
 unknown ``N x N`` grid with a 32-ray LiDAR of range 6 cells. The dynamics,
 layouts, LiDAR and rewards live in :mod:`spikemap._core`
-(``spikemap::envs::mars``, whose docs give the exact rules); this class adds
+(``spikemap::envs::mars``, whose docs give the exact rules and, under "What
+the paper fixes and what is chosen here", every choice the paper leaves
+open, with its measured effect on learning); this class adds
 the spaces, gymnasium seeding and rendering, and the
 :class:`~spikemap.envs.base.LidarEnv` interface for the mapping wrappers.
 
@@ -50,6 +52,9 @@ _UNKNOWN_OBSTACLE = (78, 52, 40)
 _FREE = (222, 205, 170)
 _OBSTACLE = (168, 62, 36)
 _AGENT = (40, 110, 220)
+
+# (dx, dy) of actions 0..3.
+_MOVES = ((1, 0), (-1, 0), (0, 1), (0, -1))
 
 
 def _action_index(action: Any) -> int:
@@ -248,6 +253,27 @@ class MarsExplorerEnv(gym.Env):
     def agent_cell(self) -> tuple[int, int]:
         """The agent's cell ``(ix, iy)``."""
         return self._core.agent_cell()
+
+    def valid_actions(self) -> list[int]:
+        """The actions that neither hit an obstacle nor leave the map from
+        the agent's cell (read from the true layout: for baselines and
+        masks, not an observation).
+
+        Example:
+            >>> env = MarsExplorerEnv(level=1)
+            >>> _ = env.reset(options={"layout": np.zeros((20, 20))})
+            >>> env.valid_actions()  # at the corner (0, 0): +x and +y
+            [0, 2]
+        """
+        blocked = self._core.obstacles()
+        ix, iy = self._core.agent_cell()
+        n = self.size
+        out = []
+        for a, (dx, dy) in enumerate(_MOVES):
+            tx, ty = ix + dx, iy + dy
+            if 0 <= tx < n and 0 <= ty < n and not blocked[tx, ty]:
+                out.append(a)
+        return out
 
     def obstacles(self) -> np.ndarray:
         """The current layout, uint8 ``(N, N)`` indexed ``[ix, iy]``, 1 = obstacle."""
