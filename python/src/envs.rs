@@ -218,8 +218,8 @@ impl PyMarsExplorer {
         self.inner.agent_pose()
     }
 
-    /// The layout kind: `("random", n_blocks)` or `("grid", rows, cols,
-    /// noise)` as a dict.
+    /// The layout as a dict: `kind` (`"random"` with `n_blocks`, or
+    /// `"grid"` with `grid = (rows, cols)` and `noise`) and `block_size`.
     #[getter]
     fn layout<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
         let d = pyo3::types::PyDict::new(py);
