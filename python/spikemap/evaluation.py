@@ -40,7 +40,7 @@ from typing import Any, Callable, Optional, Union
 
 import numpy as np
 
-from spikemap.rl import TrainConfig, load_run_config, make_env, mapper_wrapper
+from spikemap.rl import TrainConfig, episode_ending, load_run_config, make_env, mapper_wrapper
 
 #: Simulated seconds without progress that end a race-car evaluation episode.
 STALL_TIMEOUT_S = 10.0
@@ -110,7 +110,7 @@ def run_episodes(
     score = "laps" if racecar else "coverage"
     options = {"mode": "random"} if racecar else None
     seeds = list(range(seed, seed + episodes))
-    rewards, scores, steps, stalled = [], [], [], []
+    rewards, scores, steps, stalled, endings, end_cells = [], [], [], [], [], []
     trajectory: Optional[dict[str, Any]] = None
     for i, s in enumerate(seeds):
         start = time.perf_counter()
@@ -130,6 +130,9 @@ def run_episodes(
         scores.append(float(info[score]))
         steps.append(n)
         stalled.append(bool(info.get("stalled", False)))
+        endings.append(episode_ending(terminated, info))
+        if "agent_cell" in info:
+            end_cells.append([int(c) for c in info["agent_cell"]])
         if record:
             trajectory = _trajectory(env, config, np.asarray(path, np.float32), total)
         if log is not None:
@@ -148,7 +151,11 @@ def run_episodes(
         "rewards": rewards,
         score: scores,
         "episode_steps": steps,
+        # How each episode ended (spikemap.rl.episode_ending).
+        "endings": endings,
     }
+    if end_cells:
+        result["end_cells"] = end_cells
     if racecar:
         result["stall_timeout_s"] = stall_timeout_s
         result["stalled"] = stalled

@@ -47,7 +47,7 @@ import torch
 from gymnasium import spaces
 from stable_baselines3 import PPO
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
-from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, VecNormalize
 from torch import nn
 
 from spikemap.envs.mars import MarsExplorerEnv
@@ -70,6 +70,13 @@ class PaperCnn(BaseFeaturesExtractor):
     ``H, W >= 6`` (the two strided convolutions need it); 20 x 20 gives
     9 x 9 then 4 x 4 feature maps, 40 x 40 gives 19 x 19 then 9 x 9.
 
+    Without padding (the paper states none, and PyTorch pads nothing by
+    default) the strided convolutions drop the trailing rows and columns
+    their strides do not reach (:func:`cnn_blind_cells`): on 20 x 20, rows
+    and columns 17-19 never reach the features, so the policy cannot see
+    the agent, or an obstacle, there. ``padding=1`` on the first
+    convolution makes every cell visible (20 x 20 gives 10 x 10, 5 x 5).
+
     Example:
         >>> import torch
         >>> from gymnasium import spaces
@@ -78,7 +85,9 @@ class PaperCnn(BaseFeaturesExtractor):
         torch.Size([2, 256])
     """
 
-    def __init__(self, observation_space: spaces.Box, features_dim: int = 256) -> None:
+    def __init__(
+        self, observation_space: spaces.Box, features_dim: int = 256, padding: int = 0
+    ) -> None:
         if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 3:
             raise ValueError(
                 f"PaperCnn needs a (C, H, W) Box observation space, got {observation_space}"
@@ -88,7 +97,7 @@ class PaperCnn(BaseFeaturesExtractor):
             raise ValueError(f"PaperCnn needs H, W >= 6, got {h} x {w}")
         super().__init__(observation_space, features_dim)
         self.cnn = nn.Sequential(
-            nn.Conv2d(c, 8, kernel_size=3, stride=2),
+            nn.Conv2d(c, 8, kernel_size=3, stride=2, padding=padding),
             nn.ReLU(),
             nn.Conv2d(8, 16, kernel_size=2, stride=2),
             nn.ReLU(),
@@ -103,12 +112,26 @@ class PaperCnn(BaseFeaturesExtractor):
         return self.linear(self.cnn(observations))
 
 
-def paper_policy_kwargs() -> dict[str, Any]:
+def cnn_blind_cells(n: int, padding: int = 0) -> int:
+    """How many trailing rows (and columns) of an ``n x n`` input
+    :class:`PaperCnn` never reads.
+
+    Example:
+        >>> cnn_blind_cells(20), cnn_blind_cells(20, padding=1)
+        (3, 0)
+    """
+    n1 = (n + 2 * padding - 3) // 2 + 1  # first conv: 3x3, stride 2
+    n2 = (n1 - 2) // 2 + 1  # second conv: 2x2, stride 2
+    last_read = 2 * (2 * (n2 - 1) + 1) + 2 - padding  # last input index reached
+    return max(0, n - 1 - last_read)
+
+
+def paper_policy_kwargs(cnn_padding: int = 0) -> dict[str, Any]:
     """``policy_kwargs`` for PPO's ``"CnnPolicy"`` with the paper's network.
     Images are not rescaled: the observations are already in [0, 1]."""
     return {
         "features_extractor_class": PaperCnn,
-        "features_extractor_kwargs": {"features_dim": 256},
+        "features_extractor_kwargs": {"features_dim": 256, "padding": cnn_padding},
         "net_arch": {"pi": [64] * 4, "vf": [64] * 4},
         "activation_fn": nn.ReLU,
         "normalize_images": False,
@@ -155,6 +178,19 @@ class TrainConfig:
     # OccupancyGridObservation's obs_shape.
     ogm_shape: Optional[tuple[int, int]] = None
 
+    # Learning knobs beyond the paper's stated protocol (the defaults are the
+    # paper's: SB3 PPO defaults, unpadded CNN, raw rewards, the env's
+    # defaults); benches/learning.py measures what each one changes.
+    #: Extra keyword arguments for SB3's PPO (e.g. ``ent_coef``).
+    ppo_kwargs: dict[str, Any] = dataclasses.field(default_factory=dict)
+    #: Extra keyword arguments for the MarsExplorer env (e.g. ``max_steps``).
+    env_kwargs: dict[str, Any] = dataclasses.field(default_factory=dict)
+    #: Padding of the CNN's first convolution (see :class:`PaperCnn`).
+    cnn_padding: int = 0
+    #: Scale rewards by a running estimate of the return's std
+    #: (SB3 ``VecNormalize(norm_obs=False)``); monitor.csv stays unscaled.
+    normalize_reward: bool = False
+
     def validate(self) -> None:
         """Raises :class:`spikemap.InvalidParameterError` for bad values."""
         from spikemap import InvalidParameterError
@@ -181,6 +217,15 @@ class TrainConfig:
                 raise InvalidParameterError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.seed < 0:
             raise InvalidParameterError(f"seed must be >= 0, got {self.seed}")
+        reserved = {"policy", "env", "learning_rate", "gamma", "n_steps", "batch_size",
+                    "n_epochs", "seed", "policy_kwargs", "tensorboard_log", "device", "verbose"}
+        if reserved & set(self.ppo_kwargs):
+            raise InvalidParameterError(
+                f"ppo_kwargs may not set {sorted(reserved & set(self.ppo_kwargs))}: "
+                "TrainConfig has its own fields for them"
+            )
+        if self.cnn_padding not in (0, 1):
+            raise InvalidParameterError(f"cnn_padding must be 0 or 1, got {self.cnn_padding}")
 
     def rollout_steps(self) -> int:
         """PPO's ``n_steps`` (per env): as set, else ``ROLLOUT_BATCH // n_envs``."""
@@ -223,7 +268,7 @@ def make_env(config: TrainConfig, track: Optional[str] = None, **env_kwargs: Any
             env = OccupancyGridObservation(env, mapper, obs_shape=config.ogm_shape)
     else:
         level = None if config.size is not None else config.level
-        env = MarsExplorerEnv(level=level, size=config.size, **env_kwargs)
+        env = MarsExplorerEnv(level=level, size=config.size, **{**config.env_kwargs, **env_kwargs})
         if config.mapper != "none":
             env = OccupancyGridObservation(env, config.mapper, obs_shape=config.ogm_shape,
                                            **config.mapper_kwargs)
@@ -296,7 +341,14 @@ def train(config: TrainConfig) -> dict[str, Any]:
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     stages, monitors = config.tracks(), monitor_files(config, out)
-    vec_env = make_vec_env(config, monitors[0], stages[0])
+
+    def stage_env(monitor: Path, track: Optional[str]) -> Any:
+        v: Any = make_vec_env(config, monitor, track)
+        if config.normalize_reward:
+            v = VecNormalize(v, norm_obs=False, norm_reward=True, gamma=config.gamma)
+        return v
+
+    vec_env = stage_env(monitors[0], stages[0])
     # MarsExplorer: the paper's CNN over the grid; race car: the paper's
     # multi-input MLP over lidar, pose, velocity (and the grid).
     racecar = config.env == "racecar"
@@ -309,10 +361,11 @@ def train(config: TrainConfig) -> dict[str, Any]:
         batch_size=config.batch_size,
         n_epochs=config.n_epochs,
         seed=config.seed,
-        policy_kwargs=racecar_policy_kwargs() if racecar else paper_policy_kwargs(),
+        policy_kwargs=racecar_policy_kwargs() if racecar else paper_policy_kwargs(config.cnn_padding),
         tensorboard_log=str(out / "tb"),
         device="cpu",
         verbose=0,
+        **config.ppo_kwargs,
     )
     start, start_cpu = time.perf_counter(), time.process_time()
     ogm: list[dict[str, Any]] = []
@@ -321,7 +374,7 @@ def train(config: TrainConfig) -> dict[str, Any]:
             # Multi-map training: the same model goes on to the next track.
             ogm.append(_ogm_stats(vec_env))
             vec_env.close()
-            vec_env = make_vec_env(config, monitors[k], track)
+            vec_env = stage_env(monitors[k], track)
             model.set_env(vec_env)
         model.learn(total_timesteps=config.steps, progress_bar=config.progress_bar,
                     tb_log_name="ppo", reset_num_timesteps=k == 0)
@@ -345,6 +398,9 @@ def train(config: TrainConfig) -> dict[str, Any]:
         **ogm[-1],
         "n_steps": config.rollout_steps(),
         "monitor_files": [m.name for m in monitors],
+        # The end of training (SB3's ep_rew_mean window); the eval on unseen
+        # layouts (spikemap.evaluation) is the figure to compare with the paper.
+        "mean_last_100_episode_reward": float(np.mean(episodes[-100:])) if episodes else None,
         "versions": _versions(),
     }
     (out / "config.json").write_text(json.dumps(summary, indent=2))
@@ -387,3 +443,19 @@ def racecar_grid_shape(tracks: list[str], tracks_dir: Optional[str] = None,
         x0, x1, y0, y1 = RaceCarEnv(t, tracks_dir=tracks_dir, map_resolution=resolution).world_bounds
         shapes.append((int(round((x1 - x0) / resolution)), int(round((y1 - y0) / resolution))))
     return max(s[0] for s in shapes), max(s[1] for s in shapes)
+
+
+#: :func:`episode_ending` values that are invalid moves.
+INVALID_ENDINGS = ("collision", "off_map")
+
+
+def episode_ending(terminated: bool, info: dict[str, Any]) -> str:
+    """How an episode ended, from its last step: ``"collision"``,
+    ``"off_map"`` (a MarsExplorer move off the map), ``"goal"`` (terminated
+    otherwise: coverage reached, or the race car's laps), or
+    ``"truncated"`` (the step limit)."""
+    if info.get("collision"):
+        return "collision"
+    if info.get("out_of_bounds"):
+        return "off_map"
+    return "goal" if terminated else "truncated"

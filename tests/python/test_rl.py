@@ -29,6 +29,39 @@ def test_paper_cnn_shapes_follow_the_strided_convolutions(n, maps):
         PaperCnn(gym.spaces.Box(0, 1, (1, 5, 5), dtype=np.float32))
 
 
+@pytest.mark.parametrize("padding, blind", [(0, 3), (1, 0)])
+def test_unpadded_cnn_cannot_see_the_last_three_rows_and_padding_fixes_it(padding, blind):
+    from spikemap.rl import cnn_blind_cells
+
+    assert cnn_blind_cells(20, padding) == blind
+    torch.manual_seed(0)
+    net = PaperCnn(gym.spaces.Box(0, 1, (1, 20, 20), dtype=np.float32), padding=padding)
+    base = torch.zeros(1, 1, 20, 20)
+    with torch.no_grad():
+        ref = net(base)
+        for i in range(20):
+            moved = base.clone()
+            moved[0, 0, i, 10] = 1.0  # e.g. the agent in row i
+            seen = not torch.equal(net(moved), ref)
+            assert seen == (i < 20 - blind), f"row {i}"
+
+
+def test_learning_knobs_reach_ppo_and_the_env(tmp_path):
+    cfg = TrainConfig(mapper="none", steps=64, n_steps=64, n_epochs=1, out=str(tmp_path),
+                      progress_bar=False, cnn_padding=1, normalize_reward=True,
+                      ppo_kwargs={"ent_coef": 0.02}, env_kwargs={"max_steps": 7})
+    assert make_env(cfg).unwrapped.max_steps == 7
+    train(cfg)
+    from stable_baselines3 import PPO
+
+    model = PPO.load(tmp_path / "model.zip", device="cpu")
+    assert model.ent_coef == 0.02
+    assert model.policy.features_extractor.cnn[0].padding == (1, 1)
+    for bad in [dict(cnn_padding=2), dict(ppo_kwargs={"gamma": 0.9})]:
+        with pytest.raises(spikemap.InvalidParameterError):
+            TrainConfig(**bad).validate()
+
+
 def test_policy_has_four_hidden_relu_layers_of_64_per_head(tmp_path):
     from stable_baselines3 import PPO
 
@@ -143,3 +176,19 @@ def test_training_is_reproducible_for_a_seed(tmp_path):
     a, b, c = run("a", 5), run("b", 5), run("c", 6)
     assert a[0] == b[0] and np.array_equal(a[1], b[1])
     assert not np.array_equal(a[1], c[1])
+
+
+def test_episode_endings_name_the_rule_that_ended_the_episode():
+    from spikemap.rl import episode_ending
+
+    env = make_env(TrainConfig(mapper="none"))
+    layout = np.zeros((20, 20), dtype=np.uint8)
+    layout[1, 0] = 1
+    env.reset(options={"layout": layout})
+    _, _, terminated, _, info = env.step(0)  # into the obstacle at (1, 0)
+    assert episode_ending(terminated, info) == "collision"
+    env.reset(options={"layout": layout})
+    _, _, terminated, _, info = env.step(3)  # y = -1
+    assert episode_ending(terminated, info) == "off_map"
+    assert episode_ending(True, {"collision": False, "out_of_bounds": False}) == "goal"
+    assert episode_ending(False, {"collision": False, "out_of_bounds": False}) == "truncated"
