@@ -112,9 +112,9 @@ fn heatmaps_equal_a_plain_implementation() {
         assert!(report.dropped_outside > 0 && report.accepted > 0);
         let h = m.heatmaps();
         let (occ, emp) = plain_heatmaps(&spec, &cfg, &pts, &labels);
-        // The memories are f64 but the query runs in f32 (products and
-        // partial sums; f64 across blocks of 512 terms): the documented
-        // tolerance is 1e-5 of the heatmap maximum (the issue asks 1e-4).
+        // The memories and the query run in f32 (products and partial sums;
+        // f64 across lane blocks): the documented tolerance is 1e-5 of the
+        // heatmap maximum.
         let (e_occ, e_emp) = (rel_diff(&occ, &h.occupied), rel_diff(&emp, &h.empty));
         println!("D = {dim}: relative heatmap error {e_occ:.2e} / {e_emp:.2e}");
         assert!(e_occ < 1e-5, "D = {dim}: {e_occ}");
@@ -157,9 +157,9 @@ fn max_rel_memory_diff(a: &VsaOgm, b: &VsaOgm) -> f64 {
         for tile in 0..a.layout().n_tiles() {
             let (ar, ai) = a.memory_spectrum(occupied, tile);
             let (br, bi) = b.memory_spectrum(occupied, tile);
-            let scale = ar[0].abs().max(1.0); // DC bin = number of points
+            let scale = (ar[0].abs() as f64).max(1.0); // DC bin = number of points
             for (x, y) in ar.iter().chain(ai).zip(br.iter().chain(bi)) {
-                worst = worst.max((x - y).abs() / scale);
+                worst = worst.max((*x as f64 - *y as f64).abs() / scale);
             }
         }
     }
@@ -192,14 +192,16 @@ fn ray_shortcut_equals_flattened_points() {
         let r2 = flat.update(p.view(), l.view()).unwrap();
         assert_eq!(r1, r2);
         assert_eq!(rays.dropped_points(), flat.dropped_points());
-        // Both paths add f32 terms (run sums vs single points) to f64
+        // Both paths add f32 terms (run sums vs single points) to f32
         // memories: equal to the f32 rounding of the terms, ~1e-7 of the
         // point count per bin (documented in vsa_kernels). At M = 1 most end
         // points are derived by doubling their free point's phasor, which
         // doubles its phase rounding (up to 2 (|theta| 2^-23 + 2e-7) per
         // term, |theta| <= pi 26 m / 1 m here): memories of a few such points
         // differ by a few 1e-6 of their count.
-        let tol = if scan.interpolation == 1 { 1e-5 } else { 2e-6 };
+        // (The f32 memories add a rounding of ~2^-24 of their magnitude per
+        // flushed partial sum: 2.3e-6 measured on the race-car scan.)
+        let tol = if scan.interpolation == 1 { 1e-5 } else { 3e-6 };
         let diff = max_rel_memory_diff(&rays, &flat);
         println!("M = {}: memory difference {diff:.2e}", scan.interpolation);
         assert!(diff < tol, "memory differs by {diff}");
@@ -464,7 +466,11 @@ fn fresh_reset_seed_and_bookkeeping() {
     let cfg = VsaOgmConfig::default();
     let mut m = VsaOgm::new(spec, cfg).unwrap();
     assert_eq!(m.name(), "vsa");
-    assert_eq!(m.memory_bytes(), 2 * 16 * 4096 * 8);
+    // The paper's 0.52 MB: two f32 memories of D reals per tile.
+    assert_eq!(m.memory_bytes(), 2 * 16 * 4096 * 4);
+    assert_eq!(m.memory_bytes(), 524_288);
+    let race = VsaOgm::new(workloads::race_car().0, VsaOgmConfig::race_car()).unwrap();
+    assert_eq!(race.memory_bytes(), 5_120_000);
     assert!(m.grid().iter().all(|&p| p == 0.5));
     m.update_scan(&scan).unwrap();
     let g = m.grid();
@@ -570,6 +576,47 @@ fn standard_drive_is_mapped_accurately() {
     assert!(raw_l1 >= 0.95, "raw heatmap AUC {raw_l1}");
     // A wider kernel blurs thin walls: both scores degrade, the raw one less.
     assert!(entropy_l3 < entropy_l1 && raw_l3 > entropy_l3);
+}
+
+/// The accuracy contract of the f32 memories on the standard drive (l = 1
+/// m, 14 scans, ~63 000 points): heatmaps within 1e-5 of their maximum of
+/// the plain f64 implementation, and the ROC AUC of the decoded grid equal
+/// to the f64 reference's to 3 digits.
+#[test]
+fn f32_memories_keep_the_f64_accuracy_on_the_standard_drive() {
+    let (spec, scene, scans) = drive_scans();
+    let cfg = VsaOgmConfig {
+        dim: 4096,
+        length_scale_m: 1.0,
+        tiles: 4,
+        entropy_radius_cells: [1, 1],
+        seed: 0,
+    };
+    let mut m = VsaOgm::new(spec, cfg).unwrap();
+    let mut points = Vec::new();
+    let mut labels = Vec::new();
+    for s in &scans {
+        m.update_scan(s).unwrap();
+        let (p, l) = s.points();
+        points.extend(p.iter().copied());
+        labels.extend(l.iter().copied());
+    }
+    let n = labels.len();
+    let points = Array2::from_shape_vec((n, 2), points).unwrap();
+    let labels = Array1::from(labels);
+    let (occ, emp) = plain_heatmaps(&spec, &cfg, &points, &labels);
+    let h = m.heatmaps();
+    let (e_occ, e_emp) = (rel_diff(&occ, &h.occupied), rel_diff(&emp, &h.empty));
+    let truth = scene.ground_truth(&spec);
+    let seen = Scene::observed_cells(&spec, &scans);
+    let auc_f32 = auc_on_observed(&m.grid(), &truth, &seen);
+    let auc_f64 = auc_on_observed(&entropy_decode(occ.view(), emp.view(), 1, 1), &truth, &seen);
+    println!(
+        "standard drive, {n} points: heatmap error {e_occ:.2e} / {e_emp:.2e}, \
+         AUC f32 {auc_f32:.5} vs f64 {auc_f64:.5}"
+    );
+    assert!(e_occ < 1e-5 && e_emp < 1e-5, "{e_occ} / {e_emp}");
+    assert!((auc_f32 - auc_f64).abs() < 5e-4, "{auc_f32} vs {auc_f64}");
 }
 
 #[test]

@@ -229,7 +229,7 @@ macro_rules! py_mapper {
 ///     >>> occ, emp = m.heatmaps()
 ///     >>> bool(occ[2, 2] > occ[6, 6]), bool(emp[6, 6] > emp[2, 2])
 ///     (True, True)
-///     >>> m.memory_bytes() == 2 * 4 * 512 * 8 or m.memory_bytes() == 2 * 4 * 512 * 4
+///     >>> m.memory_bytes() == 2 * 4 * 512 * 4  # two f32 memories of D reals per tile
 ///     True
 #[pyclass(name = "VsaOgm", module = "spikemap._core")]
 pub struct PyVsaOgm {

@@ -13,8 +13,9 @@
 //! The weights have a Gaussian posterior, learnt by variational Bayes with
 //! the Jaakkola-Jordan bound `sigmoid(a) >= sigmoid(xi) exp((a - xi)/2 -
 //! lambda(xi) (a^2 - xi^2))`, `lambda(xi) = tanh(xi / 2) / (4 xi)`
-//! ([`jj_lambda`]). The covariance is diagonal by default (cross terms of the
-//! precision dropped, as in the public GPU code the paper used) or full.
+//! ([`jj_lambda`]). The covariance is diagonal by default (as in the public
+//! GPU code the paper used, but with the row sums of the precision as its
+//! diagonal, see below) or full.
 //! Each update is a recursive Bayesian step: the previous posterior is the
 //! prior, and stays the prior through all `iterations` of the update (the
 //! public code's bug of overwriting it inside the loop is not copied). The
@@ -23,7 +24,10 @@
 //! ```text
 //! full:  Sigma^-1 = Sigma0^-1 + 2 sum_n lambda(xi_n) phi_n phi_n^T
 //!        mu       = Sigma (Sigma0^-1 mu0 + sum_n (y_n - 1/2) phi_n)
-//! diag:  the same with only the diagonal of the precision
+//! diag:  variances from the precision's row sums,
+//!        1/s_d = 1/s0_d + 2 sum_n lambda(xi_n) phi_nd sum_d' phi_nd',
+//!        mean = the full update's mean (a diagonal prior), by
+//!        preconditioned conjugate gradients
 //!        xi_n^2   = phi_n^T Sigma phi_n + (phi_n^T mu)^2   (between iterations;
 //!                   xi_n = 1 in the first, as in the public code)
 //! ```
@@ -64,12 +68,17 @@
 //!   serially in point order, so results are bitwise identical at any
 //!   thread count.
 //!
-//! The diagonal approximation (the public code's default) fits each weight
-//! as if the others were fixed at their prior, so it suits features that
-//! overlap little (`gamma s^2` of order 1 or more, as at the defaults); with
-//! wide kernels (e.g. a 6 m length scale on 1 m hinges, thousands of
-//! overlapping features per point) it over-counts the data and its logits
-//! saturate. The full covariance does not have this problem.
+//! The public code's diagonal approximation keeps only the diagonal of the
+//! precision, so each weight fits a point's evidence as if it alone had to
+//! explain it: fine where features overlap little (`gamma s^2` of order 1 or
+//! more, as at the defaults), but with wide kernels (a 6 m length scale on
+//! 1 m hinges, ~6000 overlapping features per point) it counts the data
+//! thousands of times over and every logit saturates (cells near 1e-266
+//! after 20 race-car scans). Here the variances come from the precision's
+//! row sums (a point's evidence is shared among its features) and the mean
+//! is the mode of the full fixed-`xi` objective, by conjugate gradients (see
+//! the `posterior` submodule); at narrow kernels both are close to the
+//! public code's. The full covariance needs no such approximation.
 //!
 //! Weight order (for [`Bhm::mean`]): index 0 is the bias, hinge `(i, j)` is
 //! `1 + i * hy + j`.

@@ -1,6 +1,6 @@
 //! Fourier-domain accumulation kernels of the exact VSA-OGM mapper.
 //!
-//! A memory vector is held as its half spectrum `F_k`, `k = 0..K` (f64).
+//! A memory vector is held as its half spectrum `F_k`, `k = 0..K` (f32).
 //! Adding a point with tile-local coordinates `(x, y)` adds
 //! `e^{i (a_k x + b_k y)}` to every bin, with `a_k = phi^X_k / l`,
 //! `b_k = phi^Y_k / l`. Work is cut into fixed chunks of [`CHUNK`] bins;
@@ -60,14 +60,16 @@
 //!
 //! Phasors and run sums are computed in f32 (16 lanes under AVX-512, in
 //! blocks of 128 bins) with [`sincos32`]; per slot, up to `flush_terms`
-//! consecutive terms are summed in f32, then widened and added to the f64
-//! memory, in input order. Precision contract: each term carries the f32
-//! rounding of its phase argument (`|theta| 2^-23` at most, the argument
+//! consecutive terms are summed in an f32 partial sum, then added to the
+//! (f32) memory, in input order. Precision contract: each term carries the
+//! f32 rounding of its phase argument (`|theta| 2^-23` at most, the argument
 //! being bounded by the caller to [`MAX_PHASE_F32`] via the tile size) plus
 //! ~2e-7 from the sincos and `O(n)` f32 ulp from the recurrence (runs are
 //! capped at [`MAX_RUN`] points); an f32 partial sum of `t` terms adds at
-//! most `t 2^-24` of its magnitude. Beyond `flush_terms` the sums are f64,
-//! so errors do not grow with the number of points beyond their random sum.
+//! most `t 2^-24` of its magnitude, and each addition to the memory rounds
+//! by at most `2^-24` of the memory's magnitude, so a memory that received
+//! `f` flushes carries a relative rounding of about `sqrt(f) 2^-24`
+//! (`f 2^-24` at worst).
 //!
 //! The loops over bins are written to vectorise: on x86-64 with AVX2 and
 //! FMA the same code is compiled a second time with those features (and
@@ -249,15 +251,15 @@ struct Partials {
 
 impl Partials {
     /// Adds slot `s`'s partial sums (block width `W`, `w` valid bins from
-    /// bin `start`) to the f64 memory and clears them.
+    /// bin `start`) to the memory and clears them.
     #[inline(always)]
-    fn flush<const W: usize>(&mut self, s: usize, start: usize, w: usize, out: &mut [&mut [f64]]) {
+    fn flush<const W: usize>(&mut self, s: usize, start: usize, w: usize, out: &mut [&mut [f32]]) {
         let (ar, ai) = self.acc[2 * s * W..2 * (s + 1) * W].split_at_mut(W);
         for (d, v) in out[2 * s][start..start + w].iter_mut().zip(&ar[..w]) {
-            *d += *v as f64;
+            *d += *v;
         }
         for (d, v) in out[2 * s + 1][start..start + w].iter_mut().zip(&ai[..w]) {
-            *d += *v as f64;
+            *d += *v;
         }
         ar.fill(0.0);
         ai.fill(0.0);
@@ -272,7 +274,7 @@ impl Partials {
         flush_terms: u32,
         start: usize,
         w: usize,
-        out: &mut [&mut [f64]],
+        out: &mut [&mut [f32]],
     ) {
         self.terms[s] += 1;
         if self.terms[s] >= flush_terms {
@@ -333,7 +335,7 @@ fn block_body<A: MulAdd, const W: usize>(
     origins: &[Origin],
     flush_terms: u32,
     partials: &mut Partials,
-    out: &mut [&mut [f64]],
+    out: &mut [&mut [f32]],
 ) {
     let w = W.min(a.len() - start);
     let (mut ab, mut bb) = ([0.0f32; W], [0.0f32; W]);
@@ -475,10 +477,10 @@ fn block_body<A: MulAdd, const W: usize>(
         }
         let slot = origin.slot as usize;
         for (d, v) in out[2 * slot][start..start + w].iter_mut().zip(&re[..w]) {
-            *d += *v as f64;
+            *d += *v;
         }
         for (d, v) in out[2 * slot + 1][start..start + w].iter_mut().zip(&im[..w]) {
-            *d += *v as f64;
+            *d += *v;
         }
         ss.fill(0.0);
         sc.fill(0.0);
@@ -493,7 +495,7 @@ fn runs_body<A: MulAdd>(
     runs: &[Run],
     origins: &[Origin],
     flush_terms: u32,
-    out: &mut [&mut [f64]],
+    out: &mut [&mut [f32]],
 ) {
     let n = a.len();
     let b = &b[..n];
@@ -540,8 +542,9 @@ simd_dispatch! {
     /// slices: `out[2 s]`, `out[2 s + 1]` are the real and imaginary parts
     /// of slot `s` for the bins of `a`, `b` (f32 rates). Ray by ray, run by
     /// run, in order; per slot, up to `flush_terms` (>= 1) consecutive terms
-    /// are summed in f32 before being added to the f64 memory (1: every
-    /// term goes straight to f64, so splitting a batch changes nothing).
+    /// are summed in a partial sum before being added to the memory (1:
+    /// every term goes straight to the memory, so splitting a batch changes
+    /// nothing).
     /// `origins` are the virtual origins the rays' `end_origin` fields
     /// index; their end points are added after the block's runs.
     pub(crate) fn add_runs / add_runs_on / runs_body(
@@ -551,7 +554,7 @@ simd_dispatch! {
         runs: &[Run],
         origins: &[Origin],
         flush_terms: u32,
-        out: &mut [&mut [f64]],
+        out: &mut [&mut [f32]],
     )
 }
 
@@ -611,9 +614,9 @@ mod tests {
                     runs: 0..2,
                     end_origin: None,
                 }];
-                let mut mem = vec![vec![0.5; n_bins]; 4];
+                let mut mem = vec![vec![0.5f32; n_bins]; 4];
                 {
-                    let mut out: Vec<&mut [f64]> = mem.iter_mut().map(|v| &mut v[..]).collect();
+                    let mut out: Vec<&mut [f32]> = mem.iter_mut().map(|v| &mut v[..]).collect();
                     add_runs_on(path, &a, &b, &rays, &runs, &[], 1, &mut out);
                 }
                 for k in 0..n_bins {
@@ -629,9 +632,9 @@ mod tests {
                     let f = |v: f32| v as f64;
                     let ph = f(a[k]) * (f(mid[0]) + o * f(quarter[0]))
                         + f(b[k]) * (f(mid[1]) + o * f(quarter[1]));
-                    let end_err = (mem[0][k] - 0.5 - ph.cos())
+                    let end_err = (mem[0][k] as f64 - 0.5 - ph.cos())
                         .abs()
-                        .max((mem[1][k] - 0.5 - ph.sin()).abs());
+                        .max((mem[1][k] as f64 - 0.5 - ph.sin()).abs());
                     let end_tol = 2e-7 + theta_of(k) * 1.2e-7 + 1e-8 * (n * n) as f64;
                     assert!(
                         end_err < end_tol,
@@ -643,9 +646,9 @@ mod tests {
                     // plus O(n) ulp of the sum from the recurrence.
                     let theta = theta_of(k);
                     let tol = n as f64 * (2e-7 + theta * 1.2e-7) + 1e-8 * (n * n) as f64;
-                    let err = (mem[2][k] - 0.5 - re)
+                    let err = (mem[2][k] as f64 - 0.5 - re)
                         .abs()
-                        .max((mem[3][k] - 0.5 - im).abs());
+                        .max((mem[3][k] as f64 - 0.5 - im).abs());
                     assert!(err < tol, "{path:?} n {n} bin {k}: err {err} > {tol}");
                     worst = worst.max(err / n as f64);
                 }
@@ -699,9 +702,9 @@ mod tests {
             .into_iter()
             .flat_map(|p| [(p, 1), (p, 2), (p, 64)])
         {
-            let mut mem = vec![vec![0.0; n_bins]; 6];
+            let mut mem = vec![vec![0.0f32; n_bins]; 6];
             {
-                let mut out: Vec<&mut [f64]> = mem.iter_mut().map(|v| &mut v[..]).collect();
+                let mut out: Vec<&mut [f32]> = mem.iter_mut().map(|v| &mut v[..]).collect();
                 add_runs_on(path, &a, &b, &rays, &runs, &[], flush, &mut out);
             }
             let mut want = vec![vec![0.0; n_bins]; 6];
@@ -723,7 +726,10 @@ mod tests {
             }
             assert!(mem[2].iter().chain(&mem[3]).all(|&v| v == 0.0));
             for (g, w) in mem.iter().flatten().zip(want.iter().flatten()) {
-                assert!((g - w).abs() < 2e-5, "{path:?}, flush {flush}: {g} vs {w}");
+                assert!(
+                    (*g as f64 - w).abs() < 2e-5,
+                    "{path:?}, flush {flush}: {g} vs {w}"
+                );
             }
         }
     }
@@ -823,9 +829,9 @@ mod tests {
         assert!(origins.len() < rays.len() - 1, "origins are shared");
         for path in SimdPath::available() {
             for flush in [1, 2, 64] {
-                let mut mem = vec![vec![0.25; n_bins]; 8];
+                let mut mem = vec![vec![0.25f32; n_bins]; 8];
                 {
-                    let mut out: Vec<&mut [f64]> = mem.iter_mut().map(|v| &mut v[..]).collect();
+                    let mut out: Vec<&mut [f32]> = mem.iter_mut().map(|v| &mut v[..]).collect();
                     add_runs_on(path, &a, &b, &rays, &runs, &origins, flush, &mut out);
                 }
                 let mut worst: f64 = 0.0;
@@ -840,9 +846,9 @@ mod tests {
                         }
                         // The f32 sums: t terms, at most t 2^-24 each.
                         tol += (points.len() * points.len()) as f64 * 6e-8;
-                        let err = (mem[2 * slot][k] - 0.25 - re)
+                        let err = (mem[2 * slot][k] as f64 - 0.25 - re)
                             .abs()
-                            .max((mem[2 * slot + 1][k] - 0.25 - im).abs());
+                            .max((mem[2 * slot + 1][k] as f64 - 0.25 - im).abs());
                         assert!(
                             err < tol,
                             "{path:?} flush {flush} slot {slot} bin {k}: {err} > {tol}"

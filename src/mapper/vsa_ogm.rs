@@ -25,7 +25,8 @@
 //!
 //! # Computation
 //!
-//! Memories are kept as half spectra (`K = D/2 + 1` complex bins, f64). A
+//! Memories are kept as half spectra (`K = D/2 + 1` complex bins, f32: the
+//! paper's memory size, see [`Mapper::memory_bytes`]). A
 //! tile's heatmap is `Re sum_k w_k F_k conj(A_ik) conj(B_jk) / (D ||M||)`
 //! with per-axis cell phasor tables `A_ik = e^{i phi^X_k c_i / l}`,
 //! `B_jk = e^{i phi^Y_k c_j / l}`: one real matrix product
@@ -58,19 +59,27 @@
 //! phasor per pair of tiles and end slot shared by several rays (its
 //! error is twice the free point's). Phasors and run sums are
 //! computed in f32 (`fastmath::sincos32`, see `vsa_kernels` for the error
-//! terms) and summed in f64 (scans: up to 64 run sums per memory in f32
-//! first; batches of points: each phasor added to the f64 memory in input
-//! order, so splitting a batch changes nothing). Precision contract: each
-//! point's phasor carries an absolute error of about `2e-7 + |phase| 2^-23`
-//! with `|phase| <= pi (q_x + q_y) res / l` (a doubled end point at
-//! `M = 1`: up to twice that, `2 (2e-7 + |phase_p| 2^-23) + 4e-7`);
-//! memories equal the f64 sums to ~1e-6 of the point count (tested: scan
-//! and flattened points agree to 2e-6, at `M = 1` to 1e-5 where memories
-//! hold only a few doubled points; heatmaps match a plain f64
-//! implementation to 1e-5 of their maximum). When a tile's phase range
-//! `pi (q_x + q_y) res / l` exceeds 400 rad (`fastmath::MAX_PHASE_F32`),
-//! both update paths use the f64 per-point kernel instead (accurate to
-//! ~1e-15 per phasor).
+//! terms) and added to the f32 memory (scans: up to 64 run sums per memory
+//! in an f32 partial sum first; batches of points: each phasor added to the
+//! memory in input order, so splitting a batch changes nothing).
+//!
+//! # Accuracy contract (f32 memories)
+//!
+//! Each point's phasor carries an absolute error of about
+//! `2e-7 + |phase| 2^-23` with `|phase| <= pi (q_x + q_y) res / l` (a
+//! doubled end point at `M = 1`: up to twice that,
+//! `2 (2e-7 + |phase_p| 2^-23) + 4e-7`), and each addition to a memory
+//! rounds by at most `2^-24` of the memory's magnitude, so memories equal
+//! the exact f64 sums to about `1e-6` of the point count plus
+//! `sqrt(f) 2^-24` of their magnitude after `f` additions. Tested: scan and
+//! flattened points agree to 2e-6 (at `M = 1` to 1e-5, where memories hold
+//! only a few doubled points); heatmaps are within 1e-5 of their maximum of
+//! a plain f64 implementation (`tests/vsa_ogm.rs`), and the standard
+//! drive's ROC AUC equals the f64 reference's to 3 digits. When a tile's
+//! phase range `pi (q_x + q_y) res / l` exceeds 400 rad
+//! (`fastmath::MAX_PHASE_F32`), both update paths use the f64 per-point
+//! kernel instead (accurate to ~1e-15 per phasor, summed in f64 per update
+//! and memory, then rounded once into the memory).
 
 use super::decode::{decode_grid, MAX_ENTROPY_RADIUS};
 use super::vsa_kernels::{self as kernels, Origin, Ray, Run, CHUNK, MAX_RUN};
@@ -93,8 +102,9 @@ const STATE_VERSION: u32 = 1;
 /// leave L1).
 const QUERY_BATCH: usize = 2;
 /// Scan updates sum up to this many run sums per slot in f32 before adding
-/// them to the f64 memory (relative rounding ~`SCAN_FLUSH_TERMS` 2^-24 of
-/// the partial sum at worst, ~8 2^-24 typically).
+/// them to the memory (relative rounding ~`SCAN_FLUSH_TERMS` 2^-24 of the
+/// partial sum at worst, ~8 2^-24 typically; fewer additions to the memory,
+/// whose own rounding then grows with the flushes, not the terms).
 const SCAN_FLUSH_TERMS: u32 = 64;
 /// Refuse configurations whose state would exceed this many bytes.
 const MAX_STATE_BYTES: usize = 1 << 32;
@@ -289,7 +299,7 @@ pub struct VsaOgm {
     query: QueryTables,
     /// Half spectra, group-major: group `g` at `[2 K g, 2 K (g + 1))`,
     /// real parts then imaginary parts.
-    memory: Vec<f64>,
+    memory: Vec<f32>,
     /// Whether group `g` has received points (its memory may be non-zero).
     filled: Vec<bool>,
     /// Cached tile heatmaps, `(q_x, q_y)` row-major per group.
@@ -437,7 +447,7 @@ impl VsaOgm {
     ///
     /// # Panics
     /// If `tile >= T^2`.
-    pub fn memory_spectrum(&self, occupied: bool, tile: usize) -> (&[f64], &[f64]) {
+    pub fn memory_spectrum(&self, occupied: bool, tile: usize) -> (&[f32], &[f32]) {
         assert!(tile < self.layout.n_tiles(), "tile out of range");
         let g = if occupied { 0 } else { self.layout.n_tiles() } + tile;
         let k = self.half();
@@ -472,7 +482,7 @@ impl VsaOgm {
     /// chunk boundaries do not depend on the thread count.
     fn apply_chunks<F>(&mut self, slots: &Slots, work_per_chunk: usize, work: F)
     where
-        F: Fn(usize, usize, &mut [&mut [f64]]) + Sync,
+        F: Fn(usize, usize, &mut [&mut [f32]]) + Sync,
     {
         let k = self.half();
         if slots.groups.is_empty() || k == 0 {
@@ -480,10 +490,10 @@ impl VsaOgm {
         }
         let n_chunks = k.div_ceil(CHUNK);
         // Per chunk, the slots' memory slices for its bins, in slot order.
-        let mut jobs: Vec<Vec<&mut [f64]>> = (0..n_chunks)
+        let mut jobs: Vec<Vec<&mut [f32]>> = (0..n_chunks)
             .map(|_| Vec::with_capacity(2 * slots.groups.len()))
             .collect();
-        let mut by_group: Vec<Option<&mut [f64]>> =
+        let mut by_group: Vec<Option<&mut [f32]>> =
             self.memory.chunks_mut(2 * k).map(Some).collect();
         for &g in &slots.groups {
             let (re, im) = by_group[g]
@@ -498,7 +508,7 @@ impl VsaOgm {
                 job.push(i);
             }
         }
-        let run = |(c, out): (usize, &mut Vec<&mut [f64]>)| {
+        let run = |(c, out): (usize, &mut Vec<&mut [f32]>)| {
             let c0 = c * CHUNK;
             work(c0, (c0 + CHUNK).min(k), out)
         };
@@ -784,7 +794,7 @@ impl VsaOgm {
         let seed = rd.u64()?;
         let dropped = rd.u64()?;
         let filled = rd.bytes()?;
-        let memory = rd.f64s()?;
+        let memory: Vec<f32> = rd.f64s()?.into_iter().map(|v| v as f32).collect();
         rd.finish()?;
         expect_eq("number of world bounds", bounds.len(), 4)?;
         let bad = |e: Error| Error::StateFormat(format!("stored parameters are invalid: {e}"));
@@ -869,9 +879,18 @@ impl Mapper for VsaOgm {
             // (`half()` reads `rate_x`, so it is cloned rather than taken.)
             let (rate_x, rate_y) = (self.rate_x.clone(), self.rate_y.clone());
             self.apply_chunks(&slots, CHUNK * located.len() * 2, |c0, c1, out| {
+                // Summed in f64 per slot, rounded once into the memory.
+                let (mut re, mut im) = (vec![0.0f64; c1 - c0], vec![0.0f64; c1 - c0]);
                 for (s, pts) in per_slot.iter().enumerate() {
-                    let (re, im) = out[2 * s..2 * s + 2].split_at_mut(1);
-                    kernels::add_points(&rate_x[c0..c1], &rate_y[c0..c1], pts, re[0], im[0]);
+                    re.fill(0.0);
+                    im.fill(0.0);
+                    kernels::add_points(&rate_x[c0..c1], &rate_y[c0..c1], pts, &mut re, &mut im);
+                    for (d, v) in out[2 * s].iter_mut().zip(&re) {
+                        *d += *v as f32;
+                    }
+                    for (d, v) in out[2 * s + 1].iter_mut().zip(&im) {
+                        *d += *v as f32;
+                    }
                 }
             });
         }
@@ -959,11 +978,12 @@ impl Mapper for VsaOgm {
         self.dropped = 0;
     }
 
-    /// `2 T^2 D` values of 8 bytes: the two memories per tile, each the
-    /// information of `D` reals (held as `D/2 + 1` complex f64 bins).
-    /// An f32 real-vector store, as in the public code, is half of this.
+    /// `2 T^2 D` values of 4 bytes: the two memories per tile, each the
+    /// information of `D` reals (held as `D/2 + 1` complex f32 bins, whose
+    /// bin 0 and, for even `D`, last bin are real), as the public code's
+    /// f32 real vectors.
     fn memory_bytes(&self) -> usize {
-        2 * self.layout.n_tiles() * self.config.dim * std::mem::size_of::<f64>()
+        2 * self.layout.n_tiles() * self.config.dim * std::mem::size_of::<f32>()
     }
 
     fn dropped_points(&self) -> u64 {
@@ -982,7 +1002,8 @@ impl Mapper for VsaOgm {
             .u64(self.config.seed)
             .u64(self.dropped);
         let filled: Vec<u8> = self.filled.iter().map(|&f| f as u8).collect();
-        st.bytes(&filled).f64s(&self.memory);
+        let memory: Vec<f64> = self.memory.iter().map(|&v| v as f64).collect();
+        st.bytes(&filled).f64s(&memory);
         st.finish(STATE_KIND, STATE_VERSION, w)
     }
 }

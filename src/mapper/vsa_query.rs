@@ -89,7 +89,7 @@ fn packed_width(k: usize) -> usize {
 
 /// Writes bins `(re[k], im[k])` rounded to f32 into the packed row `dst`
 /// (see the module docs); padding bins are zero.
-fn pack_row(re: &[f64], im: &[f64], dst: &mut [f32]) {
+fn pack_row<T: Copy + Into<f64>>(re: &[T], im: &[T], dst: &mut [f32]) {
     pack_weighted(re, im, None, dst);
 }
 
@@ -98,7 +98,12 @@ fn pack_row(re: &[f64], im: &[f64], dst: &mut [f32]) {
 /// (16 lane sums in a fixed order). Inlined into the vector builds, where
 /// the full blocks vectorise.
 #[inline(always)]
-fn pack_weighted(re: &[f64], im: &[f64], w: Option<&[f64]>, dst: &mut [f32]) -> f64 {
+fn pack_weighted<T: Copy + Into<f64>>(
+    re: &[T],
+    im: &[T],
+    w: Option<&[f64]>,
+    dst: &mut [f32],
+) -> f64 {
     let k = re.len();
     let ones = [1.0; BLOCK];
     let mut energy = [0.0f64; BLOCK];
@@ -111,7 +116,7 @@ fn pack_weighted(re: &[f64], im: &[f64], w: Option<&[f64]>, dst: &mut [f32]) -> 
             let (re, im) = (&re[k0..k0 + BLOCK], &im[k0..k0 + BLOCK]);
             let w = w.map_or(&ones[..], |w| &w[k0..k0 + BLOCK]);
             for lane in 0..BLOCK {
-                let (r, i) = (re[lane], im[lane]);
+                let (r, i): (f64, f64) = (re[lane].into(), im[lane].into());
                 energy[lane] += w[lane] * (r * r + i * i);
                 o_re[lane] = (w[lane] * r) as f32;
                 o_im[lane] = (w[lane] * i) as f32;
@@ -119,7 +124,7 @@ fn pack_weighted(re: &[f64], im: &[f64], w: Option<&[f64]>, dst: &mut [f32]) -> 
             continue;
         }
         for lane in 0..m {
-            let (r, i) = (re[k0 + lane], im[k0 + lane]);
+            let (r, i): (f64, f64) = (re[k0 + lane].into(), im[k0 + lane].into());
             let wk = w.map_or(1.0, |w| w[k0 + lane]);
             energy[lane] += wk * (r * r + i * i);
             o_re[lane] = (wk * r) as f32;
@@ -227,11 +232,12 @@ impl QueryScratch {
     }
 }
 
-/// One memory to query: its half spectrum `F = re + i im` (length `K`).
+/// One memory to query: its half spectrum `F = re + i im` (length `K`,
+/// f32 as the mapper stores it).
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct GroupSpectrum<'a> {
-    pub re: &'a [f64],
-    pub im: &'a [f64],
+    pub re: &'a [f32],
+    pub im: &'a [f32],
 }
 
 /// A vector of f32 lanes. All methods are `unsafe`: the caller must run on
@@ -715,8 +721,8 @@ mod tests {
     struct Case {
         k: usize,
         dim: f64,
-        f_re: Vec<f64>,
-        f_im: Vec<f64>,
+        f_re: Vec<f32>,
+        f_im: Vec<f32>,
         weights: Vec<f64>,
         tables: QueryTables,
         want: Vec<f64>,
@@ -733,8 +739,9 @@ mod tests {
 
     fn case(k: usize, qx: usize, qy: usize) -> Case {
         let wave = |i: usize, f: f64| (i as f64 * f).sin();
-        let f_re: Vec<f64> = (0..k).map(|i| wave(i, 0.37) * 30.0).collect();
-        let f_im: Vec<f64> = (0..k).map(|i| wave(i, 1.91) * 30.0).collect();
+        let f_re: Vec<f32> = (0..k).map(|i| (wave(i, 0.37) * 30.0) as f32).collect();
+        let f_im: Vec<f32> = (0..k).map(|i| (wave(i, 1.91) * 30.0) as f32).collect();
+        let (fr, fi) = (|i: usize| f_re[i] as f64, |i: usize| f_im[i] as f64);
         let a_re: Vec<f64> = (0..qx * k).map(|i| wave(i, 0.53)).collect();
         let a_im: Vec<f64> = (0..qx * k).map(|i| wave(i, 2.17)).collect();
         let b_re: Vec<f64> = (0..qy * k).map(|i| wave(i, 0.71)).collect();
@@ -745,7 +752,7 @@ mod tests {
             .collect();
         let dim = (2 * k.max(2) - 2) as f64;
         let n2: f64 = (0..k)
-            .map(|i| weights[i] * (f_re[i] * f_re[i] + f_im[i] * f_im[i]))
+            .map(|i| weights[i] * (fr(i) * fr(i) + fi(i) * fi(i)))
             .sum();
         let scale = 1.0 / (dim * (n2 / dim).sqrt());
         let mut want = vec![0.0; qx * qy];
@@ -753,7 +760,7 @@ mod tests {
             for j in 0..qy {
                 // Re sum_k w_k F_k conj(A_ik) conj(B_jk) / (D ||M||), in f64.
                 for kk in 0..k {
-                    let (gr, gi) = (weights[kk] * f_re[kk], weights[kk] * f_im[kk]);
+                    let (gr, gi) = (weights[kk] * fr(kk), weights[kk] * fi(kk));
                     let (ar, ai) = (a_re[i * k + kk], -a_im[i * k + kk]);
                     let (br, bi) = (b_re[j * k + kk], -b_im[j * k + kk]);
                     let (pr, pi) = (gr * ar - gi * ai, gr * ai + gi * ar);
@@ -849,8 +856,8 @@ mod tests {
                 // normalises to the same heatmap, exactly: scaling by 2 is
                 // exact) and with a reused scratch, the group gives
                 // bitwise the same result.
-                let zero = vec![0.0; k];
-                let (re2, im2): (Vec<f64>, Vec<f64>) = c
+                let zero = vec![0.0f32; k];
+                let (re2, im2): (Vec<f32>, Vec<f32>) = c
                     .f_re
                     .iter()
                     .zip(&c.f_im)

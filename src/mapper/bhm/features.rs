@@ -270,6 +270,21 @@ impl PointStencils {
         self.sx.len()
     }
 
+    /// `S_p = 1 + sum_m phi_m` of point `p`: the sum of all its features,
+    /// the bias included (`(sum_a u_a) (sum_b v_b)` for the hinges, the
+    /// features being separable).
+    #[inline]
+    pub fn feature_sum(&self, p: usize) -> f64 {
+        let (sx, sy) = (self.sx[p], self.sy[p]);
+        let u: f64 = self.wx[p * self.k..p * self.k + sx.len as usize]
+            .iter()
+            .sum();
+        let v: f64 = self.wy[p * self.k..p * self.k + sy.len as usize]
+            .iter()
+            .sum();
+        1.0 + u * v
+    }
+
     /// Calls `f(feature_index, phi)` for every hinge feature of point `p`
     /// (the bias, always 1, is not included).
     #[inline]

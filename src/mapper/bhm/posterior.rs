@@ -7,17 +7,48 @@
 //! ```text
 //! full:  Sigma^-1 = Sigma0^-1 + 2 sum_n lambda_n phi_n phi_n^T
 //!        mu       = Sigma (Sigma0^-1 mu0 + sum_n t_n phi_n)
-//! diag:  1/s_d    = 1/s0_d + 2 sum_n lambda_n phi_nd^2
-//!        mu_d     = s_d (mu0_d / s0_d + sum_n t_n phi_nd)
+//! diag:  1/s_d    = 1/s0_d + 2 sum_n lambda_n phi_nd S_n,  S_n = sum_d' phi_nd'
+//!        mu       ~ A^-1 (Sigma0^-1 mu0 + sum_n t_n phi_n),
+//!                   A = Sigma0^-1 + 2 sum_n lambda_n phi_n phi_n^T
 //! then   xi_n^2   = phi_n^T Sigma phi_n + (phi_n^T mu)^2
 //! ```
+//!
+//! The diagonal posterior differs from the public code's in both moments.
+//! The public code keeps only the diagonal of the precision, so every
+//! weight explains a point's evidence on its own: a point touching `F`
+//! overlapping features moves its own logit `phi_n^T mu` by about `F` times
+//! what it should, so with wide kernels on dense hinges (a 6 m length scale
+//! on 1 m hinges: up to ~6000 features per point) the logits run to +-1e3
+//! and the grid saturates.
+//!
+//! * Variances: the row sums of the full precision (bias included in
+//!   `S_n`). Because `2 sum_n lambda_n phi_n phi_n^T` has non-negative
+//!   entries, its row-sum diagonal bounds it from above (the difference is
+//!   a weighted graph Laplacian): the separable quadratic bound of the
+//!   likelihood's curvature. Where features barely overlap (`S_n ~ phi_nd`)
+//!   it equals the public code's diagonal.
+//! * Mean: the mode of the same fixed-`xi` objective as the full
+//!   covariance's (the diagonal prior plus the exact likelihood bound), by
+//!   at most [`CG_MAX_STEPS`] conjugate-gradient steps preconditioned with
+//!   that row-sum diagonal, from the row-sum solution `h / D` (each step:
+//!   one pass over the points' features to form `phi_n^T p`, one to scatter
+//!   them back), stopping at a residual of [`CG_TOLERANCE`] of the
+//!   right-hand side in the `D^-1` norm. The row-sum solution alone (zero
+//!   steps) is a kernel smoother of the labels: it cannot saturate (a
+//!   point's evidence is shared, so a region of consistent labels tends to
+//!   logits of `t / (2 lambda)`, +-2.2 at `xi = 1`), but with a 6 m kernel
+//!   it blurs a 2 m wide race track away (ROC AUC ~0.5 on observed cells);
+//!   the conjugate gradients recover the sharper mode that the full
+//!   covariance finds.
 //!
 //! The prior stays fixed through all iterations of one update (the public
 //! code overwrites it inside the loop and so counts the batch once per
 //! iteration). The first iteration uses `xi_n = 1`, as the public code does,
-//! so that a one-iteration update is a fixed-`xi` Gaussian update: its
-//! precision and information vector add up, and sequential one-iteration
-//! updates equal one batch update of all the data.
+//! so that a one-iteration full-covariance update is a fixed-`xi` Gaussian
+//! update: its precision and information vector add up, and sequential
+//! one-iteration updates equal one batch update of all the data. (The
+//! diagonal posterior forgets the correlations between updates, so for it
+//! this holds only approximately.)
 
 use super::band::ArrowBand;
 use super::features::{jj_lambda, FeatureMap, PointStencils, Span};
@@ -40,15 +71,16 @@ where
     }
 }
 
-/// Sum over points of `t_n phi_n` (information added by the batch, the same
-/// in every iteration). Serial in point order, so the sums are reproducible.
-fn information(fm: &FeatureMap, st: &PointStencils, targets: &[f64], d: usize) -> Vec<f64> {
-    let mut b = vec![0.0; d];
-    for (p, &t) in targets.iter().enumerate() {
-        b[0] += t;
-        st.for_each(fm, p, |i, phi| b[i] += t * phi);
+/// `f(p)` for every point, computed independently per point.
+fn per_point_value<F>(n: usize, f: F) -> Vec<f64>
+where
+    F: Fn(usize) -> f64 + Sync + Send,
+{
+    if n < PARALLEL_MIN_POINTS {
+        (0..n).map(f).collect()
+    } else {
+        (0..n).into_par_iter().with_min_len(1024).map(f).collect()
     }
-    b
 }
 
 /// `lambda(xi_n)` per point: `xi_n = 1` without moments (first iteration),
@@ -61,6 +93,172 @@ fn lambdas(moments: Option<&[(f64, f64)]>, n: usize) -> Vec<f64> {
             .map(|&(mu, var)| jj_lambda((var + mu * mu).sqrt()))
             .collect(),
     }
+}
+
+/// Points per chunk of [`scatter`]: fixed, so the sums' rounding does not
+/// depend on the thread count.
+const SUM_CHUNK_POINTS: usize = 4096;
+/// Conjugate-gradient steps per update and iteration of the diagonal
+/// posterior's mean, at most (see [`DiagPosterior::updated`]).
+pub(crate) const CG_MAX_STEPS: usize = 64;
+/// The conjugate gradients stop once the preconditioned residual norm
+/// `sqrt(r^T D^-1 r)` is below this fraction of the right-hand side's
+/// `sqrt(h^T D^-1 h)`.
+pub(crate) const CG_TOLERANCE: f64 = 1e-4;
+
+/// `sum_n c_n phi_n` (length `d`, bias included) with `c_n = coef(n)`.
+/// Points are summed in order within fixed chunks of [`SUM_CHUNK_POINTS`],
+/// each into its own partial sums over the range of features it touches;
+/// the chunks (in parallel when worth it) are then added in chunk order, so
+/// results are identical at any thread count.
+fn scatter(
+    fm: &FeatureMap,
+    st: &PointStencils,
+    d: usize,
+    coef: impl Fn(usize) -> f64 + Sync,
+) -> Vec<f64> {
+    let n = st.len();
+    let chunk = |c: usize| {
+        let points = c * SUM_CHUNK_POINTS..((c + 1) * SUM_CHUNK_POINTS).min(n);
+        let (mut lo, mut hi) = (d, 1);
+        for p in points.clone() {
+            let (sx, sy) = (st.sx[p], st.sy[p]);
+            if sx.len > 0 && sy.len > 0 {
+                lo = lo.min(fm.index(sx.start as usize, sy.start as usize));
+                let last = fm.index(
+                    (sx.start + sx.len - 1) as usize,
+                    (sy.start + sy.len - 1) as usize,
+                );
+                hi = hi.max(last + 1);
+            }
+        }
+        let lo = lo.min(hi);
+        let mut part = vec![0.0; hi - lo];
+        let mut bias = 0.0;
+        for p in points {
+            let c = coef(p);
+            bias += c;
+            st.for_each_row(fm, p, |row, u, wy| {
+                let cu = c * u;
+                for (x, &v) in part[row - lo..row - lo + wy.len()].iter_mut().zip(wy) {
+                    *x += cu * v;
+                }
+            });
+        }
+        (lo, bias, part)
+    };
+    let chunks = n.div_ceil(SUM_CHUNK_POINTS);
+    // ~1 ns per feature and point.
+    let work = SUM_CHUNK_POINTS * fm.max_span * fm.max_span;
+    let mut out = vec![0.0; d];
+    for (lo, bias, part) in crate::parallel::map_items(chunks, work, chunk) {
+        out[0] += bias;
+        for (x, v) in out[lo..lo + part.len()].iter_mut().zip(&part) {
+            *x += v;
+        }
+    }
+    out
+}
+
+/// `phi_p^T v` (bias included) of batch point `p`.
+fn gather(fm: &FeatureMap, st: &PointStencils, p: usize, v: &[f64]) -> f64 {
+    let mut s = v[0];
+    st.for_each_row(fm, p, |row, u, wy| {
+        let dot: f64 = wy
+            .iter()
+            .zip(&v[row..row + wy.len()])
+            .map(|(a, b)| a * b)
+            .sum();
+        s += u * dot;
+    });
+    s
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// The mean of the fixed-`xi` Gaussian update, the solution of
+/// `A w = h` with `A = Sigma0^-1 + 2 sum_n lambda_n phi_n phi_n^T` (the
+/// full precision; `Sigma0` the diagonal prior), by conjugate gradients
+/// preconditioned with the row-sum diagonal `diag` from `w` (the
+/// row-sum solution `h / diag`, or the previous iteration's mean), over the
+/// touched weights only, for at most [`CG_MAX_STEPS`] steps or until the
+/// residual falls below [`CG_TOLERANCE`] (see the `posterior` module docs).
+#[allow(clippy::too_many_arguments)]
+fn solve_mean(
+    fm: &FeatureMap,
+    st: &PointStencils,
+    lambda: &[f64],
+    prior_precision: &[f64],
+    diag: &[f64],
+    touched: &[bool],
+    h: &[f64],
+    mut w: Vec<f64>,
+) -> Vec<f64> {
+    let d = w.len();
+    let n = lambda.len();
+    // A v over the touched weights (zero elsewhere).
+    let apply = |v: &[f64]| {
+        let z = per_point_value(n, |p| 2.0 * lambda[p] * gather(fm, st, p, v));
+        let mut av = scatter(fm, st, d, |p| z[p]);
+        for i in 0..d {
+            av[i] = if touched[i] {
+                av[i] + prior_precision[i] * v[i]
+            } else {
+                0.0
+            };
+        }
+        av
+    };
+    let masked = |v: &mut Vec<f64>| {
+        for (x, &t) in v.iter_mut().zip(touched) {
+            if !t {
+                *x = 0.0;
+            }
+        }
+    };
+    let mut x = w.clone();
+    masked(&mut x);
+    let ax = apply(&x);
+    let mut r: Vec<f64> = (0..d)
+        .map(|i| if touched[i] { h[i] - ax[i] } else { 0.0 })
+        .collect();
+    let scale: f64 = (0..d)
+        .filter(|&i| touched[i])
+        .map(|i| h[i] * h[i] / diag[i])
+        .sum();
+    let mut z: Vec<f64> = (0..d).map(|i| r[i] / diag[i]).collect();
+    let mut rz = dot(&r, &z);
+    let mut p = z.clone();
+    for _ in 0..CG_MAX_STEPS {
+        if !(rz > CG_TOLERANCE * CG_TOLERANCE * scale) {
+            break;
+        }
+        let q = apply(&p);
+        let pq = dot(&p, &q);
+        if !(pq > 0.0) {
+            break;
+        }
+        let alpha = rz / pq;
+        for i in 0..d {
+            x[i] += alpha * p[i];
+            r[i] -= alpha * q[i];
+            z[i] = r[i] / diag[i];
+        }
+        let rz_next = dot(&r, &z);
+        let beta = rz_next / rz;
+        rz = rz_next;
+        for i in 0..d {
+            p[i] = z[i] + beta * p[i];
+        }
+    }
+    for i in 0..d {
+        if touched[i] {
+            w[i] = x[i];
+        }
+    }
+    w
 }
 
 /// Mean and marginal variances of a diagonal Gaussian over the `M + 1`
@@ -90,47 +288,41 @@ impl DiagPosterior {
     ) -> DiagPosterior {
         let d = self.mean.len();
         let n = targets.len();
-        // First iteration (xi = 1): the information vector b (the same in
-        // every iteration) and the precision increments a in one pass.
-        let mut b = vec![0.0; d];
-        let mut a = vec![0.0; d];
-        let l1 = jj_lambda(1.0);
-        for (p, &t) in targets.iter().enumerate() {
-            b[0] += t;
-            a[0] += l1;
-            st.for_each_row(fm, p, |row, u, wy| {
-                let end = row + wy.len();
-                for ((bi, ai), &v) in b[row..end].iter_mut().zip(&mut a[row..end]).zip(wy) {
-                    let phi = u * v;
-                    *bi += t * phi;
-                    *ai += l1 * (phi * phi);
-                }
-            });
-        }
+        let b = scatter(fm, st, d, |p| targets[p]);
+        let prior_precision: Vec<f64> = self.var.iter().map(|v| 1.0 / v).collect();
+        // h = Sigma0^-1 mu0 + b, the same in every iteration.
+        let h: Vec<f64> = (0..d)
+            .map(|i| prior_precision[i] * self.mean[i] + b[i])
+            .collect();
+        let mut lambda = vec![jj_lambda(1.0); n];
         let mut post = self.clone();
         for it in 0..iterations {
             if it > 0 {
                 let moments = per_point(n, |p| post.point_moments(fm, st, p));
-                let lambda = lambdas(Some(&moments), n);
-                a.iter_mut().for_each(|v| *v = 0.0);
-                for (p, &l) in lambda.iter().enumerate() {
-                    a[0] += l;
-                    st.for_each_row(fm, p, |row, u, wy| {
-                        for (ai, &v) in a[row..row + wy.len()].iter_mut().zip(wy) {
-                            let phi = u * v;
-                            *ai += l * (phi * phi);
-                        }
-                    });
-                }
+                lambda = lambdas(Some(&moments), n);
             }
+            let a = scatter(fm, st, d, |p| lambda[p] * st.feature_sum(p));
+            // Weights no point touches keep their prior bit for bit.
+            let touched: Vec<bool> = (0..d).map(|i| a[i] > 0.0 || b[i] != 0.0).collect();
+            let diag: Vec<f64> = (0..d).map(|i| prior_precision[i] + 2.0 * a[i]).collect();
             for i in 0..d {
-                // Weights no point touches keep their prior bit for bit.
-                if a[i] > 0.0 || b[i] != 0.0 {
-                    let var = 1.0 / (1.0 / self.var[i] + 2.0 * a[i]);
-                    post.var[i] = var;
-                    post.mean[i] = var * (self.mean[i] / self.var[i] + b[i]);
+                if touched[i] {
+                    post.var[i] = 1.0 / diag[i];
+                    if it == 0 {
+                        post.mean[i] = h[i] / diag[i];
+                    }
                 }
             }
+            post.mean = solve_mean(
+                fm,
+                st,
+                &lambda,
+                &prior_precision,
+                &diag,
+                &touched,
+                &h,
+                post.mean,
+            );
         }
         post
     }
@@ -339,7 +531,7 @@ impl FullPosterior {
     ) -> Result<FullPosterior> {
         let d = self.mean.len();
         let n = targets.len();
-        let info = DVector::from_vec(information(fm, st, targets, d));
+        let info = DVector::from_vec(scatter(fm, st, d, |p| targets[p]));
         let h = &self.precision * &self.mean + info;
         let mut moments: Option<Vec<(f64, f64)>> = None;
         let mut result = None;

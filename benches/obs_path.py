@@ -1,0 +1,119 @@
+"""Where a mapped observation step goes: the pieces of
+``OccupancyGridObservation.step`` for MarsExplorer and the race car, each
+timed on its own over the same trajectory, next to the wrapper's end to end.
+
+Rows (median over the steps, ms):
+
+* ``env.step``: the bare env step (no mapper);
+* ``wrapper.step``: the wrapped env's step, end to end (env step included);
+* ``obs path``: ``wrapper.step - env.step``, the whole observation step;
+* ``lidar_scan``: the env's scan as the wrapper reads it;
+* ``update_scan``: the mapper update of that scan;
+* ``grid``: the grid read after the update;
+* ``update + grid``: the two together (the wrapper's ``ogm_latency_s``).
+
+Usage: ``.venv/bin/python benches/obs_path.py [--steps N] [--mapper vsa]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+from typing import Any, Callable
+
+import numpy as np
+
+import spikemap
+from spikemap.envs.mars import MarsExplorerEnv
+from spikemap.envs.racecar import RACECAR_MAPPER_SETTINGS, RaceCarEnv
+from spikemap.wrappers import OccupancyGridObservation
+
+
+def median_ms(samples: list[float]) -> float:
+    return 1e3 * statistics.median(samples)
+
+
+def timed(fn: Callable[[], Any]) -> tuple[Any, float]:
+    t0 = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - t0
+
+
+def step(env: Any, action: Any) -> None:
+    """One step, resetting at episode end (the reset is not timed apart)."""
+    _, _, terminated, truncated, _ = env.step(action)
+    if terminated or truncated:
+        env.reset()
+
+
+def profile(label: str, make_env: Callable[[], Any], action: Callable[[int], Any],
+            mapper: str, kwargs: dict[str, Any], steps: int) -> None:
+    # One trajectory: the same actions for the bare and the wrapped env.
+    bare = make_env()
+    bare.reset(seed=0)
+    t_env = []
+    for i in range(steps):
+        _, dt = timed(lambda: step(bare, action(i)))
+        t_env.append(dt)
+    wrapped = OccupancyGridObservation(make_env(), mapper, **kwargs)
+    wrapped.reset(seed=0)
+    t_wrap = []
+    for i in range(steps):
+        _, dt = timed(lambda: step(wrapped, action(i)))
+        t_wrap.append(dt)
+    # The pieces, on a fresh mapper over the same trajectory.
+    env = make_env()
+    env.reset(seed=0)
+    base = env.unwrapped
+    m = OccupancyGridObservation(make_env(), mapper, **kwargs).mapper
+    m.reset()
+    t_scan, t_upd, t_grid = [], [], []
+    for i in range(steps):
+        step(env, action(i))
+        scan, dt = timed(base.lidar_scan)
+        t_scan.append(dt)
+        _, dt = timed(lambda: m.update_scan(scan.ranges, scan.angles, scan.max_range,
+                                            int(base.lidar_interpolation), scan.pose))
+        t_upd.append(dt)
+        _, dt = timed(m.grid)
+        t_grid.append(dt)
+    both = [a + b for a, b in zip(t_upd, t_grid)]
+    env_ms, wrap_ms = median_ms(t_env), median_ms(t_wrap)
+    rows = [
+        ("env.step", env_ms),
+        ("wrapper.step", wrap_ms),
+        ("obs path (wrapper - env)", wrap_ms - env_ms),
+        ("lidar_scan", median_ms(t_scan)),
+        ("update_scan", median_ms(t_upd)),
+        ("grid", median_ms(t_grid)),
+        ("update + grid", median_ms(both)),
+    ]
+    for name, ms in rows:
+        print(f"| {label} | {mapper} | {name} | {ms:.4f} |")
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--steps", type=int, default=300)
+    p.add_argument("--mapper", default="vsa")
+    args = p.parse_args()
+    print(f"spikemap {spikemap.__version__}, {os.cpu_count()} CPUs, "
+          f"RAYON_NUM_THREADS={os.environ.get('RAYON_NUM_THREADS', 'unset')}, "
+          f"load {os.getloadavg()[0]:.2f}, {args.steps} steps")
+    print()
+    print("| env | mapper | piece | median ms |")
+    print("|---|---|---|---|")
+    moves = np.random.default_rng(0).integers(0, 4, size=args.steps)
+    profile("MarsExplorer level 1", lambda: MarsExplorerEnv(level=1), lambda i: int(moves[i]),
+            args.mapper, {}, args.steps)
+    drive = np.array([0.05, 0.3], np.float32)
+    profile("race car (procedural)", lambda: RaceCarEnv(), lambda i: drive, args.mapper,
+            dict(RACECAR_MAPPER_SETTINGS.get(args.mapper, {})), args.steps)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
