@@ -30,7 +30,9 @@
 //! * Mean: the mode of the same fixed-`xi` objective as the full
 //!   covariance's (the diagonal prior plus the exact likelihood bound), by
 //!   at most [`CG_MAX_STEPS`] conjugate-gradient steps preconditioned with
-//!   that row-sum diagonal, from the row-sum solution `h / D` (each step:
+//!   that row-sum diagonal, from the row-sum solution `h / D`, when the
+//!   batch's features overlap (mean `S_n` above [`CG_MIN_OVERLAP`]; else
+//!   the row-sum solution is the mean) (each step:
 //!   one pass over the points' features to form `phi_n^T p`, one to scatter
 //!   them back), stopping at a residual of [`CG_TOLERANCE`] of the
 //!   right-hand side in the `D^-1` norm. The row-sum solution alone (zero
@@ -101,6 +103,12 @@ const SUM_CHUNK_POINTS: usize = 4096;
 /// Conjugate-gradient steps per update and iteration of the diagonal
 /// posterior's mean, at most (see [`DiagPosterior::updated`]).
 pub(crate) const CG_MAX_STEPS: usize = 64;
+/// The conjugate gradients run only when a batch's mean feature sum `S_n`
+/// (bias included) exceeds this: below it features barely overlap (at the
+/// defaults, gamma 6 on 1 m hinges, `S_n` lies in [1, 2]) and the row-sum
+/// solution is kept, at the cost of one update's passes instead of up to
+/// `2 CG_MAX_STEPS` more.
+pub(crate) const CG_MIN_OVERLAP: f64 = 2.5;
 /// The conjugate gradients stop once the preconditioned residual norm
 /// `sqrt(r^T D^-1 r)` is below this fraction of the right-hand side's
 /// `sqrt(h^T D^-1 h)`.
@@ -295,6 +303,7 @@ impl DiagPosterior {
             .map(|i| prior_precision[i] * self.mean[i] + b[i])
             .collect();
         let mut lambda = vec![jj_lambda(1.0); n];
+        let overlap = (0..n).map(|p| st.feature_sum(p)).sum::<f64>() / n.max(1) as f64;
         let mut post = self.clone();
         for it in 0..iterations {
             if it > 0 {
@@ -313,16 +322,18 @@ impl DiagPosterior {
                     }
                 }
             }
-            post.mean = solve_mean(
-                fm,
-                st,
-                &lambda,
-                &prior_precision,
-                &diag,
-                &touched,
-                &h,
-                post.mean,
-            );
+            if overlap > CG_MIN_OVERLAP {
+                post.mean = solve_mean(
+                    fm,
+                    st,
+                    &lambda,
+                    &prior_precision,
+                    &diag,
+                    &touched,
+                    &h,
+                    post.mean,
+                );
+            }
         }
         post
     }
