@@ -314,15 +314,18 @@ impl DiagPosterior {
             // Weights no point touches keep their prior bit for bit.
             let touched: Vec<bool> = (0..d).map(|i| a[i] > 0.0 || b[i] != 0.0).collect();
             let diag: Vec<f64> = (0..d).map(|i| prior_precision[i] + 2.0 * a[i]).collect();
+            let solve = overlap > CG_MIN_OVERLAP;
             for i in 0..d {
                 if touched[i] {
                     post.var[i] = 1.0 / diag[i];
-                    if it == 0 {
+                    // The row-sum solution: the mean without conjugate
+                    // gradients, and their start in the first iteration.
+                    if it == 0 || !solve {
                         post.mean[i] = h[i] / diag[i];
                     }
                 }
             }
-            if overlap > CG_MIN_OVERLAP {
+            if solve {
                 post.mean = solve_mean(
                     fm,
                     st,
