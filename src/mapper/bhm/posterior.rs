@@ -240,12 +240,14 @@ fn solve_mean(
     let mut rz = dot(&r, &z);
     let mut p = z.clone();
     for _ in 0..CG_MAX_STEPS {
-        if !(rz > CG_TOLERANCE * CG_TOLERANCE * scale) {
+        // (Also stops on NaN.)
+        let limit = CG_TOLERANCE * CG_TOLERANCE * scale;
+        if rz.partial_cmp(&limit) != Some(std::cmp::Ordering::Greater) {
             break;
         }
         let q = apply(&p);
         let pq = dot(&p, &q);
-        if !(pq > 0.0) {
+        if pq.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
             break;
         }
         let alpha = rz / pq;
