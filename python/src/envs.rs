@@ -5,6 +5,7 @@ use crate::errors::{invalid_parameter, shape_error, to_py};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray2};
 use pyo3::prelude::*;
 use spikemap::envs::{Action, LayoutKind, MarsConfig, MarsExplorer, MarsReward};
+use spikemap_python_macros::guarded;
 
 fn non_negative(name: &str, value: i64) -> PyResult<usize> {
     usize::try_from(value)
@@ -19,6 +20,7 @@ pub struct PyMarsExplorer {
     inner: MarsExplorer,
 }
 
+#[guarded]
 #[pymethods]
 impl PyMarsExplorer {
     /// Either `level` (1, 5, 10: the paper's sides with the original
@@ -289,6 +291,7 @@ impl PyMarsExplorer {
 }
 
 /// Map side of one of the seed paper's MarsExplorer levels (1, 5, 10).
+#[guarded]
 #[pyfunction]
 fn mars_level_size(level: i64) -> PyResult<usize> {
     let level = u32::try_from(level)

@@ -48,7 +48,7 @@ def test_a_huge_resolution_gives_a_one_cell_grid() -> None:
 # Binding files whose functions are not yet wrapped by #[guarded]: their
 # panics still surface as PanicException and their integer arguments as
 # OverflowError. Remove a file from this set when it is converted.
-UNGUARDED_FILES = {"envs.rs"}
+UNGUARDED_FILES: set[str] = set()
 
 
 def test_every_binding_function_is_guarded() -> None:
