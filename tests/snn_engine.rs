@@ -511,8 +511,9 @@ fn bad_parameters_give_typed_errors() {
         b.set_noise(
             src,
             Noise {
-                jitter_steps: 200,
-                drop_prob: 0.0
+                // 20 ms = 200 steps of 0.1 ms: past the 500-step cap with delay 400.
+                jitter_ms: 20.0,
+                ..Noise::default()
             }
         ),
         Err(Error::InvalidParameter { .. })
