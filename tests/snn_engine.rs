@@ -203,6 +203,8 @@ fn jitter_is_uniform_in_range_and_dropout_has_the_given_rate() {
 fn sparse_dense_and_one_to_one_deliver_the_same() {
     let run = |conn: Connectivity, w: Weights, d: Delays| {
         let mut b = NetworkBuilder::new(0.1).unwrap();
+        // One mode for all three (Auto would pick the clock for the dense one).
+        b.mode(spikemap::snn::Mode::Clock);
         let src = b
             .add_population(
                 "src",
@@ -511,7 +513,7 @@ fn bad_parameters_give_typed_errors() {
         b.set_noise(
             src,
             Noise {
-                // 20 ms = 200 steps of 0.1 ms: past the 500-step cap with delay 400.
+                // 20 ms = 200 steps of 0.1 ms: delay 500 plus 200 passes the 600-step cap.
                 jitter_ms: 20.0,
                 ..Noise::default()
             }

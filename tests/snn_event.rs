@@ -286,7 +286,8 @@ fn event_mode_skips_work_and_counts_it() {
     // Event mode: 8 source spikes and the resonators' spikes (the kick,
     // 0.2 rad before the crossing, lands in the step of the first spike).
     assert_eq!(st.updates(), 8 + fired);
-    assert!(st.active_steps < 100 * P / 2);
+    // Eight firing positions a cycle of 16 steps (plus cycle 0's kicks).
+    assert!(st.active_steps <= 100 * P / 2 + 8, "{}", st.active_steps);
 }
 
 #[test]

@@ -399,10 +399,18 @@ impl SpikingVsaOgm {
             record_spikes: false,
         };
         // Sizes against what the file holds before the network is built.
-        let groups = 2 * config.vsa.tiles.saturating_mul(config.vsa.tiles);
+        let groups = config
+            .vsa
+            .tiles
+            .saturating_mul(config.vsa.tiles)
+            .saturating_mul(2);
         let k = half_len(config.vsa.dim);
         expect_eq("group count", filled.len(), groups)?;
-        expect_eq("memory length", memory.len(), groups.saturating_mul(2 * k))?;
+        expect_eq(
+            "memory length",
+            memory.len(),
+            groups.saturating_mul(k).saturating_mul(2),
+        )?;
         let mut m = SpikingVsaOgm::new(spec, config).map_err(bad)?;
         if memory.iter().any(|v| !v.is_finite()) || filled.iter().any(|&f| f > 1) {
             return Err(Error::StateFormat("memory holds invalid values".into()));
