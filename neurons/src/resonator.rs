@@ -246,7 +246,7 @@ impl NeuronModel for Resonator {
 
     fn next_spike(&self, s: &ResonatorState, index: usize, from: u64) -> Option<u64> {
         let amp = s.re.hypot(s.im);
-        if s.gate <= 0.0 || !(amp > 0.0) || !amp.is_finite() || self.angle <= 0.0 {
+        if s.gate <= 0.0 || amp == 0.0 || !amp.is_finite() || self.angle <= 0.0 {
             return None;
         }
         // The step's own test on the state the engine will have at `from + j`.
