@@ -200,10 +200,23 @@ def test_a_large_file_is_refused_by_its_magic_without_being_read(tmp_path: Path)
     out = run_isolated(
         f"""
         import resource, spikemap
+
+        def peak_kib():
+            # VmHWM belongs to this process image; ru_maxrss can carry the
+            # forking parent's peak across exec on Linux.
+            try:
+                with open("/proc/self/status") as f:
+                    for line in f:
+                        if line.startswith("VmHWM:"):
+                            return int(line.split()[1])
+            except OSError:
+                pass
+            return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
         try:
             spikemap.VsaOgm.load({str(path)!r})
         except spikemap.StateFileError as e:
-            print("magic" in str(e), resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+            print("magic" in str(e), peak_kib())
         """
     )
     ok, peak_kib = out.split()
