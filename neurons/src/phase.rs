@@ -49,6 +49,16 @@ pub fn next_at_position(from: u64, position: u64, steps_per_cycle: u64) -> u64 {
     from + (position + steps_per_cycle - x) % steps_per_cycle
 }
 
+/// First step `n >= from` at cycle position `target` for a state variable
+/// holding a whole position in `[0, P)`; `None` for a negative (unset) or
+/// non-whole target.
+pub fn next_at_target(target: f64, from: u64, steps_per_cycle: u64) -> Option<u64> {
+    if target < 0.0 || target >= steps_per_cycle as f64 || target.fract() != 0.0 {
+        return None;
+    }
+    Some(next_at_position(from, target as u64, steps_per_cycle))
+}
+
 /// Synaptic delay (steps, in `[1, P]`) that shifts a phase by `phase`
 /// cycles: `round(phase P) mod P`, with 0 replaced by a whole cycle `P`
 /// (delays are at least one step, and a whole cycle is the same phase).

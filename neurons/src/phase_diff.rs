@@ -125,13 +125,6 @@ impl NeuronModel for PhaseDiff {
     }
 
     fn next_spike(&self, s: &PhaseDiffState, _index: usize, from: u64) -> Option<u64> {
-        if s.target < 0.0 || s.target >= self.steps as f64 || s.target.fract() != 0.0 {
-            return None;
-        }
-        Some(crate::phase::next_at_position(
-            from,
-            s.target as u64,
-            self.steps,
-        ))
+        crate::phase::next_at_target(s.target, from, self.steps)
     }
 }
