@@ -27,7 +27,8 @@ examples: $(EXT_STAMP)
 	$(PY) examples/spiking_rasters.py --out out/examples
 
 bench: $(EXT_STAMP)
-	cargo bench --bench mappers
+	cargo bench --bench vsa
+	cargo bench --bench bhm
 	$(PY) benches/compare.py
 	OPENBLAS_NUM_THREADS=1 $(PY) benches/cuba.py
 	cargo bench --bench mars_env
