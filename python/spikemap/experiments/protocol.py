@@ -6,7 +6,7 @@ runs (``train`` then its evaluation), plus one random-policy baseline per
 level or track when ``eval.random_baseline`` is true::
 
     name = "mars_full"
-    tracks_dir = "../../shared/data/tracks"   # race car; relative to this file
+    tracks_dir = "tracks"   # race-car maps; relative to this file (or --tracks-dir)
 
     [[experiment]]
     name = "mars"
