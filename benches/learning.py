@@ -33,6 +33,8 @@ from typing import Any, Callable, Optional
 
 import numpy as np
 
+from spikemap.experiments.protocol import PAPER_GAMMAS, PAPER_LRS
+
 #: Learning configs: overrides of :class:`spikemap.rl.TrainConfig`.
 #: ``paper`` is the paper's stated protocol (SB3 PPO defaults, the paper's
 #: CNN without padding, gamma 0.99, lr 3e-4); the others change one thing
@@ -50,6 +52,22 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "vsa_ls1": {"mapper_kwargs": {"length_scale": 1.0}},
     "tuned": {"cnn_padding": 1, "normalize_reward": True, "ppo_kwargs": {"ent_coef": 0.01}},
 }
+
+
+def paper_config_name(gamma: float, lr: float) -> str:
+    """Name of the paper's (gamma, lr) config, as ``spikemap sweep`` names runs.
+
+    >>> paper_config_name(0.95, 3e-4)
+    'g0.95-lr3.00e-04'
+    """
+    return f"g{gamma:g}-lr{lr:.2e}"
+
+
+# The paper's nine configs (its gammas x lrs, from the sweep protocol), each
+# otherwise the paper's protocol; ``paper`` is the one that is SB3's default.
+CONFIGS.update(
+    {paper_config_name(g, lr): {"gamma": g, "lr": lr} for g in PAPER_GAMMAS for lr in PAPER_LRS}
+)
 
 #: The eval layouts: reset seeds EVAL_SEED .. EVAL_SEED + EVAL_LAYOUTS - 1.
 EVAL_SEED = 1000
