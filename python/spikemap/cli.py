@@ -33,17 +33,21 @@ class Command:
     help: str
     add_arguments: Callable[[argparse.ArgumentParser], None]
     run: Callable[[argparse.Namespace], int]
+    #: Python keywords of the called API that an option sets under another
+    #: name (keyword -> the option's ``dest``), so errors name the flag.
+    keywords: tuple[tuple[str, str], ...] = ()
 
 
 #: Subcommands by name, in the order ``--help`` lists them.
 COMMANDS: dict[str, Command] = {}
 
 
-def command(name: str, help: str, run: Callable[[argparse.Namespace], int]):
+def command(name: str, help: str, run: Callable[[argparse.Namespace], int],
+            keywords: Optional[dict[str, str]] = None):
     """Decorator registering ``add_arguments`` as subcommand ``name``."""
 
     def register(add_arguments: Callable[[argparse.ArgumentParser], None]):
-        COMMANDS[name] = Command(help, add_arguments, run)
+        COMMANDS[name] = Command(help, add_arguments, run, tuple((keywords or {}).items()))
         return add_arguments
 
     return register
@@ -150,10 +154,14 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     from spikemap.evaluation import evaluate, evaluate_random
     from spikemap.rl import load_run_config
 
+    from spikemap import InvalidParameterError
+
     log = None if args.quiet else print
+    config = load_run_config(args.run)
+    if args.stall_seconds is not None and config.env != "racecar":
+        raise InvalidParameterError("--stall-seconds applies to race-car runs only")
     stall = {} if args.stall_seconds is None else {"stall_timeout_s": args.stall_seconds}
     if args.random_policy:
-        config = load_run_config(args.run)
         result = evaluate_random(config, args.run, args.episodes, args.seed, track=args.track,
                                  log=log, **stall)
     else:
@@ -173,7 +181,7 @@ def _run_evaluate(args: argparse.Namespace) -> int:
 
 
 @command("evaluate", "Evaluate a trained run on unseen layouts (MarsExplorer) or starts (race car).",
-         _run_evaluate)
+         _run_evaluate, keywords={"stall_timeout_s": "stall_seconds"})
 def _evaluate_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--run", required=True, help="run folder written by `spikemap train`")
     p.add_argument("--layouts", "--starts", dest="episodes", type=int, default=None,
@@ -271,8 +279,10 @@ def build_parser() -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=cmd.help, description=cmd.help,
                            formatter_class=_HelpFormatter)
         cmd.add_arguments(p)
-        flags = {a.dest: a.option_strings[-1] for a in p._actions
-                 if a.option_strings and a.dest != "help"}
+        # An option with several long names is named by all of them.
+        flags = {a.dest: "/".join(s for s in a.option_strings if s.startswith("--"))
+                 for a in p._actions if a.option_strings and a.dest != "help"}
+        flags.update({kw: flags[dest] for kw, dest in cmd.keywords})
         p.set_defaults(_handler=cmd.run, _flags=flags)
     return parser
 
@@ -298,10 +308,13 @@ def with_flags(message: str, flags: dict[str, str]) -> str:
         >>> with_flags("pass tracks_dir=, or track='procedural'",
         ...            {"tracks_dir": "--tracks-dir", "track": "--track"})
         "pass --tracks-dir, or --track 'procedural'"
+        >>> with_flags("seed=-1: evaluation seeds -1..23 include the training seeds [0]",
+        ...            {"seed": "--seed"})
+        '--seed -1: evaluation seeds -1..23 include the training seeds [0]'
     """
     for dest, flag in sorted(flags.items(), key=lambda kv: -len(kv[0])):
         name = rf"(?<![\w.-]){re.escape(dest)}"
-        message = re.sub(name + r"=(?=['\"\w])", flag + " ", message)
+        message = re.sub(name + r"=(?=[^\s,;)])", flag + " ", message)
         message = re.sub(name + "=", flag, message)
         message = re.sub(name + r"(?= (must|applies|may) )", flag, message)
     return message

@@ -96,10 +96,7 @@ def run_episodes(
     ``policy(obs) -> action`` (None: uniformly random actions, seeded by
     ``seed``). Returns the result dict (without ``"file"``) and, with
     ``render``, the first episode's trajectory (else None)."""
-    from spikemap import InvalidParameterError
-
-    if episodes < 1:
-        raise InvalidParameterError(f"episodes must be >= 1, got {episodes}")
+    _check_args(config, episodes, track, stall_timeout_s)
     racecar = config.env == "racecar"
     env_kwargs: dict[str, Any] = {"stall_timeout_s": stall_timeout_s} if racecar else {}
     # A random policy reads no observation: skip the mapper's work.
@@ -182,18 +179,16 @@ def evaluate(
 
     Raises:
         spikemap.InvalidParameterError: for ``episodes < 1``, seeds that
-            overlap the training seeds, or a track given for MarsExplorer.
+            overlap the training seeds, a track or a stall time other than
+            the default given for MarsExplorer, or ``stall_timeout_s <= 0``.
         FileNotFoundError: when ``run`` has no trained model.
     """
     from stable_baselines3 import PPO
 
-    from spikemap import InvalidParameterError
-
     config = load_run_config(run)
     episodes = DEFAULT_EPISODES[config.env] if episodes is None else episodes
+    _check_args(config, episodes, track, stall_timeout_s)
     _check_seeds(config, seed, episodes)
-    if track is not None and config.env != "racecar":
-        raise InvalidParameterError("track applies to race-car runs only")
     model_path = Path(run) / "model.zip"
     if not model_path.exists():
         raise FileNotFoundError(f"{model_path} does not exist: train the run first")
@@ -238,16 +233,31 @@ def _without_mapper(config: TrainConfig) -> TrainConfig:
     return dataclasses.replace(config, mapper="none", mapper_kwargs={})
 
 
-def _check_seeds(config: TrainConfig, seed: int, episodes: int) -> None:
+def _check_args(
+    config: TrainConfig, episodes: int, track: Optional[str], stall_timeout_s: Optional[float]
+) -> None:
     from spikemap import InvalidParameterError
 
     if episodes < 1:
         raise InvalidParameterError(f"episodes must be >= 1, got {episodes}")
+    if config.env != "racecar":
+        if track is not None:
+            raise InvalidParameterError("track applies to race-car runs only")
+        if stall_timeout_s != STALL_TIMEOUT_S:
+            raise InvalidParameterError("stall_timeout_s applies to race-car runs only")
+    elif stall_timeout_s is not None and not stall_timeout_s > 0:
+        raise InvalidParameterError(f"stall_timeout_s must be > 0 or None, got {stall_timeout_s}")
+
+
+def _check_seeds(config: TrainConfig, seed: int, episodes: int) -> None:
+    from spikemap import InvalidParameterError
+
     train_seeds = config.training_seeds()
     overlap = sorted(set(range(seed, seed + episodes)) & set(train_seeds))
     if overlap:
         raise InvalidParameterError(
-            f"evaluation seeds {seed}..{seed + episodes - 1} include training seeds {overlap}"
+            f"seed={seed}: evaluation seeds {seed}..{seed + episodes - 1} include the "
+            f"training seeds {overlap}"
         )
 
 

@@ -433,8 +433,15 @@ def _versions() -> dict[str, str]:
 
 
 def load_run_config(run: Union[str, Path]) -> TrainConfig:
-    """The :class:`TrainConfig` a run folder was trained with."""
-    summary = json.loads((Path(run) / "config.json").read_text())
+    """The :class:`TrainConfig` a run folder was trained with.
+
+    Raises:
+        FileNotFoundError: when ``run`` has no ``config.json``.
+    """
+    path = Path(run) / "config.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"{run} is not a run folder (no config.json from `spikemap train`)")
+    summary = json.loads(path.read_text())
     config = summary["config"]
     if config.get("ogm_shape") is not None:
         config["ogm_shape"] = tuple(config["ogm_shape"])

@@ -95,3 +95,45 @@ def test_python_dash_m_spikemap_version():
     out = subprocess.run([sys.executable, "-m", "spikemap", "--version"], capture_output=True,
                          text=True, check=True)
     assert out.stdout.strip() == f"spikemap {spikemap.__version__}"
+
+
+def test_evaluate_sweep_and_report_errors_name_the_flags_and_write_nothing(tmp_path, capsys):
+    import dataclasses
+    import json
+    from pathlib import Path
+
+    from spikemap.rl import TrainConfig
+
+    run = tmp_path / "run"
+    run.mkdir()
+    config = TrainConfig(mapper="none", out=str(run))
+    (run / "config.json").write_text(json.dumps({"config": dataclasses.asdict(config)}))
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    protocol = str(Path(__file__).parents[2] / "protocols" / "quick.toml")
+    cases = [
+        (["evaluate", "--run", str(tmp_path / "missing")], "is not a run folder"),
+        (["evaluate", "--run", str(run), "--layouts", "0"], "--layouts/--starts must be >= 1"),
+        (["evaluate", "--run", str(run), "--random-policy", "--starts", "-2"],
+         "--layouts/--starts must be >= 1"),
+        (["evaluate", "--run", str(run), "--seed", "-1"], "--seed -1: evaluation seeds -1..23"),
+        (["evaluate", "--run", str(run), "--stall-seconds", "10"],
+         "--stall-seconds applies to race-car runs only"),
+        (["evaluate", "--run", str(run), "--track", "austria"],
+         "--track applies to race-car runs only"),
+        (["sweep", protocol, "--out", str(a_file)], f"--out {a_file} exists and is not a folder"),
+        (["sweep", protocol, "--out", str(tmp_path / "sweep"), "--jobs", "0"],
+         "--jobs must be >= 1"),
+        (["report", str(tmp_path / "missing"), "--out", str(tmp_path / "report")],
+         "does not exist"),
+        (["report", str(run), "--out", str(a_file)], f"--out {a_file} exists and is not a folder"),
+    ]
+    for argv, text in cases:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert text in err, (argv, err)
+        for keyword in ("episodes", "stall_timeout_s", "seed=", "out=", "jobs="):
+            assert keyword not in err, (argv, err)
+    assert [p.name for p in run.iterdir()] == ["config.json"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file", "run"]
+    assert a_file.read_text() == "x"

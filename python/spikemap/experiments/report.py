@@ -169,10 +169,18 @@ def report(root: Union[str, Path], out: Union[str, Path]) -> Path:
     Markdown's path.
 
     Raises:
-        FileNotFoundError: when ``root`` holds no finished run.
+        FileNotFoundError: when ``root`` is not a folder or holds no
+            finished run.
+        spikemap.InvalidParameterError: when ``out`` is a file.
     """
+    from spikemap import InvalidParameterError
+
     plt_close = _closer()
     root, out = Path(root), Path(out)
+    if not root.is_dir():
+        raise FileNotFoundError(f"sweep folder {root} does not exist or is not a folder")
+    if out.exists() and not out.is_dir():
+        raise InvalidParameterError(f"out={out} exists and is not a folder")
     runs, evals = load_runs(root)
     if runs.empty:
         raise FileNotFoundError(f"no finished runs under {root} (run `spikemap sweep` first)")

@@ -34,7 +34,7 @@ import uuid
 from pathlib import Path
 from typing import Any, Optional, Union
 
-from spikemap import InvalidInputError
+from spikemap import InvalidInputError, InvalidParameterError
 
 RESULT = "result.json"
 ERROR = "error.json"
@@ -58,6 +58,8 @@ class RunStore:
 
     def __init__(self, root: Union[str, Path]) -> None:
         self.root = Path(root)
+        if self.root.exists() and not self.root.is_dir():
+            raise InvalidParameterError(f"out={self.root} exists and is not a folder")
         self.root.mkdir(parents=True, exist_ok=True)
         self._lock_fd: Optional[int] = None
 
