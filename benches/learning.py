@@ -51,6 +51,9 @@ CONFIGS: dict[str, dict[str, Any]] = {
     # better than the paper's 3 (see ``auc``); only meaningful with mapper vsa.
     "vsa_ls1": {"mapper_kwargs": {"length_scale": 1.0}},
     "tuned": {"cnn_padding": 1, "normalize_reward": True, "ppo_kwargs": {"ent_coef": 0.01}},
+    # The paper's protocol on 8 vectorised envs (rollouts of 8 x 256 steps,
+    # the same 2048 per update): do the curves match one env's?
+    "n8": {"n_envs": 8},
 }
 
 
