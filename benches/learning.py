@@ -271,31 +271,41 @@ def report(out: Path, level: int = 1) -> str:
 
 
 def _plot_curves(curves: dict[str, list[np.ndarray]], path: Path, window: int = 50) -> None:
+    """One panel per mapper, one line per config (mean over its seeds of
+    the rolling mean of ``window`` training episodes)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(9, 5))
-    for name, runs in sorted(curves.items()):
-        grid = None
-        ys = []
-        for mon in runs:
-            x = np.cumsum(mon[:, 1])
-            y = np.convolve(mon[:, 0], np.ones(window) / window, mode="valid") if len(mon) >= window else mon[:, 0]
-            x = x[len(x) - len(y):]
-            grid = np.linspace(0, x[-1], 200) if grid is None else grid
-            ys.append(np.interp(grid, x, y, left=np.nan))
-        with warnings.catch_warnings():  # grid points before any seed's first window
-            warnings.simplefilter("ignore", RuntimeWarning)
-            mean = np.nanmean(ys, axis=0)
-        ax.plot(grid, mean, label=f"{name} ({len(runs)} seeds)")
-    ax.set_xlabel("environment steps")
-    ax.set_ylabel(f"training episode reward (rolling mean of {window})")
-    ax.axhline(117.0, color="grey", ls="--", lw=0.8)
-    ax.text(0, 119, "paper level 1 (BHM 117.0)", color="grey", fontsize=8)
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
+    mappers = sorted({name.split("/")[1] for name in curves})
+    fig, axes = plt.subplots(1, len(mappers), figsize=(5.5 * len(mappers), 4.5), sharey=True,
+                             squeeze=False)
+    for ax, mapper in zip(axes[0], mappers):
+        for name, runs in sorted(curves.items()):
+            config, run_mapper = name.split("/")
+            if run_mapper != mapper:
+                continue
+            grid = None
+            ys = []
+            for mon in runs:
+                x = np.cumsum(mon[:, 1])
+                y = (np.convolve(mon[:, 0], np.ones(window) / window, mode="valid")
+                     if len(mon) >= window else mon[:, 0])
+                x = x[len(x) - len(y):]
+                grid = np.linspace(0, x[-1], 200) if grid is None else grid
+                ys.append(np.interp(grid, x, y, left=np.nan))
+            with warnings.catch_warnings():  # grid points before any seed's first window
+                warnings.simplefilter("ignore", RuntimeWarning)
+                mean = np.nanmean(ys, axis=0)
+            ax.plot(grid, mean, label=f"{config} ({len(runs)} seeds)")
+        ax.set_title(f"mapper {mapper}")
+        ax.set_xlabel("environment steps")
+        ax.axhline(117.0, color="grey", ls="--", lw=0.8)
+        ax.text(0, 119, "paper level 1 (BHM 117.0)", color="grey", fontsize=8)
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel(f"training episode reward (rolling mean of {window})")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
