@@ -217,6 +217,66 @@ fn ray_shortcut_equals_flattened_points() {
         .any(|r| !spec.contains(r[0], r[1])));
 }
 
+/// Largest difference, over tiles, classes and bins, between the memories
+/// of `m` and the f64 sums of `points` (in units of the memory's point
+/// count).
+fn max_memory_error_vs_f64(m: &VsaOgm, points: &Array2<f64>, labels: &Array1<u8>) -> f64 {
+    let k = m.memory_spectrum(true, 0).0.len();
+    let l = m.config().length_scale_m;
+    let n_tiles = m.layout().n_tiles();
+    let mut exact = vec![vec![(0.0f64, 0.0f64); k]; 2 * n_tiles];
+    let mut count = vec![0usize; 2 * n_tiles];
+    for (row, &label) in points.rows().into_iter().zip(labels) {
+        if let Some((tile, x, y)) = m.layout().locate(row[0], row[1]) {
+            let g = if label == 1 { tile } else { n_tiles + tile };
+            count[g] += 1;
+            for (b, e) in exact[g].iter_mut().enumerate() {
+                let (s, c) = ((m.axes().x[b] * x + m.axes().y[b] * y) / l).sin_cos();
+                e.0 += c;
+                e.1 += s;
+            }
+        }
+    }
+    let mut worst: f64 = 0.0;
+    for g in 0..2 * n_tiles {
+        let (re, im) = m.memory_spectrum(g < n_tiles, g % n_tiles);
+        for (b, &(er, ei)) in exact[g].iter().enumerate() {
+            let err = (re[b] as f64 - er).abs().max((im[b] as f64 - ei).abs());
+            worst = worst.max(err / count[g].max(1) as f64);
+        }
+    }
+    worst
+}
+
+#[test]
+fn dense_scans_equal_f64_sums() {
+    // The race-car scan (22 680 points, summed by the non-uniform FFT) in
+    // the 100 m world (13 m tiles, cut into sub-tiles) and in a 24 x 29 m
+    // world (3 x 4 m tiles, the procedural track's size), and the sparse
+    // MarsExplorer scan (ray sums): memories within the accuracy contract
+    // of the module docs (1e-6 of the point count) of the f64 sums.
+    let (spec, race) = workloads::race_car();
+    let small = GridSpec::new([38.0, 62.0, 36.0, 65.0], 1.0).unwrap();
+    let cfg = VsaOgmConfig {
+        dim: 1000,
+        seed: 1,
+        ..VsaOgmConfig::race_car()
+    };
+    let (mars_spec, mars) = workloads::mars_explorer();
+    for (name, spec, scan, cfg) in [
+        ("race car, 100 m", spec, &race, cfg),
+        ("race car, 24 x 29 m", small, &race, cfg),
+        ("MarsExplorer", mars_spec, &mars, VsaOgmConfig::default()),
+    ] {
+        let mut m = VsaOgm::new(spec, cfg).unwrap();
+        m.update_scan(scan).unwrap();
+        let (p, l) = scan.points();
+        let err = max_memory_error_vs_f64(&m, &p, &l);
+        println!("{name}: memory error {err:.2e} of the point count");
+        assert!(err < 1e-6, "{name}: {err}");
+    }
+}
+
 #[test]
 fn mars_explorer_scan_equals_flattened_points() {
     // M = 1 with most free points and end points sharing tiles: the end

@@ -7,7 +7,9 @@
 //! `memory_bytes()` and save/load of its state.
 
 pub mod decode;
+#[macro_use]
 mod vsa_kernels;
+mod vsa_nufft;
 pub mod vsa_ogm;
 pub mod vsa_plan;
 mod vsa_query;

@@ -39,9 +39,14 @@
 //! time, else AVX2 + FMA, else portable code (capped by the environment
 //! variable `SPIKEMAP_SIMD`, see [`crate::simd`]). Only tiles touched since the
 //! last query are recomputed, in fixed batches of two tile-classes.
-//! [`Mapper::update_scan`] sums the evenly spaced
-//! interpolated points of a ray in closed form (per run of points in one
-//! tile, see below). Work is split in fixed chunks (frequency bins,
+//! [`Mapper::update_scan`] sums a dense scan (on average at least 32
+//! points per touched memory, and cheaper so by a cost model: the race
+//! car's 22 680 points) by a non-uniform FFT (`vsa_nufft`: per memory and
+//! sub-tile of at most `4 pi` rad of phase extent, a frequency grid spread
+//! from the points in f64, then a `w x w = 8 x 8` window of it interpolated
+//! per bin in f32), and a sparse one (MarsExplorer) ray by ray, the evenly
+//! spaced interpolated points of a ray in closed form (per run of points in
+//! one tile, see below). Work is split in fixed chunks (frequency bins,
 //! tiles) over the current rayon pool, so results are bitwise identical at
 //! any thread count; run inside `ThreadPool::install` to choose the count.
 //!
@@ -71,7 +76,11 @@
 //! `2 (2e-7 + |phase_p| 2^-23) + 4e-7`), and each addition to a memory
 //! rounds by at most `2^-24` of the memory's magnitude, so memories equal
 //! the exact f64 sums to about `1e-6` of the point count plus
-//! `sqrt(f) 2^-24` of their magnitude after `f` additions. Tested: scan and
+//! `sqrt(f) 2^-24` of their magnitude after `f` additions. A scan summed
+//! by the non-uniform FFT carries per bin an interpolation error of ~5e-8
+//! and an f32 rounding of the grid and window sums of ~2e-7 of the
+//! memory's point count (one rounding into the memory per scan; tested to
+//! 1e-6 of the point count against f64 sums, `tests/vsa_ogm.rs`). Tested: scan and
 //! flattened points agree to 2e-6 (at `M = 1` to 1e-5, where memories hold
 //! only a few doubled points); heatmaps are within 1e-5 of their maximum of
 //! a plain f64 implementation (`tests/vsa_ogm.rs`), and the standard
@@ -82,6 +91,7 @@
 //! and memory, then rounded once into the memory).
 
 use super::vsa_kernels::{self as kernels, Origin, Ray, Run, CHUNK, MAX_RUN};
+use super::vsa_nufft::{self as nufft, PointGroup, SlotGrids, SpreadScratch, SubGrid};
 use super::vsa_plan::{TileCache, VsaPlan};
 use super::vsa_query::{query_groups, GroupSpectrum, QueryScratch};
 use super::{validate_batch, Heatmaps, Mapper, UpdateReport};
@@ -105,6 +115,15 @@ const QUERY_BATCH: usize = 2;
 /// partial sum at worst, ~8 2^-24 typically; fewer additions to the memory,
 /// whose own rounding then grows with the flushes, not the terms).
 const SCAN_FLUSH_TERMS: u32 = 64;
+/// Scans with fewer points than this per touched memory on average are
+/// summed ray by ray without consulting the non-uniform FFT's cost model
+/// (its cost per bin and memory, `2 w^2 = 128` f32 multiply-adds, is that
+/// of ~16 direct phasors).
+const NUFFT_MIN_POINTS_PER_SLOT: usize = 32;
+/// Cost model of the ray sums (f32 multiply-add equivalents per bin): per
+/// ray, about three `sincos` (step phase, run midpoints, end point) of ~25;
+/// per point, two for the Chebyshev recurrence (counted apart).
+const DIRECT_PER_RAY: usize = 75;
 /// Refuse configurations whose state would exceed this many bytes.
 pub(crate) const MAX_STATE_BYTES: usize = 1 << 32;
 /// Largest hypervector dimension accepted (2^24), checked before any size
@@ -432,6 +451,9 @@ impl VsaOgm {
         if !self.plan.single_precision {
             return None;
         }
+        if let Some(report) = self.update_dense(scan) {
+            return Some(report);
+        }
         let m = scan.interpolation;
         let [x_min, _, y_min, _] = self.plan.spec.bounds();
         let [sx, sy] = [scan.origin[0], scan.origin[1]];
@@ -528,6 +550,103 @@ impl VsaOgm {
         // ~ns per chunk: a sincos per run, origin and long ray, an FMA per point.
         let work = CHUNK * (runs.len() + origins.len() + long_rays + points_in_runs / 16) / 2;
         self.apply_runs(&slots, &rays, &runs, &origins, SCAN_FLUSH_TERMS, work);
+        self.cache.dropped = self
+            .cache
+            .dropped
+            .saturating_add(report.dropped_outside as u64);
+        Some(report)
+    }
+
+    /// A dense scan by the non-uniform FFT of `vsa_nufft` (when its cost
+    /// model beats the ray sums: at least [`NUFFT_MIN_POINTS_PER_SLOT`]
+    /// points per touched memory on average, and fewer multiply-adds than
+    /// [`DIRECT_PER_RAY`] per ray and bin): the scan's points (same
+    /// arithmetic as [`Scan::points`] and [`TileLayout::locate`], so they
+    /// land in the same cells) are grouped by memory and sub-tile, each
+    /// group's frequency grid is spread in f64 (groups in parallel), and the
+    /// memories receive the interpolated sums in chunks of bins. `None`
+    /// (nothing changed) otherwise.
+    fn update_dense(&mut self, scan: &Scan) -> Option<UpdateReport> {
+        let m = scan.interpolation;
+        let n_rays = scan.n_rays();
+        if n_rays * (m + 1) < 2 * NUFFT_MIN_POINTS_PER_SLOT {
+            return None;
+        }
+        let [sx, sy] = [scan.origin[0], scan.origin[1]];
+        let mut slots = Slots::new(2 * self.plan.layout.n_tiles());
+        // (slot, tile-local point), in scan order.
+        let mut located: Vec<(u32, [f64; 2])> = Vec::with_capacity(n_rays * (m + 1));
+        let mut report = UpdateReport::default();
+        let layout = &self.plan.layout;
+        let mut add =
+            |x: f64, y: f64, label: u8, report: &mut UpdateReport| match layout.locate(x, y) {
+                Some((tile, xl, yl)) => {
+                    report.accepted += 1;
+                    located.push((slots.slot(self.plan.group(label, tile)), [xl, yl]));
+                }
+                None => report.dropped_outside += 1,
+            };
+        for (i, row) in scan.ends.rows().into_iter().enumerate() {
+            let (dx, dy) = (row[0] - sx, row[1] - sy);
+            for j in 1..=m {
+                let t = j as f64 / (m + 1) as f64;
+                add(sx + t * dx, sy + t * dy, 0, &mut report);
+            }
+            add(row[0], row[1], scan.end_labels[i], &mut report);
+        }
+        if report.accepted < NUFFT_MIN_POINTS_PER_SLOT * slots.groups.len() {
+            return None;
+        }
+        let plan = Arc::clone(&self.plan);
+        let tables = plan.nufft(CHUNK);
+        // Group by (slot, sub-tile), in order of first appearance.
+        let (nsx, nsy) = tables.sub_tiles();
+        let mut group_of = vec![u32::MAX; slots.slot_of.len() * nsx * nsy];
+        let mut groups: Vec<PointGroup> = Vec::new();
+        for &(slot, [x, y]) in &located {
+            let (sub, uv) = tables.locate(x, y);
+            let key = (slot as usize * nsx + sub.0) * nsy + sub.1;
+            if group_of[key] == u32::MAX {
+                group_of[key] = groups.len() as u32;
+                groups.push(PointGroup {
+                    slot,
+                    sub,
+                    points: Vec::new(),
+                });
+            }
+            groups[group_of[key] as usize].points.push(uv);
+        }
+        let (per_point, per_bin_group) = tables.costs();
+        let k = self.half();
+        let fft_cost = report.accepted * per_point + k * groups.len() * per_bin_group;
+        let ray_cost = k * (DIRECT_PER_RAY * n_rays + 2 * report.accepted);
+        if fft_cost >= ray_cost {
+            return None;
+        }
+        let half_nodes = tables.half_nodes();
+        // ~ns: f32 multiply-add equivalents, ~16 per ns.
+        let spread_work = report.accepted / groups.len() * per_point / 16;
+        let grids: Vec<SubGrid> = map_items_with(
+            groups.len(),
+            spread_work,
+            || SpreadScratch::new(tables),
+            |scratch, g| {
+                let group = &groups[g];
+                let (mut re, mut im) = (vec![0.0; half_nodes], vec![0.0; half_nodes]);
+                nufft::spread(tables, &group.points, scratch, &mut re, &mut im);
+                SubGrid {
+                    re,
+                    im,
+                    slot: group.slot,
+                    sub: group.sub,
+                }
+            },
+        );
+        let grids = SlotGrids::new(tables, &grids);
+        let work = CHUNK * groups.len() * per_bin_group / 16;
+        self.apply_chunks(&slots, work, |c0, c1, out| {
+            nufft::interpolate(tables, &grids, c0, c1, out);
+        });
         self.cache.dropped = self
             .cache
             .dropped

@@ -14,6 +14,7 @@
 //! the plan and the cache, one implementation each.
 
 use super::decode::{decode_grid, MAX_ENTROPY_RADIUS};
+use super::vsa_nufft::NufftTables;
 use super::vsa_ogm::{cell_encoding_phases, TileLayout, VsaOgmConfig, MAX_DIM, MAX_STATE_BYTES};
 use super::vsa_query::QueryTables;
 use super::{Heatmaps, ValidatedBatch};
@@ -23,6 +24,7 @@ use crate::vsa::fastmath::{MAX_PHASE, MAX_PHASE_F32};
 use crate::vsa::{half_len, half_weight, AxisPair};
 use ndarray::{Array2, ArrayView2};
 use std::f64::consts::PI;
+use std::sync::OnceLock;
 
 /// Settings-only data of a tiled VSA-OGM map (see the module docs).
 #[derive(Debug, Clone)]
@@ -45,6 +47,10 @@ pub struct VsaPlan {
     pub(crate) weights: Vec<f64>,
     /// The cell phasors `A_ik`, `B_jk` packed in f32 for the query kernel.
     pub(crate) query: QueryTables,
+    /// The non-uniform FFT tables of dense scan updates, made on first use
+    /// (maps that never see a dense scan, e.g. the spiking mapper's, do not
+    /// pay for them).
+    nufft: OnceLock<NufftTables>,
 }
 
 impl VsaPlan {
@@ -121,7 +127,26 @@ impl VsaPlan {
             single_precision,
             weights,
             query,
+            nufft: OnceLock::new(),
         })
+    }
+
+    /// The non-uniform FFT tables of this plan's tiles, visited in chunks
+    /// of `chunk` bins (built on first use; `chunk` must be the same at
+    /// every call).
+    pub(crate) fn nufft(&self, chunk: usize) -> &NufftTables {
+        let t = self.nufft.get_or_init(|| {
+            let res = self.spec.resolution_m();
+            NufftTables::new(
+                &self.rate_x,
+                &self.rate_y,
+                self.layout.q_x as f64 * res,
+                self.layout.q_y as f64 * res,
+                chunk,
+            )
+        });
+        debug_assert_eq!(t.chunk(), chunk);
+        t
     }
 
     /// The grid.
