@@ -12,7 +12,7 @@
 //! * centre: `u_p = x_p - X`, `X = L_x / 2`, so `|u_p| <= X`, and
 //!   `F_k = e^{i (a_k X + b_k Y)} sum_p e^{i (a_k u_p + b_k v_p)}`;
 //! * grid: nodes `m h`, `|m| <= M`, spacing `h = pi / (sigma X)`
-//!   (oversampling `sigma = 2`), `M = floor(S / h + w / 2) + 1`;
+//!   (oversampling `sigma = 2`), `M = floor(S / h + w / 2)`;
 //! * kernel: the "exponential of semicircle" `phi(t) = e^{beta (sqrt(1 - (2t/w)^2) - 1)}`
 //!   on `|t| < w / 2` (width `w = 8` nodes, `beta = 2.30 w`, as FINUFFT), with
 //!   Fourier transform `phi^(theta) = int phi(t) cos(theta t) dt`;
@@ -152,7 +152,9 @@ impl AxisGrid {
         let sub_extent = extent_m / n_sub as f64;
         let step = PI / (SIGMA * sub_extent / 2.0);
         let half = WIDTH as f64 / 2.0;
-        let m_max = (s_max / step + half).floor() as usize + 1;
+        // Windows start at floor(t - w/2) + 1 >= -floor(S/h + w/2) and end at
+        // floor(t + w/2) <= floor(S/h + w/2), t = rate / h.
+        let m_max = (s_max / step + half).floor() as usize;
         let mut first = Vec::with_capacity(rates.len());
         let mut weights = Vec::with_capacity(rates.len() * WIDTH);
         for &r in rates {
