@@ -51,8 +51,11 @@ pub(crate) const WIDTH: usize = 8;
 const BETA: f64 = 2.30 * WIDTH as f64;
 /// Oversampling of the frequency grid.
 const SIGMA: f64 = 2.0;
-/// Entries of the `1 / phi^` table over `[0, theta_max]`.
-const HAT_TABLE: usize = 512;
+/// Terms of the Chebyshev series of `1 / phi^` in `theta^2`.
+const HAT_TERMS: usize = 14;
+/// The series' range of `theta^2`: offsets lie in their sub-tile up to
+/// rounding, `|theta| = |h u| <= pi / sigma`; 2 % margin.
+const HAT_Z_MAX: f64 = (PI / SIGMA * 1.02) * (PI / SIGMA * 1.02);
 /// Slots per register block of the interpolation (two accumulators of 16
 /// f32 lanes each for real and imaginary parts).
 const SLOT_BLOCK: usize = 16;
@@ -115,6 +118,32 @@ fn kernel_transform(theta: &[f64]) -> Vec<f64> {
         .collect()
 }
 
+/// Chebyshev coefficients of `1 / phi^(theta)` in `z = theta^2` over
+/// `[0, HAT_Z_MAX]` (interpolation at the Chebyshev points; `phi^` has no
+/// zero near the range, so the series converges geometrically, to ~1e-15
+/// at 14 terms, tested).
+fn inverse_transform_series() -> [f64; HAT_TERMS] {
+    let n = HAT_TERMS;
+    let nodes: Vec<f64> = (0..n)
+        .map(|i| (PI * (i as f64 + 0.5) / n as f64).cos())
+        .collect();
+    let thetas: Vec<f64> = nodes
+        .iter()
+        .map(|&x| ((x + 1.0) / 2.0 * HAT_Z_MAX).sqrt())
+        .collect();
+    let values = kernel_transform(&thetas);
+    let mut coef = [0.0; HAT_TERMS];
+    for (j, c) in coef.iter_mut().enumerate() {
+        let sum: f64 = values
+            .iter()
+            .enumerate()
+            .map(|(i, v)| (PI * j as f64 * (i as f64 + 0.5) / n as f64).cos() / v)
+            .sum();
+        *c = sum * if j == 0 { 1.0 } else { 2.0 } / n as f64;
+    }
+    coef
+}
+
 /// The frequency grid of one axis: a tile of extent `L` is cut into `n_sub`
 /// sub-tiles of extent `L / n_sub` (so that the grid stays small for large
 /// tiles, see the module docs), each with its own centre.
@@ -137,9 +166,9 @@ pub(crate) struct AxisGrid {
     /// and imaginary parts.
     centre_re: Vec<f32>,
     centre_im: Vec<f32>,
-    /// `1 / phi^(theta)` at `theta = (i - 1) hat_step`.
-    inv_hat: Vec<f64>,
-    hat_step: f64,
+    /// `1 / phi^(theta)` as a Chebyshev series in `z = theta^2` over
+    /// `[0, z_max]` (see [`inverse_transform_series`]).
+    inv_hat: [f64; HAT_TERMS],
 }
 
 impl AxisGrid {
@@ -172,12 +201,7 @@ impl AxisGrid {
                 centre_im.push(s as f32);
             }
         }
-        // Local coordinates lie in the sub-tile up to rounding: |h u| <= pi / sigma.
-        let hat_step = PI / SIGMA * 1.02 / HAT_TABLE as f64;
-        let thetas: Vec<f64> = (0..HAT_TABLE + 3)
-            .map(|i| (i as f64 - 1.0) * hat_step)
-            .collect();
-        let inv_hat = kernel_transform(&thetas).iter().map(|v| 1.0 / v).collect();
+        let inv_hat = inverse_transform_series();
         AxisGrid {
             step,
             sub_extent,
@@ -188,7 +212,6 @@ impl AxisGrid {
             centre_re,
             centre_im,
             inv_hat,
-            hat_step,
         }
     }
 
@@ -204,15 +227,18 @@ impl AxisGrid {
         (i, x - (i as f64 + 0.5) * self.sub_extent)
     }
 
-    /// `1 / phi^(theta)` by cubic interpolation in the table.
-    fn correction(&self, theta: f64) -> f64 {
-        let pos = (theta.abs() / self.hat_step).min(HAT_TABLE as f64) + 1.0;
-        let i = (pos.floor() as usize).min(HAT_TABLE);
-        let f = pos - i as f64;
-        let t = &self.inv_hat[i - 1..i + 3];
-        let (fm, f1, f2) = (f + 1.0, f - 1.0, f - 2.0);
-        -f * f1 * f2 / 6.0 * t[0] + fm * f1 * f2 / 2.0 * t[1] - fm * f * f2 / 2.0 * t[2]
-            + fm * f * f1 / 6.0 * t[3]
+    /// `1 / phi^(theta)` from the Chebyshev series (Clenshaw).
+    #[inline(always)]
+    fn correction<A: MulAdd>(&self, theta: f64) -> f64 {
+        // z in [0, z_max] mapped to [-1, 1].
+        let x = A::mul_add(theta * theta, 2.0 / HAT_Z_MAX, -1.0);
+        let (mut b1, mut b2) = (0.0, 0.0);
+        for &c in self.inv_hat[1..].iter().rev() {
+            let b0 = A::mul_add(2.0 * x, b1, c - b2);
+            b2 = b1;
+            b1 = b0;
+        }
+        A::mul_add(x, b1, self.inv_hat[0] - b2)
     }
 }
 
@@ -343,11 +369,8 @@ fn half_rows<A: MulAdd>(
     let (mut s1, mut c1) = ([0.0f64; P], [0.0f64; P]);
     for p in 0..P {
         let theta = axis.step * us[p];
-        scale[p] = if p < live {
-            axis.correction(theta)
-        } else {
-            0.0
-        };
+        let on = if p < live { 1.0 } else { 0.0 };
+        scale[p] = on * axis.correction::<A>(theta);
         (s1[p], c1[p]) = sincos_with::<A>(theta);
     }
     let (mut er, mut ei, mut or, mut oi) = ([0.0; P], [0.0; P], [0.0; P], [0.0; P]);
@@ -650,6 +673,18 @@ mod tests {
                 .sum();
             let gl = kernel_transform(&[theta])[0];
             assert!((gl - trap).abs() < 1e-9, "theta {theta}: {gl} vs {trap}");
+        }
+    }
+
+    #[test]
+    fn inverse_transform_series_matches_quadrature() {
+        let axis = AxisGrid::new(&[1.0, -2.0], 3.0);
+        let thetas: Vec<f64> = (0..=200)
+            .map(|i| i as f64 / 200.0 * HAT_Z_MAX.sqrt())
+            .collect();
+        for (th, v) in thetas.iter().zip(kernel_transform(&thetas)) {
+            let c = axis.correction::<crate::vsa::fastmath::Unfused>(*th);
+            assert!((c * v - 1.0).abs() < 1e-12, "theta {th}: {}", c * v - 1.0);
         }
     }
 
