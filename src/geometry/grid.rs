@@ -164,8 +164,10 @@ impl GridSpec {
         if !self.contains(x, y) {
             return None;
         }
-        let ix = (((x - self.x_min) / self.resolution_m).floor() as usize).min(self.nx - 1);
-        let iy = (((y - self.y_min) / self.resolution_m).floor() as usize).min(self.ny - 1);
+        // The quotients are >= 0 here, so truncation is the floor (and
+        // avoids a libm call on the baseline target).
+        let ix = (((x - self.x_min) / self.resolution_m) as usize).min(self.nx - 1);
+        let iy = (((y - self.y_min) / self.resolution_m) as usize).min(self.ny - 1);
         Some((ix, iy))
     }
     /// Centre of cell `(ix, iy)` in metres.

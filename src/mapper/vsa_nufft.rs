@@ -223,7 +223,9 @@ impl AxisGrid {
     /// The sub-tile of tile-local coordinate `x` (m) and `x` relative to
     /// its centre.
     fn locate(&self, x: f64) -> (usize, f64) {
-        let i = ((x / self.sub_extent).floor().max(0.0) as usize).min(self.n_sub - 1);
+        // (Truncation: `as` maps the slightly negative quotients of
+        // rounded offsets, like all negatives, to 0.)
+        let i = ((x / self.sub_extent) as usize).min(self.n_sub - 1);
         (i, x - (i as f64 + 0.5) * self.sub_extent)
     }
 
@@ -616,20 +618,15 @@ fn interpolate_body<A: MulAdd>(
     for g in 0..n {
         let (sx, sy) = grids.sub[g];
         let slot = grids.slot[g] as usize;
-        let (xr, xi) = (
-            &t.x.centre_re[sx * t.bins + c0..],
-            &t.x.centre_im[sx * t.bins + c0..],
-        );
-        let (yr, yi) = (
-            &t.y.centre_re[sy * t.bins + c0..],
-            &t.y.centre_im[sy * t.bins + c0..],
-        );
+        let (x0, y0) = (sx * t.bins + c0, sy * t.bins + c0);
+        let (xr, xi) = (&t.x.centre_re[x0..x0 + len], &t.x.centre_im[x0..x0 + len]);
+        let (yr, yi) = (&t.y.centre_re[y0..y0 + len], &t.y.centre_im[y0..y0 + len]);
         let (ar, ai) = (
             &res_re[g * len..(g + 1) * len],
             &res_im[g * len..(g + 1) * len],
         );
         let (out_re, rest) = out[2 * slot..].split_first_mut().expect("slot in range");
-        let out_im = &mut rest[0];
+        let (out_re, out_im) = (&mut out_re[..len], &mut rest[0][..len]);
         for b in 0..len {
             let cr = A::mul_add32(xr[b], yr[b], -(xi[b] * yi[b]));
             let ci = A::mul_add32(xr[b], yi[b], xi[b] * yr[b]);
