@@ -274,6 +274,20 @@ fn dense_scans_equal_f64_sums() {
         let err = max_memory_error_vs_f64(&m, &p, &l);
         println!("{name}: memory error {err:.2e} of the point count");
         assert!(err < 1e-6, "{name}: {err}");
+        // The spread runs per group and the interpolation per chunk of
+        // bins in parallel: same state at any thread count.
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let mut m = VsaOgm::new(spec, cfg).unwrap();
+                m.update_scan(scan).unwrap();
+                (saved(&m), m.grid())
+            })
+        };
+        assert!(run(1) == run(2), "{name}: 1 and 2 threads differ");
     }
 }
 
