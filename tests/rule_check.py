@@ -1,0 +1,622 @@
+"""Checks that every input-safety rule has a test that fails without it.
+
+Each entry of `RULES` names a rule of the input contract (README, "Errors
+and limits"), a minimal edit that removes it (an exact text replacement in
+one file) and the tests meant to cover it. For each rule the script applies
+the edit, rebuilds what the tests need (the debug extension through
+`maturin develop` for Python tests of Rust code), runs the tests and
+restores the file with `git checkout -- FILE`. A rule is covered when at
+least one of its tests fails with the edit applied; an edit that no longer
+applies (the text moved) or does not compile is reported as such.
+
+Tests run under `ulimit -v` (so that a rule whose removal lets an input
+allocate gigabytes fails fast instead of swapping the machine) and a
+timeout (a removed interrupt or FIFO check hangs).
+
+    .venv/bin/python tests/rule_check.py              # every rule
+    .venv/bin/python tests/rule_check.py --baseline   # the tests pass unedited
+    .venv/bin/python tests/rule_check.py grid. persist.  # rules by name prefix
+
+Run it in a clean work tree (it refuses otherwise); afterwards the debug
+extension is installed: `make ext` puts the release build back.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PY = ROOT / ".venv" / "bin" / "python"
+MEMORY_LIMIT_KIB = 6_000_000
+TIMEOUT_S = 300
+
+
+@dataclass(frozen=True)
+class Rule:
+    name: str
+    file: str
+    old: str
+    new: str
+    # "cargo ARGS" (passed to `cargo test`) or "py NODEID ..." (pytest).
+    tests: tuple[str, ...]
+
+
+INPUT_SAFETY = "tests/python/test_input_safety.py"
+SNN_LIMITS = "tests/python/test_snn_limits.py"
+
+RULES: list[Rule] = [
+    # --- geometry::grid -----------------------------------------------------
+    Rule(
+        "grid.axis_below_one_cell_counts_one",
+        "src/geometry/grid.rs",
+        "Some((cells as usize).max(1))",
+        "Some(cells as usize)",
+        ("cargo -p spikemap --lib geometry::grid",
+         f"py {INPUT_SAFETY}::test_a_huge_resolution_gives_a_one_cell_grid"),
+    ),
+    Rule(
+        "grid.cell_cap_on_the_product",
+        "src/geometry/grid.rs",
+        "if nx.checked_mul(ny).is_none_or(|n| n > MAX_CELLS) {",
+        "if nx.checked_mul(ny).is_none() {",
+        ("cargo -p spikemap --lib geometry::grid",),
+    ),
+    Rule(
+        "grid.cell_cap_per_axis_before_the_cast",
+        "src/geometry/grid.rs",
+        "if n.is_nan() || n > MAX_CELLS as f64 {",
+        "if n.is_nan() {",
+        ("cargo -p spikemap --lib geometry::grid",),
+    ),
+    Rule(
+        "grid.float_spacing",
+        "src/geometry/grid.rs",
+        "if resolution_m < MIN_FLOAT_STEPS_PER_CELL * step {",
+        "if false {",
+        ("cargo -p spikemap --lib geometry::grid",
+         f"py {INPUT_SAFETY}::test_a_resolution_below_the_float_spacing_is_rejected"),
+    ),
+    Rule(
+        "grid.finite_extent",
+        "src/geometry/grid.rs",
+        "if !(extent_x.is_finite() && extent_y.is_finite()) {",
+        "if false {",
+        ("cargo -p spikemap --lib geometry::grid",),
+    ),
+    # --- geometry::scan -----------------------------------------------------
+    Rule(
+        "scan.total_point_cap",
+        "src/geometry/scan.rs",
+        "if total.is_none_or(|t| t > MAX_SCAN_POINTS) {",
+        "if total.is_none() {",
+        ("cargo -p spikemap --lib geometry::scan",
+         f"py {INPUT_SAFETY}::test_scan_to_points_caps_the_total_point_count"),
+    ),
+    Rule(
+        "scan.per_ray_cap",
+        "src/geometry/scan.rs",
+        "if interpolation > MAX_INTERPOLATION {",
+        "if false {",
+        ("cargo -p spikemap --lib geometry::scan",
+         "py tests/python/test_geometry.py"),
+    ),
+    Rule(
+        "scan.ray_count_cap",
+        "src/geometry/scan.rs",
+        "if (1..=MAX_RAYS).contains(&n_rays) {",
+        "if (1..).contains(&n_rays) {",
+        ("cargo -p spikemap --lib geometry::scan",
+         f"py {INPUT_SAFETY}::test_lidar_beam_counts_are_capped {INPUT_SAFETY}::test_angle_helpers_cap_the_ray_count"),
+    ),
+    Rule(
+        "scan.ray_count_nonzero",
+        "src/geometry/scan.rs",
+        "if (1..=MAX_RAYS).contains(&n_rays) {",
+        "if (0..=MAX_RAYS).contains(&n_rays) {",
+        ("cargo -p spikemap --lib geometry::scan",
+         f"py {INPUT_SAFETY}::test_lidar_beam_counts_are_capped {INPUT_SAFETY}::test_angle_helpers_cap_the_ray_count"),
+    ),
+    # --- envs::racecar::mapfile -----------------------------------------------
+    Rule(
+        "mapfile.pixel_cap",
+        "src/envs/racecar/mapfile.rs",
+        "Some(n) if n > 0 && n <= MAX_MAP_PIXELS => Ok(n),",
+        "Some(n) if n > 0 => Ok(n),",
+        ("cargo -p spikemap --lib envs::racecar::mapfile",
+         f"py {INPUT_SAFETY}::test_a_tiny_png_declaring_a_huge_image_is_refused"),
+    ),
+    Rule(
+        "mapfile.pixel_count_checked_mul",
+        "src/envs/racecar/mapfile.rs",
+        "match width.checked_mul(height) {",
+        "match Some(width.wrapping_mul(height)) {",
+        ("cargo -p spikemap --lib envs::racecar::mapfile",
+         f"py {INPUT_SAFETY}::test_a_pgm_whose_size_wraps_is_refused"),
+    ),
+    Rule(
+        "mapfile.png_raw_bytes_vs_file_length",
+        "src/envs/racecar/mapfile.rs",
+        "if raw > holds {",
+        "if false {",
+        ("cargo -p spikemap --lib envs::racecar::mapfile",
+         f"py {INPUT_SAFETY}::test_a_tiny_png_declaring_a_huge_image_is_refused"),
+    ),
+    Rule(
+        "mapfile.png_decoder_limits",
+        "src/envs/racecar/mapfile.rs",
+        "bytes: MAX_MAP_PIXELS * 4,",
+        "bytes: usize::MAX,",
+        ("cargo -p spikemap --lib envs::racecar::mapfile",),
+    ),
+    Rule(
+        "mapfile.pgm_pixels_vs_file_length",
+        "src/envs/racecar/mapfile.rs",
+        "if available < needed {",
+        "if false {",
+        ("cargo -p spikemap --lib envs::racecar::mapfile",),
+    ),
+    Rule(
+        "mapfile.image_inside_map_folder",
+        "src/envs/racecar/mapfile.rs",
+        "if !img.starts_with(&dir) {",
+        "if false {",
+        (f"py {INPUT_SAFETY}::test_map_images_must_stay_in_the_map_folder",),
+    ),
+    # --- persist --------------------------------------------------------------
+    Rule(
+        "persist.regular_files_only",
+        "src/persist.rs",
+        "if !std::fs::metadata(path)?.is_file() {\n        return Err(not_regular());\n    }\n",
+        "",
+        (f"py {INPUT_SAFETY}::test_fifos_are_refused_not_read",),
+    ),
+    Rule(
+        "persist.file_size_cap",
+        "src/persist.rs",
+        "if bytes.len() as u64 > max_bytes {",
+        "if false {",
+        ("cargo -p spikemap --lib -- persist mapfile",),
+    ),
+    Rule(
+        "persist.magic_first",
+        "src/persist.rs",
+        "if magic != MAGIC {\n            return Err(Error::StateFormat(",
+        "if false {\n            return Err(Error::StateFormat(",
+        ("cargo -p spikemap --lib persist",
+         f"py {INPUT_SAFETY}::test_a_large_file_is_refused_by_its_magic_without_being_read"),
+    ),
+    Rule(
+        "persist.payload_length_cap",
+        "src/persist.rs",
+        "if len > MAX_PAYLOAD_BYTES {",
+        "if false {",
+        ("cargo -p spikemap --lib persist",),
+    ),
+    Rule(
+        "persist.payload_read_in_pieces",
+        "src/persist.rs",
+        "let buf = read_payload(r, len)?;",
+        'let buf = read_exact(r, len as usize, "payload")?;',
+        ("cargo -p spikemap --lib persist",
+         f"py {INPUT_SAFETY}::test_a_declared_payload_beyond_the_file_is_an_error"),
+    ),
+    Rule(
+        "persist.checksum",
+        "src/persist.rs",
+        "if sum != fnv1a64(&buf) {",
+        "if false {",
+        ("cargo -p spikemap --lib persist",),
+    ),
+    Rule(
+        "persist.nothing_after_the_checksum",
+        "src/persist.rs",
+        "Ok(_) => {\n                    return Err(Error::StateFormat(\n"
+        "                        \"unexpected bytes after the checksum\".into(),\n"
+        "                    ))\n                }",
+        "Ok(_) => break,",
+        ("cargo -p spikemap --lib persist",
+         f"py {INPUT_SAFETY}::test_bytes_after_the_checksum_are_rejected"),
+    ),
+    Rule(
+        "persist.array_length_checked_mul",
+        "src/persist.rs",
+        "if n.checked_mul(elem as u64).is_none_or(|b| b > remaining) {",
+        "if n.wrapping_mul(elem as u64) > remaining {",
+        ("cargo -p spikemap --test state_files",),
+    ),
+    Rule(
+        "persist.array_length_vs_payload",
+        "src/persist.rs",
+        "if n.checked_mul(elem as u64).is_none_or(|b| b > remaining) {",
+        "if n.checked_mul(elem as u64).is_none() {",
+        ("cargo -p spikemap --test state_files",),
+    ),
+    Rule(
+        "persist.payload_fully_consumed",
+        "src/persist.rs",
+        "if self.pos == self.buf.len() {",
+        "if true {",
+        ("cargo -p spikemap --test state_files", "cargo -p spikemap --lib persist"),
+    ),
+    # --- mapper loaders -------------------------------------------------------
+    Rule(
+        "vsa_load.dim_cap_before_sizing",
+        "src/mapper/vsa_ogm.rs",
+        ".checked_mul(half_len(config.dim.min(MAX_DIM)))",
+        ".checked_mul(half_len(config.dim))",
+        ("cargo -p spikemap --test state_files",
+         f"py {INPUT_SAFETY}::test_a_huge_dimension_in_a_resealed_state_is_a_state_file_error"),
+    ),
+    Rule(
+        "vsa_load.memory_length_checked_mul",
+        "src/mapper/vsa_ogm.rs",
+        "let implied = config.tiles.checked_mul(config.tiles).and_then(|t| {",
+        "let implied = Some(config.tiles * config.tiles).and_then(|t| {",
+        ("cargo -p spikemap --test state_files",),
+    ),
+    Rule(
+        "vsa_load.memory_length_before_new",
+        "src/mapper/vsa_ogm.rs",
+        "if config.dim > MAX_DIM || implied != Some(memory.len()) {",
+        "if false {",
+        ("cargo -p spikemap --test state_files",
+         f"py {INPUT_SAFETY}::test_a_huge_dimension_in_a_resealed_state_is_a_state_file_error"),
+    ),
+    Rule(
+        "vsa_load.memory_values_finite",
+        "src/mapper/vsa_ogm.rs",
+        "if memory.iter().any(|v| !v.is_finite()) || filled.iter().any(|&f| f > 1) {",
+        "if false {",
+        ("cargo -p spikemap --test state_files",),
+    ),
+    Rule(
+        "bhm_load.diag_variance_range",
+        "src/mapper/bhm.rs",
+        "if !var.iter().all(|&v| variance_in_range(v)) {",
+        "if false {",
+        ("cargo -p spikemap --test state_files",
+         f"py {INPUT_SAFETY}::test_a_denormal_bhm_variance_is_rejected_at_load"),
+    ),
+    Rule(
+        "bhm_load.full_marginal_variance_range",
+        "src/mapper/bhm.rs",
+        "                .all(variance_in_range)\n            {",
+        "                .all(|_| true)\n            {",
+        ("cargo -p spikemap --test state_files",),
+    ),
+    Rule(
+        "bhm_load.precision_entries_and_symmetry",
+        "src/mapper/bhm.rs",
+        "if !prec.iter().all(|v| v.abs() <= 1.0 / MIN_VARIANCE) || m != m.transpose() {",
+        "if false {",
+        ("cargo -p spikemap --test state_files",),
+    ),
+    Rule(
+        "bhm_load.mean_range",
+        "src/mapper/bhm.rs",
+        "if mean.iter().any(|v| v.is_nan() || v.abs() > MAX_ABS_MEAN) {",
+        "if false {",
+        ("cargo -p spikemap --test state_files",),
+    ),
+    Rule(
+        "bhm_load.array_lengths_before_new",
+        "src/mapper/bhm.rs",
+        'expect_eq("variance length", second.len(), d)?;',
+        "",
+        ("cargo -p spikemap --test state_files",),
+    ),
+    # --- mapper constructors --------------------------------------------------
+    Rule(
+        "bhm.prior_variance_range",
+        "src/mapper/bhm.rs",
+        "if !variance_in_range(config.prior_variance) {",
+        "if false {",
+        ("cargo -p spikemap --test bhm",
+         f"py {INPUT_SAFETY}::test_prior_variances_that_updates_cannot_survive_are_rejected"),
+    ),
+    Rule(
+        "bhm.hinge_cap",
+        "src/mapper/bhm.rs",
+        "if hx * hy > MAX_HINGES_DIAG as f64 {",
+        "if false {",
+        ("cargo -p spikemap --test bhm", "cargo -p spikemap --test state_files"),
+    ),
+    Rule(
+        "bhm.hinge_axis_below_one_counts_one",
+        "src/mapper/bhm.rs",
+        "let hy = hinges_for(y_max - y_min, spacing).max(1.0);",
+        "let hy = hinges_for(y_max - y_min, spacing);",
+        ("cargo -p spikemap --test bhm", "cargo -p spikemap --lib mapper::bhm",
+         "cargo -p spikemap --test state_files"),
+    ),
+    Rule(
+        "bhm.full_covariance_hinge_cap",
+        "src/mapper/bhm.rs",
+        "if config.full_covariance && m > MAX_HINGES_FULL {",
+        "if false {",
+        ("cargo -p spikemap --test bhm",),
+    ),
+    Rule(
+        "bhm.kernel_support_cap",
+        "src/mapper/bhm.rs",
+        "if features.max_span > MAX_SUPPORT_PER_AXIS {",
+        "if false {",
+        ("cargo -p spikemap --test bhm",),
+    ),
+    Rule(
+        "bhm.iteration_cap",
+        "src/mapper/bhm.rs",
+        "if !(1..=MAX_ITERATIONS).contains(&config.iterations) {",
+        "if config.iterations == 0 {",
+        ("cargo -p spikemap --test bhm",),
+    ),
+    Rule(
+        "vsa.dim_cap",
+        "src/mapper/vsa_plan.rs",
+        "if !(2..=MAX_DIM).contains(&config.dim) {",
+        "if config.dim < 2 {",
+        ("cargo -p spikemap --test vsa_ogm", "py tests/python/test_mappers.py"),
+    ),
+    Rule(
+        "vsa.state_bytes_cap",
+        "src/mapper/vsa_plan.rs",
+        "if state_bytes.is_none_or(|b| b > MAX_STATE_BYTES) {",
+        "if state_bytes.is_none() {",
+        ("cargo -p spikemap --test vsa_ogm",),
+    ),
+    Rule(
+        "spiking.neuron_cap",
+        "src/mapper/spiking/mod.rs",
+        ".filter(|&n| n <= MAX_NEURONS)",
+        ".filter(|&n| n <= usize::MAX)",
+        ("cargo -p spikemap --test spiking_mapper",),
+    ),
+    Rule(
+        "spiking.steps_per_cycle_cap",
+        "src/mapper/spiking/config.rs",
+        "if !(4..=MAX_STEPS_PER_CYCLE).contains(&p) {",
+        "if p < 4 {",
+        ("cargo -p spikemap --test spiking_mapper", "cargo -p spikemap --lib mapper::spiking"),
+    ),
+    # --- snn ------------------------------------------------------------------
+    Rule(
+        "snn.dt_range",
+        "src/snn/network.rs",
+        "if !(MIN_DT_MS..=MAX_DT_MS).contains(&dt_ms) {",
+        "if false {",
+        (f"py {SNN_LIMITS}::test_time_step_and_pool_size_are_capped",),
+    ),
+    Rule(
+        "snn.thread_cap",
+        "src/snn/network.rs",
+        "if threads == 0 || threads > MAX_THREADS {",
+        "if threads == 0 {",
+        (f"py {SNN_LIMITS}::test_time_step_and_pool_size_are_capped",),
+    ),
+    Rule(
+        "snn.population_cap",
+        "src/snn/network.rs",
+        "if n > MAX_POPULATION {",
+        "if false {",
+        (f"py {SNN_LIMITS}::test_population_size_is_capped_before_allocation",),
+    ),
+    Rule(
+        "snn.run_length_cap",
+        "src/snn/network.rs",
+        "if steps > MAX_RUN_STEPS as f64 {",
+        "if false {",
+        (f"py {SNN_LIMITS}::test_run_length_is_capped",),
+    ),
+    # --- bindings (python/src) --------------------------------------------------
+    Rule(
+        "bindings.runs_check_for_interrupts",
+        "python/src/snn.rs",
+        "        py.check_signals()?;\n",
+        "",
+        (f"py {SNN_LIMITS}::test_a_long_run_stops_on_ctrl_c_within_a_second",),
+    ),
+    Rule(
+        "bindings.spike_counts_sized_by_population",
+        "python/src/snn.rs",
+        "Ok(r.counts(n, from_step, to_step).into_pyarray(py))",
+        "let n = r.ids.iter().map(|&i| i as usize + 1).max().unwrap_or(0).min(n);\n"
+        "        Ok(r.counts(n, from_step, to_step).into_pyarray(py))",
+        (f"py {SNN_LIMITS}::test_spike_counts_cover_the_whole_population",),
+    ),
+    Rule(
+        "bindings.projection_weight_shape",
+        "python/src/snn.rs",
+        "if a.ndim() == 0 || a.shape() == shape {",
+        "if a.ndim() == 0 || a.len() == shape.iter().product::<usize>() {",
+        (f"py {SNN_LIMITS}::test_dense_weights_must_have_the_projection_shape",),
+    ),
+    Rule(
+        "bindings.panic_is_internal_error",
+        "python/src/guard.rs",
+        "match catch_unwind(AssertUnwindSafe(body)) {",
+        "match Ok::<_, Box<dyn std::any::Any + Send>>(body()) {",
+        (f"py {INPUT_SAFETY}::test_a_rust_panic_is_an_internal_error_not_a_base_exception",),
+    ),
+    Rule(
+        "bindings.overflow_is_invalid_parameter",
+        "python/src/guard.rs",
+        "if e.is_instance_of::<PyOverflowError>(obj.py()) {",
+        "if false {",
+        (f"py {INPUT_SAFETY}::test_out_of_range_integers_are_invalid_parameters_not_overflow_errors",),
+    ),
+    Rule(
+        "bindings.every_function_guarded",
+        "python/src/geometry.rs",
+        "#[guarded]\n#[pyfunction]",
+        "#[pyfunction]",
+        (f"py {INPUT_SAFETY}::test_every_binding_function_is_guarded",),
+    ),
+    Rule(
+        "bindings.state_files_streamed",
+        "python/src/mappers.rs",
+        "let mut reader = std::io::BufReader::new(file);",
+        "let _ = file;\n                let whole = std::fs::read(&path)?;\n"
+        "                let mut reader = &whole[..];",
+        (f"py {INPUT_SAFETY}::test_a_large_file_is_refused_by_its_magic_without_being_read",),
+    ),
+    # --- Python package ---------------------------------------------------------
+    Rule(
+        "mars.integer_actions_only",
+        "python/spikemap/envs/mars.py",
+        "if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):",
+        "if isinstance(value, str) or value is None:",
+        ("py tests/python/test_mars_env.py::test_steps_take_only_integer_actions_and_never_round",),
+    ),
+    Rule(
+        "mars.action_range",
+        "python/spikemap/envs/mars.py",
+        "if not 0 <= int(value) <= 3:",
+        "if False:",
+        ("py tests/python/test_mars_env.py::test_steps_take_only_integer_actions_and_never_round",),
+    ),
+    Rule(
+        "mars.layout_shape",
+        "python/spikemap/envs/mars.py",
+        "if arr.shape != (size, size):",
+        "if arr.ndim != 2:",
+        ("py tests/python/test_mars_env.py::test_layouts_must_be_square_zero_one_arrays",),
+    ),
+    Rule(
+        "wrappers.latency_info_opt_in",
+        "python/spikemap/wrappers.py",
+        "self.record_latency = bool(record_latency)",
+        "self.record_latency = True",
+        ("py tests/python/test_wrappers.py::test_wrapped_env_passes_the_gymnasium_checker",),
+    ),
+    Rule(
+        "wrappers.records_constructor_args",
+        "python/spikemap/wrappers.py",
+        "        gym.utils.RecordConstructorArgs.__init__(\n"
+        "            self, mapper=mapper, obs_shape=obs_shape, record_latency=record_latency, **mapper_kwargs\n"
+        "        )\n",
+        "",
+        ("py tests/python/test_wrappers.py::test_spec_round_trip_keeps_the_mapper_and_its_settings",),
+    ),
+    Rule(
+        "cli.fidelity_out_must_be_a_folder",
+        "python/spikemap/fidelity.py",
+        "if not part.is_dir():",
+        "if False:",
+        (f"py {INPUT_SAFETY}::test_fidelity_out_on_an_existing_file_is_an_argument_error",),
+    ),
+]
+
+
+def sh(cmd: str, limit: bool = False, timeout: float = TIMEOUT_S) -> tuple[int, str]:
+    """Runs `cmd` in bash at the repository root; returns (rc, output tail)."""
+    if limit:
+        cmd = f"ulimit -v {MEMORY_LIMIT_KIB}; exec nice -n 5 {cmd}"
+    env = dict(os.environ, HYPOTHESIS_PROFILE="ci",
+               VIRTUAL_ENV=str(ROOT / ".venv"),
+               PATH=f"{ROOT / '.venv' / 'bin'}:{os.environ['PATH']}")
+    try:
+        done = subprocess.run(["bash", "-c", cmd], cwd=ROOT, env=env, capture_output=True,
+                              text=True, timeout=timeout, start_new_session=True)
+    except subprocess.TimeoutExpired as e:
+        out = (e.stdout or b"")
+        out = out.decode(errors="replace") if isinstance(out, bytes) else out
+        return 124, out[-2000:] + "\n[timed out]"
+    return done.returncode, (done.stdout + done.stderr)[-2000:]
+
+
+def build_extension() -> tuple[int, str]:
+    return sh(f"{ROOT}/.venv/bin/maturin develop -m python/Cargo.toml", timeout=1800)
+
+
+def run_test(spec: str) -> tuple[str, str]:
+    """'fail', 'pass' or 'no build' for one test spec."""
+    kind, args = spec.split(" ", 1)
+    if kind == "cargo":
+        rc, out = sh(f"cargo test --no-run {args}", timeout=1800)
+        if rc != 0:
+            return "no build", out
+        rc, out = sh(f"cargo test {args}", limit=True)
+    else:
+        rc, out = sh(f"{PY} -m pytest -q -x -p no:cacheprovider {args}", limit=True)
+    return ("pass" if rc == 0 else "fail"), out
+
+
+def needs_extension(rule: Rule) -> bool:
+    return rule.file.endswith(".rs") and any(t.startswith("py ") for t in rule.tests)
+
+
+def check(rule: Rule, log) -> str:
+    path = ROOT / rule.file
+    text = path.read_text()
+    if text.count(rule.old) != 1:
+        return f"edit does not apply ({text.count(rule.old)} matches)"
+    path.write_text(text.replace(rule.old, rule.new))
+    try:
+        if needs_extension(rule):
+            rc, out = build_extension()
+            if rc != 0:
+                log.write(out + "\n")
+                return "edit does not compile"
+        results = []
+        for spec in rule.tests:
+            t0 = time.time()
+            verdict, out = run_test(spec)
+            log.write(f"--- {rule.name}: {spec}: {verdict} ({time.time() - t0:.0f} s)\n{out}\n")
+            log.flush()
+            results.append((spec, verdict))
+            if verdict == "fail":
+                break
+        failed = [s for s, v in results if v == "fail"]
+        if failed:
+            return f"caught by {failed[0]}"
+        if any(v == "no build" for _, v in results):
+            return "edit does not compile"
+        return "NOT CAUGHT"
+    finally:
+        subprocess.run(["git", "checkout", "--", rule.file], cwd=ROOT, check=True)
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("prefixes", nargs="*", help="only rules whose name starts with one of these")
+    p.add_argument("--baseline", action="store_true", help="run the tests without edits")
+    p.add_argument("--log", default="target/rule_check.log")
+    a = p.parse_args()
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+                           capture_output=True, text=True).stdout.strip()
+    if dirty:
+        print(f"the work tree has changes; commit them first:\n{dirty}", file=sys.stderr)
+        return 2
+    rules = [r for r in RULES if not a.prefixes or any(r.name.startswith(x) for x in a.prefixes)]
+    log_path = ROOT / a.log
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    missed = 0
+    with open(log_path, "w") as log:
+        if a.baseline:
+            rc, out = build_extension()
+            assert rc == 0, out
+            for spec in sorted({t for r in rules for t in r.tests}):
+                verdict, out = run_test(spec)
+                log.write(f"--- baseline {spec}: {verdict}\n{out}\n")
+                print(f"{verdict:5}  {spec}", flush=True)
+                missed += verdict != "pass"
+            return int(missed > 0)
+        for rule in rules:
+            t0 = time.time()
+            verdict = check(rule, log)
+            missed += not verdict.startswith("caught")
+            print(f"{rule.name:45} {verdict}  ({time.time() - t0:.0f} s)", flush=True)
+        if any(needs_extension(r) for r in rules):
+            build_extension()  # the unedited extension again
+    print(f"{len(rules) - missed} of {len(rules)} rules caught; log in {a.log}")
+    return int(missed > 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
