@@ -418,4 +418,42 @@ mod tests {
         let e = StateReader::open(&mut &bytes[..], "Test", 3).unwrap_err();
         assert!(matches!(e, Error::StateFormat(m) if m.contains("after the checksum")));
     }
+
+    #[test]
+    fn files_longer_than_their_cap_are_refused() {
+        let path = std::env::temp_dir().join(format!("spikemap-cap-{}.bin", std::process::id()));
+        std::fs::write(&path, [7u8; 101]).unwrap();
+        let longer = read_regular_file(&path, 100, "image");
+        let exact = read_regular_file(&path, 101, "image");
+        std::fs::remove_file(&path).unwrap();
+        assert!(
+            matches!(&longer, Err(Error::InvalidParameter { name: "image", reason })
+                if reason.contains("larger than 100 bytes")),
+            "{longer:?}"
+        );
+        assert_eq!(exact.unwrap(), vec![7u8; 101]);
+    }
+
+    #[test]
+    fn array_lengths_are_checked_against_the_payload_without_overflow() {
+        // 2^61 f64s or 2^62 f32s are 2^64 bytes, which wraps to 0 in 64
+        // bits; 1000 f64s do not fit the 8 bytes left.
+        for (n, f32s) in [(1u64 << 61, false), (1 << 62, true), (1000, false)] {
+            let mut w = StateWriter::new();
+            w.u64(n).u64(0);
+            let mut file = Vec::new();
+            w.finish("Test", 3, &mut file).unwrap();
+            let mut r = StateReader::open(&mut &file[..], "Test", 3).unwrap();
+            let e = if f32s {
+                r.f32s().map(|v| v.len())
+            } else {
+                r.f64s().map(|v| v.len())
+            }
+            .unwrap_err();
+            assert!(
+                matches!(&e, Error::StateFormat(m) if m.contains("array length exceeds payload")),
+                "{n}: {e}"
+            );
+        }
+    }
 }

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -45,6 +46,8 @@ class Rule:
     new: str
     # "cargo ARGS" (passed to `cargo test`) or "py NODEID ..." (pytest).
     tests: tuple[str, ...]
+    # Seconds per test run; rules whose removal makes a test hang get less.
+    timeout_s: int = TIMEOUT_S
 
 
 INPUT_SAFETY = "tests/python/test_input_safety.py"
@@ -87,7 +90,7 @@ RULES: list[Rule] = [
         "src/geometry/grid.rs",
         "if !(extent_x.is_finite() && extent_y.is_finite()) {",
         "if false {",
-        ("cargo -p spikemap --lib geometry::grid",),
+        ("cargo -p spikemap --lib geometry::grid::tests::an_extent_beyond_the_f64_range_is_named",),
     ),
     # --- geometry::scan -----------------------------------------------------
     Rule(
@@ -103,8 +106,7 @@ RULES: list[Rule] = [
         "src/geometry/scan.rs",
         "if interpolation > MAX_INTERPOLATION {",
         "if false {",
-        ("cargo -p spikemap --lib geometry::scan",
-         "py tests/python/test_geometry.py"),
+        ("cargo -p spikemap --lib geometry::scan::tests::the_points_per_ray_are_capped",),
     ),
     Rule(
         "scan.ray_count_cap",
@@ -136,23 +138,21 @@ RULES: list[Rule] = [
         "src/envs/racecar/mapfile.rs",
         "match width.checked_mul(height) {",
         "match Some(width.wrapping_mul(height)) {",
-        ("cargo -p spikemap --lib envs::racecar::mapfile",
-         f"py {INPUT_SAFETY}::test_a_pgm_whose_size_wraps_is_refused"),
+        ("cargo -p spikemap --lib envs::racecar::mapfile::tests::a_pgm_size_that_wraps_to_a_few_pixels_is_refused",),
     ),
     Rule(
         "mapfile.png_raw_bytes_vs_file_length",
         "src/envs/racecar/mapfile.rs",
         "if raw > holds {",
         "if false {",
-        ("cargo -p spikemap --lib envs::racecar::mapfile",
-         f"py {INPUT_SAFETY}::test_a_tiny_png_declaring_a_huge_image_is_refused"),
+        ("cargo -p spikemap --test map_images a_png_its_file_cannot_hold",),
     ),
     Rule(
         "mapfile.png_decoder_limits",
         "src/envs/racecar/mapfile.rs",
         "bytes: MAX_MAP_PIXELS * 4,",
         "bytes: usize::MAX,",
-        ("cargo -p spikemap --lib envs::racecar::mapfile",),
+        ("cargo -p spikemap --test map_images an_inflate_bomb",),
     ),
     Rule(
         "mapfile.pgm_pixels_vs_file_length",
@@ -175,13 +175,14 @@ RULES: list[Rule] = [
         "if !std::fs::metadata(path)?.is_file() {\n        return Err(not_regular());\n    }\n",
         "",
         (f"py {INPUT_SAFETY}::test_fifos_are_refused_not_read",),
+        timeout_s=90,
     ),
     Rule(
         "persist.file_size_cap",
         "src/persist.rs",
         "if bytes.len() as u64 > max_bytes {",
         "if false {",
-        ("cargo -p spikemap --lib -- persist mapfile",),
+        ("cargo -p spikemap --lib persist::tests::files_longer_than_their_cap_are_refused",),
     ),
     Rule(
         "persist.magic_first",
@@ -228,14 +229,14 @@ RULES: list[Rule] = [
         "src/persist.rs",
         "if n.checked_mul(elem as u64).is_none_or(|b| b > remaining) {",
         "if n.wrapping_mul(elem as u64) > remaining {",
-        ("cargo -p spikemap --test state_files",),
+        ("cargo -p spikemap --lib persist::tests::array_lengths", "cargo -p spikemap --test state_files"),
     ),
     Rule(
         "persist.array_length_vs_payload",
         "src/persist.rs",
         "if n.checked_mul(elem as u64).is_none_or(|b| b > remaining) {",
         "if n.checked_mul(elem as u64).is_none() {",
-        ("cargo -p spikemap --test state_files",),
+        ("cargo -p spikemap --lib persist::tests::array_lengths", "cargo -p spikemap --test state_files"),
     ),
     Rule(
         "persist.payload_fully_consumed",
@@ -361,28 +362,42 @@ RULES: list[Rule] = [
         "src/mapper/vsa_plan.rs",
         "if !(2..=MAX_DIM).contains(&config.dim) {",
         "if config.dim < 2 {",
-        ("cargo -p spikemap --test vsa_ogm", "py tests/python/test_mappers.py"),
+        (f"py {INPUT_SAFETY}::test_mapper_sizes_are_capped_before_allocation",),
     ),
     Rule(
         "vsa.state_bytes_cap",
         "src/mapper/vsa_plan.rs",
         "if state_bytes.is_none_or(|b| b > MAX_STATE_BYTES) {",
         "if state_bytes.is_none() {",
-        ("cargo -p spikemap --test vsa_ogm",),
+        (f"py {INPUT_SAFETY}::test_mapper_sizes_are_capped_before_allocation",),
     ),
     Rule(
         "spiking.neuron_cap",
         "src/mapper/spiking/mod.rs",
         ".filter(|&n| n <= MAX_NEURONS)",
         ".filter(|&n| n <= usize::MAX)",
-        ("cargo -p spikemap --test spiking_mapper",),
+        (f"py {INPUT_SAFETY}::test_mapper_sizes_are_capped_before_allocation",),
     ),
     Rule(
         "spiking.steps_per_cycle_cap",
         "src/mapper/spiking/config.rs",
         "if !(4..=MAX_STEPS_PER_CYCLE).contains(&p) {",
         "if p < 4 {",
-        ("cargo -p spikemap --test spiking_mapper", "cargo -p spikemap --lib mapper::spiking"),
+        (f"py {INPUT_SAFETY}::test_mapper_sizes_are_capped_before_allocation",),
+    ),
+    Rule(
+        "spiking.readout_cycles_cap",
+        "src/mapper/spiking/config.rs",
+        "if self.readout_cycles == 0 || self.readout_cycles > MAX_READOUT_CYCLES {",
+        "if self.readout_cycles == 0 {",
+        (f"py {INPUT_SAFETY}::test_mapper_sizes_are_capped_before_allocation",),
+    ),
+    Rule(
+        "spiking.points_per_cycle_cap",
+        "src/mapper/spiking/config.rs",
+        "if self.points_per_cycle == 0 || self.points_per_cycle > MAX_POINTS_PER_CYCLE {",
+        "if self.points_per_cycle == 0 {",
+        (f"py {INPUT_SAFETY}::test_mapper_sizes_are_capped_before_allocation",),
     ),
     # --- snn ------------------------------------------------------------------
     Rule(
@@ -412,6 +427,7 @@ RULES: list[Rule] = [
         "if steps > MAX_RUN_STEPS as f64 {",
         "if false {",
         (f"py {SNN_LIMITS}::test_run_length_is_capped",),
+        timeout_s=60,
     ),
     # --- bindings (python/src) --------------------------------------------------
     Rule(
@@ -420,6 +436,7 @@ RULES: list[Rule] = [
         "        py.check_signals()?;\n",
         "",
         (f"py {SNN_LIMITS}::test_a_long_run_stops_on_ctrl_c_within_a_second",),
+        timeout_s=60,
     ),
     Rule(
         "bindings.spike_counts_sized_by_population",
@@ -453,8 +470,8 @@ RULES: list[Rule] = [
     Rule(
         "bindings.every_function_guarded",
         "python/src/geometry.rs",
-        "#[guarded]\n#[pyfunction]",
-        "#[pyfunction]",
+        "#[guarded]\n#[pyfunction]\npub fn full_circle_angles",
+        "#[pyfunction]\npub fn full_circle_angles",
         (f"py {INPUT_SAFETY}::test_every_binding_function_is_guarded",),
     ),
     Rule(
@@ -509,6 +526,7 @@ RULES: list[Rule] = [
         "if not part.is_dir():",
         "if False:",
         (f"py {INPUT_SAFETY}::test_fidelity_out_on_an_existing_file_is_an_argument_error",),
+        timeout_s=60,
     ),
 ]
 
@@ -520,30 +538,33 @@ def sh(cmd: str, limit: bool = False, timeout: float = TIMEOUT_S) -> tuple[int, 
     env = dict(os.environ, HYPOTHESIS_PROFILE="ci",
                VIRTUAL_ENV=str(ROOT / ".venv"),
                PATH=f"{ROOT / '.venv' / 'bin'}:{os.environ['PATH']}")
+    # A session of its own, so that a hung test and its parent (cargo) go
+    # down together.
+    proc = subprocess.Popen(["bash", "-c", cmd], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
     try:
-        done = subprocess.run(["bash", "-c", cmd], cwd=ROOT, env=env, capture_output=True,
-                              text=True, timeout=timeout, start_new_session=True)
-    except subprocess.TimeoutExpired as e:
-        out = (e.stdout or b"")
-        out = out.decode(errors="replace") if isinstance(out, bytes) else out
-        return 124, out[-2000:] + "\n[timed out]"
-    return done.returncode, (done.stdout + done.stderr)[-2000:]
+        out, _ = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        out, _ = proc.communicate()
+        return 124, (out or "")[-2000:] + "\n[timed out]"
+    return proc.returncode, out[-2000:]
 
 
 def build_extension() -> tuple[int, str]:
     return sh(f"{ROOT}/.venv/bin/maturin develop -m python/Cargo.toml", timeout=1800)
 
 
-def run_test(spec: str) -> tuple[str, str]:
+def run_test(spec: str, timeout_s: int = TIMEOUT_S) -> tuple[str, str]:
     """'fail', 'pass' or 'no build' for one test spec."""
     kind, args = spec.split(" ", 1)
     if kind == "cargo":
         rc, out = sh(f"cargo test --no-run {args}", timeout=1800)
         if rc != 0:
             return "no build", out
-        rc, out = sh(f"cargo test {args}", limit=True)
+        rc, out = sh(f"cargo test {args}", limit=True, timeout=timeout_s)
     else:
-        rc, out = sh(f"{PY} -m pytest -q -x -p no:cacheprovider {args}", limit=True)
+        rc, out = sh(f"{PY} -m pytest -q -x -p no:cacheprovider {args}", limit=True, timeout=timeout_s)
     return ("pass" if rc == 0 else "fail"), out
 
 
@@ -566,7 +587,7 @@ def check(rule: Rule, log) -> str:
         results = []
         for spec in rule.tests:
             t0 = time.time()
-            verdict, out = run_test(spec)
+            verdict, out = run_test(spec, rule.timeout_s)
             log.write(f"--- {rule.name}: {spec}: {verdict} ({time.time() - t0:.0f} s)\n{out}\n")
             log.flush()
             results.append((spec, verdict))
@@ -580,6 +601,19 @@ def check(rule: Rule, log) -> str:
         return "NOT CAUGHT"
     finally:
         subprocess.run(["git", "checkout", "--", rule.file], cwd=ROOT, check=True)
+        forget_proptest_failures()
+
+
+def forget_proptest_failures() -> None:
+    """Drops the failing seeds proptest saved while a rule was disabled:
+    replayed first by the next runs, they would catch later edits that the
+    committed tests do not."""
+    tracked = subprocess.run(["git", "ls-files", "*.proptest-regressions"], cwd=ROOT,
+                             capture_output=True, text=True, check=True).stdout.split()
+    if tracked:
+        subprocess.run(["git", "checkout", "--", *tracked], cwd=ROOT, check=True)
+    subprocess.run(["git", "clean", "-fq", "--", "proptest-regressions", "*.proptest-regressions"],
+                   cwd=ROOT, check=True)
 
 
 def main() -> int:

@@ -228,6 +228,14 @@ mod tests {
         assert!(GridSpec::new([1e6, 1e6 + 1.0, 0.0, 1.0], 0.001).is_ok());
     }
 
+    #[test]
+    fn an_extent_beyond_the_f64_range_is_named() {
+        // Finite bounds whose difference is infinite: the error names the
+        // overflow, not a cell count.
+        let e = GridSpec::new([-1e308, 1e308, 0.0, 1.0], 1e300).unwrap_err();
+        assert!(e.to_string().contains("extent overflows"), "{e}");
+    }
+
     mod properties {
         use super::*;
         use proptest::prelude::*;

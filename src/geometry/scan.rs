@@ -312,4 +312,12 @@ mod tests {
         assert!(e.to_string().contains("points per scan"), "{e}");
         assert!(scan_to_points(&r, &a, 5.0, 98, p, AngleConvention::Standard).is_ok());
     }
+
+    #[test]
+    fn the_points_per_ray_are_capped() {
+        let (p, c) = (Pose::default(), AngleConvention::Standard);
+        let e = scan_to_points(&[1.0], &[0.0], 5.0, MAX_INTERPOLATION + 1, p, c).unwrap_err();
+        assert!(e.to_string().contains("points per ray"), "{e}");
+        assert!(scan_to_points(&[1.0], &[0.0], 5.0, MAX_INTERPOLATION, p, c).is_ok());
+    }
 }

@@ -131,6 +131,33 @@ def test_seeds_cover_the_whole_u64_range() -> None:
     assert m.seed == 2**64 - 1
 
 
+@pytest.mark.parametrize(
+    "build, message",
+    [
+        # Below the 4 GiB state cap (about 0.5 GiB), so only the dim cap refuses it.
+        (lambda: spikemap.VsaOgm((0.0, 1.0, 0.0, 1.0), 1.0, dim=2**24 + 2, tiles=1), "must lie in"),
+        (lambda: spikemap.VsaOgm((0.0, 64.0, 0.0, 64.0), 1.0, dim=2**24, tiles=64), "4 GiB"),
+        # 2^19 dimensions and 64 points per cycle: 2 x 10^8 neurons in a
+        # plan of a few MiB.
+        (
+            lambda: spikemap.SpikingVsaOgm(
+                (0.0, 1.0, 0.0, 1.0), 1.0, dim=2**19, tiles=1, points_per_cycle=64
+            ),
+            "would exceed",
+        ),
+        (lambda: spikemap.SpikingVsaOgm((0.0, 8.0, 0.0, 8.0), 1.0, dim=64, tiles=2, steps_per_cycle=2**14 + 1),
+         "steps_per_cycle"),
+        (lambda: spikemap.SpikingVsaOgm((0.0, 8.0, 0.0, 8.0), 1.0, dim=64, tiles=2, readout_cycles=4097),
+         "readout_cycles"),
+        (lambda: spikemap.SpikingVsaOgm((0.0, 8.0, 0.0, 8.0), 1.0, dim=64, tiles=2, points_per_cycle=65),
+         "points_per_cycle"),
+    ],
+)
+def test_mapper_sizes_are_capped_before_allocation(build, message: str) -> None:
+    with pytest.raises(spikemap.InvalidParameterError, match=message):
+        build()
+
+
 # --- wrong results ----------------------------------------------------------
 
 

@@ -603,6 +603,14 @@ mod tests {
         assert!(decode_pgm(b"P6 2 1 255\n000000").is_err());
     }
 
+    #[test]
+    fn a_pgm_size_that_wraps_to_a_few_pixels_is_refused() {
+        // (2^63 + 1) x 2 wraps to 2 in 64 bits, so the two pixel bytes
+        // present would pass for the whole image.
+        let e = decode_pgm(b"P5 9223372036854775809 2 255\n\x00\x00").unwrap_err();
+        assert!(e.to_string().contains("declares"), "{e}");
+    }
+
     /// A PNG of `w x h` grey pixels whose IDAT is empty: a header only.
     fn png_header_only(w: u32, h: u32) -> Vec<u8> {
         fn chunk(out: &mut Vec<u8>, kind: &[u8; 4], data: &[u8]) {
