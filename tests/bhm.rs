@@ -256,6 +256,22 @@ fn bad_parameters_are_rejected() {
     assert!(Bhm::new(big, d).is_ok());
 }
 
+/// A hinge spacing far beyond the world gives one hinge per axis (an axis
+/// must not round to none), and that map updates and decodes.
+#[test]
+fn a_spacing_beyond_the_world_gives_one_hinge_per_axis() {
+    let spec = GridSpec::new([0.0, 8.0, 0.0, 8.0], 1.0).unwrap();
+    let config = BhmConfig {
+        hinge_spacing_m: 1e11,
+        ..BhmConfig::default()
+    };
+    let mut m = Bhm::new(spec, config).unwrap();
+    assert_eq!(m.hinge_shape(), (1, 1));
+    m.update(array![[2.5, 2.5]].view(), array![1u8].view())
+        .unwrap();
+    assert!(m.grid().iter().all(|p| (0.0..=1.0).contains(p)));
+}
+
 #[test]
 fn diagonal_update_equals_dense_reference() {
     // Non-square world, hinges not aligned with the cells, a wide kernel (so

@@ -48,6 +48,11 @@ class Rule:
     tests: tuple[str, ...]
     # Seconds per test run; rules whose removal makes a test hang get less.
     timeout_s: int = TIMEOUT_S
+    # Further (file, old, new) edits, for a rule checked in two places.
+    also: tuple[tuple[str, str, str], ...] = ()
+
+    def edits(self) -> list[tuple[str, str, str]]:
+        return [(self.file, self.old, self.new), *self.also]
 
 
 INPUT_SAFETY = "tests/python/test_input_safety.py"
@@ -168,6 +173,27 @@ RULES: list[Rule] = [
         "if false {",
         (f"py {INPUT_SAFETY}::test_map_images_must_stay_in_the_map_folder",),
     ),
+    Rule(
+        "mapfile.yaml_resolution_positive",
+        "src/envs/racecar/mapfile.rs",
+        'crate::error::require_positive("resolution", resolution_m)?;',
+        "",
+        ("cargo -p spikemap --lib envs::racecar::mapfile",),
+    ),
+    Rule(
+        "mapfile.yaml_origin_finite",
+        "src/envs/racecar/mapfile.rs",
+        "if origin.iter().any(|v| !v.is_finite()) {",
+        "if false {",
+        ("cargo -p spikemap --lib envs::racecar::mapfile",),
+    ),
+    Rule(
+        "mapfile.yaml_thresholds_ordered",
+        "src/envs/racecar/mapfile.rs",
+        "if !(0.0..=1.0).contains(&free) || !(0.0..=1.0).contains(&occ) || free > occ {",
+        "if false {",
+        ("cargo -p spikemap --lib envs::racecar::mapfile",),
+    ),
     # --- persist --------------------------------------------------------------
     Rule(
         "persist.regular_files_only",
@@ -243,7 +269,7 @@ RULES: list[Rule] = [
         "src/persist.rs",
         "if self.pos == self.buf.len() {",
         "if true {",
-        ("cargo -p spikemap --test state_files", "cargo -p spikemap --lib persist"),
+        ("cargo -p spikemap --test state_files payload_bytes_no_field_reads",),
     ),
     # --- mapper loaders -------------------------------------------------------
     Rule(
@@ -266,8 +292,7 @@ RULES: list[Rule] = [
         "src/mapper/vsa_ogm.rs",
         "if config.dim > MAX_DIM || implied != Some(memory.len()) {",
         "if false {",
-        ("cargo -p spikemap --test state_files",
-         f"py {INPUT_SAFETY}::test_a_huge_dimension_in_a_resealed_state_is_a_state_file_error"),
+        ("cargo -p spikemap --test state_files a_crafted_vsa_dimension",),
     ),
     Rule(
         "vsa_load.memory_values_finite",
@@ -310,7 +335,14 @@ RULES: list[Rule] = [
         "src/mapper/bhm.rs",
         'expect_eq("variance length", second.len(), d)?;',
         "",
-        ("cargo -p spikemap --test state_files",),
+        ("cargo -p spikemap --test state_files a_bhm_variance_array_one_short",),
+    ),
+    Rule(
+        "bhm_load.mean_length_before_new",
+        "src/mapper/bhm.rs",
+        'expect_eq("mean length", mean.len(), d)?;',
+        "",
+        ("cargo -p spikemap --test state_files a_crafted_bhm_hinge_spacing",),
     ),
     # --- mapper constructors --------------------------------------------------
     Rule(
@@ -333,8 +365,7 @@ RULES: list[Rule] = [
         "src/mapper/bhm.rs",
         "let hy = hinges_for(y_max - y_min, spacing).max(1.0);",
         "let hy = hinges_for(y_max - y_min, spacing);",
-        ("cargo -p spikemap --test bhm", "cargo -p spikemap --lib mapper::bhm",
-         "cargo -p spikemap --test state_files"),
+        ("cargo -p spikemap --test bhm a_spacing_beyond_the_world",),
     ),
     Rule(
         "bhm.full_covariance_hinge_cap",
@@ -490,12 +521,18 @@ RULES: list[Rule] = [
         "if isinstance(value, str) or value is None:",
         ("py tests/python/test_mars_env.py::test_steps_take_only_integer_actions_and_never_round",),
     ),
+    # Checked twice, in Python (for the message) and in the core: disabled
+    # together.
     Rule(
         "mars.action_range",
         "python/spikemap/envs/mars.py",
         "if not 0 <= int(value) <= 3:",
         "if False:",
         ("py tests/python/test_mars_env.py::test_steps_take_only_integer_actions_and_never_round",),
+        also=(("src/envs/mars.rs",
+               "            _ => Err(Error::param(\n                \"action\",",
+               "            _ => Ok(Action::MinusY),\n            #[allow(unreachable_patterns)]\n"
+               "            _ => Err(Error::param(\n                \"action\","),),
     ),
     Rule(
         "mars.layout_shape",
@@ -503,6 +540,7 @@ RULES: list[Rule] = [
         "if arr.shape != (size, size):",
         "if arr.ndim != 2:",
         ("py tests/python/test_mars_env.py::test_layouts_must_be_square_zero_one_arrays",),
+        also=(("python/src/envs.rs", "if view.dim() != (n, n) {", "if false {"),),
     ),
     Rule(
         "wrappers.latency_info_opt_in",
@@ -569,15 +607,18 @@ def run_test(spec: str, timeout_s: int = TIMEOUT_S) -> tuple[str, str]:
 
 
 def needs_extension(rule: Rule) -> bool:
-    return rule.file.endswith(".rs") and any(t.startswith("py ") for t in rule.tests)
+    rust = any(f.endswith(".rs") for f, _, _ in rule.edits())
+    return rust and any(t.startswith("py ") for t in rule.tests)
 
 
 def check(rule: Rule, log) -> str:
-    path = ROOT / rule.file
-    text = path.read_text()
-    if text.count(rule.old) != 1:
-        return f"edit does not apply ({text.count(rule.old)} matches)"
-    path.write_text(text.replace(rule.old, rule.new))
+    for file, old, _ in rule.edits():
+        count = (ROOT / file).read_text().count(old)
+        if count != 1:
+            return f"edit does not apply ({count} matches in {file})"
+    for file, old, new in rule.edits():
+        path = ROOT / file
+        path.write_text(path.read_text().replace(old, new))
     try:
         if needs_extension(rule):
             rc, out = build_extension()
@@ -600,7 +641,8 @@ def check(rule: Rule, log) -> str:
             return "edit does not compile"
         return "NOT CAUGHT"
     finally:
-        subprocess.run(["git", "checkout", "--", rule.file], cwd=ROOT, check=True)
+        files = sorted({f for f, _, _ in rule.edits()})
+        subprocess.run(["git", "checkout", "--", *files], cwd=ROOT, check=True)
         forget_proptest_failures()
 
 

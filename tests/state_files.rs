@@ -4,6 +4,9 @@
 //! error or a mapper that survives an update with finite probabilities; it
 //! never panics, and nothing after the checksum is accepted.
 
+mod common;
+
+use common::peak_bytes;
 use ndarray::array;
 use proptest::prelude::*;
 use spikemap::geometry::GridSpec;
@@ -220,4 +223,78 @@ fn a_denormal_bhm_variance_is_rejected_at_load() {
         matches!(&e, Error::StateFormat(m) if m.contains("variances")),
         "{e:?}"
     );
+}
+
+/// A loader checks the arrays against the sizes the stored parameters
+/// imply before those parameters size anything: a few header bytes must
+/// not make it allocate a large map. `(payload offset, value)` edits.
+fn refused_within_the_file_size(kind: usize, edits: &[(usize, u64)], what: &str) {
+    let file = saved(kind);
+    let (head, mut payload) = split(&file);
+    for &(at, value) in edits {
+        payload[at..at + 8].copy_from_slice(&value.to_le_bytes());
+    }
+    let crafted = reseal(&head, &payload);
+    let (result, peak) = peak_bytes(|| load(kind, &crafted).map(|_| ()));
+    let e = result.expect_err("rejected");
+    assert!(
+        matches!(&e, Error::StateFormat(m) if m.contains(what)),
+        "{e:?}"
+    );
+    assert!(
+        peak < 16 * crafted.len() + (1 << 20),
+        "loading a {} byte file allocated {peak} bytes",
+        crafted.len()
+    );
+}
+
+#[test]
+fn a_crafted_vsa_dimension_is_refused_before_it_sizes_the_map() {
+    // dim (payload bytes 48..56) 2^20: within the cap, 128 MB of tables.
+    refused_within_the_file_size(0, &[(48, 1 << 20)], "memory length mismatch");
+}
+
+#[test]
+fn a_crafted_bhm_hinge_spacing_is_refused_before_it_sizes_the_map() {
+    // Four bounds and the resolution (40 bytes), gamma, then the hinge
+    // spacing: 4 mm gives 2000 x 2000 hinges, 64 MB of prior.
+    refused_within_the_file_size(1, &[(48, 0.004f64.to_bits())], "mean length");
+}
+
+#[test]
+fn a_bhm_variance_array_one_short_is_refused() {
+    let file = saved(1);
+    let (head, payload) = split(&file);
+    // The variances are the last array: a length, then that many values.
+    let n = payload.len();
+    let word = |i: usize| u64::from_le_bytes(payload[i..i + 8].try_into().unwrap());
+    let at = (0..n - 8)
+        .step_by(8)
+        .find(|&i| word(i).checked_mul(8) == Some((n - i - 8) as u64))
+        .expect("the variance length prefix");
+    let count = word(at);
+    let mut shorter = payload[..n - 8].to_vec();
+    shorter[at..at + 8].copy_from_slice(&(count - 1).to_le_bytes());
+    let e = load(1, &reseal(&head, &shorter)).err().expect("rejected");
+    assert!(
+        matches!(&e, Error::StateFormat(m) if m.contains("variance length")),
+        "{e:?}"
+    );
+}
+
+#[test]
+fn payload_bytes_no_field_reads_are_refused() {
+    // A word appended inside the checksummed payload of every kind.
+    for kind in 0..4 {
+        let file = saved(kind);
+        let (head, mut payload) = split(&file);
+        payload.extend_from_slice(&[0u8; 8]);
+        let e = load(kind, &reseal(&head, &payload))
+            .err()
+            .expect("rejected");
+        assert!(
+            matches!(&e, Error::StateFormat(m) if m.contains("trailing bytes")),
+            "kind {kind}: {e:?}"
+        );
+    }
 }
