@@ -430,6 +430,13 @@ RULES: list[Rule] = [
         "if self.points_per_cycle == 0 {",
         (f"py {INPUT_SAFETY}::test_mapper_sizes_are_capped_before_allocation",),
     ),
+    Rule(
+        "spiking.jitter_check_saturates",
+        "src/mapper/spiking/config.rs",
+        "if self.jitter_steps().saturating_mul(2) >= p {",
+        "if 2 * self.jitter_steps() >= p {",
+        ("cargo -p spikemap --test spiking_mapper bad_parameters_and_input_are_typed_errors",),
+    ),
     # --- snn ------------------------------------------------------------------
     Rule(
         "snn.dt_range",

@@ -271,6 +271,11 @@ fn bad_parameters_and_input_are_typed_errors() {
             jitter_ms: -0.1,
             ..ok
         },
+        // Whole steps saturate at u64::MAX; twice that must not overflow.
+        SpikingVsaOgmConfig {
+            jitter_ms: 1e300,
+            ..ok
+        },
         SpikingVsaOgmConfig {
             drop_prob: 1.5,
             ..ok

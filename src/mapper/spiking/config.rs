@@ -115,7 +115,8 @@ impl SpikingVsaOgmConfig {
         require_positive("dt_ms", self.dt_ms)?;
         require_non_negative("jitter_ms", self.jitter_ms)?;
         require_probability("drop_prob", self.drop_prob)?;
-        if 2 * self.jitter_steps() >= p {
+        // Saturating: a jitter of 1e300 ms is refused, not an overflow.
+        if self.jitter_steps().saturating_mul(2) >= p {
             return Err(Error::param(
                 "jitter_ms",
                 format!(
