@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -613,6 +614,19 @@ def run_test(spec: str, timeout_s: int = TIMEOUT_S) -> tuple[str, str]:
     return ("pass" if rc == 0 else "fail"), out
 
 
+def failing_tests(out: str) -> str:
+    """The names of the failed tests in a cargo or pytest output tail."""
+    if out.endswith("[timed out]"):
+        return "timed out"
+    block = re.search(r"failures:\n((?:    \S+\n)+)\ntest result", out)
+    names = block.group(1).split() if block else re.findall(r"^FAILED (\S+)", out, re.M)
+    if names:
+        return ", ".join(n.split("/")[-1] for n in names)
+    if "memory allocation of" in out or "Fatal Python error" in out:
+        return "aborted"
+    return "failed"
+
+
 def needs_extension(rule: Rule) -> bool:
     rust = any(f.endswith(".rs") for f, _, _ in rule.edits())
     return rust and any(t.startswith("py ") for t in rule.tests)
@@ -638,13 +652,14 @@ def check(rule: Rule, log) -> str:
             verdict, out = run_test(spec, rule.timeout_s)
             log.write(f"--- {rule.name}: {spec}: {verdict} ({time.time() - t0:.0f} s)\n{out}\n")
             log.flush()
-            results.append((spec, verdict))
+            results.append((spec, verdict, out))
             if verdict == "fail":
                 break
-        failed = [s for s, v in results if v == "fail"]
+        failed = [(s, o) for s, v, o in results if v == "fail"]
         if failed:
-            return f"caught by {failed[0]}"
-        if any(v == "no build" for _, v in results):
+            spec, out = failed[0]
+            return f"caught by {spec.split()[0]}: {failing_tests(out)}"
+        if any(v == "no build" for _, v, _ in results):
             return "edit does not compile"
         return "NOT CAUGHT"
     finally:
