@@ -279,6 +279,9 @@ def _plot_curves(curves: dict[str, list[np.ndarray]], path: Path, window: int = 
     import matplotlib.pyplot as plt
 
     mappers = sorted({name.split("/")[1] for name in curves})
+    # One colour per config in every panel.
+    configs = sorted({name.split("/")[0] for name in curves})
+    colour = {c: plt.get_cmap("tab10")(i % 10) for i, c in enumerate(configs)}
     fig, axes = plt.subplots(1, len(mappers), figsize=(5.5 * len(mappers), 4.5), sharey=True,
                              squeeze=False)
     for ax, mapper in zip(axes[0], mappers):
@@ -298,7 +301,7 @@ def _plot_curves(curves: dict[str, list[np.ndarray]], path: Path, window: int = 
             with warnings.catch_warnings():  # grid points before any seed's first window
                 warnings.simplefilter("ignore", RuntimeWarning)
                 mean = np.nanmean(ys, axis=0)
-            ax.plot(grid, mean, label=f"{config} ({len(runs)} seeds)")
+            ax.plot(grid, mean, color=colour[config], label=f"{config} ({len(runs)} seeds)")
         ax.set_title(f"mapper {mapper}")
         ax.set_xlabel("environment steps")
         ax.axhline(117.0, color="grey", ls="--", lw=0.8)
