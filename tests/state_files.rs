@@ -212,6 +212,31 @@ fn a_huge_dimension_in_a_resealed_vsa_state_is_an_error() {
 }
 
 #[test]
+fn non_finite_vsa_memories_and_bad_flags_are_rejected_at_load() {
+    // Payload: bounds (8 + 32 bytes), resolution, dim, length scale,
+    // tiles, two radii, seed, dropped (8 each), the filled flags (8-byte
+    // length, then one byte per group), then the memory, an f64 array
+    // last.
+    let file = saved(0);
+    let (head, payload) = split(&file);
+    let n = payload.len();
+    for (at, bytes) in [
+        (n - 8, f64::NAN.to_le_bytes().to_vec()),
+        (n - 8, f64::INFINITY.to_le_bytes().to_vec()),
+        (112, vec![2u8]),
+    ] {
+        let mut p = payload.clone();
+        p[at..at + bytes.len()].copy_from_slice(&bytes);
+        let e = load(0, &reseal(&head, &p)).err().expect("rejected");
+        assert!(
+            matches!(&e, Error::StateFormat(m) if m.contains("invalid values")),
+            "{at}: {e:?}"
+        );
+    }
+    assert!(load(0, &reseal(&head, &payload)).is_ok());
+}
+
+#[test]
 fn a_denormal_bhm_variance_is_rejected_at_load() {
     let file = saved(1);
     let (head, mut payload) = split(&file);

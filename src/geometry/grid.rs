@@ -182,6 +182,15 @@ mod tests {
     use super::*;
 
     #[test]
+    fn an_axis_above_the_cap_is_refused_before_the_cast() {
+        // `as usize` would saturate 1e30 to usize::MAX; the count is
+        // refused in floating point first.
+        assert_eq!(cells_for(1e30, 1.0), None);
+        assert_eq!(cells_for(MAX_CELLS as f64 + 1.0, 1.0), None);
+        assert_eq!(cells_for(MAX_CELLS as f64, 1.0), Some(MAX_CELLS));
+    }
+
+    #[test]
     fn cell_counts_are_rounding_tolerant_and_round_up() {
         let g = GridSpec::new([0.0, 10.0, -2.0, 2.0], 0.1).unwrap();
         assert_eq!(g.shape(), (100, 40));

@@ -540,6 +540,46 @@ mod tests {
     }
 
     #[test]
+    fn bad_resolution_origin_and_thresholds_name_their_key() {
+        let yaml = |line: &str| {
+            let base = "image: x.png\nresolution: 0.1\norigin: [0, 0, 0]\n";
+            MapYaml::parse(&format!("{base}{line}\n"))
+        };
+        let cases = [
+            ("resolution: 0", "resolution"),
+            ("resolution: -0.05", "resolution"),
+            ("origin: [1e999, 0, 0]", "origin"),
+            ("origin: [0, -1e999, 0]", "origin"),
+            ("occupied_thresh: 1.5", "free_thresh"),
+            ("free_thresh: -0.1", "free_thresh"),
+            ("occupied_thresh: 0.3\nfree_thresh: 0.6", "free_thresh"),
+        ];
+        for (line, key) in cases {
+            // The later line of a repeated key is refused as a duplicate,
+            // so each case replaces the base line instead.
+            let key_of_line = line.split(':').next().unwrap();
+            let text = format!(
+                "image: x.png\n{}{}{line}\n",
+                if key_of_line == "resolution" {
+                    ""
+                } else {
+                    "resolution: 0.1\n"
+                },
+                if key_of_line == "origin" {
+                    ""
+                } else {
+                    "origin: [0, 0, 0]\n"
+                },
+            );
+            match MapYaml::parse(&text) {
+                Err(Error::InvalidParameter { name, .. }) => assert_eq!(name, key, "{line}"),
+                other => panic!("{line}: {other:?}"),
+            }
+        }
+        assert!(yaml("occupied_thresh: 0.6\nfree_thresh: 0.6").is_ok());
+    }
+
+    #[test]
     fn block_lists_booleans_and_unknown_keys_parse() {
         let y = MapYaml::parse(
             "image: track.png\nresolution: 0.05\norigin:\n  - -50.0\n  - -50.3\n  - 0.0\n\
