@@ -705,12 +705,24 @@ def main() -> int:
                 print(f"{verdict:5}  {spec}", flush=True)
                 missed += verdict != "pass"
             return int(missed > 0)
+        # The extension installed: None (not yet built here), "clean", or
+        # "edited" (built by a rule with its edit applied).
+        extension = None
         for rule in rules:
             t0 = time.time()
+            python_tests = any(t.startswith("py ") for t in rule.tests)
+            if python_tests and not needs_extension(rule) and extension != "clean":
+                # Python tests of a Python edit run against the unedited
+                # extension, not one an earlier rule built with its edit.
+                rc, out = build_extension()
+                assert rc == 0, out
+                extension = "clean"
+            if needs_extension(rule):
+                extension = "edited"
             verdict = check(rule, log)
             missed += not verdict.startswith("caught")
             print(f"{rule.name:45} {verdict}  ({time.time() - t0:.0f} s)", flush=True)
-        if any(needs_extension(r) for r in rules):
+        if extension == "edited":
             build_extension()  # the unedited extension again
     print(f"{len(rules) - missed} of {len(rules)} rules caught; log in {a.log}")
     return int(missed > 0)
