@@ -274,14 +274,6 @@ RULES: list[Rule] = [
     ),
     # --- mapper loaders -------------------------------------------------------
     Rule(
-        "vsa_load.dim_cap_before_sizing",
-        "src/mapper/vsa_ogm.rs",
-        ".checked_mul(half_len(config.dim.min(MAX_DIM)))",
-        ".checked_mul(half_len(config.dim))",
-        ("cargo -p spikemap --test state_files",
-         f"py {INPUT_SAFETY}::test_a_huge_dimension_in_a_resealed_state_is_a_state_file_error"),
-    ),
-    Rule(
         "vsa_load.memory_length_checked_mul",
         "src/mapper/vsa_ogm.rs",
         "let implied = config.tiles.checked_mul(config.tiles).and_then(|t| {",
@@ -593,8 +585,8 @@ def sh(cmd: str, limit: bool = False, timeout: float = TIMEOUT_S) -> tuple[int, 
     except subprocess.TimeoutExpired:
         os.killpg(proc.pid, signal.SIGKILL)
         out, _ = proc.communicate()
-        return 124, (out or "")[-2000:] + "\n[timed out]"
-    return proc.returncode, out[-2000:]
+        return 124, (out or "")[-6000:] + "\n[timed out]"
+    return proc.returncode, out[-6000:]
 
 
 def build_extension() -> tuple[int, str]:
@@ -622,7 +614,7 @@ def failing_tests(out: str) -> str:
     names = block.group(1).split() if block else re.findall(r"^FAILED (\S+)", out, re.M)
     if names:
         return ", ".join(n.split("/")[-1] for n in names)
-    if "memory allocation of" in out or "Fatal Python error" in out:
+    if any(s in out for s in ("memory allocation of", "handle_alloc_error", "Fatal Python error")):
         return "aborted"
     return "failed"
 

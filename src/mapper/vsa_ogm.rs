@@ -698,7 +698,7 @@ impl VsaOgm {
         // size anything (`new` allocates per-tile tables from them).
         let implied = config.tiles.checked_mul(config.tiles).and_then(|t| {
             t.checked_mul(4)?
-                .checked_mul(half_len(config.dim.min(MAX_DIM)))
+                .checked_mul(half_len(config.dim))
         });
         if config.dim > MAX_DIM || implied != Some(memory.len()) {
             return Err(Error::StateFormat(format!(

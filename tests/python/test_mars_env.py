@@ -114,8 +114,11 @@ def test_layouts_must_be_square_zero_one_arrays():
     for bad in bad_values:
         with pytest.raises(spikemap.InvalidParameterError):
             env.reset(options={"layout": bad})
-    with pytest.raises(spikemap.ShapeError):
-        env.reset(options={"layout": np.zeros((20, 21))})
+    # (10, 40) has the 400 cells of a 20 x 20 layout: refused by its shape,
+    # not read as another layout.
+    for shape in [(20, 21), (10, 40), (400,)]:
+        with pytest.raises(spikemap.ShapeError):
+            env.reset(options={"layout": np.zeros(shape)})
     np.testing.assert_array_equal(env.obstacles(), before)
     env.reset(options={"layout": layout_with(20, [(3, 3)]).astype(bool)})
     assert env.obstacles().sum() == 1
