@@ -276,8 +276,8 @@ RULES: list[Rule] = [
     Rule(
         "vsa_load.memory_length_checked_mul",
         "src/mapper/vsa_ogm.rs",
-        "let implied = config.tiles.checked_mul(config.tiles).and_then(|t| {",
-        "let implied = Some(config.tiles * config.tiles).and_then(|t| {",
+        "let implied = config\n            .tiles\n            .checked_mul(config.tiles)\n",
+        "let implied = Some(config.tiles * config.tiles)\n",
         ("cargo -p spikemap --test state_files",),
     ),
     Rule(

@@ -696,10 +696,10 @@ impl VsaOgm {
         };
         // The memory must have the length the parameters imply before they
         // size anything (`new` allocates per-tile tables from them).
-        let implied = config.tiles.checked_mul(config.tiles).and_then(|t| {
-            t.checked_mul(4)?
-                .checked_mul(half_len(config.dim))
-        });
+        let implied = config
+            .tiles
+            .checked_mul(config.tiles)
+            .and_then(|t| t.checked_mul(4)?.checked_mul(half_len(config.dim)));
         if config.dim > MAX_DIM || implied != Some(memory.len()) {
             return Err(Error::StateFormat(format!(
                 "memory length mismatch: the file holds {} values, dim {} and tiles {} \
