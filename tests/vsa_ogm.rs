@@ -39,6 +39,15 @@ fn saved(m: &VsaOgm) -> Vec<u8> {
     out
 }
 
+/// `f` run on a rayon pool of `threads` threads.
+fn on_threads<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap()
+        .install(f)
+}
+
 /// Deliberately plain VSA-OGM: explicit real vectors (IFFT of the phasor
 /// spectrum), per-tile bundles, per-cell dot products.
 fn plain_heatmaps(
@@ -277,11 +286,7 @@ fn dense_scans_equal_f64_sums() {
         // The spread runs per group and the interpolation per chunk of
         // bins in parallel: same state at any thread count.
         let run = |threads: usize| {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap();
-            pool.install(|| {
+            on_threads(threads, || {
                 let mut m = VsaOgm::new(spec, cfg).unwrap();
                 m.update_scan(scan).unwrap();
                 (saved(&m), m.grid())
@@ -339,11 +344,7 @@ fn two_batches_equal_one_and_threads_do_not_matter() {
 
     let scan = awkward_scan(&spec);
     let run = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        pool.install(|| {
+        on_threads(threads, || {
             let mut m = VsaOgm::new(spec, cfg).unwrap();
             m.update(pts.view(), labels.view()).unwrap();
             m.update_scan(&scan).unwrap();
@@ -357,11 +358,7 @@ fn two_batches_equal_one_and_threads_do_not_matter() {
     let mut race_one = race.clone();
     race_one.interpolation = 1;
     let run_race = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        pool.install(|| {
+        on_threads(threads, || {
             let mut m = VsaOgm::new(race_spec, VsaOgmConfig { dim: 1000, ..cfg }).unwrap();
             m.update_scan(&race).unwrap();
             let mut m1 = VsaOgm::new(race_spec, VsaOgmConfig { dim: 1000, ..cfg }).unwrap();
