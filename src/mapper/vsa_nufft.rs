@@ -25,7 +25,7 @@
 //!
 //! Step 1 (`spread`, per slot, f64): `G` as a sum of outer products of two
 //! per-axis phasor rows per point (`e^{i m h u}` by repeated multiplication
-//! from one `sincos`, `1 / phi^` from a table by cubic interpolation).
+//! from one `sincos`, `1 / phi^` by a Chebyshev series in `theta^2`).
 //! Step 2 (`interpolate`, per bin, f32): the `w x w` window of `G` around
 //! `(a_k / h_x, b_k / h_y)` for all slots at once (slots are the fastest
 //! axis of the f32 grids), times the centring phasor, added to the memory.
