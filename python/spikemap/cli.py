@@ -151,10 +151,9 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     require("rl", "spikemap evaluate")
     if args.render:
         require("plots", "spikemap evaluate --render")
+    from spikemap import InvalidParameterError
     from spikemap.evaluation import evaluate, evaluate_random
     from spikemap.rl import load_run_config
-
-    from spikemap import InvalidParameterError
 
     log = None if args.quiet else print
     config = load_run_config(args.run)
