@@ -564,7 +564,6 @@ RULES: list[Rule] = [
         "if not part.is_dir():",
         "if False:",
         (f"py {INPUT_SAFETY}::test_fidelity_out_on_an_existing_file_is_an_argument_error",),
-        timeout_s=60,
     ),
 ]
 

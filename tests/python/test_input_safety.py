@@ -316,12 +316,21 @@ def test_map_images_must_stay_in_the_map_folder(tmp_path: Path) -> None:
 # --- command line -------------------------------------------------------------
 
 
-def test_fidelity_out_on_an_existing_file_is_an_argument_error(tmp_path: Path, capsys) -> None:
+def test_fidelity_out_on_an_existing_file_is_an_argument_error(
+    tmp_path: Path, capsys, monkeypatch
+) -> None:
+    import spikemap.fidelity
     from spikemap.cli import main
 
+    def study_started(**_: object) -> None:
+        raise AssertionError("the study started with --out a file")
+
+    # Refused while parsing: the study (minutes of work) never starts.
+    monkeypatch.setattr(spikemap.fidelity, "sweep", study_started)
     f = tmp_path / "file.txt"
     f.write_text("x")
     with pytest.raises(SystemExit) as exc:
         main(["fidelity", "--out", str(f)])
     assert exc.value.code == 2
     assert "not a folder" in capsys.readouterr().err
+    assert f.read_text() == "x"
