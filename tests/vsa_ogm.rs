@@ -9,6 +9,7 @@ use spikemap::rng::Rng;
 use spikemap::scene::{workloads, Scene};
 use spikemap::vsa::{similarity, AxisPair, Fhrr};
 use spikemap::Error;
+use std::f64::consts::PI;
 
 fn random_points(spec: &GridSpec, n: usize, seed: u64) -> (Array2<f64>, Array1<u8>) {
     let [x0, x1, y0, y1] = spec.bounds();
@@ -293,6 +294,46 @@ fn dense_scans_equal_f64_sums() {
             })
         };
         assert!(run(1) == run(2), "{name}: 1 and 2 threads differ");
+    }
+}
+
+#[test]
+fn random_dense_scans_equal_f64_sums() {
+    // Dense scans (1080 rays, M = 20, as the race car) from random poses in
+    // worlds of random size and tiling, with rays that leave the world and
+    // end points on tile edges: the non-uniform FFT keeps the accuracy
+    // contract wherever the points fall.
+    let mut rng = Rng::new(17);
+    for case in 0..6 {
+        let (w, h) = (rng.uniform_range(8.0, 60.0), rng.uniform_range(8.0, 60.0));
+        let spec = GridSpec::new([0.0, w, 0.0, h], 1.0).unwrap();
+        let cfg = VsaOgmConfig {
+            dim: 600 + 200 * case,
+            length_scale_m: rng.uniform_range(0.7, 3.0),
+            tiles: 1 + case % 4,
+            seed: case as u64,
+            ..VsaOgmConfig::race_car()
+        };
+        let pose = Pose::new(rng.uniform_range(0.0, w), rng.uniform_range(0.0, h), 1.3);
+        let n = 1080;
+        let angles: Vec<f64> = (0..n).map(|i| i as f64 * 2.0 * PI / n as f64).collect();
+        let ranges: Vec<f64> = (0..n)
+            .map(|i| match i % 7 {
+                0 => 30.0,                            // max range: free points only
+                1 => 0.5 * (i as f64 / 10.0).floor(), // on cell and tile edges
+                _ => rng.uniform_range(0.2, 30.0),
+            })
+            .collect();
+        let scan =
+            scan_to_points(&ranges, &angles, 30.0, 20, pose, AngleConvention::Standard).unwrap();
+        let mut m = VsaOgm::new(spec, cfg).unwrap();
+        m.update_scan(&scan).unwrap();
+        let (p, l) = scan.points();
+        let err = max_memory_error_vs_f64(&m, &p, &l);
+        assert!(
+            err < 1e-6,
+            "case {case} ({w:.1} x {h:.1} m, {cfg:?}): {err}"
+        );
     }
 }
 
