@@ -1,5 +1,6 @@
-"""CUBA benchmark: spikemap against Brian2 (runtime and cpp_standalone), and
-a phase-coded workload. A benchmark, not a test: it prints tables.
+"""CUBA benchmark: spikemap against Brian2 (runtime, cpp_standalone on one
+thread and with OpenMP on two), and a phase-coded workload. A benchmark,
+not a test: it prints tables.
 
 The Vogels-Abbott CUBA network exactly as Brian2's ``examples/CUBA.py``:
 4000 LIF (3200 excitatory), p = 0.02, tau_m 20 ms, V_th -50 mV, V_r -60 mV,
@@ -124,10 +125,13 @@ def brian_runtime(b2, seed: int, repeats: int) -> Dict[str, float]:
     return out
 
 
-def brian_standalone(b2, seed: int, repeats: int) -> Dict[str, float]:
+def brian_standalone(b2, seed: int, repeats: int, openmp_threads: int = 0) -> Dict[str, float]:
+    """Brian2's cpp_standalone target; ``openmp_threads > 0`` builds it with
+    OpenMP on that many threads (``prefs.devices.cpp_standalone.openmp_threads``)."""
     from brian2 import ms, device
 
     workdir = tempfile.mkdtemp(prefix="cuba_standalone_")
+    b2.prefs.devices.cpp_standalone.openmp_threads = openmp_threads
     try:
         b2.set_device("cpp_standalone", directory=workdir, build_on_run=False)
         net, Ce, Ci, mon, second = brian_network(b2, seed)
@@ -149,6 +153,7 @@ def brian_standalone(b2, seed: int, repeats: int) -> Dict[str, float]:
         run = min(run_times)
         return dict(build=total - run_times[0], run=run, rate=rate, cv=cv, events=events, eps=events / run)
     finally:
+        b2.prefs.devices.cpp_standalone.openmp_threads = 0
         device.reinit()
         device.activate()
         b2.set_device("runtime")
@@ -221,6 +226,8 @@ def main() -> None:
         rows.append(("Brian2 2.9.0 runtime (cython)", brian_runtime(b2, args.seed, args.repeats)))
         if not args.skip_standalone:
             rows.append(("Brian2 2.9.0 cpp_standalone", brian_standalone(b2, args.seed, args.repeats)))
+            rows.append(("Brian2 2.9.0 cpp_standalone, OpenMP 2 threads",
+                         brian_standalone(b2, args.seed, args.repeats, openmp_threads=2)))
 
     print()
     print("| simulator | wall s per biological s | build/compile s | synaptic events per wall s (M) | rate Hz | CV ISI |")
@@ -228,11 +235,12 @@ def main() -> None:
     for name, r in rows:
         print(fmt_row(name, r))
     ref = {name: r for name, r in rows}
-    if "Brian2 2.9.0 cpp_standalone" in ref:
-        sa = ref["Brian2 2.9.0 cpp_standalone"]["run"]
-        for name, r in rows:
-            if name.startswith("spikemap"):
-                print(f"speed-up of {name} over cpp_standalone: {sa / r['run']:.2f}x")
+    for anchor, a in ref.items():
+        if anchor.startswith("Brian2 2.9.0 cpp_standalone"):
+            for name, r in rows:
+                if name.startswith("spikemap"):
+                    print(f"speed-up of {name} over {anchor[len('Brian2 2.9.0 '):]}: "
+                          f"{a['run'] / r['run']:.2f}x")
 
     if args.stat_seeds > 0:
         print()
