@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 import pytest
@@ -292,3 +293,55 @@ def test_quick_protocol_sweep_then_report(tmp_path) -> None:
     # The report is a function of the run folders: regenerating gives the same text.
     assert cli.main(["report", str(runs), "--out", str(tmp_path / "again")]) == 0
     assert (tmp_path / "again" / "report.md").read_text().replace("again", "report") == md
+
+
+def fake_finished_run(root: Path, spec, det: list, stoch: Optional[list] = None) -> Path:
+    """A run folder as the sweep leaves it (result.json naming its
+    deterministic evaluation), plus a stochastic evaluation written later
+    the way ``spikemap evaluate --run`` writes it."""
+    folder = root / spec.path
+    folder.mkdir(parents=True)
+    (folder / "config.json").write_text(json.dumps({"timesteps": spec.steps}))
+
+    def evaluation(rewards, deterministic, file):
+        return {"target": "l1", "unit": "layouts", "policy": "trained", "rewards": rewards,
+                "mean_reward": float(np.mean(rewards)), "std_reward": float(np.std(rewards)),
+                "deterministic": deterministic, "file": file}
+
+    recorded = evaluation(det, True, "eval-l1-det-s1000x3.json")
+    (folder / recorded["file"]).write_text(json.dumps(recorded))
+    if stoch is not None:
+        later = evaluation(stoch, False, "eval-l1-stoch-s1000x3.json")
+        (folder / later["file"]).write_text(json.dumps(later))
+    result = {"path": spec.path, "spec": spec.to_dict(), "status": "finished",
+              "train": {"mean_episode_reward": 1.0, "episodes": 3, "steps_per_second": 1.0},
+              "evaluations": [recorded], "wall_seconds": 1.0}
+    (folder / "result.json").write_text(json.dumps(result))
+    return folder
+
+
+def test_report_puts_later_stochastic_evaluations_beside_the_sweeps(tmp_path) -> None:
+    import pandas as pd
+
+    from spikemap.experiments.report import report
+
+    data = tiny(lrs=(3e-4, 1e-4))
+    data["experiment"][0]["mappers"] = ["none", "vsa"]
+    specs = [s for s in parse_protocol(data).runs() if s.kind == "train"]
+    assert len(specs) == 4
+    for s in specs:
+        # vsa collapses under its most likely action and not when sampling.
+        det = [-10.0, -12.0, -11.0] if s.mapper == "vsa" else [100.0, 110.0, 90.0]
+        stoch = [300.0, 310.0, 290.0] if s.mapper == "vsa" else [120.0, 100.0, 110.0]
+        fake_finished_run(tmp_path / "runs", s, det, stoch if s.lr == 3e-4 else None)
+    md = report(tmp_path / "runs", tmp_path / "report").read_text()
+    table = pd.read_csv(tmp_path / "report" / "evaluations.csv")
+    assert sorted(table["policy"].value_counts().items()) == [("det", 4), ("stoch", 2)]
+    assert "| l1 | vsa | det | 2 | -11.0" in md
+    assert "| l1 | vsa | stoch | 1 | 300.0 |" in md and "| l1 | none | stoch | 1 | 110.0 |" in md
+    claims = [line for line in md.splitlines() if line.startswith("| vsa vs none |")]
+    assert [c.split(" | ")[2] for c in claims] == ["det", "stoch"]
+    assert "+173%" in claims[1] and "-111%" in claims[0]
+    assert (tmp_path / "report" / "mars-generalisation-stoch.png").stat().st_size > 5000
+    # The sweep's own evaluation is read once, not again from its file.
+    assert len(table[(table["policy"] == "det") & (table["mapper"] == "vsa")]) == 2

@@ -9,10 +9,13 @@ sweep, regenerated from its run folders alone.
   the OGM latency per update (mean +- sd over all updates) and the mapper's
   memory;
 * the evaluation (generalisation) table: mean reward on the unseen layouts
-  or starts per mapper and evaluation target, with 95% CIs, next to the
-  random policy's;
+  or starts per mapper, evaluation target and policy, with 95% CIs, next to
+  the random policy's. The sweep evaluates the deterministic policy
+  (``det``); an evaluation added later to a run folder by ``spikemap
+  evaluate --run FOLDER`` (for example ``--stochastic``, policy ``stoch``)
+  is read from its ``eval-*.json`` and reported beside it;
 * the claims: VSA vs BHM, spiking vs exact VSA, and each mapper vs none,
-  per evaluation target and over all of them: relative difference of the
+  per evaluation target (and policy) and over all targets: relative difference of the
   mean evaluation reward, its bootstrap 95% CI and a permutation test's p
   (:mod:`spikemap.experiments.stats`; the runs are the samples);
 * figures (PNG): learning curves per mapper, generalisation bars, and the
@@ -52,6 +55,12 @@ from spikemap.experiments.store import RESULT
 #: The comparisons the report tests: (A, B) reads "A against B".
 CLAIMS = (("vsa", "bhm"), ("spiking", "vsa"), ("vsa", "none"), ("bhm", "none"),
           ("spiking", "none"))
+#: Evaluation policies in tables, and what each means.
+POLICY_ORDER = ("det", "stoch")
+POLICY_WORDS = {
+    "det": "the trained policy's most likely action (the protocol's evaluation)",
+    "stoch": "actions sampled from the trained policy (`spikemap evaluate --stochastic`)",
+}
 #: Mapper order in tables and figures.
 MAPPER_ORDER = ("none", "vsa", "spiking", "bhm")
 #: Points of a learning curve.
@@ -85,16 +94,36 @@ def load_runs(root: Union[str, Path]) -> tuple[Any, Any]:
             "wall_seconds": r.get("wall_seconds"),
         }
         rows.append(row)
-        for e in r["evaluations"]:
+        for e in _run_evaluations(result_file.parent, r["evaluations"]):
             evals.append({
                 **{k: row[k] for k in ("path", "folder", "experiment", "env", "kind", "target",
                                        "mapper", "gamma", "lr", "seed")},
-                "eval_target": e["target"], "unit": e["unit"], "episodes": len(e["rewards"]),
+                "eval_target": e["target"], "unit": e["unit"], "policy": policy_of(e),
+                "episodes": len(e["rewards"]),
                 "mean_reward": e["mean_reward"], "std_reward": e["std_reward"],
                 "score": float(np.mean(e.get("coverage", e.get("laps", [math.nan])))),
-                "trajectory": e.get("trajectory"),
+                "trajectory": e.get("trajectory"), "file": e.get("file"),
             })
     return pd.DataFrame(rows), pd.DataFrame(evals)
+
+
+def policy_of(evaluation: dict[str, Any]) -> str:
+    """How an evaluation chose its actions: ``"det"`` (the trained policy's
+    most likely action, the protocol's evaluation), ``"stoch"`` (sampled from
+    the trained policy) or ``"random"`` (uniform, the baseline)."""
+    if evaluation.get("policy") == "random":
+        return "random"
+    return "det" if evaluation.get("deterministic", True) else "stoch"
+
+
+def _run_evaluations(folder: Path, recorded: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The sweep's evaluations of a run, then every later one that
+    ``spikemap evaluate --run`` wrote into its folder (``eval-*.json`` not
+    named by ``result.json``), in file-name order."""
+    seen = {e.get("file") for e in recorded}
+    later = [json.loads(p.read_text()) for p in sorted(folder.glob("eval-*.json"))
+             if p.name not in seen]
+    return list(recorded) + later
 
 
 def learning_curve(folder: Union[str, Path], points: int = CURVE_POINTS) -> Optional[Any]:
@@ -266,55 +295,63 @@ def _experiment_section(name: str, runs: Any, evals: Any, out: Path) -> list[str
         return md
     targets = list(dict.fromkeys(evals["eval_target"]))
     mappers = _ordered(evals.loc[evals["kind"] == "train", "mapper"])
+    trained_evals = evals[evals["kind"] == "train"]
+    policies = [p for p in POLICY_ORDER if p in set(trained_evals["policy"])]
     base = evals[evals["kind"] == "random"].groupby("eval_target")["mean_reward"].mean().to_dict()
-    rows, means, cis = [], {}, {}
-    for t in targets:
-        for m in mappers:
-            sel = evals[(evals["eval_target"] == t) & (evals["mapper"] == m)
-                        & (evals["kind"] == "train")]["mean_reward"]
-            if sel.empty:
-                continue
-            mean, lo, hi = mean_ci(sel)
-            means[(t, m)], cis[(t, m)] = mean, (lo, hi)
-            rows.append([t, m, str(len(sel)), _ci_cell(sel), _fmt(base.get(t))])
+    rows, bars = [], []
+    for policy in policies:
+        means, cis = {}, {}
+        for t in targets:
+            for m in mappers:
+                sel = _per_run(trained_evals[(trained_evals["eval_target"] == t)
+                                             & (trained_evals["mapper"] == m)
+                                             & (trained_evals["policy"] == policy)])
+                if sel.empty:
+                    continue
+                mean, lo, hi = mean_ci(sel)
+                means[(t, m)], cis[(t, m)] = mean, (lo, hi)
+                rows.append([t, m, policy, str(len(sel)), _ci_cell(sel), _fmt(base.get(t))])
+        fig = bars_figure(targets, mappers, means, cis, base,
+                          f"{name}: unseen {unit}" + ("" if policy == "det" else f" ({policy})"))
+        png = f"{name}-generalisation{'' if policy == 'det' else '-' + policy}.png"
+        fig.savefig(out / png, dpi=110)
+        bars.append(f"![generalisation {policy}]({png})")
     n_eps = int(evals["episodes"].iloc[0])
-    md += [f"### Generalisation: {n_eps} unseen {unit} per {what}", ""]
-    md += _table([what, "mapper", "n runs", f"mean reward on unseen {unit} [95% CI]",
+    md += [f"### Generalisation: {n_eps} unseen {unit} per {what}", "",
+           "Policy: " + "; ".join(f"`{p}` {POLICY_WORDS[p]}" for p in policies) + ".", ""]
+    md += _table([what, "mapper", "policy", "n runs", f"mean reward on unseen {unit} [95% CI]",
                   "random policy"], rows) + [""]
-    fig = bars_figure(targets, mappers, means, cis, base, f"{name}: unseen {unit}")
-    png = f"{name}-generalisation.png"
-    fig.savefig(out / png, dpi=110)
-    md += [f"![generalisation]({png})", ""]
+    md += bars + [""]
 
     # -- claims --
     rows = []
-    for a, b in CLAIMS:
-        if a not in mappers or b not in mappers:
-            continue
-        for t in targets + (["all"] if len(targets) > 1 else []):
-            sel = evals[evals["kind"] == "train"] if t == "all" else \
-                evals[(evals["eval_target"] == t) & (evals["kind"] == "train")]
-            # "all": each run's mean over its evaluation targets.
-            per_run = sel.groupby(["mapper", "path"])["mean_reward"].mean()
-            xa = per_run.get(a, []) if a in per_run.index.get_level_values(0) else []
-            xb = per_run.get(b, []) if b in per_run.index.get_level_values(0) else []
-            r = compare(list(xa), list(xb))
-            rows.append([f"{a} vs {b}", t, f"{r['n_a']}/{r['n_b']}", _fmt(r["mean_a"]),
-                         _fmt(r["mean_b"]), _pct(r["relative_difference"]),
-                         f"[{_pct(r['rel_ci_low'])}, {_pct(r['rel_ci_high'])}]",
-                         _fmt(r["p_value"], 3)])
+    for policy in policies:
+        pe = trained_evals[trained_evals["policy"] == policy]
+        for a, b in CLAIMS:
+            if a not in mappers or b not in mappers:
+                continue
+            for t in targets + (["all"] if len(targets) > 1 else []):
+                sel = pe if t == "all" else pe[pe["eval_target"] == t]
+                # "all": each run's mean over its evaluation targets.
+                per_run = sel.groupby(["mapper", "path"])["mean_reward"].mean()
+                xa = per_run.get(a, []) if a in per_run.index.get_level_values(0) else []
+                xb = per_run.get(b, []) if b in per_run.index.get_level_values(0) else []
+                r = compare(list(xa), list(xb))
+                rows.append([f"{a} vs {b}", t, policy, f"{r['n_a']}/{r['n_b']}",
+                             _fmt(r["mean_a"]), _fmt(r["mean_b"]), _pct(r["relative_difference"]),
+                             f"[{_pct(r['rel_ci_low'])}, {_pct(r['rel_ci_high'])}]",
+                             _fmt(r["p_value"], 3)])
     if rows:
         md += ["### Claims (evaluation reward, runs as samples)", "",
                "Relative difference = (mean A - mean B) / |mean B|; CI: bootstrap (percentile, "
                "9999 resamples); p: two-sided permutation test of the difference in means.", ""]
-        md += _table(["A vs B", what, "n A/B", "mean A", "mean B", "relative difference",
-                      "95% CI", "p"], rows) + [""]
+        md += _table(["A vs B", what, "policy", "n A/B", "mean A", "mean B",
+                      "relative difference", "95% CI", "p"], rows) + [""]
 
     # -- trajectories: the best run of each mapper on the first target --
     shown = []
     for m in mappers:
-        sel = evals[(evals["mapper"] == m) & (evals["kind"] == "train")
-                    & evals["trajectory"].notna()]
+        sel = trained_evals[(trained_evals["mapper"] == m) & trained_evals["trajectory"].notna()]
         if sel.empty:
             continue
         best = sel.loc[sel["mean_reward"].idxmax()]
@@ -325,6 +362,12 @@ def _experiment_section(name: str, runs: Any, evals: Any, out: Path) -> list[str
     if shown:
         md += ["### Trajectories (best run of each mapper, first unseen episode)", ""] + shown + [""]
     return md
+
+
+def _per_run(sel: Any) -> Any:
+    """Mean evaluation reward per run (a run evaluated twice the same way
+    counts once)."""
+    return sel.groupby("path")["mean_reward"].mean()
 
 
 def _pct(x: Any) -> str:
