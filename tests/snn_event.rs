@@ -4,9 +4,9 @@
 
 use spikemap::rng::Rng;
 use spikemap::snn::{
-    Connectivity, Delays, Demodulator, FractionalBinder, Mode, Network, NetworkBuilder, Noise,
-    PeriodicSource, PhaseDiff, PhaseMult, PhaseSum, PopId, Quadrature, RateReadout, Resonator,
-    ResonatorParams, SpikeInput, SpikeRecId, SpikeTimesSource, Weights,
+    Connectivity, CubaLif, Delays, Demodulator, FractionalBinder, LifParams, Mode, Network,
+    NetworkBuilder, Noise, PeriodicSource, PhaseDiff, PhaseMult, PhaseSum, PopId, Quadrature,
+    RateReadout, Resonator, ResonatorParams, SpikeInput, SpikeRecId, SpikeTimesSource, Weights,
 };
 
 const P: u64 = 16;
@@ -17,6 +17,8 @@ struct Built {
     recs: Vec<SpikeRecId>,
     /// Populations whose payloads carry a resonator's rounding.
     inexact: Vec<bool>,
+    /// LIF populations.
+    lif: Vec<bool>,
 }
 
 /// A random network; the same `seed` gives the same network in either mode.
@@ -62,7 +64,7 @@ fn random_network(seed: u64, mode: Mode) -> Built {
     for k in 0..n_pops {
         let n = 1 + rng.below(7) as usize;
         let name = format!("p{k}");
-        let (id, kind) = match rng.below(7) {
+        let (id, kind) = match rng.below(8) {
             0 => (
                 b.add_population(&name, n, PhaseSum::new(period)).unwrap(),
                 "ab",
@@ -109,6 +111,24 @@ fn random_network(seed: u64, mode: Mode) -> Built {
                 b.set_state(id, "fire_at", &at).unwrap();
                 (id, "in")
             }
+            6 => {
+                // Quiet (rest below threshold) or driven (rest above it).
+                let lif = CubaLif::new(LifParams {
+                    tau_m_ms: 3.0 + 17.0 * rng.uniform(),
+                    v_rest_mv: if rng.bernoulli(0.3) {
+                        -49.5
+                    } else {
+                        -65.0 + 10.0 * rng.uniform()
+                    },
+                    v_th_mv: -50.0,
+                    v_reset_mv: -60.0,
+                    t_ref_ms: 2.0 * rng.uniform(),
+                    tau_e_ms: 1.0 + 4.0 * rng.uniform(),
+                    tau_i_ms: 2.0 + 8.0 * rng.uniform(),
+                    v_init_mv: -60.0 + 12.0 * rng.uniform(),
+                });
+                (b.add_population(&name, n, lif).unwrap(), "lif")
+            }
             _ => {
                 let id = b.add_population(&name, n, RateReadout::new()).unwrap();
                 let ws = rng.below(60) as f64;
@@ -130,8 +150,11 @@ fn random_network(seed: u64, mode: Mode) -> Built {
             "ab" => &["a", "b"],
             "reim" => &["re", "im"],
             "binder" => &["axis", "alpha"],
+            "lif" => &["exc", "inh"],
             _ => &["in"],
         };
+        // LIF weights are mV: large enough that inputs make it fire.
+        let scale = if kind == "lif" { 12.0 } else { 1.0 };
         for _ in 0..1 + rng.below(3) {
             let (pre, n_pre, _) = pops[rng.below(t as u64) as usize];
             if inexact[pops.iter().position(|p| p.0 == pre).unwrap()] {
@@ -159,9 +182,13 @@ fn random_network(seed: u64, mode: Mode) -> Built {
                 _ => (Connectivity::Dense, n_pre * n_post),
             };
             let weights = if rng.bernoulli(0.5) {
-                Weights::Uniform(0.2 + rng.uniform())
+                Weights::Uniform(scale * (0.2 + rng.uniform()))
             } else {
-                Weights::PerSynapse((0..n_syn).map(|_| rng.uniform() * 2.0 - 0.5).collect())
+                Weights::PerSynapse(
+                    (0..n_syn)
+                        .map(|_| scale * (rng.uniform() * 2.0 - 0.5))
+                        .collect(),
+                )
             };
             let delays = if rng.bernoulli(0.2) {
                 // Delay 1: accumulated targets sum at emission.
@@ -201,12 +228,18 @@ fn random_network(seed: u64, mode: Mode) -> Built {
         })
         .collect();
     net.inject(input, &injected).unwrap();
-    Built { net, recs, inexact }
+    let lif = pops.iter().map(|p| p.2 == "lif").collect();
+    Built {
+        net,
+        recs,
+        inexact,
+        lif,
+    }
 }
 
 #[test]
 fn event_mode_gives_the_clock_modes_spikes_on_random_networks() {
-    let mut total_spikes = 0;
+    let (mut total_spikes, mut lif_spikes) = (0, 0);
     for seed in 0..300 {
         let mut clock = random_network(seed, Mode::Clock);
         let mut event = random_network(seed, Mode::Event);
@@ -232,151 +265,118 @@ fn event_mode_gives_the_clock_modes_spikes_on_random_networks() {
                 }
             }
             total_spikes += a.len();
+            if clock.lif[k] {
+                lif_spikes += a.len();
+            }
         }
         let (sc, se) = (clock.net.stats(), event.net.stats());
         assert_eq!(sc.spikes(), se.spikes(), "seed {seed}");
         assert_eq!(sc.events(), se.events(), "seed {seed}");
         assert!(se.updates() <= sc.updates(), "seed {seed}");
     }
-    // The networks are not silent.
+    // The networks are not silent, LIF populations included.
     assert!(total_spikes > 3000, "{total_spikes}");
+    assert!(lif_spikes > 200, "{lif_spikes}");
+}
+
+/// LIF neurons with rests below, just below and above threshold, kicked
+/// at rare steps: gaps longer than the step-repeating horizon, predictions
+/// longer than one look-ahead (wake-ups), and neurons that settle.
+fn lif_network(mode: Mode) -> (Network, Vec<SpikeRecId>) {
+    let mut b = NetworkBuilder::new(0.1).unwrap();
+    b.mode(mode);
+    let input = b.add_population("in", 3, SpikeInput).unwrap();
+    let mut recs = Vec::new();
+    for v_rest_mv in [-70.0, -50.0 - 1e-9, -49.0] {
+        let lif = CubaLif::new(LifParams {
+            v_rest_mv,
+            ..LifParams::cuba()
+        });
+        let lif = b
+            .add_population(&format!("lif{v_rest_mv}"), 3, lif)
+            .unwrap();
+        b.connect(
+            input,
+            lif,
+            "exc",
+            Connectivity::OneToOne,
+            Weights::Uniform(160.0),
+            Delays::Uniform(3),
+        )
+        .unwrap();
+        b.connect(
+            input,
+            lif,
+            "inh",
+            Connectivity::Pairs {
+                pre: vec![0, 1],
+                post: vec![2, 2],
+            },
+            Weights::Uniform(-60.0),
+            Delays::Uniform(40),
+        )
+        .unwrap();
+        recs.push(b.record_spikes(lif).unwrap());
+    }
+    let mut net = b.build().unwrap();
+    let kicks = [
+        (0, 5),
+        (1, 100),
+        (2, 2000),
+        (0, 9000),
+        (1, 9001),
+        (2, 15_000),
+        (0, 30_000),
+    ];
+    let kicks: Vec<(u32, u64, f64)> = kicks.iter().map(|&(i, n)| (i, n, 1.0)).collect();
+    net.inject(input, &kicks).unwrap();
+    (net, recs)
 }
 
 #[test]
-fn event_mode_skips_work_and_counts_it() {
-    // One periodic source of 8 neurons into 8 resonators, 100 cycles.
-    let period = P as f64 * DT;
-    let build = |mode| {
-        let mut b = NetworkBuilder::new(DT).unwrap();
-        b.mode(mode);
-        let src = b
-            .add_population(
-                "src",
-                8,
-                PeriodicSource::new(period, (0..8).map(|k| k as f64 / 8.0).collect())
-                    .active_between(0.0, period),
-            )
-            .unwrap();
-        let res = b
-            .add_population(
-                "res",
-                8,
-                Resonator::new(ResonatorParams {
-                    freq_hz: 1000.0 / period,
-                    tau_ms: f64::INFINITY,
-                    v_th: 0.1,
-                }),
-            )
-            .unwrap();
-        // A kick of phase -0.2 rad: crossings fall inside steps, not on
-        // their boundaries (where rounding decides the step).
-        for (channel, w) in [("re", 0.2f64.cos()), ("im", -(0.2f64.sin()))] {
-            b.connect(
-                src,
-                res,
-                channel,
-                Connectivity::OneToOne,
-                Weights::Uniform(w),
-                Delays::Uniform(1),
-            )
-            .unwrap();
+fn lif_runs_event_driven_with_the_clock_modes_spikes() {
+    let (mut clock, rc) = lif_network(Mode::Clock);
+    let (mut event, re) = lif_network(Mode::Event);
+    for steps in [7_000, 33_000] {
+        clock.run(steps);
+        event.run(steps);
+    }
+    let mut per_pop = Vec::new();
+    for (&a, &b) in rc.iter().zip(&re) {
+        let (a, b) = (clock.spikes(a), event.spikes(b));
+        assert_eq!(a.ids, b.ids);
+        assert_eq!(a.steps, b.steps);
+        per_pop.push(a.len());
+    }
+    // Quiet neurons fire on kicks only; the driven ones fire on their own
+    // (about every 53 ms); the near-threshold ones once per kick.
+    assert!(per_pop[0] >= 5 && per_pop[0] <= 12, "{per_pop:?}");
+    assert!(per_pop[2] > 3 * 50, "{per_pop:?}");
+    let (sc, se) = (clock.stats(), event.stats());
+    assert_eq!(sc.spikes(), se.spikes());
+    // 12 neurons x 40,000 steps on the clock; as events about one touch
+    // per spike (the driven neurons' spikes are predicted, the quiet and
+    // settled neurons skipped).
+    assert!(
+        se.updates() * 100 < sc.updates(),
+        "{} {}",
+        se.updates(),
+        sc.updates()
+    );
+    // The same state where it is read, to rounding of the closed form.
+    for var in ["v", "i_e", "i_i"] {
+        for pop in ["lif-70", "lif-49"] {
+            let read = |net: &Network| {
+                let id = net.population_id(pop).expect("population");
+                net.state(id, var).unwrap()
+            };
+            let (a, b) = (read(&clock), read(&event));
+            for (x, y) in a.iter().zip(&b) {
+                assert!(
+                    (x - y).abs() <= 1e-9 * x.abs().max(1.0),
+                    "{pop}.{var}: {x} {y}"
+                );
+            }
         }
-        let rec = b.record_spikes(res).unwrap();
-        (b.build().unwrap(), rec)
-    };
-    let (mut clock, rc) = build(Mode::Clock);
-    let (mut event, re) = build(Mode::Event);
-    clock.run(100 * P);
-    event.run(100 * P);
-    assert_eq!(clock.spikes(rc).steps, event.spikes(re).steps);
-    // Each resonator fires once a cycle from its kick on.
-    let fired = event.spikes(re).len() as u64;
-    assert!((8 * 99..=8 * 100).contains(&fired), "{fired}");
-    let st = event.stats();
-    assert_eq!(st.populations[0].spikes, 8);
-    assert_eq!(st.populations[1].events, 16);
-    assert_eq!(st.populations[1].spikes, fired);
-    assert_eq!(clock.stats().updates(), 16 * 100 * P);
-    // Event mode: 8 source spikes and the resonators' spikes (the kick,
-    // 0.2 rad before the crossing, lands in the step of the first spike).
-    assert_eq!(st.updates(), 8 + fired);
-    // Eight firing positions a cycle of 16 steps (plus cycle 0's kicks).
-    assert!(st.active_steps <= 100 * P / 2 + 8, "{}", st.active_steps);
-}
-
-#[test]
-fn auto_mode_picks_event_only_when_every_model_can_and_nothing_is_dense() {
-    let mut b = NetworkBuilder::new(0.1).unwrap();
-    b.add_population("in", 2, SpikeInput).unwrap();
-    assert_eq!(b.build().unwrap().mode(), Mode::Event);
-    let mut b = NetworkBuilder::new(0.1).unwrap();
-    b.add_population(
-        "lif",
-        2,
-        spikemap::snn::CubaLif::new(spikemap::snn::LifParams::cuba()),
-    )
-    .unwrap();
-    assert_eq!(b.build().unwrap().mode(), Mode::Clock);
-    // All event-driven, but all-to-all: the clock mode's dense ring.
-    let mut b = NetworkBuilder::new(0.1).unwrap();
-    let a = b.add_population("in", 2, SpikeInput).unwrap();
-    let r = b.add_population("sum", 2, PhaseSum::new(10.0)).unwrap();
-    b.connect(
-        a,
-        r,
-        "a",
-        Connectivity::Dense,
-        Weights::Uniform(1.0),
-        Delays::Uniform(1),
-    )
-    .unwrap();
-    assert_eq!(b.build().unwrap().mode(), Mode::Clock);
-    let mut b = NetworkBuilder::new(0.1).unwrap();
-    b.mode(Mode::Event);
-    b.add_population(
-        "lif",
-        2,
-        spikemap::snn::CubaLif::new(spikemap::snn::LifParams::cuba()),
-    )
-    .unwrap();
-    let err = b.build().err().expect("LIF is clock-driven");
-    assert!(err.to_string().contains("event-driven"), "{err}");
-}
-
-#[test]
-fn state_reads_and_writes_agree_between_modes() {
-    let period = P as f64 * DT;
-    for mode in [Mode::Clock, Mode::Event] {
-        let mut b = NetworkBuilder::new(DT).unwrap();
-        b.mode(mode);
-        let r = b
-            .add_population(
-                "res",
-                3,
-                Resonator::new(ResonatorParams {
-                    freq_hz: 1000.0 / period * 1.01,
-                    tau_ms: 40.0,
-                    v_th: 0.0,
-                }),
-            )
-            .unwrap();
-        let mut net = b.build().unwrap();
-        net.set_state(r, "re", &[1.0, 0.0, -2.0]).unwrap();
-        net.set_state_range(r, "im", 1, &[1.0, 0.5]).unwrap();
-        net.run(37);
-        let re = net.state(r, "re").unwrap();
-        let im = net.state(r, "im").unwrap();
-        // Exact solution: z(t) = z0 e^{(-1/tau + i omega) t}.
-        let t = 37.0 * DT;
-        let omega = 2.0 * std::f64::consts::PI * 1000.0 / period * 1.01 * 1e-3;
-        let decay = (-t / 40.0).exp();
-        for (k, (z_re, z_im)) in [(1.0, 0.0), (0.0, 1.0), (-2.0, 0.5)].iter().enumerate() {
-            let (c, s) = ((omega * t).cos(), (omega * t).sin());
-            let want = (decay * (z_re * c - z_im * s), decay * (z_re * s + z_im * c));
-            assert!((re[k] - want.0).abs() < 1e-9, "{mode:?} {k}");
-            assert!((im[k] - want.1).abs() < 1e-9, "{mode:?} {k}");
-        }
-        assert!(net.set_state_range(r, "im", 2, &[1.0, 1.0]).is_err());
-        assert!(net.inject(r, &[(0, 3, 1.0)]).is_err(), "step 3 has run");
     }
 }

@@ -18,10 +18,11 @@
 //! | [`SpikeTimesSource`] explicit spike times | `spike_times.rs` | none | - |
 //! | [`SpikeInput`] spikes injected by the host at run time | `spike_input.rs` | none | - |
 //!
-//! Every model but [`CubaLif`] and [`PoissonSource`] is
+//! Every model but [`PoissonSource`] is
 //! [event-driven](NeuronModel::EVENT_DRIVEN): its state between inputs has
 //! a closed form, so the engine can skip the steps in which nothing
-//! happens to it.
+//! happens to it. [`CubaLif`] is the one the engine's automatic mode
+//! choice keeps clock-driven ([`AUTO_EVENT`](NeuronModel::AUTO_EVENT)).
 //!
 //! # Time convention (shared by every model)
 //!
@@ -200,6 +201,12 @@ pub trait NeuronModel: Clone + Send + Sync + 'static {
     /// a neuron is touched only when an input reaches it or a spike is due.
     const EVENT_DRIVEN: bool = false;
 
+    /// True when the engine's automatic mode choice may run this model
+    /// event-driven; false for models that are usually driven at every
+    /// step (the CUBA LIF network), where the clock mode is faster. Only
+    /// read for [`EVENT_DRIVEN`](NeuronModel::EVENT_DRIVEN) models.
+    const AUTO_EVENT: bool = true;
+
     /// Propagates `state` over the input-free steps `from..to` (`from <=
     /// to`), in which the engine guarantees no spike is due: the state at
     /// the start of step `to` given the state at the start of step `from`.
@@ -211,8 +218,10 @@ pub trait NeuronModel: Clone + Send + Sync + 'static {
 
     /// First step `n >= from` at which [`step`](NeuronModel::step) fires
     /// if no input arrives from `from` on (`state` holds at the start of
-    /// `from`); `None` when it never fires. Only called for
-    /// [`EVENT_DRIVEN`](NeuronModel::EVENT_DRIVEN) models.
+    /// `from`); `None` when it never fires. A model may return an earlier
+    /// step as a wake-up (when its prediction would cost too much): the
+    /// engine steps the neuron then, without a spike, and asks again. Only
+    /// called for [`EVENT_DRIVEN`](NeuronModel::EVENT_DRIVEN) models.
     fn next_spike(&self, _state: &Self::State, _index: usize, _from: u64) -> Option<u64> {
         None
     }

@@ -36,6 +36,37 @@
 //! After a spike at step `k`, steps `k+1 .. k+R-1` hold `v` and cannot
 //! fire; step `k+R` integrates again. This is Brian2's
 //! `timestep(t - lastspike) >= timestep(refractory)`.
+//!
+//! # Event-driven (between inputs)
+//!
+//! Without input the state after `k` steps has the closed form of the
+//! linear map above (`K_s(k) = tau_s (a_s^k - a_m^k) / (tau_s - tau_m)`,
+//! or `k (dt / tau_m) a_m^k` when `tau_s = tau_m`):
+//!
+//! ```text
+//! x_k = a_m^k x_0 + K_e(k) I_e0 + K_i(k) I_i0,   I_s,k = a_s^k I_s0
+//! ```
+//!
+//! after the refractory steps still to hold (`v = V_r` while they last).
+//! [`advance`](NeuronModel::advance) repeats the step itself over gaps up
+//! to [`EXACT_GAP_STEPS`] (bitwise the clock mode) and uses the closed form
+//! beyond (the clock mode's values to float rounding).
+//! [`next_spike`](NeuronModel::next_spike) steps a copy until it fires,
+//! until no input-free future can reach the threshold, or until the state
+//! stops changing: no input-free future can fire when
+//!
+//! ```text
+//! E_l + max(x_0, 0) + k*_e max(I_e0, 0) + k*_i max(I_i0, 0) < V_th - margin,
+//! k*_s = max_t K_s(t) = r^(1 / (1 - r)),  r = tau_s / tau_m  (e^-1 at r = 1)
+//! ```
+//!
+//! (`x_0 = V_r - E_l` while refractory). A prediction not resolved within
+//! [`PREDICTION_STEPS`] steps is returned as a wake-up at that step: the
+//! engine steps the neuron then (no spike) and predicts again, so a
+//! neuron that converges to just below threshold can not stall a run.
+//! The engine's `Mode::Auto` keeps LIF networks in the clock
+//! mode ([`AUTO_EVENT`](NeuronModel::AUTO_EVENT) is false): networks like
+//! CUBA drive every neuron at every step.
 
 use crate::{
     require_finite, require_non_negative, require_positive, NeuronModel, ParamError, StepCtx,
@@ -93,6 +124,14 @@ pub struct LifState {
     pub refractory_steps: f64,
 }
 
+/// Longest input-free gap that [`CubaLif`]'s `advance` covers by repeating
+/// the step (bitwise the clock mode); longer gaps use the closed form.
+pub const EXACT_GAP_STEPS: u64 = 64;
+
+/// Steps a [`CubaLif`] spike prediction looks ahead before it returns a
+/// wake-up instead (see the module docs).
+pub const PREDICTION_STEPS: u64 = 4096;
+
 /// LIF with exponential current synapses; see the module docs.
 #[derive(Debug, Clone)]
 pub struct CubaLif {
@@ -104,6 +143,21 @@ pub struct CubaLif {
     k_e: f64,
     k_i: f64,
     ref_steps: f64,
+    dt_ms: f64,
+    /// Peaks of the membrane's response to a unit synaptic input.
+    peak_e: f64,
+    peak_i: f64,
+}
+
+/// `max_t` of the membrane's response to a unit input of a synapse with
+/// time constant `tau_s`: `r^(1 / (1 - r))`, `r = tau_s / tau_m`.
+fn response_peak(tau_s: f64, tau_m: f64) -> f64 {
+    let r = tau_s / tau_m;
+    if (r - 1.0).abs() <= 1e-9 {
+        (-1.0f64).exp()
+    } else {
+        r.powf(1.0 / (1.0 - r))
+    }
 }
 
 fn coupling(tau_s: f64, tau_m: f64, dt: f64, a_s: f64, a_m: f64) -> f64 {
@@ -125,6 +179,51 @@ impl CubaLif {
             k_e: 0.0,
             k_i: 0.0,
             ref_steps: 0.0,
+            dt_ms: 0.0,
+            peak_e: 0.0,
+            peak_i: 0.0,
+        }
+    }
+
+    /// True when no input-free future of `s` reaches the threshold (the
+    /// bound of the module docs, with a margin for rounding).
+    fn cannot_fire(&self, s: &LifState) -> bool {
+        let p = &self.params;
+        let x = if s.refractory_steps > 0.0 {
+            p.v_reset_mv - p.v_rest_mv
+        } else {
+            s.v_mv - p.v_rest_mv
+        };
+        let rise = x.max(0.0) + self.peak_e * s.i_e_mv.max(0.0) + self.peak_i * s.i_i_mv.max(0.0);
+        let scale = p.v_rest_mv.abs() + p.v_th_mv.abs() + x.abs() + rise;
+        p.v_rest_mv + rise * (1.0 + 1e-9) < p.v_th_mv - 1e-9 * scale
+    }
+
+    /// The closed form of `k` input-free steps (module docs).
+    fn free_steps(&self, s: &mut LifState, mut k: u64) {
+        let p = &self.params;
+        let decay = |tau_ms: f64, steps: u64| (-(steps as f64) * self.dt_ms / tau_ms).exp();
+        if s.refractory_steps > 0.0 && k > 0 {
+            let hold = k.min(s.refractory_steps as u64);
+            s.v_mv = p.v_reset_mv;
+            s.refractory_steps -= hold as f64;
+            s.i_e_mv *= decay(p.tau_e_ms, hold);
+            s.i_i_mv *= decay(p.tau_i_ms, hold);
+            k -= hold;
+        }
+        if k == 0 {
+            return;
+        }
+        let t_ms = k as f64 * self.dt_ms;
+        s.v_mv = self.free_trajectory(s, t_ms);
+        s.i_e_mv *= decay(p.tau_e_ms, k);
+        s.i_i_mv *= decay(p.tau_i_ms, k);
+    }
+
+    fn ctx(&self, step: u64) -> StepCtx {
+        StepCtx {
+            step,
+            dt_ms: self.dt_ms,
         }
     }
 
@@ -153,6 +252,37 @@ impl NeuronModel for CubaLif {
     const CHANNELS: &'static [&'static str] = &["exc", "inh"];
     const CLEARS_INPUTS: bool = true;
     const ADDITIVE_INPUT: &'static [usize] = &[1, 2];
+    const EVENT_DRIVEN: bool = true;
+    const AUTO_EVENT: bool = false;
+
+    fn advance(&self, s: &mut LifState, index: usize, from: u64, to: u64) {
+        let k = to - from;
+        if k <= EXACT_GAP_STEPS {
+            for n in from..to {
+                let fired = self.step(s, index, 0.0, &self.ctx(n));
+                debug_assert!(fired.is_none(), "advance over a step with a spike");
+            }
+        } else {
+            self.free_steps(s, k);
+        }
+    }
+
+    fn next_spike(&self, state: &LifState, index: usize, from: u64) -> Option<u64> {
+        let mut s = *state;
+        for n in from..from.saturating_add(PREDICTION_STEPS) {
+            if self.cannot_fire(&s) {
+                return None;
+            }
+            let before = s;
+            if self.step(&mut s, index, 0.0, &self.ctx(n)).is_some() {
+                return Some(n);
+            }
+            if s == before {
+                return None; // a fixed point: every later step is this one
+            }
+        }
+        Some(from.saturating_add(PREDICTION_STEPS))
+    }
 
     fn prepare(&mut self, dt_ms: f64) -> Result<(), ParamError> {
         let p = &self.params;
@@ -170,6 +300,9 @@ impl NeuronModel for CubaLif {
         self.k_e = coupling(p.tau_e_ms, p.tau_m_ms, dt_ms, self.a_e, self.a_m);
         self.k_i = coupling(p.tau_i_ms, p.tau_m_ms, dt_ms, self.a_i, self.a_m);
         self.ref_steps = (p.t_ref_ms / dt_ms + 1e-3).floor();
+        self.dt_ms = dt_ms;
+        self.peak_e = response_peak(p.tau_e_ms, p.tau_m_ms);
+        self.peak_i = response_peak(p.tau_i_ms, p.tau_m_ms);
         Ok(())
     }
 
@@ -579,5 +712,121 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// States on a grid: membrane below, near and above threshold, either
+    /// current sign, refractory or not, for rests below and above threshold.
+    fn states_and_models() -> Vec<(CubaLif, LifState)> {
+        let mut out = Vec::new();
+        for v_rest in [-70.0, -50.0 - 1e-9, -49.0] {
+            for tau_e in [2.0, 20.0, 5.0] {
+                let mut m = CubaLif::new(LifParams {
+                    v_rest_mv: v_rest,
+                    tau_e_ms: tau_e,
+                    ..LifParams::cuba()
+                });
+                m.prepare(0.1).unwrap();
+                for v in [-75.0, -60.0, -51.0, -50.0001] {
+                    for i_e in [0.0, 3.0, 40.0, 130.0] {
+                        for i_i in [-30.0, 0.0, 8.0] {
+                            for refr in [0.0, 20.0] {
+                                let s = LifState {
+                                    v_mv: v,
+                                    i_e_mv: i_e,
+                                    i_i_mv: i_i,
+                                    refractory_steps: refr,
+                                };
+                                out.push((m.clone(), s));
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// The first step at which the clock steps of `s` fire (within `max`).
+    fn clock_first_spike(m: &CubaLif, s: &LifState, from: u64, max: u64) -> Option<u64> {
+        let mut s = *s;
+        (from..from + max).find(|&n| m.step(&mut s, 0, 0.0, &ctx(n)).is_some())
+    }
+
+    #[test]
+    fn predicted_spikes_are_the_clock_steps_first_spike() {
+        let (mut fired, mut silent) = (0, 0);
+        for (m, s) in states_and_models() {
+            const HORIZON: u64 = 60_000;
+            let want = clock_first_spike(&m, &s, 7, HORIZON);
+            // Follow wake-ups the way the engine does: step, predict again.
+            let (mut state, mut from) = (s, 7u64);
+            let got = loop {
+                match m.next_spike(&state, 0, from) {
+                    Some(n) if n < 7 + HORIZON => {
+                        m.advance(&mut state, 0, from, n);
+                        if m.step(&mut state, 0, 0.0, &ctx(n)).is_some() {
+                            break Some(n);
+                        }
+                        from = n + 1;
+                    }
+                    _ => break None,
+                }
+            };
+            assert_eq!(got, want, "{:?} rest {}", s, m.params.v_rest_mv);
+            if want.is_some() {
+                fired += 1;
+            } else {
+                silent += 1;
+            }
+        }
+        assert!(
+            fired > 100 && silent > 100,
+            "{fired} fired, {silent} silent"
+        );
+    }
+
+    #[test]
+    fn advance_is_the_clock_steps_over_short_gaps_and_close_over_long_ones() {
+        for (m, s) in states_and_models() {
+            let spike = clock_first_spike(&m, &s, 0, 20_000).unwrap_or(20_000);
+            for gap in [1, 2, EXACT_GAP_STEPS, EXACT_GAP_STEPS + 1, 5_000, 19_999] {
+                if gap >= spike {
+                    continue; // advance is only asked over spike-free gaps
+                }
+                let mut stepped = s;
+                for n in 0..gap {
+                    m.step(&mut stepped, 0, 0.0, &ctx(n));
+                }
+                let mut jumped = s;
+                m.advance(&mut jumped, 0, 0, gap);
+                if gap <= EXACT_GAP_STEPS {
+                    assert_eq!(jumped, stepped, "gap {gap}");
+                } else {
+                    assert_eq!(jumped.refractory_steps, stepped.refractory_steps);
+                    for (a, b) in [
+                        (jumped.v_mv, stepped.v_mv),
+                        (jumped.i_e_mv, stepped.i_e_mv),
+                        (jumped.i_i_mv, stepped.i_i_mv),
+                    ] {
+                        assert!(
+                            (a - b).abs() <= 1e-9 * b.abs().max(1.0),
+                            "gap {gap}: {a} {b}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_no_spike_bound_holds_and_is_not_vacuous() {
+        let mut proved = 0;
+        for (m, s) in states_and_models() {
+            if m.cannot_fire(&s) {
+                proved += 1;
+                assert_eq!(clock_first_spike(&m, &s, 0, 60_000), None, "{s:?}");
+            }
+        }
+        assert!(proved > 100, "{proved}");
     }
 }

@@ -23,8 +23,12 @@ outgoing spikes unreliable (seeded per population).
 Integration: ``mode="clock"`` updates every neuron every step; ``"event"``
 touches a neuron only when an input reaches it or its predicted spike is
 due (its state is propagated in closed form over the gap; spikes wait in a
-timing wheel keyed by delivery step); ``"auto"`` takes ``"event"`` when
-every model supports it. Both give the same spikes; ``stats()`` returns the
+timing wheel keyed by delivery step; every model but Poisson sources can);
+``"auto"`` takes ``"event"`` when every model supports it, none is LIF
+(LIF networks such as CUBA are driven at every step, where the clock is
+faster) and no projection is dense. Both give the same spikes (to float
+rounding where a state decays or rotates in closed form over long gaps);
+``stats()`` returns the
 engine's counters (spikes, dropped spikes, synaptic events and neuron
 updates per population).
 

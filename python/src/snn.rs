@@ -202,8 +202,8 @@ impl PyNetwork {
     /// `parallel_min_neurons` are updated on one thread. `mode` is
     /// `"clock"` (every neuron every step), `"event"` (a neuron is touched
     /// only when an input reaches it or its predicted spike is due; every
-    /// model must support it) or `"auto"` (event when every model can and no
-    /// projection is dense):
+    /// model must support it; all but Poisson sources do) or `"auto"` (event
+    /// when every model can, none is LIF and no projection is dense):
     /// the same spikes either way.
     #[new]
     #[pyo3(signature = (dt_ms=0.1, seed=0, threads=1, max_delay_steps=65535, parallel_min_neurons=8192, mode="auto"))]

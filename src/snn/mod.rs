@@ -54,10 +54,14 @@
 //!   so both modes give the same spikes: bitwise for every model whose
 //!   state changes only at events, and to float rounding of the closed-form
 //!   rotation for resonators (the same spike steps except where `Im z`
-//!   lies within rounding of 0 at a step boundary). Runs on one thread.
-//! * **Auto** (default): event when every model can and no projection is
-//!   dense (all-to-all drive reaches every target from every spike), else
-//!   clock.
+//!   lies within rounding of 0 at a step boundary) and of the closed-form
+//!   decay for LIF over gaps longer than
+//!   [`EXACT_GAP_STEPS`](spikemap_neurons::lif::EXACT_GAP_STEPS) (shorter
+//!   gaps repeat the step: bitwise). Runs on one thread.
+//! * **Auto** (default): event when every model can, none is LIF (LIF
+//!   networks such as CUBA are driven at every step, where the clock mode
+//!   is faster) and no projection is dense (all-to-all drive reaches every
+//!   target from every spike), else clock.
 //!
 //! Host input: [`Network::inject`] schedules spikes of a population
 //! (normally a [`SpikeInput`]) at given steps; they are emitted after the

@@ -68,17 +68,18 @@ pub struct ProjectionInfo {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Mode {
     /// Every neuron is stepped at every step (dense drive: LIF networks
-    /// like CUBA, Poisson sources).
+    /// like CUBA; Poisson sources can only run so).
     Clock,
     /// A neuron is touched only when an input reaches it or its predicted
     /// spike is due, and steps where nothing happens are skipped; every
     /// model must be [`NeuronModel::EVENT_DRIVEN`].
     Event,
     /// `Event` when every population's model can run event-driven (and
-    /// draws no per-step random numbers) and no projection is
-    /// [`Connectivity::Dense`] (all-to-all drive touches every target from
-    /// every spike, which the clock mode's dense ring delivers faster),
-    /// else `Clock`.
+    /// draws no per-step random numbers), none is one that is usually
+    /// driven at every step (LIF: [`NeuronModel::AUTO_EVENT`]), and no
+    /// projection is [`Connectivity::Dense`] (all-to-all drive touches
+    /// every target from every spike, which the clock mode's dense ring
+    /// delivers faster), else `Clock`.
     #[default]
     Auto,
 }
@@ -493,7 +494,7 @@ impl NetworkBuilder {
     /// [`Error::InvalidParameter`] (`mode`) when [`Mode::Event`] is asked
     /// for a population whose model can not run event-driven.
     pub fn build(self) -> Result<Network> {
-        let capable = self.pops.iter().all(|p| p.event_capable());
+        let capable = self.pops.iter().all(|p| p.auto_event());
         let dense = self
             .projections
             .iter()

@@ -26,6 +26,9 @@ pub(crate) trait PopulationDyn: PopMeta + Send + Sync {
     /// numbers per step).
     fn as_meta(&self) -> &dyn PopMeta;
     fn event_capable(&self) -> bool;
+    /// True when [`Mode::Auto`](super::Mode::Auto) may run it event-driven
+    /// ([`NeuronModel::AUTO_EVENT`]).
+    fn auto_event(&self) -> bool;
     /// The same neurons as an event-driven population (only when
     /// [`event_capable`](PopulationDyn::event_capable)).
     fn into_event(self: Box<Self>, dt_ms: f64) -> Box<dyn EventPopDyn>;
@@ -143,6 +146,10 @@ impl<M: NeuronModel> PopulationDyn for Population<M> {
 
     fn event_capable(&self) -> bool {
         M::EVENT_DRIVEN && !M::USES_RANDOM
+    }
+
+    fn auto_event(&self) -> bool {
+        self.event_capable() && M::AUTO_EVENT
     }
 
     fn into_event(self: Box<Self>, dt_ms: f64) -> Box<dyn EventPopDyn> {
