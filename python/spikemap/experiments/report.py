@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 from typing import Any, Optional, Union
 
@@ -262,7 +263,8 @@ def _experiment_section(name: str, runs: Any, evals: Any, out: Path) -> list[str
     # -- training table (Table II / III) --
     rows = []
     for (target, mapper), g in sorted(trained.groupby(["target", "mapper"]),
-                                      key=lambda kv: (kv[0][0], _ordered(trained["mapper"]).index(kv[0][1]))):
+                                      key=lambda kv: (natural_key(kv[0][0]),
+                                                      _ordered(trained["mapper"]).index(kv[0][1]))):
         mem = g["ogm_memory_bytes"].dropna()
         rows.append([str(target), mapper, str(len(g)), _ci_cell(g["train_reward"].dropna()),
                      _latency_cell(g), f"{mem.mean() / 1e6:.3f} MB" if len(mem) else "-",
@@ -272,7 +274,7 @@ def _experiment_section(name: str, runs: Any, evals: Any, out: Path) -> list[str
                   "OGM memory", "steps/s"], rows) + [""]
 
     # -- learning curves --
-    for target, g in trained.groupby("target"):
+    for target, g in sorted(trained.groupby("target"), key=lambda kv: natural_key(kv[0])):
         curves = {}
         for mapper, gm in g.groupby("mapper"):
             per_run = [c for c in (learning_curve(f) for f in gm["folder"]) if c is not None]
@@ -293,7 +295,7 @@ def _experiment_section(name: str, runs: Any, evals: Any, out: Path) -> list[str
     # -- evaluation table and bars --
     if evals.empty:
         return md
-    targets = list(dict.fromkeys(evals["eval_target"]))
+    targets = sorted(dict.fromkeys(evals["eval_target"]), key=natural_key)
     mappers = _ordered(evals.loc[evals["kind"] == "train", "mapper"])
     trained_evals = evals[evals["kind"] == "train"]
     policies = [p for p in POLICY_ORDER if p in set(trained_evals["policy"])]
@@ -336,6 +338,8 @@ def _experiment_section(name: str, runs: Any, evals: Any, out: Path) -> list[str
                 per_run = sel.groupby(["mapper", "path"])["mean_reward"].mean()
                 xa = per_run.get(a, []) if a in per_run.index.get_level_values(0) else []
                 xb = per_run.get(b, []) if b in per_run.index.get_level_values(0) else []
+                if len(xa) == 0 or len(xb) == 0:
+                    continue  # nothing to compare yet
                 r = compare(list(xa), list(xb))
                 rows.append([f"{a} vs {b}", t, policy, f"{r['n_a']}/{r['n_b']}",
                              _fmt(r["mean_a"]), _fmt(r["mean_b"]), _pct(r["relative_difference"]),
@@ -362,6 +366,16 @@ def _experiment_section(name: str, runs: Any, evals: Any, out: Path) -> list[str
     if shown:
         md += ["### Trajectories (best run of each mapper, first unseen episode)", ""] + shown + [""]
     return md
+
+
+def natural_key(target: Any) -> tuple[Any, ...]:
+    """Sort key that puts ``l5`` before ``l10`` (digits compared as numbers).
+
+    Example:
+        >>> sorted(["l10", "l5", "l1"], key=natural_key)
+        ['l1', 'l5', 'l10']
+    """
+    return tuple(int(p) if p.isdigit() else p for p in re.split(r"(\d+)", str(target)))
 
 
 def _per_run(sel: Any) -> Any:
