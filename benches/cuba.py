@@ -14,6 +14,9 @@ Usage (from the repository root, after ``make ext``)::
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benches/cuba.py            # everything
     .venv/bin/python benches/cuba.py --skip-standalone --stat-seeds 3  # quicker
 
+The spikemap rows run the clock mode (what ``mode="auto"`` picks for
+LIF), and once the event mode, which gives the same spikes.
+
 Wall times are the best of several runs of the same network (the machine
 is shared; the minimum is the least disturbed figure). Brian2's
 cpp_standalone time is the run time its binary reports (reruns of the
@@ -43,9 +46,9 @@ def stats(ids: np.ndarray, steps: np.ndarray) -> Tuple[float, float]:
 
 
 # --------------------------------------------------------------------- ours
-def ours(seed: int, threads: int, repeats: int) -> Dict[str, float]:
+def ours(seed: int, threads: int, repeats: int, mode: str = "auto") -> Dict[str, float]:
     t0 = time.perf_counter()
-    c = snn.cuba_network(seed=seed, threads=threads)
+    c = snn.cuba_network(seed=seed, threads=threads, mode=mode)
     c.net.build()
     build = time.perf_counter() - t0
     runs = []
@@ -53,7 +56,7 @@ def ours(seed: int, threads: int, repeats: int) -> Dict[str, float]:
     events = 0
     for r in range(repeats):
         if r > 0:  # a fresh network with the same seed: identical run
-            c = snn.cuba_network(seed=seed, threads=threads)
+            c = snn.cuba_network(seed=seed, threads=threads, mode=mode)
             c.net.build()
         t1 = time.perf_counter()
         c.net.run_ms(DURATION_MS)
@@ -214,6 +217,8 @@ def main() -> None:
     for threads in (1, 2):
         label = f"spikemap ({threads} thread{'s' if threads > 1 else ''})"
         rows.append((label, ours(args.seed, threads, args.ours_repeats)))
+    # The same network event-driven (the clock mode is the one Auto picks).
+    rows.append(("spikemap (1 thread, event mode)", ours(args.seed, 1, args.ours_repeats, "event")))
     b2 = None
     if not args.skip_brian:
         try:

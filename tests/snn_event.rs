@@ -380,3 +380,140 @@ fn lif_runs_event_driven_with_the_clock_modes_spikes() {
         }
     }
 }
+
+#[test]
+fn event_mode_skips_work_and_counts_it() {
+    // One periodic source of 8 neurons into 8 resonators, 100 cycles.
+    let period = P as f64 * DT;
+    let build = |mode| {
+        let mut b = NetworkBuilder::new(DT).unwrap();
+        b.mode(mode);
+        let src = b
+            .add_population(
+                "src",
+                8,
+                PeriodicSource::new(period, (0..8).map(|k| k as f64 / 8.0).collect())
+                    .active_between(0.0, period),
+            )
+            .unwrap();
+        let res = b
+            .add_population(
+                "res",
+                8,
+                Resonator::new(ResonatorParams {
+                    freq_hz: 1000.0 / period,
+                    tau_ms: f64::INFINITY,
+                    v_th: 0.1,
+                }),
+            )
+            .unwrap();
+        // A kick of phase -0.2 rad: crossings fall inside steps, not on
+        // their boundaries (where rounding decides the step).
+        for (channel, w) in [("re", 0.2f64.cos()), ("im", -(0.2f64.sin()))] {
+            b.connect(
+                src,
+                res,
+                channel,
+                Connectivity::OneToOne,
+                Weights::Uniform(w),
+                Delays::Uniform(1),
+            )
+            .unwrap();
+        }
+        let rec = b.record_spikes(res).unwrap();
+        (b.build().unwrap(), rec)
+    };
+    let (mut clock, rc) = build(Mode::Clock);
+    let (mut event, re) = build(Mode::Event);
+    clock.run(100 * P);
+    event.run(100 * P);
+    assert_eq!(clock.spikes(rc).steps, event.spikes(re).steps);
+    // Each resonator fires once a cycle from its kick on.
+    let fired = event.spikes(re).len() as u64;
+    assert!((8 * 99..=8 * 100).contains(&fired), "{fired}");
+    let st = event.stats();
+    assert_eq!(st.populations[0].spikes, 8);
+    assert_eq!(st.populations[1].events, 16);
+    assert_eq!(st.populations[1].spikes, fired);
+    assert_eq!(clock.stats().updates(), 16 * 100 * P);
+    // Event mode: 8 source spikes and the resonators' spikes (the kick,
+    // 0.2 rad before the crossing, lands in the step of the first spike).
+    assert_eq!(st.updates(), 8 + fired);
+    // Eight firing positions a cycle of 16 steps (plus cycle 0's kicks).
+    assert!(st.active_steps <= 100 * P / 2 + 8, "{}", st.active_steps);
+}
+
+#[test]
+fn auto_mode_picks_event_only_when_every_model_can_and_nothing_is_dense() {
+    let mut b = NetworkBuilder::new(0.1).unwrap();
+    b.add_population("in", 2, SpikeInput).unwrap();
+    assert_eq!(b.build().unwrap().mode(), Mode::Event);
+    let mut b = NetworkBuilder::new(0.1).unwrap();
+    b.add_population("lif", 2, CubaLif::new(LifParams::cuba()))
+        .unwrap();
+    assert_eq!(b.build().unwrap().mode(), Mode::Clock);
+    // All event-driven, but all-to-all: the clock mode's dense ring.
+    let mut b = NetworkBuilder::new(0.1).unwrap();
+    let a = b.add_population("in", 2, SpikeInput).unwrap();
+    let r = b.add_population("sum", 2, PhaseSum::new(10.0)).unwrap();
+    b.connect(
+        a,
+        r,
+        "a",
+        Connectivity::Dense,
+        Weights::Uniform(1.0),
+        Delays::Uniform(1),
+    )
+    .unwrap();
+    assert_eq!(b.build().unwrap().mode(), Mode::Clock);
+    // LIF runs event-driven when asked, but Auto keeps it on the clock.
+    let mut b = NetworkBuilder::new(0.1).unwrap();
+    b.mode(Mode::Event);
+    b.add_population("lif", 2, CubaLif::new(LifParams::cuba()))
+        .unwrap();
+    assert_eq!(b.build().unwrap().mode(), Mode::Event);
+    let mut b = NetworkBuilder::new(0.1).unwrap();
+    b.mode(Mode::Event);
+    b.add_population("poisson", 2, spikemap::snn::PoissonSource::new(10.0))
+        .unwrap();
+    let err = b.build().err().expect("Poisson sources are clock-driven");
+    assert!(err.to_string().contains("event-driven"), "{err}");
+}
+
+#[test]
+fn state_reads_and_writes_agree_between_modes() {
+    let period = P as f64 * DT;
+    for mode in [Mode::Clock, Mode::Event] {
+        let mut b = NetworkBuilder::new(DT).unwrap();
+        b.mode(mode);
+        let r = b
+            .add_population(
+                "res",
+                3,
+                Resonator::new(ResonatorParams {
+                    freq_hz: 1000.0 / period * 1.01,
+                    tau_ms: 40.0,
+                    v_th: 0.0,
+                }),
+            )
+            .unwrap();
+        let mut net = b.build().unwrap();
+        net.set_state(r, "re", &[1.0, 0.0, -2.0]).unwrap();
+        net.set_state_range(r, "im", 1, &[1.0, 0.5]).unwrap();
+        net.run(37);
+        let re = net.state(r, "re").unwrap();
+        let im = net.state(r, "im").unwrap();
+        // Exact solution: z(t) = z0 e^{(-1/tau + i omega) t}.
+        let t = 37.0 * DT;
+        let omega = 2.0 * std::f64::consts::PI * 1000.0 / period * 1.01 * 1e-3;
+        let decay = (-t / 40.0).exp();
+        for (k, (z_re, z_im)) in [(1.0, 0.0), (0.0, 1.0), (-2.0, 0.5)].iter().enumerate() {
+            let (c, s) = ((omega * t).cos(), (omega * t).sin());
+            let want = (decay * (z_re * c - z_im * s), decay * (z_re * s + z_im * c));
+            assert!((re[k] - want.0).abs() < 1e-9, "{mode:?} {k}");
+            assert!((im[k] - want.1).abs() < 1e-9, "{mode:?} {k}");
+        }
+        assert!(net.set_state_range(r, "im", 2, &[1.0, 1.0]).is_err());
+        assert!(net.inject(r, &[(0, 3, 1.0)]).is_err(), "step 3 has run");
+    }
+}

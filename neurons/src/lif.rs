@@ -48,9 +48,6 @@
 //! ```
 //!
 //! after the refractory steps still to hold (`v = V_r` while they last).
-//! [`advance`](NeuronModel::advance) repeats the step itself over gaps up
-//! to [`EXACT_GAP_STEPS`] (bitwise the clock mode) and uses the closed form
-//! beyond (the clock mode's values to float rounding).
 //! [`next_spike`](NeuronModel::next_spike) steps a copy until it fires,
 //! until no input-free future can reach the threshold, or until the state
 //! stops changing: no input-free future can fire when
@@ -60,10 +57,16 @@
 //! k*_s = max_t K_s(t) = r^(1 / (1 - r)),  r = tau_s / tau_m  (e^-1 at r = 1)
 //! ```
 //!
-//! (`x_0 = V_r - E_l` while refractory). A prediction not resolved within
-//! [`PREDICTION_STEPS`] steps is returned as a wake-up at that step: the
-//! engine steps the neuron then (no spike) and predicts again, so a
-//! neuron that converges to just below threshold can not stall a run.
+//! (`x_0 = V_r - E_l` while refractory). It looks [`LOOKAHEAD_STEPS`]
+//! ahead at most and otherwise returns a wake-up at that step: the engine
+//! steps the neuron then (no spike) and predicts again. So every scheduled
+//! gap is at most [`LOOKAHEAD_STEPS`] long, and
+//! [`advance`](NeuronModel::advance) repeats the step itself over such
+//! gaps (bitwise the clock mode); only a gap after a proof of silence can
+//! be longer, and there the closed form is used (the clock mode's values
+//! to float rounding, with no spike to move). The look-ahead also bounds
+//! the work per touch of a driven neuron, whose prediction the next input
+//! would discard anyway.
 //! The engine's `Mode::Auto` keeps LIF networks in the clock
 //! mode ([`AUTO_EVENT`](NeuronModel::AUTO_EVENT) is false): networks like
 //! CUBA drive every neuron at every step.
@@ -124,13 +127,9 @@ pub struct LifState {
     pub refractory_steps: f64,
 }
 
-/// Longest input-free gap that [`CubaLif`]'s `advance` covers by repeating
-/// the step (bitwise the clock mode); longer gaps use the closed form.
-pub const EXACT_GAP_STEPS: u64 = 64;
-
-/// Steps a [`CubaLif`] spike prediction looks ahead before it returns a
-/// wake-up instead (see the module docs).
-pub const PREDICTION_STEPS: u64 = 4096;
+/// How far a [`CubaLif`] spike prediction looks ahead, and the longest gap
+/// its `advance` covers by repeating the step (see the module docs).
+pub const LOOKAHEAD_STEPS: u64 = 64;
 
 /// LIF with exponential current synapses; see the module docs.
 #[derive(Debug, Clone)]
@@ -257,7 +256,7 @@ impl NeuronModel for CubaLif {
 
     fn advance(&self, s: &mut LifState, index: usize, from: u64, to: u64) {
         let k = to - from;
-        if k <= EXACT_GAP_STEPS {
+        if k <= LOOKAHEAD_STEPS {
             for n in from..to {
                 let fired = self.step(s, index, 0.0, &self.ctx(n));
                 debug_assert!(fired.is_none(), "advance over a step with a spike");
@@ -269,7 +268,7 @@ impl NeuronModel for CubaLif {
 
     fn next_spike(&self, state: &LifState, index: usize, from: u64) -> Option<u64> {
         let mut s = *state;
-        for n in from..from.saturating_add(PREDICTION_STEPS) {
+        for n in from..from.saturating_add(LOOKAHEAD_STEPS) {
             if self.cannot_fire(&s) {
                 return None;
             }
@@ -281,7 +280,7 @@ impl NeuronModel for CubaLif {
                 return None; // a fixed point: every later step is this one
             }
         }
-        Some(from.saturating_add(PREDICTION_STEPS))
+        Some(from.saturating_add(LOOKAHEAD_STEPS))
     }
 
     fn prepare(&mut self, dt_ms: f64) -> Result<(), ParamError> {
@@ -789,7 +788,7 @@ mod tests {
     fn advance_is_the_clock_steps_over_short_gaps_and_close_over_long_ones() {
         for (m, s) in states_and_models() {
             let spike = clock_first_spike(&m, &s, 0, 20_000).unwrap_or(20_000);
-            for gap in [1, 2, EXACT_GAP_STEPS, EXACT_GAP_STEPS + 1, 5_000, 19_999] {
+            for gap in [1, 2, LOOKAHEAD_STEPS, LOOKAHEAD_STEPS + 1, 5_000, 19_999] {
                 if gap >= spike {
                     continue; // advance is only asked over spike-free gaps
                 }
@@ -799,7 +798,7 @@ mod tests {
                 }
                 let mut jumped = s;
                 m.advance(&mut jumped, 0, 0, gap);
-                if gap <= EXACT_GAP_STEPS {
+                if gap <= LOOKAHEAD_STEPS {
                     assert_eq!(jumped, stepped, "gap {gap}");
                 } else {
                     assert_eq!(jumped.refractory_steps, stepped.refractory_steps);

@@ -206,6 +206,7 @@ def cuba_network(
     w_e_mv: float = 60 * 0.27 / 10,
     w_i_mv: float = -20 * 4.5 / 10,
     parallel_min_neurons: int = 8192,
+    mode: str = "auto",
 ) -> CubaNetwork:
     """The Vogels-Abbott CUBA network as in Brian2's ``examples/CUBA.py``:
     ``n`` LIF neurons (tau_m 20 ms, E_l -49 mV, V_th -50 mV, V_r -60 mV,
@@ -214,7 +215,8 @@ def cuba_network(
     zero synaptic delay (1 step here), initial V uniform in [V_r, V_th].
     ``threads`` and ``parallel_min_neurons`` set the pool and the size from
     which a population is updated in parallel (results do not depend on
-    either).
+    either); ``mode`` the integration mode (``"auto"`` runs LIF on the
+    clock; ``"event"`` gives the same spikes).
 
     >>> c = cuba_network(n=400, n_exc=320, p=0.05, seed=3)
     >>> c.net.run_ms(100.0)
@@ -222,7 +224,8 @@ def cuba_network(
     >>> len(ids) > 0
     True
     """
-    net = Network(dt_ms=dt_ms, seed=seed, threads=threads, parallel_min_neurons=parallel_min_neurons)
+    net = Network(dt_ms=dt_ms, seed=seed, threads=threads, parallel_min_neurons=parallel_min_neurons,
+                  mode=mode)
     pop = net.add_lif("cuba", n)
     net.connect_random(pop, pop, "exc", p, seed * 2 + 1, w_e_mv, 1, pre_start=0, pre_stop=n_exc)
     net.connect_random(pop, pop, "inh", p, seed * 2 + 2, w_i_mv, 1, pre_start=n_exc, pre_stop=n)

@@ -54,10 +54,11 @@
 //!   so both modes give the same spikes: bitwise for every model whose
 //!   state changes only at events, and to float rounding of the closed-form
 //!   rotation for resonators (the same spike steps except where `Im z`
-//!   lies within rounding of 0 at a step boundary) and of the closed-form
-//!   decay for LIF over gaps longer than
-//!   [`EXACT_GAP_STEPS`](spikemap_neurons::lif::EXACT_GAP_STEPS) (shorter
-//!   gaps repeat the step: bitwise). Runs on one thread.
+//!   lies within rounding of 0 at a step boundary); LIF repeats its step
+//!   over every scheduled gap (at most
+//!   [`LOOKAHEAD_STEPS`](spikemap_neurons::lif::LOOKAHEAD_STEPS)), so it
+//!   is bitwise too but for the closed-form decay over a gap after a proof
+//!   that no spike can come. Runs on one thread.
 //! * **Auto** (default): event when every model can, none is LIF (LIF
 //!   networks such as CUBA are driven at every step, where the clock mode
 //!   is faster) and no projection is dense (all-to-all drive reaches every
