@@ -196,6 +196,17 @@ impl StateReader {
     /// Reads and checks the header and the checksum; fails unless the file is
     /// of `kind` at exactly `version`.
     pub fn open(r: &mut dyn Read, kind: &str, version: u32) -> Result<Self> {
+        Self::open_versions(r, kind, version..=version).map(|(reader, _)| reader)
+    }
+
+    /// As [`open`](StateReader::open) for a file of any version in
+    /// `versions` (a format that still reads its older layouts); returns
+    /// the version found.
+    pub fn open_versions(
+        r: &mut dyn Read,
+        kind: &str,
+        versions: std::ops::RangeInclusive<u32>,
+    ) -> Result<(Self, u32)> {
         let magic = read_exact(r, 8, "header")?;
         if magic != MAGIC {
             return Err(Error::StateFormat(
@@ -214,9 +225,14 @@ impl StateReader {
             )));
         }
         let v = u32::from_le_bytes(arr(&read_exact(r, 4, "header")?));
-        if v != version {
+        if !versions.contains(&v) {
+            let reads = if versions.start() == versions.end() {
+                format!("version {}", versions.start())
+            } else {
+                format!("versions {} to {}", versions.start(), versions.end())
+            };
             return Err(Error::StateFormat(format!(
-                "`{kind}` format version {v} is not supported (this build reads version {version})"
+                "`{kind}` format version {v} is not supported (this build reads {reads})"
             )));
         }
         let len = u64::from_le_bytes(arr(&read_exact(r, 8, "header")?));
@@ -245,7 +261,7 @@ impl StateReader {
                 Err(e) => return Err(Error::Io(e)),
             }
         }
-        Ok(StateReader { buf, pos: 0 })
+        Ok((StateReader { buf, pos: 0 }, v))
     }
 
     fn take(&mut self, n: usize) -> Result<&[u8]> {

@@ -220,6 +220,82 @@ fn hardware_precision_knobs() {
     assert!(r_of(&coarse_weights) < r_of(&fine));
 }
 
+/// Delays capped at a chip's maximum: relay chains carry the one-cycle
+/// delays, the maps stay bitwise the same (noise included: it is drawn
+/// where the spikes leave their source), and every relay hop passes on
+/// each spike its source sent.
+#[test]
+fn capped_delays_run_through_relays_and_change_no_map() {
+    let spec = GridSpec::new([0.0, 16.0, 0.0, 16.0], 1.0).unwrap();
+    let (pts, labels) = random_points(30, 3, 16.0);
+    let base = SpikingVsaOgmConfig {
+        steps_per_cycle: 64,
+        jitter_ms: 0.2,
+        drop_prob: 0.1,
+        ..SpikingVsaOgmConfig::from_exact(vsa(256, 4))
+    };
+    let run = |cfg: SpikingVsaOgmConfig| {
+        let mut m = SpikingVsaOgm::new(spec, cfg).unwrap();
+        m.update(pts.view(), labels.view()).unwrap();
+        let h = m.heatmaps();
+        (m, h)
+    };
+    let (plain, h_plain) = run(base);
+    // 64 steps from hops of at most 16: three relays in every chain.
+    let capped_cfg = SpikingVsaOgmConfig {
+        max_delay_steps: 16,
+        ..base
+    };
+    assert_eq!(capped_cfg.delay_hops(), 4);
+    let (capped, h_capped) = run(capped_cfg);
+    assert_eq!(h_plain, h_capped);
+    let (net_p, net_c) = (plain.network(), capped.network());
+    assert!(net_p.population_id("bind_relay1").is_none());
+    assert!(net_c.population_id("bind_relay4").is_none());
+    let stat = |net: &spikemap::snn::Network, name: &str| {
+        net.stats().populations[net.population_id(name).expect(name).0]
+    };
+    for source in ["axis_x", "axis_y", "points", "frac_x", "frac_y", "bind"] {
+        let sent = stat(net_c, source);
+        for hop in 1..=3 {
+            let relay = stat(net_c, &format!("{source}_relay{hop}"));
+            assert_eq!(
+                relay.spikes,
+                sent.spikes - sent.dropped,
+                "{source} hop {hop}"
+            );
+            assert_eq!(relay.dropped, 0);
+        }
+        assert_eq!(stat(net_p, source).spikes, sent.spikes, "{source}");
+    }
+    assert!(stat(net_c, "bind").dropped > 0, "the noise is on");
+    assert!(net_c.stats().events() > net_p.stats().events());
+    // Persisted with the map; a jitter a hop can not hold is refused.
+    let mut bytes = Vec::new();
+    capped.save(&mut bytes).unwrap();
+    let back = SpikingVsaOgm::load(&mut bytes.as_slice()).unwrap();
+    assert_eq!(back.config().max_delay_steps, 16);
+    for bad in [
+        SpikingVsaOgmConfig {
+            max_delay_steps: 7, // 10 hops
+            ..base
+        },
+        SpikingVsaOgmConfig {
+            max_delay_steps: 16,
+            jitter_ms: 1.6,
+            ..base
+        },
+    ] {
+        let Err(err) = SpikingVsaOgm::new(spec, bad) else {
+            panic!("{bad:?} accepted")
+        };
+        assert!(
+            matches!(err, spikemap::Error::InvalidParameter { .. }),
+            "{err}"
+        );
+    }
+}
+
 /// Updates and readouts interleave on one persistent network: two batches
 /// give the map of one batch of the same points.
 #[test]
@@ -326,6 +402,42 @@ fn save_load_round_trip_and_reset() {
     assert!(SpikingVsaOgm::load(&mut bytes.as_slice()).is_err());
     m.reset();
     assert!(m.grid().iter().all(|&v| v == 0.5));
+}
+
+/// A version-2 file (before `max_delay_steps`) still loads, with no delay
+/// limit; other versions are refused by name.
+#[test]
+fn version_two_state_files_still_load() {
+    use spikemap::persist::{StateReader, StateWriter};
+    let mut m = SpikingVsaOgm::new(small_spec(), small_config(32, 16)).unwrap();
+    let (pts, labels) = random_points(6, 2, 9.0);
+    m.update(pts.view(), labels.view()).unwrap();
+    let mut v3 = Vec::new();
+    m.save(&mut v3).unwrap();
+    // Re-encode the same fields in the version-2 layout (12 integers).
+    let write_as = |version: u32, n_ints: usize| {
+        let mut rd = StateReader::open(&mut v3.as_slice(), "SpikingVsaOgm", 3).unwrap();
+        let mut st = StateWriter::new();
+        st.f64s(&rd.f64s().unwrap()).f64(rd.f64().unwrap());
+        let ints: Vec<u64> = (0..13).map(|_| rd.u64().unwrap()).collect();
+        assert_eq!(ints[12], 0, "max_delay_steps of the default config");
+        for &v in &ints[..n_ints] {
+            st.u64(v);
+        }
+        st.f64s(&rd.f64s().unwrap())
+            .bytes(&rd.bytes().unwrap())
+            .f64s(&rd.f64s().unwrap());
+        let mut out = Vec::new();
+        st.finish("SpikingVsaOgm", version, &mut out).unwrap();
+        out
+    };
+    let mut back = SpikingVsaOgm::load(&mut write_as(2, 12).as_slice()).unwrap();
+    assert_eq!(back.heatmaps(), m.heatmaps());
+    assert_eq!(back.config().max_delay_steps, 0);
+    let Err(err) = SpikingVsaOgm::load(&mut write_as(1, 12).as_slice()) else {
+        panic!("version 1 is refused")
+    };
+    assert!(err.to_string().contains("versions 2 to 3"), "{err}");
 }
 
 fn auc_on_observed(scores: &Array2<f64>, truth: &Array2<u8>, seen: &Array2<bool>) -> f64 {

@@ -13,6 +13,7 @@
 //! | [`FractionalBinder`] one-shot fractional binding, graded exponent | `binder.rs` | `axis`, `alpha` | per event |
 //! | [`Demodulator`] gated quadrature demodulator (spike times to amplitudes) | `demodulator.rs` | `in` | per event |
 //! | [`RateReadout`] rate-coded signed count of the summed input | `rate_readout.rs` | `in` | accumulated |
+//! | [`Relay`] passes a spike on in its arrival step (delay chains) | `relay.rs` | `in` | per event |
 //! | [`PeriodicSource`] one spike per cycle at a phase | `periodic.rs` | none | - |
 //! | [`PoissonSource`] Poisson spike trains | `poisson.rs` | none | - |
 //! | [`SpikeTimesSource`] explicit spike times | `spike_times.rs` | none | - |
@@ -50,6 +51,7 @@ pub mod phase_mult;
 pub mod phase_sum;
 pub mod poisson;
 pub mod rate_readout;
+pub mod relay;
 pub mod resonator;
 pub mod spike_input;
 pub mod spike_times;
@@ -63,6 +65,7 @@ pub use phase_mult::{PhaseMult, PhaseMultState};
 pub use phase_sum::{PhaseSum, PhaseSumState};
 pub use poisson::{PoissonSource, PoissonState};
 pub use rate_readout::{RateReadout, RateReadoutState};
+pub use relay::{Relay, RelayState};
 pub use resonator::{Resonator, ResonatorParams, ResonatorState};
 pub use spike_input::SpikeInput;
 pub use spike_times::{SpikeTimesSource, SpikeTimesState};

@@ -94,6 +94,7 @@ BASE: dict[str, Any] = {
     "dropout": 0.0,
     "payload_bits": 0,
     "weight_bits": 0,
+    "max_delay_steps": 0,
     "length_scale": 3.0,
     "tiles": 4,
 }
@@ -111,11 +112,14 @@ DEFAULT_AXES: dict[str, list[Any]] = {
     "dropout": [0.0, 0.05, 0.1, 0.2, 0.4],
     "payload_bits": [2, 3, 4, 6, 8, 16, 0],
     "weight_bits": [2, 3, 4, 8, 16, 0],
+    "max_delay_steps": [32, 64, 128, 0],
     "length_scale": [1.0, 2.0, 3.0, 5.0],
     "tiles": [1, 2, 4, 8],
 }
 """Values swept per knob (one knob at a time, the others at ``BASE``;
-bits 0 means full f64 precision)."""
+bits 0 means full f64 precision, ``max_delay_steps`` 0 no delay limit:
+smaller limits build the one-cycle delays from relay chains, which pass
+spikes on exactly, so r stays, as predicted, and the event count grows)."""
 
 QUICK_AXES: dict[str, list[Any]] = {
     "steps_per_cycle": [8, 16, 64, 256],
@@ -124,6 +128,7 @@ QUICK_AXES: dict[str, list[Any]] = {
     "dropout": [0.0, 0.1, 0.2, 0.4],
     "payload_bits": [2, 4, 8, 0],
     "weight_bits": [2, 4, 8, 0],
+    "max_delay_steps": [32, 64, 128, 0],
     "dim": [512, 1024, 2048, 4096],
     "length_scale": [1.0, 2.0, 3.0, 5.0],
     "tiles": [1, 2, 4, 8],
@@ -375,7 +380,20 @@ def sweep(
 
 def _value(row: dict[str, Any]) -> str:
     v = row[row["knob"]]
-    return "f64" if row["knob"] in BIT_KNOBS and v == 0 else str(v)
+    if v == 0 and row["knob"] in BIT_KNOBS:
+        return "f64"
+    return "none" if v == 0 and row["knob"] == "max_delay_steps" else str(v)
+
+
+def _x(knob: str, row: dict[str, Any]) -> float:
+    """Where a row is drawn on its knob's axis (no limit: at one cycle,
+    the longest delay the mapper uses)."""
+    v = row[knob]
+    if v == 0 and knob in BIT_KNOBS:
+        return FULL_PRECISION_BITS
+    if v == 0 and knob == "max_delay_steps":
+        return row["steps_per_cycle"]
+    return v
 
 
 def write_outputs(rows: list[dict[str, Any]], out: Path, base: dict[str, Any]) -> None:
@@ -411,7 +429,7 @@ def write_outputs(rows: list[dict[str, Any]], out: Path, base: dict[str, Any]) -
     (out / "summary.md").write_text("\n".join(lines))
 
 
-LOG_X = ("steps_per_cycle", "readout_cycles", "dim")
+LOG_X = ("steps_per_cycle", "readout_cycles", "dim", "max_delay_steps")
 
 
 def plot(rows: list[dict[str, Any]], out: Path) -> list[Path]:
@@ -428,7 +446,7 @@ def plot(rows: list[dict[str, Any]], out: Path) -> list[Path]:
         sel = [r for r in rows if r["knob"] == knob]
         if not sel:
             continue
-        x = [FULL_PRECISION_BITS if knob in BIT_KNOBS and r[knob] == 0 else r[knob] for r in sel]
+        x = [_x(knob, r) for r in sel]
         fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.0))
         for cls, marker, color in (("occ", "o", "C0"), ("emp", "s", "C1")):
             word = "occupied" if cls == "occ" else "empty"
@@ -450,8 +468,8 @@ def plot(rows: list[dict[str, Any]], out: Path) -> list[Path]:
         for a in (a1, a2):
             if knob in LOG_X:
                 a.set_xscale("log", base=2)
-            if knob in BIT_KNOBS:
-                a.set_xticks(x, [("f64" if v == FULL_PRECISION_BITS else str(v)) for v in x])
+            if knob in BIT_KNOBS or knob == "max_delay_steps":
+                a.set_xticks(x, [_value(r) for r in sel])
         extra = ", ".join(f"{k}={v}" for k, v in KNOB_BASE.get(knob, {}).items())
         fig.suptitle(f"Spiking VSA-OGM fidelity vs {knob}" + (f" ({extra})" if extra else ""))
         fig.tight_layout()

@@ -12,7 +12,8 @@ operators (``add_phase_sum`` / ``add_phase_diff`` / ``add_phase_mult``), the
 one-shot fractional binder (``add_fractional_binder``: an axis phase latched
 from one spike, raised to the power carried by a graded spike), the gated
 quadrature demodulator (``add_demodulator``: spike times to graded
-amplitudes), the rate-coded signed counter (``add_rate_readout``), and sources (periodic,
+amplitudes), the rate-coded signed counter (``add_rate_readout``), relays
+that pass a spike on in its arrival step (``add_relay``: delay chains), and sources (periodic,
 Poisson, spike times, and ``add_spike_input``: neurons that fire when the
 host calls ``inject``). Projections: dense, one-to-one, block-diagonal
 (``connect_blocks``), sparse pairs and random; weights and delays are

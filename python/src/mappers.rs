@@ -414,8 +414,8 @@ fn bits(name: &str, v: i64) -> PyResult<u8> {
 
 py_mapper!(PySpikingVsaOgm, SpikingVsaOgm, {
     #[new]
-    #[pyo3(signature = (world_bounds, resolution=1.0, dim=4096, length_scale=3.0, tiles=4, entropy_radius=(1, 1), seed=0, steps_per_cycle=256, readout_cycles=4, jitter_ms=0.0, dropout=0.0, points_per_cycle=1, dt_ms=0.1, payload_bits=0, weight_bits=0, record_spikes=false),
-           text_signature = "(world_bounds, resolution=1.0, dim=4096, length_scale=3.0, tiles=4, entropy_radius=(1, 1), seed=0, steps_per_cycle=256, readout_cycles=4, jitter_ms=0.0, dropout=0.0, points_per_cycle=1, dt_ms=0.1, payload_bits=0, weight_bits=0, record_spikes=False)")]
+    #[pyo3(signature = (world_bounds, resolution=1.0, dim=4096, length_scale=3.0, tiles=4, entropy_radius=(1, 1), seed=0, steps_per_cycle=256, readout_cycles=4, jitter_ms=0.0, dropout=0.0, points_per_cycle=1, dt_ms=0.1, payload_bits=0, weight_bits=0, max_delay_steps=0, record_spikes=false),
+           text_signature = "(world_bounds, resolution=1.0, dim=4096, length_scale=3.0, tiles=4, entropy_radius=(1, 1), seed=0, steps_per_cycle=256, readout_cycles=4, jitter_ms=0.0, dropout=0.0, points_per_cycle=1, dt_ms=0.1, payload_bits=0, weight_bits=0, max_delay_steps=0, record_spikes=False)")]
     #[allow(clippy::too_many_arguments)]
     fn new(
         world_bounds: &Bound<'_, PyAny>,
@@ -433,6 +433,7 @@ py_mapper!(PySpikingVsaOgm, SpikingVsaOgm, {
         dt_ms: f64,
         payload_bits: i64,
         weight_bits: i64,
+        max_delay_steps: i64,
         record_spikes: bool,
     ) -> PyResult<Self> {
         let exact = vsa_config(dim, length_scale, tiles, entropy_radius, seed)?;
@@ -445,6 +446,7 @@ py_mapper!(PySpikingVsaOgm, SpikingVsaOgm, {
             dt_ms,
             payload_bits: bits("payload_bits", payload_bits)?,
             weight_bits: bits("weight_bits", weight_bits)?,
+            max_delay_steps: count("max_delay_steps", max_delay_steps)? as u64,
             record_spikes,
             ..SpikingVsaOgmConfig::from_exact(exact)
         };
@@ -518,6 +520,12 @@ py_mapper!(PySpikingVsaOgm, SpikingVsaOgm, {
     #[getter]
     fn weight_bits(&self) -> u8 {
         self.inner.config().weight_bits
+    }
+    /// Longest synaptic delay in steps (0: no limit; longer delays run
+    /// through relay chains).
+    #[getter]
+    fn max_delay_steps(&self) -> u64 {
+        self.inner.config().max_delay_steps
     }
     /// Whether the spikes of the last update and readout are kept.
     #[getter]
@@ -625,10 +633,11 @@ py_mapper!(PySpikingVsaOgm, SpikingVsaOgm, {
     fn __repr__(&self) -> String {
         let c = self.inner.config();
         format!(
-            "SpikingVsaOgm(world_bounds={:?}, resolution={}, dim={}, length_scale={}, tiles={}, entropy_radius=({}, {}), seed={}, steps_per_cycle={}, readout_cycles={}, jitter_ms={}, dropout={}, points_per_cycle={}, payload_bits={}, weight_bits={})",
+            "SpikingVsaOgm(world_bounds={:?}, resolution={}, dim={}, length_scale={}, tiles={}, entropy_radius=({}, {}), seed={}, steps_per_cycle={}, readout_cycles={}, jitter_ms={}, dropout={}, points_per_cycle={}, payload_bits={}, weight_bits={}, max_delay_steps={})",
             self.inner.grid_spec().bounds(), self.inner.grid_spec().resolution_m(), c.vsa.dim, c.vsa.length_scale_m,
             c.vsa.tiles, c.vsa.entropy_radius_cells[0], c.vsa.entropy_radius_cells[1], c.vsa.seed, c.steps_per_cycle,
-            c.readout_cycles, c.jitter_ms, c.drop_prob, c.points_per_cycle, c.payload_bits, c.weight_bits
+            c.readout_cycles, c.jitter_ms, c.drop_prob, c.points_per_cycle, c.payload_bits, c.weight_bits,
+            c.max_delay_steps
         )
     }
 });

@@ -10,8 +10,8 @@ use pyo3::types::PyDict;
 use spikemap::snn::{
     Connectivity, CubaLif, Delays, Demodulator, FractionalBinder, LifParams, Mode,
     Network as RsNetwork, NetworkBuilder, NeuronModel, Noise, PeriodicSource, PhaseDiff, PhaseMult,
-    PhaseSum, PoissonSource, PopId, ProjId, Quadrature, RateReadout, Resonator, ResonatorParams,
-    SpikeInput, SpikeRecId, SpikeTimesSource, StateRecId, Weights,
+    PhaseSum, PoissonSource, PopId, ProjId, Quadrature, RateReadout, Relay, Resonator,
+    ResonatorParams, SpikeInput, SpikeRecId, SpikeTimesSource, StateRecId, Weights,
 };
 
 use crate::convert::{floats as array, Floats};
@@ -339,6 +339,13 @@ impl PyNetwork {
     /// `gain u` (a signed count `round(L gain u)` over L window steps).
     fn add_rate_readout(&mut self, name: &str, n: usize) -> PyResult<usize> {
         self.add(name, n, RateReadout::new(), Vec::new())
+    }
+
+    /// Adds `n` relays (channel `"in"`; state `sum`, `armed`): each passes a
+    /// spike on in the step it arrives, payload kept, so chains of relays
+    /// build delays longer than a chip's maximum.
+    fn add_relay(&mut self, name: &str, n: usize) -> PyResult<usize> {
+        self.add(name, n, Relay::new(), Vec::new())
     }
 
     /// Adds `n` host-input neurons: they fire only when `inject` says so.

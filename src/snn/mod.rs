@@ -113,6 +113,6 @@ pub use spikemap_neurons::phase::{
 };
 pub use spikemap_neurons::{
     CubaLif, Demodulator, FractionalBinder, LifParams, NeuronModel, PeriodicSource, PhaseDiff,
-    PhaseMult, PhaseSum, PoissonSource, Quadrature, RateReadout, Resonator, ResonatorParams,
+    PhaseMult, PhaseSum, PoissonSource, Quadrature, RateReadout, Relay, Resonator, ResonatorParams,
     SpikeInput, SpikeTimesSource,
 };

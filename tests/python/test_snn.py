@@ -307,3 +307,28 @@ def test_phase_conversions_round_halves_away_from_zero_as_the_engine():
         phase_to_position([0.1, float("nan")], 8)
     with pytest.raises(spikemap.InvalidParameterError):
         phase_to_position([0.1], 0)
+
+
+@pytest.mark.parametrize("mode", ["clock", "event"])
+def test_relay_chains_delay_spikes_exactly_and_keep_payloads(mode: str) -> None:
+    net = Network(dt_ms=0.1, mode=mode)
+    src = net.add_spike_input("in", 2)
+    first = net.add_relay("hop1", 2)
+    second = net.add_relay("hop2", 2)
+    net.connect_one_to_one(src, first, "in", 1.0, 30)
+    net.connect_one_to_one(first, second, "in", 1.0, 12)
+    rec = net.record_spikes(second)
+    net.inject(src, [0, 1, 0], [3, 5, 40], [0.0, -1.5, 2.25])
+    net.run(100)
+    ids, steps, payloads = net.spikes(rec)
+    assert ids.tolist() == [0, 1, 0]
+    assert steps.tolist() == [45, 47, 82]  # emitted at n, delivered at n + 30 + 12
+    assert payloads.tolist() == [0.0, -1.5, 2.25]  # a zero payload is relayed too
+
+
+def test_spiking_mapper_delay_limit_is_a_checked_knob() -> None:
+    m = spikemap.SpikingVsaOgm((0, 16, 0, 16), dim=256, max_delay_steps=64)
+    assert m.max_delay_steps == 64 and "max_delay_steps=64" in repr(m)
+    for bad in (8, -1):  # 32 hops; negative
+        with pytest.raises(spikemap.InvalidParameterError, match="max_delay_steps"):
+            spikemap.SpikingVsaOgm((0, 16, 0, 16), dim=256, max_delay_steps=bad)

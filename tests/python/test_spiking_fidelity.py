@@ -73,3 +73,18 @@ def test_main_parses_arguments():
         fidelity.main(["--knobs", "no_such_knob"])
     with pytest.raises(fidelity.spikemap.InvalidParameterError):
         fidelity.sweep(axes={"jitter": [0]}, out_dir=None, progress=False)
+
+
+def test_delay_limits_cost_events_not_fidelity(tmp_path):
+    pytest.importorskip("matplotlib")
+    capped, free = fidelity.sweep(
+        axes={"max_delay_steps": [32, 0]}, dim=256, n_rays=20, poses=2, out_dir=tmp_path, progress=False
+    )
+    # Relay chains pass every spike on exactly: the same maps, more events.
+    for key in ("pearson_occ", "pearson_emp", "max_err_occ", "theory_one_minus_r_occ"):
+        assert capped[key] == free[key], key
+    assert capped["events_per_update"] > free["events_per_update"]
+    assert capped["spikes_per_update"] > free["spikes_per_update"]
+    summary = (tmp_path / "summary.md").read_text()
+    assert "| max_delay_steps | 32 |" in summary and "| max_delay_steps | none |" in summary
+    assert (tmp_path / "fidelity_max_delay_steps.png").stat().st_size > 5000

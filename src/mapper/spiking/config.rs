@@ -10,12 +10,17 @@ pub const MAX_STEPS_PER_CYCLE: u64 = 16_384;
 pub const MAX_READOUT_CYCLES: u64 = 4096;
 /// Largest number of presentation slots per tile encoder.
 pub const MAX_POINTS_PER_CYCLE: usize = 64;
+/// Most hops of a relay chain that builds a one-cycle delay from delays of
+/// at most `max_delay_steps` (each hop adds relay neurons for every
+/// neuron of the source population).
+pub const MAX_DELAY_HOPS: u64 = 8;
 
 /// Parameters of [`super::SpikingVsaOgm`]: the exact mapper's parameters
 /// (the same axes for the same seed) plus the spiking knobs.
 ///
-/// The hardware knobs (`payload_bits`, `weight_bits`) default to 0, which
-/// changes nothing: full f64 payloads and weights.
+/// The hardware knobs (`payload_bits`, `weight_bits`, `max_delay_steps`)
+/// default to 0, which changes nothing: full f64 payloads and weights, and
+/// any delay a synapse needs.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SpikingVsaOgmConfig {
     /// The VSA-OGM parameters (dimension, length scale, tiles, entropy
@@ -42,6 +47,12 @@ pub struct SpikingVsaOgmConfig {
     /// Significant bits of synaptic weights (0: f64): the memory kicks and
     /// the readout weights.
     pub weight_bits: u8,
+    /// Longest synaptic delay in steps (0: no limit). The one-cycle delays
+    /// (`P` steps) of the encoder are then built from chains of
+    /// [`Relay`](crate::snn::Relay) neurons, each hop at most this long
+    /// ([`MAX_DELAY_HOPS`] hops at most); the relays pass spikes on
+    /// exactly, so the maps do not change, the spike and event counts do.
+    pub max_delay_steps: u64,
     /// Keep every spike of the last update and readout (for rasters).
     pub record_spikes: bool,
 }
@@ -67,6 +78,7 @@ impl SpikingVsaOgmConfig {
             points_per_cycle: 1,
             payload_bits: 0,
             weight_bits: 0,
+            max_delay_steps: 0,
             record_spikes: false,
         }
     }
@@ -74,6 +86,15 @@ impl SpikingVsaOgmConfig {
     /// The cycle period `P dt` (ms).
     pub fn period_ms(&self) -> f64 {
         self.steps_per_cycle as f64 * self.dt_ms
+    }
+
+    /// Hops of the relay chain that makes a one-cycle delay (1: a direct
+    /// synapse, no relay).
+    pub fn delay_hops(&self) -> u64 {
+        match self.max_delay_steps {
+            0 => 1,
+            m => self.steps_per_cycle.div_ceil(m),
+        }
     }
 
     /// The largest jitter in whole steps.
@@ -124,6 +145,27 @@ impl SpikingVsaOgmConfig {
                     p / 2,
                     self.dt_ms,
                     self.jitter_ms
+                ),
+            ));
+        }
+        if self.delay_hops() > MAX_DELAY_HOPS {
+            return Err(Error::param(
+                "max_delay_steps",
+                format!(
+                    "must be 0 (no limit) or at least P / {MAX_DELAY_HOPS} = {} steps (a \
+                     one-cycle delay takes at most {MAX_DELAY_HOPS} relay hops), got {}",
+                    p.div_ceil(MAX_DELAY_HOPS),
+                    self.max_delay_steps
+                ),
+            ));
+        }
+        if self.delay_hops() > 1 && self.jitter_steps() >= self.max_delay_steps {
+            return Err(Error::param(
+                "jitter_ms",
+                format!(
+                    "must round to fewer than max_delay_steps = {} steps (a relay hop's delay \
+                     bounds the jitter), got {} ms",
+                    self.max_delay_steps, self.jitter_ms
                 ),
             ));
         }

@@ -61,7 +61,13 @@
 //! query are read out again. Noise (jitter, drop-out, payload bits) acts on
 //! the binding and memory spikes (what their targets receive); payload bits
 //! also round the points' and demodulators' graded spikes; weight bits
-//! round the kick and readout weights.
+//! round the kick and readout weights. With a delay limit
+//! (`max_delay_steps`, as on chips whose synapses hold a few tens of
+//! steps), every one-cycle delay above leaves its source through a chain
+//! of [`Relay`](crate::snn::Relay) populations `{source}_relay{h}`, one
+//! relay per source neuron and hop, hops of at most the limit; relays pass
+//! spikes on exactly, so the maps stay bitwise the same and the counts
+//! show the cost.
 //!
 //! # On the network, on the host
 //!
@@ -80,7 +86,8 @@ mod config;
 mod network;
 
 pub use config::{
-    SpikingVsaOgmConfig, MAX_POINTS_PER_CYCLE, MAX_READOUT_CYCLES, MAX_STEPS_PER_CYCLE,
+    SpikingVsaOgmConfig, MAX_DELAY_HOPS, MAX_POINTS_PER_CYCLE, MAX_READOUT_CYCLES,
+    MAX_STEPS_PER_CYCLE,
 };
 pub use network::MapperPopulations;
 
@@ -98,7 +105,9 @@ use ndarray::{Array2, ArrayView1, ArrayView2};
 use std::sync::Arc;
 
 const STATE_KIND: &str = "SpikingVsaOgm";
-const STATE_VERSION: u32 = 2;
+/// Version 3 adds `max_delay_steps`; version 2 files (without it) still
+/// load, with no delay limit.
+const STATE_VERSION: u32 = 3;
 /// Refuse networks with more neurons than this (about 40 bytes each).
 pub const MAX_NEURONS: usize = 1 << 27;
 
@@ -337,11 +346,12 @@ impl SpikingVsaOgm {
     /// [`Error::StateFormat`] for a corrupt, truncated or foreign file or
     /// invalid stored parameters; [`Error::Io`] for read failures.
     pub fn load(r: &mut dyn std::io::Read) -> Result<Self> {
-        let mut rd = StateReader::open(r, STATE_KIND, STATE_VERSION)?;
+        let (mut rd, version) = StateReader::open_versions(r, STATE_KIND, 2..=STATE_VERSION)?;
         let bounds = rd.f64s()?;
         let resolution = rd.f64()?;
-        let mut ints = Vec::with_capacity(12);
-        for _ in 0..12 {
+        let n_ints = if version >= 3 { 13 } else { 12 };
+        let mut ints = Vec::with_capacity(n_ints);
+        for _ in 0..n_ints {
             ints.push(rd.u64()?);
         }
         let floats = rd.f64s()?;
@@ -372,6 +382,7 @@ impl SpikingVsaOgm {
             points_per_cycle: u(ints[7])?,
             payload_bits: bits(ints[8])?,
             weight_bits: bits(ints[9])?,
+            max_delay_steps: ints.get(12).copied().unwrap_or(0),
             dt_ms: floats[1],
             drop_prob: floats[2],
             jitter_ms: floats[3],
@@ -505,6 +516,7 @@ impl Mapper for SpikingVsaOgm {
             c.weight_bits as u64,
             self.cache.dropped,
             self.points_seen,
+            c.max_delay_steps,
         ] {
             st.u64(v);
         }

@@ -10,7 +10,8 @@ use crate::mapper::vsa_ogm::{cell_encoding_phases, TileLayout};
 use crate::snn::{
     phase_to_position, quantize_significant, signed_position, Connectivity, Delays, Demodulator,
     FractionalBinder, Mode, Network, NetworkBuilder, NetworkStats, Noise, PeriodicSource, PhaseSum,
-    PopId, Quadrature, RateReadout, Resonator, ResonatorParams, SpikeInput, SpikeRecId, Weights,
+    PopId, Quadrature, RateReadout, Relay, Resonator, ResonatorParams, SpikeInput, SpikeRecId,
+    Weights,
 };
 use crate::vsa::{half_weight, AxisPair};
 
@@ -25,6 +26,37 @@ pub(crate) const KICK_LEAD: f64 = 0.25;
 /// a quarter step early, is labelled by its step's start) and reaches the
 /// demodulators at `s + 1`.
 pub(crate) const DEMOD_OFFSET: f64 = -KICK_LEAD;
+
+/// The source whose spikes, sent with the returned delay, arrive `p`
+/// steps after `pre` fired: `pre` itself (delay `p`) for one hop, else
+/// the end of a chain of `hops - 1` relay populations (`{name}_relay{h}`,
+/// one relay per neuron of `pre`) joined by delays of `max_delay` steps,
+/// the last hop taking the rest. The first hop is the longest, so a
+/// source's jitter meets the same delay bound as without relays.
+fn relay_chain(
+    b: &mut NetworkBuilder,
+    pre: PopId,
+    n: usize,
+    name: &str,
+    hops: u64,
+    max_delay: u64,
+    p: u64,
+) -> Result<(PopId, Delays)> {
+    let mut src = pre;
+    for h in 1..hops {
+        let relay = b.add_population(&format!("{name}_relay{h}"), n, Relay::new())?;
+        b.connect(
+            src,
+            relay,
+            "in",
+            Connectivity::OneToOne,
+            Weights::Uniform(1.0),
+            Delays::Uniform(max_delay),
+        )?;
+        src = relay;
+    }
+    Ok((src, Delays::Uniform(p - (hops - 1) * max_delay)))
+}
 
 /// Population handles of the mapper's network.
 #[derive(Debug, Clone, Copy)]
@@ -140,21 +172,22 @@ impl MapperNetwork {
         // The memories stay silent until a readout opens their gate.
         b.set_state(memory, "gate", &vec![0.0; groups * k])?;
         // Axis k -> binder k of every slot: the binders latch the phase.
+        // Every one-cycle delay leaves its source through a relay chain
+        // when delays are capped (none without a cap).
+        let one = Weights::Uniform(1.0);
+        let via = |b: &mut NetworkBuilder, pre: PopId, n: usize, name: &str| {
+            relay_chain(b, pre, n, name, c.delay_hops(), c.max_delay_steps, p)
+        };
         let fan = Connectivity::Pairs {
             pre: (0..enc).flat_map(|_| 0..k as u32).collect(),
             post: (0..(enc * k) as u32).collect(),
         };
-        let (one, cycle) = (Weights::Uniform(1.0), Delays::Uniform(p));
-        b.connect(
-            axis_x,
-            frac_x,
-            "axis",
-            fan.clone(),
-            one.clone(),
-            cycle.clone(),
-        )?;
-        b.connect(axis_y, frac_y, "axis", fan, one.clone(), cycle.clone())?;
+        let (src, d) = via(&mut b, axis_x, k, "axis_x")?;
+        b.connect(src, frac_x, "axis", fan.clone(), one.clone(), d)?;
+        let (src, d) = via(&mut b, axis_y, k, "axis_y")?;
+        b.connect(src, frac_y, "axis", fan, one.clone(), d)?;
         // Point coordinate -> the K binders of its slot and axis.
+        let (points_out, d) = via(&mut b, points, enc * 2, "points")?;
         for (a, target) in [(0u32, frac_x), (1u32, frac_y)] {
             let conn = Connectivity::Pairs {
                 pre: (0..enc as u32)
@@ -162,24 +195,12 @@ impl MapperNetwork {
                     .collect(),
                 post: (0..(enc * k) as u32).collect(),
             };
-            b.connect(points, target, "alpha", conn, one.clone(), cycle.clone())?;
+            b.connect(points_out, target, "alpha", conn, one.clone(), d.clone())?;
         }
-        b.connect(
-            frac_x,
-            bind,
-            "a",
-            Connectivity::OneToOne,
-            one.clone(),
-            cycle.clone(),
-        )?;
-        b.connect(
-            frac_y,
-            bind,
-            "b",
-            Connectivity::OneToOne,
-            one.clone(),
-            cycle.clone(),
-        )?;
+        for (frac, channel, name) in [(frac_x, "a", "frac_x"), (frac_y, "b", "frac_y")] {
+            let (src, d) = via(&mut b, frac, enc * k, name)?;
+            b.connect(src, bind, channel, Connectivity::OneToOne, one.clone(), d)?;
+        }
         // Binding (g, s, k) -> memory (g, k), complex weight e^{i pi / 2P}.
         let to_memory = Connectivity::Pairs {
             pre: (0..(enc * k) as u32).collect(),
@@ -192,15 +213,16 @@ impl MapperNetwork {
         };
         let lead = KICK_LEAD * 2.0 * PI / p as f64;
         let (cr, ci) = (wq(lead.cos()), wq(lead.sin()));
+        let (bind_out, d) = via(&mut b, bind, enc * k, "bind")?;
         b.connect(
-            bind,
+            bind_out,
             memory,
             "re",
             to_memory.clone(),
             Weights::Uniform(cr),
-            cycle.clone(),
+            d.clone(),
         )?;
-        b.connect(bind, memory, "im", to_memory, Weights::Uniform(ci), cycle)?;
+        b.connect(bind_out, memory, "im", to_memory, Weights::Uniform(ci), d)?;
         // Memory (g, k) -> its demodulator pair (delay 1); pair (g, k) ->
         // readout (g, c) through weights w_k / D (cos psi, sin psi) of the
         // cell phase psi_k(c), one block shared by every group:
