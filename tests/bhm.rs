@@ -961,7 +961,10 @@ fn race_car_setting_on(name: &str, track: spikemap::envs::racecar::Track) -> (f6
     let seen = racecar_drive::seen_cells(&spec, &scans);
     let walls = (0..seen.len()).filter(|&c| seen[c] && truth[c]).count();
     let free = (0..seen.len()).filter(|&c| seen[c] && !truth[c]).count();
-    assert!(walls >= 15 && free >= 50, "{name}: {walls} walls, {free} free cells observed");
+    assert!(
+        walls >= 15 && free >= 50,
+        "{name}: {walls} walls, {free} free cells observed"
+    );
     let ls6 = BhmConfig::from_length_scale(6.0);
     let (auc, marked) = racecar_drive::map(ls6, spec, &scans, &truth);
     // Full covariance with the same kernel on 3 m hinges (on 1 m hinges its
