@@ -372,7 +372,10 @@ def neighbourhood_auc(mapper: str, radii: tuple[int, ...] = (1, 2), level: int =
                         if (dx, dy) != (0, 0) and 0 <= x < n and 0 <= y < n:
                             scores[r].append(float(obs[0, x, y]))
                             labels[r].append(int(blocked[x, y]))
-            obs, _, terminated, truncated, _ = env.step(int(rng.choice(env.unwrapped.valid_actions())))
+            valid = env.unwrapped.valid_actions()
+            if len(valid) == 0:  # boxed in (dense levels): the walk ends here
+                break
+            obs, _, terminated, truncated, _ = env.step(int(rng.choice(valid)))
             done = terminated or truncated
     aucs = [roc_auc(np.asarray(scores[r]), np.asarray(labels[r])) for r in radii]
     return aucs, {k: v[0] / max(v[1], 1) for k, v in sums.items()}
@@ -402,6 +405,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     p.add_argument("--level", type=int, default=1)
     p = sub.add_parser("auc", help="obstacle-ranking ROC AUC of each observation")
     p.add_argument("--layouts", type=int, default=10)
+    p.add_argument("--level", type=int, default=1)
     args = parser.parse_args(argv)
 
     if args.cmd == "run":
@@ -425,7 +429,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     print("| observation | AUC 3x3 | AUC 5x5 | mean obs: unexplored | free | obstacle |")
     print("|---|---|---|---|---|---|")
     for label, mapper, kwargs in AUC_OBSERVATIONS:
-        (a3, a5), means = neighbourhood_auc(mapper, layouts=args.layouts, **kwargs)
+        (a3, a5), means = neighbourhood_auc(mapper, level=args.level, layouts=args.layouts, **kwargs)
         print(f"| {label} | {a3:.3f} | {a5:.3f} | {means['unknown']:.3f} | {means['free']:.3f} "
               f"| {means['obstacle']:.3f} |", flush=True)
     return 0
