@@ -345,3 +345,24 @@ def test_report_puts_later_stochastic_evaluations_beside_the_sweeps(tmp_path) ->
     assert (tmp_path / "report" / "mars-generalisation-stoch.png").stat().st_size > 5000
     # The sweep's own evaluation is read once, not again from its file.
     assert len(table[(table["policy"] == "det") & (table["mapper"] == "vsa")]) == 2
+
+
+@pytest.mark.slow
+def test_a_protocol_can_also_evaluate_the_sampled_policy(tmp_path) -> None:
+    from spikemap.experiments.report import load_runs
+
+    protocol = parse_protocol(tiny(stochastic=True))
+    (spec,) = protocol.runs()
+    assert spec.eval_stochastic
+    # A spec recorded before the option existed reads as without it.
+    legacy = {k: v for k, v in spec.to_dict().items() if k != "eval_stochastic"}
+    assert type(spec).from_dict(legacy) == parse_protocol(tiny()).runs()[0]
+    out = tmp_path / "runs"
+    counts = sweep(protocol, out, LocalExecutor(jobs=1), progress=False, log=lambda _: None)
+    assert counts["ran"] == 1
+    result = json.loads(next(out.glob("*/*/result.json")).read_text())
+    assert [e["deterministic"] for e in result["evaluations"]] == [True, False]
+    assert sorted(p.name for p in next(out.glob("*/*/")).glob("eval-*.json")) == [
+        "eval-l1-det-s1000x1.json", "eval-l1-stoch-s1000x1.json"]
+    _, evals = load_runs(out)
+    assert sorted(evals["policy"]) == ["det", "stoch"]

@@ -23,6 +23,7 @@ level or track when ``eval.random_baseline`` is true::
     seed = 1000
     random_baseline = true
     render = true                             # keep the first episode's trajectory
+    stochastic = false                        # also evaluate with sampled actions
 
 Race-car experiments list ``tracks`` instead of ``levels``; an entry that is
 itself a list (``[["austria", "berlin", "treitlstrasse"]]``) trains on the
@@ -64,7 +65,8 @@ _EXPERIMENT_KEYS = {
     "name", "env", "levels", "tracks", "mappers", "gammas", "lrs", "seeds", "steps", "n_envs",
     "n_steps", "n_epochs", "batch_size", "eval",
 }
-_EVAL_KEYS = {"episodes", "layouts", "starts", "seed", "tracks", "random_baseline", "render"}
+_EVAL_KEYS = {"episodes", "layouts", "starts", "seed", "tracks", "random_baseline", "render",
+              "stochastic"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,6 +93,9 @@ class RunSpec:
     eval_tracks: tuple[str, ...] = ()
     render: bool = False
     tracks_dir: Optional[str] = None
+    #: Also evaluate with actions sampled from the policy (the protocol's
+    #: evaluation takes the most likely action).
+    eval_stochastic: bool = False
 
     @property
     def target(self) -> str:
@@ -172,6 +177,7 @@ class Experiment:
     eval_tracks: Any
     random_baseline: bool
     render: bool
+    stochastic: bool
 
     def missing_tracks(self, tracks_dir: Optional[str]) -> list[str]:
         """Race-car tracks this experiment needs that cannot be found."""
@@ -217,7 +223,8 @@ class Experiment:
             for mapper, gamma, lr, seed in itertools.product(self.mappers, self.gammas, self.lrs,
                                                              self.seeds):
                 runs.append(RunSpec(kind="train", mapper=mapper, gamma=gamma, lr=lr, seed=seed,
-                                    render=self.render, **common))
+                                    render=self.render, eval_stochastic=self.stochastic,
+                                    **common))
             if self.random_baseline:
                 # gamma, lr and seed do not matter to a random policy (its
                 # actions are seeded by the evaluation seed).
@@ -350,6 +357,7 @@ def _experiment(t: dict[str, Any], index: int) -> Experiment:
         eval_tracks=eval_tracks,
         random_baseline=bool(ev.get("random_baseline", True)),
         render=bool(ev.get("render", True)),
+        stochastic=bool(ev.get("stochastic", False)),
     )
     if "/" in exp.name or not exp.name:
         raise InvalidParameterError(f"{where}: the name must be a non-empty folder name")

@@ -90,6 +90,9 @@ def _run(spec: RunSpec, out: Path) -> dict[str, Any]:
     for i, track in enumerate(spec.eval_targets()):
         evaluations.append(evaluate(out, spec.eval_episodes, spec.eval_seed, track=track,
                                     render=spec.render and i == 0))
+        if spec.eval_stochastic:
+            evaluations.append(evaluate(out, spec.eval_episodes, spec.eval_seed, track=track,
+                                        deterministic=False))
     return {"train": summary, "evaluations": evaluations}
 
 
@@ -99,7 +102,8 @@ def _summary(result: dict[str, Any]) -> str:
     if train:
         parts.append(f"train reward {_fmt(train.get('mean_episode_reward'))}")
     for e in result["evaluations"]:
-        parts.append(f"{e['target']} {_fmt(e['mean_reward'])}")
+        sampled = e.get("policy") != "random" and not e.get("deterministic", True)
+        parts.append(f"{e['target']}{' sampled' if sampled else ''} {_fmt(e['mean_reward'])}")
     return ", ".join(parts) + f" ({result['wall_seconds']:.0f} s)"
 
 
