@@ -135,7 +135,8 @@ def bars_figure(
         lo = np.array([ci.get((t, m), (np.nan, np.nan))[0] for t in targets])
         hi = np.array([ci.get((t, m), (np.nan, np.nan))[1] for t in targets])
         err = np.vstack([ys - lo, hi - ys])
-        err = np.where(np.isfinite(err), err, 0.0)
+        # As lists: matplotlib reads a (2, 1) array's rows as scalars (deprecated).
+        err = np.where(np.isfinite(err), err, 0.0).tolist()
         ax.bar(x + (j - (len(mappers) - 1) / 2) * width, ys, width, yerr=err, capsize=3,
                color=MAPPER_COLOURS.get(m), label=m)
     if baseline:
