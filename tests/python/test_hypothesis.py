@@ -292,19 +292,23 @@ def test_crafted_map_files_only_raise_documented_errors(image, lines, base) -> N
     weight_bits=st.integers(-2, 60),
     points_per_cycle=st.integers(-1, 3),
     dt_ms=st.floats(allow_nan=True, allow_infinity=True),
+    max_delay_steps=st.integers(-2, 40),
 )
 def test_spiking_knobs_only_raise_documented_errors(
-    steps_per_cycle, readout_cycles, jitter_ms, dropout, payload_bits, weight_bits, points_per_cycle, dt_ms
+    steps_per_cycle, readout_cycles, jitter_ms, dropout, payload_bits, weight_bits, points_per_cycle, dt_ms,
+    max_delay_steps,
 ) -> None:
     try:
         m = spikemap.SpikingVsaOgm(
             (0.0, 8.0, 0.0, 8.0), 1.0, dim=16, tiles=2, steps_per_cycle=steps_per_cycle,
             readout_cycles=readout_cycles, jitter_ms=jitter_ms, dropout=dropout, payload_bits=payload_bits,
             weight_bits=weight_bits, points_per_cycle=points_per_cycle, dt_ms=dt_ms,
+            max_delay_steps=max_delay_steps,
         )
     except BaseException as exc:  # noqa: BLE001
         assert allowed(exc), f"{type(exc).__name__}: {exc}"
     else:
         assert m.jitter_ms == jitter_ms and m.payload_bits == payload_bits
+        assert m.max_delay_steps == max_delay_steps
         m.update(np.array([[1.5, 2.5], [6.0, 6.5]]), np.array([1, 0], dtype=np.uint8))
         assert np.all(np.isfinite(m.grid())) and m.grid().shape == (8, 8)
