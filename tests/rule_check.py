@@ -430,6 +430,20 @@ RULES: list[Rule] = [
         "if 2 * self.jitter_steps() >= p {",
         ("cargo -p spikemap --test spiking_mapper bad_parameters_and_input_are_typed_errors",),
     ),
+    Rule(
+        "spiking.delay_hops_cap",
+        "src/mapper/spiking/config.rs",
+        "if self.delay_hops() > MAX_DELAY_HOPS {",
+        "if false {",
+        ("cargo -p spikemap --test spiking_mapper capped_delays_run_through_relays_and_change_no_map",),
+    ),
+    Rule(
+        "spiking.jitter_within_a_relay_hop",
+        "src/mapper/spiking/config.rs",
+        "if self.delay_hops() > 1 && self.jitter_steps() >= self.max_delay_steps {",
+        "if false {",
+        ("cargo -p spikemap --test spiking_mapper capped_delays_run_through_relays_and_change_no_map",),
+    ),
     # --- snn ------------------------------------------------------------------
     Rule(
         "snn.dt_range",
