@@ -333,7 +333,16 @@ def _experiment_section(name: str, runs: Any, evals: Any, out: Path) -> list[str
             if a not in mappers or b not in mappers:
                 continue
             for t in targets + (["all"] if len(targets) > 1 else []):
-                sel = pe if t == "all" else pe[pe["eval_target"] == t]
+                if t == "all":
+                    # Only the targets both mappers have runs on, so that
+                    # the pools compare like with like (a sweep in progress).
+                    both = set(pe.loc[pe["mapper"] == a, "eval_target"]) & set(
+                        pe.loc[pe["mapper"] == b, "eval_target"])
+                    if len(both) < 2:
+                        continue  # the per-target row says it all
+                    sel = pe[pe["eval_target"].isin(both)]
+                else:
+                    sel = pe[pe["eval_target"] == t]
                 # "all": each run's mean over its evaluation targets.
                 per_run = sel.groupby(["mapper", "path"])["mean_reward"].mean()
                 xa = per_run.get(a, []) if a in per_run.index.get_level_values(0) else []
@@ -348,7 +357,8 @@ def _experiment_section(name: str, runs: Any, evals: Any, out: Path) -> list[str
     if rows:
         md += ["### Claims (evaluation reward, runs as samples)", "",
                "Relative difference = (mean A - mean B) / |mean B|; CI: bootstrap (percentile, "
-               "9999 resamples); p: two-sided permutation test of the difference in means.", ""]
+               "9999 resamples); p: two-sided permutation test of the difference in means. "
+               f"`all`: the runs of every {what} that both mappers have runs on.", ""]
         md += _table(["A vs B", what, "policy", "n A/B", "mean A", "mean B",
                       "relative difference", "95% CI", "p"], rows) + [""]
 
