@@ -304,14 +304,14 @@ def fake_finished_run(root: Path, spec, det: list, stoch: Optional[list] = None)
     (folder / "config.json").write_text(json.dumps({"timesteps": spec.steps}))
 
     def evaluation(rewards, deterministic, file):
-        return {"target": "l1", "unit": "layouts", "policy": "trained", "rewards": rewards,
+        return {"target": spec.target, "unit": "layouts", "policy": "trained", "rewards": rewards,
                 "mean_reward": float(np.mean(rewards)), "std_reward": float(np.std(rewards)),
                 "deterministic": deterministic, "file": file}
 
-    recorded = evaluation(det, True, "eval-l1-det-s1000x3.json")
+    recorded = evaluation(det, True, f"eval-{spec.target}-det-s1000x3.json")
     (folder / recorded["file"]).write_text(json.dumps(recorded))
     if stoch is not None:
-        later = evaluation(stoch, False, "eval-l1-stoch-s1000x3.json")
+        later = evaluation(stoch, False, f"eval-{spec.target}-stoch-s1000x3.json")
         (folder / later["file"]).write_text(json.dumps(later))
     result = {"path": spec.path, "spec": spec.to_dict(), "status": "finished",
               "train": {"mean_episode_reward": 1.0, "episodes": 3, "steps_per_second": 1.0},
@@ -366,3 +366,21 @@ def test_a_protocol_can_also_evaluate_the_sampled_policy(tmp_path) -> None:
         "eval-l1-det-s1000x1.json", "eval-l1-stoch-s1000x1.json"]
     _, evals = load_runs(out)
     assert sorted(evals["policy"]) == ["det", "stoch"]
+
+
+def test_pooled_claims_compare_only_the_levels_both_mappers_have(tmp_path) -> None:
+    from spikemap.experiments.report import report
+
+    data = tiny()
+    data["experiment"][0].update(mappers=["none", "vsa"], levels=[1, 5, 10])
+    # A sweep in progress: vsa has not reached level 10 yet.
+    specs = [s for s in parse_protocol(data).runs() if s.kind == "train"
+             and not (s.mapper == "vsa" and s.level == 10)]
+    for s in specs:
+        reward = {1: 100.0, 5: 50.0, 10: 400.0}[s.level] + (10.0 if s.mapper == "vsa" else 0.0)
+        fake_finished_run(tmp_path / "runs", s, [reward] * 3)
+    md = report(tmp_path / "runs", tmp_path / "report").read_text()
+    (pooled,) = [line for line in md.splitlines() if line.startswith("| vsa vs none | all |")]
+    cells = [c.strip() for c in pooled.strip("|").split("|")]
+    # Levels 1 and 5 only: 85 against 75, not against the 183.3 of all three.
+    assert cells[3:6] == ["2/2", "85.0", "75.0"], cells
