@@ -384,3 +384,18 @@ def test_pooled_claims_compare_only_the_levels_both_mappers_have(tmp_path) -> No
     cells = [c.strip() for c in pooled.strip("|").split("|")]
     # Levels 1 and 5 only: 85 against 75, not against the 183.3 of all three.
     assert cells[3:6] == ["2/2", "85.0", "75.0"], cells
+
+
+def test_the_tracks_folder_comes_from_the_argument_the_environment_or_nowhere(tmp_path, monkeypatch) -> None:
+    tracks = tmp_path / "tracks"
+    tracks.mkdir()
+    path = PROTOCOLS / "racecar_reduced.toml"
+    monkeypatch.delenv("SPIKEMAP_TRACKS_DIR", raising=False)
+    # The shipped protocols point nowhere: a fresh clone has no tracks.
+    assert load_protocol(path).tracks_dir is None
+    monkeypatch.setenv("SPIKEMAP_TRACKS_DIR", f"{tracks}{os.pathsep}{tmp_path / 'other'}")
+    assert load_protocol(path).tracks_dir == str(tracks.resolve())
+    # An explicit folder wins, recorded absolute (a relative one resolves
+    # against the working directory, so a resumed sweep matches its runs).
+    monkeypatch.chdir(tmp_path)
+    assert load_protocol(path, tracks_dir="other").tracks_dir == str((tmp_path / "other").resolve())

@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import os
 import sys
 from pathlib import Path
 from typing import Any, Optional, Union
@@ -257,8 +258,10 @@ class Protocol:
 
 
 def load_protocol(path: Union[str, Path], tracks_dir: Optional[str] = None) -> Protocol:
-    """Reads a protocol file. ``tracks_dir`` overrides the file's (which is
-    relative to the file's folder).
+    """Reads a protocol file. The race-car tracks folder is ``tracks_dir``,
+    else the file's ``tracks_dir`` (relative to the file's folder), else the
+    first folder of ``$SPIKEMAP_TRACKS_DIR``; it is recorded as an absolute
+    path, so a sweep resumed from another working directory matches.
 
     Raises:
         spikemap.InvalidParameterError: for an invalid protocol.
@@ -272,7 +275,11 @@ def load_protocol(path: Union[str, Path], tracks_dir: Optional[str] = None) -> P
     except tomllib.TOMLDecodeError as exc:
         raise InvalidParameterError(f"{path}: {exc}") from exc
     if tracks_dir is None and data.get("tracks_dir") is not None:
-        tracks_dir = str((path.parent / str(data["tracks_dir"])).resolve())
+        tracks_dir = str(path.parent / str(data["tracks_dir"]))
+    if tracks_dir is None:
+        tracks_dir = os.environ.get("SPIKEMAP_TRACKS_DIR", "").split(os.pathsep)[0] or None
+    if tracks_dir is not None:
+        tracks_dir = str(Path(tracks_dir).resolve())
     data.setdefault("name", path.stem)
     return parse_protocol(data, tracks_dir)
 
