@@ -161,12 +161,14 @@ def _run_evaluate(args: argparse.Namespace) -> int:
         raise InvalidParameterError("--stall-seconds applies to race-car runs only")
     stall = {} if args.stall_seconds is None else {"stall_timeout_s": args.stall_seconds}
     if args.random_policy:
+        if args.mapper is not None:
+            raise InvalidParameterError("--mapper applies to trained policies only")
         result = evaluate_random(config, args.run, args.episodes, args.seed, track=args.track,
                                  log=log, **stall)
     else:
         result = evaluate(args.run, args.episodes, args.seed, track=args.track,
                           deterministic=not args.stochastic, render=args.render, log=log,
-                          **stall)
+                          mapper=args.mapper, **stall)
     seeds = result["seeds"]
     print(
         f"mean reward {result['mean_reward']:.2f} +- {result['std_reward']:.2f} "
@@ -193,6 +195,10 @@ def _evaluate_args(p: argparse.ArgumentParser) -> None:
                    help="racecar: end an episode after this many simulated seconds "
                         "without progress (default: spikemap.evaluation.STALL_TIMEOUT_S, 10)")
     p.add_argument("--stochastic", action="store_true", help="sample actions")
+    p.add_argument("--mapper", default=None,
+                   help="observe through this mapper instead of the run's own, at its defaults "
+                        "(e.g. spiking for a policy trained with vsa; the observation space "
+                        "must match)")
     p.add_argument("--random-policy", action="store_true",
                    help="evaluate uniformly random actions instead (the baseline)")
     p.add_argument("--render", action="store_true",

@@ -12,10 +12,11 @@
 
 Each evaluation writes its own file, named from what it evaluated::
 
-    eval-<target>-<policy>-s<first seed>x<episodes>.json
+    eval-<target>-<policy>[-via-<mapper>]-s<first seed>x<episodes>.json
 
 (``target`` the level ``l1`` or track name, ``policy`` ``det``, ``stoch`` or
-``random``). An existing file is never overwritten: the next free
+``random``; ``-via-<mapper>`` when the policy observed the grids of another
+mapper than the one it was trained with, see :func:`evaluate`). An existing file is never overwritten: the next free
 ``...-2.json``, ``...-3.json`` is written and its name returned in
 ``result["file"]``. With ``render=True`` the first episode's trajectory is
 kept too (``traj-*.npz``, and a PNG from
@@ -168,24 +169,35 @@ def evaluate(
     render: bool = False,
     stall_timeout_s: Optional[float] = STALL_TIMEOUT_S,
     log: Optional[Callable[[str], None]] = None,
+    mapper: Optional[str] = None,
 ) -> dict[str, Any]:
     """Runs the trained policy of ``run`` on ``episodes`` unseen layouts or
     starts (default :data:`DEFAULT_EPISODES`) and writes the result into the
     run folder (see the module docs).
 
+    ``mapper`` (default: the run's own) lets the policy observe the grids of
+    another mapper with the same observation space, at that mapper's
+    defaults: ``mapper="spiking"`` on a run trained with ``"vsa"`` asks
+    whether the spiking network's maps serve the same agent as the exact
+    ones (the file gets ``-via-spiking``; ``result["mapper"]`` names the
+    mapper observed, ``result["trained_mapper"]`` the training one).
+
     Returns ``{"target", "unit", "layouts" | "starts", "seeds", "mean_reward",
     "std_reward", "rewards", "coverage" | "laps", "episode_steps",
-    "deterministic", "file", ...}``.
+    "deterministic", "mapper", "trained_mapper", "file", ...}``.
 
     Raises:
         spikemap.InvalidParameterError: for ``episodes < 1``, seeds that
             overlap the training seeds, a track or a stall time other than
-            the default given for MarsExplorer, or ``stall_timeout_s <= 0``.
+            the default given for MarsExplorer, ``stall_timeout_s <= 0``, an
+            unknown ``mapper`` or one whose observations differ in space
+            from the policy's.
         FileNotFoundError: when ``run`` has no trained model.
     """
     from stable_baselines3 import PPO
 
-    config = load_run_config(run)
+    trained = load_run_config(run)
+    config = _observed_through(trained, mapper)
     episodes = DEFAULT_EPISODES[config.env] if episodes is None else episodes
     _check_args(config, episodes, track, stall_timeout_s)
     _check_seeds(config, seed, episodes)
@@ -196,6 +208,8 @@ def evaluate(
 
     torch.set_num_threads(config.torch_threads)
     model = PPO.load(model_path, device="cpu")
+    if config.mapper != trained.mapper:
+        _check_observation_space(config, track, model.observation_space)
 
     def policy(obs: Any) -> Any:
         return model.predict(obs, deterministic=deterministic)[0]
@@ -203,7 +217,10 @@ def evaluate(
     result, trajectory = run_episodes(config, policy, episodes, seed, track, stall_timeout_s,
                                       render, log)
     result["deterministic"] = deterministic
+    result["mapper"], result["trained_mapper"] = config.mapper, trained.mapper
     tag = "det" if deterministic else "stoch"
+    if config.mapper != trained.mapper:
+        tag += f"-via-{config.mapper}"
     return _write(Path(run), result, trajectory, tag, seed, episodes)
 
 
@@ -225,6 +242,35 @@ def evaluate_random(
     result, _ = run_episodes(config, None, episodes, seed, track, stall_timeout_s, False, log)
     Path(out).mkdir(parents=True, exist_ok=True)
     return _write(Path(out), result, None, "random", seed, episodes)
+
+
+def _observed_through(config: TrainConfig, mapper: Optional[str]) -> TrainConfig:
+    """``config`` with ``mapper`` (at its defaults) in place of the run's own
+    mapper; ``config`` itself for None or the same mapper."""
+    import dataclasses
+
+    from spikemap import InvalidParameterError
+    from spikemap.rl import MAPPERS
+
+    if mapper is None or mapper == config.mapper:
+        return config
+    if mapper not in MAPPERS:
+        raise InvalidParameterError(f"mapper must be one of {', '.join(MAPPERS)}, got {mapper!r}")
+    return dataclasses.replace(config, mapper=mapper, mapper_kwargs={})
+
+
+def _check_observation_space(config: TrainConfig, track: Optional[str], space: Any) -> None:
+    """Refuses a mapper whose observations the policy can not read."""
+    from spikemap import InvalidParameterError
+
+    env = make_env(config, track=track)
+    try:
+        if env.observation_space != space:
+            raise InvalidParameterError(
+                f"mapper {config.mapper!r} observes {env.observation_space}, but the policy "
+                f"was trained on {space}")
+    finally:
+        env.close()
 
 
 def _without_mapper(config: TrainConfig) -> TrainConfig:

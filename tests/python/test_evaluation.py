@@ -182,3 +182,31 @@ def test_multi_map_training_goes_on_with_one_model_over_the_tracks(tmp_path) -> 
     assert summary["timesteps"] == 128
     assert summary["monitor_files"] == ["0-procedural.monitor.csv", "1-procedural.monitor.csv"]
     assert all((out / f).exists() for f in summary["monitor_files"])
+
+
+@pytest.mark.slow
+def test_a_vsa_policy_can_observe_the_spiking_maps(tmp_path) -> None:
+    out = tmp_path / "run"
+    train(TrainConfig(mapper="vsa", steps=64, n_steps=64, n_epochs=1, out=str(out),
+                      progress_bar=False))
+    own = evaluate(out, 1)
+    via = evaluate(out, 1, mapper="spiking")
+    # Its own file and labels, never mistaken for the run's own evaluation.
+    assert own["file"] == "eval-l1-det-s1000x1.json"
+    assert via["file"] == "eval-l1-det-via-spiking-s1000x1.json"
+    assert (own["mapper"], own["trained_mapper"]) == ("vsa", "vsa")
+    assert (via["mapper"], via["trained_mapper"]) == ("spiking", "vsa")
+    assert via["seeds"] == own["seeds"] and math.isfinite(via["mean_reward"])
+    with pytest.raises(spikemap.InvalidParameterError, match="mapper must be one of"):
+        evaluate(out, 1, mapper="exact")
+    assert sorted(p.name for p in out.glob("eval-*.json")) == [own["file"], via["file"]]
+
+
+@pytest.mark.slow
+def test_a_policy_can_not_observe_a_mapper_of_another_observation_space(tmp_path) -> None:
+    out = tmp_path / "run"
+    train(TrainConfig(env="racecar", mapper="none", steps=64, n_steps=64, n_epochs=1,
+                      out=str(out), progress_bar=False))
+    with pytest.raises(spikemap.InvalidParameterError, match="policy was trained on"):
+        evaluate(out, 1, mapper="vsa", stall_timeout_s=1.0)
+    assert not list(out.glob("eval-*.json"))

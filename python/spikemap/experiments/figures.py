@@ -28,7 +28,7 @@ import numpy as np
 
 #: One colour per mapper, the same in every figure.
 MAPPER_COLOURS = {"none": "#7f7f7f", "vsa": "#1f77b4", "spiking": "#9467bd", "bhm": "#d62728",
-                  "random": "#000000"}
+                  "random": "#000000", "vsa→spiking": "#c5b0d5"}
 
 
 def _pyplot() -> Any:

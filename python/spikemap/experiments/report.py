@@ -13,8 +13,12 @@ sweep, regenerated from its run folders alone.
   the random policy's. The sweep evaluates the deterministic policy
   (``det``); an evaluation added later to a run folder by ``spikemap
   evaluate --run FOLDER`` (for example ``--stochastic``, policy ``stoch``)
-  is read from its ``eval-*.json`` and reported beside it;
-* the claims: VSA vs BHM, spiking vs exact VSA, and each mapper vs none,
+  is read from its ``eval-*.json`` and reported beside it; an evaluation
+  through another mapper than the training one (``spikemap evaluate
+  --mapper spiking`` on a VSA run) is its own row, mapper ``vsa→spiking``
+  (:func:`eval_mapper_label`);
+* the claims: VSA vs BHM, spiking vs exact VSA (trained with each, and
+  the same VSA policies observing the spiking maps), and each mapper vs none,
   per evaluation target (and policy) and over all targets: relative difference of the
   mean evaluation reward, its bootstrap 95% CI and a permutation test's p
   (:mod:`spikemap.experiments.stats`; the runs are the samples);
@@ -54,8 +58,8 @@ from spikemap.experiments.stats import compare, mean_ci
 from spikemap.experiments.store import RESULT
 
 #: The comparisons the report tests: (A, B) reads "A against B".
-CLAIMS = (("vsa", "bhm"), ("spiking", "vsa"), ("vsa", "none"), ("bhm", "none"),
-          ("spiking", "none"))
+CLAIMS = (("vsa", "bhm"), ("spiking", "vsa"), ("vsa→spiking", "vsa"), ("vsa", "none"),
+          ("bhm", "none"), ("spiking", "none"))
 #: Evaluation policies in tables, and what each means.
 POLICY_ORDER = ("det", "stoch")
 POLICY_WORDS = {
@@ -63,7 +67,7 @@ POLICY_WORDS = {
     "stoch": "actions sampled from the trained policy (`spikemap evaluate --stochastic`)",
 }
 #: Mapper order in tables and figures.
-MAPPER_ORDER = ("none", "vsa", "spiking", "bhm")
+MAPPER_ORDER = ("none", "vsa", "spiking", "vsa→spiking", "bhm")
 #: Points of a learning curve.
 CURVE_POINTS = 20
 
@@ -98,7 +102,8 @@ def load_runs(root: Union[str, Path]) -> tuple[Any, Any]:
         for e in _run_evaluations(result_file.parent, r["evaluations"]):
             evals.append({
                 **{k: row[k] for k in ("path", "folder", "experiment", "env", "kind", "target",
-                                       "mapper", "gamma", "lr", "seed")},
+                                       "gamma", "lr", "seed")},
+                "mapper": eval_mapper_label(row["mapper"], e.get("mapper")),
                 "eval_target": e["target"], "unit": e["unit"], "policy": policy_of(e),
                 "episodes": len(e["rewards"]),
                 "mean_reward": e["mean_reward"], "std_reward": e["std_reward"],
@@ -106,6 +111,18 @@ def load_runs(root: Union[str, Path]) -> tuple[Any, Any]:
                 "trajectory": e.get("trajectory"), "file": e.get("file"),
             })
     return pd.DataFrame(rows), pd.DataFrame(evals)
+
+
+def eval_mapper_label(trained: str, observed: Optional[str]) -> str:
+    """The mapper column of an evaluation: the training mapper, or
+    ``trained→observed`` when the policy observed another mapper's grids
+    (``spikemap evaluate --mapper``), so the two never pool.
+
+    Example:
+        >>> eval_mapper_label("vsa", "spiking"), eval_mapper_label("vsa", None)
+        ('vsa→spiking', 'vsa')
+    """
+    return trained if observed is None or observed == trained else f"{trained}→{observed}"
 
 
 def policy_of(evaluation: dict[str, Any]) -> str:
