@@ -1032,7 +1032,10 @@ fn race_car_auc_by_kernel() {
         for name in ["austria", "treitlstrasse"] {
             let path = dir.join(format!("{name}.yaml"));
             let origin = spikemap::geometry::Pose::new(0.0, 0.0, 0.0);
-            tracks.push((name.to_string(), mapfile::load_map_yaml(&path, origin).unwrap()));
+            tracks.push((
+                name.to_string(),
+                mapfile::load_map_yaml(&path, origin).unwrap(),
+            ));
         }
     }
     let full3 = |l: f64| BhmConfig {
@@ -1041,11 +1044,26 @@ fn race_car_auc_by_kernel() {
         ..BhmConfig::from_length_scale(l)
     };
     let configs = [
-        ("diagonal, gamma 6 (l 0.29 m), 1 m hinges", BhmConfig::default()),
-        ("diagonal, l 0.5 m, 1 m hinges", BhmConfig::from_length_scale(0.5)),
-        ("diagonal, l 1 m, 1 m hinges", BhmConfig::from_length_scale(1.0)),
-        ("diagonal, l 2 m, 1 m hinges", BhmConfig::from_length_scale(2.0)),
-        ("diagonal, l 6 m, 1 m hinges", BhmConfig::from_length_scale(6.0)),
+        (
+            "diagonal, gamma 6 (l 0.29 m), 1 m hinges",
+            BhmConfig::default(),
+        ),
+        (
+            "diagonal, l 0.5 m, 1 m hinges",
+            BhmConfig::from_length_scale(0.5),
+        ),
+        (
+            "diagonal, l 1 m, 1 m hinges",
+            BhmConfig::from_length_scale(1.0),
+        ),
+        (
+            "diagonal, l 2 m, 1 m hinges",
+            BhmConfig::from_length_scale(2.0),
+        ),
+        (
+            "diagonal, l 6 m, 1 m hinges",
+            BhmConfig::from_length_scale(6.0),
+        ),
         ("full, l 2 m, 3 m hinges", full3(2.0)),
         ("full, l 6 m, 3 m hinges", full3(6.0)),
     ];
