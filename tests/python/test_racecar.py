@@ -296,3 +296,34 @@ def test_the_simulator_reads_its_defaults_from_rust() -> None:
         np.testing.assert_array_equal(a.lidar(), b.lidar())
     assert a.lidar().shape == (d["lidar_beams"],)
     assert a.pose() == b.pose() and a.info() == b.info()
+
+
+@needs_tracks
+def test_the_observation_space_is_the_same_on_every_track() -> None:
+    # A plain policy trains on several tracks in turn and is evaluated on
+    # others: SB3 refuses a model whose env changes its space.
+    spaces = {name: RaceCarEnv(track=name, tracks_dir=str(TRACKS)).observation_space
+              for name in ("austria", "berlin")}
+    spaces["procedural"] = RaceCarEnv().observation_space
+    assert spaces["austria"] == spaces["berlin"] == spaces["procedural"]
+    env = RaceCarEnv(track="berlin", tracks_dir=str(TRACKS))
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    x0, x1, y0, y1 = env.world_bounds
+    assert x0 <= obs["pose"][0] <= x1 and y0 <= obs["pose"][1] <= y1
+
+
+@needs_tracks
+def test_a_track_beyond_the_pose_limit_is_refused(tmp_path):
+    import shutil
+
+    from spikemap.envs.racecar import POSE_LIMIT_M
+
+    shutil.copy(TRACKS / "circle_cw.png", tmp_path / "circle_cw.png")
+    (tmp_path / "far.yaml").write_text(
+        f"image: circle_cw.png\nresolution: 0.05\norigin: [{2 * POSE_LIMIT_M - 50}, -50.0, 0.0]\n"
+        "negate: false\noccupied_thresh: 0.65\nfree_thresh: 0.35\n"
+    )
+    # circle_cw itself, moved 2 POSE_LIMIT_M along x (start pose with it).
+    with pytest.raises(spikemap.InvalidParameterError, match="poses are observed within"):
+        RaceCarEnv(str(tmp_path / "far.yaml"), start_pose=(2 * POSE_LIMIT_M, 0.0, 0.0))

@@ -22,6 +22,9 @@ Spaces:
   (racecar_gym's sign), motor < 0 brakes (never reverses).
 * observation ``Dict``: ``lidar`` (1080 ranges, m, float32), ``pose``
   ``(x, y, yaw)`` and ``velocity`` ``(vx, vy, yaw_rate)`` in the body frame.
+  The space is the same on every track (``x, y`` within
+  :data:`POSE_LIMIT_M` of the world origin), so that one policy trains on
+  several tracks in turn and is evaluated on any other.
 
 Reward per step (paper): ``v/3.5`` (or -1 below 0.1 m/s) + (0.1 if
 ``|steer/5| < 0.08`` else ``-|steer|/15``) + (wall distance - 0.4) + (-100 on a
@@ -78,6 +81,9 @@ KNOWN_START_YAW = {"circle_ccw": math.pi}
 LIDAR_FORWARD_OFFSET_M: float = DEFAULTS["lidar_forward_offset_m"]
 #: Progress (m) that resets the stall clock (see ``stall_timeout_s``).
 STALL_MIN_PROGRESS_M = 0.5
+#: Bound of the observed ``x, y`` (m) on every track: one observation space
+#: for all tracks; float32 still resolves 8 mm there.
+POSE_LIMIT_M = 1e5
 
 PathLike = Union[str, os.PathLike]
 
@@ -212,20 +218,25 @@ class RaceCarEnv(gym.Env):
             math.floor((y0 - 1.0) / r) * r,
             math.ceil((y1 + 1.0) / r) * r,
         )
+        if max(map(abs, self.world_bounds)) > POSE_LIMIT_M:
+            raise InvalidParameterError(
+                f"track {self.track_name!r} reaches {max(map(abs, self.world_bounds)):.0f} m "
+                f"from the world origin; poses are observed within +-{POSE_LIMIT_M:.0f} m")
         self.map_resolution: float = r
         self.lidar_interpolation: int = int(lidar_interpolation)
         self._angles = self._sim.angles()
         self._max_range = float(self._sim.max_range_m)
         n = self._sim.n_beams
 
-        bx0, bx1, by0, by1 = self.world_bounds
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.observation_space = spaces.Dict(
             {
                 "lidar": spaces.Box(0.0, self._max_range, (n,), np.float32),
+                # Track-independent (see the module docs): a track's own
+                # bounds would make every track a different space.
                 "pose": spaces.Box(
-                    np.array([bx0, by0, -math.pi], np.float32),
-                    np.array([bx1, by1, math.pi], np.float32),
+                    np.array([-POSE_LIMIT_M, -POSE_LIMIT_M, -math.pi], np.float32),
+                    np.array([POSE_LIMIT_M, POSE_LIMIT_M, math.pi], np.float32),
                     dtype=np.float32,
                 ),
                 "velocity": spaces.Box(
