@@ -140,6 +140,22 @@ def test_statistics_detect_a_difference_and_not_a_non_difference() -> None:
     assert m == 2.0 and np.isnan(lo)
 
 
+def test_paired_statistics_see_a_shift_that_the_spread_between_runs_hides() -> None:
+    # Nine policies of very different skill, each measured two ways that
+    # differ by about 5 %.
+    rng = np.random.default_rng(1)
+    b = rng.uniform(50, 300, 9)
+    a = 1.05 * b + rng.normal(0, 1, 9)
+    independent, paired = compare(a, b), compare(a, b, paired=True)
+    assert independent["p_value"] > 0.5 and paired["p_value"] < 0.01
+    assert 0 < paired["rel_ci_low"] < 0.05 < paired["rel_ci_high"] < 0.1
+    # A pair with a missing value drops out as a pair.
+    gap = compare(np.append(a, np.nan), np.append(b, 7.0), paired=True)
+    assert gap["n_a"] == gap["n_b"] == 9 and gap["p_value"] == paired["p_value"]
+    with pytest.raises(ValueError, match="differ in length"):
+        compare([1.0, 2.0], [1.0], paired=True)
+
+
 # -- sweeps ---------------------------------------------------------------------------------
 
 

@@ -364,9 +364,15 @@ def _experiment_section(name: str, runs: Any, evals: Any, out: Path) -> list[str
                 per_run = sel.groupby(["mapper", "path"])["mean_reward"].mean()
                 xa = per_run.get(a, []) if a in per_run.index.get_level_values(0) else []
                 xb = per_run.get(b, []) if b in per_run.index.get_level_values(0) else []
+                paired = a.startswith(f"{b}→")
+                if paired:
+                    # The same policies observing two mappers: the runs
+                    # measured both ways, as pairs.
+                    common = sorted(set(getattr(xa, "index", [])) & set(getattr(xb, "index", [])))
+                    xa, xb = [xa[p] for p in common], [xb[p] for p in common]
                 if len(xa) == 0 or len(xb) == 0:
                     continue  # nothing to compare yet
-                r = compare(list(xa), list(xb))
+                r = compare(list(xa), list(xb), paired=paired)
                 rows.append([f"{a} vs {b}", t, policy, f"{r['n_a']}/{r['n_b']}",
                              _fmt(r["mean_a"]), _fmt(r["mean_b"]), _pct(r["relative_difference"]),
                              f"[{_pct(r['rel_ci_low'])}, {_pct(r['rel_ci_high'])}]",
@@ -374,7 +380,8 @@ def _experiment_section(name: str, runs: Any, evals: Any, out: Path) -> list[str
     if rows:
         md += ["### Claims (evaluation reward, runs as samples)", "",
                "Relative difference = (mean A - mean B) / |mean B|; CI: bootstrap (percentile, "
-               "9999 resamples); p: two-sided permutation test of the difference in means. "
+               "9999 resamples); p: two-sided permutation test of the difference in means "
+               "(`A→B` against `A`: the same runs observing two mappers, paired by run). "
                f"`all`: the runs of every {what} that both mappers have runs on.", ""]
         md += _table(["A vs B", what, "policy", "n A/B", "mean A", "mean B",
                       "relative difference", "95% CI", "p"], rows) + [""]

@@ -58,22 +58,38 @@ def compare(
     n_resamples: int = 9999,
     seed: int = 0,
     confidence: float = CONFIDENCE,
+    paired: bool = False,
 ) -> dict[str, Any]:
     """Method A against method B from per-run values.
 
     Returns ``n_a``, ``n_b``, ``mean_a``, ``mean_b``,
     ``relative_difference`` = ``(mean_a - mean_b) / |mean_b|``, its
     bootstrap confidence interval (``rel_ci_low``, ``rel_ci_high``;
-    ``scipy.stats.bootstrap``, independent resampling of both samples,
-    percentile method) and the two-sided p-value of a permutation test of
-    the difference in means (``scipy.stats.permutation_test``). Values that
+    ``scipy.stats.bootstrap``, percentile method) and the two-sided p-value
+    of a permutation test of the difference in means
+    (``scipy.stats.permutation_test``). Independent samples by default;
+    ``paired=True`` when ``a[i]`` and ``b[i]`` are one run measured two
+    ways (the same policy observing two mappers): pairs are resampled
+    together and the test swaps values within pairs (``a`` and ``b`` of
+    one length; a pair with a non-finite value is dropped). Values that
     need two runs per method are NaN with fewer.
+
+    Example:
+        >>> r = compare([10.0, 12.0, 9.0, 11.0], [9.5, 11.0, 8.0, 10.5], paired=True)
+        >>> r["n_a"], round(r["relative_difference"], 3)
+        (4, 0.077)
     """
     from scipy import stats
 
     x = np.asarray(a, float)
     y = np.asarray(b, float)
-    x, y = x[np.isfinite(x)], y[np.isfinite(y)]
+    if paired:
+        if x.shape != y.shape:
+            raise ValueError(f"paired samples differ in length: {x.size} and {y.size}")
+        keep = np.isfinite(x) & np.isfinite(y)
+        x, y = x[keep], y[keep]
+    else:
+        x, y = x[np.isfinite(x)], y[np.isfinite(y)]
     out: dict[str, Any] = {
         "n_a": int(x.size), "n_b": int(y.size),
         "mean_a": float(x.mean()) if x.size else math.nan,
@@ -86,13 +102,14 @@ def compare(
     if x.size < 2 or y.size < 2:
         return out
     rng = np.random.default_rng(seed)
-    boot = stats.bootstrap((x, y), _relative_difference, vectorized=True, paired=False,
+    boot = stats.bootstrap((x, y), _relative_difference, vectorized=True, paired=paired,
                            confidence_level=confidence, n_resamples=n_resamples,
                            method="percentile", random_state=rng)
     out["rel_ci_low"] = float(boot.confidence_interval.low)
     out["rel_ci_high"] = float(boot.confidence_interval.high)
     perm = stats.permutation_test((x, y), _mean_difference, vectorized=True,
-                                  permutation_type="independent", alternative="two-sided",
-                                  n_resamples=n_resamples, random_state=rng)
+                                  permutation_type="samples" if paired else "independent",
+                                  alternative="two-sided", n_resamples=n_resamples,
+                                  random_state=rng)
     out["p_value"] = float(perm.pvalue)
     return out
