@@ -1003,7 +1003,7 @@ fn race_car_setting_maps_the_real_tracks() {
         return;
     };
     use spikemap::envs::racecar::mapfile;
-    for name in ["austria"] {
+    for name in ["austria", "treitlstrasse"] {
         let track = mapfile::load_map_yaml(
             &dir.join(format!("{name}.yaml")),
             spikemap::geometry::Pose::new(0.0, 0.0, 0.0),
@@ -1015,8 +1015,8 @@ fn race_car_setting_maps_the_real_tracks() {
     }
 }
 
-/// Prints the table of BENCHMARKS.md's "BHM on the race car: kernel
-/// width": observed-cell ROC AUC after the standard drive, per kernel and
+/// Prints the "Kernel width against posterior" table of BENCHMARKS.md
+/// (BHM at the race-car setting): observed-cell ROC AUC after the drive, per kernel and
 /// posterior, on the procedural track and (when `../shared` is there) two
 /// real ones. A measurement, not a check (minutes):
 /// `cargo test --release --test bhm race_car_auc_by_kernel -- --ignored --nocapture`
