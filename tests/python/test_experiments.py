@@ -439,3 +439,27 @@ def test_report_keeps_evaluations_through_another_mapper_apart(tmp_path) -> None
     assert "| l1 | vsa | det | 2 | 100.0" in md and "| l1 | vsa→spiking | det | 2 | 50.0" in md
     claim = [line for line in md.splitlines() if line.startswith("| vsa→spiking vs vsa |")]
     assert len(claim) == 1 and "-50%" in claim[0]
+
+
+@pytest.mark.slow
+def test_transfer_retrains_a_run_that_reproduces_and_evaluates_it_through_spiking(
+        tmp_path, capsys) -> None:
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benches"))
+    import transfer
+
+    data = tiny()
+    data["experiment"][0]["mappers"] = ["vsa"]
+    out = tmp_path / "runs"
+    sweep(load_protocol(write_protocol(tmp_path / "p.toml", data)), out, LocalExecutor(1),
+          progress=False)
+    (run,) = finished_attempts(out)
+    folder = out / run
+    (folder / "model.zip").unlink(missing_ok=True)  # a committed sweep folder has none
+    assert transfer.main([str(folder), "--mapper", "spiking"]) == 0
+    log = capsys.readouterr().out
+    assert "reproduces the committed monitor.csv" in log
+    (via,) = folder.glob("eval-l1-det-via-spiking-*.json")
+    assert json.loads(via.read_text())["trained_mapper"] == "vsa"
+    # Resumable: a second call finds the evaluation and does nothing.
+    assert transfer.main([str(folder), "--mapper", "spiking"]) == 0
+    assert "already evaluated through spiking" in capsys.readouterr().out
