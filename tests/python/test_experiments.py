@@ -423,10 +423,12 @@ def test_report_keeps_evaluations_through_another_mapper_apart(tmp_path) -> None
     from spikemap.experiments.report import report
 
     data = tiny(lrs=(3e-4, 1e-4))
-    data["experiment"][0]["mappers"] = ["vsa"]
+    data["experiment"][0].update(mappers=["vsa"], levels=[1, 5])
     specs = [s for s in parse_protocol(data).runs() if s.kind == "train"]
     for s in specs:
         folder = fake_finished_run(tmp_path / "runs", s, [100.0, 110.0, 90.0])
+        if s.target != "l1":
+            continue  # level 5: no evaluation through spiking (yet)
         # `spikemap evaluate --mapper spiking` on the same policy, later.
         via = {"target": s.target, "unit": "layouts", "policy": "trained",
                "rewards": [50.0, 60.0, 40.0], "mean_reward": 50.0, "std_reward": 8.2,
@@ -435,7 +437,7 @@ def test_report_keeps_evaluations_through_another_mapper_apart(tmp_path) -> None
         (folder / via["file"]).write_text(json.dumps(via))
     md = report(tmp_path / "runs", tmp_path / "report").read_text()
     table = pd.read_csv(tmp_path / "report" / "evaluations.csv")
-    assert sorted(table["mapper"].value_counts().items()) == [("vsa", 2), ("vsa→spiking", 2)]
+    assert sorted(table["mapper"].value_counts().items()) == [("vsa", 4), ("vsa→spiking", 2)]
     assert "| l1 | vsa | det | 2 | 100.0" in md and "| l1 | vsa→spiking | det | 2 | 50.0" in md
     claim = [line for line in md.splitlines() if line.startswith("| vsa→spiking vs vsa |")]
     assert len(claim) == 1 and "-50%" in claim[0]

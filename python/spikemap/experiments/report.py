@@ -364,14 +364,16 @@ def _experiment_section(name: str, runs: Any, evals: Any, out: Path) -> list[str
                 per_run = sel.groupby(["mapper", "path"])["mean_reward"].mean()
                 xa = per_run.get(a, []) if a in per_run.index.get_level_values(0) else []
                 xb = per_run.get(b, []) if b in per_run.index.get_level_values(0) else []
+                if len(xa) == 0 or len(xb) == 0:
+                    continue  # nothing to compare yet
                 paired = a.startswith(f"{b}→")
                 if paired:
                     # The same policies observing two mappers: the runs
-                    # measured both ways, as pairs.
-                    common = sorted(set(getattr(xa, "index", [])) & set(getattr(xb, "index", [])))
+                    # measured both ways (Series by run path), as pairs.
+                    common = sorted(set(xa.index) & set(xb.index))
                     xa, xb = [xa[p] for p in common], [xb[p] for p in common]
-                if len(xa) == 0 or len(xb) == 0:
-                    continue  # nothing to compare yet
+                    if not common:
+                        continue
                 r = compare(list(xa), list(xb), paired=paired)
                 rows.append([f"{a} vs {b}", t, policy, f"{r['n_a']}/{r['n_b']}",
                              _fmt(r["mean_a"]), _fmt(r["mean_b"]), _pct(r["relative_difference"]),
