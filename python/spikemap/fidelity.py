@@ -144,6 +144,8 @@ FIELDS = [
     "theory_one_minus_r_emp",
     "max_err_occ",
     "max_err_emp",
+    "grid_max_err",
+    "grid_cells_differing",
     "gain_occ",
     "gain_emp",
     "auc_exact",
@@ -154,6 +156,12 @@ FIELDS = [
     "ms_per_update_spiking",
     "ms_per_update_exact",
 ]
+
+GRID_TOLERANCE = 1e-3
+"""A grid cell whose spiking value is further than this from the exact
+one counts as differing (``grid_cells_differing``): the decoded grid, what
+an agent observes, amplifies heatmap error where the decoder's entropy
+classes switch."""
 
 BIT_KNOBS = ("payload_bits", "weight_bits")
 FULL_PRECISION_BITS = 53
@@ -333,8 +341,9 @@ def sweep(
                 spikemap.VsaOgm(bounds, 1.0, dim=s["dim"], length_scale=s["length_scale"], tiles=s["tiles"]),
                 scans,
             )
-            exact_cache[key] = (ms, ex.heatmaps(), auc(ex.grid()))
-        ms_exact, h_exact, auc_exact = exact_cache[key]
+            g = np.asarray(ex.grid())
+            exact_cache[key] = (ms, ex.heatmaps(), auc(g), g)
+        ms_exact, h_exact, auc_exact, g_exact = exact_cache[key]
         spk = spikemap.SpikingVsaOgm(bounds, 1.0, **s)
         spikes = events = 0
         t0 = time.perf_counter()
@@ -359,9 +368,13 @@ def sweep(
             row[f"max_err_{name}"] = float(np.max(np.abs(e - sp)))
             # Least-squares gain of spiking on exact: the similarity kept.
             row[f"gain_{name}"] = float(np.sum(e * sp) / max(np.sum(e * e), 1e-300))
+        g_spk = np.asarray(spk.grid())
+        grid_err = np.abs(g_exact - g_spk)
         row.update(
+            grid_max_err=float(grid_err.max()),
+            grid_cells_differing=float(np.mean(grid_err > GRID_TOLERANCE)),
             auc_exact=auc_exact,
-            auc_spiking=auc(spk.grid()),
+            auc_spiking=auc(g_spk),
             auc_bhm=auc_bhm,
             spikes_per_update=spikes / len(scans),
             events_per_update=events / len(scans),
@@ -412,17 +425,20 @@ def write_outputs(rows: list[dict[str, Any]], out: Path, base: dict[str, Any]) -
         f"Base: {', '.join(f'{k}={v}' for k, v in base.items())} ({overrides}). One knob varied at a time.",
         "1 - r: one minus the Pearson r of the spiking rate heatmaps against the exact heatmaps "
         "(measured, and predicted by the noise model of `spikemap.fidelity`); gain: least-squares slope "
-        "(the similarity kept); AUCs on the observed cells.",
+        "(the similarity kept); grid: the decoded grid an agent observes, largest difference and share "
+        f"of cells differing by more than {GRID_TOLERANCE:g}; AUCs on the observed cells.",
         "",
         "| knob | value | 1 - r occ | predicted | 1 - r emp | predicted | gain occ | max err occ "
-        "| AUC exact | AUC spiking | AUC BHM | spikes/update | events/update | ms/update |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| grid max err | grid cells differing | AUC exact | AUC spiking | AUC BHM | spikes/update "
+        "| events/update | ms/update |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
             f"| {r['knob']} | {_value(r)} | {1 - r['pearson_occ']:.3e} | {r['theory_one_minus_r_occ']:.3e} | "
             f"{1 - r['pearson_emp']:.3e} | {r['theory_one_minus_r_emp']:.3e} | {r['gain_occ']:.4f} | "
-            f"{r['max_err_occ']:.4f} | {r['auc_exact']:.4f} | {r['auc_spiking']:.4f} | {r['auc_bhm']:.4f} | "
+            f"{r['max_err_occ']:.4f} | {r['grid_max_err']:.4f} | {r['grid_cells_differing']:.2%} | "
+            f"{r['auc_exact']:.4f} | {r['auc_spiking']:.4f} | {r['auc_bhm']:.4f} | "
             f"{r['spikes_per_update']:.4g} | {r['events_per_update']:.4g} | {r['ms_per_update_spiking']:.1f} |"
         )
     lines += ["", "Plots: " + ", ".join(p.name for p in plots), ""]

@@ -38,6 +38,11 @@ def test_sweep_writes_outputs_and_the_theory_predicts_r(tmp_path):
             ratio = (1.0 - r[f"pearson_{cls}"]) / r[f"theory_one_minus_r_{cls}"]
             assert 1 / 3 < ratio < 3, (r["knob"], r[r["knob"]], cls, ratio)
     assert rows[4]["max_err_occ"] > rows[3]["max_err_occ"]
+    # The decoded grid follows: drop-out moves more cells, coarse phases
+    # more than fine ones; the share is a share.
+    assert rows[4]["grid_cells_differing"] > rows[3]["grid_cells_differing"]
+    assert p8["grid_max_err"] > p64["grid_max_err"]
+    assert all(0.0 <= r["grid_cells_differing"] <= 1.0 for r in rows)
     with open(tmp_path / "fidelity.csv") as f:
         table = list(csv.DictReader(f))
     assert len(table) == len(rows) and set(fidelity.FIELDS) == set(table[0])
