@@ -5,7 +5,9 @@ scene and sweeps one spiking knob at a time around a base setting: D, steps
 per cycle P, readout cycles W (with drop-out on, so that averaging has
 something to remove), spike-time jitter (ms), drop-out, payload bits, weight
 bits, length scale and tiles. For each setting it records the Pearson r and
-max abs error of the spiking heatmaps against the exact heatmaps, the ROC
+max abs error of the spiking heatmaps against the exact heatmaps, how far
+the decoded grids differ (largest difference, share of cells beyond
+:data:`GRID_TOLERANCE`), the ROC
 AUC of each mapper against ground truth (on observed cells), the spikes and
 synaptic events the engine counted and the latency per update, and the
 predicted ``1 - r`` (:func:`predict_one_minus_r`). Output: ``fidelity.csv``,
