@@ -16,7 +16,8 @@ Each evaluation writes its own file, named from what it evaluated::
 
 (``target`` the level ``l1`` or track name, ``policy`` ``det``, ``stoch`` or
 ``random``; ``-via-<mapper>`` when the policy observed the grids of another
-mapper than the one it was trained with, see :func:`evaluate`). An existing file is never overwritten: the next free
+mapper than the one it was trained with, see :func:`evaluate`). An
+existing file is never overwritten: the next free
 ``...-2.json``, ``...-3.json`` is written and its name returned in
 ``result["file"]``. With ``render=True`` the first episode's trajectory is
 kept too (``traj-*.npz``, and a PNG from
