@@ -308,7 +308,8 @@ def test_quick_protocol_sweep_then_report(tmp_path) -> None:
     assert (table["episodes"] == 3).all()
     # The report is a function of the run folders: regenerating gives the same text.
     assert cli.main(["report", str(runs), "--out", str(tmp_path / "again")]) == 0
-    assert (tmp_path / "again" / "report.md").read_text().replace("again", "report") == md
+    again = (tmp_path / "again" / "report.md").read_text()
+    assert again.replace(str(tmp_path / "again"), str(rep)) == md
 
 
 def fake_finished_run(root: Path, spec, det: list, stoch: Optional[list] = None) -> Path:
