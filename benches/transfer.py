@@ -43,12 +43,11 @@ def episodes(monitor: Path) -> list[tuple[str, str]]:
         return [(r[0], r[1]) for r in list(csv.reader(f))[2:]]
 
 
-def model_for(folder: Path, scratch: Path) -> bool:
+def model_for(folder: Path, spec: RunSpec, scratch: Path) -> bool:
     """Puts a model that reproduces the run into ``folder``; False if the
     retrained run differs from the committed one."""
     if (folder / "model.zip").exists():
         return True
-    spec = RunSpec.from_dict(json.loads((folder / "result.json").read_text())["spec"])
     out = scratch / folder.name
     start = time.perf_counter()
     train(spec.train_config(out, spec.ogm_shape()))
@@ -73,9 +72,9 @@ def main(argv: list[str]) -> int:
             if list(folder.glob(f"eval-*-via-{args.mapper}-*.json")):
                 print(f"{folder.name}: already evaluated through {args.mapper}", flush=True)
                 continue
-            if not model_for(folder, scratch):
-                continue
             spec = RunSpec.from_dict(json.loads((folder / "result.json").read_text())["spec"])
+            if not model_for(folder, spec, scratch):
+                continue
             start = time.perf_counter()
             r = evaluate(folder, spec.eval_episodes, spec.eval_seed, mapper=args.mapper)
             print(f"{folder.name}: through {args.mapper} {r['mean_reward']:.1f} on "
