@@ -93,17 +93,28 @@ def run_episodes(
     stall_timeout_s: Optional[float] = STALL_TIMEOUT_S,
     render: bool = False,
     log: Optional[Callable[[str], None]] = None,
+    observation_space: Optional[Any] = None,
 ) -> tuple[dict[str, Any], Optional[dict[str, Any]]]:
     """One episode per reset seed ``seed .. seed + episodes - 1`` with
     ``policy(obs) -> action`` (None: uniformly random actions, seeded by
     ``seed``). Returns the result dict (without ``"file"``) and, with
-    ``render``, the first episode's trajectory (else None)."""
+    ``render``, the first episode's trajectory (else None).
+
+    ``observation_space``: the policy's; an env (track, mapper) whose space
+    differs is refused with ``InvalidParameterError`` before any episode."""
+    from spikemap import InvalidParameterError
+
     _check_args(config, episodes, track, stall_timeout_s)
     racecar = config.env == "racecar"
     env_kwargs: dict[str, Any] = {"stall_timeout_s": stall_timeout_s} if racecar else {}
     # A random policy reads no observation: skip the mapper's work.
-    env_config = config if policy is not None else _without_mapper(config)
+    env_config = config if policy is not None else _observed_through(config, "none")
     env = make_env(env_config, track=track, **env_kwargs)
+    if observation_space is not None and env.observation_space != observation_space:
+        env.close()
+        raise InvalidParameterError(
+            f"mapper {config.mapper!r} on {target_name(config, track)} observes "
+            f"{env.observation_space}, but the policy was trained on {observation_space}")
     if policy is None:
         env.action_space.seed(seed)
     score = "laps" if racecar else "coverage"
@@ -191,8 +202,8 @@ def evaluate(
         spikemap.InvalidParameterError: for ``episodes < 1``, seeds that
             overlap the training seeds, a track or a stall time other than
             the default given for MarsExplorer, ``stall_timeout_s <= 0``, an
-            unknown ``mapper`` or one whose observations differ in space
-            from the policy's.
+            unknown ``mapper``, or a mapper or track whose observation
+            space differs from the policy's.
         FileNotFoundError: when ``run`` has no trained model.
     """
     from stable_baselines3 import PPO
@@ -209,14 +220,12 @@ def evaluate(
 
     torch.set_num_threads(config.torch_threads)
     model = PPO.load(model_path, device="cpu")
-    if config.mapper != trained.mapper:
-        _check_observation_space(config, track, model.observation_space)
 
     def policy(obs: Any) -> Any:
         return model.predict(obs, deterministic=deterministic)[0]
 
     result, trajectory = run_episodes(config, policy, episodes, seed, track, stall_timeout_s,
-                                      render, log)
+                                      render, log, model.observation_space)
     result["deterministic"] = deterministic
     result["mapper"], result["trained_mapper"] = config.mapper, trained.mapper
     tag = "det" if deterministic else "stoch"
@@ -258,26 +267,6 @@ def _observed_through(config: TrainConfig, mapper: Optional[str]) -> TrainConfig
     if mapper not in MAPPERS:
         raise InvalidParameterError(f"mapper must be one of {', '.join(MAPPERS)}, got {mapper!r}")
     return dataclasses.replace(config, mapper=mapper, mapper_kwargs={})
-
-
-def _check_observation_space(config: TrainConfig, track: Optional[str], space: Any) -> None:
-    """Refuses a mapper whose observations the policy can not read."""
-    from spikemap import InvalidParameterError
-
-    env = make_env(config, track=track)
-    try:
-        if env.observation_space != space:
-            raise InvalidParameterError(
-                f"mapper {config.mapper!r} observes {env.observation_space}, but the policy "
-                f"was trained on {space}")
-    finally:
-        env.close()
-
-
-def _without_mapper(config: TrainConfig) -> TrainConfig:
-    import dataclasses
-
-    return dataclasses.replace(config, mapper="none", mapper_kwargs={})
 
 
 def _check_args(

@@ -210,3 +210,17 @@ def test_a_policy_can_not_observe_a_mapper_of_another_observation_space(tmp_path
     with pytest.raises(spikemap.InvalidParameterError, match="policy was trained on"):
         evaluate(out, 1, mapper="vsa", stall_timeout_s=1.0)
     assert not list(out.glob("eval-*.json"))
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not (TRACKS / "berlin.yaml").exists(), reason="no ../shared/data/tracks")
+def test_a_policy_is_not_evaluated_on_a_track_whose_grid_it_can_not_read(tmp_path) -> None:
+    # Trained on austria's grid alone (no common shape): berlin's grid has
+    # another shape, so the evaluation is refused before any episode.
+    out = tmp_path / "run"
+    train(TrainConfig(env="racecar", track="austria", tracks_dir=str(TRACKS), mapper="vsa",
+                      mapper_kwargs={"dim": 256, "tiles": 2}, steps=64, n_steps=64, n_epochs=1,
+                      out=str(out), progress_bar=False))
+    with pytest.raises(spikemap.InvalidParameterError, match="on berlin observes"):
+        evaluate(out, 1, track="berlin", stall_timeout_s=1.0)
+    assert not list(out.glob("eval-*.json"))
