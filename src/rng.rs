@@ -33,6 +33,18 @@ impl Rng {
         Rng { s }
     }
 
+    /// The generator's state, for saving it ([`Rng::from_state`] continues
+    /// the same sequence).
+    pub fn state(&self) -> [u64; 4] {
+        self.s
+    }
+
+    /// A generator continuing from a saved [`Rng::state`]; `None` for the
+    /// all-zero state, which xoshiro can not leave (no seed produces it).
+    pub fn from_state(s: [u64; 4]) -> Option<Self> {
+        (s != [0; 4]).then_some(Rng { s })
+    }
+
     /// An independent generator for sub-stream `index` of `seed` (for
     /// example one per neuron or per tile), identical however the work is
     /// split across threads.

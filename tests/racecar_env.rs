@@ -505,3 +505,54 @@ fn interleaved_parallel_and_one_by_one_marches_agree_bit_for_bit() {
         assert_eq!(b, c);
     }
 }
+
+#[test]
+fn a_restored_episode_goes_on_as_the_original() {
+    let noisy = RaceCarConfig {
+        pose_noise_std: 0.05,
+        velocity_noise_std: 0.05,
+        ..RaceCarConfig::default()
+    };
+    let lidar = LidarParams::default(); // with its range noise
+    let mut a = car_on(ring(), lidar.clone(), noisy.clone());
+    for k in 0..37 {
+        a.step(0.3 * ((k % 5) as f64 - 2.0), 0.5).unwrap();
+    }
+    let mut b = car_on(ring(), lidar, noisy);
+    b.reset(Some(123), StartMode::Grid).unwrap();
+    b.restore_episode(&a.episode()).unwrap();
+    assert_eq!(b.episode(), a.episode());
+    for k in 0..50 {
+        let (s, m) = (0.2 * ((k % 3) as f64 - 1.0), 0.7);
+        assert_eq!(a.step(s, m).unwrap(), b.step(s, m).unwrap());
+        assert_eq!(a.observed_pose(), b.observed_pose());
+        assert_eq!(a.ranges(), b.ranges());
+    }
+}
+
+#[test]
+fn an_unreachable_episode_state_is_refused_and_changes_nothing() {
+    let mut car = car_on(ring(), exact_lidar(), RaceCarConfig::default());
+    car.step(0.0, 0.5).unwrap();
+    let before = car.episode();
+    let mut bad = Vec::new();
+    let mut e = before.clone();
+    e.ranges_m.pop();
+    bad.push(e);
+    let mut e = before.clone();
+    e.vehicle.x_m = f64::NAN;
+    bad.push(e);
+    let mut e = before.clone();
+    e.vehicle.speed_mps = -1.0;
+    bad.push(e);
+    let mut e = before.clone();
+    e.rng_state = [0; 4];
+    bad.push(e);
+    let mut e = before.clone();
+    e.ranges_m[0] = 1e9;
+    bad.push(e);
+    for e in bad {
+        assert!(car.restore_episode(&e).is_err());
+        assert_eq!(car.episode(), before);
+    }
+}

@@ -219,6 +219,55 @@ impl PyMarsExplorer {
             .into_pyarray(py)
     }
 
+    /// The explored map without the agent mark, float32 `(size, size)`.
+    fn explored_map<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f32>> {
+        let n = self.inner.config().size;
+        ndarray::Array2::from_shape_vec((n, n), self.inner.explored_map().to_vec())
+            .expect("shape matches")
+            .into_pyarray(py)
+    }
+
+    /// Whether the episode has ended.
+    #[getter]
+    fn done(&self) -> bool {
+        self.inner.is_done()
+    }
+
+    /// Continues a saved episode: `obstacles()` and `explored_map()` as
+    /// they returned them, the agent's cell, the steps taken and `done`.
+    /// A state no episode can reach raises `InvalidParameterError` and
+    /// changes nothing.
+    fn restore_episode(
+        &mut self,
+        obstacles: PyReadonlyArray2<'_, u8>,
+        explored: PyReadonlyArray2<'_, f32>,
+        agent: (i64, i64),
+        steps: i64,
+        done: bool,
+    ) -> PyResult<()> {
+        let n = self.inner.config().size;
+        for (name, dim) in [
+            ("obstacles", obstacles.as_array().dim()),
+            ("explored", explored.as_array().dim()),
+        ] {
+            if dim != (n, n) {
+                return Err(shape_error(format!(
+                    "{name} has shape {dim:?}, expected ({n}, {n})"
+                )));
+            }
+        }
+        let obstacles: Vec<u8> = obstacles.as_array().iter().copied().collect();
+        let explored: Vec<f32> = explored.as_array().iter().copied().collect();
+        let agent = (
+            non_negative("agent", agent.0)?,
+            non_negative("agent", agent.1)?,
+        );
+        let steps = non_negative("steps", steps)?;
+        self.inner
+            .restore_episode(&obstacles, &explored, agent, steps, done)
+            .map_err(to_py)
+    }
+
     /// The agent's cell `(ix, iy)`.
     fn agent_cell(&self) -> (usize, usize) {
         self.inner.agent_cell()

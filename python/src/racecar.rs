@@ -3,12 +3,13 @@
 //! rendering).
 
 use crate::errors::{invalid_parameter, to_py};
+use numpy::PyReadonlyArray1;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use spikemap::envs::racecar::{
-    mapfile, procedural, render, LidarParams, ProceduralParams, RaceCar, RaceCarConfig, StartMode,
-    VehicleParams,
+    mapfile, procedural, render, LidarParams, ProceduralParams, RaceCar, RaceCarConfig,
+    RaceCarEpisode, RewardTerms, StartMode, VehicleParams, VehicleState,
 };
 use spikemap::geometry::Pose;
 use spikemap_python_macros::guarded;
@@ -16,6 +17,29 @@ use std::path::Path;
 
 /// `walls()`'s result: wall mask `[ix, iy]`, raster origin (m), cell side (m).
 type WallRaster<'py> = (Bound<'py, PyArray2<u8>>, (f64, f64), f64);
+
+/// `episode_state()`'s result: generator state, vehicle `(x_m, y_m,
+/// yaw_rad, speed_mps, steering_rad, yaw_rate_radps, slip_rad)`, held scan
+/// (m), steps, last and net progress (m), collided, last reward terms
+/// `(velocity, steering, obstacle, collision)`.
+type EpisodeState<'py> = (
+    (u64, u64, u64, u64),
+    (f64, f64, f64, f64, f64, f64, f64),
+    Bound<'py, PyArray1<f64>>,
+    u64,
+    f64,
+    f64,
+    bool,
+    (f64, f64, f64, f64),
+);
+
+fn unsigned(name: &str, v: &Bound<'_, PyAny>) -> PyResult<u64> {
+    v.extract::<u64>().map_err(|_| {
+        invalid_parameter(format!(
+            "`{name}` must be an integer in [0, 2**64), got {v}"
+        ))
+    })
+}
 
 /// Race-car simulator (see the Rust docs of `spikemap::envs::racecar`).
 ///
@@ -178,6 +202,86 @@ impl PyRaceCar {
             }
         }
         Ok(ended)
+    }
+
+    /// The episode's dynamic state as a tuple (see `restore_episode`).
+    fn episode_state<'py>(&self, py: Python<'py>) -> EpisodeState<'py> {
+        let e = self.inner.episode();
+        let v = e.vehicle;
+        let r = e.last_reward;
+        let s = e.rng_state;
+        (
+            (s[0], s[1], s[2], s[3]),
+            (
+                v.x_m,
+                v.y_m,
+                v.yaw_rad,
+                v.speed_mps,
+                v.steering_rad,
+                v.yaw_rate_radps,
+                v.slip_rad,
+            ),
+            e.ranges_m.into_pyarray(py),
+            e.steps,
+            e.last_progress_m,
+            e.net_progress_m,
+            e.collided,
+            (r.velocity, r.steering, r.obstacle, r.collision),
+        )
+    }
+
+    /// Continues an episode saved with `episode_state()` on a simulator
+    /// built with the same settings. A state no episode can reach raises
+    /// `InvalidParameterError` (or `ShapeError` for a scan of another beam
+    /// count) and changes nothing.
+    #[allow(clippy::too_many_arguments)]
+    fn restore_episode(
+        &mut self,
+        rng_state: (
+            Bound<'_, PyAny>,
+            Bound<'_, PyAny>,
+            Bound<'_, PyAny>,
+            Bound<'_, PyAny>,
+        ),
+        vehicle: (f64, f64, f64, f64, f64, f64, f64),
+        ranges_m: PyReadonlyArray1<'_, f64>,
+        steps: Bound<'_, PyAny>,
+        last_progress_m: f64,
+        net_progress_m: f64,
+        collided: bool,
+        last_reward: (f64, f64, f64, f64),
+    ) -> PyResult<()> {
+        let (x_m, y_m, yaw_rad, speed_mps, steering_rad, yaw_rate_radps, slip_rad) = vehicle;
+        let (velocity, steering, obstacle, collision) = last_reward;
+        let e = RaceCarEpisode {
+            rng_state: [
+                unsigned("rng_state", &rng_state.0)?,
+                unsigned("rng_state", &rng_state.1)?,
+                unsigned("rng_state", &rng_state.2)?,
+                unsigned("rng_state", &rng_state.3)?,
+            ],
+            vehicle: VehicleState {
+                x_m,
+                y_m,
+                yaw_rad,
+                speed_mps,
+                steering_rad,
+                yaw_rate_radps,
+                slip_rad,
+            },
+            ranges_m: ranges_m.as_array().to_vec(),
+            steps: unsigned("steps", &steps)?,
+            last_progress_m,
+            net_progress_m,
+            collided,
+            last_reward: RewardTerms {
+                velocity,
+                steering,
+                obstacle,
+                collision,
+            },
+        };
+        self.inner.restore_episode(&e).map_err(to_py)
     }
 
     /// The latest scan (m), float32, beam order of `angles()`.

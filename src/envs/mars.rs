@@ -780,6 +780,85 @@ impl MarsExplorer {
         &self.explored
     }
 
+    /// Puts the environment into a saved episode state: the layout and
+    /// explored map (as [`MarsExplorer::obstacles`] and
+    /// [`MarsExplorer::explored_map`] return them), the agent's cell, the
+    /// steps taken and whether the episode has ended. The explored count
+    /// and the last scan's ranges are functions of these and are rebuilt
+    /// (a scan from the agent's cell), so `restore_episode` of a state read
+    /// from another environment of the same configuration continues that
+    /// episode exactly.
+    ///
+    /// # Errors
+    /// [`Error::Shape`] if a map does not hold `size^2` cells;
+    /// [`Error::InvalidParameter`] if a value is not one the environment can
+    /// reach: obstacle values other than 0 or 1, explored values other than
+    /// [`UNKNOWN`], [`FREE`] or [`OBSTACLE`] or disagreeing with the layout,
+    /// the agent off the map, on an obstacle or on an unexplored cell, or
+    /// `steps` above `max_steps`. The environment is unchanged on error.
+    pub fn restore_episode(
+        &mut self,
+        obstacles: &[u8],
+        explored: &[f32],
+        agent: (usize, usize),
+        steps: usize,
+        done: bool,
+    ) -> Result<()> {
+        let size = self.config.size;
+        for (name, len) in [("obstacles", obstacles.len()), ("explored", explored.len())] {
+            if len != size * size {
+                return Err(Error::Shape(format!(
+                    "{name} has {len} cells, expected {size} x {size}"
+                )));
+            }
+        }
+        if let Some(v) = obstacles.iter().find(|&&v| v > 1) {
+            return Err(Error::param(
+                "obstacles",
+                format!("values must be 0 or 1, got {v}"),
+            ));
+        }
+        for (i, (&e, &o)) in explored.iter().zip(obstacles).enumerate() {
+            let consistent = e == UNKNOWN || (e == FREE && o == 0) || (e == OBSTACLE && o == 1);
+            if !consistent {
+                return Err(Error::param(
+                    "explored",
+                    format!("cell {i} holds {e} over layout value {o}"),
+                ));
+            }
+        }
+        if agent.0 >= size || agent.1 >= size {
+            return Err(Error::param(
+                "agent",
+                format!("{agent:?} is off the {size} x {size} map"),
+            ));
+        }
+        let a = agent.0 * size + agent.1;
+        if obstacles[a] != 0 || explored[a] == UNKNOWN {
+            return Err(Error::param(
+                "agent",
+                format!("{agent:?} is on an obstacle or an unexplored cell"),
+            ));
+        }
+        if steps > self.config.max_steps {
+            return Err(Error::param(
+                "steps",
+                format!("{steps} is above max_steps = {}", self.config.max_steps),
+            ));
+        }
+        self.obstacles.copy_from_slice(obstacles);
+        self.explored.copy_from_slice(explored);
+        self.explored_count = explored.iter().filter(|&&e| e != UNKNOWN).count();
+        self.agent = agent;
+        self.steps = steps;
+        self.done = done;
+        // The last scan was taken from this cell over this layout: scanning
+        // again rebuilds its ranges and reveals nothing new (in a state no
+        // episode reached, it reveals what the agent's cell sees).
+        self.scan();
+        Ok(())
+    }
+
     /// Writes the observation (explored map with [`AGENT`] at the agent's
     /// cell), `out[ix * size + iy]`.
     ///
@@ -1090,5 +1169,76 @@ mod tests {
             e2.reset(11);
             e2.obstacles().to_vec()
         });
+    }
+
+    #[test]
+    fn a_restored_episode_goes_on_as_the_original() {
+        let mut a = MarsExplorer::new(MarsConfig::level(1).unwrap()).unwrap();
+        a.reset(7);
+        let moves = [
+            Action::from_index(0).unwrap(),
+            Action::from_index(2).unwrap(),
+        ];
+        for &m in moves.iter().cycle().take(6) {
+            if a.step(m).unwrap().terminated {
+                break;
+            }
+        }
+        let mut b = MarsExplorer::new(MarsConfig::level(1).unwrap()).unwrap();
+        b.reset(99);
+        b.restore_episode(
+            a.obstacles(),
+            a.explored_map(),
+            a.agent_cell(),
+            a.steps(),
+            a.is_done(),
+        )
+        .unwrap();
+        assert_eq!(b.explored_cells(), a.explored_cells());
+        assert_eq!(b.ranges(), a.ranges());
+        for k in 0..40 {
+            if a.is_done() {
+                break;
+            }
+            let m = Action::from_index(k % 4).unwrap();
+            let (oa, ob) = (a.step(m).unwrap(), b.step(m).unwrap());
+            assert_eq!(
+                (oa.reward, oa.terminated, oa.new_cells),
+                (ob.reward, ob.terminated, ob.new_cells)
+            );
+            assert_eq!(a.explored_map(), b.explored_map());
+        }
+    }
+
+    #[test]
+    fn a_state_no_episode_can_reach_is_refused_and_changes_nothing() {
+        let mut env = empty_env(20);
+        let before = (env.explored_map().to_vec(), env.agent_cell(), env.steps());
+        let free = vec![0u8; 400];
+        let mut blocked = free.clone();
+        blocked[0] = 1;
+        let explored = env.explored_map().to_vec();
+        let mut wrong = explored.clone();
+        wrong[0] = OBSTACLE; // an obstacle where the layout has none
+        let mut odd = explored.clone();
+        odd[0] = 0.5;
+        type Episode<'a> = (&'a [u8], &'a [f32], (usize, usize), usize);
+        let bad: [Episode; 6] = [
+            (&free[..399], &explored, (0, 0), 0),
+            (&free, &wrong, (0, 0), 0),
+            (&free, &odd, (0, 0), 0),
+            (&free, &explored, (20, 0), 0),
+            (&blocked, &explored, (0, 0), 0),
+            (&free, &explored, (0, 0), 401),
+        ];
+        for (obstacles, explored, agent, steps) in bad {
+            assert!(env
+                .restore_episode(obstacles, explored, agent, steps, false)
+                .is_err());
+            assert_eq!(
+                (env.explored_map().to_vec(), env.agent_cell(), env.steps()),
+                before
+            );
+        }
     }
 }

@@ -181,7 +181,7 @@ class MarsExplorerEnv(gym.Env):
         if int(cell_pixels) < 1:
             raise InvalidParameterError(f"cell_pixels must be >= 1, got {cell_pixels}")
         self.level = level if level is not None or size is not None else 1
-        self._core = MarsExplorerCore(
+        self._core_args: dict[str, Any] = dict(
             size=None if size is None else int(size),
             level=None if level is None else int(level),
             layout=layout,
@@ -196,6 +196,7 @@ class MarsExplorerEnv(gym.Env):
             max_steps=max_steps,
             reward=reward,
         )
+        self._core = MarsExplorerCore(**self._core_args)
         n = self._core.size
         self.size = n
         self.render_mode = render_mode
@@ -207,6 +208,23 @@ class MarsExplorerEnv(gym.Env):
         self.map_resolution = 1.0
         self.lidar_interpolation = 1
         self._angles = self._core.angles()
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickles mid-episode: the core's layout, explored map, agent,
+        steps and ``done`` with the env's other attributes (its
+        ``np_random`` included), so an unpickled copy continues the episode
+        exactly (training checkpoints rely on it)."""
+        state = {k: v for k, v in self.__dict__.items() if k != "_core"}
+        c = self._core
+        state["_episode"] = (c.obstacles(), c.explored_map(), c.agent_cell(), c.steps, c.done)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        state = dict(state)
+        obstacles, explored, agent, steps, done = state.pop("_episode")
+        self.__dict__.update(state)
+        self._core = MarsExplorerCore(**self._core_args)
+        self._core.restore_episode(obstacles, explored, agent, steps, done)
 
     @property
     def max_steps(self) -> int:

@@ -198,12 +198,14 @@ class RaceCarEnv(gym.Env):
         if track is None or track == "procedural":
             if start_pose is not None:
                 raise InvalidParameterError("start_pose applies to map tracks, not the procedural one")
-            self._sim = RaceCarSim(None, procedural_seed=int(track_seed), **common)
+            self._sim_args: tuple[Optional[str], dict[str, Any]] = (
+                None, dict(procedural_seed=int(track_seed), **common))
         else:
             path = find_track(track, tracks_dir)
             if start_pose is None:
                 start_pose = (0.0, 0.0, KNOWN_START_YAW.get(path.stem, 0.0))
-            self._sim = RaceCarSim(str(path), start_pose=tuple(map(float, start_pose)), **common)
+            self._sim_args = (str(path), dict(start_pose=tuple(map(float, start_pose)), **common))
+        self._sim = RaceCarSim(self._sim_args[0], **self._sim_args[1])
         self.track_name: str = self._sim.track_name
         self.render_mode = render_mode
         self.reset_mode = reset_mode
@@ -247,6 +249,23 @@ class RaceCarEnv(gym.Env):
             }
         )
         self._obs_pose = (0.0, 0.0, 0.0)
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickles mid-episode: the simulator's episode state
+        (``RaceCarSim.episode_state``) with the env's other attributes (its
+        ``np_random`` included); unpickling rebuilds the simulator from the
+        same track file and settings and continues the episode exactly
+        (training checkpoints rely on it)."""
+        state = {k: v for k, v in self.__dict__.items() if k != "_sim"}
+        state["_episode"] = self._sim.episode_state()
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        state = dict(state)
+        episode = state.pop("_episode")
+        self.__dict__.update(state)
+        self._sim = RaceCarSim(self._sim_args[0], **self._sim_args[1])
+        self._sim.restore_episode(*episode)
 
     # -- gymnasium API -------------------------------------------------------
 

@@ -180,6 +180,30 @@ pub enum StartMode {
     Random,
 }
 
+/// The dynamic state of a [`RaceCar`] episode: everything that changes
+/// while it runs (the track, vehicle, LiDAR and configuration do not), so
+/// that [`RaceCar::restore_episode`] on a car built with the same settings
+/// continues the episode exactly.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RaceCarEpisode {
+    /// The noise and random-start generator ([`Rng::state`]).
+    pub rng_state: [u64; 4],
+    /// The vehicle's state.
+    pub vehicle: VehicleState,
+    /// The held LiDAR scan (m), one range per beam.
+    pub ranges_m: Vec<f64>,
+    /// Steps taken in the episode.
+    pub steps: u64,
+    /// Progress along the lap at the last step (m).
+    pub last_progress_m: f64,
+    /// Net progress since the start (m; laps = this / lap length).
+    pub net_progress_m: f64,
+    /// Whether the car has hit a wall in this episode.
+    pub collided: bool,
+    /// The last step's reward terms.
+    pub last_reward: RewardTerms,
+}
+
 /// The race-car environment core: one car on one track.
 #[derive(Debug, Clone)]
 pub struct RaceCar {
@@ -433,6 +457,97 @@ impl RaceCar {
         };
         self.update_progress();
         self.scan();
+        Ok(())
+    }
+
+    /// The episode's dynamic state (see [`RaceCarEpisode`]).
+    pub fn episode(&self) -> RaceCarEpisode {
+        RaceCarEpisode {
+            rng_state: self.rng.state(),
+            vehicle: self.state,
+            ranges_m: self.ranges.clone(),
+            steps: self.steps,
+            last_progress_m: self.last_progress_m,
+            net_progress_m: self.net_progress_m,
+            collided: self.collided,
+            last_reward: self.last_reward,
+        }
+    }
+
+    /// Continues a saved episode (see [`RaceCarEpisode`]).
+    ///
+    /// # Errors
+    /// [`Error::NonFinite`] for non-finite values; [`Error::Shape`] if the
+    /// scan has another number of beams than this car's LiDAR;
+    /// [`Error::InvalidParameter`] for a range outside `[0, max_range]`, a
+    /// negative speed, a heading outside `[-pi, pi]` or the all-zero
+    /// generator state. The car is unchanged on error.
+    pub fn restore_episode(&mut self, e: &RaceCarEpisode) -> Result<()> {
+        let v = &e.vehicle;
+        let r = &e.last_reward;
+        let scalars = [
+            v.x_m,
+            v.y_m,
+            v.yaw_rad,
+            v.speed_mps,
+            v.steering_rad,
+            v.yaw_rate_radps,
+            v.slip_rad,
+            e.last_progress_m,
+            e.net_progress_m,
+            r.velocity,
+            r.steering,
+            r.obstacle,
+            r.collision,
+        ];
+        let bad = scalars
+            .iter()
+            .chain(&e.ranges_m)
+            .filter(|x| !x.is_finite())
+            .count();
+        if bad > 0 {
+            return Err(Error::NonFinite {
+                name: "episode",
+                count: bad,
+            });
+        }
+        if e.ranges_m.len() != self.ranges.len() {
+            return Err(Error::Shape(format!(
+                "the scan has {} ranges, this LiDAR {} beams",
+                e.ranges_m.len(),
+                self.ranges.len()
+            )));
+        }
+        let max = self.lidar.params().max_range_m;
+        if let Some(x) = e.ranges_m.iter().find(|&&x| !(0.0..=max).contains(&x)) {
+            return Err(Error::param(
+                "ranges_m",
+                format!("{x} is outside [0, {max}]"),
+            ));
+        }
+        if v.speed_mps < 0.0 {
+            return Err(Error::param(
+                "speed_mps",
+                format!("must be >= 0, got {}", v.speed_mps),
+            ));
+        }
+        let pi = std::f64::consts::PI;
+        if !(-pi..=pi).contains(&v.yaw_rad) {
+            return Err(Error::param(
+                "yaw_rad",
+                format!("must be in [-pi, pi], got {}", v.yaw_rad),
+            ));
+        }
+        let rng = Rng::from_state(e.rng_state)
+            .ok_or_else(|| Error::param("rng_state", "the all-zero state is not a generator's"))?;
+        self.rng = rng;
+        self.state = *v;
+        self.ranges.copy_from_slice(&e.ranges_m);
+        self.steps = e.steps;
+        self.last_progress_m = e.last_progress_m;
+        self.net_progress_m = e.net_progress_m;
+        self.collided = e.collided;
+        self.last_reward = *r;
         Ok(())
     }
 
