@@ -25,6 +25,8 @@ import sys
 from dataclasses import dataclass
 from typing import Callable, Optional, Sequence
 
+from spikemap.checkpoints import CHECKPOINT_EVERY_S
+
 
 @dataclass(frozen=True)
 class Command:
@@ -83,7 +85,8 @@ def _run_train(args: argparse.Namespace) -> int:
         tracks_dir=args.tracks_dir,
         ogm_shape=_shape(args.ogm_shape),
     )
-    summary = train(config)
+    summary = train(config, checkpoint_dir=args.checkpoint_dir,
+                    checkpoint_every_s=args.checkpoint_every)
     latency = summary["ogm_mean_latency_s"]
     print(
         f"trained {summary['timesteps']} steps in {summary['train_seconds']:.1f} s "
@@ -140,6 +143,11 @@ def _train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mapper-threads", type=int, default=1,
                    help="mapper (rayon) threads, via RAYON_NUM_THREADS unless set")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--checkpoint-dir", default=None,
+                   help="save training checkpoints here and go on from one found here "
+                        "(the same command continues a killed run)")
+    p.add_argument("--checkpoint-every", type=float, default=CHECKPOINT_EVERY_S,
+                   metavar="SECONDS", help="seconds between checkpoints")
 
 
 # -- evaluate ----------------------------------------------------------------
@@ -228,7 +236,8 @@ def _run_sweep(args: argparse.Namespace) -> int:
         print(f"spikemap sweep: error: {exc}", file=sys.stderr)
         return 2
     counts = sweep(protocol, args.out, executor, retry_failed=args.retry_failed,
-                   progress=not args.no_progress, log=lambda line: print(line, flush=True))
+                   progress=not args.no_progress, log=lambda line: print(line, flush=True),
+                   checkpoint_every_s=None if args.no_checkpoints else args.checkpoint_every)
     return 1 if counts["failed"] else 0
 
 
@@ -244,6 +253,12 @@ def _sweep_args(p: argparse.ArgumentParser) -> None:
                    help="race-car tracks folder (default: the protocol's, else $SPIKEMAP_TRACKS_DIR)")
     p.add_argument("--retry-failed", action="store_true", help="rerun runs that failed")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--checkpoint-every", type=float, default=CHECKPOINT_EVERY_S,
+                   metavar="SECONDS",
+                   help="seconds between a run's training checkpoints in OUT/.checkpoints; "
+                        "an unfinished run goes on from its last")
+    p.add_argument("--no-checkpoints", action="store_true",
+                   help="no training checkpoints (an unfinished run starts again)")
 
 
 # -- report ----------------------------------------------------------------------

@@ -46,10 +46,17 @@ import numpy as np
 import torch
 from gymnasium import spaces
 from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, VecNormalize
 from torch import nn
 
+from spikemap.checkpoints import (
+    CHECKPOINT_EVERY_S,
+    check_checkpoint_every,
+    load_checkpoint,
+    save_checkpoint,
+)
 from spikemap.envs.mars import MarsExplorerEnv
 from spikemap.envs.racecar import RACECAR_MAPPER_SETTINGS, RaceCarEnv, racecar_policy_kwargs
 from spikemap.wrappers import MAPPER_NAMES, OccupancyGridObservation
@@ -277,13 +284,17 @@ def make_env(config: TrainConfig, track: Optional[str] = None, **env_kwargs: Any
 
 def make_vec_env(
     config: TrainConfig, monitor_file: Optional[Union[str, Path]] = None,
-    track: Optional[str] = None,
+    track: Optional[str] = None, envs: Optional[list[gym.Env]] = None,
 ) -> VecEnv:
     """``config.n_envs`` envs of :func:`make_env` (each with its own mapper)
     stepped in this process, inside a VecMonitor writing ``monitor_file``
-    when given. PPO seeds env ``i`` with ``config.seed + i``."""
-    envs = [lambda: make_env(config, track=track) for _ in range(config.n_envs)]
-    vec_env: VecEnv = DummyVecEnv(envs)
+    when given. PPO seeds env ``i`` with ``config.seed + i``. ``envs``
+    (a checkpoint's, mid-episode) are used instead of new ones."""
+    if envs is not None and len(envs) != config.n_envs:
+        raise ValueError(f"{len(envs)} envs given for n_envs={config.n_envs}")
+    makers = ([lambda e=e: e for e in envs] if envs is not None
+              else [lambda: make_env(config, track=track) for _ in range(config.n_envs)])
+    vec_env: VecEnv = DummyVecEnv(makers)
     if monitor_file is not None:
         vec_env = VecMonitor(vec_env, str(monitor_file))
     return vec_env
@@ -333,68 +344,159 @@ def monitor_files(config: TrainConfig, out: Union[str, Path]) -> list[Path]:
     return [Path(out) / f"{k}-{Path(str(t)).stem}.monitor.csv" for k, t in enumerate(stages)]
 
 
-def train(config: TrainConfig) -> dict[str, Any]:
+class Checkpointer(BaseCallback):
+    """Saves a checkpoint at the start of a rollout once ``every_s`` seconds
+    have passed since the last one (between two updates, where the run's
+    state is whole). ``context`` supplies what the model does not know:
+    ``stage``, ``monitor_files``, ``earlier_ogm``, ``resumes`` and the wall
+    and CPU seconds of earlier processes (``wall_before_s``,
+    ``cpu_before_s``) with this process's start (``wall_start``,
+    ``cpu_start``)."""
+
+    def __init__(self, folder: Union[str, Path], config: dict[str, Any], every_s: float,
+                 context: dict[str, Any]) -> None:
+        super().__init__()
+        self.folder = Path(folder)
+        self.config = config
+        self.every_s = every_s
+        self.context = context
+        self._last = time.perf_counter()
+        self._rollouts = 0
+
+    def _on_rollout_start(self) -> None:
+        self._rollouts += 1
+        if self._rollouts == 1 or time.perf_counter() - self._last < self.every_s:
+            # A learn() call's first rollout starts where the run (or its
+            # stage) began or resumed: nothing new to save.
+            return
+        c = self.context
+        save_checkpoint(
+            self.folder, self.model, self.config, c["stage"], c["monitor_files"],
+            wall_s=c["wall_before_s"] + time.perf_counter() - c["wall_start"],
+            cpu_s=c["cpu_before_s"] + time.process_time() - c["cpu_start"],
+            earlier_ogm=c["earlier_ogm"], resumes=c["resumes"],
+        )
+        self._last = time.perf_counter()
+
+    def _on_step(self) -> bool:
+        return True
+
+
+def train(
+    config: TrainConfig,
+    checkpoint_dir: Optional[Union[str, Path]] = None,
+    checkpoint_every_s: Optional[float] = None,
+) -> dict[str, Any]:
     """Trains PPO as configured and writes the run folder (see the module
     docs). Returns the summary also written to ``config.json``.
 
+    With ``checkpoint_dir``, the run saves a checkpoint there every
+    ``checkpoint_every_s`` seconds (default
+    :data:`spikemap.checkpoints.CHECKPOINT_EVERY_S`) and, when the folder
+    holds one of the same configuration, goes on from it: the result equals
+    that of a run never stopped (see :mod:`spikemap.checkpoints`). The
+    checkpoint is left in place; the caller removes it once the run's
+    results are stored.
+
     The run folder is created only once the configuration is valid and the
     env of every training stage (track files, mapper settings) can be built.
+
+    Raises:
+        spikemap.checkpoints.CheckpointError: when ``checkpoint_dir`` holds
+            a checkpoint of another configuration.
     """
     config.validate()
+    check_checkpoint_every(checkpoint_every_s)
     _set_threads(config)
     stages = config.tracks()
+    ckpt = load_checkpoint(checkpoint_dir, config) if checkpoint_dir is not None else None
     for track in stages:
         make_env(config, track=track).close()
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     monitors = monitor_files(config, out)
 
-    def stage_env(monitor: Path, track: Optional[str]) -> Any:
-        v: Any = make_vec_env(config, monitor, track)
+    def stage_env(monitor: Path, track: Optional[str], envs: Optional[list[gym.Env]] = None) -> Any:
+        v: Any = make_vec_env(config, monitor, track, envs=envs)
         if config.normalize_reward:
             v = VecNormalize(v, norm_obs=False, norm_reward=True, gamma=config.gamma)
         return v
 
-    vec_env = stage_env(monitors[0], stages[0])
+    first = ckpt.stage if ckpt is not None else 0
+    if ckpt is not None:
+        # The monitor rows up to the checkpoint, earlier stages' files whole.
+        for m in monitors[:first]:
+            m.write_text(ckpt.monitor_texts[m.name])
+    vec_env = stage_env(monitors[first], stages[first], ckpt.envs if ckpt is not None else None)
     # MarsExplorer: the paper's CNN over the grid; race car: the paper's
     # multi-input MLP over lidar, pose, velocity (and the grid).
     racecar = config.env == "racecar"
-    model = PPO(
-        "MultiInputPolicy" if racecar else "CnnPolicy",
-        vec_env,
-        learning_rate=config.lr,
-        gamma=config.gamma,
-        n_steps=config.rollout_steps(),
-        batch_size=config.batch_size,
-        n_epochs=config.n_epochs,
-        seed=config.seed,
-        policy_kwargs=racecar_policy_kwargs() if racecar else paper_policy_kwargs(config.cnn_padding),
-        tensorboard_log=str(out / "tb"),
-        device="cpu",
-        verbose=0,
-        **config.ppo_kwargs,
-    )
+    if ckpt is not None:
+        _restore_monitor_text(vec_env, ckpt.monitor_texts.get(monitors[first].name, ""))
+        model = ckpt.restore_model(vec_env, tensorboard_log=str(out / "tb"))
+    else:
+        model = PPO(
+            "MultiInputPolicy" if racecar else "CnnPolicy",
+            vec_env,
+            learning_rate=config.lr,
+            gamma=config.gamma,
+            n_steps=config.rollout_steps(),
+            batch_size=config.batch_size,
+            n_epochs=config.n_epochs,
+            seed=config.seed,
+            policy_kwargs=(racecar_policy_kwargs() if racecar
+                           else paper_policy_kwargs(config.cnn_padding)),
+            tensorboard_log=str(out / "tb"),
+            device="cpu",
+            verbose=0,
+            **config.ppo_kwargs,
+        )
     start, start_cpu = time.perf_counter(), time.process_time()
-    ogm: list[dict[str, Any]] = []
-    for k, track in enumerate(stages):
-        if k > 0:
+    context: dict[str, Any] = {
+        "stage": first, "monitor_files": monitors[:first + 1],
+        "earlier_ogm": list(ckpt.earlier_ogm) if ckpt is not None else [],
+        "resumes": [*ckpt.resumes, ckpt.timesteps] if ckpt is not None else [],
+        "wall_before_s": ckpt.wall_s if ckpt is not None else 0.0,
+        "cpu_before_s": ckpt.cpu_s if ckpt is not None else 0.0,
+        "wall_start": start, "cpu_start": start_cpu,
+    }
+    ogm: list[dict[str, Any]] = context["earlier_ogm"]
+    config_dict = dataclasses.asdict(config)
+    for k in range(first, len(stages)):
+        if k > first:
             # Multi-map training: the same model goes on to the next track.
             ogm.append(_ogm_stats(vec_env))
             vec_env.close()
-            vec_env = stage_env(monitors[k], track)
+            vec_env = stage_env(monitors[k], stages[k])
+            # Seeded as PPO seeds the first stage's envs (env i: seed + i):
+            # an unseeded reset would draw the starts from OS entropy.
+            vec_env.seed(config.seed)
             model.set_env(vec_env)
-        model.learn(total_timesteps=config.steps, progress_bar=config.progress_bar,
-                    tb_log_name="ppo", reset_num_timesteps=k == 0)
-    wall = time.perf_counter() - start
-    cpu = time.process_time() - start_cpu
+            context.update(stage=k, monitor_files=monitors[:k + 1])
+        callback = None
+        if checkpoint_dir is not None:
+            every = CHECKPOINT_EVERY_S if checkpoint_every_s is None else checkpoint_every_s
+            callback = Checkpointer(checkpoint_dir, config_dict, every, context)
+        if ckpt is not None and k == first:
+            # The stage goes on to the timestep target it had.
+            steps, reset = ckpt.stage_total_timesteps - model.num_timesteps, False
+        else:
+            steps, reset = config.steps, k == 0
+        model.learn(total_timesteps=steps, progress_bar=config.progress_bar,
+                    tb_log_name="ppo", reset_num_timesteps=reset, callback=callback)
+    wall = context["wall_before_s"] + time.perf_counter() - start
+    cpu = context["cpu_before_s"] + time.process_time() - start_cpu
     model.save(out / "model.zip")
     ogm.append(_ogm_stats(vec_env))
     vec_env.close()
     episodes = [r for m in monitors for r in _monitor_rewards(m)]
     summary = {
-        "config": dataclasses.asdict(config),
+        "config": config_dict,
         "timesteps": int(model.num_timesteps),
         "train_seconds": wall,
+        # Timesteps of the checkpoints this run was resumed from (empty for
+        # a run trained in one go).
+        "resumed_at_timesteps": context["resumes"],
         # CPU time of this process: less sensitive than wall time to other
         # load on a shared machine.
         "train_cpu_seconds": cpu,
@@ -412,6 +514,20 @@ def train(config: TrainConfig) -> dict[str, Any]:
     }
     (out / "config.json").write_text(json.dumps(summary, indent=2))
     return summary
+
+
+def _restore_monitor_text(vec_env: VecEnv, text: str) -> None:
+    """Replaces what the new VecMonitor wrote into its file (a fresh header)
+    by the rows up to the checkpoint; later rows append to them."""
+    v: Any = vec_env
+    while not isinstance(v, VecMonitor):
+        v = v.venv
+    if v.results_writer is not None and text:
+        fh = v.results_writer.file_handler
+        fh.seek(0)
+        fh.truncate()
+        fh.write(text)
+        fh.flush()
 
 
 def _set_threads(config: TrainConfig) -> None:

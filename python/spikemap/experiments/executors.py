@@ -16,7 +16,9 @@ completion order; the sweep writes it into the store on the calling machine.
   running cluster, an address such as ``"ray://head:10001"`` a remote one,
   and an already initialised Ray (``ray.init(num_cpus=2)``) is used as is.
   Every node needs spikemap installed, and the tracks folder at the same
-  path for race-car runs.
+  path for race-car runs. Training checkpoints are written by the node that
+  runs a run, at the sweep folder's path, so they are off unless the nodes
+  share that file system (``checkpoints=True``).
 """
 
 from __future__ import annotations
@@ -65,8 +67,10 @@ class LocalExecutor:
         """One line for the progress output."""
         return f"local pool of {self.jobs} processes"
 
-    def run(self, specs: list[dict[str, Any]]) -> Iterator[dict[str, Any]]:
-        """Yields each spec's outcome as it finishes."""
+    def run(self, specs: list[dict[str, Any]], checkpoint_root: Optional[str] = None,
+            checkpoint_every_s: Optional[float] = None) -> Iterator[dict[str, Any]]:
+        """Yields each spec's outcome as it finishes (checkpoint arguments:
+        see :func:`~spikemap.experiments.runner.execute`)."""
         if not specs:
             return
         # Workers fork from a server that has imported torch and
@@ -80,7 +84,8 @@ class LocalExecutor:
         with ProcessPoolExecutor(max_workers=min(self.jobs, len(specs)), mp_context=ctx,
                                  initializer=_init_worker, initargs=(os.getpid(),),
                                  max_tasks_per_child=1) as pool:
-            futures: dict[Future, dict[str, Any]] = {pool.submit(execute, s): s for s in specs}
+            futures: dict[Future, dict[str, Any]] = {
+                pool.submit(execute, s, checkpoint_root, checkpoint_every_s): s for s in specs}
             pending = set(futures)
             while pending:
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)
@@ -116,7 +121,8 @@ class RayExecutor:
             'spikemap[distributed]'``).
     """
 
-    def __init__(self, address: Optional[str] = "auto", max_retries: int = 3) -> None:
+    def __init__(self, address: Optional[str] = "auto", max_retries: int = 3,
+                 checkpoints: bool = False) -> None:
         try:
             import ray
         except ImportError as exc:
@@ -124,6 +130,7 @@ class RayExecutor:
                 "`--ray` needs the ray package: pip install 'spikemap[distributed]'"
             ) from exc
         self._ray = ray
+        self.checkpoints = checkpoints
         if not ray.is_initialized():
             ray.init(address=address, runtime_env={"env_vars": dict(RUN_THREAD_ENV)},
                      log_to_driver=False)
@@ -135,10 +142,13 @@ class RayExecutor:
         nodes = len([n for n in self._ray.nodes() if n.get("Alive")])
         return f"Ray cluster of {nodes} node(s), {cpus:g} CPUs"
 
-    def run(self, specs: list[dict[str, Any]]) -> Iterator[dict[str, Any]]:
-        """Yields each spec's outcome as it finishes."""
+    def run(self, specs: list[dict[str, Any]], checkpoint_root: Optional[str] = None,
+            checkpoint_every_s: Optional[float] = None) -> Iterator[dict[str, Any]]:
+        """Yields each spec's outcome as it finishes (checkpoints only with
+        ``checkpoints=True``; see the module docs)."""
         ray = self._ray
-        refs = {self._task.remote(s): s for s in specs}
+        root = checkpoint_root if self.checkpoints else None
+        refs = {self._task.remote(s, root, checkpoint_every_s): s for s in specs}
         pending = list(refs)
         while pending:
             done, pending = ray.wait(pending, num_returns=1)

@@ -10,8 +10,16 @@ owns the sweep folder, so a Ray worker needs no shared file system.
 
 ``result.json`` holds the run's spec, an ``attempt`` id, the host, start
 time and wall time, the training summary (``train``: timesteps, seconds,
-mean episode reward, OGM latency mean and sd, memory) and the list of
-``evaluations`` (one per level or track).
+mean episode reward, OGM latency mean and sd, memory, and the timesteps of
+the checkpoints it was resumed from) and the list of ``evaluations`` (one
+per level or track).
+
+With a ``checkpoint_root``, training saves checkpoints (see
+:mod:`spikemap.checkpoints`) in ``<checkpoint_root>/<run path>`` and a run
+that was interrupted goes on from its last one; the sweep removes the
+checkpoint once the run's folder is stored. A checkpoint of another
+configuration (the code's defaults changed) is discarded, and the result
+says so (``discarded_checkpoint``).
 """
 
 from __future__ import annotations
@@ -26,7 +34,7 @@ import traceback
 import uuid
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
+from typing import Any, Optional
 
 from spikemap.experiments.protocol import RunSpec
 from spikemap.experiments.store import ERROR, RESULT
@@ -36,9 +44,11 @@ from spikemap.experiments.store import ERROR, RESULT
 RUN_THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "RAYON_NUM_THREADS": "1"}
 
 
-def execute(spec_dict: dict[str, Any]) -> dict[str, Any]:
+def execute(spec_dict: dict[str, Any], checkpoint_root: Optional[str] = None,
+            checkpoint_every_s: Optional[float] = None) -> dict[str, Any]:
     """Runs one spec (as :meth:`RunSpec.to_dict`); returns ``{"path",
-    "status": "finished" | "failed", "files": {name: bytes}, "summary"}``."""
+    "status": "finished" | "failed", "files": {name: bytes}, "summary"}``.
+    ``checkpoint_root`` and ``checkpoint_every_s``: see the module docs."""
     for k, v in RUN_THREAD_ENV.items():
         os.environ.setdefault(k, v)
     spec = RunSpec.from_dict(spec_dict)
@@ -54,7 +64,9 @@ def execute(spec_dict: dict[str, Any]) -> dict[str, Any]:
     scratch = Path(tempfile.mkdtemp(prefix="spikemap-run-"))
     try:
         try:
-            result = _run(spec, scratch)
+            checkpoints = (None if checkpoint_root is None
+                           else Path(checkpoint_root) / spec.path)
+            result = _run(spec, scratch, checkpoints, checkpoint_every_s)
         except Exception as exc:  # recorded, so the sweep goes on
             error = {**meta, "status": "failed", "error": f"{type(exc).__name__}: {exc}",
                      "traceback": traceback.format_exc(),
@@ -73,7 +85,9 @@ def execute(spec_dict: dict[str, Any]) -> dict[str, Any]:
         shutil.rmtree(scratch, ignore_errors=True)
 
 
-def _run(spec: RunSpec, out: Path) -> dict[str, Any]:
+def _run(spec: RunSpec, out: Path, checkpoints: Optional[Path],
+         checkpoint_every_s: Optional[float]) -> dict[str, Any]:
+    from spikemap.checkpoints import CheckpointError, discard_checkpoint
     from spikemap.evaluation import evaluate, evaluate_random
 
     evaluations = []
@@ -85,7 +99,15 @@ def _run(spec: RunSpec, out: Path) -> dict[str, Any]:
         return {"train": None, "evaluations": evaluations}
     from spikemap.rl import train
 
-    summary = train(spec.train_config(out, spec.ogm_shape()))
+    config = spec.train_config(out, spec.ogm_shape())
+    discarded = None
+    try:
+        summary = train(config, checkpoint_dir=checkpoints, checkpoint_every_s=checkpoint_every_s)
+    except CheckpointError as exc:
+        assert checkpoints is not None
+        discarded = str(exc)
+        discard_checkpoint(checkpoints)
+        summary = train(config, checkpoint_dir=checkpoints, checkpoint_every_s=checkpoint_every_s)
     summary.pop("config", None)  # in config.json
     for i, track in enumerate(spec.eval_targets()):
         evaluations.append(evaluate(out, spec.eval_episodes, spec.eval_seed, track=track,
@@ -93,7 +115,8 @@ def _run(spec: RunSpec, out: Path) -> dict[str, Any]:
         if spec.eval_stochastic:
             evaluations.append(evaluate(out, spec.eval_episodes, spec.eval_seed, track=track,
                                         deterministic=False))
-    return {"train": summary, "evaluations": evaluations}
+    extra = {} if discarded is None else {"discarded_checkpoint": discarded}
+    return {"train": summary, "evaluations": evaluations, **extra}
 
 
 def _summary(result: dict[str, Any]) -> str:

@@ -7,6 +7,10 @@ Layout::
       <experiment>/<run name>/      a finished run: result.json and its files
       <experiment>/<run name>/      a failed run: error.json (and no result.json)
       .partial/                     runs being written (removed at the next start)
+      .checkpoints/<experiment>/<run name>/
+                                    training checkpoints of unfinished runs
+                                    (spikemap.checkpoints; removed once the
+                                    run is stored)
 
 A run's files are first written into ``.partial/`` and the folder is then
 renamed into place, so a run folder exists only once it is complete: a sweep
@@ -127,6 +131,15 @@ class RunStore:
             # kill leaves the run pending, which the next sweep reruns.
             shutil.rmtree(final)
         os.rename(partial, final)
+
+    def checkpoints_root(self) -> Path:
+        """Folder of the unfinished runs' training checkpoints."""
+        return self.root / ".checkpoints"
+
+    def drop_checkpoint(self, run: str) -> None:
+        """Removes run ``experiment/name``'s checkpoint folder (once the
+        run's results are stored)."""
+        shutil.rmtree(self.checkpoints_root() / run, ignore_errors=True)
 
     def finished(self) -> list[Path]:
         """Folders of the finished runs, sorted."""

@@ -2,7 +2,11 @@
 
 Finished runs are skipped; runs that never finished (the sweep was killed,
 the machine went down) run again; failed runs are kept with their error and
-skipped unless ``retry_failed``. A finished run whose recorded spec differs
+skipped unless ``retry_failed``. Runs save training checkpoints every
+``checkpoint_every_s`` seconds into the folder's ``.checkpoints/`` (see
+:mod:`spikemap.checkpoints`), so a run longer than the sweep's life goes on
+where it stopped in the next sweep instead of starting again; ``None``
+disables them. A finished run whose recorded spec differs
 from the protocol's (the protocol file changed) is an error rather than a
 silent mix of settings. One line is printed per finished run and an overall
 progress bar shows the runs done and the estimated time left.
@@ -25,6 +29,7 @@ from pathlib import Path
 from typing import Any, Callable, Optional, Union
 
 from spikemap import InvalidParameterError
+from spikemap.checkpoints import CHECKPOINT_EVERY_S, check_checkpoint_every
 from spikemap.experiments.protocol import Protocol, RunSpec
 from spikemap.experiments.store import RunStore, write_atomic
 
@@ -65,6 +70,7 @@ def sweep(
     retry_failed: bool = False,
     progress: bool = True,
     log: Callable[[str], None] = print,
+    checkpoint_every_s: Optional[float] = CHECKPOINT_EVERY_S,
 ) -> dict[str, Any]:
     """Runs the protocol's unfinished runs with ``executor`` (default: a
     :class:`~spikemap.experiments.executors.LocalExecutor`) into ``out``.
@@ -75,10 +81,12 @@ def sweep(
     Raises:
         spikemap.experiments.store.SweepLockedError: when another sweep is
             writing ``out``.
-        spikemap.InvalidParameterError: see :func:`plan`.
+        spikemap.InvalidParameterError: see :func:`plan`, and for a negative
+            or non-finite ``checkpoint_every_s``.
     """
     from spikemap.experiments.executors import LocalExecutor
 
+    check_checkpoint_every(checkpoint_every_s)
     store = RunStore(out)
     store.lock()
     try:
@@ -105,22 +113,31 @@ def sweep(
             f"{counts['skipped_failed']} failed and kept, {len(todo)} to run on "
             f"{executor.describe()}")
         if todo:
-            _run_all(store, executor, todo, counts, progress, log)
+            resumable = [r for r in todo if (store.checkpoints_root() / r.path).is_dir()]
+            if resumable and checkpoint_every_s is not None:
+                log(f"{len(resumable)} run(s) go on from their checkpoints")
+            _run_all(store, executor, todo, counts, progress, log, checkpoint_every_s)
         return counts
     finally:
         store.unlock()
 
 
 def _run_all(store: RunStore, executor: Any, todo: list[RunSpec], counts: dict[str, Any],
-             progress: bool, log: Callable[[str], None]) -> None:
+             progress: bool, log: Callable[[str], None],
+             checkpoint_every_s: Optional[float]) -> None:
     from tqdm import tqdm
 
     start = time.perf_counter()
     with tqdm(total=len(todo), desc="sweep", unit="run", disable=not progress,
               dynamic_ncols=True) as bar:
-        for k, outcome in enumerate(executor.run([r.to_dict() for r in todo]), start=1):
+        root = None if checkpoint_every_s is None else str(store.checkpoints_root())
+        outcomes = executor.run([r.to_dict() for r in todo], checkpoint_root=root,
+                                checkpoint_every_s=checkpoint_every_s)
+        for k, outcome in enumerate(outcomes, start=1):
             store.save(outcome["path"], outcome["files"])
             ok = outcome["status"] == "finished"
+            if ok:
+                store.drop_checkpoint(outcome["path"])
             counts["ran"] += 1
             counts["failed"] += not ok
             line = (f"[{k}/{len(todo)}] {'done' if ok else 'FAILED'} {outcome['path']}: "

@@ -1,0 +1,238 @@
+"""Training checkpoints: a PPO run killed at any moment goes on from its
+last checkpoint and ends exactly as the same run never stopped would.
+
+A checkpoint is taken between two PPO updates (at the start of a rollout,
+once at least ``every_s`` seconds have passed since the last one) and holds
+everything the rest of the run depends on:
+
+* the model with its optimizer state, the last observations and SB3's
+  counters (``model.save``),
+* the envs themselves, pickled mid-episode (each with its mapper, whose
+  state pickles through its state file, and its ``np_random``),
+* the VecMonitor's running episode returns and lengths and the monitor
+  rows written so far (rows written after the checkpoint are dropped on
+  resume, so each episode appears once), the reward normaliser's running
+  statistics when there is one,
+* the global random states PPO draws from (torch for actions, numpy for
+  the minibatch permutation, Python's ``random``),
+* the training stage (multi-map runs), the stage's timestep target and the
+  wall and CPU seconds spent so far.
+
+It is one file written atomically (:func:`spikemap.experiments.store.write_atomic`),
+so a kill while it is written leaves the previous checkpoint. Resuming needs
+the same configuration; a checkpoint of another configuration is refused.
+The file is a pickle (what can hold envs mid-episode): load only
+checkpoints your own runs wrote. TensorBoard logs of the part before a
+resume stay where that part wrote them (in a sweep, a scratch folder that
+is removed: a resumed run's ``tb/`` starts at its last resume).
+
+Example (a run stopped after its first update goes on from there):
+    >>> import tempfile
+    >>> from spikemap.rl import TrainConfig, train
+    >>> out, ckpt = tempfile.mkdtemp(), tempfile.mkdtemp()
+    >>> config = TrainConfig(mapper="none", steps=96, n_steps=32, out=out, progress_bar=False)
+    >>> _ = train(config, checkpoint_dir=ckpt, checkpoint_every_s=0.0)
+    >>> from spikemap.checkpoints import load_checkpoint
+    >>> load_checkpoint(ckpt, config).timesteps   # taken before the last update
+    64
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import math
+import pickle
+import random
+import time
+from pathlib import Path
+from typing import Any, Optional, Union
+
+from typing import TYPE_CHECKING
+
+from spikemap import InvalidInputError
+
+if TYPE_CHECKING:  # torch and stable-baselines3 load only when a run needs them
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecEnv
+
+#: File name of the checkpoint inside its folder.
+CHECKPOINT_FILE = "checkpoint.pkl"
+#: Default seconds between two checkpoints of a run (one is taken at the
+#: first rollout start after this much time).
+CHECKPOINT_EVERY_S = 600.0
+#: Layout version of the checkpoint file.
+FORMAT = 1
+
+
+def check_checkpoint_every(every_s: Optional[float]) -> None:
+    """Raises :class:`spikemap.InvalidParameterError` unless ``every_s`` is
+    None or a finite number of seconds >= 0."""
+    from spikemap import InvalidParameterError
+
+    if every_s is not None and not (math.isfinite(every_s) and every_s >= 0):
+        raise InvalidParameterError(f"checkpoint_every_s must be >= 0 seconds, got {every_s}")
+
+
+class CheckpointError(InvalidInputError):
+    """A checkpoint that can not resume this run (another configuration,
+    another layout version, or an unreadable file)."""
+
+
+@dataclasses.dataclass
+class Checkpoint:
+    """A loaded checkpoint (see the module docs)."""
+
+    config: dict[str, Any]
+    stage: int
+    stage_total_timesteps: int
+    timesteps: int
+    model_zip: bytes
+    envs: list[Any]
+    monitor_counts: dict[str, Any]
+    monitor_texts: dict[str, str]
+    normalizer: Optional[dict[str, Any]]
+    rng: dict[str, Any]
+    wall_s: float
+    cpu_s: float
+    earlier_ogm: list[dict[str, Any]]
+    resumes: list[int]
+
+    def restore_model(self, vec_env: VecEnv, tensorboard_log: str) -> PPO:
+        """The PPO model on ``vec_env`` (a VecMonitor over this checkpoint's
+        ``envs``) with every state restored, ready for ``learn(...,
+        reset_num_timesteps=False)``."""
+        import numpy as np
+        import torch
+        from stable_baselines3 import PPO
+        from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+        model = PPO.load(io.BytesIO(self.model_zip), env=vec_env, device="cpu",
+                         force_reset=False, tensorboard_log=tensorboard_log)
+        monitor = _find(vec_env, VecMonitor)
+        monitor.episode_returns = self.monitor_counts["episode_returns"].copy()
+        monitor.episode_lengths = self.monitor_counts["episode_lengths"].copy()
+        monitor.episode_count = self.monitor_counts["episode_count"]
+        monitor.t_start = time.time() - self.monitor_counts["elapsed_s"]
+        if self.normalizer is not None:
+            norm = _find(vec_env, VecNormalize)
+            norm.ret_rms = self.normalizer["ret_rms"]
+            norm.returns = self.normalizer["returns"].copy()
+        # PPO.load reseeds the global generators: the saved states go last.
+        torch.set_rng_state(self.rng["torch"])
+        np.random.set_state(self.rng["numpy"])
+        random.setstate(self.rng["python"])
+        return model
+
+
+def _find(vec_env: VecEnv, kind: type) -> Any:
+    v: Any = vec_env
+    while not isinstance(v, kind):
+        if not hasattr(v, "venv"):
+            raise TypeError(f"no {kind.__name__} in {type(vec_env).__name__}")
+        v = v.venv
+    return v
+
+
+def save_checkpoint(
+    folder: Union[str, Path], model: PPO, config: dict[str, Any], stage: int,
+    monitor_files: list[Path], wall_s: float, cpu_s: float,
+    earlier_ogm: list[dict[str, Any]], resumes: list[int],
+) -> None:
+    """Writes the run's checkpoint into ``folder`` (atomically).
+
+    ``monitor_files`` are the files of the stages up to ``stage``; their
+    current contents are kept so a resume rewrites them as they are now."""
+    import numpy as np
+    import torch
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
+
+    from spikemap.experiments.store import write_atomic
+
+    vec_env = model.get_env()
+    assert vec_env is not None
+    buf = io.BytesIO()
+    model.save(buf)
+    monitor = _find(vec_env, VecMonitor)
+    if monitor.results_writer is not None:
+        monitor.results_writer.file_handler.flush()
+    try:
+        norm = _find(vec_env, VecNormalize)
+        normalizer: Optional[dict[str, Any]] = {"ret_rms": norm.ret_rms,
+                                                "returns": norm.returns.copy()}
+    except TypeError:
+        normalizer = None
+    state = {
+        "format": FORMAT,
+        "config": config,
+        "stage": stage,
+        "stage_total_timesteps": int(model._total_timesteps),
+        "timesteps": int(model.num_timesteps),
+        "model_zip": buf.getvalue(),
+        "envs": _find(vec_env, DummyVecEnv).envs,
+        "monitor_counts": {
+            "episode_returns": monitor.episode_returns.copy(),
+            "episode_lengths": monitor.episode_lengths.copy(),
+            "episode_count": monitor.episode_count,
+            "elapsed_s": time.time() - monitor.t_start,
+        },
+        "monitor_texts": {m.name: m.read_text() for m in monitor_files if m.exists()},
+        "normalizer": normalizer,
+        "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
+                "python": random.getstate()},
+        "wall_s": wall_s,
+        "cpu_s": cpu_s,
+        "earlier_ogm": earlier_ogm,
+        "resumes": resumes,
+    }
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    write_atomic(folder / CHECKPOINT_FILE, pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL))
+
+
+def load_checkpoint(folder: Union[str, Path], config: dict[str, Any]) -> Optional[Checkpoint]:
+    """The checkpoint in ``folder`` for a run of ``config`` (a
+    :class:`~spikemap.rl.TrainConfig` or its ``asdict``), or None when there
+    is none.
+
+    Raises:
+        CheckpointError: when the file is unreadable, of another layout
+            version, or of another configuration (the output folder aside).
+    """
+    path = Path(folder) / CHECKPOINT_FILE
+    if not path.is_file():
+        return None
+    if dataclasses.is_dataclass(config):
+        config = dataclasses.asdict(config)  # type: ignore[arg-type]
+    try:
+        # The file is the run's own (written by save_checkpoint into a folder
+        # the sweep owns); pickle is what can hold envs mid-episode.
+        state = pickle.loads(path.read_bytes())
+    except Exception as exc:
+        raise CheckpointError(f"{path} is not a readable checkpoint: {exc}") from exc
+    if not isinstance(state, dict) or state.get("format") != FORMAT:
+        raise CheckpointError(f"{path} has layout {state.get('format') if isinstance(state, dict) else '?'}, "
+                              f"this spikemap reads {FORMAT}")
+    if _comparable(state["config"]) != _comparable(config):
+        raise CheckpointError(f"{path} is a checkpoint of another configuration; remove it "
+                              "to train this one from the start")
+    return Checkpoint(**{f.name: state[f.name] for f in dataclasses.fields(Checkpoint)})
+
+
+def discard_checkpoint(folder: Union[str, Path]) -> None:
+    """Removes the checkpoint in ``folder`` (and the folder when it is left
+    empty); nothing happens when there is none."""
+    folder = Path(folder)
+    (folder / CHECKPOINT_FILE).unlink(missing_ok=True)
+    try:
+        folder.rmdir()
+    except OSError:
+        pass  # absent, or holds other files
+
+
+def _comparable(config: dict[str, Any]) -> dict[str, Any]:
+    # The output folder and the progress bar change nothing in the result.
+    keep = {k: v for k, v in config.items() if k not in ("out", "progress_bar")}
+    if keep.get("ogm_shape") is not None:
+        keep["ogm_shape"] = tuple(keep["ogm_shape"])
+    return keep

@@ -1,0 +1,259 @@
+"""Training checkpoints: envs pickle mid-episode, a resumed run ends exactly
+as the same run never stopped (MarsExplorer with each mapper, vectorised,
+reward-normalised, the race car across a multi-map stage boundary), a run
+killed with SIGKILL goes on from its checkpoint, in `train` and in `sweep`,
+and checkpoints of another configuration are refused."""
+
+import json
+import pickle
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import spikemap
+from spikemap.checkpoints import CHECKPOINT_FILE, CheckpointError, load_checkpoint
+from spikemap.envs.mars import MarsExplorerEnv
+from spikemap.envs.racecar import RaceCarEnv
+from spikemap.rl import TrainConfig, monitor_files, train
+
+
+def episodes(run: Path, config: TrainConfig) -> list[list[str]]:
+    """(reward, length) of every monitored episode, all stages in order (the
+    time column differs between any two runs)."""
+    return [line.split(",")[:2] for m in monitor_files(config, run)
+            for line in m.read_text().splitlines()[2:]]
+
+
+def parameters(run: Path) -> dict:
+    from stable_baselines3 import PPO
+
+    return PPO.load(run / "model.zip", device="cpu").policy.state_dict()
+
+
+def same_parameters(a: dict, b: dict) -> bool:
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def stopped_and_resumed(tmp_path: Path, **kw) -> tuple[Path, Path, dict, TrainConfig]:
+    """A run trained in one go, and the same run resumed from the last
+    checkpoint of a run that saved one at every rollout."""
+    whole, saving, resumed, ckpt = (tmp_path / n for n in ("whole", "saving", "resumed", "ckpt"))
+    config = TrainConfig(out=str(whole), progress_bar=False, **kw)
+    train(config)
+    train(TrainConfig(out=str(saving), progress_bar=False, **kw), checkpoint_dir=ckpt,
+          checkpoint_every_s=0.0)
+    summary = train(TrainConfig(out=str(resumed), progress_bar=False, **kw), checkpoint_dir=ckpt)
+    return whole, resumed, summary, config
+
+
+# -- envs ------------------------------------------------------------------------------
+
+
+def play(env, actions) -> list:
+    out = []
+    for a in actions:
+        obs, reward, terminated, truncated, info = env.step(a)
+        out.append((np.asarray(obs["lidar"] if isinstance(obs, dict) else obs).tobytes(),
+                    reward, terminated, truncated))
+        if terminated or truncated:
+            break
+    return out
+
+
+def test_mars_explorer_pickles_mid_episode_and_goes_on_the_same() -> None:
+    env = MarsExplorerEnv(level=1)
+    env.reset(seed=3)
+    layout = np.zeros((20, 20), np.uint8)
+    layout[5:8, 3:9] = 1
+    env.reset(options={"layout": layout})
+    assert len(play(env, [0, 2, 0, 2, 0])) == 5
+    copy = pickle.loads(pickle.dumps(env))
+    assert copy._core.steps == env._core.steps and copy._core.coverage == env._core.coverage
+    actions = [0, 2, 2, 0, 1, 2, 0, 0, 2, 3] * 4
+    assert play(copy, actions) == play(env, actions)
+    # The next layout comes from the same np_random.
+    assert np.array_equal(copy.reset()[0], env.reset()[0])
+
+
+def test_race_car_pickles_mid_episode_and_goes_on_the_same() -> None:
+    env = RaceCarEnv(None, lidar_noise=0.02, pose_noise_std=0.05)
+    env.reset(seed=5)
+    play(env, [np.array([0.1, 0.8], np.float32)] * 30)
+    copy = pickle.loads(pickle.dumps(env))
+    actions = [np.array([np.sin(k / 5), 0.6], np.float32) for k in range(60)]
+    a, b = play(copy, actions), play(env, actions)
+    assert a == b and len(a) == 60
+    assert copy._sim.info()["progress_m"] == env._sim.info()["progress_m"]
+
+
+def test_a_mars_state_no_episode_can_reach_is_refused() -> None:
+    env = MarsExplorerEnv(level=1)
+    env.reset(seed=0)
+    core = env._core
+    obstacles, explored = core.obstacles(), core.explored_map()
+    before = core.observation()
+    odd = explored.copy()
+    odd[0, 0] = 0.5
+    with pytest.raises(spikemap.InvalidParameterError):
+        core.restore_episode(obstacles, odd, core.agent_cell(), 0, False)
+    with pytest.raises(spikemap.InvalidParameterError):
+        core.restore_episode(obstacles, explored, core.agent_cell(), -1, False)
+    with pytest.raises(spikemap.ShapeError):
+        core.restore_episode(obstacles[:-1], explored, core.agent_cell(), 0, False)
+    assert np.array_equal(core.observation(), before)
+
+
+def test_a_race_car_state_with_a_bad_value_is_refused() -> None:
+    env = RaceCarEnv(None)
+    env.reset(seed=0)
+    state = list(env._sim.episode_state())
+    before = env._sim.pose()
+    bad_rng = [(0, 0, 0, 0), state[1], *state[2:]]
+    bad_steps = [*state[:3], -4, *state[4:]]
+    for bad in (bad_rng, bad_steps):
+        with pytest.raises(spikemap.InvalidParameterError):
+            env._sim.restore_episode(*bad)
+    assert env._sim.pose() == before
+
+
+# -- training ---------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mapper", ["none", "vsa", "bhm"])
+def test_a_resumed_run_ends_as_the_run_never_stopped(tmp_path, mapper) -> None:
+    whole, resumed, summary, config = stopped_and_resumed(
+        tmp_path, mapper=mapper, steps=320, n_steps=64, n_epochs=2,
+        env_kwargs={"max_steps": 50})
+    assert summary["resumed_at_timesteps"] == [256] and summary["timesteps"] == 320
+    first = episodes(whole, config)
+    assert len(first) > 3 and episodes(resumed, config) == first
+    assert same_parameters(parameters(whole), parameters(resumed))
+
+
+@pytest.mark.slow
+def test_a_vectorised_reward_normalised_run_resumes_exactly(tmp_path) -> None:
+    whole, resumed, summary, config = stopped_and_resumed(
+        tmp_path, mapper="none", steps=256, n_steps=32, n_envs=2, n_epochs=1,
+        normalize_reward=True, env_kwargs={"max_steps": 30})
+    assert summary["resumed_at_timesteps"] == [192]
+    assert episodes(resumed, config) == episodes(whole, config)
+    assert same_parameters(parameters(whole), parameters(resumed))
+
+
+@pytest.mark.slow
+def test_a_multi_map_race_car_run_resumes_in_its_second_stage(tmp_path) -> None:
+    whole, resumed, summary, config = stopped_and_resumed(
+        tmp_path, env="racecar", level=None, mapper="none", track="procedural,procedural",
+        steps=128, n_steps=64, n_epochs=1)
+    # The last checkpoint is in the second track's stage; the first stage's
+    # monitor file comes back from it.
+    assert summary["resumed_at_timesteps"] == [192] and summary["timesteps"] == 256
+    assert [m.name for m in monitor_files(config, resumed)] == [
+        "0-procedural.monitor.csv", "1-procedural.monitor.csv"]
+    assert all(m.exists() for m in monitor_files(config, resumed))
+    assert episodes(resumed, config) == episodes(whole, config)
+    assert same_parameters(parameters(whole), parameters(resumed))
+
+
+def test_a_checkpoint_of_another_configuration_is_refused(tmp_path) -> None:
+    ckpt = tmp_path / "ckpt"
+    config = TrainConfig(mapper="none", steps=96, n_steps=32, n_epochs=1, out=str(tmp_path / "a"),
+                         progress_bar=False)
+    train(config, checkpoint_dir=ckpt, checkpoint_every_s=0.0)
+    assert load_checkpoint(ckpt, config).timesteps == 64
+    other = TrainConfig(mapper="none", steps=96, n_steps=32, n_epochs=1, lr=1e-4,
+                        out=str(tmp_path / "b"), progress_bar=False)
+    with pytest.raises(CheckpointError, match="another configuration"):
+        train(other, checkpoint_dir=ckpt)
+    assert not (tmp_path / "b").exists()
+    (ckpt / CHECKPOINT_FILE).write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+        load_checkpoint(ckpt, config)
+    assert issubclass(CheckpointError, ValueError)
+
+
+@pytest.mark.parametrize("every", [-1.0, float("nan"), float("inf")])
+def test_bad_checkpoint_intervals_are_refused_before_anything_is_written(tmp_path, every) -> None:
+    config = TrainConfig(mapper="none", steps=64, n_steps=32, out=str(tmp_path / "run"),
+                         progress_bar=False)
+    with pytest.raises(spikemap.InvalidParameterError, match="checkpoint_every_s"):
+        train(config, checkpoint_dir=tmp_path / "ckpt", checkpoint_every_s=every)
+    assert not (tmp_path / "run").exists() and not (tmp_path / "ckpt").exists()
+
+
+# -- killed processes --------------------------------------------------------------------------
+
+
+def wait_for(path: Path, proc: subprocess.Popen, timeout_s: float = 300) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not path.exists() and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    assert path.exists(), "no checkpoint appeared"
+
+
+TRAIN_ARGS = ["--mapper", "vsa", "--steps", "384", "--n-steps", "64", "--n-epochs", "1",
+              "--no-progress"]
+
+
+@pytest.mark.slow
+def test_cli_train_killed_goes_on_from_its_checkpoint(tmp_path) -> None:
+    ckpt = tmp_path / "ckpt"
+    cmd = [sys.executable, "-m", "spikemap", "train", *TRAIN_ARGS, "--checkpoint-dir", str(ckpt),
+           "--checkpoint-every", "0"]
+    proc = subprocess.Popen([*cmd, "--out", str(tmp_path / "killed")],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    wait_for(ckpt / CHECKPOINT_FILE, proc)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    subprocess.run([*cmd, "--out", str(tmp_path / "resumed")], check=True,
+                   stdout=subprocess.DEVNULL)
+    subprocess.run([sys.executable, "-m", "spikemap", "train", *TRAIN_ARGS,
+                    "--out", str(tmp_path / "whole")], check=True, stdout=subprocess.DEVNULL)
+    summary = json.loads((tmp_path / "resumed" / "config.json").read_text())
+    assert summary["resumed_at_timesteps"] and summary["timesteps"] == 384
+    config = TrainConfig(mapper="vsa")
+    assert episodes(tmp_path / "resumed", config) == episodes(tmp_path / "whole", config)
+    assert same_parameters(parameters(tmp_path / "whole"), parameters(tmp_path / "resumed"))
+
+
+@pytest.mark.slow
+def test_a_killed_sweep_goes_on_from_the_checkpoint_and_then_drops_it(tmp_path) -> None:
+    from test_experiments import tiny, write_protocol
+
+    from spikemap.experiments.executors import LocalExecutor
+    from spikemap.experiments.protocol import load_protocol
+    from spikemap.experiments.sweep import sweep
+
+    data = tiny()
+    data["experiment"][0]["steps"] = 384
+    proto = write_protocol(tmp_path / "p.toml", data)
+    out, whole = tmp_path / "runs", tmp_path / "whole"
+    proc = subprocess.Popen([sys.executable, "-m", "spikemap", "sweep", str(proto), "--out",
+                             str(out), "--jobs", "1", "--no-progress", "--checkpoint-every", "0"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    run = load_protocol(proto).runs()[0].path
+    wait_for(out / ".checkpoints" / run / CHECKPOINT_FILE, proc)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (out / run / "result.json").exists()
+    log: list[str] = []
+    counts = sweep(load_protocol(proto), out, LocalExecutor(jobs=1), progress=False,
+                   log=log.append, checkpoint_every_s=0.0)
+    assert counts["ran"] == 1 and any("from their checkpoints" in line for line in log)
+    assert not (out / ".checkpoints" / run).exists()
+    sweep(load_protocol(proto), whole, LocalExecutor(jobs=1), progress=False,
+          log=lambda _: None, checkpoint_every_s=None)
+    resumed = json.loads((out / run / "result.json").read_text())
+    assert resumed["train"]["resumed_at_timesteps"]
+    once = json.loads((whole / run / "result.json").read_text())
+    assert once["train"]["resumed_at_timesteps"] == []
+    config = TrainConfig()
+    assert episodes(out / run, config) == episodes(whole / run, config)
+    assert resumed["evaluations"][0]["rewards"] == once["evaluations"][0]["rewards"]
