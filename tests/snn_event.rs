@@ -1,12 +1,14 @@
-//! The event-driven mode against the clock mode: random networks of every
+//! The event-driven mode against the clock mode, and the clock mode's
+//! delay-sorted delivery against its ring: random networks of every
 //! event-driven model, with delays, graded spikes, jitter and drop-out,
-//! give the same spikes in both.
+//! give the same spikes in all of them.
 
 use spikemap::rng::Rng;
 use spikemap::snn::{
-    Connectivity, CubaLif, Delays, Demodulator, FractionalBinder, LifParams, Mode, Network,
-    NetworkBuilder, Noise, PeriodicSource, PhaseDiff, PhaseMult, PhaseSum, PopId, Quadrature,
-    RateReadout, Resonator, ResonatorParams, SpikeInput, SpikeRecId, SpikeTimesSource, Weights,
+    Connectivity, CubaLif, Delays, Delivery, Demodulator, FractionalBinder, LifParams, Mode,
+    Network, NetworkBuilder, Noise, PeriodicSource, PhaseDiff, PhaseMult, PhaseSum, PopId,
+    Quadrature, RateReadout, Resonator, ResonatorParams, SpikeInput, SpikeRecId, SpikeTimesSource,
+    Weights,
 };
 
 const P: u64 = 16;
@@ -23,10 +25,15 @@ struct Built {
 
 /// A random network; the same `seed` gives the same network in either mode.
 fn random_network(seed: u64, mode: Mode) -> Built {
+    random_network_delivered(seed, mode, Delivery::Auto)
+}
+
+/// [`random_network`] with the clock mode's delivery set.
+fn random_network_delivered(seed: u64, mode: Mode, delivery: Delivery) -> Built {
     let mut rng = Rng::new(seed);
     let period = P as f64 * DT;
     let mut b = NetworkBuilder::new(DT).unwrap();
-    b.seed(seed).mode(mode);
+    b.seed(seed).mode(mode).delivery(delivery);
     let mut pops: Vec<(PopId, usize, &'static str)> = Vec::new();
     let mut inexact = Vec::new();
     let n_pops = 3 + rng.below(5) as usize;
@@ -277,6 +284,72 @@ fn event_mode_gives_the_clock_modes_spikes_on_random_networks() {
     // The networks are not silent, LIF populations included.
     assert!(total_spikes > 3000, "{total_spikes}");
     assert!(lif_spikes > 200, "{lif_spikes}");
+}
+
+#[test]
+fn delay_sorted_delivery_gives_the_rings_spikes_bit_for_bit() {
+    let mut total_spikes = 0;
+    for seed in 0..300 {
+        let mut ring = random_network_delivered(seed, Mode::Clock, Delivery::Ring);
+        let mut sorted = random_network_delivered(seed, Mode::Clock, Delivery::Sorted);
+        for steps in [97, 143] {
+            ring.net.run(steps);
+            sorted.net.run(steps);
+        }
+        for (k, (&a, &b)) in ring.recs.iter().zip(&sorted.recs).enumerate() {
+            let (a, b) = (ring.net.spikes(a), sorted.net.spikes(b));
+            assert_eq!(a.ids, b.ids, "seed {seed} population {k}: ids");
+            assert_eq!(a.steps, b.steps, "seed {seed} population {k}: steps");
+            let bits = |p: &[f64]| p.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(
+                bits(&a.payloads),
+                bits(&b.payloads),
+                "seed {seed} population {k}"
+            );
+            total_spikes += a.len();
+        }
+        let (sr, ss) = (ring.net.stats(), sorted.net.stats());
+        assert_eq!(
+            (sr.spikes(), sr.events(), sr.updates()),
+            (ss.spikes(), ss.events(), ss.updates()),
+            "seed {seed}"
+        );
+    }
+    assert!(total_spikes > 3000, "{total_spikes}");
+}
+
+#[test]
+fn auto_delivery_sorts_only_rings_beyond_the_caches() {
+    use spikemap::snn::SORTED_MIN_RING_BYTES;
+    let build = |n: usize, delivery: Delivery| {
+        let mut b = NetworkBuilder::new(0.1).unwrap();
+        b.delivery(delivery);
+        let src = b.add_population("src", 4, SpikeInput).unwrap();
+        let res = Resonator::new(ResonatorParams {
+            freq_hz: 10.0,
+            tau_ms: f64::INFINITY,
+            v_th: 1.0,
+        });
+        let dst = b.add_population("res", n, res).unwrap();
+        b.connect(
+            src,
+            dst,
+            "re",
+            Connectivity::Dense,
+            Weights::Uniform(0.1),
+            Delays::Uniform(1000),
+        )
+        .unwrap();
+        b.build().unwrap().memory_bytes()
+    };
+    // Two channels x 1001 slots x 8 bytes per neuron.
+    let big = SORTED_MIN_RING_BYTES / (2 * 1001 * 8) + 1;
+    // Beyond the threshold the ring shrinks to the due row.
+    assert!(build(big, Delivery::Auto) < build(big, Delivery::Ring) / 100);
+    assert_eq!(build(big, Delivery::Auto), build(big, Delivery::Sorted));
+    assert_eq!(build(64, Delivery::Auto), build(64, Delivery::Ring));
+    assert!(Delivery::from_name("sorted").unwrap() == Delivery::Sorted);
+    assert!(Delivery::from_name("fast").is_err());
 }
 
 /// LIF neurons with rests below, just below and above threshold, kicked

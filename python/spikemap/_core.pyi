@@ -368,6 +368,7 @@ class Network:
         max_delay_steps: int = 65535,
         parallel_min_neurons: int = 8192,
         mode: str = "auto",
+        delivery: str = "auto",
     ) -> Self: ...
     def add_lif(
         self,

@@ -8,7 +8,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use spikemap::snn::{
-    Connectivity, CubaLif, Delays, Demodulator, FractionalBinder, LifParams, Mode,
+    Connectivity, CubaLif, Delays, Delivery, Demodulator, FractionalBinder, LifParams, Mode,
     Network as RsNetwork, NetworkBuilder, NeuronModel, Noise, PeriodicSource, PhaseDiff, PhaseMult,
     PhaseSum, PoissonSource, PopId, ProjId, Quadrature, RateReadout, Relay, Resonator,
     ResonatorParams, SpikeInput, SpikeRecId, SpikeTimesSource, StateRecId, Weights,
@@ -204,9 +204,14 @@ impl PyNetwork {
     /// only when an input reaches it or its predicted spike is due; every
     /// model must support it; all but Poisson sources do) or `"auto"` (event
     /// when every model can, none is LIF and no projection is dense):
-    /// the same spikes either way.
+    /// the same spikes either way. `delivery` is how the clock mode brings
+    /// delayed inputs to a population: `"ring"` (an accumulation ring of
+    /// `delay + 1` slots), `"sorted"` (delay-sorted rows, for rings far
+    /// larger than the caches) or `"auto"` (sorted for rings of at least 16
+    /// MiB): bitwise the same results.
     #[new]
-    #[pyo3(signature = (dt_ms=0.1, seed=0, threads=1, max_delay_steps=65535, parallel_min_neurons=8192, mode="auto"))]
+    #[pyo3(signature = (dt_ms=0.1, seed=0, threads=1, max_delay_steps=65535, parallel_min_neurons=8192, mode="auto", delivery="auto"))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         dt_ms: f64,
         seed: u64,
@@ -214,9 +219,12 @@ impl PyNetwork {
         max_delay_steps: u64,
         parallel_min_neurons: usize,
         mode: &str,
+        delivery: &str,
     ) -> PyResult<Self> {
         let mut b = NetworkBuilder::new(dt_ms).map_err(to_py)?;
-        b.seed(seed).mode(Mode::from_name(mode).map_err(to_py)?);
+        b.seed(seed)
+            .mode(Mode::from_name(mode).map_err(to_py)?)
+            .delivery(Delivery::from_name(delivery).map_err(to_py)?);
         b.threads(threads).map_err(to_py)?;
         b.max_delay_steps(max_delay_steps).map_err(to_py)?;
         b.parallel_min_neurons(parallel_min_neurons);

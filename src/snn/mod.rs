@@ -30,6 +30,11 @@
 //!    delivery at the start of step `n + 1` except the rounding order:
 //!    each synapse's value is added on its own, as Brian2 does, instead of
 //!    being summed in the ring first.
+//!    A population whose ring outgrows the caches receives its delayed
+//!    inputs by delay-sorted delivery instead ([`sorted`], chosen by
+//!    [`NetworkBuilder::delivery`]): its spikes wait as cursors into
+//!    delay-sorted rows and add into the due row at the start of step
+//!    `n + d`, the same values in the same order as through the ring.
 //!
 //! A delay of 1 step is Brian2's `delay = 0 ms` (the spike acts on the
 //! next update); Brian2's delay `k dt` is `d = k + 1` here.
@@ -99,6 +104,7 @@ mod noise;
 mod population;
 mod projection;
 mod recorder;
+pub mod sorted;
 
 pub use network::{
     Mode, Network, NetworkBuilder, NetworkStats, PopId, PopulationInfo, PopulationStats, ProjId,
@@ -108,6 +114,7 @@ pub use network::{
 pub use noise::{quantize_significant, Noise};
 pub use projection::{Connectivity, Delays, Weights};
 pub use recorder::{SpikeRecord, StateRecord};
+pub use sorted::{Delivery, SORTED_MIN_RING_BYTES};
 pub use spikemap_neurons::phase::{
     phase_to_delay, phase_to_position, position_to_phase, signed_position,
 };

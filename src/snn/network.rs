@@ -9,6 +9,7 @@ use super::noise::{quantize_significant, Noise};
 use super::population::{PopMeta, Population, PopulationDyn};
 use super::projection::{Connectivity, Delays, Layout, Projection, Weights};
 use super::recorder::{SpikeRecord, SpikeRecorder, StateRecord, StateRecorder};
+use super::sorted::{Delivery, SortedQueue, SortedRows, SORTED_MIN_RING_BYTES};
 use crate::error::{require_positive, require_probability, Error, Result};
 use crate::rng::Rng;
 
@@ -189,6 +190,7 @@ pub struct NetworkBuilder {
     max_delay_steps: u64,
     parallel_min_neurons: usize,
     direct_delivery: bool,
+    delivery: Delivery,
     mode: Mode,
     pops: Vec<Box<dyn PopulationDyn>>,
     projections: Vec<Projection>,
@@ -217,6 +219,7 @@ impl NetworkBuilder {
             max_delay_steps: u16::MAX as u64,
             parallel_min_neurons: 8192,
             direct_delivery: true,
+            delivery: Delivery::Auto,
             mode: Mode::Auto,
             pops: Vec::new(),
             projections: Vec::new(),
@@ -267,6 +270,15 @@ impl NetworkBuilder {
     /// through the ring (the plain path, for comparisons).
     pub fn direct_delivery(&mut self, on: bool) -> &mut Self {
         self.direct_delivery = on;
+        self
+    }
+
+    /// How the clock mode delivers delayed inputs (default
+    /// [`Delivery::Auto`]: delay-sorted where a population's ring outgrows
+    /// the caches; see [`crate::snn::sorted`]). Results do not depend on
+    /// it.
+    pub fn delivery(&mut self, delivery: Delivery) -> &mut Self {
+        self.delivery = delivery;
         self
     }
 
@@ -539,6 +551,8 @@ impl NetworkBuilder {
         }
         let mut clock = Vec::new();
         let mut event = Vec::new();
+        let mut sorted_queues: Vec<Option<SortedQueue>> = Vec::new();
+        let mut sorted_tables: Vec<Option<SortedRows>> = Vec::new();
         let mut sched = Scheduler::new(2 * slots);
         if mode == Mode::Event {
             for (k, p) in self.pops.into_iter().enumerate() {
@@ -548,10 +562,42 @@ impl NetworkBuilder {
                 event.push(e);
             }
         } else {
-            for mut p in self.pops {
-                p.alloc_rings(slots);
+            // Delay-sorted rows of the projections into each population
+            // that would use them (all or none of a population's inputs).
+            let mut sorted_rows: Vec<Option<SortedRows>> = vec![None; self.projections.len()];
+            for (k, mut p) in self.pops.into_iter().enumerate() {
+                let ring_bytes = slots * p.channels().len() * p.len() * 8;
+                let incoming: Vec<usize> = (0..self.projections.len())
+                    .filter(|&q| self.projections[q].post == k)
+                    .collect();
+                let wanted = !incoming.is_empty()
+                    && !p.per_event()
+                    && !p.channels().is_empty()
+                    && match self.delivery {
+                        Delivery::Ring => false,
+                        Delivery::Sorted => true,
+                        Delivery::Auto => ring_bytes >= SORTED_MIN_RING_BYTES,
+                    };
+                let tables: Option<Vec<SortedRows>> = if wanted {
+                    incoming
+                        .iter()
+                        .map(|&q| self.projections[q].sorted_rows())
+                        .collect()
+                } else {
+                    None
+                };
+                let sorted = tables.is_some();
+                if let Some(tables) = tables {
+                    for (&q, t) in incoming.iter().zip(tables) {
+                        sorted_rows[q] = Some(t);
+                    }
+                }
+                // A sorted target only ever fills the row that is due.
+                p.alloc_rings(if sorted { 1 } else { slots });
+                sorted_queues.push(sorted.then(|| SortedQueue::new(slots)));
                 clock.push(p);
             }
+            sorted_tables = sorted_rows;
         }
         Ok(Network {
             dt_ms: self.dt_ms,
@@ -568,6 +614,8 @@ impl NetworkBuilder {
             slot_busy: vec![false; if mode == Mode::Event { slots } else { 0 }],
             due: Vec::new(),
             projections: self.projections,
+            sorted_rows: sorted_tables,
+            sorted_queues,
             outgoing,
             noise: self.noise,
             noise_rngs,
@@ -654,6 +702,12 @@ pub struct Network {
     slot_busy: Vec<bool>,
     due: Vec<(u32, u32)>,
     projections: Vec<Projection>,
+    /// Per projection: its delay-sorted rows when its target uses
+    /// delay-sorted delivery.
+    sorted_rows: Vec<Option<SortedRows>>,
+    /// Per population (clock mode): its pending spikes when it uses
+    /// delay-sorted delivery (its ring is then one row).
+    sorted_queues: Vec<Option<SortedQueue>>,
     outgoing: Vec<Vec<usize>>,
     noise: Vec<Noise>,
     noise_rngs: Vec<Rng>,
@@ -754,6 +808,18 @@ impl Network {
                 .projections
                 .iter()
                 .map(|p| p.memory_bytes())
+                .sum::<usize>()
+            + self
+                .sorted_rows
+                .iter()
+                .flatten()
+                .map(|r| r.memory_bytes())
+                .sum::<usize>()
+            + self
+                .sorted_queues
+                .iter()
+                .flatten()
+                .map(|q| q.memory_bytes())
                 .sum::<usize>()
     }
 
@@ -1014,6 +1080,12 @@ impl Network {
                 Some(_) if p.len() >= self.parallel_min_neurons => 2 * self.threads,
                 _ => 1,
             };
+            let mut slot = slot;
+            if let Some(queue) = &mut self.sorted_queues[k] {
+                let (row, dirty) = p.acc_ring();
+                dirty[0] |= queue.deliver(n, row);
+                slot = 0;
+            }
             p.step(&ctx, slot, self.pool.as_ref(), chunks, spikes);
             self.stats.populations[k].updates += p.len() as u64;
         }
@@ -1040,6 +1112,11 @@ impl Network {
                         proj.emit_direct(&self.jittered, target.column_mut(col));
                         continue;
                     }
+                }
+                if let Some(queue) = &mut self.sorted_queues[proj.post] {
+                    let rows = self.sorted_rows[k].as_ref().expect("built with the queue");
+                    queue.push(n, rows, &self.jittered);
+                    continue;
                 }
                 let channels = target.channels().len();
                 let n_post = target.len();

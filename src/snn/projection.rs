@@ -13,6 +13,7 @@
 //! uniform weight takes 32 MiB (2 bytes a synapse); per-synapse weights add
 //! 8 bytes a synapse.
 
+use super::sorted::{SortedRows, SortedWeights};
 use crate::error::{Error, Result};
 use crate::rng::Rng;
 
@@ -422,6 +423,45 @@ impl Projection {
         }
     }
 
+    /// The synapses sorted by delay within each source's row (stable), for
+    /// delay-sorted delivery ([`super::sorted`]); `None` when a source
+    /// reaches one target through two synapses (their order would change).
+    pub(crate) fn sorted_rows(&self) -> Option<SortedRows> {
+        let mut row_start = Vec::with_capacity(self.n_pre + 1);
+        let total = self.synapse_count();
+        let mut cells = Vec::with_capacity(total);
+        let mut delays = Vec::with_capacity(total);
+        let per_synapse = matches!(self.weights, StoredWeights::PerSynapse(_));
+        let mut weights = Vec::with_capacity(if per_synapse { total } else { 0 });
+        let mut row: Vec<(u16, u32, usize)> = Vec::new();
+        let offset = self.channel * self.n_post;
+        for i in 0..self.n_pre {
+            row_start.push(cells.len());
+            row.clear();
+            self.for_row(i, |j, k| {
+                row.push((self.delays.get(k), (offset + j) as u32, k))
+            });
+            row.sort_by_key(|&(d, _, _)| d); // stable: row order within a delay
+            for &(d, cell, k) in &row {
+                cells.push(cell);
+                delays.push(d);
+                if per_synapse {
+                    weights.push(self.weights.get(k));
+                }
+            }
+        }
+        row_start.push(cells.len());
+        Some(SortedRows {
+            row_start,
+            cells,
+            delays,
+            weights: match self.weights {
+                StoredWeights::Uniform(w) => SortedWeights::Uniform(w),
+                StoredWeights::PerSynapse(_) => SortedWeights::PerSynapse(weights),
+            },
+        })
+    }
+
     /// Number of synapses leaving source `i`.
     pub(crate) fn row_len(&self, i: usize) -> usize {
         match &self.layout {
@@ -594,6 +634,6 @@ impl Projection {
 }
 
 #[inline(always)]
-fn effective_delay(d: u16, shift: i32) -> u64 {
+pub(crate) fn effective_delay(d: u16, shift: i32) -> u64 {
     (d as i64 + shift as i64).max(1) as u64
 }

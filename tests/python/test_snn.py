@@ -213,10 +213,10 @@ def test_connect_blocks_is_block_diagonal() -> None:
     assert net.synapse_count == 4
 
 
-def phase_network(mode: str, noise: bool) -> tuple[Network, dict[str, int]]:
+def phase_network(mode: str, noise: bool, delivery: str = "auto") -> tuple[Network, dict[str, int]]:
     P = 64
     rng = np.random.default_rng(2)
-    net = Network(dt_ms=0.1, seed=9, mode=mode)
+    net = Network(dt_ms=0.1, seed=9, mode=mode, delivery=delivery)
     a = net.add_periodic("a", rng.random(6), period_ms=P * 0.1)
     b = net.add_periodic("b", rng.random(6), period_ms=P * 0.1)
     bind = net.add_phase_sum("bind", 6, period_ms=P * 0.1)
@@ -251,6 +251,24 @@ def test_clock_and_event_modes_give_the_same_spikes(noise: bool) -> None:
     assert sum(p["updates"] for p in se["populations"]) < sum(p["updates"] for p in sc["populations"])
     with pytest.raises(spikemap.InvalidParameterError):
         Network(mode="lazy")
+
+
+@pytest.mark.parametrize("noise", [False, True])
+def test_delay_sorted_delivery_gives_the_rings_results_bit_for_bit(noise: bool) -> None:
+    ring, recs = phase_network("clock", noise, delivery="ring")
+    fast, _ = phase_network("clock", noise, delivery="sorted")
+    for name, rec in recs.items():
+        for x, y in zip(ring.spikes(rec), fast.spikes(rec)):
+            assert x.tobytes() == y.tobytes(), name
+    res = 3  # the resonators: a, b, bind come first
+    for var in ("re", "im"):
+        assert ring.get_state(res, var).tobytes() == fast.get_state(res, var).tobytes()
+    assert len(ring.spikes(recs["res"])[0]) > 0
+    assert ring.stats()["populations"] == fast.stats()["populations"]
+    # It took the other path: the delayed targets keep one ring row.
+    assert fast.memory_bytes != ring.memory_bytes
+    with pytest.raises(spikemap.InvalidParameterError, match="delivery"):
+        Network(delivery="fast")
 
 
 def test_stats_count_spikes_events_and_drops() -> None:
