@@ -258,6 +258,55 @@ impl NeuronModel for Resonator {
         None
     }
 
+    /// Column loop: the same arithmetic as [`receive`](NeuronModel::receive)
+    /// then [`step`](NeuronModel::step) per neuron (an input is added only
+    /// where it is nonzero, as the engine delivers it; no fused
+    /// multiply-add), over the columns directly instead of through a
+    /// gathered state.
+    fn step_columns(
+        &self,
+        cols: &mut [&mut [f64]],
+        inputs: &mut [&mut [f64]],
+        _uniforms: &[f64],
+        first: usize,
+        len: usize,
+        _ctx: &StepCtx,
+        spikes: &mut Vec<(u32, f64)>,
+    ) {
+        let [re, im, gate] = cols else {
+            unreachable!("Resonator has three state columns")
+        };
+        let (re, im, gate) = (&mut re[..len], &mut im[..len], &gate[..len]);
+        if let [in_re, in_im] = inputs {
+            for ((r, i), (&x, &y)) in re
+                .iter_mut()
+                .zip(im.iter_mut())
+                .zip(in_re[..len].iter().zip(&in_im[..len]))
+            {
+                if x != 0.0 {
+                    *r += x;
+                }
+                if y != 0.0 {
+                    *i += y;
+                }
+            }
+        }
+        let (c, s) = (self.rot_re, self.rot_im);
+        for j in 0..len {
+            let (r, i) = (re[j], im[j]);
+            let nr = r * c - i * s;
+            let ni = r * s + i * c;
+            re[j] = nr;
+            im[j] = ni;
+            if i < 0.0 && ni >= 0.0 && nr > 0.0 && gate[j] > 0.0 {
+                let amp = nr.hypot(ni);
+                if amp > self.params.v_th {
+                    spikes.push(((first + j) as u32, amp));
+                }
+            }
+        }
+    }
+
     fn advance(&self, s: &mut ResonatorState, _index: usize, from: u64, to: u64) {
         *s = self.rotated(s, to.saturating_sub(from));
     }
@@ -316,6 +365,78 @@ impl NeuronModel for Resonator {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_column_loop_is_bitwise_the_per_neuron_step() {
+        let mut model = Resonator::new(ResonatorParams {
+            freq_hz: 37.0,
+            tau_ms: 40.0,
+            v_th: 0.3,
+        });
+        model.prepare(0.1).unwrap();
+        let ctx = StepCtx {
+            step: 5,
+            dt_ms: 0.1,
+        };
+        // A small deterministic generator: values of both signs, exact
+        // zeros and negative zeros among states and inputs.
+        let mut x = 0x2545_f491_u64;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            match x % 7 {
+                0 => 0.0,
+                1 => -0.0,
+                _ => (x % 2001) as f64 / 1000.0 - 1.0,
+            }
+        };
+        let n = 500;
+        let mut start: Vec<Vec<f64>> = (0..3).map(|_| (0..n).map(|_| next()).collect()).collect();
+        let inputs: Vec<Vec<f64>> = (0..2).map(|_| (0..n).map(|_| next()).collect()).collect();
+        // Every fifth neuron just below the crossing that fires.
+        for j in (0..n).step_by(5) {
+            (start[0][j], start[1][j], start[2][j]) = (0.8, -0.004, 1.0);
+        }
+        for with_inputs in [true, false] {
+            let mut cols = start.clone();
+            let mut expected = Vec::new();
+            let mut want_cols = start.clone();
+            for j in 0..n {
+                let mut st = ResonatorState {
+                    re: want_cols[0][j],
+                    im: want_cols[1][j],
+                    gate: want_cols[2][j],
+                };
+                if with_inputs {
+                    for (c, input) in inputs.iter().enumerate() {
+                        if input[j] != 0.0 {
+                            model.receive(&mut st, j, c, input[j], &ctx);
+                        }
+                    }
+                }
+                if let Some(p) = model.step(&mut st, j, 0.0, &ctx) {
+                    expected.push(((10 + j) as u32, p));
+                }
+                want_cols[0][j] = st.re;
+                want_cols[1][j] = st.im;
+            }
+            let mut got = Vec::new();
+            let mut ins = inputs.clone();
+            let mut refs: Vec<&mut [f64]> = cols.iter_mut().map(|c| c.as_mut_slice()).collect();
+            let mut in_refs: Vec<&mut [f64]> = if with_inputs {
+                ins.iter_mut().map(|c| c.as_mut_slice()).collect()
+            } else {
+                Vec::new()
+            };
+            model.step_columns(&mut refs, &mut in_refs, &[], 10, n, &ctx, &mut got);
+            let bits =
+                |v: &Vec<Vec<f64>>| v.iter().flatten().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&cols), bits(&want_cols));
+            assert_eq!(got, expected);
+            assert!(got.len() > 10, "{}", got.len());
+        }
+    }
 
     #[test]
     fn undamped_rotation_keeps_the_amplitude_and_period() {

@@ -125,6 +125,26 @@ fn push_f64(bucket: &mut Vec<u32>, x: f64) {
     bucket.push((bits >> 32) as u32);
 }
 
+/// Asks for the cache line after a bucket's end: the bucket's next append
+/// comes with the next spike, one row's runs later, and without the hint
+/// it would wait for that line from memory (1001 interleaved append
+/// streams are more than the hardware prefetcher follows).
+#[inline(always)]
+fn prefetch_tail(bucket: &[u32]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let ahead = bucket.as_ptr().wrapping_add(bucket.len() + 16);
+        // SAFETY: a prefetch is a hint; it never faults, whatever the address.
+        unsafe {
+            std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
+                ahead as *const i8,
+            )
+        };
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = bucket;
+}
+
 #[inline(always)]
 fn read_f64(bucket: &[u32], at: usize) -> f64 {
     f64::from_bits(bucket[at] as u64 | (bucket[at + 1] as u64) << 32)
@@ -173,6 +193,7 @@ impl SortedQueue {
                         }
                     }
                 }
+                prefetch_tail(bucket);
                 k = stop;
             }
         }
