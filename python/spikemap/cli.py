@@ -87,6 +87,11 @@ def _run_train(args: argparse.Namespace) -> int:
     )
     summary = train(config, checkpoint_dir=args.checkpoint_dir,
                     checkpoint_every_s=args.checkpoint_every)
+    if args.checkpoint_dir is not None:
+        from spikemap.checkpoints import discard_checkpoint
+
+        # The run folder is written: rerunning the command trains anew.
+        discard_checkpoint(args.checkpoint_dir)
     latency = summary["ogm_mean_latency_s"]
     print(
         f"trained {summary['timesteps']} steps in {summary['train_seconds']:.1f} s "
@@ -145,7 +150,7 @@ def _train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--checkpoint-dir", default=None,
                    help="save training checkpoints here and go on from one found here "
-                        "(the same command continues a killed run)")
+                        "(the same command continues a killed run; removed once the run is written)")
     p.add_argument("--checkpoint-every", type=float, default=CHECKPOINT_EVERY_S,
                    metavar="SECONDS", help="seconds between checkpoints")
 

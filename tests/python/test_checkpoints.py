@@ -218,6 +218,8 @@ def test_cli_train_killed_goes_on_from_its_checkpoint(tmp_path) -> None:
                     "--out", str(tmp_path / "whole")], check=True, stdout=subprocess.DEVNULL)
     summary = json.loads((tmp_path / "resumed" / "config.json").read_text())
     assert summary["resumed_at_timesteps"] and summary["timesteps"] == 384
+    # The finished run's checkpoint is gone: the same command trains anew.
+    assert not (ckpt / CHECKPOINT_FILE).exists()
     config = TrainConfig(mapper="vsa")
     assert episodes(tmp_path / "resumed", config) == episodes(tmp_path / "whole", config)
     assert same_parameters(parameters(tmp_path / "whole"), parameters(tmp_path / "resumed"))
