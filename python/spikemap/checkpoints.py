@@ -41,23 +41,26 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import json
 import math
 import pickle
 import random
 import time
 from pathlib import Path
-from typing import Any, Optional, Union
-
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, Optional, Union
 
 from spikemap import InvalidInputError
 
 if TYPE_CHECKING:  # torch and stable-baselines3 load only when a run needs them
     from stable_baselines3 import PPO
+    from stable_baselines3.common.base_class import BaseAlgorithm
     from stable_baselines3.common.vec_env import VecEnv
 
 #: File name of the checkpoint inside its folder.
 CHECKPOINT_FILE = "checkpoint.pkl"
+#: A small JSON beside it for people and progress lines: timesteps done,
+#: the run's total, wall and CPU seconds so far (:func:`checkpoint_progress`).
+PROGRESS_FILE = "progress.json"
 #: Default seconds between two checkpoints of a run (one is taken at the
 #: first rollout start after this much time).
 CHECKPOINT_EVERY_S = 600.0
@@ -135,11 +138,12 @@ def _find(vec_env: VecEnv, kind: type) -> Any:
 
 
 def save_checkpoint(
-    folder: Union[str, Path], model: PPO, config: dict[str, Any], stage: int,
+    folder: Union[str, Path], model: BaseAlgorithm, config: dict[str, Any], stage: int,
     monitor_files: list[Path], wall_s: float, cpu_s: float,
-    earlier_ogm: list[dict[str, Any]], resumes: list[int],
+    earlier_ogm: list[dict[str, Any]], resumes: list[int], total_timesteps: int,
 ) -> None:
-    """Writes the run's checkpoint into ``folder`` (atomically).
+    """Writes the run's checkpoint into ``folder`` (atomically), and its
+    progress (``total_timesteps``: the run's steps over all stages).
 
     ``monitor_files`` are the files of the stages up to ``stage``; their
     current contents are kept so a resume rewrites them as they are now."""
@@ -188,9 +192,16 @@ def save_checkpoint(
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     write_atomic(folder / CHECKPOINT_FILE, pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL))
+    write_atomic(folder / PROGRESS_FILE, json.dumps({
+        "timesteps": state["timesteps"],
+        "total_timesteps": total_timesteps,
+        "stage": stage,
+        "wall_seconds": wall_s,
+        "cpu_seconds": cpu_s,
+    }, indent=2))
 
 
-def load_checkpoint(folder: Union[str, Path], config: dict[str, Any]) -> Optional[Checkpoint]:
+def load_checkpoint(folder: Union[str, Path], config: Any) -> Optional[Checkpoint]:
     """The checkpoint in ``folder`` for a run of ``config`` (a
     :class:`~spikemap.rl.TrainConfig` or its ``asdict``), or None when there
     is none.
@@ -219,11 +230,23 @@ def load_checkpoint(folder: Union[str, Path], config: dict[str, Any]) -> Optiona
     return Checkpoint(**{f.name: state[f.name] for f in dataclasses.fields(Checkpoint)})
 
 
+def checkpoint_progress(folder: Union[str, Path]) -> Optional[dict[str, Any]]:
+    """The progress of the checkpoint in ``folder`` (``timesteps``,
+    ``total_timesteps``, ``stage``, ``wall_seconds``, ``cpu_seconds``), or
+    None when there is none or it can not be read."""
+    try:
+        progress = json.loads((Path(folder) / PROGRESS_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+    return progress if isinstance(progress, dict) else None
+
+
 def discard_checkpoint(folder: Union[str, Path]) -> None:
     """Removes the checkpoint in ``folder`` (and the folder when it is left
     empty); nothing happens when there is none."""
     folder = Path(folder)
     (folder / CHECKPOINT_FILE).unlink(missing_ok=True)
+    (folder / PROGRESS_FILE).unlink(missing_ok=True)
     try:
         folder.rmdir()
     except OSError:

@@ -39,7 +39,7 @@ import json
 import os
 import time
 from pathlib import Path
-from typing import Any, Optional, Union
+from typing import Any, Callable, Optional, Union
 
 import gymnasium as gym
 import numpy as np
@@ -292,8 +292,9 @@ def make_vec_env(
     (a checkpoint's, mid-episode) are used instead of new ones."""
     if envs is not None and len(envs) != config.n_envs:
         raise ValueError(f"{len(envs)} envs given for n_envs={config.n_envs}")
-    makers = ([lambda e=e: e for e in envs] if envs is not None
-              else [lambda: make_env(config, track=track) for _ in range(config.n_envs)])
+    makers: list[Callable[[], gym.Env]] = (
+        [lambda e=e: e for e in envs] if envs is not None  # type: ignore[misc]
+        else [lambda: make_env(config, track=track) for _ in range(config.n_envs)])
     vec_env: VecEnv = DummyVecEnv(makers)
     if monitor_file is not None:
         vec_env = VecMonitor(vec_env, str(monitor_file))
@@ -348,7 +349,8 @@ class Checkpointer(BaseCallback):
     """Saves a checkpoint at the start of a rollout once ``every_s`` seconds
     have passed since the last one (between two updates, where the run's
     state is whole). ``context`` supplies what the model does not know:
-    ``stage``, ``monitor_files``, ``earlier_ogm``, ``resumes`` and the wall
+    ``stage``, ``monitor_files``, ``earlier_ogm``, ``resumes``,
+    ``total_timesteps`` and the wall
     and CPU seconds of earlier processes (``wall_before_s``,
     ``cpu_before_s``) with this process's start (``wall_start``,
     ``cpu_start``)."""
@@ -375,6 +377,7 @@ class Checkpointer(BaseCallback):
             wall_s=c["wall_before_s"] + time.perf_counter() - c["wall_start"],
             cpu_s=c["cpu_before_s"] + time.process_time() - c["cpu_start"],
             earlier_ogm=c["earlier_ogm"], resumes=c["resumes"],
+            total_timesteps=c["total_timesteps"],
         )
         self._last = time.perf_counter()
 
@@ -459,6 +462,7 @@ def train(
         "wall_before_s": ckpt.wall_s if ckpt is not None else 0.0,
         "cpu_before_s": ckpt.cpu_s if ckpt is not None else 0.0,
         "wall_start": start, "cpu_start": start_cpu,
+        "total_timesteps": config.steps * len(stages),
     }
     ogm: list[dict[str, Any]] = context["earlier_ogm"]
     config_dict = dataclasses.asdict(config)

@@ -17,7 +17,12 @@ import pytest
 import torch
 
 import spikemap
-from spikemap.checkpoints import CHECKPOINT_FILE, CheckpointError, load_checkpoint
+from spikemap.checkpoints import (
+    CHECKPOINT_FILE,
+    CheckpointError,
+    checkpoint_progress,
+    load_checkpoint,
+)
 from spikemap.envs.mars import MarsExplorerEnv
 from spikemap.envs.racecar import RaceCarEnv
 from spikemap.rl import TrainConfig, monitor_files, train
@@ -168,6 +173,8 @@ def test_a_checkpoint_of_another_configuration_is_refused(tmp_path) -> None:
                          progress_bar=False)
     train(config, checkpoint_dir=ckpt, checkpoint_every_s=0.0)
     assert load_checkpoint(ckpt, config).timesteps == 64
+    progress = checkpoint_progress(ckpt)
+    assert (progress["timesteps"], progress["total_timesteps"]) == (64, 96)
     other = TrainConfig(mapper="none", steps=96, n_steps=32, n_epochs=1, lr=1e-4,
                         out=str(tmp_path / "b"), progress_bar=False)
     with pytest.raises(CheckpointError, match="another configuration"):
@@ -248,7 +255,9 @@ def test_a_killed_sweep_goes_on_from_the_checkpoint_and_then_drops_it(tmp_path) 
     log: list[str] = []
     counts = sweep(load_protocol(proto), out, LocalExecutor(jobs=1), progress=False,
                    log=log.append, checkpoint_every_s=0.0)
-    assert counts["ran"] == 1 and any("from their checkpoints" in line for line in log)
+    assert counts["ran"] == 1
+    assert any(line.startswith(f"{run} goes on from its checkpoint at ") and "of 384 steps" in line
+               for line in log), log
     assert not (out / ".checkpoints" / run).exists()
     sweep(load_protocol(proto), whole, LocalExecutor(jobs=1), progress=False,
           log=lambda _: None, checkpoint_every_s=None)

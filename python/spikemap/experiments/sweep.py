@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any, Callable, Optional, Union
 
 from spikemap import InvalidParameterError
-from spikemap.checkpoints import CHECKPOINT_EVERY_S, check_checkpoint_every
+from spikemap.checkpoints import CHECKPOINT_EVERY_S, check_checkpoint_every, checkpoint_progress
 from spikemap.experiments.protocol import Protocol, RunSpec
 from spikemap.experiments.store import RunStore, write_atomic
 
@@ -113,9 +113,13 @@ def sweep(
             f"{counts['skipped_failed']} failed and kept, {len(todo)} to run on "
             f"{executor.describe()}")
         if todo:
-            resumable = [r for r in todo if (store.checkpoints_root() / r.path).is_dir()]
-            if resumable and checkpoint_every_s is not None:
-                log(f"{len(resumable)} run(s) go on from their checkpoints")
+            if checkpoint_every_s is not None:
+                for r in todo:
+                    done = checkpoint_progress(store.checkpoints_root() / r.path)
+                    if done is not None:
+                        log(f"{r.path} goes on from its checkpoint at {done['timesteps']} of "
+                            f"{done['total_timesteps']} steps "
+                            f"({done['wall_seconds'] / 3600:.1f} h trained)")
             _run_all(store, executor, todo, counts, progress, log, checkpoint_every_s)
         return counts
     finally:
