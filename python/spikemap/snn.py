@@ -28,7 +28,12 @@ timing wheel keyed by delivery step; every model but Poisson sources can);
 ``"auto"`` takes ``"event"`` when every model supports it, none is LIF
 (LIF networks such as CUBA are driven at every step, where the clock is
 faster) and no projection is dense. Both give the same spikes (to float
-rounding where a state decays or rotates in closed form over long gaps);
+rounding where a state decays or rotates in closed form over long gaps).
+In the clock mode ``delivery`` picks how delayed inputs reach a population:
+``"ring"`` (an accumulation ring of ``max delay + 1`` slots), ``"sorted"``
+(each source's synapses sorted by delay, spikes filed by due step into
+buckets that are read once; for rings far larger than the caches) or
+``"auto"`` (sorted for rings of at least 16 MiB); bitwise the same results.
 ``stats()`` returns the
 engine's counters (spikes, dropped spikes, synaptic events and neuron
 updates per population).
