@@ -212,15 +212,7 @@ impl PyRaceCar {
         let s = e.rng_state;
         (
             (s[0], s[1], s[2], s[3]),
-            (
-                v.x_m,
-                v.y_m,
-                v.yaw_rad,
-                v.speed_mps,
-                v.steering_rad,
-                v.yaw_rate_radps,
-                v.slip_rad,
-            ),
+            v.to_array().into(),
             e.ranges_m.into_pyarray(py),
             e.steps,
             e.last_progress_m,
@@ -251,7 +243,6 @@ impl PyRaceCar {
         collided: bool,
         last_reward: (f64, f64, f64, f64),
     ) -> PyResult<()> {
-        let (x_m, y_m, yaw_rad, speed_mps, steering_rad, yaw_rate_radps, slip_rad) = vehicle;
         let (velocity, steering, obstacle, collision) = last_reward;
         let e = RaceCarEpisode {
             rng_state: [
@@ -260,15 +251,7 @@ impl PyRaceCar {
                 unsigned("rng_state", &rng_state.2)?,
                 unsigned("rng_state", &rng_state.3)?,
             ],
-            vehicle: VehicleState {
-                x_m,
-                y_m,
-                yaw_rad,
-                speed_mps,
-                steering_rad,
-                yaw_rate_radps,
-                slip_rad,
-            },
+            vehicle: VehicleState::from_array(vehicle.into()),
             ranges_m: ranges_m.as_array().to_vec(),
             steps: unsigned("steps", &steps)?,
             last_progress_m,

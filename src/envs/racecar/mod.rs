@@ -486,13 +486,6 @@ impl RaceCar {
         let v = &e.vehicle;
         let r = &e.last_reward;
         let scalars = [
-            v.x_m,
-            v.y_m,
-            v.yaw_rad,
-            v.speed_mps,
-            v.steering_rad,
-            v.yaw_rate_radps,
-            v.slip_rad,
             e.last_progress_m,
             e.net_progress_m,
             r.velocity,
@@ -500,8 +493,10 @@ impl RaceCar {
             r.obstacle,
             r.collision,
         ];
-        let bad = scalars
+        let bad = v
+            .to_array()
             .iter()
+            .chain(&scalars)
             .chain(&e.ranges_m)
             .filter(|x| !x.is_finite())
             .count();

@@ -263,6 +263,34 @@ pub struct VehicleState {
 }
 
 impl VehicleState {
+    /// The fields in declaration order: `[x_m, y_m, yaw_rad, speed_mps,
+    /// steering_rad, yaw_rate_radps, slip_rad]`.
+    pub fn to_array(&self) -> [f64; 7] {
+        [
+            self.x_m,
+            self.y_m,
+            self.yaw_rad,
+            self.speed_mps,
+            self.steering_rad,
+            self.yaw_rate_radps,
+            self.slip_rad,
+        ]
+    }
+
+    /// The state of [`VehicleState::to_array`]'s layout.
+    pub fn from_array(v: [f64; 7]) -> VehicleState {
+        let [x_m, y_m, yaw_rad, speed_mps, steering_rad, yaw_rate_radps, slip_rad] = v;
+        VehicleState {
+            x_m,
+            y_m,
+            yaw_rad,
+            speed_mps,
+            steering_rad,
+            yaw_rate_radps,
+            slip_rad,
+        }
+    }
+
     /// Body-frame velocity `(v_x, v_y)` (m/s).
     pub fn body_velocity(&self) -> (f64, f64) {
         (
