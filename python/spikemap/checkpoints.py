@@ -19,7 +19,9 @@ everything the rest of the run depends on:
   wall and CPU seconds spent so far.
 
 It is one file written atomically (:func:`spikemap.experiments.store.write_atomic`),
-so a kill while it is written leaves the previous checkpoint. Resuming needs
+so a kill while it is written leaves the previous checkpoint; a small
+``progress.json`` beside it says how far the run is
+(:func:`checkpoint_progress`). Resuming needs
 the same configuration; a checkpoint of another configuration is refused.
 The file is a pickle (what can hold envs mid-episode): load only
 checkpoints your own runs wrote. TensorBoard logs of the part before a
