@@ -234,9 +234,14 @@ def _run_sweep(args: argparse.Namespace) -> int:
     from spikemap.experiments.protocol import load_protocol
     from spikemap.experiments.sweep import sweep
 
+    if args.shared_checkpoints and not args.ray:
+        print("spikemap sweep: error: --shared-checkpoints applies to --ray (local runs always "
+              "write checkpoints)", file=sys.stderr)
+        return 2
     protocol = load_protocol(args.protocol, tracks_dir=args.tracks_dir)
     try:
-        executor = RayExecutor(args.ray) if args.ray else LocalExecutor(args.jobs)
+        executor = (RayExecutor(args.ray, checkpoints=args.shared_checkpoints) if args.ray
+                    else LocalExecutor(args.jobs))
     except ImportError as exc:
         print(f"spikemap sweep: error: {exc}", file=sys.stderr)
         return 2
@@ -264,6 +269,9 @@ def _sweep_args(p: argparse.ArgumentParser) -> None:
                         "an unfinished run goes on from its last")
     p.add_argument("--no-checkpoints", action="store_true",
                    help="no training checkpoints (an unfinished run starts again)")
+    p.add_argument("--shared-checkpoints", action="store_true",
+                   help="with --ray: the nodes share OUT's file system, so Ray runs write "
+                        "checkpoints too (without it they do not)")
 
 
 # -- report ----------------------------------------------------------------------

@@ -273,14 +273,27 @@ def test_a_two_run_sweep_on_local_ray(tmp_path) -> None:
     ray = pytest.importorskip("ray", reason="ray is not installed (pip install 'spikemap[distributed]')")
     from spikemap.experiments.executors import RayExecutor
 
+    from spikemap.rl import train
+
+    protocol = parse_protocol(tiny(lrs=(3e-4, 9.9e-5)))
+    # A checkpoint left by an interrupted run of the first spec (on this
+    # machine, which shares its file system with the local Ray workers).
+    first = protocol.runs()[0]
+    out = tmp_path / "runs"
+    train(first.train_config(tmp_path / "elsewhere", first.ogm_shape()),
+          checkpoint_dir=out / ".checkpoints" / first.path, checkpoint_every_s=0.0)
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
-        protocol = parse_protocol(tiny(lrs=(3e-4, 9.9e-5)))
-        counts = sweep(protocol, tmp_path, RayExecutor(), progress=False, log=lambda _: None)
+        counts = sweep(protocol, out, RayExecutor(checkpoints=True), progress=False,
+                       log=lambda _: None, checkpoint_every_s=0.0)
     finally:
         ray.shutdown()
     assert counts["ran"] == 2 and counts["failed"] == 0
-    assert len(finished_attempts(tmp_path)) == 2
+    assert len(finished_attempts(out)) == 2
+    results = {r.path: json.loads((out / r.path / "result.json").read_text()) for r in protocol.runs()}
+    assert results[first.path]["train"]["resumed_at_timesteps"] == [64]
+    assert [r["train"]["resumed_at_timesteps"] for p, r in results.items() if p != first.path] == [[]]
+    assert not (out / ".checkpoints" / first.path).exists()
 
 
 # -- sweep -> report --------------------------------------------------------------------------

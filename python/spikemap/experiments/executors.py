@@ -18,7 +18,8 @@ completion order; the sweep writes it into the store on the calling machine.
   Every node needs spikemap installed, and the tracks folder at the same
   path for race-car runs. Training checkpoints are written by the node that
   runs a run, at the sweep folder's path, so they are off unless the nodes
-  share that file system (``checkpoints=True``).
+  share that file system (``checkpoints=True``, ``spikemap sweep --ray ADDRESS
+  --shared-checkpoints``).
 """
 
 from __future__ import annotations
