@@ -235,8 +235,8 @@ def _run_sweep(args: argparse.Namespace) -> int:
     from spikemap.experiments.sweep import sweep
 
     if args.shared_checkpoints and not args.ray:
-        print("spikemap sweep: error: --shared-checkpoints applies to --ray (local runs write checkpoints "
-              "unless --no-checkpoints)", file=sys.stderr)
+        print("spikemap sweep: error: --shared-checkpoints applies to --ray "
+              "(local runs write checkpoints unless --no-checkpoints)", file=sys.stderr)
         return 2
     protocol = load_protocol(args.protocol, tracks_dir=args.tracks_dir)
     try:
