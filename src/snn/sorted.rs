@@ -104,7 +104,9 @@ impl SortedRows {
 }
 
 /// Marks a run whose synapses carry their own weights (`cell, weight`
-/// pairs) rather than sharing one value.
+/// pairs) rather than sharing one value. Run lengths stay below it: a
+/// row holds at most one synapse per target (< `MAX_POPULATION` x
+/// channels).
 const PER_SYNAPSE: u32 = 1 << 31;
 
 /// The inputs waiting for a target population, one bucket per ring slot.
@@ -127,8 +129,8 @@ fn push_f64(bucket: &mut Vec<u32>, x: f64) {
 
 /// Asks for the cache line after a bucket's end: the bucket's next append
 /// comes with the next spike, one row's runs later, and without the hint
-/// it would wait for that line from memory (1001 interleaved append
-/// streams are more than the hardware prefetcher follows).
+/// it would wait for that line from memory (one append stream per ring
+/// slot is more than the hardware prefetcher follows).
 #[inline(always)]
 fn prefetch_tail(bucket: &[u32]) {
     #[cfg(target_arch = "x86_64")]
