@@ -539,17 +539,35 @@ def _set_threads(config: TrainConfig) -> None:
     os.environ.setdefault("RAYON_NUM_THREADS", str(config.mapper_threads))
 
 
-def _versions() -> dict[str, str]:
+def _versions() -> dict[str, Optional[str]]:
     import stable_baselines3
 
     import spikemap
 
     return {
         "spikemap": spikemap.__version__,
+        # The version string does not change between commits; the commit
+        # does (None outside a git checkout, "+dirty" with local changes).
+        "spikemap_commit": _source_commit(Path(spikemap.__file__).parent),
         "stable_baselines3": stable_baselines3.__version__,
         "torch": torch.__version__,
         "gymnasium": gym.__version__,
     }
+
+
+def _source_commit(folder: Path) -> Optional[str]:
+    import subprocess
+
+    try:
+        head = subprocess.run(["git", "-C", str(folder), "rev-parse", "HEAD"], capture_output=True,
+                              text=True, timeout=10, check=True).stdout.strip()
+        # Changes to the code (Python, Rust, models), not to results.
+        dirty = subprocess.run(["git", "-C", str(folder), "status", "--porcelain",
+                                "--untracked-files=no", "--", ":/python", ":/src", ":/neurons"],
+                               capture_output=True, text=True, timeout=10, check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return head + ("+dirty" if dirty else "")
 
 
 def load_run_config(run: Union[str, Path]) -> TrainConfig:

@@ -1,6 +1,8 @@
 """The paper's policy network, PPO smoke runs per mapper, evaluation and the CLI."""
 
 import json
+import re
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -106,6 +108,10 @@ def test_ppo_smoke_run_writes_the_run_folder_and_evaluates(tmp_path, mapper):
     assert summary["timesteps"] == steps
     saved = json.loads((out / "config.json").read_text())
     assert saved["config"]["mapper"] == mapper and saved["config"]["steps"] == steps
+    # The code's commit, where the package is a git checkout (as here and in CI).
+    commit = saved["versions"]["spikemap_commit"]
+    if (Path(spikemap.__file__).parents[2] / ".git").exists():
+        assert re.fullmatch(r"[0-9a-f]{40}(\+dirty)?", commit), commit
     if mapper == "none":
         assert saved["ogm_mean_latency_s"] is None
     else:
