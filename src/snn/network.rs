@@ -552,7 +552,8 @@ impl NetworkBuilder {
         let mut clock = Vec::new();
         let mut event = Vec::new();
         let mut sorted_queues: Vec<Option<SortedQueue>> = Vec::new();
-        let mut sorted_tables: Vec<Option<SortedRows>> = Vec::new();
+        // Per projection: delay-sorted rows where its target uses them.
+        let mut sorted_rows: Vec<Option<SortedRows>> = vec![None; self.projections.len()];
         let mut sched = Scheduler::new(2 * slots);
         if mode == Mode::Event {
             for (k, p) in self.pops.into_iter().enumerate() {
@@ -562,9 +563,8 @@ impl NetworkBuilder {
                 event.push(e);
             }
         } else {
-            // Delay-sorted rows of the projections into each population
-            // that would use them (all or none of a population's inputs).
-            let mut sorted_rows: Vec<Option<SortedRows>> = vec![None; self.projections.len()];
+            // A population takes delay-sorted delivery for all of its
+            // inputs or for none.
             for (k, mut p) in self.pops.into_iter().enumerate() {
                 let ring_bytes = slots * p.channels().len() * p.len() * 8;
                 let incoming: Vec<usize> = (0..self.projections.len())
@@ -597,7 +597,6 @@ impl NetworkBuilder {
                 sorted_queues.push(sorted.then(|| SortedQueue::new(slots)));
                 clock.push(p);
             }
-            sorted_tables = sorted_rows;
         }
         Ok(Network {
             dt_ms: self.dt_ms,
@@ -614,7 +613,7 @@ impl NetworkBuilder {
             slot_busy: vec![false; if mode == Mode::Event { slots } else { 0 }],
             due: Vec::new(),
             projections: self.projections,
-            sorted_rows: sorted_tables,
+            sorted_rows,
             sorted_queues,
             outgoing,
             noise: self.noise,
