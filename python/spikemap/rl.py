@@ -350,10 +350,9 @@ class Checkpointer(BaseCallback):
     have passed since the last one (between two updates, where the run's
     state is whole). ``context`` supplies what the model does not know:
     ``stage``, ``monitor_files``, ``earlier_ogm``, ``resumes``,
-    ``total_timesteps`` and the wall
-    and CPU seconds of earlier processes (``wall_before_s``,
-    ``cpu_before_s``) with this process's start (``wall_start``,
-    ``cpu_start``)."""
+    ``total_timesteps``, and the wall and CPU seconds of earlier processes
+    (``wall_before_s``, ``cpu_before_s``) with this process's start
+    (``wall_start``, ``cpu_start``)."""
 
     def __init__(self, folder: Union[str, Path], config: dict[str, Any], every_s: float,
                  context: dict[str, Any]) -> None:
