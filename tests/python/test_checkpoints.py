@@ -186,6 +186,47 @@ def test_a_checkpoint_of_another_configuration_is_refused(tmp_path) -> None:
     assert issubclass(CheckpointError, ValueError)
 
 
+@pytest.mark.parametrize("left, reason", [("another run's", "another configuration"),
+                                          ("garbage", "not a readable checkpoint")])
+def test_the_runner_discards_a_checkpoint_it_can_not_use_and_trains_anew(
+        tmp_path, left, reason) -> None:
+    from test_experiments import tiny, write_protocol
+
+    from spikemap.experiments.protocol import load_protocol
+    from spikemap.experiments.runner import execute
+    from spikemap.experiments.store import RESULT
+
+    spec = load_protocol(write_protocol(tmp_path / "p.toml", tiny())).runs()[0]
+    root = tmp_path / "checkpoints"
+    ckpt = root / spec.path
+    if left == "garbage":
+        ckpt.mkdir(parents=True)
+        (ckpt / CHECKPOINT_FILE).write_bytes(b"not a checkpoint")
+    else:
+        train(TrainConfig(mapper="none", steps=96, n_steps=32, n_epochs=1, lr=1e-4,
+                          out=str(tmp_path / "other"), progress_bar=False),
+              checkpoint_dir=ckpt, checkpoint_every_s=0.0)
+        assert (ckpt / CHECKPOINT_FILE).exists()
+    done = execute(spec.to_dict(), checkpoint_root=str(root))
+    assert done["status"] == "finished", done["summary"]
+    result = json.loads(done["files"][RESULT])
+    assert reason in result["discarded_checkpoint"]
+    assert result["train"]["resumed_at_timesteps"] == []
+    # Trained anew: the same episodes and evaluation as a run that found
+    # no checkpoint, which records no discarded one.
+    fresh = execute(spec.to_dict())
+    fresh_result = json.loads(fresh["files"][RESULT])
+    assert "discarded_checkpoint" not in fresh_result
+
+    def rows(files: dict) -> list[list[str]]:
+        return [line.split(",")[:2] for name in sorted(files) if name.endswith("monitor.csv")
+                for line in files[name].decode().splitlines()[2:]]
+
+    assert rows(done["files"]) and rows(done["files"]) == rows(fresh["files"])
+    assert (result["evaluations"][0]["rewards"]
+            == fresh_result["evaluations"][0]["rewards"])
+
+
 @pytest.mark.parametrize("every", [-1.0, float("nan"), float("inf")])
 def test_bad_checkpoint_intervals_are_refused_before_anything_is_written(tmp_path, every) -> None:
     config = TrainConfig(mapper="none", steps=64, n_steps=32, out=str(tmp_path / "run"),
