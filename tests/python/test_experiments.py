@@ -269,6 +269,34 @@ def test_a_changed_protocol_is_refused_on_an_existing_sweep(tmp_path) -> None:
 
 
 @pytest.mark.slow
+def test_a_running_run_reports_each_new_checkpoint_s_progress(tmp_path, monkeypatch) -> None:
+    import spikemap.experiments.sweep as sweep_module
+
+    monkeypatch.setattr(sweep_module, "PROGRESS_POLL_S", 0.02)
+    data = tiny()
+    data["experiment"][0]["steps"] = 384
+    protocol = parse_protocol(data)
+    run = protocol.runs()[0].path
+    log: list[str] = []
+    counts = sweep(protocol, tmp_path / "runs", LocalExecutor(jobs=1), progress=False,
+                   log=log.append, checkpoint_every_s=0.0)
+    assert counts["ran"] == 1
+    # Checkpoints at every rollout after the first (64 steps each): each
+    # one seen is reported once, in order, before the run's "done" line.
+    reported = [int(line.split(": ")[1].split(" of ")[0].replace(",", "")) for line in log
+                if line.startswith(f"{run}: ") and line.endswith(" h trained")]
+    assert reported and reported == sorted(set(reported))
+    assert set(reported) <= {64, 128, 192, 256, 320}
+    assert all(f" of 384 steps, " in line for line in log if line.startswith(f"{run}: "))
+    done = next(i for i, line in enumerate(log) if line.startswith("[1/1] done"))
+    assert all(log.index(line) < done for line in log if line.startswith(f"{run}: "))
+    # Without checkpoints there is nothing to report.
+    log.clear()
+    sweep(protocol, tmp_path / "plain", LocalExecutor(jobs=1), progress=False, log=log.append,
+          checkpoint_every_s=None)
+    assert not [line for line in log if line.startswith(f"{run}: ")]
+
+
 def test_a_two_run_sweep_on_local_ray(tmp_path) -> None:
     ray = pytest.importorskip("ray", reason="ray is not installed (pip install 'spikemap[distributed]')")
     from spikemap.experiments.executors import RayExecutor

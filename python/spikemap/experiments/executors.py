@@ -69,9 +69,11 @@ class LocalExecutor:
         return f"local pool of {self.jobs} processes"
 
     def run(self, specs: list[dict[str, Any]], checkpoint_root: Optional[str] = None,
-            checkpoint_every_s: Optional[float] = None) -> Iterator[dict[str, Any]]:
-        """Yields each spec's outcome as it finishes (checkpoint arguments:
-        see :func:`~spikemap.experiments.runner.execute`)."""
+            checkpoint_every_s: Optional[float] = None,
+            poll_s: Optional[float] = None) -> Iterator[Optional[dict[str, Any]]]:
+        """Yields each spec's outcome as it finishes, and ``None`` after every
+        ``poll_s`` seconds in which none did (checkpoint arguments: see
+        :func:`~spikemap.experiments.runner.execute`)."""
         if not specs:
             return
         # Workers fork from a server that has imported torch and
@@ -89,7 +91,9 @@ class LocalExecutor:
                 pool.submit(execute, s, checkpoint_root, checkpoint_every_s): s for s in specs}
             pending = set(futures)
             while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                done, pending = wait(pending, timeout=poll_s, return_when=FIRST_COMPLETED)
+                if not done:
+                    yield None
                 for f in done:
                     yield _outcome(f, futures[f])
 
@@ -144,15 +148,19 @@ class RayExecutor:
         return f"Ray cluster of {nodes} node(s), {cpus:g} CPUs"
 
     def run(self, specs: list[dict[str, Any]], checkpoint_root: Optional[str] = None,
-            checkpoint_every_s: Optional[float] = None) -> Iterator[dict[str, Any]]:
-        """Yields each spec's outcome as it finishes (checkpoints only with
+            checkpoint_every_s: Optional[float] = None,
+            poll_s: Optional[float] = None) -> Iterator[Optional[dict[str, Any]]]:
+        """Yields each spec's outcome as it finishes, and ``None`` after every
+        ``poll_s`` seconds in which none did (checkpoints only with
         ``checkpoints=True``; see the module docs)."""
         ray = self._ray
         root = checkpoint_root if self.checkpoints else None
         refs = {self._task.remote(s, root, checkpoint_every_s): s for s in specs}
         pending = list(refs)
         while pending:
-            done, pending = ray.wait(pending, num_returns=1)
+            done, pending = ray.wait(pending, num_returns=1, timeout=poll_s)
+            if not done:
+                yield None
             for ref in done:
                 try:
                     yield ray.get(ref)

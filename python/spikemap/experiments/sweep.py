@@ -9,7 +9,10 @@ where it stopped in the next sweep instead of starting again; ``None``
 disables them. A finished run whose recorded spec differs
 from the protocol's (the protocol file changed) is an error rather than a
 silent mix of settings. One line is printed per finished run and an overall
-progress bar shows the runs done and the estimated time left.
+progress bar shows the runs done and the estimated time left; while runs
+train, a line per run reports each new checkpoint's progress (``<run>: N
+of M steps, h trained``, looked up every :data:`PROGRESS_POLL_S` seconds),
+so a run of hours is seen to move.
 
 Example:
     >>> import tempfile
@@ -32,6 +35,10 @@ from spikemap import InvalidParameterError
 from spikemap.checkpoints import CHECKPOINT_EVERY_S, check_checkpoint_every, checkpoint_progress
 from spikemap.experiments.protocol import Protocol, RunSpec
 from spikemap.experiments.store import RunStore, write_atomic
+
+
+#: Seconds between two looks at the running runs' checkpoint progress.
+PROGRESS_POLL_S = 30.0
 
 
 def plan(protocol: Protocol, out: Union[str, Path]) -> list[tuple[RunSpec, str]]:
@@ -136,8 +143,19 @@ def _run_all(store: RunStore, executor: Any, todo: list[RunSpec], counts: dict[s
               dynamic_ncols=True) as bar:
         root = None if checkpoint_every_s is None else str(store.checkpoints_root())
         outcomes = executor.run([r.to_dict() for r in todo], checkpoint_root=root,
-                                checkpoint_every_s=checkpoint_every_s)
-        for k, outcome in enumerate(outcomes, start=1):
+                                checkpoint_every_s=checkpoint_every_s,
+                                poll_s=None if root is None else PROGRESS_POLL_S)
+        unfinished = {r.path for r in todo}
+        # The checkpointed steps each run was last reported at.
+        seen = {p: _checkpointed_steps(store, p) for p in unfinished}
+        k = 0
+        for outcome in outcomes:
+            if outcome is None:
+                for line in _new_progress(store, sorted(unfinished), seen):
+                    bar.write(line) if progress else log(line)
+                continue
+            k += 1
+            unfinished.discard(outcome["path"])
             store.save(outcome["path"], outcome["files"])
             ok = outcome["status"] == "finished"
             if ok:
@@ -150,3 +168,22 @@ def _run_all(store: RunStore, executor: Any, todo: list[RunSpec], counts: dict[s
             bar.update(1)
     log(f"{counts['ran']} runs in {time.perf_counter() - start:.0f} s, {counts['failed']} failed"
         + (" (see error.json; rerun with --retry-failed)" if counts["failed"] else ""))
+
+
+def _checkpointed_steps(store: RunStore, path: str) -> Optional[int]:
+    done = checkpoint_progress(store.checkpoints_root() / path)
+    return None if done is None else done["timesteps"]
+
+
+def _new_progress(store: RunStore, paths: list[str],
+                  seen: dict[str, Optional[int]]) -> list[str]:
+    """A line for each run whose checkpoint moved since ``seen`` (updated)."""
+    lines = []
+    for path in paths:
+        done = checkpoint_progress(store.checkpoints_root() / path)
+        if done is None or done["timesteps"] == seen.get(path):
+            continue
+        seen[path] = done["timesteps"]
+        lines.append(f"{path}: {done['timesteps']:,} of {done['total_timesteps']:,} steps, "
+                     f"{done['wall_seconds'] / 3600:.1f} h trained")
+    return lines
