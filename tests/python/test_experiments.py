@@ -292,8 +292,8 @@ def test_a_running_run_reports_each_new_checkpoint_s_progress(tmp_path, monkeypa
     assert all(log.index(line) < done for line in log if line.startswith(f"{run}: "))
     # Without checkpoints there is nothing to report.
     log.clear()
-    sweep(protocol, tmp_path / "plain", LocalExecutor(jobs=1), progress=False, log=log.append,
-          checkpoint_every_s=None)
+    sweep(parse_protocol(tiny()), tmp_path / "plain", LocalExecutor(jobs=1), progress=False,
+          log=log.append, checkpoint_every_s=None)
     assert not [line for line in log if line.startswith(f"{run}: ")]
 
 
