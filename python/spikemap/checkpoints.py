@@ -102,6 +102,10 @@ class Checkpoint:
     cpu_s: float
     earlier_ogm: list[dict[str, Any]]
     resumes: list[int]
+    #: The ``versions`` (``spikemap.rl``'s training summary) of every
+    #: process that trained up to this checkpoint, in order (empty in
+    #: checkpoints written before it was kept).
+    segment_versions: list[dict[str, Any]] = dataclasses.field(default_factory=list)
 
     def restore_model(self, vec_env: VecEnv, tensorboard_log: str) -> PPO:
         """The PPO model on ``vec_env`` (a VecMonitor over this checkpoint's
@@ -143,6 +147,7 @@ def save_checkpoint(
     folder: Union[str, Path], model: BaseAlgorithm, config: dict[str, Any], stage: int,
     monitor_files: list[Path], wall_s: float, cpu_s: float,
     earlier_ogm: list[dict[str, Any]], resumes: list[int], total_timesteps: int,
+    segment_versions: Optional[list[dict[str, Any]]] = None,
 ) -> None:
     """Writes the run's checkpoint into ``folder`` (atomically), and its
     progress (``total_timesteps``: the run's steps over all stages).
@@ -190,6 +195,7 @@ def save_checkpoint(
         "cpu_s": cpu_s,
         "earlier_ogm": earlier_ogm,
         "resumes": resumes,
+        "segment_versions": segment_versions or [],
     }
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -229,7 +235,9 @@ def load_checkpoint(folder: Union[str, Path], config: Any) -> Optional[Checkpoin
     if _comparable(state["config"]) != _comparable(config):
         raise CheckpointError(f"{path} is a checkpoint of another configuration; remove it "
                               "to train this one from the start")
-    return Checkpoint(**{f.name: state[f.name] for f in dataclasses.fields(Checkpoint)})
+    # Fields with a default may be missing from files written before them.
+    return Checkpoint(**{f.name: state[f.name] for f in dataclasses.fields(Checkpoint)
+                         if f.name in state or f.default_factory is dataclasses.MISSING})
 
 
 def checkpoint_progress(folder: Union[str, Path]) -> Optional[dict[str, Any]]:

@@ -377,6 +377,7 @@ class Checkpointer(BaseCallback):
             cpu_s=c["cpu_before_s"] + time.process_time() - c["cpu_start"],
             earlier_ogm=c["earlier_ogm"], resumes=c["resumes"],
             total_timesteps=c["total_timesteps"],
+            segment_versions=[*c["earlier_versions"], _versions()],
         )
         self._last = time.perf_counter()
 
@@ -458,6 +459,7 @@ def train(
         "stage": first, "monitor_files": monitors[:first + 1],
         "earlier_ogm": list(ckpt.earlier_ogm) if ckpt is not None else [],
         "resumes": [*ckpt.resumes, ckpt.timesteps] if ckpt is not None else [],
+        "earlier_versions": list(ckpt.segment_versions) if ckpt is not None else [],
         "wall_before_s": ckpt.wall_s if ckpt is not None else 0.0,
         "cpu_before_s": ckpt.cpu_s if ckpt is not None else 0.0,
         "wall_start": start, "cpu_start": start_cpu,
@@ -514,6 +516,10 @@ def train(
         # layouts (spikemap.evaluation) is the figure to compare with the paper.
         "mean_last_100_episode_reward": float(np.mean(episodes[-100:])) if episodes else None,
         "versions": _versions(),
+        # The versions of the processes that trained before the checkpoints
+        # this run was resumed from (one per resume; empty when trained in
+        # one go or resumed from a checkpoint that did not keep them).
+        "resumed_versions": context["earlier_versions"],
     }
     (out / "config.json").write_text(json.dumps(summary, indent=2))
     return summary
@@ -547,7 +553,9 @@ def _versions() -> dict[str, Optional[str]]:
         "spikemap": spikemap.__version__,
         # The version string does not change between commits; the commit
         # does (None outside a git checkout, "+dirty" with local changes).
-        "spikemap_commit": _source_commit(Path(spikemap.__file__).parent),
+        # It is the commit this process imported: a checkout that changes
+        # while a run trains does not change the code that runs.
+        "spikemap_commit": _LOADED_COMMIT,
         "stable_baselines3": stable_baselines3.__version__,
         "torch": torch.__version__,
         "gymnasium": gym.__version__,
@@ -610,3 +618,8 @@ def episode_ending(terminated: bool, info: dict[str, Any]) -> str:
     if info.get("out_of_bounds"):
         return "off_map"
     return "goal" if terminated else "truncated"
+
+
+#: The commit of the spikemap source this process imported (see
+#: ``_versions``); read once, at import.
+_LOADED_COMMIT = _source_commit(Path(__file__).resolve().parent)

@@ -137,6 +137,9 @@ def test_a_resumed_run_ends_as_the_run_never_stopped(tmp_path, mapper) -> None:
         tmp_path, mapper=mapper, steps=320, n_steps=64, n_epochs=2,
         env_kwargs={"max_steps": 50})
     assert summary["resumed_at_timesteps"] == [256] and summary["timesteps"] == 320
+    # The process that trained before the checkpoint is on record (here the
+    # same process, so the same versions).
+    assert summary["resumed_versions"] == [summary["versions"]]
     first = episodes(whole, config)
     assert len(first) > 3 and episodes(resumed, config) == first
     assert same_parameters(parameters(whole), parameters(resumed))
@@ -212,6 +215,7 @@ def test_the_runner_discards_a_checkpoint_it_can_not_use_and_trains_anew(
     result = json.loads(done["files"][RESULT])
     assert reason in result["discarded_checkpoint"]
     assert result["train"]["resumed_at_timesteps"] == []
+    assert result["train"]["resumed_versions"] == []
     # Trained anew: the same episodes and evaluation as a run that found
     # no checkpoint, which records no discarded one.
     fresh = execute(spec.to_dict())
@@ -225,6 +229,21 @@ def test_the_runner_discards_a_checkpoint_it_can_not_use_and_trains_anew(
     assert rows(done["files"]) and rows(done["files"]) == rows(fresh["files"])
     assert (result["evaluations"][0]["rewards"]
             == fresh_result["evaluations"][0]["rewards"])
+
+
+def test_a_checkpoint_without_segment_versions_still_loads(tmp_path) -> None:
+    ckpt = tmp_path / "ckpt"
+    config = TrainConfig(mapper="none", steps=96, n_steps=32, n_epochs=1, out=str(tmp_path / "a"),
+                         progress_bar=False)
+    train(config, checkpoint_dir=ckpt, checkpoint_every_s=0.0)
+    state = pickle.loads((ckpt / CHECKPOINT_FILE).read_bytes())
+    assert len(state["segment_versions"]) == 1
+    del state["segment_versions"]
+    (ckpt / CHECKPOINT_FILE).write_bytes(pickle.dumps(state))
+    assert load_checkpoint(ckpt, config).segment_versions == []
+    summary = train(TrainConfig(mapper="none", steps=96, n_steps=32, n_epochs=1,
+                                out=str(tmp_path / "b"), progress_bar=False), checkpoint_dir=ckpt)
+    assert summary["resumed_at_timesteps"] == [64] and summary["resumed_versions"] == []
 
 
 @pytest.mark.parametrize("every", [-1.0, float("nan"), float("inf")])
