@@ -353,16 +353,21 @@ def test_quick_protocol_sweep_then_report(tmp_path) -> None:
     assert again.replace(str(tmp_path / "again"), str(rep)) == md
 
 
-def fake_finished_run(root: Path, spec, det: list, stoch: Optional[list] = None) -> Path:
+def fake_finished_run(root: Path, spec, det: list, stoch: Optional[list] = None,
+                      seed: int = 1000) -> Path:
     """A run folder as the sweep leaves it (result.json naming its
-    deterministic evaluation), plus a stochastic evaluation written later
-    the way ``spikemap evaluate --run`` writes it."""
+    deterministic evaluation, or the random policy's for a random-baseline
+    spec), plus a stochastic evaluation written later the way ``spikemap
+    evaluate --run`` writes it; the evaluation's layout seeds start at
+    ``seed``."""
     folder = root / spec.path
     folder.mkdir(parents=True)
     (folder / "config.json").write_text(json.dumps({"timesteps": spec.steps}))
 
     def evaluation(rewards, deterministic, file):
-        return {"target": spec.target, "unit": "layouts", "policy": "trained", "rewards": rewards,
+        return {"target": spec.target, "unit": "layouts",
+                "policy": "random" if spec.kind == "random" else "trained", "rewards": rewards,
+                "seeds": [seed + i for i in range(len(rewards))],
                 "mean_reward": float(np.mean(rewards)), "std_reward": float(np.std(rewards)),
                 "deterministic": deterministic, "file": file}
 
@@ -371,8 +376,9 @@ def fake_finished_run(root: Path, spec, det: list, stoch: Optional[list] = None)
     if stoch is not None:
         later = evaluation(stoch, False, f"eval-{spec.target}-stoch-s1000x3.json")
         (folder / later["file"]).write_text(json.dumps(later))
-    result = {"path": spec.path, "spec": spec.to_dict(), "status": "finished",
-              "train": {"mean_episode_reward": 1.0, "episodes": 3, "steps_per_second": 1.0},
+    train = (None if spec.kind == "random"
+             else {"mean_episode_reward": 1.0, "episodes": 3, "steps_per_second": 1.0})
+    result = {"path": spec.path, "spec": spec.to_dict(), "status": "finished", "train": train,
               "evaluations": [recorded], "wall_seconds": 1.0}
     (folder / "result.json").write_text(json.dumps(result))
     return folder
@@ -442,6 +448,38 @@ def test_pooled_claims_compare_only_the_levels_both_mappers_have(tmp_path) -> No
     cells = [c.strip() for c in pooled.strip("|").split("|")]
     # Levels 1 and 5 only: 85 against 75, not against the 183.3 of all three.
     assert cells[3:6] == ["2/2", "85.0", "75.0"], cells
+
+
+def test_report_compares_mappers_trained_in_different_experiments(tmp_path) -> None:
+    from spikemap.experiments.report import report
+
+    base = tiny(lrs=(3e-4, 1e-4))["experiment"][0]
+    exact = {**base, "mappers": ["none", "vsa"],
+             "eval": {"layouts": 3, "random_baseline": True, "render": False}}
+    spiking = {**base, "name": "mars-spiking", "mappers": ["spiking"]}
+    reward = {"none": 100.0, "vsa": 110.0, "spiking": 130.0, "random": -50.0}
+    for s in parse_protocol({"name": "x", "experiment": [exact, spiking]}).runs():
+        extra = 2.0 if s.lr == 1e-4 else 0.0
+        fake_finished_run(tmp_path / "runs", s, [reward[s.mapper if s.kind == "train"
+                                                        else "random"] + extra] * 3)
+    md = report(tmp_path / "runs", tmp_path / "report").read_text()
+    across = md[md.index("## Claims across experiments (MarsExplorer)"):]
+    rows = {line.split("|")[1].strip(): [c.strip() for c in line.strip("|").split("|")]
+            for line in across.splitlines() if line.startswith("| ") and " vs " in line
+            and not line.startswith("| A vs B")}
+    assert set(rows) == {"spiking vs vsa", "spiking vs none"}
+    assert rows["spiking vs vsa"][1:7] == ["l1", "det", "2/2", "131.0", "111.0", "+18%"]
+    # The spiking experiment has no random runs: the exact one's, evaluated
+    # on the same layouts, stand in.
+    assert "| l1 | spiking | det | 2 | 131.0 [118.3, 143.7] | -50.0 |" in md
+    # Evaluated on other layouts, the spiking runs are compared with nothing.
+    other = tmp_path / "other"
+    for s in parse_protocol({"name": "x", "experiment": [exact, spiking]}).runs():
+        fake_finished_run(other, s, [reward[s.mapper if s.kind == "train" else "random"]] * 3,
+                          seed=2000 if s.mapper == "spiking" else 1000)
+    md = report(other, tmp_path / "report2").read_text()
+    assert "Claims across experiments" not in md
+    assert "| l1 | spiking | det | 2 | 130.0 [130.0, 130.0] | n/a |" in md
 
 
 def test_the_tracks_folder_comes_from_the_argument_the_environment_or_nowhere(tmp_path, monkeypatch) -> None:

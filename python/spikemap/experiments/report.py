@@ -22,6 +22,12 @@ sweep, regenerated from its run folders alone.
   per evaluation target (and policy) and over all targets: relative difference of the
   mean evaluation reward, its bootstrap 95% CI and a permutation test's p
   (:mod:`spikemap.experiments.stats`; the runs are the samples);
+
+and after them, the claims whose two mappers were trained in different
+experiments of one env (the spiking runs beside the exact ones), over the
+evaluations both have on the same targets, episodes and seeds. An
+experiment without random-policy runs of its own shows those of another
+experiment of its env evaluated the same way;
 * figures (PNG): learning curves per mapper, generalisation bars, and the
   trajectory of the best run of each mapper over the ground truth next to
   its grid.
@@ -106,6 +112,7 @@ def load_runs(root: Union[str, Path]) -> tuple[Any, Any]:
                 "mapper": eval_mapper_label(row["mapper"], e.get("mapper")),
                 "eval_target": e["target"], "unit": e["unit"], "policy": policy_of(e),
                 "episodes": len(e["rewards"]),
+                "eval_seed": (e.get("seeds") or [None])[0],
                 "mean_reward": e["mean_reward"], "std_reward": e["std_reward"],
                 "score": float(np.mean(e.get("coverage", e.get("laps", [math.nan])))),
                 "trajectory": e.get("trajectory"), "file": e.get("file"),
@@ -246,10 +253,12 @@ def report(root: Union[str, Path], out: Union[str, Path]) -> Path:
           "over runs); n is the number of runs.", ""]
     if failed:
         md += [f"Failed runs ({len(failed)}, see their error.json): " + ", ".join(failed), ""]
+    random = _random_baselines(evals)
     for experiment, rx in runs.groupby("experiment", sort=False):
         ex = evals[evals["experiment"] == experiment]
-        md += _experiment_section(str(experiment), rx, ex, out)
+        md += _experiment_section(str(experiment), rx, ex, out, random)
         plt_close()
+    md += _cross_experiment_claims(runs, evals)
     md_path = out / "report.md"
     md_path.write_text("\n".join(md) + "\n")
     return md_path
@@ -264,7 +273,17 @@ def _closer() -> Any:
     return close
 
 
-def _experiment_section(name: str, runs: Any, evals: Any, out: Path) -> list[str]:
+def _random_baselines(evals: Any) -> dict[tuple[Any, ...], float]:
+    """The random policy's mean reward by (env, target, episodes, seed)."""
+    if evals.empty:
+        return {}
+    rnd = evals[evals["kind"] == "random"]
+    keys = ["env", "eval_target", "episodes", "eval_seed"]
+    return {k: float(v) for k, v in rnd.groupby(keys, dropna=False)["mean_reward"].mean().items()}
+
+
+def _experiment_section(name: str, runs: Any, evals: Any, out: Path,
+                        random: dict[tuple[Any, ...], float]) -> list[str]:
     trained = runs[runs["kind"] == "train"]
     env = runs["env"].iloc[0]
     what = "level" if env == "mars" else "track"
@@ -317,6 +336,15 @@ def _experiment_section(name: str, runs: Any, evals: Any, out: Path) -> list[str
     trained_evals = evals[evals["kind"] == "train"]
     policies = [p for p in POLICY_ORDER if p in set(trained_evals["policy"])]
     base = evals[evals["kind"] == "random"].groupby("eval_target")["mean_reward"].mean().to_dict()
+    for t in targets:
+        # Without random runs of its own: another experiment's, evaluated
+        # the same way (the same episodes and seeds).
+        if t not in base:
+            ways = evals.loc[evals["eval_target"] == t, ["episodes", "eval_seed"]]
+            found = {random.get((env, t, e, sd)) for e, sd in ways.itertuples(index=False)}
+            found.discard(None)
+            if len(found) == 1:
+                base[t] = found.pop()
     rows, bars = [], []
     for policy in policies:
         means, cis = {}, {}
@@ -347,38 +375,8 @@ def _experiment_section(name: str, runs: Any, evals: Any, out: Path) -> list[str
     for policy in policies:
         pe = trained_evals[trained_evals["policy"] == policy]
         for a, b in CLAIMS:
-            if a not in mappers or b not in mappers:
-                continue
-            for t in targets + (["all"] if len(targets) > 1 else []):
-                if t == "all":
-                    # Only the targets both mappers have runs on, so that
-                    # the pools compare like with like (a sweep in progress).
-                    both = set(pe.loc[pe["mapper"] == a, "eval_target"]) & set(
-                        pe.loc[pe["mapper"] == b, "eval_target"])
-                    if len(both) < 2:
-                        continue  # the per-target row says it all
-                    sel = pe[pe["eval_target"].isin(both)]
-                else:
-                    sel = pe[pe["eval_target"] == t]
-                # "all": each run's mean over its evaluation targets.
-                per_run = sel.groupby(["mapper", "path"])["mean_reward"].mean()
-                xa = per_run.get(a, []) if a in per_run.index.get_level_values(0) else []
-                xb = per_run.get(b, []) if b in per_run.index.get_level_values(0) else []
-                if len(xa) == 0 or len(xb) == 0:
-                    continue  # nothing to compare yet
-                paired = a.startswith(f"{b}→")
-                if paired:
-                    # The same policies observing two mappers: the runs
-                    # measured both ways (Series by run path), as pairs.
-                    common = sorted(set(xa.index) & set(xb.index))
-                    xa, xb = [xa[p] for p in common], [xb[p] for p in common]
-                    if not common:
-                        continue
-                r = compare(list(xa), list(xb), paired=paired)
-                rows.append([f"{a} vs {b}", t, policy, f"{r['n_a']}/{r['n_b']}",
-                             _fmt(r["mean_a"]), _fmt(r["mean_b"]), _pct(r["relative_difference"]),
-                             f"[{_pct(r['rel_ci_low'])}, {_pct(r['rel_ci_high'])}]",
-                             _fmt(r["p_value"], 3)])
+            if a in mappers and b in mappers:
+                rows += _claim_rows(pe, a, b, targets, policy)
     if rows:
         md += ["### Claims (evaluation reward, runs as samples)", "",
                "Relative difference = (mean A - mean B) / |mean B|; CI: bootstrap (percentile, "
@@ -401,6 +399,78 @@ def _experiment_section(name: str, runs: Any, evals: Any, out: Path) -> list[str
         shown.append(f"![trajectory {m}]({png.name})")
     if shown:
         md += ["### Trajectories (best run of each mapper, first unseen episode)", ""] + shown + [""]
+    return md
+
+
+def _claim_rows(pe: Any, a: str, b: str, targets: list[Any], policy: str) -> list[list[str]]:
+    """The claim "a vs b" per target of ``targets`` and over all of them,
+    from the evaluations ``pe`` of one policy (one row per comparison that
+    has runs on both sides)."""
+    rows = []
+    for t in targets + (["all"] if len(targets) > 1 else []):
+        if t == "all":
+            # Only the targets both mappers have runs on, so that
+            # the pools compare like with like (a sweep in progress).
+            both = set(pe.loc[pe["mapper"] == a, "eval_target"]) & set(
+                pe.loc[pe["mapper"] == b, "eval_target"])
+            if len(both) < 2:
+                continue  # the per-target row says it all
+            sel = pe[pe["eval_target"].isin(both)]
+        else:
+            sel = pe[pe["eval_target"] == t]
+        # "all": each run's mean over its evaluation targets.
+        per_run = sel.groupby(["mapper", "path"])["mean_reward"].mean()
+        xa = per_run.get(a, []) if a in per_run.index.get_level_values(0) else []
+        xb = per_run.get(b, []) if b in per_run.index.get_level_values(0) else []
+        if len(xa) == 0 or len(xb) == 0:
+            continue  # nothing to compare yet
+        paired = a.startswith(f"{b}→")
+        if paired:
+            # The same policies observing two mappers: the runs
+            # measured both ways (Series by run path), as pairs.
+            common = sorted(set(xa.index) & set(xb.index))
+            xa, xb = [xa[p] for p in common], [xb[p] for p in common]
+            if not common:
+                continue
+        r = compare(list(xa), list(xb), paired=paired)
+        rows.append([f"{a} vs {b}", t, policy, f"{r['n_a']}/{r['n_b']}",
+                     _fmt(r["mean_a"]), _fmt(r["mean_b"]), _pct(r["relative_difference"]),
+                     f"[{_pct(r['rel_ci_low'])}, {_pct(r['rel_ci_high'])}]",
+                     _fmt(r["p_value"], 3)])
+    return rows
+
+
+def _cross_experiment_claims(runs: Any, evals: Any) -> list[str]:
+    """The claims whose mappers were trained in different experiments of one
+    env (and in no experiment together), over the evaluations both have with
+    the same target, episodes and seeds."""
+    if evals.empty:
+        return []
+    md: list[str] = []
+    trained = evals[evals["kind"] == "train"]
+    for env, ev in trained.groupby("env", sort=False):
+        where = ev.groupby("mapper")["experiment"].agg(set).to_dict()
+        rows = []
+        for a, b in CLAIMS:
+            if a not in where or b not in where or where[a] & where[b]:
+                continue
+            for policy in [p for p in POLICY_ORDER if p in set(ev["policy"])]:
+                pe = ev[(ev["policy"] == policy) & ev["mapper"].isin([a, b])]
+                ways = pe.groupby("mapper")[["eval_target", "episodes", "eval_seed"]].apply(
+                    lambda g: set(g.itertuples(index=False, name=None)))
+                common = ways.get(a, set()) & ways.get(b, set())
+                keep = pe[[w in common for w in
+                           pe[["eval_target", "episodes", "eval_seed"]].itertuples(
+                               index=False, name=None)]]
+                targets = sorted({w[0] for w in common}, key=natural_key)
+                rows += _claim_rows(keep, a, b, targets, policy)
+        if rows:
+            what = "level" if env == "mars" else "track"
+            md += [f"## Claims across experiments ({'MarsExplorer' if env == 'mars' else 'race car'})",
+                   "", "Mappers trained in different experiments, compared on the evaluations "
+                   "both have (the same targets, episodes and seeds); as the claims above.", ""]
+            md += _table(["A vs B", what, "policy", "n A/B", "mean A", "mean B",
+                          "relative difference", "95% CI", "p"], rows) + [""]
     return md
 
 
