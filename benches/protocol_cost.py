@@ -122,13 +122,20 @@ def main() -> None:
             hours = sum(seconds) / 3600
             walls = " | ".join(wall(hours / (2 * k)) for k in machines)
             print(f"| {name} | {experiment} | {mapper} | {len(seconds)} | {hours:.1f} | {walls} |")
+        if parts:
+            hours = sum(sum(v) for v in parts.values()) / 3600
+            walls = " | ".join(f"**{wall(hours / (2 * k))}**" for k in machines)
+            runs = sum(len(v) for v in parts.values())
+            print(f"| {name} | all | all | {runs} | **{hours:.1f}** | {walls} |")
         for key in sorted(missing, key=str):
             print(f"| {name} | | {key[2]} (level {key[1]}) | no measured rate | | "
                   + " | " * len(machines))
 
 
 def wall(hours: float) -> str:
-    return f"{hours:.1f} h" if hours >= 1 else f"{60 * hours:.0f} min"
+    if hours >= 1:
+        return f"{hours:.1f} h"
+    return f"{60 * hours:.0f} min" if hours >= 1 / 60 else "< 1 min"
 
 
 if __name__ == "__main__":
