@@ -21,16 +21,16 @@ sweep, regenerated from its run folders alone.
   the same VSA policies observing the spiking maps), and each mapper vs none,
   per evaluation target (and policy) and over all targets: relative difference of the
   mean evaluation reward, its bootstrap 95% CI and a permutation test's p
-  (:mod:`spikemap.experiments.stats`; the runs are the samples);
-
-and after them, the claims whose two mappers were trained in different
-experiments of one env (the spiking runs beside the exact ones), over the
-evaluations both have on the same targets, episodes and seeds. An
-experiment without random-policy runs of its own shows those of another
-experiment of its env evaluated the same way;
+  (:mod:`spikemap.experiments.stats`; the runs are the samples); an
+  experiment without random-policy runs of its own shows those of another
+  experiment of its env evaluated the same way;
 * figures (PNG): learning curves per mapper, generalisation bars, and the
   trajectory of the best run of each mapper over the ground truth next to
   its grid.
+
+After the experiments, per env, the claims whose two mappers were trained
+in different experiments (the spiking runs beside the exact ones), over the
+evaluations both have on the same targets, episodes and seeds.
 
 Also written: ``runs.csv`` and ``evaluations.csv`` (one row per run and per
 evaluation), so other tools can start from the same numbers.
