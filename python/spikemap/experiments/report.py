@@ -10,7 +10,8 @@ sweep, regenerated from its run folders alone.
   memory;
 * the evaluation (generalisation) table: mean reward on the unseen layouts
   or starts per mapper, evaluation target and policy, with 95% CIs, next to
-  the random policy's. The sweep evaluates the deterministic policy
+  the random policy's (an experiment without random-policy runs of its own
+  shows those of another experiment of its env evaluated the same way). The sweep evaluates the deterministic policy
   (``det``); an evaluation added later to a run folder by ``spikemap
   evaluate --run FOLDER`` (for example ``--stochastic``, policy ``stoch``)
   is read from its ``eval-*.json`` and reported beside it; an evaluation
@@ -21,9 +22,7 @@ sweep, regenerated from its run folders alone.
   the same VSA policies observing the spiking maps), and each mapper vs none,
   per evaluation target (and policy) and over all targets: relative difference of the
   mean evaluation reward, its bootstrap 95% CI and a permutation test's p
-  (:mod:`spikemap.experiments.stats`; the runs are the samples); an
-  experiment without random-policy runs of its own shows those of another
-  experiment of its env evaluated the same way;
+  (:mod:`spikemap.experiments.stats`; the runs are the samples);
 * figures (PNG): learning curves per mapper, generalisation bars, and the
   trajectory of the best run of each mapper over the ground truth next to
   its grid.
