@@ -455,6 +455,7 @@ def train(
             **config.ppo_kwargs,
         )
     start, start_cpu = time.perf_counter(), time.process_time()
+    batch = config.rollout_steps() * config.n_envs
     context: dict[str, Any] = {
         "stage": first, "monitor_files": monitors[:first + 1],
         "earlier_ogm": list(ckpt.earlier_ogm) if ckpt is not None else [],
@@ -463,7 +464,9 @@ def train(
         "wall_before_s": ckpt.wall_s if ckpt is not None else 0.0,
         "cpu_before_s": ckpt.cpu_s if ckpt is not None else 0.0,
         "wall_start": start, "cpu_start": start_cpu,
-        "total_timesteps": config.steps * len(stages),
+        # PPO trains whole rollouts: each stage ends at the first multiple
+        # of the rollout batch at or past `steps`.
+        "total_timesteps": len(stages) * -(-config.steps // batch) * batch,
     }
     ogm: list[dict[str, Any]] = context["earlier_ogm"]
     config_dict = dataclasses.asdict(config)

@@ -231,6 +231,17 @@ def test_the_runner_discards_a_checkpoint_it_can_not_use_and_trains_anew(
             == fresh_result["evaluations"][0]["rewards"])
 
 
+def test_progress_counts_the_steps_ppo_will_train(tmp_path) -> None:
+    # 80 steps in rollouts of 32: PPO trains 96, and the progress says so.
+    ckpt = tmp_path / "ckpt"
+    config = TrainConfig(mapper="none", steps=80, n_steps=32, n_epochs=1, out=str(tmp_path / "a"),
+                         progress_bar=False)
+    summary = train(config, checkpoint_dir=ckpt, checkpoint_every_s=0.0)
+    progress = checkpoint_progress(ckpt)
+    assert summary["timesteps"] == progress["total_timesteps"] == 96
+    assert progress["timesteps"] == 64
+
+
 def test_a_checkpoint_without_segment_versions_still_loads(tmp_path) -> None:
     ckpt = tmp_path / "ckpt"
     config = TrainConfig(mapper="none", steps=96, n_steps=32, n_epochs=1, out=str(tmp_path / "a"),
