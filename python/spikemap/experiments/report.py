@@ -257,7 +257,7 @@ def report(root: Union[str, Path], out: Union[str, Path]) -> Path:
         ex = evals[evals["experiment"] == experiment]
         md += _experiment_section(str(experiment), rx, ex, out, random)
         plt_close()
-    md += _cross_experiment_claims(runs, evals)
+    md += _cross_experiment_claims(evals)
     md_path = out / "report.md"
     md_path.write_text("\n".join(md) + "\n")
     return md_path
@@ -439,7 +439,7 @@ def _claim_rows(pe: Any, a: str, b: str, targets: list[Any], policy: str) -> lis
     return rows
 
 
-def _cross_experiment_claims(runs: Any, evals: Any) -> list[str]:
+def _cross_experiment_claims(evals: Any) -> list[str]:
     """The claims whose mappers were trained in different experiments of one
     env (and in no experiment together), over the evaluations both have with
     the same target, episodes and seeds."""
