@@ -297,10 +297,12 @@ def test_a_running_run_reports_each_new_checkpoint_s_progress(tmp_path, monkeypa
     assert not [line for line in log if line.startswith(f"{run}: ")]
 
 
-def test_a_two_run_sweep_on_local_ray(tmp_path) -> None:
+def test_a_two_run_sweep_on_local_ray(tmp_path, monkeypatch) -> None:
     ray = pytest.importorskip("ray", reason="ray is not installed (pip install 'spikemap[distributed]')")
+    import spikemap.experiments.sweep as sweep_module
     from spikemap.experiments.executors import RayExecutor
 
+    monkeypatch.setattr(sweep_module, "PROGRESS_POLL_S", 0.02)
     from spikemap.rl import train
 
     protocol = parse_protocol(tiny(lrs=(3e-4, 9.9e-5)))
@@ -312,11 +314,14 @@ def test_a_two_run_sweep_on_local_ray(tmp_path) -> None:
           checkpoint_dir=out / ".checkpoints" / first.path, checkpoint_every_s=0.0)
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
+        log: list[str] = []
         counts = sweep(protocol, out, RayExecutor(checkpoints=True), progress=False,
-                       log=lambda _: None, checkpoint_every_s=0.0)
+                       log=log.append, checkpoint_every_s=0.0)
     finally:
         ray.shutdown()
     assert counts["ran"] == 2 and counts["failed"] == 0
+    # The tasks' checkpoints (in the shared folder) were reported as they came.
+    assert any(line.endswith(" h trained") and " of 128 steps, " in line for line in log), log
     assert len(finished_attempts(out)) == 2
     results = {r.path: json.loads((out / r.path / "result.json").read_text()) for r in protocol.runs()}
     assert results[first.path]["train"]["resumed_at_timesteps"] == [64]
