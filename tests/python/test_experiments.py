@@ -268,7 +268,6 @@ def test_a_changed_protocol_is_refused_on_an_existing_sweep(tmp_path) -> None:
         plan(parse_protocol(changed), tmp_path)
 
 
-@pytest.mark.slow
 def test_a_running_run_reports_each_new_checkpoint_s_progress(tmp_path, monkeypatch) -> None:
     import spikemap.experiments.sweep as sweep_module
 
@@ -297,13 +296,14 @@ def test_a_running_run_reports_each_new_checkpoint_s_progress(tmp_path, monkeypa
     assert not [line for line in log if line.startswith(f"{run}: ")]
 
 
+@pytest.mark.slow
 def test_a_two_run_sweep_on_local_ray(tmp_path, monkeypatch) -> None:
     ray = pytest.importorskip("ray", reason="ray is not installed (pip install 'spikemap[distributed]')")
     import spikemap.experiments.sweep as sweep_module
     from spikemap.experiments.executors import RayExecutor
+    from spikemap.rl import train
 
     monkeypatch.setattr(sweep_module, "PROGRESS_POLL_S", 0.02)
-    from spikemap.rl import train
 
     protocol = parse_protocol(tiny(lrs=(3e-4, 9.9e-5)))
     # A checkpoint left by an interrupted run of the first spec (on this
