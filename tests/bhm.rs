@@ -769,8 +769,18 @@ fn save_load_round_trip_and_rejection() {
 #[test]
 fn results_are_bitwise_identical_at_one_and_two_threads() {
     let (spec, scan) = workloads::race_car();
-    let (pts, labels) = scan.points();
+    let (all_pts, all_labels) = scan.points();
+    // The paper's 6 m kernel (supports of 77 x 77 hinges: the matrix
+    // products) on the first 9000 points, the narrow defaults on all.
+    let wide = BhmConfig::from_length_scale(6.0);
     let run = |threads: usize, config: BhmConfig| {
+        let n = if config == wide {
+            9000
+        } else {
+            all_labels.len()
+        };
+        let pts = all_pts.slice(ndarray::s![..n, ..]);
+        let labels = all_labels.slice(ndarray::s![..n]);
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
@@ -788,6 +798,7 @@ fn results_are_bitwise_identical_at_one_and_two_threads() {
             iterations: 2,
             ..BhmConfig::default()
         },
+        wide,
     ] {
         let one = run(1, config);
         assert_eq!(one, run(2, config));

@@ -56,7 +56,10 @@
 //! * **Separability.** `exp(-gamma |x - h|^2)` factors into x and y weights,
 //!   so a point costs two short 1-D weight vectors (two exponentials per
 //!   axis by a recurrence) and the grid query is two banded products over
-//!   cached cell-centre stencils.
+//!   cached cell-centre stencils. Where a chunk of points' supports fill
+//!   their box of hinges (wide kernels), the update's feature sums
+//!   `sum_n c_n phi_n` and dot products `phi_n^T w` are matrix products of
+//!   the chunk's x and y weights (`dense` submodule).
 //! * **Full covariance.** The precision is dense in storage (`(M+1)^2`
 //!   doubles, the memory the method costs), but only hinges of one support
 //!   couple, so with the bias numbered last it is banded plus one dense
@@ -84,6 +87,7 @@
 //! `1 + i * hy + j`.
 
 mod band;
+mod dense;
 mod features;
 mod posterior;
 

@@ -53,6 +53,7 @@
 //! this holds only approximately.)
 
 use super::band::ArrowBand;
+use super::dense::{add_box, box_gather, box_scatter, dense_box, DENSE_MIN_FILL};
 use super::features::{jj_lambda, FeatureMap, PointStencils, Span};
 use crate::error::{Error, Result};
 use nalgebra::{DMatrix, DVector};
@@ -65,18 +66,6 @@ const PARALLEL_MIN_POINTS: usize = 4096;
 fn per_point<F>(n: usize, f: F) -> Vec<(f64, f64)>
 where
     F: Fn(usize) -> (f64, f64) + Sync + Send,
-{
-    if n < PARALLEL_MIN_POINTS {
-        (0..n).map(f).collect()
-    } else {
-        (0..n).into_par_iter().with_min_len(1024).map(f).collect()
-    }
-}
-
-/// `f(p)` for every point, computed independently per point.
-fn per_point_value<F>(n: usize, f: F) -> Vec<f64>
-where
-    F: Fn(usize) -> f64 + Sync + Send,
 {
     if n < PARALLEL_MIN_POINTS {
         (0..n).map(f).collect()
@@ -116,18 +105,41 @@ pub(crate) const CG_TOLERANCE: f64 = 1e-4;
 
 /// `sum_n c_n phi_n` (length `d`, bias included) with `c_n = coef(n)`.
 /// Points are summed in order within fixed chunks of [`SUM_CHUNK_POINTS`],
-/// each into its own partial sums over the range of features it touches;
-/// the chunks (in parallel when worth it) are then added in chunk order, so
-/// results are identical at any thread count.
+/// each into its own partial sums over the range of features it touches
+/// (by one matrix product where the chunk's supports fill their box of
+/// hinges, see [`super::dense`]); the chunks (in parallel when worth it)
+/// are then added in chunk order, so results are identical at any thread
+/// count.
 fn scatter(
     fm: &FeatureMap,
     st: &PointStencils,
     d: usize,
     coef: impl Fn(usize) -> f64 + Sync,
 ) -> Vec<f64> {
+    scatter_with(fm, st, d, DENSE_MIN_FILL, coef)
+}
+
+/// [`scatter`] with the fill above which a chunk is summed by a matrix
+/// product (`f64::INFINITY`: never; tests compare the two paths).
+fn scatter_with(
+    fm: &FeatureMap,
+    st: &PointStencils,
+    d: usize,
+    min_fill: f64,
+    coef: impl Fn(usize) -> f64 + Sync,
+) -> Vec<f64> {
     let n = st.len();
     let chunk = |c: usize| {
         let points = c * SUM_CHUNK_POINTS..((c + 1) * SUM_CHUNK_POINTS).min(n);
+        if let Some(b) = dense_box(st, points.clone(), min_fill) {
+            let bias = points.clone().map(&coef).sum::<f64>();
+            let sums = box_scatter(st, points, &b, &coef);
+            let lo = fm.index(b.x0, b.y0);
+            let hi = fm.index(b.x0 + b.bx - 1, b.y0 + b.by - 1) + 1;
+            let mut part = vec![0.0; hi - lo];
+            add_box(fm, &b, sums.view(), lo, &mut part);
+            return (lo, bias, part);
+        }
         let (mut lo, mut hi) = (d, 1);
         for p in points.clone() {
             let (sx, sy) = (st.sx[p], st.sy[p]);
@@ -182,6 +194,22 @@ fn gather(fm: &FeatureMap, st: &PointStencils, p: usize, v: &[f64]) -> f64 {
     s
 }
 
+/// [`gather`] of every batch point, in the fixed chunks of [`scatter`]
+/// (by one matrix product where a chunk's supports fill their box; each
+/// point's value depends only on its chunk, so not on the thread count).
+fn gather_all(fm: &FeatureMap, st: &PointStencils, v: &[f64], min_fill: f64) -> Vec<f64> {
+    let n = st.len();
+    let chunk = |c: usize| {
+        let points = c * SUM_CHUNK_POINTS..((c + 1) * SUM_CHUNK_POINTS).min(n);
+        match dense_box(st, points.clone(), min_fill) {
+            Some(b) => box_gather(fm, st, points, &b, v),
+            None => points.map(|p| gather(fm, st, p, v)).collect(),
+        }
+    };
+    let work = SUM_CHUNK_POINTS * fm.max_span * fm.max_span;
+    crate::parallel::map_items(n.div_ceil(SUM_CHUNK_POINTS), work, chunk).concat()
+}
+
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
@@ -208,7 +236,8 @@ fn solve_mean(
     let n = lambda.len();
     // A v over the touched weights (zero elsewhere).
     let apply = |v: &[f64]| {
-        let z = per_point_value(n, |p| 2.0 * lambda[p] * gather(fm, st, p, v));
+        let g = gather_all(fm, st, v, DENSE_MIN_FILL);
+        let z: Vec<f64> = (0..n).map(|p| 2.0 * lambda[p] * g[p]).collect();
         let mut av = scatter(fm, st, d, |p| z[p]);
         for i in 0..d {
             av[i] = if touched[i] {
@@ -305,14 +334,15 @@ impl DiagPosterior {
             .map(|i| prior_precision[i] * self.mean[i] + b[i])
             .collect();
         let mut lambda = vec![jj_lambda(1.0); n];
-        let overlap = (0..n).map(|p| st.feature_sum(p)).sum::<f64>() / n.max(1) as f64;
+        let sums: Vec<f64> = (0..n).map(|p| st.feature_sum(p)).collect();
+        let overlap = sums.iter().sum::<f64>() / n.max(1) as f64;
         let mut post = self.clone();
         for it in 0..iterations {
             if it > 0 {
                 let moments = per_point(n, |p| post.point_moments(fm, st, p));
                 lambda = lambdas(Some(&moments), n);
             }
-            let a = scatter(fm, st, d, |p| lambda[p] * st.feature_sum(p));
+            let a = scatter(fm, st, d, |p| lambda[p] * sums[p]);
             // Weights no point touches keep their prior bit for bit.
             let touched: Vec<bool> = (0..d).map(|i| a[i] > 0.0 || b[i] != 0.0).collect();
             let diag: Vec<f64> = (0..d).map(|i| prior_precision[i] + 2.0 * a[i]).collect();
@@ -645,5 +675,84 @@ impl FullPosterior {
             .map(cell)
             .collect();
         all.into_iter().unzip()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::GridSpec;
+    use crate::rng::Rng;
+
+    /// Largest difference of `a` and `b` relative to the largest `|a|`.
+    fn rel_diff(a: &[f64], b: &[f64]) -> f64 {
+        let scale = a.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        a.iter()
+            .zip(b)
+            .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()))
+            / scale
+    }
+
+    /// The matrix products equal the per-point loops: with a kernel wider
+    /// than the world (every support the whole box: views of the stencils),
+    /// one that covers part of it (filled matrices), and points off the
+    /// world (empty supports, bias only).
+    #[test]
+    fn matrix_products_equal_the_per_point_loops() {
+        let spec = GridSpec::new([-4.0, 21.0, -3.0, 17.0], 1.0).unwrap();
+        let mut rng = Rng::new(11);
+        for &(gamma, off_world) in &[(1.0 / 72.0, false), (0.1, false), (1.0 / 72.0, true)] {
+            let fm = FeatureMap::new(&spec, 25, 20, 1.0, gamma);
+            let n = 2 * SUM_CHUNK_POINTS + 123;
+            let xy: Vec<f64> = (0..n)
+                .flat_map(|p| {
+                    let far = off_world && p % 97 == 0;
+                    let x = if far {
+                        500.0
+                    } else {
+                        rng.uniform_range(-4.0, 21.0)
+                    };
+                    [x, rng.uniform_range(-3.0, 17.0)]
+                })
+                .collect();
+            let st = PointStencils::compute(&fm, &xy);
+            let d = fm.hinges() + 1;
+            let whole = (0..n).all(|p| st.sx[p].len == 25 && st.sy[p].len == 20);
+            assert_eq!(
+                whole,
+                gamma < 0.05 && !off_world,
+                "support shapes of the case"
+            );
+            let dense = dense_box(&st, 0..SUM_CHUNK_POINTS, DENSE_MIN_FILL);
+            assert!(dense.is_some(), "gamma {gamma}: the products are taken");
+            let coef: Vec<f64> = (0..n).map(|_| rng.uniform_range(-1.0, 1.0)).collect();
+            let loops = scatter_with(&fm, &st, d, f64::INFINITY, |p| coef[p]);
+            let products = scatter_with(&fm, &st, d, 0.0, |p| coef[p]);
+            assert!(rel_diff(&loops, &products) < 1e-12, "scatter {gamma}");
+            assert_eq!(
+                loops[0], products[0],
+                "the bias sums the same terms in order"
+            );
+            let v: Vec<f64> = (0..d).map(|_| rng.uniform_range(-1.0, 1.0)).collect();
+            let g_loops = gather_all(&fm, &st, &v, f64::INFINITY);
+            let g_products = gather_all(&fm, &st, &v, 0.0);
+            let direct: Vec<f64> = (0..n).map(|p| gather(&fm, &st, p, &v)).collect();
+            assert_eq!(g_loops, direct);
+            assert!(rel_diff(&g_loops, &g_products) < 1e-12, "gather {gamma}");
+        }
+    }
+
+    /// Narrow kernels (the defaults: a few hinges per point over a chunk
+    /// spread across the world) keep the per-point loops.
+    #[test]
+    fn narrow_kernels_keep_the_loops() {
+        let spec = GridSpec::new([0.0, 40.0, 0.0, 40.0], 1.0).unwrap();
+        let fm = FeatureMap::new(&spec, 40, 40, 1.0, 6.0);
+        let mut rng = Rng::new(3);
+        let xy: Vec<f64> = (0..2 * SUM_CHUNK_POINTS)
+            .map(|_| rng.uniform_range(0.0, 40.0))
+            .collect();
+        let st = PointStencils::compute(&fm, &xy);
+        assert_eq!(dense_box(&st, 0..SUM_CHUNK_POINTS, DENSE_MIN_FILL), None);
     }
 }
