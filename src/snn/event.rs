@@ -31,6 +31,11 @@ use super::projection::{Event, Projection};
 
 /// "No spike scheduled".
 const NONE: u64 = u64::MAX;
+/// Drained input lists kept per population for reuse (bounds the pool's
+/// memory to `SPARE_LISTS x SPARE_MAX_EVENTS x 16` bytes, 2 MiB).
+const SPARE_LISTS: usize = 4;
+/// Largest list capacity (events) kept for reuse; larger buffers are freed.
+const SPARE_MAX_EVENTS: usize = 1 << 15;
 
 /// Predicted spikes: a wheel of per-step buckets (`2^k` of them) plus a
 /// min-heap for spikes beyond the wheel's horizon.
@@ -116,8 +121,9 @@ pub(crate) trait EventPopDyn: PopMeta + Send + Sync {
     fn as_meta(&self) -> &dyn PopMeta;
     /// Allocates `slots` input lists.
     fn alloc_slots(&mut self, slots: usize);
-    /// The input lists, one per ring slot.
-    fn slots_mut(&mut self) -> &mut [Vec<Event>];
+    /// The input lists, one per ring slot, and the spare buffers of
+    /// drained lists for empty slots to take.
+    fn slots_mut(&mut self) -> (&mut [Vec<Event>], &mut Vec<Vec<Event>>);
     /// Schedules every neuron's first spike at or after `from`.
     fn schedule_all(&mut self, from: u64, sched: &mut Scheduler, pop: u32);
     /// Marks neuron `idx` due at the step being processed (ignored when
@@ -168,6 +174,9 @@ pub(crate) struct EventPopulation<M: NeuronModel> {
     /// touches one neuron, so one cache line serves it.
     cells: Vec<Cell<M::State>>,
     slots: Vec<Vec<Event>>,
+    /// Buffers of drained slot lists, at most [`SPARE_LISTS`] of at most
+    /// [`SPARE_MAX_EVENTS`] events each, for empty slots to take.
+    spare: Vec<Vec<Event>>,
     /// Neurons put on the list of the step being processed.
     touched: Vec<u32>,
     /// Per-channel sums of accumulated inputs (`acc[j * C + c]`) and the
@@ -214,6 +223,7 @@ impl<M: NeuronModel> EventPopulation<M> {
             model,
             cells,
             slots: Vec::new(),
+            spare: Vec::new(),
             touched: Vec::new(),
             acc,
             summed: Vec::new(),
@@ -293,8 +303,8 @@ impl<M: NeuronModel> EventPopDyn for EventPopulation<M> {
         }
     }
 
-    fn slots_mut(&mut self) -> &mut [Vec<Event>] {
-        &mut self.slots
+    fn slots_mut(&mut self) -> (&mut [Vec<Event>], &mut Vec<Vec<Event>>) {
+        (&mut self.slots, &mut self.spare)
     }
 
     fn schedule_all(&mut self, from: u64, sched: &mut Scheduler, pop: u32) {
@@ -375,10 +385,16 @@ impl<M: NeuronModel> EventPopDyn for EventPopulation<M> {
                 summed.clear();
                 self.summed = summed;
             }
-            // The drained list is freed, not put back: a burst (all points
-            // of a cycle fanning out at once) must not leave every ring
-            // slot holding its high-water capacity (measured no slower).
-            drop(events);
+            // The drained list's buffer goes to a bounded pool, not back
+            // to its slot: a burst (all points of a cycle fanning out at
+            // once) must not leave every ring slot holding its high-water
+            // capacity, and the next slot to fill reuses it instead of
+            // growing a new list.
+            let mut events = events;
+            if self.spare.len() < SPARE_LISTS && events.capacity() <= SPARE_MAX_EVENTS {
+                events.clear();
+                self.spare.push(events);
+            }
         }
         // 2-4. Step the touched and due neurons in index order.
         if self.touched.is_empty() {
@@ -471,6 +487,11 @@ impl<M: NeuronModel> EventPopDyn for EventPopulation<M> {
     fn memory_bytes(&self) -> usize {
         self.cells.len() * std::mem::size_of::<Cell<M::State>>()
             + self.acc.len() * 8
-            + self.slots.iter().map(|e| e.capacity() * 16).sum::<usize>()
+            + self
+                .slots
+                .iter()
+                .chain(&self.spare)
+                .map(|e| e.capacity() * 16)
+                .sum::<usize>()
     }
 }

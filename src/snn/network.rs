@@ -1101,7 +1101,7 @@ impl Network {
                 let target = &mut self.clock[proj.post];
                 self.stats.populations[proj.post].events += emitted_events(proj, &self.jittered);
                 if target.per_event() {
-                    proj.emit_events(&self.jittered, n, target.event_ring(), false, None);
+                    proj.emit_events(&self.jittered, n, target.event_ring(), None, false, None);
                     continue;
                 }
                 // Delay-1 synapses into an additive target (no jitter):
@@ -1330,10 +1330,12 @@ impl Network {
                     && one_step
                     && !target.per_event()
                     && target.additive_column(proj.channel).is_some();
+                let (slots, spare) = target.slots_mut();
                 proj.emit_events(
                     &self.jittered,
                     n,
-                    target.slots_mut(),
+                    slots,
+                    Some(spare),
                     direct,
                     Some(&mut self.slot_busy),
                 );

@@ -604,6 +604,7 @@ impl Projection {
         spikes: &[(u32, f64, i32)],
         step: u64,
         ring: &mut [Vec<Event>],
+        mut spare: Option<&mut Vec<Vec<Event>>>,
         direct: bool,
         mut busy: Option<&mut [bool]>,
     ) {
@@ -622,7 +623,14 @@ impl Projection {
                 if let Some(b) = busy.as_deref_mut() {
                     b[slot] = true;
                 }
-                ring[slot].push(Event {
+                let list = &mut ring[slot];
+                if list.capacity() == 0 {
+                    // A drained list's buffer, if one is spare (no regrowth).
+                    if let Some(buf) = spare.as_deref_mut().and_then(Vec::pop) {
+                        *list = buf;
+                    }
+                }
+                list.push(Event {
                     target: j as u32,
                     channel: self.channel as u16,
                     direct,
