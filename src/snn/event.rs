@@ -126,9 +126,10 @@ pub(crate) trait EventPopDyn: PopMeta + Send + Sync {
     fn slots_mut(&mut self) -> (&mut [Vec<Event>], &mut Vec<Vec<Event>>);
     /// Schedules every neuron's first spike at or after `from`.
     fn schedule_all(&mut self, from: u64, sched: &mut Scheduler, pop: u32);
-    /// Marks neuron `idx` due at the step being processed (ignored when
-    /// its schedule has moved since).
-    fn push_due(&mut self, idx: u32, step: u64);
+    /// Marks the neurons `due` (entries `(pop, idx)` of this population)
+    /// due at the step being processed, in order (each ignored when its
+    /// schedule has moved since).
+    fn push_due(&mut self, due: &[(u32, u32)], step: u64);
     /// Delivers slot `slot` and steps every touched or due neuron at step
     /// `n`; pushes spikes in index order. Returns the neurons stepped.
     fn process(
@@ -314,11 +315,12 @@ impl<M: NeuronModel> EventPopDyn for EventPopulation<M> {
         }
     }
 
-    #[inline]
-    fn push_due(&mut self, idx: u32, step: u64) {
-        let j = idx as usize;
-        if self.cells[j].sched == step {
-            self.touch(j, step);
+    fn push_due(&mut self, due: &[(u32, u32)], step: u64) {
+        for &(_, idx) in due {
+            let j = idx as usize;
+            if self.cells[j].sched == step {
+                self.touch(j, step);
+            }
         }
     }
 

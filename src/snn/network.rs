@@ -1285,8 +1285,9 @@ impl Network {
         self.sched.set_now(n);
         let mut due = std::mem::take(&mut self.due);
         self.sched.take(n, &mut due);
-        for &(p, i) in &due {
-            self.event[p as usize].push_due(i, n);
+        // One call per run of entries of one population (order kept).
+        for run in due.chunk_by(|a, b| a.0 == b.0) {
+            self.event[run[0].0 as usize].push_due(run, n);
         }
         self.sched.give_back(n, due);
         // 1-3. Deliver, update, threshold, reset: only touched and due neurons.
