@@ -132,7 +132,8 @@ fn scatter_with(
     let chunk = |c: usize| {
         let points = c * SUM_CHUNK_POINTS..((c + 1) * SUM_CHUNK_POINTS).min(n);
         if let Some(b) = dense_box(st, points.clone(), min_fill) {
-            let bias = points.clone().map(&coef).sum::<f64>();
+            // From +0.0 in point order, as the loops below add it.
+            let bias = points.clone().fold(0.0, |acc, p| acc + coef(p));
             let sums = box_scatter(st, points, &b, &coef);
             let lo = fm.index(b.x0, b.y0);
             let hi = fm.index(b.x0 + b.bx - 1, b.y0 + b.by - 1) + 1;
