@@ -598,7 +598,8 @@ impl Projection {
         }
     }
 
-    /// Appends one event per synapse to the per-event ring.
+    /// Appends one event per synapse to the per-event ring; a slot whose
+    /// list has no buffer yet takes one from `spare` when one is there.
     pub(crate) fn emit_events(
         &self,
         spikes: &[(u32, f64, i32)],
