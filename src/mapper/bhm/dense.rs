@@ -41,6 +41,9 @@ pub(crate) const DENSE_MIN_FILL: f64 = 0.5;
 /// Boxes of fewer hinges than this keep the per-point loops (the products'
 /// packing is not repaid).
 const DENSE_MIN_HINGES: usize = 64;
+/// A chunk's weight matrices may hold at most this many values (8 MiB):
+/// wider boxes keep the loops, whose buffers do not grow with the chunk.
+pub(crate) const DENSE_MAX_WEIGHTS: usize = 1 << 20;
 
 /// A box of hinges `x0..x0 + bx` by `y0..y0 + by`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -52,8 +55,9 @@ pub(crate) struct HingeBox {
 }
 
 /// The bounding box of the non-empty supports of `points` when they fill
-/// at least `min_fill` of it (and it has at least [`DENSE_MIN_HINGES`]
-/// hinges); `None` otherwise.
+/// at least `min_fill` of it, it has at least [`DENSE_MIN_HINGES`] hinges
+/// and the chunk's weight matrices at most [`DENSE_MAX_WEIGHTS`] values;
+/// `None` otherwise.
 pub(crate) fn dense_box(
     st: &PointStencils,
     points: Range<usize>,
@@ -62,6 +66,7 @@ pub(crate) fn dense_box(
     let (mut x0, mut x1, mut y0, mut y1) = (usize::MAX, 0, usize::MAX, 0);
     let mut filled = 0.0f64;
     let mut rows = 0usize;
+    let n = points.len();
     for p in points {
         let (sx, sy) = (st.sx[p], st.sy[p]);
         if sx.len == 0 || sy.len == 0 {
@@ -79,12 +84,10 @@ pub(crate) fn dense_box(
     }
     let (bx, by) = (x1 - x0, y1 - y0);
     let area = (bx * by) as f64 * rows as f64;
-    (bx * by >= DENSE_MIN_HINGES && filled >= min_fill * area).then_some(HingeBox {
-        x0,
-        bx,
-        y0,
-        by,
-    })
+    // The matrices have a row for every point of the chunk.
+    let weights = (bx + by) * n;
+    (bx * by >= DENSE_MIN_HINGES && weights <= DENSE_MAX_WEIGHTS && filled >= min_fill * area)
+        .then_some(HingeBox { x0, bx, y0, by })
 }
 
 /// The x weights (`n x bx`) and y weights (`n x by`) of `points` over the

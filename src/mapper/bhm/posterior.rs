@@ -756,4 +756,22 @@ mod tests {
         let st = PointStencils::compute(&fm, &xy);
         assert_eq!(dense_box(&st, 0..SUM_CHUNK_POINTS, DENSE_MIN_FILL), None);
     }
+
+    /// A kernel so wide that a chunk's weight matrices would pass
+    /// `DENSE_MAX_WEIGHTS` keeps the loops, whose buffers do not grow
+    /// with the chunk; a narrower chunk of the same points takes the
+    /// products.
+    #[test]
+    fn boxes_beyond_the_weight_cap_keep_the_loops() {
+        let spec = GridSpec::new([0.0, 300.0, 0.0, 300.0], 1.0).unwrap();
+        let fm = FeatureMap::new(&spec, 300, 300, 1.0, 1e-5);
+        let mut rng = Rng::new(5);
+        let xy: Vec<f64> = (0..SUM_CHUNK_POINTS)
+            .flat_map(|_| [rng.uniform_range(0.0, 300.0), rng.uniform_range(0.0, 300.0)])
+            .collect();
+        let st = PointStencils::compute(&fm, &xy);
+        const { assert!(600 * SUM_CHUNK_POINTS > super::super::dense::DENSE_MAX_WEIGHTS) };
+        assert_eq!(dense_box(&st, 0..SUM_CHUNK_POINTS, DENSE_MIN_FILL), None);
+        assert!(dense_box(&st, 0..1024, DENSE_MIN_FILL).is_some());
+    }
 }
