@@ -54,15 +54,16 @@ pub(crate) struct HingeBox {
     pub by: usize,
 }
 
-/// The bounding box of the non-empty supports of `points` when they fill
-/// at least `min_fill` of it, it has at least [`DENSE_MIN_HINGES`] hinges
-/// and the chunk's weight matrices at most [`DENSE_MAX_WEIGHTS`] values;
-/// `None` otherwise.
-pub(crate) fn dense_box(
+/// The bounding box of the non-empty supports of `points` (`None` when
+/// none has one), and whether the chunk's sums are matrix products over
+/// it: the supports fill at least `min_fill` of it, it has at least
+/// [`DENSE_MIN_HINGES`] hinges and the chunk's weight matrices hold at
+/// most [`DENSE_MAX_WEIGHTS`] values.
+pub(crate) fn support_box(
     st: &PointStencils,
     points: Range<usize>,
     min_fill: f64,
-) -> Option<HingeBox> {
+) -> Option<(HingeBox, bool)> {
     let (mut x0, mut x1, mut y0, mut y1) = (usize::MAX, 0, usize::MAX, 0);
     let mut filled = 0.0f64;
     let mut rows = 0usize;
@@ -86,8 +87,9 @@ pub(crate) fn dense_box(
     let area = (bx * by) as f64 * rows as f64;
     // The matrices have a row for every point of the chunk.
     let weights = (bx + by) * n;
-    (bx * by >= DENSE_MIN_HINGES && weights <= DENSE_MAX_WEIGHTS && filled >= min_fill * area)
-        .then_some(HingeBox { x0, bx, y0, by })
+    let dense =
+        bx * by >= DENSE_MIN_HINGES && weights <= DENSE_MAX_WEIGHTS && filled >= min_fill * area;
+    Some((HingeBox { x0, bx, y0, by }, dense))
 }
 
 /// The x weights (`n x bx`) and y weights (`n x by`) of `points` over the

@@ -68,9 +68,22 @@ impl HingeAxis {
 
     /// Writes the non-negligible weights `exp(-gamma (c - h_i)^2)` for
     /// `|c - h_i| <= radius` into `out[..len]` (at most `out.len()` of them)
-    /// and returns their hinge span.
-    pub fn weights(&self, c: f64, k: &Kernel, out: &mut [f64]) -> Span {
-        let (gamma, radius) = (k.gamma, k.radius);
+    /// and returns their hinge span and the weights' sum.
+    pub fn weights(&self, c: f64, k: &Kernel, out: &mut [f64]) -> (Span, f64) {
+        match self.support(c, k, out.len()) {
+            Some((span, d0)) => {
+                let [w0, r0] = exp_args(d0, self.spacing, k).map(exp);
+                (span, recur(w0, r0, k, &mut out[..span.len as usize]))
+            }
+            None => (Span::default(), 0.0),
+        }
+    }
+
+    /// The span of hinges within `radius` of `c` (at most `max_len` of
+    /// them) and `d0 = c - h_start`; `None` for an empty span.
+    #[inline]
+    fn support(&self, c: f64, k: &Kernel, max_len: usize) -> Option<(Span, f64)> {
+        let radius = k.radius;
         // Hinge coordinates of the support's ends; clamped to the grid in
         // floating point first, so the casts (cheaper than floor/ceil calls)
         // are in range.
@@ -78,7 +91,7 @@ impl HingeAxis {
         let a = (c - radius - self.first) / self.spacing;
         let b = (c + radius - self.first) / self.spacing;
         if b < 0.0 || a > last {
-            return Span::default();
+            return None;
         }
         let start = if a <= 0.0 {
             0
@@ -91,31 +104,98 @@ impl HingeAxis {
         } else {
             b as usize
         };
-        if start > end {
-            return Span::default();
+        if start > end || max_len == 0 {
+            return None;
         }
-        let len = (end - start + 1).min(out.len());
-        // exp(-gamma (d0 - k s)^2) by the recurrence w_{k+1} = w_k r_k,
-        // r_k = exp(gamma (2 d0 s - (2k + 1) s^2)) = r_0 q^k, q = exp(-2 gamma
-        // s^2): two exponentials per axis instead of one per hinge. (A span
-        // of two or more hinges implies s <= 2R, so r_0 <= exp(4 gamma R^2)
-        // = 1e36: no overflow.) Relative error grows by about one rounding
-        // per step, below 1e-15 for any realistic span.
-        let s = self.spacing;
-        let d0 = c - self.position(start);
-        let mut w = (-gamma * d0 * d0).exp();
-        let mut r = (2.0 * gamma * d0 * s).exp() * k.step;
-        let q = k.step * k.step;
-        for o in out[..len].iter_mut() {
-            *o = w;
-            w *= r;
-            r *= q;
-        }
-        Span {
+        let len = (end - start + 1).min(max_len);
+        let span = Span {
             start: start as u32,
             len: len as u32,
-        }
+        };
+        Some((span, c - self.position(start)))
     }
+}
+
+/// The two exponents of a support's weights: `w_0 = exp(-gamma d0^2)` and
+/// `r_0 = exp(2 gamma d0 s)` (see [`recur`]).
+#[inline]
+fn exp_args(d0: f64, spacing: f64, k: &Kernel) -> [f64; 2] {
+    [-k.gamma * d0 * d0, 2.0 * k.gamma * d0 * spacing]
+}
+
+/// Fills `out` with `exp(-gamma (d0 - j s)^2)`, `j = 0, 1, ...`, from
+/// `w0 = exp(-gamma d0^2)` and `r0 = exp(2 gamma d0 s)`, and returns their
+/// sum (in order). Recurrence `w_{j+1} = w_j r_j`, `r_j = r0 step q^j`,
+/// `q = step^2 = exp(-2 gamma s^2)`: two exponentials per axis instead of
+/// one per hinge. (A span of two or more hinges implies `s <= 2R`, so
+/// `r0 <= exp(4 gamma R^2) = 1e36`: no overflow.) Relative error grows by
+/// about one rounding per step, below 1e-15 for any realistic span.
+#[inline]
+fn recur(w0: f64, r0: f64, k: &Kernel, out: &mut [f64]) -> f64 {
+    let (mut w, mut r) = (w0, r0 * k.step);
+    let q = k.step * k.step;
+    let mut sum = 0.0;
+    for o in out.iter_mut() {
+        *o = w;
+        sum += w;
+        w *= r;
+        r *= q;
+    }
+    sum
+}
+
+/// `e^x` to within 2 ulp for finite `x` whose result is a normal number
+/// (results below `2^-1022` lose precision gradually to 0; above
+/// `f64::MAX` they are infinite; NaN stays NaN).
+///
+/// Written with `+`, `*` and bit operations only, no libm call and no
+/// fused multiply-add, so that it gives the same bits on every CPU and in
+/// every vector width, and loops of it vectorise: the stencils' two
+/// exponentials per point and axis, were they libm calls, would be a third
+/// of a default BHM update. Method: `n = round(x / ln 2)`, `r = x - n ln 2`
+/// (Cody-Waite, `ln 2` split in a high part with 21 trailing zero bits and
+/// a low part), `e^r` by its Taylor series to `r^13 / 13!` (`|r| <=
+/// ln 2 / 2`: truncation below 5e-18), times `2^n` in two factors so that
+/// no exponent field overflows before the product does.
+#[inline(always)]
+pub(crate) fn exp(x: f64) -> f64 {
+    const LOG2_E: f64 = std::f64::consts::LOG2_E;
+    const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-1;
+    const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
+    // 1.5 * 2^52: adding it rounds to an integer held in the low mantissa
+    // bits.
+    const ROUND: f64 = 6_755_399_441_055_744.0;
+    // 1 / j! for j = 13 down to 0.
+    const TAYLOR: [f64; 14] = [
+        1.0 / 6_227_020_800.0,
+        1.0 / 479_001_600.0,
+        1.0 / 39_916_800.0,
+        1.0 / 3_628_800.0,
+        1.0 / 362_880.0,
+        1.0 / 40_320.0,
+        1.0 / 5_040.0,
+        1.0 / 720.0,
+        1.0 / 120.0,
+        1.0 / 24.0,
+        1.0 / 6.0,
+        1.0 / 2.0,
+        1.0,
+        1.0,
+    ];
+    // Beyond +-1400 the result is 0 or infinite either way; the clamp keeps
+    // both factors of 2^n below in the exponent field's range.
+    let x = x.clamp(-1400.0, 1400.0);
+    let n = (x * LOG2_E + ROUND) - ROUND;
+    let r = (x - n * LN2_HI) - n * LN2_LO;
+    let mut p = TAYLOR[0];
+    for c in &TAYLOR[1..] {
+        p = p * r + c;
+    }
+    // 2^e for an integer-valued e in [-1022, 1023]: e + 1023 in the
+    // exponent field.
+    let pow2 = |e: f64| f64::from_bits((e + (1023.0 + ROUND)).to_bits() << 52);
+    let half = (n * 0.5 + ROUND) - ROUND;
+    p * pow2(half) * pow2(n - half)
 }
 
 /// The RBF precision with its cut-off radius and `step = exp(-gamma s^2)`
@@ -193,7 +273,7 @@ impl FeatureMap {
         let mut w = vec![0.0; n * k];
         for (i, out) in w.chunks_exact_mut(k).enumerate() {
             let c = min + (i as f64 + 0.5) * res;
-            spans.push(axis.weights(c, &self.kernel, out));
+            spans.push(axis.weights(c, &self.kernel, out).0);
         }
         (spans, w)
     }
@@ -211,7 +291,7 @@ impl FeatureMap {
 }
 
 /// Per-point supports of a batch: spans and weights along both axes,
-/// `max_span` values per point per axis.
+/// `max_span` values per point per axis, and each point's feature sum.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct PointStencils {
     pub k: usize,
@@ -219,6 +299,8 @@ pub(crate) struct PointStencils {
     pub wx: Vec<f64>,
     pub sy: Vec<Span>,
     pub wy: Vec<f64>,
+    /// `S_p` of [`PointStencils::feature_sum`].
+    sums: Vec<f64>,
 }
 
 /// Below this many points the stencils are computed on the calling thread.
@@ -226,6 +308,27 @@ const PARALLEL_MIN_POINTS: usize = 4096;
 /// Fixed chunk of points per parallel task (the result does not depend on
 /// it: each point's stencil is computed independently).
 const CHUNK_POINTS: usize = 1024;
+
+/// `exp` of every value in place; an AVX2 build of the same loop where the
+/// CPU has it (same bits: [`exp`] uses no fused operations).
+fn exp_in_place(v: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    if crate::simd::SimdPath::best() != crate::simd::SimdPath::Portable
+        && crate::simd::SimdPath::Avx2.supported()
+    {
+        #[target_feature(enable = "avx2")]
+        unsafe fn avx2(v: &mut [f64]) {
+            for x in v {
+                *x = exp(*x);
+            }
+        }
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { avx2(v) };
+    }
+    for x in v {
+        *x = exp(*x);
+    }
+}
 
 impl PointStencils {
     /// Stencils of the points `xy` (a flat `x0, y0, x1, y1, ...` list).
@@ -237,6 +340,9 @@ impl PointStencils {
 
     /// Like [`PointStencils::compute`], reusing this value's buffers (a
     /// mapper updated every step then allocates, and page-faults, nothing).
+    /// The same values as [`HingeAxis::weights`] per point and axis, in
+    /// three passes per chunk so that the exponentials vectorise: supports
+    /// and exponents, the exponentials, the recurrences.
     pub fn compute_into(&mut self, fm: &FeatureMap, xy: &[f64]) {
         use rayon::prelude::*;
         let n = xy.len() / 2;
@@ -247,22 +353,63 @@ impl PointStencils {
         self.sy.resize(n, Span::default());
         self.wx.resize(n * k, 0.0);
         self.wy.resize(n * k, 0.0);
-        let fill =
-            |xy: &[f64], sx: &mut [Span], wx: &mut [f64], sy: &mut [Span], wy: &mut [f64]| {
-                for (p, c) in xy.chunks_exact(2).enumerate() {
-                    sx[p] = fm.x.weights(c[0], &fm.kernel, &mut wx[p * k..(p + 1) * k]);
-                    sy[p] = fm.y.weights(c[1], &fm.kernel, &mut wy[p * k..(p + 1) * k]);
+        self.sums.resize(n, 0.0);
+        let kernel = &fm.kernel;
+        let fill = |xy: &[f64],
+                    sx: &mut [Span],
+                    wx: &mut [f64],
+                    sy: &mut [Span],
+                    wy: &mut [f64],
+                    sums: &mut [f64]| {
+            // Per point: the spans, and the exponents of w0 and r0 along x
+            // then along y (zero for an empty span, whose weights are not
+            // read).
+            let mut e = [0.0f64; 4 * CHUNK_POINTS];
+            let axes = [&fm.x, &fm.y];
+            for (p, (c, e)) in xy.chunks_exact(2).zip(e.chunks_exact_mut(4)).enumerate() {
+                for (a, span) in [&mut sx[p], &mut sy[p]].into_iter().enumerate() {
+                    *span = match axes[a].support(c[a], kernel, k) {
+                        Some((s, d0)) => {
+                            e[2 * a..2 * a + 2].copy_from_slice(&exp_args(
+                                d0,
+                                axes[a].spacing,
+                                kernel,
+                            ));
+                            s
+                        }
+                        None => Span::default(),
+                    };
                 }
-            };
+            }
+            let m = xy.len() / 2;
+            exp_in_place(&mut e[..4 * m]);
+            for (p, e) in e[..4 * m].chunks_exact(4).enumerate() {
+                let (lx, ly) = (sx[p].len as usize, sy[p].len as usize);
+                let u = recur(e[0], e[1], kernel, &mut wx[p * k..p * k + lx]);
+                let v = recur(e[2], e[3], kernel, &mut wy[p * k..p * k + ly]);
+                sums[p] = 1.0 + u * v;
+            }
+        };
         if n < PARALLEL_MIN_POINTS {
-            fill(xy, &mut self.sx, &mut self.wx, &mut self.sy, &mut self.wy);
+            for (c, xy) in xy.chunks(2 * CHUNK_POINTS).enumerate() {
+                let r = c * CHUNK_POINTS..c * CHUNK_POINTS + xy.len() / 2;
+                fill(
+                    xy,
+                    &mut self.sx[r.clone()],
+                    &mut self.wx[r.start * k..r.end * k],
+                    &mut self.sy[r.clone()],
+                    &mut self.wy[r.start * k..r.end * k],
+                    &mut self.sums[r],
+                );
+            }
         } else {
             xy.par_chunks(2 * CHUNK_POINTS)
                 .zip(self.sx.par_chunks_mut(CHUNK_POINTS))
                 .zip(self.wx.par_chunks_mut(CHUNK_POINTS * k))
                 .zip(self.sy.par_chunks_mut(CHUNK_POINTS))
                 .zip(self.wy.par_chunks_mut(CHUNK_POINTS * k))
-                .for_each(|((((xy, sx), wx), sy), wy)| fill(xy, sx, wx, sy, wy));
+                .zip(self.sums.par_chunks_mut(CHUNK_POINTS))
+                .for_each(|(((((xy, sx), wx), sy), wy), sums)| fill(xy, sx, wx, sy, wy, sums));
         }
     }
 
@@ -275,14 +422,7 @@ impl PointStencils {
     /// features being separable).
     #[inline]
     pub fn feature_sum(&self, p: usize) -> f64 {
-        let (sx, sy) = (self.sx[p], self.sy[p]);
-        let u: f64 = self.wx[p * self.k..p * self.k + sx.len as usize]
-            .iter()
-            .sum();
-        let v: f64 = self.wy[p * self.k..p * self.k + sy.len as usize]
-            .iter()
-            .sum();
-        1.0 + u * v
+        self.sums[p]
     }
 
     /// Calls `f(feature_index, phi)` for every hinge feature of point `p`
@@ -354,7 +494,7 @@ mod tests {
             let mut out = vec![0.0; 200];
             for _ in 0..200 {
                 let c = rng.uniform_range(-6.0, 30.0);
-                let span = axis.weights(c, &kernel, &mut out);
+                let (span, _) = axis.weights(c, &kernel, &mut out);
                 for i in 0..axis.count {
                     let d = c - axis.position(i);
                     let exact = (-gamma * d * d).exp();
@@ -370,6 +510,79 @@ mod tests {
                         // Everything left out is below the tolerance.
                         assert!(exact < FEATURE_TOLERANCE * (1.0 + 1e-9), "{exact}");
                     }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn exp_is_within_two_ulp_of_libm() {
+        let ulp = |v: f64| f64::from_bits(v.to_bits() + 1) - v;
+        let mut rng = Rng::new(11);
+        let mut xs: Vec<f64> = (0..200_000)
+            .map(|_| rng.uniform_range(-708.0, 709.0))
+            .collect();
+        xs.extend((0..100_000).map(|_| rng.uniform_range(-1.0, 1.0)));
+        xs.extend([
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            1e-300,
+            -1e-300,
+            0.5 * std::f64::consts::LN_2,
+        ]);
+        for x in xs {
+            let (got, want) = (exp(x), x.exp());
+            assert!(
+                (got - want).abs() <= 2.0 * ulp(want),
+                "exp({x:e}) = {got:e}, libm {want:e}"
+            );
+        }
+        assert_eq!(exp(0.0), 1.0);
+        // Outside the normal range: gradual underflow to 0, overflow to inf.
+        assert!(exp(-730.0) > 0.0 && (exp(-730.0) - (-730.0f64).exp()).abs() < 1e-320);
+        assert_eq!(exp(-746.0), 0.0);
+        assert_eq!(exp(-1e300), 0.0);
+        assert_eq!(exp(710.0), f64::INFINITY);
+        assert_eq!(exp(1e300), f64::INFINITY);
+        assert!(exp(f64::NAN).is_nan());
+    }
+
+    #[test]
+    fn batched_stencils_equal_the_per_point_weights_bitwise() {
+        let spec = GridSpec::new([-2.0, 30.0, -5.0, 20.0], 0.5).unwrap();
+        let mut rng = Rng::new(3);
+        for &(spacing, gamma) in &[(1.0, 6.0), (1.0, 1.0 / 72.0), (0.5, 40.0)] {
+            let hx = hinges_for(32.0, spacing) as usize;
+            let hy = hinges_for(25.0, spacing) as usize;
+            let fm = FeatureMap::new(&spec, hx, hy, spacing, gamma);
+            // Across several chunks, with points outside the hinge grid.
+            let xy: Vec<f64> = (0..2 * 5000)
+                .map(|_| rng.uniform_range(-8.0, 36.0))
+                .collect();
+            for threads in [1, 2] {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .unwrap();
+                let st = pool.install(|| PointStencils::compute(&fm, &xy));
+                let k = fm.max_span;
+                let mut out = vec![0.0; k];
+                for (p, c) in xy.chunks_exact(2).enumerate() {
+                    let (sx, u) = fm.x.weights(c[0], &fm.kernel, &mut out);
+                    assert_eq!(st.sx[p], sx);
+                    assert_eq!(
+                        &st.wx[p * k..p * k + sx.len as usize],
+                        &out[..sx.len as usize]
+                    );
+                    let (sy, v) = fm.y.weights(c[1], &fm.kernel, &mut out);
+                    assert_eq!(st.sy[p], sy);
+                    assert_eq!(
+                        &st.wy[p * k..p * k + sy.len as usize],
+                        &out[..sy.len as usize]
+                    );
+                    assert_eq!(st.feature_sum(p).to_bits(), (1.0 + u * v).to_bits());
                 }
             }
         }

@@ -53,11 +53,12 @@
 //! this holds only approximately.)
 
 use super::band::ArrowBand;
-use super::dense::{add_box, box_gather, box_scatter, dense_box, DENSE_MIN_FILL};
+use super::dense::{add_box, box_gather, box_scatter, support_box, HingeBox, DENSE_MIN_FILL};
 use super::features::{jj_lambda, FeatureMap, PointStencils, Span};
 use crate::error::{Error, Result};
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
+use std::ops::Range;
 
 /// Below this many points `xi` is re-estimated on the calling thread.
 const PARALLEL_MIN_POINTS: usize = 4096;
@@ -103,79 +104,108 @@ pub(crate) const CG_MIN_OVERLAP: f64 = 2.5;
 /// `sqrt(h^T D^-1 h)`.
 pub(crate) const CG_TOLERANCE: f64 = 1e-4;
 
-/// `sum_n c_n phi_n` (length `d`, bias included) with `c_n = coef(n)`.
-/// Points are summed in order within fixed chunks of [`SUM_CHUNK_POINTS`],
-/// each into its own partial sums over the range of features it touches
-/// (by one matrix product where the chunk's supports fill their box of
-/// hinges, see [`super::dense`]); the chunks (in parallel when worth it)
-/// are then added in chunk order, so results are identical at any thread
-/// count.
-fn scatter(
-    fm: &FeatureMap,
-    st: &PointStencils,
-    d: usize,
-    coef: impl Fn(usize) -> f64 + Sync,
-) -> Vec<f64> {
-    scatter_with(fm, st, d, DENSE_MIN_FILL, coef)
+/// One fixed chunk of a batch's points ([`SUM_CHUNK_POINTS`]) and how its
+/// sums run.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Chunk {
+    points: Range<usize>,
+    /// The box of hinges its supports touch (`None`: no point has one).
+    hinges: Option<HingeBox>,
+    /// Whether its sums are matrix products over the box (see
+    /// [`super::dense`]), else loops over each point's support.
+    dense: bool,
 }
 
-/// [`scatter`] with the fill above which a chunk is summed by a matrix
-/// product (`f64::INFINITY`: never; tests compare the two paths).
-fn scatter_with(
+/// The chunks of a batch; the supports do not change between an update's
+/// passes over them, so this is computed once per update. `min_fill`: the
+/// share of its box a chunk's supports must fill for the matrix products
+/// (`f64::INFINITY`: never; tests compare the two paths).
+pub(crate) fn plan_chunks(st: &PointStencils, min_fill: f64) -> Vec<Chunk> {
+    let n = st.len();
+    (0..n.div_ceil(SUM_CHUNK_POINTS))
+        .map(|c| {
+            let points = c * SUM_CHUNK_POINTS..((c + 1) * SUM_CHUNK_POINTS).min(n);
+            let found = support_box(st, points.clone(), min_fill);
+            Chunk {
+                points,
+                hinges: found.map(|(b, _)| b),
+                dense: found.is_some_and(|(_, dense)| dense),
+            }
+        })
+        .collect()
+}
+
+/// Work of one chunk for [`crate::parallel::map_items`]: ~1 ns per feature
+/// and point.
+fn chunk_work(fm: &FeatureMap) -> usize {
+    SUM_CHUNK_POINTS * fm.max_span * fm.max_span
+}
+
+/// `sum_n c_n[j] phi_n` for each of the `K` coefficients `c_n = coef(n)`
+/// (length `d` each, bias included), in one pass over the points' features.
+/// Points are summed in order within the fixed chunks of [`plan_chunks`],
+/// each into its own partial sums over the range of features its box
+/// touches (by matrix products where the chunk is dense); the chunks (in
+/// parallel when worth it) are then added in chunk order, so results are
+/// identical at any thread count, and each sum has the bits it would have
+/// alone.
+fn scatter<const K: usize>(
     fm: &FeatureMap,
     st: &PointStencils,
+    chunks: &[Chunk],
     d: usize,
-    min_fill: f64,
-    coef: impl Fn(usize) -> f64 + Sync,
-) -> Vec<f64> {
-    let n = st.len();
+    coef: impl Fn(usize) -> [f64; K] + Sync,
+) -> [Vec<f64>; K] {
     let chunk = |c: usize| {
-        let points = c * SUM_CHUNK_POINTS..((c + 1) * SUM_CHUNK_POINTS).min(n);
-        if let Some(b) = dense_box(st, points.clone(), min_fill) {
+        let Chunk {
+            points,
+            hinges,
+            dense,
+        } = &chunks[c];
+        let mut bias = [0.0; K];
+        let Some(b) = hinges else {
             // From +0.0 in point order, as the loops below add it.
-            let bias = points.clone().fold(0.0, |acc, p| acc + coef(p));
-            let sums = box_scatter(st, points, &b, &coef);
-            let lo = fm.index(b.x0, b.y0);
-            let hi = fm.index(b.x0 + b.bx - 1, b.y0 + b.by - 1) + 1;
-            let mut part = vec![0.0; hi - lo];
-            add_box(fm, &b, sums.view(), lo, &mut part);
-            return (lo, bias, part);
-        }
-        let (mut lo, mut hi) = (d, 1);
-        for p in points.clone() {
-            let (sx, sy) = (st.sx[p], st.sy[p]);
-            if sx.len > 0 && sy.len > 0 {
-                lo = lo.min(fm.index(sx.start as usize, sy.start as usize));
-                let last = fm.index(
-                    (sx.start + sx.len - 1) as usize,
-                    (sy.start + sy.len - 1) as usize,
-                );
-                hi = hi.max(last + 1);
+            for p in points.clone() {
+                bias = std::array::from_fn(|j| bias[j] + coef(p)[j]);
+            }
+            return (0, bias, std::array::from_fn(|_| Vec::new()));
+        };
+        let lo = fm.index(b.x0, b.y0);
+        let hi = fm.index(b.x0 + b.bx - 1, b.y0 + b.by - 1) + 1;
+        let mut parts: [Vec<f64>; K] = std::array::from_fn(|_| vec![0.0; hi - lo]);
+        if *dense {
+            for p in points.clone() {
+                bias = std::array::from_fn(|j| bias[j] + coef(p)[j]);
+            }
+            for (j, part) in parts.iter_mut().enumerate() {
+                let sums = box_scatter(st, points.clone(), b, |p| coef(p)[j]);
+                add_box(fm, b, sums.view(), lo, part);
+            }
+        } else {
+            for p in points.clone() {
+                let c = coef(p);
+                for j in 0..K {
+                    bias[j] += c[j];
+                }
+                st.for_each_row(fm, p, |row, u, wy| {
+                    for (part, &cj) in parts.iter_mut().zip(&c) {
+                        let cu = cj * u;
+                        for (x, &v) in part[row - lo..row - lo + wy.len()].iter_mut().zip(wy) {
+                            *x += cu * v;
+                        }
+                    }
+                });
             }
         }
-        let lo = lo.min(hi);
-        let mut part = vec![0.0; hi - lo];
-        let mut bias = 0.0;
-        for p in points {
-            let c = coef(p);
-            bias += c;
-            st.for_each_row(fm, p, |row, u, wy| {
-                let cu = c * u;
-                for (x, &v) in part[row - lo..row - lo + wy.len()].iter_mut().zip(wy) {
-                    *x += cu * v;
-                }
-            });
-        }
-        (lo, bias, part)
+        (lo, bias, parts)
     };
-    let chunks = n.div_ceil(SUM_CHUNK_POINTS);
-    // ~1 ns per feature and point.
-    let work = SUM_CHUNK_POINTS * fm.max_span * fm.max_span;
-    let mut out = vec![0.0; d];
-    for (lo, bias, part) in crate::parallel::map_items(chunks, work, chunk) {
-        out[0] += bias;
-        for (x, v) in out[lo..lo + part.len()].iter_mut().zip(&part) {
-            *x += v;
+    let mut out: [Vec<f64>; K] = std::array::from_fn(|_| vec![0.0; d]);
+    for (lo, bias, parts) in crate::parallel::map_items(chunks.len(), chunk_work(fm), chunk) {
+        for ((out, part), bias) in out.iter_mut().zip(&parts).zip(bias) {
+            out[0] += bias;
+            for (x, v) in out[lo..lo + part.len()].iter_mut().zip(part) {
+                *x += v;
+            }
         }
     }
     out
@@ -195,20 +225,18 @@ fn gather(fm: &FeatureMap, st: &PointStencils, p: usize, v: &[f64]) -> f64 {
     s
 }
 
-/// [`gather`] of every batch point, in the fixed chunks of [`scatter`]
-/// (by one matrix product where a chunk's supports fill their box; each
-/// point's value depends only on its chunk, so not on the thread count).
-fn gather_all(fm: &FeatureMap, st: &PointStencils, v: &[f64], min_fill: f64) -> Vec<f64> {
-    let n = st.len();
+/// [`gather`] of every batch point, in the chunks of [`plan_chunks`] (by
+/// one matrix product where a chunk is dense; each point's value depends
+/// only on its chunk, so not on the thread count).
+fn gather_all(fm: &FeatureMap, st: &PointStencils, chunks: &[Chunk], v: &[f64]) -> Vec<f64> {
     let chunk = |c: usize| {
-        let points = c * SUM_CHUNK_POINTS..((c + 1) * SUM_CHUNK_POINTS).min(n);
-        match dense_box(st, points.clone(), min_fill) {
-            Some(b) => box_gather(fm, st, points, &b, v),
-            None => points.map(|p| gather(fm, st, p, v)).collect(),
+        let ch = &chunks[c];
+        match (&ch.hinges, ch.dense) {
+            (Some(b), true) => box_gather(fm, st, ch.points.clone(), b, v),
+            _ => ch.points.clone().map(|p| gather(fm, st, p, v)).collect(),
         }
     };
-    let work = SUM_CHUNK_POINTS * fm.max_span * fm.max_span;
-    crate::parallel::map_items(n.div_ceil(SUM_CHUNK_POINTS), work, chunk).concat()
+    crate::parallel::map_items(chunks.len(), chunk_work(fm), chunk).concat()
 }
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
@@ -226,6 +254,7 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 fn solve_mean(
     fm: &FeatureMap,
     st: &PointStencils,
+    chunks: &[Chunk],
     lambda: &[f64],
     prior_precision: &[f64],
     diag: &[f64],
@@ -234,12 +263,10 @@ fn solve_mean(
     mut w: Vec<f64>,
 ) -> Vec<f64> {
     let d = w.len();
-    let n = lambda.len();
     // A v over the touched weights (zero elsewhere).
     let apply = |v: &[f64]| {
-        let g = gather_all(fm, st, v, DENSE_MIN_FILL);
-        let z: Vec<f64> = (0..n).map(|p| 2.0 * lambda[p] * g[p]).collect();
-        let mut av = scatter(fm, st, d, |p| z[p]);
+        let g = gather_all(fm, st, chunks, v);
+        let [mut av] = scatter(fm, st, chunks, d, |p| [2.0 * lambda[p] * g[p]]);
         for i in 0..d {
             av[i] = if touched[i] {
                 av[i] + prior_precision[i] * v[i]
@@ -328,26 +355,33 @@ impl DiagPosterior {
     ) -> DiagPosterior {
         let d = self.mean.len();
         let n = targets.len();
-        let b = scatter(fm, st, d, |p| targets[p]);
+        let chunks = plan_chunks(st, DENSE_MIN_FILL);
+        // The first iteration's `xi_n = 1`, the same for every point.
+        let lambda_1 = jj_lambda(1.0);
+        let [b, a_1] = scatter(fm, st, &chunks, d, |p| {
+            [targets[p], lambda_1 * st.feature_sum(p)]
+        });
         let prior_precision: Vec<f64> = self.var.iter().map(|v| 1.0 / v).collect();
         // h = Sigma0^-1 mu0 + b, the same in every iteration.
         let h: Vec<f64> = (0..d)
             .map(|i| prior_precision[i] * self.mean[i] + b[i])
             .collect();
-        let mut lambda = vec![jj_lambda(1.0); n];
-        let sums: Vec<f64> = (0..n).map(|p| st.feature_sum(p)).collect();
-        let overlap = sums.iter().sum::<f64>() / n.max(1) as f64;
+        let overlap = (0..n).map(|p| st.feature_sum(p)).sum::<f64>() / n.max(1) as f64;
+        let solve = overlap > CG_MIN_OVERLAP;
+        let mut lambda = Vec::new();
+        let mut a = a_1;
         let mut post = self.clone();
         for it in 0..iterations {
             if it > 0 {
                 let moments = per_point(n, |p| post.point_moments(fm, st, p));
                 lambda = lambdas(Some(&moments), n);
+                [a] = scatter(fm, st, &chunks, d, |p| [lambda[p] * st.feature_sum(p)]);
+            } else if solve {
+                lambda = vec![lambda_1; n];
             }
-            let a = scatter(fm, st, d, |p| lambda[p] * sums[p]);
             // Weights no point touches keep their prior bit for bit.
             let touched: Vec<bool> = (0..d).map(|i| a[i] > 0.0 || b[i] != 0.0).collect();
             let diag: Vec<f64> = (0..d).map(|i| prior_precision[i] + 2.0 * a[i]).collect();
-            let solve = overlap > CG_MIN_OVERLAP;
             for i in 0..d {
                 if touched[i] {
                     post.var[i] = 1.0 / diag[i];
@@ -362,6 +396,7 @@ impl DiagPosterior {
                 post.mean = solve_mean(
                     fm,
                     st,
+                    &chunks,
                     &lambda,
                     &prior_precision,
                     &diag,
@@ -578,7 +613,14 @@ impl FullPosterior {
     ) -> Result<FullPosterior> {
         let d = self.mean.len();
         let n = targets.len();
-        let info = DVector::from_vec(scatter(fm, st, d, |p| targets[p]));
+        let [info] = scatter(
+            fm,
+            st,
+            &plan_chunks(st, DENSE_MIN_FILL),
+            d,
+            |p| [targets[p]],
+        );
+        let info = DVector::from_vec(info);
         let h = &self.precision * &self.mean + info;
         let mut moments: Option<Vec<(f64, f64)>> = None;
         let mut result = None;
@@ -724,19 +766,34 @@ mod tests {
                 gamma < 0.05 && !off_world,
                 "support shapes of the case"
             );
-            let dense = dense_box(&st, 0..SUM_CHUNK_POINTS, DENSE_MIN_FILL);
-            assert!(dense.is_some(), "gamma {gamma}: the products are taken");
+            let (by_loops, by_products) = (
+                plan_chunks(&st, f64::INFINITY),
+                plan_chunks(&st, DENSE_MIN_FILL),
+            );
+            assert!(
+                by_products.iter().all(|c| c.dense),
+                "gamma {gamma}: the products are taken"
+            );
+            assert!(by_loops.iter().all(|c| !c.dense));
             let coef: Vec<f64> = (0..n).map(|_| rng.uniform_range(-1.0, 1.0)).collect();
-            let loops = scatter_with(&fm, &st, d, f64::INFINITY, |p| coef[p]);
-            let products = scatter_with(&fm, &st, d, 0.0, |p| coef[p]);
+            let coef2: Vec<f64> = (0..n).map(|_| rng.uniform_range(-1.0, 1.0)).collect();
+            let [loops, loops2] = scatter(&fm, &st, &by_loops, d, |p| [coef[p], coef2[p]]);
+            let [products, products2] = scatter(&fm, &st, &by_products, d, |p| [coef[p], coef2[p]]);
             assert!(rel_diff(&loops, &products) < 1e-12, "scatter {gamma}");
+            assert!(rel_diff(&loops2, &products2) < 1e-12, "scatter {gamma}");
             assert_eq!(
                 loops[0], products[0],
                 "the bias sums the same terms in order"
             );
+            // Each of a pass's sums has the bits it has alone.
+            for (c, both) in [(&coef, &loops), (&coef2, &loops2)] {
+                assert_eq!(&scatter(&fm, &st, &by_loops, d, |p| [c[p]])[0], both);
+            }
+            let [alone] = scatter(&fm, &st, &by_products, d, |p| [coef2[p]]);
+            assert_eq!(alone, products2);
             let v: Vec<f64> = (0..d).map(|_| rng.uniform_range(-1.0, 1.0)).collect();
-            let g_loops = gather_all(&fm, &st, &v, f64::INFINITY);
-            let g_products = gather_all(&fm, &st, &v, 0.0);
+            let g_loops = gather_all(&fm, &st, &by_loops, &v);
+            let g_products = gather_all(&fm, &st, &by_products, &v);
             let direct: Vec<f64> = (0..n).map(|p| gather(&fm, &st, p, &v)).collect();
             assert_eq!(g_loops, direct);
             assert!(rel_diff(&g_loops, &g_products) < 1e-12, "gather {gamma}");
@@ -754,7 +811,7 @@ mod tests {
             .map(|_| rng.uniform_range(0.0, 40.0))
             .collect();
         let st = PointStencils::compute(&fm, &xy);
-        assert_eq!(dense_box(&st, 0..SUM_CHUNK_POINTS, DENSE_MIN_FILL), None);
+        assert!(plan_chunks(&st, DENSE_MIN_FILL).iter().all(|c| !c.dense));
     }
 
     /// A kernel so wide that a chunk's weight matrices would pass
@@ -771,7 +828,13 @@ mod tests {
             .collect();
         let st = PointStencils::compute(&fm, &xy);
         const { assert!(600 * SUM_CHUNK_POINTS > super::super::dense::DENSE_MAX_WEIGHTS) };
-        assert_eq!(dense_box(&st, 0..SUM_CHUNK_POINTS, DENSE_MIN_FILL), None);
-        assert!(dense_box(&st, 0..1024, DENSE_MIN_FILL).is_some());
+        assert_eq!(
+            support_box(&st, 0..SUM_CHUNK_POINTS, DENSE_MIN_FILL).map(|(_, dense)| dense),
+            Some(false)
+        );
+        assert_eq!(
+            support_box(&st, 0..1024, DENSE_MIN_FILL).map(|(_, dense)| dense),
+            Some(true)
+        );
     }
 }
