@@ -160,8 +160,10 @@ fn recur(w0: f64, r0: f64, k: &Kernel, out: &mut [f64]) -> f64 {
 #[inline(always)]
 pub(crate) fn exp(x: f64) -> f64 {
     const LOG2_E: f64 = std::f64::consts::LOG2_E;
-    const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-1;
-    const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
+    // ln 2 = LN2_HI + LN2_LO, the high part with 21 trailing zero bits (so
+    // that n LN2_HI is exact for |n| < 2^21).
+    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
+    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
     // 1.5 * 2^52: adding it rounds to an integer held in the low mantissa
     // bits.
     const ROUND: f64 = 6_755_399_441_055_744.0;
