@@ -73,7 +73,8 @@ impl HingeAxis {
         match self.support(c, k, out.len()) {
             Some((span, d0)) => {
                 let [w0, r0] = exp_args(d0, self.spacing, k).map(exp);
-                (span, recur(w0, r0, k, &mut out[..span.len as usize]))
+                let len = span.len as usize;
+                (span, recur(w0, r0, k, len, &mut out[..len]))
             }
             None => (Span::default(), 0.0),
         }
@@ -123,21 +124,24 @@ fn exp_args(d0: f64, spacing: f64, k: &Kernel) -> [f64; 2] {
     [-k.gamma * d0 * d0, 2.0 * k.gamma * d0 * spacing]
 }
 
-/// Fills `out` with `exp(-gamma (d0 - j s)^2)`, `j = 0, 1, ...`, from
-/// `w0 = exp(-gamma d0^2)` and `r0 = exp(2 gamma d0 s)`, and returns their
-/// sum (in order). Recurrence `w_{j+1} = w_j r_j`, `r_j = r0 step q^j`,
-/// `q = step^2 = exp(-2 gamma s^2)`: two exponentials per axis instead of
-/// one per hinge. (A span of two or more hinges implies `s <= 2R`, so
-/// `r0 <= exp(4 gamma R^2) = 1e36`: no overflow.) Relative error grows by
-/// about one rounding per step, below 1e-15 for any realistic span.
+/// Fills `out[..len]` with `exp(-gamma (d0 - j s)^2)`, `j = 0, 1, ...`,
+/// from `w0 = exp(-gamma d0^2)` and `r0 = exp(2 gamma d0 s)`, and returns
+/// their sum (in order); `out[len..]` gets values that are not to be read
+/// (the loop runs over all of `out`, whose length is fixed per map, so that
+/// its exit is predicted). Recurrence `w_{j+1} = w_j r_j`, `r_j = r0 step
+/// q^j`, `q = step^2 = exp(-2 gamma s^2)`: two exponentials per axis
+/// instead of one per hinge. (A span of two or more hinges implies
+/// `s <= 2R`, so `r0 <= exp(4 gamma R^2) = 1e36`: no overflow.) Relative
+/// error grows by about one rounding per step, below 1e-15 for any
+/// realistic span.
 #[inline]
-fn recur(w0: f64, r0: f64, k: &Kernel, out: &mut [f64]) -> f64 {
+fn recur(w0: f64, r0: f64, k: &Kernel, len: usize, out: &mut [f64]) -> f64 {
     let (mut w, mut r) = (w0, r0 * k.step);
     let q = k.step * k.step;
     let mut sum = 0.0;
-    for o in out.iter_mut() {
+    for (j, o) in out.iter_mut().enumerate() {
         *o = w;
-        sum += w;
+        sum += if j < len { w } else { 0.0 };
         w *= r;
         r *= q;
     }
@@ -387,8 +391,8 @@ impl PointStencils {
             exp_in_place(&mut e[..4 * m]);
             for (p, e) in e[..4 * m].chunks_exact(4).enumerate() {
                 let (lx, ly) = (sx[p].len as usize, sy[p].len as usize);
-                let u = recur(e[0], e[1], kernel, &mut wx[p * k..p * k + lx]);
-                let v = recur(e[2], e[3], kernel, &mut wy[p * k..p * k + ly]);
+                let u = recur(e[0], e[1], kernel, lx, &mut wx[p * k..(p + 1) * k]);
+                let v = recur(e[2], e[3], kernel, ly, &mut wy[p * k..(p + 1) * k]);
                 sums[p] = 1.0 + u * v;
             }
         };
