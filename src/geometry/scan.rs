@@ -104,11 +104,24 @@ impl Scan {
     /// The flat point cloud `(points (N, 2), labels (N,))`, `N = (M+1) n`,
     /// in the order documented in the module docs.
     pub fn points(&self) -> (Array2<f64>, Array1<u8>) {
+        let (mut pts, mut labels) = Default::default();
+        self.points_into(&mut pts, &mut labels);
+        (pts, labels)
+    }
+
+    /// [`Scan::points`] into `pts` and `labels`, whose buffers are reused
+    /// when they already have the scan's shape (a mapper updated every
+    /// step then allocates nothing for them).
+    pub fn points_into(&self, pts: &mut Array2<f64>, labels: &mut Array1<u8>) {
         let n = self.n_rays();
         let m = self.interpolation;
         let total = n * (m + 1);
-        let mut pts = Array2::<f64>::zeros((total, 2));
-        let mut labels = Array1::<u8>::zeros(total);
+        if pts.dim() != (total, 2) {
+            *pts = Array2::zeros((total, 2));
+        }
+        if labels.len() != total {
+            *labels = Array1::zeros(total);
+        }
         for i in 0..n {
             pts[[i, 0]] = self.ends[[i, 0]];
             pts[[i, 1]] = self.ends[[i, 1]];
@@ -122,9 +135,9 @@ impl Scan {
                 let row = n + i * m + (j - 1);
                 pts[[row, 0]] = self.origin[0] + t * dx;
                 pts[[row, 1]] = self.origin[1] + t * dy;
+                labels[row] = 0;
             }
         }
-        (pts, labels)
     }
 }
 

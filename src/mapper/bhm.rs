@@ -95,9 +95,9 @@ pub use features::{jj_lambda, probit_probability, sigmoid, FEATURE_TOLERANCE};
 
 use self::features::{hinges_for, FeatureMap, PointStencils};
 use self::posterior::{DiagPosterior, FullPosterior};
-use super::{validate_batch, Heatmaps, Mapper, UpdateReport};
+use super::{validate_batch_into, Heatmaps, Mapper, UpdateReport, ValidatedBatch};
 use crate::error::{require_positive, Error, Result};
-use crate::geometry::GridSpec;
+use crate::geometry::{GridSpec, Scan};
 use crate::persist::{expect_eq, StateReader, StateWriter};
 use nalgebra::{DMatrix, DVector};
 use ndarray::{Array1, Array2, ArrayView1, ArrayView2};
@@ -244,6 +244,10 @@ pub struct Bhm {
 /// starts with empty ones).
 #[derive(Debug, Default)]
 struct Scratch {
+    /// A scan's point cloud (`update_scan`).
+    points: Array2<f64>,
+    labels: Array1<u8>,
+    batch: ValidatedBatch,
     xy: Vec<f64>,
     targets: Vec<f64>,
     stencils: PointStencils,
@@ -572,7 +576,8 @@ impl Mapper for Bhm {
     /// One recursive Bayesian update with the in-world points (see the
     /// module docs).
     fn update(&mut self, points: ArrayView2<f64>, labels: ArrayView1<u8>) -> Result<UpdateReport> {
-        let batch = validate_batch(&self.spec, points, labels)?;
+        let mut batch = std::mem::take(&mut self.scratch.batch);
+        validate_batch_into(&self.spec, points, labels, &mut batch)?;
         let report = UpdateReport {
             accepted: batch.occupied.len() + batch.empty.len(),
             dropped_outside: batch.dropped_outside,
@@ -582,6 +587,7 @@ impl Mapper for Bhm {
                 xy,
                 targets,
                 stencils,
+                ..
             } = &mut self.scratch;
             xy.clear();
             for &i in batch.occupied.iter().chain(&batch.empty) {
@@ -605,7 +611,20 @@ impl Mapper for Bhm {
             self.posterior = next;
         }
         self.dropped = self.dropped.saturating_add(batch.dropped_outside as u64);
+        self.scratch.batch = batch;
         Ok(report)
+    }
+
+    /// [`Mapper::update`] with the scan's point cloud, built in reused
+    /// buffers.
+    fn update_scan(&mut self, scan: &Scan) -> Result<UpdateReport> {
+        let mut points = std::mem::take(&mut self.scratch.points);
+        let mut labels = std::mem::take(&mut self.scratch.labels);
+        scan.points_into(&mut points, &mut labels);
+        let report = self.update(points.view(), labels.view());
+        self.scratch.points = points;
+        self.scratch.labels = labels;
+        report
     }
 
     /// Predictive probability (probit approximation) at every cell centre;

@@ -109,6 +109,22 @@ pub fn validate_batch(
     points: ArrayView2<f64>,
     labels: ArrayView1<u8>,
 ) -> Result<ValidatedBatch> {
+    let mut batch = ValidatedBatch::default();
+    validate_batch_into(spec, points, labels, &mut batch)?;
+    Ok(batch)
+}
+
+/// [`validate_batch`] into `batch`, reusing its buffers (cleared first;
+/// left empty on an error).
+pub fn validate_batch_into(
+    spec: &GridSpec,
+    points: ArrayView2<f64>,
+    labels: ArrayView1<u8>,
+    batch: &mut ValidatedBatch,
+) -> Result<()> {
+    batch.occupied.clear();
+    batch.empty.clear();
+    batch.dropped_outside = 0;
     if points.ncols() != 2 {
         return Err(Error::Shape(format!(
             "points must have shape (N, 2), got ({}, {})",
@@ -136,7 +152,6 @@ pub fn validate_batch(
             value: value as f64,
         });
     }
-    let mut batch = ValidatedBatch::default();
     for (i, row) in points.rows().into_iter().enumerate() {
         if !spec.contains(row[0], row[1]) {
             batch.dropped_outside += 1;
@@ -146,7 +161,7 @@ pub fn validate_batch(
             batch.empty.push(i);
         }
     }
-    Ok(batch)
+    Ok(())
 }
 
 #[cfg(test)]
