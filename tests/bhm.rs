@@ -604,6 +604,28 @@ fn standard_scene_is_mapped_accurately() {
     assert!(marked > 0.2, "{marked} ({ls6})");
 }
 
+/// `update_scan` (the scan's points built in reused buffers) is `update` of
+/// `scan.points()`, bit for bit, over a sequence of scans of different
+/// sizes.
+#[test]
+fn update_scan_equals_update_of_the_scan_points() {
+    let (spec, mars) = workloads::mars_explorer();
+    let (_, race) = workloads::race_car();
+    let mut by_scan = Bhm::new(spec, BhmConfig::default()).unwrap();
+    let mut by_points = by_scan.clone();
+    for scan in [&mars, &race, &mars] {
+        let a = by_scan.update_scan(scan).unwrap();
+        let (p, l) = scan.points();
+        let b = by_points.update(p.view(), l.view()).unwrap();
+        assert_eq!(
+            (a.accepted, a.dropped_outside),
+            (b.accepted, b.dropped_outside)
+        );
+        assert_eq!(by_scan.mean(), by_points.mean());
+        assert_eq!(by_scan.variances(), by_points.variances());
+    }
+}
+
 #[test]
 fn bad_input_leaves_the_state_unchanged() {
     let (spec, scan) = workloads::mars_explorer();

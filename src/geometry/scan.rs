@@ -278,6 +278,29 @@ mod tests {
     }
 
     #[test]
+    fn points_into_reuses_buffers_and_overwrites_them() {
+        let scan = scan_to_points(
+            &[2.0, 5.0, 1.0],
+            &[0.0, FRAC_PI_2, PI],
+            5.0,
+            3,
+            Pose::new(1.0, 2.0, 0.3),
+            AngleConvention::Standard,
+        )
+        .unwrap();
+        let (want_p, want_l) = scan.points();
+        // Stale values of the right shape (kept allocation) and of another.
+        let (mut p, mut l) = (Array2::from_elem((12, 2), 7.0), Array1::from_elem(12, 1u8));
+        let kept = p.as_ptr();
+        scan.points_into(&mut p, &mut l);
+        assert_eq!((&p, &l), (&want_p, &want_l));
+        assert_eq!(p.as_ptr(), kept, "a buffer of the scan's shape is reused");
+        let (mut p, mut l) = (Array2::from_elem((3, 2), 7.0), Array1::from_elem(5, 1u8));
+        scan.points_into(&mut p, &mut l);
+        assert_eq!((p, l), (want_p, want_l));
+    }
+
+    #[test]
     fn paper_convention_swaps_axes() {
         let scan = scan_to_points(
             &[1.0],

@@ -82,7 +82,7 @@ impl HingeAxis {
 
     /// The span of hinges within `radius` of `c` (at most `max_len` of
     /// them) and `d0 = c - h_start`; `None` for an empty span.
-    #[inline]
+    #[inline(always)]
     fn support(&self, c: f64, k: &Kernel, max_len: usize) -> Option<(Span, f64)> {
         let radius = k.radius;
         // Hinge coordinates of the support's ends; clamped to the grid in
@@ -119,7 +119,7 @@ impl HingeAxis {
 
 /// The two exponents of a support's weights: `w_0 = exp(-gamma d0^2)` and
 /// `r_0 = exp(2 gamma d0 s)` (see [`recur`]).
-#[inline]
+#[inline(always)]
 fn exp_args(d0: f64, spacing: f64, k: &Kernel) -> [f64; 2] {
     [-k.gamma * d0 * d0, 2.0 * k.gamma * d0 * spacing]
 }
@@ -134,7 +134,7 @@ fn exp_args(d0: f64, spacing: f64, k: &Kernel) -> [f64; 2] {
 /// `s <= 2R`, so `r0 <= exp(4 gamma R^2) = 1e36`: no overflow.) Relative
 /// error grows by about one rounding per step, below 1e-15 for any
 /// realistic span.
-#[inline]
+#[inline(always)]
 fn recur(w0: f64, r0: f64, k: &Kernel, len: usize, out: &mut [f64]) -> f64 {
     let (mut w, mut r) = (w0, r0 * k.step);
     let q = k.step * k.step;
@@ -315,24 +315,78 @@ const PARALLEL_MIN_POINTS: usize = 4096;
 /// it: each point's stencil is computed independently).
 const CHUNK_POINTS: usize = 1024;
 
-/// `exp` of every value in place; an AVX2 build of the same loop where the
-/// CPU has it (same bits: [`exp`] uses no fused operations).
-fn exp_in_place(v: &mut [f64]) {
+/// The stencils of one chunk of at most [`CHUNK_POINTS`] points (see
+/// [`PointStencils::compute_into`]); an AVX2 build of the same code where
+/// the CPU has it (same bits: [`exp`] and the recurrences use no fused
+/// operations).
+#[allow(clippy::too_many_arguments)]
+fn fill_chunk(
+    fm: &FeatureMap,
+    xy: &[f64],
+    sx: &mut [Span],
+    wx: &mut [f64],
+    sy: &mut [Span],
+    wy: &mut [f64],
+    sums: &mut [f64],
+) {
     #[cfg(target_arch = "x86_64")]
     if crate::simd::SimdPath::best() != crate::simd::SimdPath::Portable
         && crate::simd::SimdPath::Avx2.supported()
     {
         #[target_feature(enable = "avx2")]
-        unsafe fn avx2(v: &mut [f64]) {
-            for x in v {
-                *x = exp(*x);
-            }
+        #[allow(clippy::too_many_arguments)]
+        unsafe fn avx2(
+            fm: &FeatureMap,
+            xy: &[f64],
+            sx: &mut [Span],
+            wx: &mut [f64],
+            sy: &mut [Span],
+            wy: &mut [f64],
+            sums: &mut [f64],
+        ) {
+            fill_chunk_body(fm, xy, sx, wx, sy, wy, sums)
         }
         // SAFETY: the CPU supports AVX2, checked just above.
-        return unsafe { avx2(v) };
+        return unsafe { avx2(fm, xy, sx, wx, sy, wy, sums) };
     }
-    for x in v {
+    fill_chunk_body(fm, xy, sx, wx, sy, wy, sums)
+}
+
+#[inline(always)]
+fn fill_chunk_body(
+    fm: &FeatureMap,
+    xy: &[f64],
+    sx: &mut [Span],
+    wx: &mut [f64],
+    sy: &mut [Span],
+    wy: &mut [f64],
+    sums: &mut [f64],
+) {
+    let (k, kernel) = (fm.max_span, &fm.kernel);
+    // Per point: the spans, and the exponents of w0 and r0 along x then
+    // along y (zero for an empty span, whose weights are not read).
+    let mut e = [0.0f64; 4 * CHUNK_POINTS];
+    let axes = [&fm.x, &fm.y];
+    for (p, (c, e)) in xy.chunks_exact(2).zip(e.chunks_exact_mut(4)).enumerate() {
+        for (a, span) in [&mut sx[p], &mut sy[p]].into_iter().enumerate() {
+            *span = match axes[a].support(c[a], kernel, k) {
+                Some((s, d0)) => {
+                    e[2 * a..2 * a + 2].copy_from_slice(&exp_args(d0, axes[a].spacing, kernel));
+                    s
+                }
+                None => Span::default(),
+            };
+        }
+    }
+    let m = xy.len() / 2;
+    for x in &mut e[..4 * m] {
         *x = exp(*x);
+    }
+    for (p, e) in e[..4 * m].chunks_exact(4).enumerate() {
+        let (lx, ly) = (sx[p].len as usize, sy[p].len as usize);
+        let u = recur(e[0], e[1], kernel, lx, &mut wx[p * k..(p + 1) * k]);
+        let v = recur(e[2], e[3], kernel, ly, &mut wy[p * k..(p + 1) * k]);
+        sums[p] = 1.0 + u * v;
     }
 }
 
@@ -360,42 +414,12 @@ impl PointStencils {
         self.wx.resize(n * k, 0.0);
         self.wy.resize(n * k, 0.0);
         self.sums.resize(n, 0.0);
-        let kernel = &fm.kernel;
         let fill = |xy: &[f64],
                     sx: &mut [Span],
                     wx: &mut [f64],
                     sy: &mut [Span],
                     wy: &mut [f64],
-                    sums: &mut [f64]| {
-            // Per point: the spans, and the exponents of w0 and r0 along x
-            // then along y (zero for an empty span, whose weights are not
-            // read).
-            let mut e = [0.0f64; 4 * CHUNK_POINTS];
-            let axes = [&fm.x, &fm.y];
-            for (p, (c, e)) in xy.chunks_exact(2).zip(e.chunks_exact_mut(4)).enumerate() {
-                for (a, span) in [&mut sx[p], &mut sy[p]].into_iter().enumerate() {
-                    *span = match axes[a].support(c[a], kernel, k) {
-                        Some((s, d0)) => {
-                            e[2 * a..2 * a + 2].copy_from_slice(&exp_args(
-                                d0,
-                                axes[a].spacing,
-                                kernel,
-                            ));
-                            s
-                        }
-                        None => Span::default(),
-                    };
-                }
-            }
-            let m = xy.len() / 2;
-            exp_in_place(&mut e[..4 * m]);
-            for (p, e) in e[..4 * m].chunks_exact(4).enumerate() {
-                let (lx, ly) = (sx[p].len as usize, sy[p].len as usize);
-                let u = recur(e[0], e[1], kernel, lx, &mut wx[p * k..(p + 1) * k]);
-                let v = recur(e[2], e[3], kernel, ly, &mut wy[p * k..(p + 1) * k]);
-                sums[p] = 1.0 + u * v;
-            }
-        };
+                    sums: &mut [f64]| fill_chunk(fm, xy, sx, wx, sy, wy, sums);
         if n < PARALLEL_MIN_POINTS {
             for (c, xy) in xy.chunks(2 * CHUNK_POINTS).enumerate() {
                 let r = c * CHUNK_POINTS..c * CHUNK_POINTS + xy.len() / 2;

@@ -188,10 +188,12 @@ fn scatter<const K: usize>(
                     bias[j] += c[j];
                 }
                 st.for_each_row(fm, p, |row, u, wy| {
-                    for (part, &cj) in parts.iter_mut().zip(&c) {
-                        let cu = cj * u;
-                        for (x, &v) in part[row - lo..row - lo + wy.len()].iter_mut().zip(wy) {
-                            *x += cu * v;
+                    let cu: [f64; K] = std::array::from_fn(|j| c[j] * u);
+                    let o = row - lo;
+                    let mut dst = parts.each_mut().map(|part| &mut part[o..o + wy.len()]);
+                    for (b, &v) in wy.iter().enumerate() {
+                        for (d, &cu) in dst.iter_mut().zip(&cu) {
+                            d[b] += cu * v;
                         }
                     }
                 });
