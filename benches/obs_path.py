@@ -12,6 +12,12 @@ Rows (median over the steps, ms):
 * ``grid``: the grid read after the update;
 * ``update + grid``: the two together (the wrapper's ``ogm_latency_s``).
 
+Each row gives the median wall time and the median CPU time of this process
+(``time.process_time``) per step: on a machine that other jobs load, the CPU
+time is close to what the step costs on a core of its own, the wall time is
+what the run waited. Set ``RAYON_NUM_THREADS=1`` to keep the mapper on one
+core (as ``spikemap train`` does), so that the two measure the same work.
+
 Usage: ``.venv/bin/python benches/obs_path.py [--steps N] [--mapper vsa]``
 """
 
@@ -36,10 +42,11 @@ def median_ms(samples: list[float]) -> float:
     return 1e3 * statistics.median(samples)
 
 
-def timed(fn: Callable[[], Any]) -> tuple[Any, float]:
-    t0 = time.perf_counter()
+def timed(fn: Callable[[], Any]) -> tuple[Any, tuple[float, float]]:
+    """``fn()`` and its (wall, CPU) seconds."""
+    t0, c0 = time.perf_counter(), time.process_time()
     out = fn()
-    return out, time.perf_counter() - t0
+    return out, (time.perf_counter() - t0, time.process_time() - c0)
 
 
 def step(env: Any, action: Any) -> None:
@@ -80,19 +87,18 @@ def profile(label: str, make_env: Callable[[], Any], action: Callable[[int], Any
         t_upd.append(dt)
         _, dt = timed(m.grid)
         t_grid.append(dt)
-    both = [a + b for a, b in zip(t_upd, t_grid)]
-    env_ms, wrap_ms = median_ms(t_env), median_ms(t_wrap)
+    both = [(a[0] + b[0], a[1] + b[1]) for a, b in zip(t_upd, t_grid)]
+    env_ms = [median_ms([t[i] for t in t_env]) for i in (0, 1)]
+    wrap_ms = [median_ms([t[i] for t in t_wrap]) for i in (0, 1)]
+    pieces = [("lidar_scan", t_scan), ("update_scan", t_upd), ("grid", t_grid),
+              ("update + grid", both)]
     rows = [
         ("env.step", env_ms),
         ("wrapper.step", wrap_ms),
-        ("obs path (wrapper - env)", wrap_ms - env_ms),
-        ("lidar_scan", median_ms(t_scan)),
-        ("update_scan", median_ms(t_upd)),
-        ("grid", median_ms(t_grid)),
-        ("update + grid", median_ms(both)),
-    ]
-    for name, ms in rows:
-        print(f"| {label} | {mapper} | {name} | {ms:.4f} |")
+        ("obs path (wrapper - env)", [w - e for w, e in zip(wrap_ms, env_ms)]),
+    ] + [(name, [median_ms([t[i] for t in ts]) for i in (0, 1)]) for name, ts in pieces]
+    for name, (wall, cpu) in rows:
+        print(f"| {label} | {mapper} | {name} | {wall:.4f} | {cpu:.4f} |")
 
 
 def main() -> int:
@@ -104,8 +110,8 @@ def main() -> int:
           f"RAYON_NUM_THREADS={os.environ.get('RAYON_NUM_THREADS', 'unset')}, "
           f"load {os.getloadavg()[0]:.2f}, {args.steps} steps")
     print()
-    print("| env | mapper | piece | median ms |")
-    print("|---|---|---|---|")
+    print("| env | mapper | piece | median wall ms | median CPU ms |")
+    print("|---|---|---|---|---|")
     moves = np.random.default_rng(0).integers(0, 4, size=args.steps)
     profile("MarsExplorer level 1", lambda: MarsExplorerEnv(level=1), lambda i: int(moves[i]),
             args.mapper, {}, args.steps)
