@@ -16,6 +16,7 @@
 //! feature that is dropped is smaller than the tolerance.
 
 use crate::geometry::GridSpec;
+use crate::vsa::fastmath::exp;
 
 /// Features below this value (the maximum of a feature is 1) are treated as
 /// exactly zero. The approximation is exact to this absolute tolerance per
@@ -148,62 +149,6 @@ fn recur(w0: f64, r0: f64, k: &Kernel, len: usize, out: &mut [f64]) -> f64 {
     sum
 }
 
-/// `e^x` to within 2 ulp for finite `x` whose result is a normal number
-/// (results below `2^-1022` lose precision gradually to 0; above
-/// `f64::MAX` they are infinite; NaN stays NaN).
-///
-/// Written with `+`, `*` and bit operations only, no libm call and no
-/// fused multiply-add, so that it gives the same bits on every CPU and in
-/// every vector width, and loops of it vectorise: the stencils' two
-/// exponentials per point and axis, were they libm calls, would be a third
-/// of a default BHM update. Method: `n = round(x / ln 2)`, `r = x - n ln 2`
-/// (Cody-Waite, `ln 2` split in a high part with 21 trailing zero bits and
-/// a low part), `e^r` by its Taylor series to `r^13 / 13!` (`|r| <=
-/// ln 2 / 2`: truncation below 5e-18), times `2^n` in two factors so that
-/// no exponent field overflows before the product does.
-#[inline(always)]
-pub(crate) fn exp(x: f64) -> f64 {
-    const LOG2_E: f64 = std::f64::consts::LOG2_E;
-    // ln 2 = LN2_HI + LN2_LO, the high part with 21 trailing zero bits (so
-    // that n LN2_HI is exact for |n| < 2^21).
-    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
-    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
-    // 1.5 * 2^52: adding it rounds to an integer held in the low mantissa
-    // bits.
-    const ROUND: f64 = 6_755_399_441_055_744.0;
-    // 1 / j! for j = 13 down to 0.
-    const TAYLOR: [f64; 14] = [
-        1.0 / 6_227_020_800.0,
-        1.0 / 479_001_600.0,
-        1.0 / 39_916_800.0,
-        1.0 / 3_628_800.0,
-        1.0 / 362_880.0,
-        1.0 / 40_320.0,
-        1.0 / 5_040.0,
-        1.0 / 720.0,
-        1.0 / 120.0,
-        1.0 / 24.0,
-        1.0 / 6.0,
-        1.0 / 2.0,
-        1.0,
-        1.0,
-    ];
-    // Beyond +-1400 the result is 0 or infinite either way; the clamp keeps
-    // both factors of 2^n below in the exponent field's range.
-    let x = x.clamp(-1400.0, 1400.0);
-    let n = (x * LOG2_E + ROUND) - ROUND;
-    let r = (x - n * LN2_HI) - n * LN2_LO;
-    let mut p = TAYLOR[0];
-    for c in &TAYLOR[1..] {
-        p = p * r + c;
-    }
-    // 2^e for an integer-valued e in [-1022, 1023]: e + 1023 in the
-    // exponent field.
-    let pow2 = |e: f64| f64::from_bits((e + (1023.0 + ROUND)).to_bits() << 52);
-    let half = (n * 0.5 + ROUND) - ROUND;
-    p * pow2(half) * pow2(n - half)
-}
-
 /// The RBF precision with its cut-off radius and `step = exp(-gamma s^2)`
 /// (s = hinge spacing), precomputed once.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -318,7 +263,9 @@ const CHUNK_POINTS: usize = 1024;
 /// The stencils of one chunk of at most [`CHUNK_POINTS`] points (see
 /// [`PointStencils::compute_into`]); an AVX2 build of the same code where
 /// the CPU has it (same bits: [`exp`] and the recurrences use no fused
-/// operations).
+/// operations). The stencils' two exponentials per point and axis, were
+/// they libm calls, would be a third of a default BHM update; this `exp`
+/// vectorises.
 #[allow(clippy::too_many_arguments)]
 fn fill_chunk(
     fm: &FeatureMap,
@@ -543,40 +490,6 @@ mod tests {
                 }
             }
         }
-    }
-
-    #[test]
-    fn exp_is_within_two_ulp_of_libm() {
-        let ulp = |v: f64| f64::from_bits(v.to_bits() + 1) - v;
-        let mut rng = Rng::new(11);
-        let mut xs: Vec<f64> = (0..200_000)
-            .map(|_| rng.uniform_range(-708.0, 709.0))
-            .collect();
-        xs.extend((0..100_000).map(|_| rng.uniform_range(-1.0, 1.0)));
-        xs.extend([
-            0.0,
-            -0.0,
-            1.0,
-            -1.0,
-            1e-300,
-            -1e-300,
-            0.5 * std::f64::consts::LN_2,
-        ]);
-        for x in xs {
-            let (got, want) = (exp(x), x.exp());
-            assert!(
-                (got - want).abs() <= 2.0 * ulp(want),
-                "exp({x:e}) = {got:e}, libm {want:e}"
-            );
-        }
-        assert_eq!(exp(0.0), 1.0);
-        // Outside the normal range: gradual underflow to 0, overflow to inf.
-        assert!(exp(-730.0) > 0.0 && (exp(-730.0) - (-730.0f64).exp()).abs() < 1e-320);
-        assert_eq!(exp(-746.0), 0.0);
-        assert_eq!(exp(-1e300), 0.0);
-        assert_eq!(exp(710.0), f64::INFINITY);
-        assert_eq!(exp(1e300), f64::INFINITY);
-        assert!(exp(f64::NAN).is_nan());
     }
 
     #[test]
