@@ -150,9 +150,11 @@ pub(crate) fn box_scatter(
 ) -> Array2<f64> {
     let first = points.start;
     let (u, v) = weight_matrices(st, points, b);
-    let mut cv = v.into_owned();
-    for (r, mut row) in cv.rows_mut().into_iter().enumerate() {
-        row *= coef(first + r);
+    // diag(c) V in one pass over V.
+    let mut cv = Array2::zeros(v.raw_dim());
+    for (r, (mut row, vr)) in cv.rows_mut().into_iter().zip(v.rows()).enumerate() {
+        let c = coef(first + r);
+        row.zip_mut_with(&vr, |x, &y| *x = c * y);
     }
     let mut out = Array2::zeros((b.bx, b.by));
     general_mat_mul(1.0, &u.t(), &cv, 0.0, &mut out);
@@ -179,8 +181,31 @@ pub(crate) fn box_gather(
     t.rows()
         .into_iter()
         .zip(v.rows())
-        .map(|(tr, vr)| w[0] + tr.iter().zip(vr).map(|(a, b)| a * b).sum::<f64>())
+        .map(|(tr, vr)| {
+            let (tr, vr) = (
+                tr.to_slice()
+                    .expect("rows of an owned matrix are contiguous"),
+                vr.to_slice().expect("weight rows are contiguous"),
+            );
+            w[0] + dot4(tr, vr)
+        })
         .collect()
+}
+
+/// `a^T b` in four interleaved partial sums (a fixed order, so the same
+/// bits on every run; a single running sum would make each gather row a
+/// chain of dependent additions).
+fn dot4(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 4];
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for l in 0..4 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    let rest: f64 = ra.iter().zip(rb).map(|(x, y)| x * y).sum();
+    ((acc[0] + acc[1]) + (acc[2] + acc[3])) + rest
 }
 
 /// Adds the box sums `part` into the flat feature vector slice `out`,
