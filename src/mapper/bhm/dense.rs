@@ -140,23 +140,30 @@ fn weight_matrices<'a>(
     (u.into(), v.into())
 }
 
-/// `sum_p coef(p) phi_p` over the box (`bx x by`, the bias left out):
-/// `U^T (diag(c) V)`.
-pub(crate) fn box_scatter(
+/// `sum_p coef(p)[j] phi_p` over the box for each of the `K`
+/// coefficients, side by side (`bx x K by`, the bias left out): `U^T
+/// [diag(c_0) V | diag(c_1) V | ...]`, one product (the x weights are
+/// packed once); each column's sum runs over the points in the same order
+/// as a product of its block alone, so each block has the bits it would
+/// have alone.
+pub(crate) fn box_scatter<const K: usize>(
     st: &PointStencils,
     points: Range<usize>,
     b: &HingeBox,
-    coef: impl Fn(usize) -> f64,
+    coef: impl Fn(usize) -> [f64; K],
 ) -> Array2<f64> {
     let first = points.start;
     let (u, v) = weight_matrices(st, points, b);
-    // diag(c) V in one pass over V.
-    let mut cv = Array2::zeros(v.raw_dim());
+    // The scaled copies of V in one pass over it.
+    let mut cv = Array2::zeros((v.nrows(), K * b.by));
     for (r, (mut row, vr)) in cv.rows_mut().into_iter().zip(v.rows()).enumerate() {
         let c = coef(first + r);
-        row.zip_mut_with(&vr, |x, &y| *x = c * y);
+        for (j, &cj) in c.iter().enumerate() {
+            row.slice_mut(s![j * b.by..(j + 1) * b.by])
+                .zip_mut_with(&vr, |x, &y| *x = cj * y);
+        }
     }
-    let mut out = Array2::zeros((b.bx, b.by));
+    let mut out = Array2::zeros((b.bx, K * b.by));
     general_mat_mul(1.0, &u.t(), &cv, 0.0, &mut out);
     out
 }

@@ -57,6 +57,7 @@ use super::dense::{add_box, box_gather, box_scatter, support_box, HingeBox, DENS
 use super::features::{jj_lambda, FeatureMap, PointStencils, Span};
 use crate::error::{Error, Result};
 use nalgebra::{DMatrix, DVector};
+use ndarray::s;
 use rayon::prelude::*;
 use std::ops::Range;
 
@@ -177,9 +178,15 @@ fn scatter<const K: usize>(
             for p in points.clone() {
                 bias = std::array::from_fn(|j| bias[j] + coef(p)[j]);
             }
+            let sums = box_scatter(st, points.clone(), b, &coef);
             for (j, part) in parts.iter_mut().enumerate() {
-                let sums = box_scatter(st, points.clone(), b, |p| coef(p)[j]);
-                add_box(fm, b, sums.view(), lo, part);
+                add_box(
+                    fm,
+                    b,
+                    sums.slice(s![.., j * b.by..(j + 1) * b.by]),
+                    lo,
+                    part,
+                );
             }
         } else {
             for p in points.clone() {
