@@ -16,7 +16,8 @@
 //! feature that is dropped is smaller than the tolerance.
 
 use crate::geometry::GridSpec;
-use crate::vsa::fastmath::exp;
+use crate::simd::SimdPath;
+use crate::vsa::fastmath::{exp, Fused, MulAdd, Unfused};
 
 /// Features below this value (the maximum of a feature is 1) are treated as
 /// exactly zero. The approximation is exact to this absolute tolerance per
@@ -260,47 +261,29 @@ const PARALLEL_MIN_POINTS: usize = 4096;
 /// it: each point's stencil is computed independently).
 const CHUNK_POINTS: usize = 1024;
 
-/// The stencils of one chunk of at most [`CHUNK_POINTS`] points (see
-/// [`PointStencils::compute_into`]); an AVX2 build of the same code where
-/// the CPU has it (same bits: [`exp`] and the recurrences use no fused
-/// operations). The stencils' two exponentials per point and axis, were
-/// they libm calls, would be a third of a default BHM update; this `exp`
-/// vectorises.
-#[allow(clippy::too_many_arguments)]
-fn fill_chunk(
-    fm: &FeatureMap,
-    xy: &[f64],
-    sx: &mut [Span],
-    wx: &mut [f64],
-    sy: &mut [Span],
-    wy: &mut [f64],
-    sums: &mut [f64],
-) {
-    #[cfg(target_arch = "x86_64")]
-    if crate::simd::SimdPath::best() != crate::simd::SimdPath::Portable
-        && crate::simd::SimdPath::Avx2.supported()
-    {
-        #[target_feature(enable = "avx2")]
-        #[allow(clippy::too_many_arguments)]
-        unsafe fn avx2(
-            fm: &FeatureMap,
-            xy: &[f64],
-            sx: &mut [Span],
-            wx: &mut [f64],
-            sy: &mut [Span],
-            wy: &mut [f64],
-            sums: &mut [f64],
-        ) {
-            fill_chunk_body(fm, xy, sx, wx, sy, wy, sums)
-        }
-        // SAFETY: the CPU supports AVX2, checked just above.
-        return unsafe { avx2(fm, xy, sx, wx, sy, wy, sums) };
-    }
-    fill_chunk_body(fm, xy, sx, wx, sy, wy, sums)
+simd_dispatch! {
+    /// The stencils of one chunk of at most [`CHUNK_POINTS`] points (see
+    /// [`PointStencils::compute_into`]), in the build for the fastest SIMD
+    /// path the CPU has (same bits on every path: [`exp`] and the
+    /// recurrences use no fused operations). The stencils' two exponentials per point and axis, were
+    /// they libm calls, would be a third of a default BHM update; this `exp`
+    /// vectorises.
+    fn fill_chunk / fill_chunk_on / fill_chunk_body(
+        fm: &FeatureMap,
+        xy: &[f64],
+        sx: &mut [Span],
+        wx: &mut [f64],
+        sy: &mut [Span],
+        wy: &mut [f64],
+        sums: &mut [f64],
+    )
 }
 
+/// [`fill_chunk`]'s code (`A` unused: no fused operations, so every path
+/// gives the same bits).
 #[inline(always)]
-fn fill_chunk_body(
+#[allow(clippy::extra_unused_type_parameters)]
+fn fill_chunk_body<A: MulAdd>(
     fm: &FeatureMap,
     xy: &[f64],
     sx: &mut [Span],
@@ -526,6 +509,30 @@ mod tests {
                         &out[..sy.len as usize]
                     );
                     assert_eq!(st.feature_sum(p).to_bits(), (1.0 + u * v).to_bits());
+                }
+            }
+            // Every SIMD path's build of a chunk gives the same bits.
+            let st = PointStencils::compute(&fm, &xy);
+            let (m, k) = (CHUNK_POINTS, fm.max_span);
+            for path in SimdPath::available() {
+                let (mut sx, mut sy) = (vec![Span::default(); m], vec![Span::default(); m]);
+                let (mut wx, mut wy) = (vec![0.0; m * k], vec![0.0; m * k]);
+                let mut sums = vec![0.0; m];
+                let xy = &xy[2 * m..4 * m];
+                fill_chunk_on(path, &fm, xy, &mut sx, &mut wx, &mut sy, &mut wy, &mut sums);
+                assert_eq!(&st.sx[m..2 * m], &sx[..], "{path:?}");
+                assert_eq!(&st.sy[m..2 * m], &sy[..], "{path:?}");
+                for p in 0..m {
+                    let (lx, ly) = (sx[p].len as usize, sy[p].len as usize);
+                    assert_eq!(
+                        &st.wx[(m + p) * k..(m + p) * k + lx],
+                        &wx[p * k..p * k + lx]
+                    );
+                    assert_eq!(
+                        &st.wy[(m + p) * k..(m + p) * k + ly],
+                        &wy[p * k..p * k + ly]
+                    );
+                    assert_eq!(st.feature_sum(m + p).to_bits(), sums[p].to_bits());
                 }
             }
         }
