@@ -163,21 +163,29 @@ fn scatter<const K: usize>(
             hinges,
             dense,
         } = &chunks[c];
-        let mut bias = [0.0; K];
-        let Some(b) = hinges else {
-            // From +0.0 in point order, as the loops below add it.
-            for p in points.clone() {
-                bias = std::array::from_fn(|j| bias[j] + coef(p)[j]);
+        // From +0.0 in point order, as the loops below add it.
+        let bias_of = |points: Range<usize>| {
+            let mut bias = [0.0; K];
+            for p in points {
+                for (b, c) in bias.iter_mut().zip(coef(p)) {
+                    *b += c;
+                }
             }
-            return (0, bias, std::array::from_fn(|_| Vec::new()));
+            bias
+        };
+        let Some(b) = hinges else {
+            return (
+                0,
+                bias_of(points.clone()),
+                std::array::from_fn(|_| Vec::new()),
+            );
         };
         let lo = fm.index(b.x0, b.y0);
         let hi = fm.index(b.x0 + b.bx - 1, b.y0 + b.by - 1) + 1;
         let mut parts: [Vec<f64>; K] = std::array::from_fn(|_| vec![0.0; hi - lo]);
+        let mut bias = [0.0; K];
         if *dense {
-            for p in points.clone() {
-                bias = std::array::from_fn(|j| bias[j] + coef(p)[j]);
-            }
+            bias = bias_of(points.clone());
             let sums = box_scatter(st, points.clone(), b, &coef);
             for (j, part) in parts.iter_mut().enumerate() {
                 add_box(
