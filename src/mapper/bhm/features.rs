@@ -265,9 +265,9 @@ simd_dispatch! {
     /// The stencils of one chunk of at most [`CHUNK_POINTS`] points (see
     /// [`PointStencils::compute_into`]), in the build for the fastest SIMD
     /// path the CPU has (same bits on every path: [`exp`] and the
-    /// recurrences use no fused operations). The stencils' two exponentials per point and axis, were
-    /// they libm calls, would be a third of a default BHM update; this `exp`
-    /// vectorises.
+    /// recurrences use no fused operations). The stencils' two
+    /// exponentials per point and axis, were they libm calls, would be a
+    /// third of a default BHM update; this `exp` vectorises.
     fn fill_chunk / fill_chunk_on / fill_chunk_body(
         fm: &FeatureMap,
         xy: &[f64],
