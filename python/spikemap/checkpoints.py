@@ -24,7 +24,17 @@ so a kill while it is written leaves the previous checkpoint; a small
 (:func:`checkpoint_progress`). Resuming needs
 the same configuration; a checkpoint of another configuration is refused.
 The file is a pickle (what can hold envs mid-episode): load only
-checkpoints your own runs wrote. TensorBoard logs of the part before a
+checkpoints your own runs wrote.
+
+Once training ends, a run's evaluations can take as long as a good part of
+its training (a multi-map race-car run evaluates 12 tracks). A sweep's run
+therefore keeps, beside its checkpoint, the *trained* run:
+:func:`save_trained` copies the run folder (model, monitor files, the
+evaluation files so far) into ``trained/`` with ``trained.json`` (the
+training summary and the evaluations done), after training and after each
+evaluation; a run killed in its evaluations goes on from the next one
+(:func:`load_trained`) and trains nothing again. The training checkpoint
+is removed once the trained run is kept. TensorBoard logs of the part before a
 resume stay where that part wrote them (in a sweep, a scratch folder that
 is removed: a resumed run's ``tb/`` starts at its last resume).
 
@@ -68,6 +78,11 @@ PROGRESS_FILE = "progress.json"
 CHECKPOINT_EVERY_S = 600.0
 #: Layout version of the checkpoint file.
 FORMAT = 1
+#: Folder, beside the checkpoint, of the trained run's files.
+TRAINED_DIR = "trained"
+#: The trained run's record inside :data:`TRAINED_DIR`: the configuration,
+#: the training summary, the evaluations done and the files kept.
+TRAINED_FILE = "trained.json"
 
 
 def check_checkpoint_every(every_s: Optional[float]) -> None:
@@ -252,20 +267,105 @@ def checkpoint_progress(folder: Union[str, Path]) -> Optional[dict[str, Any]]:
 
 
 def discard_checkpoint(folder: Union[str, Path]) -> None:
-    """Removes the checkpoint in ``folder`` (and the folder when it is left
-    empty); nothing happens when there is none."""
+    """Removes the checkpoint in ``folder`` and the trained run kept beside
+    it (and the folder when it is left empty); nothing happens when there
+    is none."""
+    import shutil
+
     folder = Path(folder)
     (folder / CHECKPOINT_FILE).unlink(missing_ok=True)
     (folder / PROGRESS_FILE).unlink(missing_ok=True)
+    shutil.rmtree(folder / TRAINED_DIR, ignore_errors=True)
     try:
         folder.rmdir()
     except OSError:
         pass  # absent, or holds other files
 
 
+def save_trained(folder: Union[str, Path], run: Union[str, Path], config: Any,
+                 summary: dict[str, Any], evaluations: list[dict[str, Any]],
+                 total_evaluations: int) -> None:
+    """Keeps the trained run ``run`` (a run folder: model, monitor files,
+    the evaluation files written so far) in ``folder/trained/``, with its
+    training ``summary`` (JSON-ready) and the ``evaluations`` done of
+    ``total_evaluations``; then drops the training checkpoint, which a run
+    with a kept trained run does not need (see the module docs).
+
+    Files are copied when new or changed, each atomically; the record goes
+    last and lists the files it covers, so a kill at any moment leaves the
+    previous record whole (files it does not list are ignored)."""
+    from spikemap.experiments.store import write_atomic
+
+    if dataclasses.is_dataclass(config):
+        config = dataclasses.asdict(config)  # type: ignore[arg-type]
+    folder, run = Path(folder), Path(run)
+    kept = folder / TRAINED_DIR
+    files = sorted(str(p.relative_to(run)) for p in run.rglob("*") if p.is_file())
+    for name in files:
+        data = (run / name).read_bytes()
+        target = kept / name
+        if target.is_file() and target.read_bytes() == data:
+            continue
+        target.parent.mkdir(parents=True, exist_ok=True)
+        write_atomic(target, data)
+    write_atomic(kept / TRAINED_FILE, json.dumps({
+        "format": FORMAT, "config": config, "train": summary, "evaluations": evaluations,
+        "total_evaluations": total_evaluations, "files": files}, indent=2))
+    write_atomic(folder / PROGRESS_FILE, json.dumps({
+        "timesteps": summary["timesteps"],
+        "total_timesteps": summary["timesteps"],
+        "wall_seconds": summary.get("train_seconds", 0.0),
+        "cpu_seconds": summary.get("train_cpu_seconds", 0.0),
+        "evaluations_done": len(evaluations),
+        "evaluations_total": total_evaluations,
+    }, indent=2))
+    (folder / CHECKPOINT_FILE).unlink(missing_ok=True)
+
+
+def load_trained(folder: Union[str, Path], config: Any,
+                 run: Union[str, Path]) -> Optional[tuple[dict[str, Any], list[dict[str, Any]]]]:
+    """Restores the trained run kept in ``folder`` (:func:`save_trained`)
+    into the run folder ``run`` and returns its ``(summary, evaluations
+    done)``, or None when none is kept.
+
+    Raises:
+        CheckpointError: when the record is unreadable, of another layout
+            version or of another configuration than ``config`` (a
+            :class:`~spikemap.rl.TrainConfig` or its ``asdict``; the output
+            folder aside), or lists a file that is missing.
+    """
+    kept = Path(folder) / TRAINED_DIR
+    path = kept / TRAINED_FILE
+    if not path.is_file():
+        return None
+    if dataclasses.is_dataclass(config):
+        config = dataclasses.asdict(config)  # type: ignore[arg-type]
+    try:
+        state = json.loads(path.read_text())
+        if not isinstance(state, dict) or state.get("format") != FORMAT:
+            raise ValueError(f"layout {state.get('format') if isinstance(state, dict) else '?'}, "
+                             f"this spikemap reads {FORMAT}")
+        same = _comparable(state["config"]) == _comparable(config)
+        files, summary, evaluations = state["files"], state["train"], state["evaluations"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise CheckpointError(f"{path} is not a readable trained-run record: {exc}") from exc
+    if not same:
+        raise CheckpointError(f"{path} is the trained run of another configuration; remove it "
+                              "to train this one from the start")
+    missing = [name for name in files if not (kept / name).is_file()]
+    if missing:
+        raise CheckpointError(f"{path} lists files that are missing: {', '.join(missing)}")
+    run = Path(run)
+    for name in files:
+        (run / name).parent.mkdir(parents=True, exist_ok=True)
+        (run / name).write_bytes((kept / name).read_bytes())
+    return summary, evaluations
+
+
 def _comparable(config: dict[str, Any]) -> dict[str, Any]:
     # The output folder and the progress bar change nothing in the result.
     keep = {k: v for k, v in config.items() if k not in ("out", "progress_bar")}
-    if keep.get("ogm_shape") is not None:
-        keep["ogm_shape"] = tuple(keep["ogm_shape"])
-    return keep
+    # As JSON, so that a configuration read back from trained.json (tuples
+    # as lists) equals the one it was written from.
+    comparable: dict[str, Any] = json.loads(json.dumps(keep, sort_keys=True, default=repr))
+    return comparable

@@ -2,7 +2,8 @@
 as the same run never stopped (MarsExplorer with each mapper, vectorised,
 reward-normalised, the race car across a multi-map stage boundary), a run
 killed with SIGKILL goes on from its checkpoint, in `train` and in `sweep`,
-and checkpoints of another configuration are refused."""
+a run stopped in its evaluations goes on from the next one without
+training again, and checkpoints of another configuration are refused."""
 
 import json
 import pickle
@@ -19,9 +20,13 @@ import torch
 import spikemap
 from spikemap.checkpoints import (
     CHECKPOINT_FILE,
+    TRAINED_DIR,
+    TRAINED_FILE,
     CheckpointError,
     checkpoint_progress,
     load_checkpoint,
+    load_trained,
+    save_trained,
 )
 from spikemap.envs.mars import MarsExplorerEnv
 from spikemap.envs.racecar import RaceCarEnv
@@ -231,6 +236,108 @@ def test_the_runner_discards_a_checkpoint_it_can_not_use_and_trains_anew(
             == fresh_result["evaluations"][0]["rewards"])
 
 
+def test_a_run_stopped_in_its_evaluations_goes_on_from_the_next_without_training(
+        tmp_path, monkeypatch) -> None:
+    from test_experiments import tiny, write_protocol
+
+    import spikemap.evaluation
+    import spikemap.rl
+    from spikemap.experiments.protocol import load_protocol
+    from spikemap.experiments.runner import execute
+    from spikemap.experiments.store import RESULT
+
+    # Two evaluations (greedy and sampled actions); the second one fails.
+    spec = load_protocol(write_protocol(tmp_path / "p.toml", tiny(stochastic=True))).runs()[0]
+    root = tmp_path / "checkpoints"
+    ckpt = root / spec.path
+    evaluate = spikemap.evaluation.evaluate
+
+    def first_only(run, *args, deterministic=True, **kw):
+        if not deterministic:
+            raise RuntimeError("killed in the second evaluation")
+        return evaluate(run, *args, deterministic=deterministic, **kw)
+
+    monkeypatch.setattr(spikemap.evaluation, "evaluate", first_only)
+    stopped = execute(spec.to_dict(), checkpoint_root=str(root), checkpoint_every_s=0.0)
+    assert stopped["status"] == "failed" and "second evaluation" in stopped["summary"]
+    record = json.loads((ckpt / TRAINED_DIR / TRAINED_FILE).read_text())
+    assert len(record["evaluations"]) == 1 and record["total_evaluations"] == 2
+    assert not (ckpt / CHECKPOINT_FILE).exists()  # the kept trained run replaces it
+    progress = checkpoint_progress(ckpt)
+    assert (progress["evaluations_done"], progress["evaluations_total"]) == (1, 2)
+    assert progress["timesteps"] == record["train"]["timesteps"] == 128
+
+    def no_training(*args, **kw):
+        raise AssertionError("a trained run was trained again")
+
+    monkeypatch.setattr(spikemap.evaluation, "evaluate", evaluate)
+    monkeypatch.setattr(spikemap.rl, "train", no_training)
+    done = execute(spec.to_dict(), checkpoint_root=str(root))
+    assert done["status"] == "finished", done["summary"]
+    result = json.loads(done["files"][RESULT])
+    assert result["evaluations_resumed"] == 1
+    monkeypatch.undo()
+    fresh = execute(spec.to_dict())
+    fresh_result = json.loads(fresh["files"][RESULT])
+    assert "evaluations_resumed" not in fresh_result
+    # The same files (one per evaluation, no "-2" copy; TensorBoard's are
+    # named by time and process) and the same results.
+    def names(files: dict) -> list[str]:
+        return sorted(name for name in files if not name.startswith("tb/"))
+
+    assert names(done["files"]) == names(fresh["files"])
+    assert any(name.startswith("tb/") for name in done["files"])
+    for mine, theirs in zip(result["evaluations"], fresh_result["evaluations"]):
+        assert mine["rewards"] == theirs["rewards"] and mine["file"] == theirs["file"]
+    assert [e["deterministic"] for e in result["evaluations"]] == [True, False]
+    assert result["train"] == fresh_result["train"] | {
+        k: result["train"][k] for k in ("train_seconds", "train_cpu_seconds", "steps_per_second",
+                                        "ogm_mean_latency_s", "ogm_latency_sd_s", "versions")
+        if k in result["train"]}
+
+
+def test_a_kept_trained_run_is_refused_for_another_configuration(tmp_path) -> None:
+    run, ckpt = tmp_path / "run", tmp_path / "ckpt"
+    (run / "sub").mkdir(parents=True)
+    (run / "model.zip").write_bytes(b"model")
+    (run / "sub" / "monitor.csv").write_text("rows")
+    config = TrainConfig(mapper="none", steps=64, out=str(run))
+    summary = {"timesteps": 64}
+    save_trained(ckpt, run, config, summary, [], 1)
+    (run / "later.json").write_text("{}")  # written after the record: not restored
+    restored = tmp_path / "restored"
+    assert load_trained(ckpt, TrainConfig(mapper="none", steps=64, out="elsewhere"),
+                        restored) == (summary, [])
+    assert sorted(str(p.relative_to(restored)) for p in restored.rglob("*") if p.is_file()) == [
+        "model.zip", "sub/monitor.csv"]
+    assert (restored / "sub" / "monitor.csv").read_text() == "rows"
+    with pytest.raises(CheckpointError, match="another configuration"):
+        load_trained(ckpt, TrainConfig(mapper="none", steps=96), restored)
+    (ckpt / TRAINED_DIR / "model.zip").unlink()
+    with pytest.raises(CheckpointError, match="missing: model.zip"):
+        load_trained(ckpt, config, restored)
+    (ckpt / TRAINED_DIR / TRAINED_FILE).write_text("not json")
+    with pytest.raises(CheckpointError, match="not a readable trained-run record"):
+        load_trained(ckpt, config, restored)
+    assert load_trained(tmp_path / "none", config, restored) is None
+
+
+def test_scratch_folders_of_dead_processes_are_removed(tmp_path) -> None:
+    from spikemap.experiments.runner import _scratch_prefix, remove_orphaned_scratch
+
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()
+    import os
+
+    dead = tmp_path / f"{_scratch_prefix()}{gone.pid}-abc"
+    alive = tmp_path / f"{_scratch_prefix()}{os.getpid()}-abc"
+    other_host = tmp_path / f"{_scratch_prefix()}x-{gone.pid}-abc"
+    for d in (dead, alive, other_host):
+        (d / "tb").mkdir(parents=True)
+    assert remove_orphaned_scratch(tmp_path) == [dead]
+    assert not dead.exists() and alive.exists() and other_host.exists()
+
+
 def test_progress_counts_the_steps_ppo_will_train(tmp_path) -> None:
     # 80 steps in rollouts of 32: PPO trains 96, and the progress says so.
     ckpt = tmp_path / "ckpt"
@@ -327,7 +434,7 @@ def test_a_killed_sweep_goes_on_from_the_checkpoint_and_then_drops_it(tmp_path) 
     counts = sweep(load_protocol(proto), out, LocalExecutor(jobs=1), progress=False,
                    log=log.append, checkpoint_every_s=0.0)
     assert counts["ran"] == 1
-    assert any(line.startswith(f"{run} goes on from its checkpoint at ") and "of 384 steps" in line
+    assert any(line.startswith(f"{run} goes on from its checkpoint: ") and "of 384 steps" in line
                for line in log), log
     assert not (out / ".checkpoints" / run).exists()
     sweep(load_protocol(proto), whole, LocalExecutor(jobs=1), progress=False,

@@ -286,7 +286,11 @@ def test_a_running_run_reports_each_new_checkpoint_s_progress(tmp_path, monkeypa
                 if line.startswith(f"{run}: ") and line.endswith(" h trained")]
     assert reported and reported == sorted(set(reported))
     assert set(reported) <= {64, 128, 192, 256, 320}
-    assert all(f" of 384 steps, " in line for line in log if line.startswith(f"{run}: "))
+    assert all(f" of 384 steps, " in line for line in log
+               if line.startswith(f"{run}: ") and line.endswith(" h trained"))
+    # Once trained, its evaluation's progress (the one layout) may be seen.
+    assert all(line.endswith(" of 1 evaluations done") for line in log
+               if line.startswith(f"{run}: trained (384 steps, "))
     done = next(i for i, line in enumerate(log) if line.startswith("[1/1] done"))
     assert all(log.index(line) < done for line in log if line.startswith(f"{run}: "))
     # Without checkpoints there is nothing to report.

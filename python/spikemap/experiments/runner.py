@@ -17,9 +17,17 @@ per level or track).
 With a ``checkpoint_root``, training saves checkpoints (see
 :mod:`spikemap.checkpoints`) in ``<checkpoint_root>/<run path>`` and a run
 that was interrupted goes on from its last one; the sweep removes the
-checkpoint once the run's folder is stored. A checkpoint of another
-configuration (the code's defaults changed) is discarded, and the result
-says so (``discarded_checkpoint``).
+checkpoint once the run's folder is stored. Once trained, the run is kept
+there with each evaluation as it finishes
+(:func:`spikemap.checkpoints.save_trained`), so a run killed in its
+evaluations goes on from the next one without training again (the result
+says how many were done before: ``evaluations_resumed``). A checkpoint of
+another configuration (the code's defaults changed) is discarded, and the
+result says so (``discarded_checkpoint``).
+
+The scratch folder is named ``spikemap-run-<host>-<pid>-*`` in the system's
+temporary folder; a process killed outright can not remove its own, so
+each run first removes those of this host's processes that are gone.
 """
 
 from __future__ import annotations
@@ -38,6 +46,9 @@ from typing import Any, Optional
 
 from spikemap.experiments.protocol import RunSpec
 from spikemap.experiments.store import ERROR, RESULT
+
+#: Prefix of a run's scratch folder (then ``<host>-<pid>-``).
+SCRATCH_PREFIX = "spikemap-run-"
 
 #: Thread counts for every run: one torch and one rayon thread, so a
 #: machine runs as many runs at once as it has cores.
@@ -61,7 +72,8 @@ def execute(spec_dict: dict[str, Any], checkpoint_root: Optional[str] = None,
         "host": socket.gethostname(),
         "started_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
     }
-    scratch = Path(tempfile.mkdtemp(prefix="spikemap-run-"))
+    remove_orphaned_scratch()
+    scratch = Path(tempfile.mkdtemp(prefix=f"{_scratch_prefix()}{os.getpid()}-"))
     try:
         try:
             checkpoints = (None if checkpoint_root is None
@@ -85,9 +97,39 @@ def execute(spec_dict: dict[str, Any], checkpoint_root: Optional[str] = None,
         shutil.rmtree(scratch, ignore_errors=True)
 
 
+def _scratch_prefix() -> str:
+    return f"{SCRATCH_PREFIX}{socket.gethostname()}-"
+
+
+def remove_orphaned_scratch(tmp: Optional[Path] = None) -> list[Path]:
+    """Removes the scratch folders in ``tmp`` (default the system's
+    temporary folder) of runs on this host whose process is gone; returns
+    them. POSIX only (elsewhere nothing is removed)."""
+    if os.name != "posix":
+        return []
+    prefix = _scratch_prefix()
+    removed = []
+    for path in Path(tmp or tempfile.gettempdir()).glob(f"{prefix}*"):
+        pid = path.name[len(prefix):].split("-", 1)[0]
+        if path.is_dir() and pid.isdigit() and not _alive(int(pid)):
+            shutil.rmtree(path, ignore_errors=True)
+            removed.append(path)
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)  # signal 0: only asks whether the process exists
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # another user's
+    return True
+
+
 def _run(spec: RunSpec, out: Path, checkpoints: Optional[Path],
          checkpoint_every_s: Optional[float]) -> dict[str, Any]:
-    from spikemap.checkpoints import CheckpointError, discard_checkpoint
+    from spikemap.checkpoints import CheckpointError, discard_checkpoint, load_trained, save_trained
     from spikemap.evaluation import evaluate, evaluate_random
 
     evaluations = []
@@ -100,22 +142,44 @@ def _run(spec: RunSpec, out: Path, checkpoints: Optional[Path],
     from spikemap.rl import train
 
     config = spec.train_config(out, spec.ogm_shape())
-    discarded = None
-    try:
-        summary = train(config, checkpoint_dir=checkpoints, checkpoint_every_s=checkpoint_every_s)
-    except CheckpointError as exc:
-        assert checkpoints is not None
-        discarded = str(exc)
-        discard_checkpoint(checkpoints)
-        summary = train(config, checkpoint_dir=checkpoints, checkpoint_every_s=checkpoint_every_s)
-    summary.pop("config", None)  # in config.json
+    # Every evaluation of the run, in order (the kept trained run counts them).
+    calls: list[dict[str, Any]] = []
     for i, track in enumerate(spec.eval_targets()):
-        evaluations.append(evaluate(out, spec.eval_episodes, spec.eval_seed, track=track,
-                                    render=spec.render and i == 0))
+        calls.append({"track": track, "render": spec.render and i == 0})
         if spec.eval_stochastic:
-            evaluations.append(evaluate(out, spec.eval_episodes, spec.eval_seed, track=track,
-                                        deterministic=False))
-    extra = {} if discarded is None else {"discarded_checkpoint": discarded}
+            calls.append({"track": track, "deterministic": False})
+    discarded = None
+    kept = None
+    if checkpoints is not None:
+        try:
+            kept = load_trained(checkpoints, config, out)
+        except CheckpointError as exc:
+            discarded = str(exc)
+            discard_checkpoint(checkpoints)
+    if kept is None:
+        try:
+            summary = train(config, checkpoint_dir=checkpoints,
+                            checkpoint_every_s=checkpoint_every_s)
+        except CheckpointError as exc:
+            assert checkpoints is not None
+            discarded = str(exc)
+            discard_checkpoint(checkpoints)
+            summary = train(config, checkpoint_dir=checkpoints,
+                            checkpoint_every_s=checkpoint_every_s)
+        summary.pop("config", None)  # in config.json
+        evaluations = []
+        if checkpoints is not None:
+            save_trained(checkpoints, out, config, summary, evaluations, len(calls))
+    else:
+        summary, evaluations = kept
+    resumed_at = len(evaluations)
+    for call in calls[resumed_at:]:
+        evaluations.append(evaluate(out, spec.eval_episodes, spec.eval_seed, **call))
+        if checkpoints is not None:
+            save_trained(checkpoints, out, config, summary, evaluations, len(calls))
+    extra: dict[str, Any] = {} if discarded is None else {"discarded_checkpoint": discarded}
+    if kept is not None:
+        extra["evaluations_resumed"] = resumed_at
     return {"train": summary, "evaluations": evaluations, **extra}
 
 

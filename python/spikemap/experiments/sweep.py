@@ -12,7 +12,8 @@ silent mix of settings. One line is printed per finished run and an overall
 progress bar shows the runs done and the estimated time left; while runs
 train, a line per run reports each new checkpoint's progress (``<run>: N
 of M steps, h trained``, looked up every :data:`PROGRESS_POLL_S` seconds),
-so a run of hours is seen to move.
+and once it is trained each evaluation done (``<run>: trained (...), K of
+E evaluations done``), so a run of hours is seen to move.
 
 Example:
     >>> import tempfile
@@ -124,9 +125,7 @@ def sweep(
                 for r in todo:
                     done = checkpoint_progress(store.checkpoints_root() / r.path)
                     if done is not None:
-                        log(f"{r.path} goes on from its checkpoint at {done['timesteps']} of "
-                            f"{done['total_timesteps']} steps "
-                            f"({done['wall_seconds'] / 3600:.1f} h trained)")
+                        log(f"{r.path} goes on from its checkpoint: {_describe(done)}")
             _run_all(store, executor, todo, counts, progress, log, checkpoint_every_s)
         return counts
     finally:
@@ -170,20 +169,32 @@ def _run_all(store: RunStore, executor: Any, todo: list[RunSpec], counts: dict[s
         + (" (see error.json; rerun with --retry-failed)" if counts["failed"] else ""))
 
 
-def _checkpointed_steps(store: RunStore, path: str) -> Optional[int]:
+def _checkpointed_steps(store: RunStore, path: str) -> Optional[tuple[int, int]]:
+    """How far the run's checkpoint is: (timesteps, evaluations done)."""
     done = checkpoint_progress(store.checkpoints_root() / path)
-    return None if done is None else done["timesteps"]
+    return None if done is None else (done["timesteps"], done.get("evaluations_done", -1))
+
+
+def _describe(done: dict[str, Any]) -> str:
+    """A checkpoint's progress in words (training or evaluations)."""
+    if "evaluations_done" in done:
+        return (f"trained ({done['timesteps']:,} steps, {done['wall_seconds'] / 3600:.1f} h), "
+                f"{done['evaluations_done']} of {done['evaluations_total']} evaluations done")
+    return (f"{done['timesteps']:,} of {done['total_timesteps']:,} steps, "
+            f"{done['wall_seconds'] / 3600:.1f} h trained")
 
 
 def _new_progress(store: RunStore, paths: list[str],
-                  seen: dict[str, Optional[int]]) -> list[str]:
+                  seen: dict[str, Optional[tuple[int, int]]]) -> list[str]:
     """A line for each run whose checkpoint moved since ``seen`` (updated)."""
     lines = []
     for path in paths:
         done = checkpoint_progress(store.checkpoints_root() / path)
-        if done is None or done["timesteps"] == seen.get(path):
+        if done is None:
             continue
-        seen[path] = done["timesteps"]
-        lines.append(f"{path}: {done['timesteps']:,} of {done['total_timesteps']:,} steps, "
-                     f"{done['wall_seconds'] / 3600:.1f} h trained")
+        now = (done["timesteps"], done.get("evaluations_done", -1))
+        if now == seen.get(path):
+            continue
+        seen[path] = now
+        lines.append(f"{path}: {_describe(done)}")
     return lines
