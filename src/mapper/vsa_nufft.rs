@@ -25,7 +25,10 @@
 //!
 //! Step 1 (`spread`, per slot, f64): `G` as a sum of outer products of two
 //! per-axis phasor rows per point (`e^{i m h u}` by repeated multiplication
-//! from one `sincos`, `1 / phi^` by a Chebyshev series in `theta^2`).
+//! from one `sincos`, `1 / phi^` by a Chebyshev series in `theta^2`), i.e.
+//! the complex matrix product `X^T Y` of the points' rows, summed block of
+//! points by block in register tiles of the grid; every grid value adds the
+//! points in order, so the sums do not depend on the tiling.
 //! Step 2 (`interpolate`, per bin, f32): the `w x w` window of `G` around
 //! `(a_k / h_x, b_k / h_y)` for all slots at once (slots are the fastest
 //! axis of the f32 grids), times the centring phasor, added to the memory.
@@ -321,14 +324,20 @@ impl NufftTables {
     }
 }
 
-/// Points per pass of [`spread`] over the grid (their rows are made first,
-/// then added in one pass, so that the grid is loaded and stored once per
-/// block).
-const POINT_BLOCK: usize = 4;
+/// Points per pass of [`spread`] over the grid: their rows are made first,
+/// then every register tile of the grid sums all of them, so that the grid
+/// is loaded and stored once per block and the tiles' accumulators stay in
+/// registers (the sum over points is a complex matrix product).
+const POINT_BLOCK: usize = 32;
+/// Points per [`half_rows`] call (lanes of its recurrences).
+const ROW_LANES: usize = 4;
+/// f64 lanes per grid vector of a register tile.
+const TILE_LANES: usize = 4;
 
-/// Scratch rows of [`spread`] for a block of points: the x half rows and
-/// y half rows (lanes = points), and the full y rows (`2 M_y + 1`, padded
-/// to a multiple of 4, point-major).
+/// Scratch rows of [`spread`] for a block of points: the x half rows
+/// (value `m` of point `p` at `[m * POINT_BLOCK + p]`), the y half rows of
+/// [`ROW_LANES`] points, and the full y rows (`2 M_y + 1`, padded to a
+/// multiple of 4, point-major).
 pub(crate) struct SpreadScratch {
     xr: Vec<f64>,
     xi: Vec<f64>,
@@ -341,32 +350,31 @@ pub(crate) struct SpreadScratch {
 impl SpreadScratch {
     pub fn new(t: &NufftTables) -> Self {
         let (nx, nh, ny) = (t.x.m_max + 1, t.y.m_max + 1, t.row_len());
-        let zeros = |n: usize| vec![0.0; POINT_BLOCK * n];
         SpreadScratch {
-            xr: zeros(nx),
-            xi: zeros(nx),
-            hr: zeros(nh),
-            hi: zeros(nh),
-            yr: zeros(ny),
-            yi: zeros(ny),
+            xr: vec![0.0; POINT_BLOCK * nx],
+            xi: vec![0.0; POINT_BLOCK * nx],
+            hr: vec![0.0; ROW_LANES * nh],
+            hi: vec![0.0; ROW_LANES * nh],
+            yr: vec![0.0; POINT_BLOCK * ny],
+            yi: vec![0.0; POINT_BLOCK * ny],
         }
     }
 }
 
-/// The rows `e^{i m h u} / phi^(h u)`, `m = 0..=M`, of the block's points
+/// The rows `e^{i m h u} / phi^(h u)`, `m = 0..=M`, of [`ROW_LANES`] points
 /// `us` (offsets from their sub-tile centres, m; `live` of them, the rest
-/// get zero rows), lanes = points: value `m` of point `p` at
-/// `[m * POINT_BLOCK + p]`. Two chains of steps `e^{2 i h u}` (even and odd
-/// `m`) per point.
+/// get zero rows): value `m` of point `p` at `[m * stride + p]`. Two chains
+/// of steps `e^{2 i h u}` (even and odd `m`) per point.
 #[inline(always)]
 fn half_rows<A: MulAdd>(
     axis: &AxisGrid,
-    us: &[f64; POINT_BLOCK],
+    us: &[f64; ROW_LANES],
     live: usize,
     re: &mut [f64],
     im: &mut [f64],
+    stride: usize,
 ) {
-    const P: usize = POINT_BLOCK;
+    const P: usize = ROW_LANES;
     let mut scale = [0.0f64; P];
     let (mut s1, mut c1) = ([0.0f64; P], [0.0f64; P]);
     for p in 0..P {
@@ -387,11 +395,11 @@ fn half_rows<A: MulAdd>(
     let n = axis.m_max + 1;
     let mut m = 0;
     while m < n {
-        re[m * P..(m + 1) * P].copy_from_slice(&er);
-        im[m * P..(m + 1) * P].copy_from_slice(&ei);
+        re[m * stride..m * stride + P].copy_from_slice(&er);
+        im[m * stride..m * stride + P].copy_from_slice(&ei);
         if m + 1 < n {
-            re[(m + 1) * P..(m + 2) * P].copy_from_slice(&or);
-            im[(m + 1) * P..(m + 2) * P].copy_from_slice(&oi);
+            re[(m + 1) * stride..(m + 1) * stride + P].copy_from_slice(&or);
+            im[(m + 1) * stride..(m + 1) * stride + P].copy_from_slice(&oi);
         }
         for p in 0..P {
             let r = er[p] * c2[p] - ei[p] * s2[p];
@@ -405,6 +413,84 @@ fn half_rows<A: MulAdd>(
     }
 }
 
+/// The rows of one block of points, as [`spread_tile`] reads them.
+struct BlockRows<'a> {
+    xr: &'a [f64],
+    xi: &'a [f64],
+    yr: &'a [f64],
+    yi: &'a [f64],
+    /// Points of the block, rounded up to [`ROW_LANES`] (the extra lanes
+    /// have zero rows).
+    lanes: usize,
+    /// Length of a grid row and of a y row.
+    ny: usize,
+}
+
+/// Adds the block's points to the register tile of grid rows `m..m + R`
+/// and columns `o..o + C TILE_LANES`: `G_mn += x_m(p) y_n(p)` for every
+/// point `p` in order, each value by the same two multiply-adds per point
+/// (so the sum is the same, bit for bit, whatever the tiling).
+#[inline(always)]
+fn spread_tile<A: MulAdd, const R: usize, const C: usize>(
+    rows: &BlockRows,
+    m: usize,
+    o: usize,
+    g_re: &mut [f64],
+    g_im: &mut [f64],
+) {
+    const L: usize = TILE_LANES;
+    let ny = rows.ny;
+    let (mut r, mut i) = ([[[0.0f64; L]; C]; R], [[[0.0f64; L]; C]; R]);
+    for a in 0..R {
+        for c in 0..C {
+            let at = (m + a) * ny + o + c * L;
+            r[a][c].copy_from_slice(&g_re[at..at + L]);
+            i[a][c].copy_from_slice(&g_im[at..at + L]);
+        }
+    }
+    for p in 0..rows.lanes {
+        let yr = &rows.yr[p * ny + o..][..C * L];
+        let yi = &rows.yi[p * ny + o..][..C * L];
+        for a in 0..R {
+            let at = (m + a) * POINT_BLOCK + p;
+            let (ar, ai) = (rows.xr[at], rows.xi[at]);
+            for c in 0..C {
+                for l in 0..L {
+                    let (vr, vi) = (yr[c * L + l], yi[c * L + l]);
+                    r[a][c][l] = A::mul_add(ar, vr, A::mul_add(-ai, vi, r[a][c][l]));
+                    i[a][c][l] = A::mul_add(ar, vi, A::mul_add(ai, vr, i[a][c][l]));
+                }
+            }
+        }
+    }
+    for a in 0..R {
+        for c in 0..C {
+            let at = (m + a) * ny + o + c * L;
+            g_re[at..at + L].copy_from_slice(&r[a][c]);
+            g_im[at..at + L].copy_from_slice(&i[a][c]);
+        }
+    }
+}
+
+/// [`spread_tile`] over the grid rows `m..m + R`, all columns.
+#[inline(always)]
+fn spread_rows<A: MulAdd, const R: usize>(
+    rows: &BlockRows,
+    m: usize,
+    g_re: &mut [f64],
+    g_im: &mut [f64],
+) {
+    let mut o = 0;
+    while o + 2 * TILE_LANES <= rows.ny {
+        spread_tile::<A, R, 2>(rows, m, o, g_re, g_im);
+        o += 2 * TILE_LANES;
+    }
+    if o < rows.ny {
+        // Rows are padded to a multiple of TILE_LANES: one vector is left.
+        spread_tile::<A, R, 1>(rows, m, o, g_re, g_im);
+    }
+}
+
 #[inline(always)]
 fn spread_body<A: MulAdd>(
     t: &NufftTables,
@@ -413,8 +499,7 @@ fn spread_body<A: MulAdd>(
     g_re: &mut [f64],
     g_im: &mut [f64],
 ) {
-    const P: usize = POINT_BLOCK;
-    let (my, ny) = (t.y.m_max, t.row_len());
+    let (mx, my, ny) = (t.x.m_max, t.y.m_max, t.row_len());
     let SpreadScratch {
         xr,
         xi,
@@ -423,46 +508,53 @@ fn spread_body<A: MulAdd>(
         yr,
         yi,
     } = scratch;
-    for block in points.chunks(P) {
-        let (mut ux, mut uy) = ([0.0; P], [0.0; P]);
-        for (p, point) in block.iter().enumerate() {
-            ux[p] = point[0];
-            uy[p] = point[1];
-        }
-        half_rows::<A>(&t.x, &ux, block.len(), xr, xi);
-        half_rows::<A>(&t.y, &uy, block.len(), hr, hi);
-        // The y rows for n = -M..=M, point-major (n >= 0 directly, n < 0
-        // conjugated; the padding stays zero).
-        for n in 0..=my {
-            for p in 0..P {
-                let (r, i) = (hr[n * P + p], hi[n * P + p]);
-                yr[p * ny + my + n] = r;
-                yi[p * ny + my + n] = i;
-                yr[p * ny + my - n] = r;
-                yi[p * ny + my - n] = -i;
+    for block in points.chunks(POINT_BLOCK) {
+        for (q, part) in block.chunks(ROW_LANES).enumerate() {
+            let p0 = q * ROW_LANES;
+            let (mut ux, mut uy) = ([0.0; ROW_LANES], [0.0; ROW_LANES]);
+            for (p, point) in part.iter().enumerate() {
+                ux[p] = point[0];
+                uy[p] = point[1];
             }
-        }
-        // Rows m = 0..=M (the rest follow by symmetry, see `SlotGrids`), in
-        // 4-lane pieces of the row.
-        let vr: [&[f64]; P] = std::array::from_fn(|p| &yr[p * ny..(p + 1) * ny]);
-        let vi: [&[f64]; P] = std::array::from_fn(|p| &yi[p * ny..(p + 1) * ny]);
-        let rows = g_re.chunks_exact_mut(ny).zip(g_im.chunks_exact_mut(ny));
-        for (m, (gr, gi)) in rows.enumerate() {
-            let (ar, ai) = (&xr[m * P..(m + 1) * P], &xi[m * P..(m + 1) * P]);
-            for o in (0..ny).step_by(4) {
-                let mut r: [f64; 4] = gr[o..o + 4].try_into().expect("4 lanes");
-                let mut i: [f64; 4] = gi[o..o + 4].try_into().expect("4 lanes");
-                for p in 0..P {
-                    let yr: &[f64; 4] = vr[p][o..o + 4].try_into().expect("4 lanes");
-                    let yi: &[f64; 4] = vi[p][o..o + 4].try_into().expect("4 lanes");
-                    for l in 0..4 {
-                        r[l] = A::mul_add(ar[p], yr[l], A::mul_add(-ai[p], yi[l], r[l]));
-                        i[l] = A::mul_add(ar[p], yi[l], A::mul_add(ai[p], yr[l], i[l]));
-                    }
+            half_rows::<A>(
+                &t.x,
+                &ux,
+                part.len(),
+                &mut xr[p0..],
+                &mut xi[p0..],
+                POINT_BLOCK,
+            );
+            half_rows::<A>(&t.y, &uy, part.len(), hr, hi, ROW_LANES);
+            // The y rows for n = -M..=M, point-major (n >= 0 directly, n < 0
+            // conjugated; the padding stays zero).
+            for n in 0..=my {
+                for p in 0..ROW_LANES {
+                    let (r, i) = (hr[n * ROW_LANES + p], hi[n * ROW_LANES + p]);
+                    let row = (p0 + p) * ny;
+                    yr[row + my + n] = r;
+                    yi[row + my + n] = i;
+                    yr[row + my - n] = r;
+                    yi[row + my - n] = -i;
                 }
-                gr[o..o + 4].copy_from_slice(&r);
-                gi[o..o + 4].copy_from_slice(&i);
             }
+        }
+        let rows = BlockRows {
+            xr,
+            xi,
+            yr,
+            yi,
+            lanes: block.len().next_multiple_of(ROW_LANES),
+            ny,
+        };
+        // Rows m = 0..=M (the rest follow by symmetry, see `SlotGrids`), two
+        // at a time.
+        let mut m = 0;
+        while m < mx {
+            spread_rows::<A, 2>(&rows, m, g_re, g_im);
+            m += 2;
+        }
+        if m == mx {
+            spread_rows::<A, 1>(&rows, m, g_re, g_im);
         }
     }
 }
@@ -696,6 +788,92 @@ mod tests {
         let b: Vec<f64> = (0..k).map(|_| (rng.uniform() * 2.0 - 1.0) * PI).collect();
         for (lx, ly) in [(3.0, 4.0), (13.0, 9.0)] {
             check_tile(&a, &b, lx, ly, &mut rng);
+        }
+    }
+
+    /// The grid of plain per-point sums: each point's rows alone (one live
+    /// lane), added value by value with the same two multiply-adds.
+    fn plain_spread<A: MulAdd>(t: &NufftTables, points: &[[f64; 2]]) -> (Vec<f64>, Vec<f64>) {
+        let (mx, my, ny) = (t.x.m_max, t.y.m_max, t.row_len());
+        let (mut g_re, mut g_im) = (vec![0.0; t.half_nodes()], vec![0.0; t.half_nodes()]);
+        let (mut xr, mut xi) = (vec![0.0; mx + 1], vec![0.0; mx + 1]);
+        let (mut hr, mut hi) = (vec![0.0; my + 1], vec![0.0; my + 1]);
+        for point in points {
+            let one = |axis: &AxisGrid, u: f64, re: &mut [f64], im: &mut [f64]| {
+                let n = re.len();
+                let (mut lr, mut li) = (vec![0.0; n * ROW_LANES], vec![0.0; n * ROW_LANES]);
+                let mut us = [0.0; ROW_LANES];
+                us[0] = u;
+                half_rows::<A>(axis, &us, 1, &mut lr, &mut li, ROW_LANES);
+                for m in 0..n {
+                    (re[m], im[m]) = (lr[m * ROW_LANES], li[m * ROW_LANES]);
+                }
+            };
+            one(&t.x, point[0], &mut xr, &mut xi);
+            one(&t.y, point[1], &mut hr, &mut hi);
+            for m in 0..=mx {
+                for j in 0..2 * my + 1 {
+                    let (n, sign) = if j >= my {
+                        (j - my, 1.0)
+                    } else {
+                        (my - j, -1.0)
+                    };
+                    let (vr, vi) = (hr[n], sign * hi[n]);
+                    let (r, i) = (&mut g_re[m * ny + j], &mut g_im[m * ny + j]);
+                    *r = A::mul_add(xr[m], vr, A::mul_add(-xi[m], vi, *r));
+                    *i = A::mul_add(xr[m], vi, A::mul_add(xi[m], vr, *i));
+                }
+            }
+        }
+        (g_re, g_im)
+    }
+
+    #[test]
+    fn spread_equals_plain_per_point_sums_bit_for_bit_on_every_path() {
+        // Point counts around the row lanes (4) and the block (32), on one
+        // sub-tile and on tiles cut in several (other row lengths).
+        let mut rng = Rng::new(9);
+        let k = 64;
+        let a: Vec<f64> = (0..k).map(|_| (rng.uniform() * 2.0 - 1.0) * PI).collect();
+        let b: Vec<f64> = (0..k).map(|_| (rng.uniform() * 2.0 - 1.0) * PI).collect();
+        for (lx, ly, rate) in [(3.0, 4.0, 1.0), (13.0, 9.0, 1.0), (5.0, 7.0, 0.37)] {
+            let (a, b): (Vec<f64>, Vec<f64>) = (
+                a.iter().map(|r| r * rate).collect(),
+                b.iter().map(|r| r * rate).collect(),
+            );
+            let t = NufftTables::new(&a, &b, lx, ly, 32);
+            for n in [1usize, 3, 4, 5, 31, 32, 33, 70] {
+                let points: Vec<[f64; 2]> = (0..n)
+                    .map(|_| {
+                        let (_, uv) = t.locate(rng.uniform() * lx, rng.uniform() * ly);
+                        uv
+                    })
+                    .collect();
+                for path in SimdPath::available() {
+                    let mut scratch = SpreadScratch::new(&t);
+                    // Two calls into one grid: a grid already holding sums.
+                    let (mut re, mut im) = (vec![0.0; t.half_nodes()], vec![0.0; t.half_nodes()]);
+                    let (first, second) = points.split_at(n / 2);
+                    spread_on(path, &t, first, &mut scratch, &mut re, &mut im);
+                    spread_on(path, &t, second, &mut scratch, &mut re, &mut im);
+                    let (want_re, want_im) = match path {
+                        SimdPath::Portable => plain_spread::<Unfused>(&t, &points),
+                        _ => plain_spread::<Fused>(&t, &points),
+                    };
+                    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(
+                        bits(&re),
+                        bits(&want_re),
+                        "{path:?}, {lx} x {ly}, {n} points"
+                    );
+                    assert_eq!(
+                        bits(&im),
+                        bits(&want_im),
+                        "{path:?}, {lx} x {ly}, {n} points"
+                    );
+                    assert!(re.iter().any(|&v| v != 0.0));
+                }
+            }
         }
     }
 
