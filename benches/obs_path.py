@@ -12,6 +12,11 @@ Rows (median over the steps, ms):
 * ``grid``: the grid read after the update;
 * ``update + grid``: the two together (the wrapper's ``ogm_latency_s``).
 
+The pieces' mapper is reset where the env resets, as the wrapper's is
+(random MarsExplorer moves end an episode every few steps, so most of its
+updates are to fresh maps). A step that ends an episode includes the reset
+(and, wrapped, the mapper's reset and first update of the new episode).
+
 Each row gives the median wall time and the median CPU time of this process
 (``time.process_time``) per step: on a machine that other jobs load, the CPU
 time is close to what the step costs on a core of its own, the wall time is
@@ -49,11 +54,14 @@ def timed(fn: Callable[[], Any]) -> tuple[Any, tuple[float, float]]:
     return out, (time.perf_counter() - t0, time.process_time() - c0)
 
 
-def step(env: Any, action: Any) -> None:
-    """One step, resetting at episode end (the reset is not timed apart)."""
+def step(env: Any, action: Any) -> bool:
+    """One step, resetting at episode end (the reset is not timed apart);
+    whether it reset."""
     _, _, terminated, truncated, _ = env.step(action)
     if terminated or truncated:
         env.reset()
+        return True
+    return False
 
 
 def profile(label: str, make_env: Callable[[], Any], action: Callable[[int], Any],
@@ -79,7 +87,8 @@ def profile(label: str, make_env: Callable[[], Any], action: Callable[[int], Any
     m.reset()
     t_scan, t_upd, t_grid = [], [], []
     for i in range(steps):
-        step(env, action(i))
+        if step(env, action(i)):
+            m.reset()  # as the wrapper does, so that the pieces map the same scans
         scan, dt = timed(base.lidar_scan)
         t_scan.append(dt)
         _, dt = timed(lambda: m.update_scan(scan.ranges, scan.angles, scan.max_range,

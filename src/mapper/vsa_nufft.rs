@@ -225,10 +225,16 @@ impl AxisGrid {
 
     /// The sub-tile of tile-local coordinate `x` (m) and `x` relative to
     /// its centre.
+    #[inline(always)]
     fn locate(&self, x: f64) -> (usize, f64) {
         // (Truncation: `as` maps the slightly negative quotients of
-        // rounded offsets, like all negatives, to 0.)
-        let i = ((x / self.sub_extent) as usize).min(self.n_sub - 1);
+        // rounded offsets, like all negatives, to 0. One sub-tile, as on
+        // the race car, needs no division: the index is 0 either way.)
+        let i = if self.n_sub == 1 {
+            0
+        } else {
+            ((x / self.sub_extent) as usize).min(self.n_sub - 1)
+        };
         (i, x - (i as f64 + 0.5) * self.sub_extent)
     }
 
@@ -302,6 +308,7 @@ impl NufftTables {
 
     /// The sub-tile `(i, j)` of a tile-local point and its offsets from
     /// that sub-tile's centre (m).
+    #[inline]
     pub fn locate(&self, x: f64, y: f64) -> (SubTile, [f64; 2]) {
         let (i, u) = self.x.locate(x);
         let (j, v) = self.y.locate(y);

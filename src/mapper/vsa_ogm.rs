@@ -180,6 +180,39 @@ pub struct TileLayout {
     pub(crate) tiles: usize,
     pub(crate) q_x: usize,
     pub(crate) q_y: usize,
+    /// `ix / q_x` and `iy / q_y` by a multiplication (every located point
+    /// needs both; a hardware division costs ~10x more).
+    div_x: ExactDivisor,
+    div_y: ExactDivisor,
+}
+
+/// Division of a cell index (`< 2^32`; grids hold at most
+/// [`crate::geometry::grid::MAX_CELLS`] cells) by a fixed divisor `d >= 1`
+/// as `floor(n / d) = (c n) >> 64` with `c = ceil(2^64 / d)`, exact for
+/// every 32-bit `n` and `d >= 2` (Lemire, Kaser and Kurz, "Faster
+/// remainder by direct computation", 2019); `c = 0` stands for `d = 1`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct ExactDivisor {
+    c: u64,
+}
+
+impl ExactDivisor {
+    fn new(d: usize) -> Self {
+        debug_assert!(d >= 1 && d <= u32::MAX as usize);
+        ExactDivisor {
+            c: if d == 1 { 0 } else { u64::MAX / d as u64 + 1 },
+        }
+    }
+
+    #[inline(always)]
+    fn div(self, n: usize) -> usize {
+        debug_assert!(n <= u32::MAX as usize);
+        if self.c == 0 {
+            n
+        } else {
+            ((self.c as u128 * n as u128) >> 64) as usize
+        }
+    }
 }
 
 impl TileLayout {
@@ -198,11 +231,14 @@ impl TileLayout {
                 ),
             ));
         }
+        let (q_x, q_y) = (nx.div_ceil(tiles), ny.div_ceil(tiles));
         Ok(TileLayout {
             spec,
             tiles,
-            q_x: nx.div_ceil(tiles),
-            q_y: ny.div_ceil(tiles),
+            q_x,
+            q_y,
+            div_x: ExactDivisor::new(q_x),
+            div_y: ExactDivisor::new(q_y),
         })
     }
     /// Tiles per axis `T`.
@@ -227,7 +263,7 @@ impl TileLayout {
     }
     /// Tile `(tx, ty)` holding cell `(ix, iy)`.
     pub fn tile_of_cell(&self, ix: usize, iy: usize) -> (usize, usize) {
-        (ix / self.q_x, iy / self.q_y)
+        (self.div_x.div(ix), self.div_y.div(iy))
     }
     /// World coordinates (m) of the lower-left corner of tile `(tx, ty)`.
     pub fn tile_origin_m(&self, tx: usize, ty: usize) -> (f64, f64) {
@@ -586,13 +622,18 @@ impl VsaOgm {
                 }
                 None => report.dropped_outside += 1,
             };
+        // A ray's free points lie at t_j = j / (M + 1), as in `Scan::points`.
+        let ts: Vec<f64> = (1..=m).map(|j| j as f64 / (m + 1) as f64).collect();
         for (i, row) in scan.ends.rows().into_iter().enumerate() {
             let (dx, dy) = (row[0] - sx, row[1] - sy);
-            for j in 1..=m {
-                let t = j as f64 / (m + 1) as f64;
-                add(sx + t * dx, sy + t * dy, 0, &mut report);
+            // The free points, then the end (one call site, inlined).
+            for j in 0..=m {
+                let (x, y, label) = match ts.get(j) {
+                    Some(&t) => (sx + t * dx, sy + t * dy, 0),
+                    None => (row[0], row[1], scan.end_labels[i]),
+                };
+                add(x, y, label, &mut report);
             }
-            add(row[0], row[1], scan.end_labels[i], &mut report);
         }
         if report.accepted < NUFFT_MIN_POINTS_PER_SLOT * slots.groups.len() {
             return None;
@@ -1011,5 +1052,33 @@ impl Mapper for VsaOgm {
         let memory: Vec<f64> = self.memory.iter().map(|&v| v as f64).collect();
         st.bytes(&filled).f64s(&memory);
         st.finish(STATE_KIND, STATE_VERSION, w)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Rng;
+
+    #[test]
+    fn exact_divisor_equals_integer_division() {
+        let mut rng = Rng::new(3);
+        let mut divisors: Vec<usize> = (1..=300).collect();
+        divisors.extend((0..200).map(|_| 1 + (rng.uniform() * (1u64 << 26) as f64) as usize));
+        divisors.extend([1 << 26, (1 << 26) - 1, u32::MAX as usize]);
+        let mut ns: Vec<usize> = (0..=20_000).collect();
+        ns.extend((0..2_000).map(|_| (rng.uniform() * u32::MAX as f64) as usize));
+        ns.extend([
+            1 << 26,
+            (1 << 26) - 1,
+            u32::MAX as usize - 1,
+            u32::MAX as usize,
+        ]);
+        for &d in &divisors {
+            let div = ExactDivisor::new(d);
+            for &n in &ns {
+                assert_eq!(div.div(n), n / d, "{n} / {d}");
+            }
+        }
     }
 }
