@@ -24,19 +24,19 @@ so a kill while it is written leaves the previous checkpoint; a small
 (:func:`checkpoint_progress`). Resuming needs
 the same configuration; a checkpoint of another configuration is refused.
 The file is a pickle (what can hold envs mid-episode): load only
-checkpoints your own runs wrote.
+checkpoints your own runs wrote. TensorBoard logs of the part before a
+resume stay where that part wrote them (in a sweep, a scratch folder that
+is removed: a resumed run's ``tb/`` starts at its last resume).
 
 Once training ends, a run's evaluations can take as long as a good part of
 its training (a multi-map race-car run evaluates 12 tracks). A sweep's run
 therefore keeps, beside its checkpoint, the *trained* run:
 :func:`save_trained` copies the run folder (model, monitor files, the
 evaluation files so far) into ``trained/`` with ``trained.json`` (the
-training summary and the evaluations done), after training and after each
-evaluation; a run killed in its evaluations goes on from the next one
-(:func:`load_trained`) and trains nothing again. The training checkpoint
-is removed once the trained run is kept. TensorBoard logs of the part before a
-resume stay where that part wrote them (in a sweep, a scratch folder that
-is removed: a resumed run's ``tb/`` starts at its last resume).
+training summary, the evaluation plan and the evaluations done), after
+training and after each evaluation; a run killed in its evaluations goes
+on from the next one (:func:`load_trained`) and trains nothing again. The
+training checkpoint is removed once the trained run is kept.
 
 Example (a run stopped after its first update goes on from there):
     >>> import tempfile
@@ -284,12 +284,13 @@ def discard_checkpoint(folder: Union[str, Path]) -> None:
 
 def save_trained(folder: Union[str, Path], run: Union[str, Path], config: Any,
                  summary: dict[str, Any], evaluations: list[dict[str, Any]],
-                 total_evaluations: int) -> None:
+                 plan: list[dict[str, Any]]) -> None:
     """Keeps the trained run ``run`` (a run folder: model, monitor files,
     the evaluation files written so far) in ``folder/trained/``, with its
-    training ``summary`` (JSON-ready) and the ``evaluations`` done of
-    ``total_evaluations``; then drops the training checkpoint, which a run
-    with a kept trained run does not need (see the module docs).
+    training ``summary`` (JSON-ready), the evaluation ``plan`` (one
+    JSON-ready item per evaluation, in order) and the ``evaluations`` done
+    of it; then drops the training checkpoint, which a run with a kept
+    trained run does not need (see the module docs).
 
     Files are copied when new or changed, each atomically; the record goes
     last and lists the files it covers, so a kill at any moment leaves the
@@ -309,30 +310,31 @@ def save_trained(folder: Union[str, Path], run: Union[str, Path], config: Any,
         target.parent.mkdir(parents=True, exist_ok=True)
         write_atomic(target, data)
     write_atomic(kept / TRAINED_FILE, json.dumps({
-        "format": FORMAT, "config": config, "train": summary, "evaluations": evaluations,
-        "total_evaluations": total_evaluations, "files": files}, indent=2))
+        "format": FORMAT, "config": config, "train": summary, "plan": plan,
+        "evaluations": evaluations, "files": files}, indent=2))
     write_atomic(folder / PROGRESS_FILE, json.dumps({
         "timesteps": summary["timesteps"],
         "total_timesteps": summary["timesteps"],
         "wall_seconds": summary.get("train_seconds", 0.0),
         "cpu_seconds": summary.get("train_cpu_seconds", 0.0),
         "evaluations_done": len(evaluations),
-        "evaluations_total": total_evaluations,
+        "evaluations_total": len(plan),
     }, indent=2))
     (folder / CHECKPOINT_FILE).unlink(missing_ok=True)
 
 
-def load_trained(folder: Union[str, Path], config: Any,
-                 run: Union[str, Path]) -> Optional[tuple[dict[str, Any], list[dict[str, Any]]]]:
+def load_trained(folder: Union[str, Path], config: Any, run: Union[str, Path],
+                 plan: list[dict[str, Any]]) -> Optional[tuple[dict[str, Any], list[dict[str, Any]]]]:
     """Restores the trained run kept in ``folder`` (:func:`save_trained`)
     into the run folder ``run`` and returns its ``(summary, evaluations
     done)``, or None when none is kept.
 
     Raises:
         CheckpointError: when the record is unreadable, of another layout
-            version or of another configuration than ``config`` (a
+            version, of another configuration than ``config`` (a
             :class:`~spikemap.rl.TrainConfig` or its ``asdict``; the output
-            folder aside), or lists a file that is missing.
+            folder aside) or of another evaluation ``plan``, or lists a
+            file that is missing.
     """
     kept = Path(folder) / TRAINED_DIR
     path = kept / TRAINED_FILE
@@ -346,12 +348,16 @@ def load_trained(folder: Union[str, Path], config: Any,
             raise ValueError(f"layout {state.get('format') if isinstance(state, dict) else '?'}, "
                              f"this spikemap reads {FORMAT}")
         same = _comparable(state["config"]) == _comparable(config)
+        same_plan = state["plan"] == json.loads(json.dumps(plan))
         files, summary, evaluations = state["files"], state["train"], state["evaluations"]
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise CheckpointError(f"{path} is not a readable trained-run record: {exc}") from exc
     if not same:
         raise CheckpointError(f"{path} is the trained run of another configuration; remove it "
                               "to train this one from the start")
+    if not same_plan:
+        raise CheckpointError(f"{path} is a trained run with another evaluation plan; remove "
+                              "it to train and evaluate this one from the start")
     missing = [name for name in files if not (kept / name).is_file()]
     if missing:
         raise CheckpointError(f"{path} lists files that are missing: {', '.join(missing)}")

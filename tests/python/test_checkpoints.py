@@ -261,7 +261,7 @@ def test_a_run_stopped_in_its_evaluations_goes_on_from_the_next_without_training
     stopped = execute(spec.to_dict(), checkpoint_root=str(root), checkpoint_every_s=0.0)
     assert stopped["status"] == "failed" and "second evaluation" in stopped["summary"]
     record = json.loads((ckpt / TRAINED_DIR / TRAINED_FILE).read_text())
-    assert len(record["evaluations"]) == 1 and record["total_evaluations"] == 2
+    assert len(record["evaluations"]) == 1 and len(record["plan"]) == 2
     assert not (ckpt / CHECKPOINT_FILE).exists()  # the kept trained run replaces it
     progress = checkpoint_progress(ckpt)
     assert (progress["evaluations_done"], progress["evaluations_total"]) == (1, 2)
@@ -303,23 +303,26 @@ def test_a_kept_trained_run_is_refused_for_another_configuration(tmp_path) -> No
     (run / "sub" / "monitor.csv").write_text("rows")
     config = TrainConfig(mapper="none", steps=64, out=str(run))
     summary = {"timesteps": 64}
-    save_trained(ckpt, run, config, summary, [], 1)
+    plan = [{"episodes": 2, "seed": 1000, "track": None, "render": False}]
+    save_trained(ckpt, run, config, summary, [], plan)
     (run / "later.json").write_text("{}")  # written after the record: not restored
     restored = tmp_path / "restored"
     assert load_trained(ckpt, TrainConfig(mapper="none", steps=64, out="elsewhere"),
-                        restored) == (summary, [])
+                        restored, plan) == (summary, [])
     assert sorted(str(p.relative_to(restored)) for p in restored.rglob("*") if p.is_file()) == [
         "model.zip", "sub/monitor.csv"]
     assert (restored / "sub" / "monitor.csv").read_text() == "rows"
     with pytest.raises(CheckpointError, match="another configuration"):
-        load_trained(ckpt, TrainConfig(mapper="none", steps=96), restored)
+        load_trained(ckpt, TrainConfig(mapper="none", steps=96), restored, plan)
+    with pytest.raises(CheckpointError, match="another evaluation plan"):
+        load_trained(ckpt, config, restored, [{**plan[0], "episodes": 3}])
     (ckpt / TRAINED_DIR / "model.zip").unlink()
     with pytest.raises(CheckpointError, match="missing: model.zip"):
-        load_trained(ckpt, config, restored)
+        load_trained(ckpt, config, restored, plan)
     (ckpt / TRAINED_DIR / TRAINED_FILE).write_text("not json")
     with pytest.raises(CheckpointError, match="not a readable trained-run record"):
-        load_trained(ckpt, config, restored)
-    assert load_trained(tmp_path / "none", config, restored) is None
+        load_trained(ckpt, config, restored, plan)
+    assert load_trained(tmp_path / "none", config, restored, plan) is None
 
 
 def test_scratch_folders_of_dead_processes_are_removed(tmp_path) -> None:

@@ -148,11 +148,13 @@ def _run(spec: RunSpec, out: Path, checkpoints: Optional[Path],
         calls.append({"track": track, "render": spec.render and i == 0})
         if spec.eval_stochastic:
             calls.append({"track": track, "deterministic": False})
+    # What a kept trained run must have been evaluated by to go on.
+    plan = [{"episodes": spec.eval_episodes, "seed": spec.eval_seed, **c} for c in calls]
     discarded = None
     kept = None
     if checkpoints is not None:
         try:
-            kept = load_trained(checkpoints, config, out)
+            kept = load_trained(checkpoints, config, out, plan)
         except CheckpointError as exc:
             discarded = str(exc)
             discard_checkpoint(checkpoints)
@@ -169,14 +171,14 @@ def _run(spec: RunSpec, out: Path, checkpoints: Optional[Path],
         summary.pop("config", None)  # in config.json
         evaluations = []
         if checkpoints is not None:
-            save_trained(checkpoints, out, config, summary, evaluations, len(calls))
+            save_trained(checkpoints, out, config, summary, evaluations, plan)
     else:
         summary, evaluations = kept
     resumed_at = len(evaluations)
     for call in calls[resumed_at:]:
         evaluations.append(evaluate(out, spec.eval_episodes, spec.eval_seed, **call))
         if checkpoints is not None:
-            save_trained(checkpoints, out, config, summary, evaluations, len(calls))
+            save_trained(checkpoints, out, config, summary, evaluations, plan)
     extra: dict[str, Any] = {} if discarded is None else {"discarded_checkpoint": discarded}
     if kept is not None:
         extra["evaluations_resumed"] = resumed_at
