@@ -62,6 +62,32 @@ const HAT_Z_MAX: f64 = (PI / SIGMA * 1.02) * (PI / SIGMA * 1.02);
 /// Slots per register block of the interpolation (two accumulators of 16
 /// f32 lanes each for real and imaginary parts).
 const SLOT_BLOCK: usize = 16;
+/// A tail of at most this many slots takes a half block: a scan's sub-tile
+/// memories are often 8-12, and a whole block would leave up to half of
+/// its lanes idle.
+const SLOT_HALF: usize = SLOT_BLOCK / 2;
+
+/// The interpolation's register blocks over `n` slots, `(first, lanes)`:
+/// whole blocks, then a half block for a tail that fits one.
+fn slot_blocks(n: usize) -> impl Iterator<Item = (usize, usize)> {
+    let (whole, tail) = (n / SLOT_BLOCK, n % SLOT_BLOCK);
+    let tail_lanes = if tail <= SLOT_HALF {
+        SLOT_HALF
+    } else {
+        SLOT_BLOCK
+    };
+    (0..whole)
+        .map(|b| (b * SLOT_BLOCK, SLOT_BLOCK))
+        .chain((tail > 0).then_some((whole * SLOT_BLOCK, tail_lanes)))
+}
+
+/// Slots per node of the f32 grids: `n` rounded up to the end of its last
+/// register block.
+fn slot_stride(n: usize) -> usize {
+    slot_blocks(n)
+        .last()
+        .map_or(0, |(first, lanes)| first + lanes)
+}
 
 /// `phi(t)`, the kernel on the grid's node spacing (0 outside `|t| < w/2`).
 fn kernel(t: f64) -> f64 {
@@ -628,7 +654,7 @@ pub(crate) struct SlotGrids {
 impl SlotGrids {
     pub fn new(t: &NufftTables, grids: &[SubGrid]) -> Self {
         let n = grids.len();
-        let stride = n.div_ceil(SLOT_BLOCK) * SLOT_BLOCK;
+        let stride = slot_stride(n);
         let (mx, ny, my, row) = (t.x.m_max, t.y.nodes(), t.y.m_max, t.row_len());
         let nodes = t.nodes();
         let (mut re, mut im) = (vec![0.0f32; nodes * stride], vec![0.0f32; nodes * stride]);
@@ -657,6 +683,57 @@ impl SlotGrids {
     }
 }
 
+/// The window sums of the `L` slots from `block` (the first `live` of them
+/// kept) for the bins `c0..c1`, into `res[(block + s) * (c1 - c0) + k - c0]`.
+/// Every lane runs the same multiply-adds whatever `L` is, so the sums do
+/// not depend on the blocking.
+#[inline(always)]
+fn window_sums<A: MulAdd, const L: usize>(
+    t: &NufftTables,
+    grids: &SlotGrids,
+    c0: usize,
+    c1: usize,
+    block: usize,
+    live: usize,
+    (res_re, res_im): (&mut [f32], &mut [f32]),
+) {
+    let ny = t.y.nodes();
+    let stride = grids.stride;
+    let len = c1 - c0;
+    for &k in &t.order[c0..c1] {
+        let k = k as usize;
+        let (i0, j0) = (t.x.first[k] as usize, t.y.first[k] as usize);
+        let wx = &t.x.weights[k * WIDTH..(k + 1) * WIDTH];
+        let wy = &t.y.weights[k * WIDTH..(k + 1) * WIDTH];
+        // Two accumulator sets (even and odd window rows) for more
+        // independent multiply-add chains.
+        let (mut er, mut ei) = ([0.0f32; L], [0.0f32; L]);
+        let (mut or, mut oi) = ([0.0f32; L], [0.0f32; L]);
+        for i in (0..WIDTH).step_by(2) {
+            let (we, wo) = (wx[i], wx[i + 1]);
+            let row_e = ((i0 + i) * ny + j0) * stride + block;
+            let row_o = row_e + ny * stride;
+            for (j, &wyj) in wy.iter().enumerate() {
+                let (ge, go) = (row_e + j * stride, row_o + j * stride);
+                let (gre, gie) = (&grids.re[ge..ge + L], &grids.im[ge..ge + L]);
+                let (gro, gio) = (&grids.re[go..go + L], &grids.im[go..go + L]);
+                let (w_e, w_o) = (we * wyj, wo * wyj);
+                for s in 0..L {
+                    er[s] = A::mul_add32(w_e, gre[s], er[s]);
+                    ei[s] = A::mul_add32(w_e, gie[s], ei[s]);
+                    or[s] = A::mul_add32(w_o, gro[s], or[s]);
+                    oi[s] = A::mul_add32(w_o, gio[s], oi[s]);
+                }
+            }
+        }
+        let local = k - c0;
+        for s in 0..live {
+            res_re[(block + s) * len + local] = er[s] + or[s];
+            res_im[(block + s) * len + local] = ei[s] + oi[s];
+        }
+    }
+}
+
 #[inline(always)]
 fn interpolate_body<A: MulAdd>(
     t: &NufftTables,
@@ -665,51 +742,17 @@ fn interpolate_body<A: MulAdd>(
     c1: usize,
     out: &mut [&mut [f32]],
 ) {
-    let ny = t.y.nodes();
-    let stride = grids.stride;
     let n = grids.slot.len();
     let len = c1 - c0;
     // The window sums per sub-tile memory and bin (`[g * len + k - c0]`).
     let (mut res_re, mut res_im) = (vec![0.0f32; n * len], vec![0.0f32; n * len]);
-    for block in (0..n).step_by(SLOT_BLOCK) {
-        let live = SLOT_BLOCK.min(n - block);
-        for &k in &t.order[c0..c1] {
-            let k = k as usize;
-            let (i0, j0) = (t.x.first[k] as usize, t.y.first[k] as usize);
-            let wx = &t.x.weights[k * WIDTH..(k + 1) * WIDTH];
-            let wy = &t.y.weights[k * WIDTH..(k + 1) * WIDTH];
-            // Two accumulator sets (even and odd window rows) for more
-            // independent multiply-add chains.
-            let (mut er, mut ei) = ([0.0f32; SLOT_BLOCK], [0.0f32; SLOT_BLOCK]);
-            let (mut or, mut oi) = ([0.0f32; SLOT_BLOCK], [0.0f32; SLOT_BLOCK]);
-            for i in (0..WIDTH).step_by(2) {
-                let (we, wo) = (wx[i], wx[i + 1]);
-                let row_e = ((i0 + i) * ny + j0) * stride + block;
-                let row_o = row_e + ny * stride;
-                for (j, &wyj) in wy.iter().enumerate() {
-                    let (ge, go) = (row_e + j * stride, row_o + j * stride);
-                    let (gre, gie) = (
-                        &grids.re[ge..ge + SLOT_BLOCK],
-                        &grids.im[ge..ge + SLOT_BLOCK],
-                    );
-                    let (gro, gio) = (
-                        &grids.re[go..go + SLOT_BLOCK],
-                        &grids.im[go..go + SLOT_BLOCK],
-                    );
-                    let (w_e, w_o) = (we * wyj, wo * wyj);
-                    for s in 0..SLOT_BLOCK {
-                        er[s] = A::mul_add32(w_e, gre[s], er[s]);
-                        ei[s] = A::mul_add32(w_e, gie[s], ei[s]);
-                        or[s] = A::mul_add32(w_o, gro[s], or[s]);
-                        oi[s] = A::mul_add32(w_o, gio[s], oi[s]);
-                    }
-                }
-            }
-            let local = k - c0;
-            for s in 0..live {
-                res_re[(block + s) * len + local] = er[s] + or[s];
-                res_im[(block + s) * len + local] = ei[s] + oi[s];
-            }
+    for (block, lanes) in slot_blocks(n) {
+        let live = lanes.min(n - block);
+        let sums = (&mut res_re[..], &mut res_im[..]);
+        if lanes == SLOT_BLOCK {
+            window_sums::<A, SLOT_BLOCK>(t, grids, c0, c1, block, live, sums);
+        } else {
+            window_sums::<A, SLOT_HALF>(t, grids, c0, c1, block, live, sums);
         }
     }
     // Times the centring phasors, into the memories, sub-tile memory by
@@ -879,6 +922,89 @@ mod tests {
                         "{path:?}, {lx} x {ly}, {n} points"
                     );
                     assert!(re.iter().any(|&v| v != 0.0));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn slot_blocks_cover_every_slot_once() {
+        for n in 0..80 {
+            let mut next = 0;
+            let blocks: Vec<(usize, usize)> = slot_blocks(n).collect();
+            for (b, &(first, lanes)) in blocks.iter().enumerate() {
+                assert_eq!(first, next, "{n}: blocks {blocks:?}");
+                let last = b + 1 == blocks.len();
+                assert!(lanes == SLOT_BLOCK || (lanes == SLOT_HALF && last), "{n}");
+                next += lanes;
+            }
+            // Every slot is in a block, no block is wholly idle, and a tail
+            // of at most a half block's slots takes a half block.
+            let last_lanes = blocks.last().map_or(0, |b| b.1);
+            assert!(
+                next >= n && (n == 0 || next - n < last_lanes),
+                "{n}: {blocks:?}"
+            );
+            let tail = n % SLOT_BLOCK;
+            assert_eq!(
+                last_lanes == SLOT_HALF,
+                tail > 0 && tail <= SLOT_HALF,
+                "{n}"
+            );
+            assert_eq!(slot_stride(n), next);
+        }
+    }
+
+    #[test]
+    fn window_sums_do_not_depend_on_the_slot_blocking() {
+        // n slots at once (whole blocks and a half or whole tail) against
+        // each slot alone (one half block): the same bits on every path.
+        let mut rng = Rng::new(11);
+        let k = 300;
+        let a: Vec<f64> = (0..k).map(|_| (rng.uniform() * 2.0 - 1.0) * PI).collect();
+        let b: Vec<f64> = (0..k).map(|_| (rng.uniform() * 2.0 - 1.0) * PI).collect();
+        let t = NufftTables::new(&a, &b, 3.0, 4.0, 128);
+        let h = t.half_nodes();
+        for n in [1usize, 5, 8, 9, 13, 16, 21, 27] {
+            let subs: Vec<SubGrid> = (0..n)
+                .map(|g| SubGrid {
+                    re: (0..h).map(|_| rng.uniform() - 0.5).collect(),
+                    im: (0..h).map(|_| rng.uniform() - 0.5).collect(),
+                    slot: g as u32,
+                    sub: (0, 0),
+                })
+                .collect();
+            for path in SimdPath::available() {
+                let run = |grids: &SlotGrids, slots: usize| {
+                    let mut mem = vec![vec![0.25f32; k]; 2 * slots];
+                    for c0 in (0..k).step_by(t.chunk()) {
+                        let c1 = (c0 + t.chunk()).min(k);
+                        let mut out: Vec<&mut [f32]> =
+                            mem.iter_mut().map(|v| &mut v[c0..c1]).collect();
+                        interpolate_on(path, &t, grids, c0, c1, &mut out);
+                    }
+                    mem
+                };
+                let together = run(&SlotGrids::new(&t, &subs), n);
+                for (g, sub) in subs.iter().enumerate() {
+                    let alone = SubGrid {
+                        re: sub.re.clone(),
+                        im: sub.im.clone(),
+                        slot: 0,
+                        sub: (0, 0),
+                    };
+                    let mem = run(&SlotGrids::new(&t, &[alone]), 1);
+                    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<u32>>();
+                    assert_eq!(
+                        bits(&together[2 * g]),
+                        bits(&mem[0]),
+                        "{path:?} n {n} slot {g}"
+                    );
+                    assert_eq!(
+                        bits(&together[2 * g + 1]),
+                        bits(&mem[1]),
+                        "{path:?} n {n} slot {g}"
+                    );
                 }
             }
         }
