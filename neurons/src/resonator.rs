@@ -113,10 +113,21 @@ pub struct Resonator {
     /// `propagator_pow(m)` for `m < POW_TABLE` (the same expression, so
     /// bitwise the same values; saves a `sin_cos` per event-mode advance).
     pow_table: std::sync::Arc<[(f64, f64)]>,
+    /// `v_th^2 (1 -+ THRESHOLD_BAND)` where the squared amplitude decides
+    /// `|z| > v_th` (see [`Resonator::above_threshold`]); `(0, 0)` where it
+    /// may not.
+    th2_band: (f64, f64),
 }
 
 /// Gaps (steps) whose propagators are tabulated.
 const POW_TABLE: u64 = 4096;
+/// Relative band around `v_th^2` inside which `|z| > v_th` is decided by
+/// `hypot`: far wider than the rounding of `re^2 + im^2` (3 ulp) or of
+/// `hypot` (1 ulp), so outside it the two tests agree.
+const THRESHOLD_BAND: f64 = 1e-9;
+/// Thresholds whose squares, and the amplitudes near them, are far from
+/// underflow and overflow (where `re^2 + im^2` would lose digits).
+const SQUARED_TEST_RANGE: (f64, f64) = (1e-100, 1e100);
 
 impl Resonator {
     /// A model with these parameters (validated by [`NeuronModel::prepare`]).
@@ -128,7 +139,45 @@ impl Resonator {
             angle: 0.0,
             log_rho: 0.0,
             pow_table: std::sync::Arc::new([]),
+            th2_band: (0.0, 0.0),
         }
+    }
+
+    /// `re.hypot(im) > v_th`, decided by `re^2 + im^2` against `v_th^2`
+    /// outside a relative band of [`THRESHOLD_BAND`] and by `hypot` inside
+    /// it (or where the threshold is outside [`SQUARED_TEST_RANGE`]): the
+    /// same answer, without a `hypot` for almost every test.
+    #[inline]
+    fn above_threshold(&self, re: f64, im: f64) -> bool {
+        let (lo, hi) = self.th2_band;
+        if hi > 0.0 {
+            let q = re * re + im * im;
+            if q > hi {
+                return true;
+            }
+            if q < lo {
+                return false;
+            }
+        }
+        re.hypot(im) > self.params.v_th
+    }
+
+    /// One step of the free rotation, `(re, im)` after it; the step's own
+    /// arithmetic.
+    #[inline]
+    fn rotate_once(&self, s: &ResonatorState) -> (f64, f64) {
+        (
+            s.re * self.rot_re - s.im * self.rot_im,
+            s.re * self.rot_im + s.im * self.rot_re,
+        )
+    }
+
+    /// Whether [`NeuronModel::step`] from state `z` fires (the same test,
+    /// without the payload).
+    #[inline]
+    fn step_fires(&self, z: &ResonatorState) -> bool {
+        let (re, im) = self.rotate_once(z);
+        z.im < 0.0 && im >= 0.0 && re > 0.0 && z.gate > 0.0 && self.above_threshold(re, im)
     }
 
     /// The one-step propagator `e^{(-1/tau + i omega) dt}` as (re, im)
@@ -204,6 +253,16 @@ impl NeuronModel for Resonator {
         self.pow_table = (0..POW_TABLE)
             .map(|m| self.propagator_pow_direct(m))
             .collect();
+        let (lo, hi) = SQUARED_TEST_RANGE;
+        let th = p.v_th;
+        self.th2_band = if (lo..=hi).contains(&th) {
+            (
+                th * th * (1.0 - THRESHOLD_BAND),
+                th * th * (1.0 + THRESHOLD_BAND),
+            )
+        } else {
+            (0.0, 0.0)
+        };
         Ok(())
     }
 
@@ -245,8 +304,7 @@ impl NeuronModel for Resonator {
     #[inline]
     fn step(&self, s: &mut ResonatorState, _index: usize, _u: f64, _ctx: &StepCtx) -> Option<f64> {
         let im_before = s.im;
-        let re = s.re * self.rot_re - s.im * self.rot_im;
-        let im = s.re * self.rot_im + s.im * self.rot_re;
+        let (re, im) = self.rotate_once(s);
         s.re = re;
         s.im = im;
         if im_before < 0.0 && im >= 0.0 && re > 0.0 && s.gate > 0.0 {
@@ -311,23 +369,30 @@ impl NeuronModel for Resonator {
         *s = self.rotated(s, to.saturating_sub(from));
     }
 
-    fn next_spike(&self, s: &ResonatorState, index: usize, from: u64) -> Option<u64> {
+    fn next_spike(&self, s: &ResonatorState, _index: usize, from: u64) -> Option<u64> {
         if s.gate <= 0.0 {
             return None;
         }
-        let amp = s.re.hypot(s.im);
-        if amp == 0.0 || !amp.is_finite() || self.angle <= 0.0 {
+        // `|z| = 0` or not finite, without the `hypot`.
+        if (s.re == 0.0 && s.im == 0.0)
+            || !s.re.is_finite()
+            || !s.im.is_finite()
+            || self.angle <= 0.0
+        {
             return None;
         }
-        // The step's own test on the state the engine will have at `from + j`.
-        let fires = |j: u64| {
-            let mut z = self.rotated(s, j);
-            let ctx = StepCtx {
-                step: from + j,
-                dt_ms: 0.0,
-            };
-            self.step(&mut z, index, 0.0, &ctx).is_some()
+        // The amplitude only falls (or stays): undamped and at most the
+        // threshold, it never fires.
+        let amp = if self.log_rho == 0.0 {
+            if !self.above_threshold(s.re, s.im) {
+                return None;
+            }
+            f64::NAN
+        } else {
+            s.re.hypot(s.im)
         };
+        // The step's own test on the state the engine will have at `from + j`.
+        let fires = |j: u64| self.step_fires(&self.rotated(s, j));
         let two_pi = 2.0 * std::f64::consts::PI;
         let theta = self.angle;
         let steps_per_turn = (two_pi / theta).ceil() as u64;
@@ -339,7 +404,7 @@ impl NeuronModel for Resonator {
         }
         let phi = s.im.atan2(s.re);
         let mut k = if phi < 0.0 { 0.0 } else { 1.0 };
-        // Crossings come once a turn; the amplitude only falls (or stays).
+        // Crossings come once a turn.
         for _ in 0..3 {
             let c = (two_pi * k - phi) / theta;
             let j = (c.ceil() - 1.0).max(0.0) as u64;
@@ -348,8 +413,6 @@ impl NeuronModel for Resonator {
                 if reach <= self.params.v_th {
                     return None;
                 }
-            } else if amp <= self.params.v_th {
-                return None;
             }
             for jj in [j.saturating_sub(1), j, j + 1] {
                 if fires(jj) {
@@ -365,6 +428,60 @@ impl NeuronModel for Resonator {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_squared_threshold_test_is_the_hypot_test() {
+        // Amplitudes on both sides of the threshold, within a few ulp of it,
+        // and far from it; thresholds inside and outside the squared
+        // test's range (where `hypot` decides every case).
+        let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
+        let mut uniform = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for v_th in [1e-9, 0.3, 1.0, 7.5e40, 1e-120, 1e120, 0.0, -1.0] {
+            let mut m = Resonator::new(ResonatorParams {
+                freq_hz: 10.0,
+                tau_ms: f64::INFINITY,
+                v_th,
+            });
+            m.prepare(0.1).unwrap();
+            for _ in 0..20_000 {
+                let angle = uniform() * std::f64::consts::TAU;
+                let r = match (uniform() * 4.0) as u32 {
+                    0 => v_th * (1.0 + (uniform() - 0.5) * 1e-14),
+                    1 => v_th * (1.0 + (uniform() - 0.5) * 4e-9),
+                    2 => v_th.abs() * uniform() * 3.0,
+                    _ => f64::from_bits(
+                        v_th.to_bits()
+                            .wrapping_add((uniform() * 9.0) as u64)
+                            .wrapping_sub(4),
+                    ),
+                };
+                let (re, im) = (r * angle.cos(), r * angle.sin());
+                assert_eq!(
+                    m.above_threshold(re, im),
+                    re.hypot(im) > v_th,
+                    "v_th {v_th}, re {re:e}, im {im:e}"
+                );
+            }
+            for (re, im) in [
+                (0.0, 0.0),
+                (f64::NAN, 1.0),
+                (f64::INFINITY, 0.0),
+                (1e300, 1e300),
+                (1e-310, 0.0),
+            ] {
+                assert_eq!(
+                    m.above_threshold(re, im),
+                    re.hypot(im) > v_th,
+                    "{v_th} {re} {im}"
+                );
+            }
+        }
+    }
 
     #[test]
     fn the_column_loop_is_bitwise_the_per_neuron_step() {

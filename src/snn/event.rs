@@ -184,6 +184,11 @@ pub(crate) struct EventPopulation<M: NeuronModel> {
     /// neurons that hold sums this step.
     acc: Vec<f64>,
     summed: Vec<u32>,
+    /// `(step, first, len)` of the last contiguous row whose targets
+    /// [`EventPopDyn::accumulate_for`] marked: the rows of one block (every
+    /// source of a block-diagonal projection) share their targets, which
+    /// are then marked for that step already.
+    marked_row: (u64, usize, usize),
     dt_ms: f64,
 }
 
@@ -228,6 +233,7 @@ impl<M: NeuronModel> EventPopulation<M> {
             touched: Vec::new(),
             acc,
             summed: Vec::new(),
+            marked_row: (NONE, 0, 0),
             dt_ms,
         }
     }
@@ -432,10 +438,14 @@ impl<M: NeuronModel> EventPopDyn for EventPopulation<M> {
         let (c, ch) = (M::CHANNELS.len(), proj.channel);
         for &(i, payload, shift) in spikes {
             if let Some((first, w)) = proj.contiguous_row(i as usize) {
-                // A contiguous row: mark its targets, then one tight loop of
-                // additions (the same values in the same order).
-                for j in first..first + w.len() {
-                    self.touch_summed(j, n);
+                // A contiguous row: mark its targets (unless the row before
+                // marked the same ones for this step), then one tight loop
+                // of additions (the same values in the same order).
+                if self.marked_row != (n, first, w.len()) {
+                    for j in first..first + w.len() {
+                        self.touch_summed(j, n);
+                    }
+                    self.marked_row = (n, first, w.len());
                 }
                 if c == 1 {
                     let acc = &mut self.acc[first..first + w.len()];

@@ -613,14 +613,44 @@ impl Projection {
         // Delays plus jitter are below the ring's length (the builder
         // sizes it so): one conditional subtraction instead of a division.
         let base = (step % slots as u64) as usize;
+        let slot_of = |d: u64| {
+            debug_assert!((d as usize) < slots);
+            let slot = base + d as usize;
+            if slot >= slots {
+                slot - slots
+            } else {
+                slot
+            }
+        };
+        if let StoredDelays::Uniform(d) = self.delays {
+            // One slot per spike: its list is found once, not per synapse.
+            let channel = self.channel as u16;
+            for &(i, payload, shift) in spikes {
+                let slot = slot_of(effective_delay(d, shift));
+                if let Some(b) = busy.as_deref_mut() {
+                    b[slot] = true;
+                }
+                let list = &mut ring[slot];
+                if list.capacity() == 0 {
+                    if let Some(buf) = spare.as_deref_mut().and_then(Vec::pop) {
+                        *list = buf;
+                    }
+                }
+                list.reserve(self.row_len(i as usize));
+                self.for_row(i as usize, |j, k| {
+                    list.push(Event {
+                        target: j as u32,
+                        channel,
+                        direct,
+                        value: self.weights.get(k) * payload,
+                    });
+                });
+            }
+            return;
+        }
         for &(i, payload, shift) in spikes {
             self.for_row(i as usize, |j, k| {
-                let d = effective_delay(self.delays.get(k), shift) as usize;
-                debug_assert!(d < slots);
-                let mut slot = base + d;
-                if slot >= slots {
-                    slot -= slots;
-                }
+                let slot = slot_of(effective_delay(self.delays.get(k), shift));
                 if let Some(b) = busy.as_deref_mut() {
                     b[slot] = true;
                 }
