@@ -23,7 +23,10 @@ time is close to what the step costs on a core of its own, the wall time is
 what the run waited. Set ``RAYON_NUM_THREADS=1`` to keep the mapper on one
 core (as ``spikemap train`` does), so that the two measure the same work.
 
-Usage: ``.venv/bin/python benches/obs_path.py [--steps N] [--mapper vsa]``
+Usage: ``.venv/bin/python benches/obs_path.py [--steps N] [--mapper vsa]
+[--track NAME --tracks-dir DIR]`` (``--track`` adds a row group for a real
+track, e.g. ``austria`` from ``../shared/data/tracks``, driven from its
+first start pose with the same constant command).
 """
 
 from __future__ import annotations
@@ -114,6 +117,8 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=300)
     p.add_argument("--mapper", default="vsa")
+    p.add_argument("--track", default=None, help="also profile this real track")
+    p.add_argument("--tracks-dir", default=None, help="folder of the track's YAML + PNG")
     args = p.parse_args()
     print(f"spikemap {spikemap.__version__}, {os.cpu_count()} CPUs, "
           f"RAYON_NUM_THREADS={os.environ.get('RAYON_NUM_THREADS', 'unset')}, "
@@ -125,8 +130,13 @@ def main() -> int:
     profile("MarsExplorer level 1", lambda: MarsExplorerEnv(level=1), lambda i: int(moves[i]),
             args.mapper, {}, args.steps)
     drive = np.array([0.05, 0.3], np.float32)
+    race_kwargs = dict(RACECAR_MAPPER_SETTINGS.get(args.mapper, {}))
     profile("race car (procedural)", lambda: RaceCarEnv(), lambda i: drive, args.mapper,
-            dict(RACECAR_MAPPER_SETTINGS.get(args.mapper, {})), args.steps)
+            race_kwargs, args.steps)
+    if args.track is not None:
+        profile(f"race car ({args.track})",
+                lambda: RaceCarEnv(args.track, tracks_dir=args.tracks_dir),
+                lambda i: drive, args.mapper, race_kwargs, args.steps)
     return 0
 
 
