@@ -236,8 +236,7 @@ def load_checkpoint(folder: Union[str, Path], config: Any) -> Optional[Checkpoin
     path = Path(folder) / CHECKPOINT_FILE
     if not path.is_file():
         return None
-    if dataclasses.is_dataclass(config):
-        config = dataclasses.asdict(config)  # type: ignore[arg-type]
+    config = _config_dict(config)
     try:
         # The file is the run's own (written by save_checkpoint into a folder
         # the sweep owns); pickle is what can hold envs mid-episode.
@@ -297,8 +296,7 @@ def save_trained(folder: Union[str, Path], run: Union[str, Path], config: Any,
     previous record whole (files it does not list are ignored)."""
     from spikemap.experiments.store import write_atomic
 
-    if dataclasses.is_dataclass(config):
-        config = dataclasses.asdict(config)  # type: ignore[arg-type]
+    config = _config_dict(config)
     folder, run = Path(folder), Path(run)
     kept = folder / TRAINED_DIR
     files = sorted(str(p.relative_to(run)) for p in run.rglob("*") if p.is_file())
@@ -340,8 +338,7 @@ def load_trained(folder: Union[str, Path], config: Any, run: Union[str, Path],
     path = kept / TRAINED_FILE
     if not path.is_file():
         return None
-    if dataclasses.is_dataclass(config):
-        config = dataclasses.asdict(config)  # type: ignore[arg-type]
+    config = _config_dict(config)
     try:
         state = json.loads(path.read_text())
         if not isinstance(state, dict) or state.get("format") != FORMAT:
@@ -366,6 +363,14 @@ def load_trained(folder: Union[str, Path], config: Any, run: Union[str, Path],
         (run / name).parent.mkdir(parents=True, exist_ok=True)
         (run / name).write_bytes((kept / name).read_bytes())
     return summary, evaluations
+
+
+def _config_dict(config: Any) -> dict[str, Any]:
+    """``config`` as a dict: a :class:`~spikemap.rl.TrainConfig` by ``asdict``,
+    a dict as it is."""
+    if dataclasses.is_dataclass(config) and not isinstance(config, type):
+        return dataclasses.asdict(config)
+    return dict(config)
 
 
 def _comparable(config: dict[str, Any]) -> dict[str, Any]:

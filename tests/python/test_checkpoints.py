@@ -422,7 +422,10 @@ def test_a_killed_sweep_goes_on_from_the_checkpoint_and_then_drops_it(tmp_path) 
     from spikemap.experiments.sweep import sweep
 
     data = tiny()
-    data["experiment"][0]["steps"] = 384
+    # 16 rollouts: the first checkpoint comes after one, and the kill must
+    # land before training ends even when the polling test is slow to wake
+    # on a loaded machine (with 6 rollouts it sometimes did not).
+    data["experiment"][0]["steps"] = 1024
     proto = write_protocol(tmp_path / "p.toml", data)
     out, whole = tmp_path / "runs", tmp_path / "whole"
     proc = subprocess.Popen([sys.executable, "-m", "spikemap", "sweep", str(proto), "--out",
@@ -437,7 +440,7 @@ def test_a_killed_sweep_goes_on_from_the_checkpoint_and_then_drops_it(tmp_path) 
     counts = sweep(load_protocol(proto), out, LocalExecutor(jobs=1), progress=False,
                    log=log.append, checkpoint_every_s=0.0)
     assert counts["ran"] == 1
-    assert any(line.startswith(f"{run} goes on from its checkpoint: ") and "of 384 steps" in line
+    assert any(line.startswith(f"{run} goes on from its checkpoint: ") and "of 1,024 steps" in line
                for line in log), log
     assert not (out / ".checkpoints" / run).exists()
     sweep(load_protocol(proto), whole, LocalExecutor(jobs=1), progress=False,
