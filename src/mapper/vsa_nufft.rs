@@ -827,6 +827,14 @@ mod tests {
         }
     }
 
+    /// `k` random rate pairs within +-pi (a length scale of 1 m).
+    fn random_rates(rng: &mut Rng, k: usize) -> (Vec<f64>, Vec<f64>) {
+        let mut rate = || (rng.uniform() * 2.0 - 1.0) * PI;
+        let a: Vec<f64> = (0..k).map(|_| rate()).collect();
+        let b: Vec<f64> = (0..k).map(|_| rate()).collect();
+        (a, b)
+    }
+
     #[test]
     fn sums_match_direct_f64_sums_on_every_path() {
         // Random rates within +-pi (l = 1 m), tiles of 3 x 4 m (one sub-tile)
@@ -834,8 +842,7 @@ mod tests {
         // with a point on each tile corner).
         let mut rng = Rng::new(5);
         let k = 700;
-        let a: Vec<f64> = (0..k).map(|_| (rng.uniform() * 2.0 - 1.0) * PI).collect();
-        let b: Vec<f64> = (0..k).map(|_| (rng.uniform() * 2.0 - 1.0) * PI).collect();
+        let (a, b) = random_rates(&mut rng, k);
         for (lx, ly) in [(3.0, 4.0), (13.0, 9.0)] {
             check_tile(&a, &b, lx, ly, &mut rng);
         }
@@ -884,8 +891,7 @@ mod tests {
         // sub-tile and on tiles cut in several (other row lengths).
         let mut rng = Rng::new(9);
         let k = 64;
-        let a: Vec<f64> = (0..k).map(|_| (rng.uniform() * 2.0 - 1.0) * PI).collect();
-        let b: Vec<f64> = (0..k).map(|_| (rng.uniform() * 2.0 - 1.0) * PI).collect();
+        let (a, b) = random_rates(&mut rng, k);
         for (lx, ly, rate) in [(3.0, 4.0, 1.0), (13.0, 9.0, 1.0), (5.0, 7.0, 0.37)] {
             let (a, b): (Vec<f64>, Vec<f64>) = (
                 a.iter().map(|r| r * rate).collect(),
@@ -961,8 +967,7 @@ mod tests {
         // each slot alone (one half block): the same bits on every path.
         let mut rng = Rng::new(11);
         let k = 300;
-        let a: Vec<f64> = (0..k).map(|_| (rng.uniform() * 2.0 - 1.0) * PI).collect();
-        let b: Vec<f64> = (0..k).map(|_| (rng.uniform() * 2.0 - 1.0) * PI).collect();
+        let (a, b) = random_rates(&mut rng, k);
         let t = NufftTables::new(&a, &b, 3.0, 4.0, 128);
         let h = t.half_nodes();
         for n in [1usize, 5, 8, 9, 13, 16, 21, 27] {
