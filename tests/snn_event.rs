@@ -7,8 +7,8 @@ use spikemap::rng::Rng;
 use spikemap::snn::{
     Connectivity, CubaLif, Delays, Delivery, Demodulator, FractionalBinder, LifParams, Mode,
     Network, NetworkBuilder, Noise, PeriodicSource, PhaseDiff, PhaseMult, PhaseSum, PopId,
-    Quadrature, RateReadout, Resonator, ResonatorParams, SpikeInput, SpikeRecId, SpikeTimesSource,
-    Weights,
+    Quadrature, RateReadout, Relay, Resonator, ResonatorParams, SpikeInput, SpikeRecId,
+    SpikeTimesSource, Weights,
 };
 
 const P: u64 = 16;
@@ -588,5 +588,38 @@ fn state_reads_and_writes_agree_between_modes() {
         }
         assert!(net.set_state_range(r, "im", 2, &[1.0, 1.0]).is_err());
         assert!(net.inject(r, &[(0, 3, 1.0)]).is_err(), "step 3 has run");
+    }
+}
+
+#[test]
+fn a_spike_of_a_source_without_synapses_wakes_no_step() {
+    // Source 1 of the pair list has no synapse; with one delay for all
+    // synapses its spike must not mark the slot it would reach (a step
+    // with nothing to do), whichever delay storage the projection has.
+    for delays in [Delays::Uniform(5), Delays::PerSynapse(vec![5])] {
+        let mut b = NetworkBuilder::new(DT).unwrap();
+        b.mode(Mode::Event);
+        let input = b.add_population("input", 2, SpikeInput).unwrap();
+        let relay = b.add_population("relay", 2, Relay::new()).unwrap();
+        b.connect(
+            input,
+            relay,
+            "in",
+            Connectivity::Pairs {
+                pre: vec![0],
+                post: vec![0],
+            },
+            Weights::Uniform(1.0),
+            delays,
+        )
+        .unwrap();
+        let mut net = b.build().unwrap();
+        net.inject(input, &[(1, 3, 1.0)]).unwrap();
+        net.run(40);
+        // The injection's step only; source 0's spike would add step 8.
+        assert_eq!(net.stats().active_steps, 1);
+        net.inject(input, &[(0, 50, 1.0)]).unwrap();
+        net.run(40);
+        assert_eq!(net.stats().active_steps, 3);
     }
 }

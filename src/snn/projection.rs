@@ -626,6 +626,11 @@ impl Projection {
             // One slot per spike: its list is found once, not per synapse.
             let channel = self.channel as u16;
             for &(i, payload, shift) in spikes {
+                let len = self.row_len(i as usize);
+                if len == 0 {
+                    // No synapse: no slot is touched, as per synapse below.
+                    continue;
+                }
                 let slot = slot_of(effective_delay(d, shift));
                 if let Some(b) = busy.as_deref_mut() {
                     b[slot] = true;
@@ -636,7 +641,7 @@ impl Projection {
                         *list = buf;
                     }
                 }
-                list.reserve(self.row_len(i as usize));
+                list.reserve(len);
                 self.for_row(i as usize, |j, k| {
                     list.push(Event {
                         target: j as u32,
