@@ -11,7 +11,7 @@
 //! `RAYON_NUM_THREADS=1` the caller would only sleep while the single
 //! worker runs.
 //!
-//! The global pool itself is built by [`adopt_main_thread`] where the
+//! The global pool itself is built by `adopt_main_thread` where the
 //! process's main thread asks for parallel work first: that thread becomes
 //! one of the pool's threads, so it works on its share of a job instead of
 //! handing the whole job over and sleeping until it is done.
@@ -39,7 +39,7 @@ use std::sync::{Once, OnceLock};
 /// Other threads' jobs are run by the other workers as before, and a child
 /// that the main thread forks has a main thread that runs its jobs itself
 /// (the child has none of the pool's workers).
-pub fn adopt_main_thread() -> bool {
+fn adopt_main_thread() -> bool {
     static ONCE: Once = Once::new();
     if ONCE.is_completed() || rayon::current_thread_index().is_some() || !is_main_thread() {
         return false;
@@ -65,8 +65,9 @@ pub fn adopt_main_thread() -> bool {
 
 /// Whether a parallel section may run on rayon's global pool from this
 /// thread (else it runs in the caller, with the same results): first
-/// [`adopt_main_thread`], then `false` only for a caller outside every pool
-/// in a process forked after the global pool's first use. Such a child has
+/// `adopt_main_thread` (which builds the pool with the main thread as one
+/// of its threads), then `false` only for a caller outside every pool in a
+/// process forked after the global pool's first use. Such a child has
 /// none of the pool's threads, and a job queued for them would wait for
 /// ever; a worker (the adopted main thread included) runs its own jobs.
 /// Every parallel section on the global pool asks it first.
