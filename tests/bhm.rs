@@ -626,6 +626,31 @@ fn update_scan_equals_update_of_the_scan_points() {
     }
 }
 
+/// Points in any memory layout (a column-major copy, every other row of a
+/// larger array) give the same posterior as the contiguous batch, bit for
+/// bit.
+#[test]
+fn points_in_any_layout_update_the_same() {
+    let (spec, scan) = workloads::race_car();
+    let (p, l) = scan.points();
+    let mut contiguous = Bhm::new(spec, BhmConfig::default()).unwrap();
+    contiguous.update(p.view(), l.view()).unwrap();
+    let column_major = {
+        let mut f = Array2::zeros(ndarray::ShapeBuilder::f(p.raw_dim()));
+        f.assign(&p);
+        f
+    };
+    let mut doubled = Array2::zeros((2 * p.nrows(), 2));
+    doubled.slice_mut(ndarray::s![..;2, ..]).assign(&p);
+    for view in [column_major.view(), doubled.slice(ndarray::s![..;2, ..])] {
+        assert!(view.as_slice().is_none());
+        let mut other = Bhm::new(spec, BhmConfig::default()).unwrap();
+        other.update(view, l.view()).unwrap();
+        assert_eq!(other.mean(), contiguous.mean());
+        assert_eq!(other.variances(), contiguous.variances());
+    }
+}
+
 #[test]
 fn bad_input_leaves_the_state_unchanged() {
     let (spec, scan) = workloads::mars_explorer();

@@ -83,40 +83,66 @@ impl HingeAxis {
     }
 
     /// The span of hinges within `radius` of `c` (at most `max_len` of
-    /// them) and `d0 = c - h_start`; `None` for an empty span.
+    /// them) and `d0 = c - h_start`; `None` for an empty span (and for a
+    /// `c` that is not finite).
     #[inline(always)]
     fn support(&self, c: f64, k: &Kernel, max_len: usize) -> Option<(Span, f64)> {
-        let radius = k.radius;
-        // Hinge coordinates of the support's ends; clamped to the grid in
-        // floating point first, so the casts (cheaper than floor/ceil calls)
-        // are in range.
-        let last = self.count as f64 - 1.0;
-        let a = (c - radius - self.first) / self.spacing;
-        let b = (c + radius - self.first) / self.spacing;
-        if b < 0.0 || a > last {
-            return None;
-        }
-        let start = if a <= 0.0 {
-            0
-        } else {
-            let t = a as usize;
-            t + usize::from((t as f64) < a)
-        };
-        let end = if b >= last {
-            self.count - 1
-        } else {
-            b as usize
-        };
-        if start > end || max_len == 0 {
-            return None;
-        }
-        let len = (end - start + 1).min(max_len);
-        let span = Span {
-            start: start as u32,
-            len: len as u32,
-        };
-        Some((span, c - self.position(start)))
+        let (start, len, d0) = axis_support(c, self.axis_params(k, max_len));
+        (len > 0.0).then(|| {
+            let span = Span {
+                start: start as u32,
+                len: len as u32,
+            };
+            (span, d0)
+        })
     }
+
+    /// This axis's constants for [`axis_support`].
+    #[inline(always)]
+    fn axis_params(&self, k: &Kernel, max_len: usize) -> AxisParams {
+        AxisParams {
+            first: self.first,
+            spacing: self.spacing,
+            last: self.count as f64 - 1.0,
+            radius: k.radius,
+            max_len: max_len as f64,
+        }
+    }
+}
+
+/// One axis's constants of [`axis_support`], as floats.
+#[derive(Debug, Clone, Copy)]
+struct AxisParams {
+    first: f64,
+    spacing: f64,
+    /// Index of the last hinge.
+    last: f64,
+    radius: f64,
+    max_len: f64,
+}
+
+/// `(start, len, d0)` of the hinges within `radius` of `c`: the first
+/// hinge `ceil((c - R - first) / s)` and the last `floor((c + R - first) /
+/// s)`, both clamped to the grid, `len` at most `max_len` (0: none), and
+/// `d0 = c - h_start`. Integer-valued floats and selects only, no branch,
+/// so that a loop over coordinates vectorises; [`HingeAxis::support`] and
+/// the batched stencils share it, so they agree bit for bit.
+#[inline(always)]
+fn axis_support(c: f64, a: AxisParams) -> (f64, f64, f64) {
+    let lo = (c - a.radius - a.first) / a.spacing;
+    let hi = (c + a.radius - a.first) / a.spacing;
+    // `max`/`min` with 0 and `last` also map a NaN bound into the grid;
+    // the comparisons below are false for NaN, so the span is empty.
+    let start = lo.ceil().max(0.0);
+    let end = hi.floor().min(a.last);
+    let some = hi >= 0.0 && lo <= a.last && start <= end;
+    let len = if some {
+        (end - start + 1.0).min(a.max_len)
+    } else {
+        0.0
+    };
+    let start = if some { start } else { 0.0 };
+    (start, len, c - (a.first + start * a.spacing))
 }
 
 /// The two exponents of a support's weights: `w_0 = exp(-gamma d0^2)` and
@@ -280,7 +306,11 @@ simd_dispatch! {
 }
 
 /// [`fill_chunk`]'s code (`A` unused: no fused operations, so every path
-/// gives the same bits).
+/// gives the same bits). Four passes over the chunk, each a loop the
+/// compiler vectorises: per axis the supports and the exponents of `w_0`
+/// and `r_0` ([`axis_support`], [`exp_args`]), the exponentials, per axis
+/// the recurrences of 4 points side by side ([`recur`]'s steps per lane),
+/// and the spans and sums.
 #[inline(always)]
 #[allow(clippy::extra_unused_type_parameters)]
 fn fill_chunk_body<A: MulAdd>(
@@ -292,31 +322,79 @@ fn fill_chunk_body<A: MulAdd>(
     wy: &mut [f64],
     sums: &mut [f64],
 ) {
+    const LANES: usize = 4;
     let (k, kernel) = (fm.max_span, &fm.kernel);
-    // Per point: the spans, and the exponents of w0 and r0 along x then
-    // along y (zero for an empty span, whose weights are not read).
-    let mut e = [0.0f64; 4 * CHUNK_POINTS];
-    let axes = [&fm.x, &fm.y];
-    for (p, (c, e)) in xy.chunks_exact(2).zip(e.chunks_exact_mut(4)).enumerate() {
-        for (a, span) in [&mut sx[p], &mut sy[p]].into_iter().enumerate() {
-            *span = match axes[a].support(c[a], kernel, k) {
-                Some((s, d0)) => {
-                    e[2 * a..2 * a + 2].copy_from_slice(&exp_args(d0, axes[a].spacing, kernel));
-                    s
+    let m = xy.len() / 2;
+    for (a, (axis, spans, w)) in [(&fm.x, &mut *sx, &mut *wx), (&fm.y, &mut *sy, &mut *wy)]
+        .into_iter()
+        .enumerate()
+    {
+        // Per point: start, length, and the exponents of w0 and r0 (zero
+        // for an empty span, whose weights are not read).
+        let mut start = [0.0f64; CHUNK_POINTS];
+        let mut len = [0.0f64; CHUNK_POINTS];
+        let mut e = [[0.0f64; CHUNK_POINTS]; 2];
+        let mut coord = [0.0f64; CHUNK_POINTS];
+        let mut sum = [0.0f64; CHUNK_POINTS];
+        let params = axis.axis_params(kernel, k);
+        for (c, xy) in coord[..m].iter_mut().zip(xy.chunks_exact(2)) {
+            *c = xy[a];
+        }
+        let [e0, e1] = &mut e;
+        for p in 0..m {
+            let (s, l, d0) = axis_support(coord[p], params);
+            let [x0, x1] = exp_args(d0, axis.spacing, kernel);
+            start[p] = s;
+            len[p] = l;
+            (e0[p], e1[p]) = if l > 0.0 { (x0, x1) } else { (0.0, 0.0) };
+        }
+        for x in &mut e0[..m] {
+            *x = exp(*x);
+        }
+        for x in &mut e1[..m] {
+            *x = exp(*x);
+        }
+        // recur's steps and sums, 4 points side by side.
+        let q = kernel.step * kernel.step;
+        let w = &mut w[..m * k];
+        let groups = m / LANES * LANES;
+        for (g, out) in w[..groups * k].chunks_exact_mut(LANES * k).enumerate() {
+            let g = g * LANES;
+            let mut wl: [f64; LANES] = std::array::from_fn(|l| e0[g + l]);
+            let mut rl: [f64; LANES] = std::array::from_fn(|l| e1[g + l] * kernel.step);
+            let ll: [f64; LANES] = std::array::from_fn(|l| len[g + l]);
+            let mut sl = [0.0f64; LANES];
+            let mut jf = 0.0;
+            for j in 0..k {
+                for l in 0..LANES {
+                    out[l * k + j] = wl[l];
+                    sl[l] += if jf < ll[l] { wl[l] } else { 0.0 };
+                    wl[l] *= rl[l];
+                    rl[l] *= q;
                 }
-                None => Span::default(),
+                jf += 1.0;
+            }
+            sum[g..g + LANES].copy_from_slice(&sl);
+        }
+        for p in groups..m {
+            sum[p] = recur(
+                e0[p],
+                e1[p],
+                kernel,
+                len[p] as usize,
+                &mut w[p * k..(p + 1) * k],
+            );
+        }
+        for p in 0..m {
+            spans[p] = Span {
+                start: start[p] as u32,
+                len: len[p] as u32,
             };
         }
-    }
-    let m = xy.len() / 2;
-    for x in &mut e[..4 * m] {
-        *x = exp(*x);
-    }
-    for (p, e) in e[..4 * m].chunks_exact(4).enumerate() {
-        let (lx, ly) = (sx[p].len as usize, sy[p].len as usize);
-        let u = recur(e[0], e[1], kernel, lx, &mut wx[p * k..(p + 1) * k]);
-        let v = recur(e[2], e[3], kernel, ly, &mut wy[p * k..(p + 1) * k]);
-        sums[p] = 1.0 + u * v;
+        // S_p = 1 + u v, from the x sum kept in `sums`.
+        for (s, &u) in sums[..m].iter_mut().zip(&sum) {
+            *s = if a == 0 { u } else { 1.0 + *s * u };
+        }
     }
 }
 
@@ -424,15 +502,35 @@ pub fn jj_lambda(xi: f64) -> f64 {
 /// The probit (MacKay) approximation of the predictive probability of a
 /// logistic model whose logit is Gaussian with mean `mu_a` and variance
 /// `var_a`: `p = sigmoid(mu_a / sqrt(1 + pi var_a / 8))`.
+#[inline(always)]
 pub fn probit_probability(mu_a: f64, var_a: f64) -> f64 {
     let kappa = 1.0 / (1.0 + std::f64::consts::PI * var_a / 8.0).sqrt();
     sigmoid(kappa * mu_a)
 }
 
-/// The logistic function.
-#[inline]
+/// The logistic function `1 / (1 + e^-z)`, with the crate's [`exp`]
+/// (within 2 ulp of libm's, the same bits on every CPU, and vectorised in
+/// loops such as [`probit_into`]).
+#[inline(always)]
 pub fn sigmoid(z: f64) -> f64 {
-    1.0 / (1.0 + (-z).exp())
+    1.0 / (1.0 + exp(-z))
+}
+
+simd_dispatch! {
+    /// `out[i] = probit_probability(mu[i], var[i])` over equal-length
+    /// slices, in the build for the fastest SIMD path the CPU has (the
+    /// same bits as the scalar function on every path: no fused
+    /// operations); a grid's probabilities in one vectorised pass.
+    pub(crate) fn probit_into / probit_into_on / probit_body(mu: &[f64], var: &[f64], out: &mut [f64])
+}
+
+/// [`probit_into`]'s code (`A` unused, as in [`fill_chunk_body`]).
+#[inline(always)]
+#[allow(clippy::extra_unused_type_parameters)]
+fn probit_body<A: MulAdd>(mu: &[f64], var: &[f64], out: &mut [f64]) {
+    for ((o, &m), &v) in out.iter_mut().zip(mu).zip(var) {
+        *o = probit_probability(m, v);
+    }
 }
 
 #[cfg(test)]
@@ -473,6 +571,29 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn a_coordinate_that_is_not_finite_has_no_support() {
+        let axis = HingeAxis::new(-3.0, 1.0, 25);
+        let kernel = Kernel {
+            gamma: 6.0,
+            radius: ((1.0 / FEATURE_TOLERANCE).ln() / 6.0).sqrt(),
+            step: (-6.0f64).exp(),
+        };
+        let mut out = vec![0.0; 4];
+        for c in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            assert_eq!(
+                axis.weights(c, &kernel, &mut out),
+                (Span::default(), 0.0),
+                "{c}"
+            );
+        }
+        // At the grid's ends the span is clipped, not empty.
+        let (span, _) = axis.weights(-3.4, &kernel, &mut out);
+        assert_eq!((span.start, span.len), (0, 1));
+        let (span, _) = axis.weights(21.9, &kernel, &mut out);
+        assert_eq!((span.start, span.start + span.len), (23, 25));
     }
 
     #[test]
@@ -534,6 +655,38 @@ mod tests {
                     );
                     assert_eq!(st.feature_sum(m + p).to_bits(), sums[p].to_bits());
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn probit_paths_agree_bitwise_and_with_libm() {
+        let mut rng = Rng::new(23);
+        let mut mu: Vec<f64> = (0..4000).map(|_| rng.uniform_range(-60.0, 60.0)).collect();
+        let mut var: Vec<f64> = (0..4000).map(|_| rng.uniform_range(0.0, 1e4)).collect();
+        mu.extend([0.0, -0.0, 1e300, -1e300, 800.0, -800.0, f64::NAN, 1.0]);
+        var.extend([0.0, 1e-300, 0.0, 0.0, 0.0, 0.0, 1.0, f64::INFINITY]);
+        let scalar: Vec<f64> = mu
+            .iter()
+            .zip(&var)
+            .map(|(&m, &v)| probit_probability(m, v))
+            .collect();
+        for path in SimdPath::available() {
+            let mut out = vec![0.0; mu.len()];
+            probit_into_on(path, &mu, &var, &mut out);
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&out), bits(&scalar), "{path:?}");
+        }
+        for ((&m, &v), &p) in mu.iter().zip(&var).zip(&scalar) {
+            let kappa = 1.0 / (1.0 + std::f64::consts::PI * v / 8.0).sqrt();
+            let libm = 1.0 / (1.0 + (-(kappa * m)).exp());
+            if libm.is_nan() {
+                assert!(p.is_nan());
+            } else {
+                assert!(
+                    (p - libm).abs() <= 4.0 * f64::EPSILON * libm,
+                    "{m} {v}: {p} vs {libm}"
+                );
             }
         }
     }

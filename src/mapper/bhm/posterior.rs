@@ -57,7 +57,7 @@ use super::dense::{add_box, box_gather, box_scatter, support_box, HingeBox, DENS
 use super::features::{jj_lambda, FeatureMap, PointStencils, Span};
 use crate::error::{Error, Result};
 use nalgebra::{DMatrix, DVector};
-use ndarray::s;
+use ndarray::{s, ArrayView2};
 use rayon::prelude::*;
 use std::ops::Range;
 
@@ -92,7 +92,7 @@ fn lambdas(moments: Option<&[(f64, f64)]>, n: usize) -> Vec<f64> {
 /// depend on the thread count.
 const SUM_CHUNK_POINTS: usize = 4096;
 /// Conjugate-gradient steps per update and iteration of the diagonal
-/// posterior's mean, at most (see [`DiagPosterior::updated`]).
+/// posterior's mean, at most (see [`DiagPosterior::update_into`]).
 pub(crate) const CG_MAX_STEPS: usize = 64;
 /// The conjugate gradients run only when a batch's mean feature sum `S_n`
 /// (bias included) exceeds this: below it features barely overlap (at the
@@ -142,11 +142,66 @@ fn chunk_work(fm: &FeatureMap) -> usize {
     SUM_CHUNK_POINTS * fm.max_span * fm.max_span
 }
 
+/// Supports of at most this many hinges per axis (the defaults' 4) get
+/// fixed-width rows in [`scatter`].
+const SMALL_SPAN: usize = 4;
+
+/// Adds `c[j] phi_p` of point `p` to each box-shaped partial sum
+/// `parts[j]` (row-major over the box `b`, [`SMALL_SPAN`] values of
+/// padding at the end). `fixed_width` (for stencils of `k ==
+/// SMALL_SPAN` values per axis) adds whole rows of `SMALL_SPAN` terms,
+/// those past the span as +0.0: the same bits as the loop over the span
+/// (a partial sum from +0.0 is never -0.0, and +0.0 changes no other
+/// value), in loops the compiler unrolls.
+#[inline(always)]
+fn add_point<const K: usize>(
+    st: &PointStencils,
+    p: usize,
+    b: &HingeBox,
+    c: &[f64; K],
+    parts: &mut [Vec<f64>; K],
+    fixed_width: bool,
+) {
+    let k = st.k;
+    let (sx, sy) = (st.sx[p], st.sy[p]);
+    let wx = &st.wx[p * k..p * k + sx.len as usize];
+    let first = (sx.start as usize - b.x0) * b.by + (sy.start as usize - b.y0);
+    if fixed_width {
+        let wy: &[f64; SMALL_SPAN] = st.wy[p * k..(p + 1) * k]
+            .try_into()
+            .expect("stencils of SMALL_SPAN values");
+        let live: [bool; SMALL_SPAN] = std::array::from_fn(|j| j < sy.len as usize);
+        for (a, &u) in wx.iter().enumerate() {
+            let o = first + a * b.by;
+            for (part, &c) in parts.iter_mut().zip(c) {
+                let cu = c * u;
+                let row: &mut [f64; SMALL_SPAN] = (&mut part[o..o + SMALL_SPAN])
+                    .try_into()
+                    .expect("the padding holds a row past the box");
+                for j in 0..SMALL_SPAN {
+                    row[j] += if live[j] { cu * wy[j] } else { 0.0 };
+                }
+            }
+        }
+    } else {
+        let wy = &st.wy[p * k..p * k + sy.len as usize];
+        for (a, &u) in wx.iter().enumerate() {
+            let o = first + a * b.by;
+            for (part, &c) in parts.iter_mut().zip(c) {
+                let cu = c * u;
+                for (d, &v) in part[o..o + wy.len()].iter_mut().zip(wy) {
+                    *d += cu * v;
+                }
+            }
+        }
+    }
+}
+
 /// `sum_n c_n[j] phi_n` for each of the `K` coefficients `c_n = coef(n)`
 /// (length `d` each, bias included), in one pass over the points' features.
 /// Points are summed in order within the fixed chunks of [`plan_chunks`],
-/// each into its own partial sums over the range of features its box
-/// touches (by matrix products where the chunk is dense); the chunks (in
+/// each into its own partial sums over the box of hinges its supports
+/// touch (by matrix products where the chunk is dense); the chunks (in
 /// parallel when worth it) are then added in chunk order, so results are
 /// identical at any thread count, and each sum has the bits it would have
 /// alone.
@@ -157,6 +212,21 @@ fn scatter<const K: usize>(
     d: usize,
     coef: impl Fn(usize) -> [f64; K] + Sync,
 ) -> [Vec<f64>; K] {
+    let mut out = std::array::from_fn(|_| Vec::new());
+    scatter_into(fm, st, chunks, d, coef, &mut out);
+    out
+}
+
+/// [`scatter`] into `out`'s buffers (resized to `d`; an update that reuses
+/// them allocates, and page-faults, none of them).
+fn scatter_into<const K: usize>(
+    fm: &FeatureMap,
+    st: &PointStencils,
+    chunks: &[Chunk],
+    d: usize,
+    coef: impl Fn(usize) -> [f64; K] + Sync,
+    out: &mut [Vec<f64>; K],
+) {
     let chunk = |c: usize| {
         let Chunk {
             points,
@@ -175,57 +245,49 @@ fn scatter<const K: usize>(
         };
         let Some(b) = hinges else {
             return (
-                0,
+                None,
                 bias_of(points.clone()),
                 std::array::from_fn(|_| Vec::new()),
             );
         };
-        let lo = fm.index(b.x0, b.y0);
-        let hi = fm.index(b.x0 + b.bx - 1, b.y0 + b.by - 1) + 1;
-        let mut parts: [Vec<f64>; K] = std::array::from_fn(|_| vec![0.0; hi - lo]);
         let mut bias = [0.0; K];
+        // Row-major over the box: `(i - x0) by + (j - y0)` for hinge `(i, j)`.
+        let mut parts: [Vec<f64>; K] = std::array::from_fn(|_| vec![0.0; b.bx * b.by + SMALL_SPAN]);
         if *dense {
             bias = bias_of(points.clone());
             let sums = box_scatter(st, points.clone(), b, &coef);
             for (j, part) in parts.iter_mut().enumerate() {
-                add_box(
-                    fm,
-                    b,
-                    sums.slice(s![.., j * b.by..(j + 1) * b.by]),
-                    lo,
-                    part,
-                );
+                let block = sums.slice(s![.., j * b.by..(j + 1) * b.by]);
+                for (x, &v) in part.iter_mut().zip(block.iter()) {
+                    *x += v;
+                }
             }
         } else {
+            let fixed_width = st.k == SMALL_SPAN;
             for p in points.clone() {
                 let c = coef(p);
                 for j in 0..K {
                     bias[j] += c[j];
                 }
-                st.for_each_row(fm, p, |row, u, wy| {
-                    let cu: [f64; K] = std::array::from_fn(|j| c[j] * u);
-                    let o = row - lo;
-                    let mut dst = parts.each_mut().map(|part| &mut part[o..o + wy.len()]);
-                    for (b, &v) in wy.iter().enumerate() {
-                        for (d, &cu) in dst.iter_mut().zip(&cu) {
-                            d[b] += cu * v;
-                        }
-                    }
-                });
+                add_point(st, p, b, &c, &mut parts, fixed_width);
             }
         }
-        (lo, bias, parts)
+        (Some(*b), bias, parts)
     };
-    let mut out: [Vec<f64>; K] = std::array::from_fn(|_| vec![0.0; d]);
-    for (lo, bias, parts) in crate::parallel::map_items(chunks.len(), chunk_work(fm), chunk) {
+    for out in out.iter_mut() {
+        out.clear();
+        out.resize(d, 0.0);
+    }
+    for (b, bias, parts) in crate::parallel::map_items(chunks.len(), chunk_work(fm), chunk) {
         for ((out, part), bias) in out.iter_mut().zip(&parts).zip(bias) {
             out[0] += bias;
-            for (x, v) in out[lo..lo + part.len()].iter_mut().zip(part) {
-                *x += v;
+            if let Some(b) = &b {
+                let part = ArrayView2::from_shape((b.bx, b.by), &part[..b.bx * b.by])
+                    .expect("a box's partial sums are bx x by");
+                add_box(fm, b, part, 0, out);
             }
         }
     }
-    out
 }
 
 /// `phi_p^T v` (bias included) of batch point `p`.
@@ -254,6 +316,16 @@ fn gather_all(fm: &FeatureMap, st: &PointStencils, chunks: &[Chunk], v: &[f64]) 
         }
     };
     crate::parallel::map_items(chunks.len(), chunk_work(fm), chunk).concat()
+}
+
+/// The sum of `values` in four interleaved partial sums (a fixed order:
+/// the same bits on every run, without one chain of dependent additions).
+fn lane_sum(values: impl Iterator<Item = f64>) -> f64 {
+    let mut acc = [0.0f64; 4];
+    for (i, v) in values.enumerate() {
+        acc[i % 4] += v;
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3])
 }
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
@@ -345,6 +417,18 @@ fn solve_mean(
     w
 }
 
+/// The per-weight vectors of [`DiagPosterior::update_into`], kept between
+/// updates (not state: what they hold is overwritten by each update).
+#[derive(Debug, Default)]
+pub(crate) struct DiagBuffers {
+    /// `b = sum_n t_n phi_n` and `a = sum_n lambda_n phi_n S_n`.
+    sums: [Vec<f64>; 2],
+    prior_precision: Vec<f64>,
+    h: Vec<f64>,
+    touched: Vec<bool>,
+    diag: Vec<f64>,
+}
+
 /// Mean and marginal variances of a diagonal Gaussian over the `M + 1`
 /// weights (index 0 = bias).
 #[derive(Debug, Clone, PartialEq)]
@@ -362,50 +446,84 @@ impl DiagPosterior {
     }
 
     /// The posterior after `iterations` variational iterations on one batch,
-    /// with `self` as the prior.
-    pub fn updated(
+    /// with `self` as the prior, into `post` (overwritten), with the
+    /// per-weight vectors in `buf`: an update that reuses both allocates,
+    /// and page-faults, nothing of size `M`.
+    pub fn update_into(
         &self,
         fm: &FeatureMap,
         st: &PointStencils,
         targets: &[f64],
         iterations: usize,
-    ) -> DiagPosterior {
+        buf: &mut DiagBuffers,
+        post: &mut DiagPosterior,
+    ) {
         let d = self.mean.len();
         let n = targets.len();
         let chunks = plan_chunks(st, DENSE_MIN_FILL);
         // The first iteration's `xi_n = 1`, the same for every point.
         let lambda_1 = jj_lambda(1.0);
-        let [b, a_1] = scatter(fm, st, &chunks, d, |p| {
-            [targets[p], lambda_1 * st.feature_sum(p)]
-        });
-        let prior_precision: Vec<f64> = self.var.iter().map(|v| 1.0 / v).collect();
+        let DiagBuffers {
+            sums,
+            prior_precision,
+            h,
+            touched,
+            diag,
+        } = buf;
+        scatter_into(
+            fm,
+            st,
+            &chunks,
+            d,
+            |p| [targets[p], lambda_1 * st.feature_sum(p)],
+            sums,
+        );
+        let [b, a] = sums;
+        prior_precision.clear();
+        prior_precision.extend(self.var.iter().map(|v| 1.0 / v));
         // h = Sigma0^-1 mu0 + b, the same in every iteration.
-        let h: Vec<f64> = (0..d)
-            .map(|i| prior_precision[i] * self.mean[i] + b[i])
-            .collect();
-        let overlap = (0..n).map(|p| st.feature_sum(p)).sum::<f64>() / n.max(1) as f64;
+        h.clear();
+        h.extend(
+            prior_precision
+                .iter()
+                .zip(&self.mean)
+                .zip(&*b)
+                .map(|((pp, m), b)| pp * m + b),
+        );
+        let overlap = lane_sum((0..n).map(|p| st.feature_sum(p))) / n.max(1) as f64;
         let solve = overlap > CG_MIN_OVERLAP;
         let mut lambda = Vec::new();
-        let mut a = a_1;
-        let mut post = self.clone();
+        post.mean.clone_from(&self.mean);
+        post.var.clone_from(&self.var);
+        touched.clear();
+        touched.resize(d, false);
+        diag.clear();
+        diag.resize(d, 0.0);
         for it in 0..iterations {
             if it > 0 {
                 let moments = per_point(n, |p| post.point_moments(fm, st, p));
                 lambda = lambdas(Some(&moments), n);
-                [a] = scatter(fm, st, &chunks, d, |p| [lambda[p] * st.feature_sum(p)]);
+                let [a_it] = scatter(fm, st, &chunks, d, |p| [lambda[p] * st.feature_sum(p)]);
+                *a = a_it;
             } else if solve {
                 lambda = vec![lambda_1; n];
             }
-            // Weights no point touches keep their prior bit for bit.
-            let touched: Vec<bool> = (0..d).map(|i| a[i] > 0.0 || b[i] != 0.0).collect();
-            let diag: Vec<f64> = (0..d).map(|i| prior_precision[i] + 2.0 * a[i]).collect();
-            for i in 0..d {
-                if touched[i] {
-                    post.var[i] = 1.0 / diag[i];
-                    // The row-sum solution: the mean without conjugate
-                    // gradients, and their start in the first iteration.
-                    if it == 0 || !solve {
-                        post.mean[i] = h[i] / diag[i];
+            // The row-sum solution: the mean without conjugate gradients,
+            // and their start in the first iteration. Weights no point
+            // touches keep their prior bit for bit.
+            let row_sum_mean = it == 0 || !solve;
+            let weights = touched
+                .iter_mut()
+                .zip(diag.iter_mut())
+                .zip(post.var.iter_mut().zip(&mut post.mean))
+                .zip(a.iter().zip(&*b).zip(prior_precision.iter().zip(&*h)));
+            for (((t, dg), (var, mean)), ((&a, &b), (&pp, &h))) in weights {
+                *t = a > 0.0 || b != 0.0;
+                *dg = pp + 2.0 * a;
+                if *t {
+                    *var = 1.0 / *dg;
+                    if row_sum_mean {
+                        *mean = h / *dg;
                     }
                 }
             }
@@ -415,15 +533,14 @@ impl DiagPosterior {
                     st,
                     &chunks,
                     &lambda,
-                    &prior_precision,
-                    &diag,
-                    &touched,
-                    &h,
-                    post.mean,
+                    prior_precision,
+                    diag,
+                    touched,
+                    h,
+                    std::mem::take(&mut post.mean),
                 );
             }
         }
-        post
     }
 
     /// `(phi^T mu, phi^T diag(s) phi)` of batch point `p`.
@@ -480,18 +597,21 @@ impl DiagPosterior {
         // Pass 2: along x, for every cell (ix, iy).
         let mut mu = vec![0.0; nx * ny];
         let mut var = vec![0.0; nx * ny];
+        // Row by row (the same additions per cell, in the same order, as
+        // a loop over the taps per cell; whole rows vectorise).
         let along_x = |ix: usize, mo: &mut [f64], vo: &mut [f64]| {
             let s = fm.cell_x[ix];
             let w = &fm.cell_wx[ix * k..ix * k + s.len as usize];
-            for iy in 0..ny {
-                let (mut m, mut v) = (self.mean[0], self.var[0]);
-                for (a, &wa) in w.iter().enumerate() {
-                    let at = (s.start as usize + a) * ny + iy;
-                    m += wa * t_mu[at];
-                    v += wa * wa * t_var[at];
+            mo.fill(self.mean[0]);
+            vo.fill(self.var[0]);
+            for (a, &wa) in w.iter().enumerate() {
+                let at = (s.start as usize + a) * ny;
+                let (tm, tv) = (&t_mu[at..at + ny], &t_var[at..at + ny]);
+                for ((m, v), (&tm, &tv)) in mo.iter_mut().zip(vo.iter_mut()).zip(tm.iter().zip(tv))
+                {
+                    *m += wa * tm;
+                    *v += wa * wa * tv;
                 }
-                mo[iy] = m;
-                vo[iy] = v;
             }
         };
         if nx * ny < 1 << 16 || !crate::parallel::global_pool_usable() {
@@ -818,6 +938,53 @@ mod tests {
             let direct: Vec<f64> = (0..n).map(|p| gather(&fm, &st, p, &v)).collect();
             assert_eq!(g_loops, direct);
             assert!(rel_diff(&g_loops, &g_products) < 1e-12, "gather {gamma}");
+        }
+    }
+
+    #[test]
+    fn fixed_width_rows_equal_the_span_loops_bitwise() {
+        // The defaults' 4 hinges per axis, with points near and past the
+        // world's edges (shorter spans) and coefficients of both signs
+        // (products of -0.0 past the spans).
+        let spec = GridSpec::new([-4.0, 21.0, -3.0, 17.0], 1.0).unwrap();
+        let fm = FeatureMap::new(&spec, 25, 20, 1.0, 6.0);
+        assert_eq!(fm.max_span, SMALL_SPAN);
+        let mut rng = Rng::new(19);
+        let n = 3000;
+        let xy: Vec<f64> = (0..2 * n).map(|_| rng.uniform_range(-7.0, 24.0)).collect();
+        let st = PointStencils::compute(&fm, &xy);
+        assert!((0..n).any(|p| (1..SMALL_SPAN as u32).contains(&st.sy[p].len)));
+        let b = HingeBox {
+            x0: 0,
+            bx: 25,
+            y0: 0,
+            by: 20,
+        };
+        let coef: Vec<[f64; 2]> = (0..n)
+            .map(|_| {
+                [
+                    rng.uniform_range(-1.0, 1.0),
+                    -rng.uniform_range(0.0, 1e-300),
+                ]
+            })
+            .collect();
+        let sums = |fixed_width: bool| {
+            let mut parts = std::array::from_fn(|_| vec![0.0; b.bx * b.by + SMALL_SPAN]);
+            for p in (0..n).filter(|&p| st.sx[p].len > 0 && st.sy[p].len > 0) {
+                add_point(&st, p, &b, &coef[p], &mut parts, fixed_width);
+            }
+            parts
+        };
+        let (fixed, spans) = (sums(true), sums(false));
+        for (f, s) in fixed.iter().zip(&spans) {
+            let bits = |v: &[f64]| {
+                v[..b.bx * b.by]
+                    .iter()
+                    .map(|x| x.to_bits())
+                    .collect::<Vec<_>>()
+            };
+            assert_eq!(bits(f), bits(s));
+            assert!(s.iter().any(|&x| x != 0.0));
         }
     }
 
