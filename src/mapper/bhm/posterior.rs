@@ -56,6 +56,8 @@ use super::band::ArrowBand;
 use super::dense::{add_box, box_gather, box_scatter, support_box, HingeBox, DENSE_MIN_FILL};
 use super::features::{jj_lambda, FeatureMap, PointStencils, Span};
 use crate::error::{Error, Result};
+use crate::simd::SimdPath;
+use crate::vsa::fastmath::{Fused, MulAdd, Unfused};
 use nalgebra::{DMatrix, DVector};
 use ndarray::{s, ArrayView2};
 use rayon::prelude::*;
@@ -150,9 +152,9 @@ const SMALL_SPAN: usize = 4;
 /// `parts[j]` (row-major over the box `b`, [`SMALL_SPAN`] values of
 /// padding at the end). `fixed_width` (for stencils of `k ==
 /// SMALL_SPAN` values per axis) adds whole rows of `SMALL_SPAN` terms,
-/// those past the span as +0.0: the same bits as the loop over the span
-/// (a partial sum from +0.0 is never -0.0, and +0.0 changes no other
-/// value), in loops the compiler unrolls.
+/// those past the span as zeros (`c` is finite): the same bits as the
+/// loop over the span (a partial sum from +0.0 is never -0.0, and a zero
+/// changes no other value), in loops the compiler vectorises.
 #[inline(always)]
 fn add_point<const K: usize>(
     st: &PointStencils,
@@ -170,7 +172,11 @@ fn add_point<const K: usize>(
         let wy: &[f64; SMALL_SPAN] = st.wy[p * k..(p + 1) * k]
             .try_into()
             .expect("stencils of SMALL_SPAN values");
-        let live: [bool; SMALL_SPAN] = std::array::from_fn(|j| j < sy.len as usize);
+        // Zero past the span: `cu * 0.0` is a zero, and adding a zero of
+        // either sign to a partial sum (never -0.0) changes nothing, so the
+        // rows need no per-lane select and vectorise.
+        let wy: [f64; SMALL_SPAN] =
+            std::array::from_fn(|j| if j < sy.len as usize { wy[j] } else { 0.0 });
         for (a, &u) in wx.iter().enumerate() {
             let o = first + a * b.by;
             for (part, &c) in parts.iter_mut().zip(c) {
@@ -179,7 +185,7 @@ fn add_point<const K: usize>(
                     .try_into()
                     .expect("the padding holds a row past the box");
                 for j in 0..SMALL_SPAN {
-                    row[j] += if live[j] { cu * wy[j] } else { 0.0 };
+                    row[j] += cu * wy[j];
                 }
             }
         }
@@ -194,6 +200,56 @@ fn add_point<const K: usize>(
                 }
             }
         }
+    }
+}
+
+simd_dispatch! {
+    /// [`add_point`] for the points `first..` with coefficients `coefs`
+    /// (`parts.len()` of 1 or 2 per point, in point order), in the build
+    /// for the fastest SIMD path the CPU has (same bits on every path: no
+    /// fused operations), so that a fixed-width row is one vector add.
+    fn add_points / add_points_on / add_points_body(
+        st: &PointStencils,
+        first: usize,
+        b: &HingeBox,
+        coefs: &[f64],
+        parts: &mut [Vec<f64>],
+        fixed_width: bool,
+    )
+}
+
+/// [`add_points`]'s code (`A` unused, as in the stencils' `fill_chunk`).
+#[inline(always)]
+#[allow(clippy::extra_unused_type_parameters)]
+fn add_points_body<A: MulAdd>(
+    st: &PointStencils,
+    first: usize,
+    b: &HingeBox,
+    coefs: &[f64],
+    parts: &mut [Vec<f64>],
+    fixed_width: bool,
+) {
+    // Inlined, so that it is built for the caller's SIMD path.
+    #[inline(always)]
+    fn each<const K: usize>(
+        st: &PointStencils,
+        first: usize,
+        b: &HingeBox,
+        coefs: &[f64],
+        parts: &mut [Vec<f64>; K],
+        fixed_width: bool,
+    ) {
+        for (i, c) in coefs.chunks_exact(K).enumerate() {
+            let c: &[f64; K] = c.try_into().expect("K coefficients per point");
+            add_point(st, first + i, b, c, parts, fixed_width);
+        }
+    }
+    if let Ok(parts) = <&mut [Vec<f64>; 1]>::try_from(&mut *parts) {
+        each(st, first, b, coefs, parts, fixed_width);
+    } else if let Ok(parts) = <&mut [Vec<f64>; 2]>::try_from(&mut *parts) {
+        each(st, first, b, coefs, parts, fixed_width);
+    } else {
+        unreachable!("scatter sums one or two coefficients per point");
     }
 }
 
@@ -263,14 +319,20 @@ fn scatter_into<const K: usize>(
                 }
             }
         } else {
-            let fixed_width = st.k == SMALL_SPAN;
-            for p in points.clone() {
-                let c = coef(p);
+            let coefs: Vec<[f64; K]> = points.clone().map(&coef).collect();
+            for c in &coefs {
                 for j in 0..K {
                     bias[j] += c[j];
                 }
-                add_point(st, p, b, &c, &mut parts, fixed_width);
             }
+            add_points(
+                st,
+                points.start,
+                b,
+                coefs.as_flattened(),
+                &mut parts,
+                st.k == SMALL_SPAN,
+            );
         }
         (Some(*b), bias, parts)
     };
