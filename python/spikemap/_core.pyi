@@ -356,6 +356,9 @@ class RaceCarSim:
 
 _Floats = Union[float, npt.ArrayLike, Sequence[float]]
 
+MAX_DELAY_STEPS: int
+DEFAULT_PARALLEL_MIN_NEURONS: int
+
 @final
 class Network:
     """Explicit spiking network; see :mod:`spikemap.snn`."""
@@ -365,8 +368,8 @@ class Network:
         dt_ms: float = 0.1,
         seed: int = 0,
         threads: int = 1,
-        max_delay_steps: int = 65535,
-        parallel_min_neurons: int = 8192,
+        max_delay_steps: int | None = None,
+        parallel_min_neurons: int | None = None,
         mode: str = "auto",
         delivery: str = "auto",
     ) -> Self: ...

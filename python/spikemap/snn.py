@@ -83,10 +83,12 @@ from typing import Any, Optional, Tuple
 import numpy as np
 
 from spikemap import _core
-from spikemap._core import Network
+from spikemap._core import DEFAULT_PARALLEL_MIN_NEURONS, MAX_DELAY_STEPS, Network
 
 __all__ = [
     "Network",
+    "MAX_DELAY_STEPS",
+    "DEFAULT_PARALLEL_MIN_NEURONS",
     "phase_to_position",
     "phase_to_delay",
     "complex_to_synapses",
@@ -211,7 +213,7 @@ def cuba_network(
     dt_ms: float = 0.1,
     w_e_mv: float = 60 * 0.27 / 10,
     w_i_mv: float = -20 * 4.5 / 10,
-    parallel_min_neurons: int = 8192,
+    parallel_min_neurons: Optional[int] = None,
     mode: str = "auto",
 ) -> CubaNetwork:
     """The Vogels-Abbott CUBA network as in Brian2's ``examples/CUBA.py``:
@@ -220,7 +222,8 @@ def cuba_network(
     excitatory, connection probability ``p`` (self-connections allowed),
     zero synaptic delay (1 step here), initial V uniform in [V_r, V_th].
     ``threads`` and ``parallel_min_neurons`` set the pool and the size from
-    which a population is updated in parallel (results do not depend on
+    which a population is updated in parallel (``None``:
+    :data:`DEFAULT_PARALLEL_MIN_NEURONS`; results do not depend on
     either); ``mode`` the integration mode (``"auto"`` runs LIF on the
     clock; ``"event"`` gives the same spikes).
 

@@ -199,8 +199,10 @@ impl PyNetwork {
     /// `seed` seeds every random stream (Poisson sources, noise); `threads`
     /// is the size of the rayon pool (results do not depend on it; a
     /// network copied into a forked child builds its own at its first run);
-    /// `max_delay_steps` caps the delay ring; populations smaller than
-    /// `parallel_min_neurons` are updated on one thread. `mode` is
+    /// `max_delay_steps` caps the delay ring (`None`: the most,
+    /// `MAX_DELAY_STEPS`); populations smaller than `parallel_min_neurons`
+    /// (`None`: `DEFAULT_PARALLEL_MIN_NEURONS`) are updated on one thread.
+    /// `mode` is
     /// `"clock"` (every neuron every step), `"event"` (a neuron is touched
     /// only when an input reaches it or its predicted spike is due; every
     /// model must support it; all but Poisson sources do) or `"auto"` (event
@@ -211,14 +213,14 @@ impl PyNetwork {
     /// larger than the caches) or `"auto"` (sorted for rings of at least 16
     /// MiB): bitwise the same results.
     #[new]
-    #[pyo3(signature = (dt_ms=0.1, seed=0, threads=1, max_delay_steps=65535, parallel_min_neurons=8192, mode="auto", delivery="auto"))]
+    #[pyo3(signature = (dt_ms=0.1, seed=0, threads=1, max_delay_steps=None, parallel_min_neurons=None, mode="auto", delivery="auto"))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         dt_ms: f64,
         seed: u64,
         threads: usize,
-        max_delay_steps: u64,
-        parallel_min_neurons: usize,
+        max_delay_steps: Option<u64>,
+        parallel_min_neurons: Option<usize>,
         mode: &str,
         delivery: &str,
     ) -> PyResult<Self> {
@@ -227,8 +229,12 @@ impl PyNetwork {
             .mode(Mode::from_name(mode).map_err(to_py)?)
             .delivery(Delivery::from_name(delivery).map_err(to_py)?);
         b.threads(threads).map_err(to_py)?;
-        b.max_delay_steps(max_delay_steps).map_err(to_py)?;
-        b.parallel_min_neurons(parallel_min_neurons);
+        if let Some(steps) = max_delay_steps {
+            b.max_delay_steps(steps).map_err(to_py)?;
+        }
+        if let Some(n) = parallel_min_neurons {
+            b.parallel_min_neurons(n);
+        }
         Ok(PyNetwork {
             inner: Inner::Building(Box::new(b)),
             params: Vec::new(),
@@ -987,8 +993,14 @@ fn b_len(b: &NetworkBuilder, pop: usize) -> PyResult<usize> {
     b.population_len(PopId(pop)).map_err(to_py)
 }
 
-/// Adds the simulator classes to the module.
+/// Adds the simulator classes, and the limits and defaults of
+/// `Network` (defined once, in `spikemap::snn`), to the module.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyNetwork>()?;
+    m.add("MAX_DELAY_STEPS", spikemap::snn::MAX_DELAY_STEPS)?;
+    m.add(
+        "DEFAULT_PARALLEL_MIN_NEURONS",
+        spikemap::snn::DEFAULT_PARALLEL_MIN_NEURONS,
+    )?;
     Ok(())
 }

@@ -108,8 +108,8 @@ pub mod sorted;
 
 pub use network::{
     Mode, Network, NetworkBuilder, NetworkStats, PopId, PopulationInfo, PopulationStats, ProjId,
-    ProjectionInfo, SpikeRecId, StateRecId, MAX_DT_MS, MAX_POPULATION, MAX_RUN_STEPS, MAX_THREADS,
-    MIN_DT_MS,
+    ProjectionInfo, SpikeRecId, StateRecId, DEFAULT_PARALLEL_MIN_NEURONS, MAX_DELAY_STEPS,
+    MAX_DT_MS, MAX_POPULATION, MAX_RUN_STEPS, MAX_THREADS, MIN_DT_MS,
 };
 pub use noise::{quantize_significant, Noise};
 pub use projection::{Connectivity, Delays, Weights};

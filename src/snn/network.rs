@@ -160,6 +160,13 @@ pub const MAX_THREADS: usize = 1024;
 pub const MAX_POPULATION: usize = 1 << 27;
 /// Largest number of steps one `run_ms` call may ask for.
 pub const MAX_RUN_STEPS: u64 = 1 << 40;
+/// Longest delay (steps) a network may hold, and the default cap of
+/// [`NetworkBuilder::max_delay_steps`] (delays are stored as `u16`).
+pub const MAX_DELAY_STEPS: u64 = u16::MAX as u64;
+/// Default of [`NetworkBuilder::parallel_min_neurons`]: below it a rayon
+/// hand-off per step costs more than updating the population on one
+/// thread (BENCHMARKS.md, CUBA).
+pub const DEFAULT_PARALLEL_MIN_NEURONS: usize = 8192;
 
 /// Below this many synapse visits in one step a dense emission stays on one
 /// thread (thread hand-off costs more than it saves).
@@ -216,8 +223,8 @@ impl NetworkBuilder {
             dt_ms,
             seed: 0,
             threads: 1,
-            max_delay_steps: u16::MAX as u64,
-            parallel_min_neurons: 8192,
+            max_delay_steps: MAX_DELAY_STEPS,
+            parallel_min_neurons: DEFAULT_PARALLEL_MIN_NEURONS,
             direct_delivery: true,
             delivery: Delivery::Auto,
             mode: Mode::Auto,
@@ -255,7 +262,8 @@ impl NetworkBuilder {
     }
 
     /// Populations with fewer neurons than this are updated on one thread
-    /// (default 8192). Results do not depend on it.
+    /// (default [`DEFAULT_PARALLEL_MIN_NEURONS`]). Results do not depend
+    /// on it.
     pub fn parallel_min_neurons(&mut self, n: usize) -> &mut Self {
         self.parallel_min_neurons = n.max(1);
         self
@@ -285,13 +293,13 @@ impl NetworkBuilder {
     }
 
     /// Caps the delay ring: a projection with a longer delay (plus jitter)
-    /// is refused. At most (and by default) 65535 steps. The ring actually
-    /// allocated has `max delay used + 1` slots.
+    /// is refused. At most (and by default) [`MAX_DELAY_STEPS`]. The ring
+    /// actually allocated has `max delay used + 1` slots.
     pub fn max_delay_steps(&mut self, steps: u64) -> Result<&mut Self> {
-        if steps == 0 || steps > u16::MAX as u64 {
+        if steps == 0 || steps > MAX_DELAY_STEPS {
             return Err(Error::param(
                 "max_delay_steps",
-                format!("must lie in 1..=65535, got {steps}"),
+                format!("must lie in 1..={MAX_DELAY_STEPS}, got {steps}"),
             ));
         }
         if let Some(d) = self.max_delay_in_use() {

@@ -142,6 +142,29 @@ def test_bad_input_raises_typed_errors() -> None:
         net.spikes(rec + 10)
 
 
+def test_network_defaults_are_the_engines() -> None:
+    """`None` takes the engine's default: the delay cap is the most the
+    engine holds, so the longest delay builds and one step more is refused,
+    whether the cap is left out or given as the constant."""
+    assert snn.MAX_DELAY_STEPS == 65535
+    assert snn.DEFAULT_PARALLEL_MIN_NEURONS >= 1
+    for net in (Network(dt_ms=0.1), Network(dt_ms=0.1, max_delay_steps=snn.MAX_DELAY_STEPS)):
+        s = net.add_periodic("s", [0.1], period_ms=100.0)
+        r = net.add_resonator("r", 1, freq_hz=10.0)
+        net.connect_dense(s, r, "re", weights=1.0, delays=snn.MAX_DELAY_STEPS)
+        with pytest.raises(spikemap.InvalidParameterError):
+            net.connect_dense(s, r, "re", weights=1.0, delays=snn.MAX_DELAY_STEPS + 1)
+    with pytest.raises(spikemap.InvalidParameterError, match=str(snn.MAX_DELAY_STEPS)):
+        Network(dt_ms=0.1, max_delay_steps=snn.MAX_DELAY_STEPS + 1)
+    # The default size threshold gives the same spikes as an explicit one.
+    counts = []
+    for pmin in (None, snn.DEFAULT_PARALLEL_MIN_NEURONS, 1):
+        c = snn.cuba_network(n=400, n_exc=320, p=0.05, seed=3, threads=2, parallel_min_neurons=pmin)
+        c.net.run_ms(50.0)
+        counts.append(c.net.spikes(c.rec)[0].tolist())
+    assert counts[0] == counts[1] == counts[2] and len(counts[0]) > 0
+
+
 def test_inject_drives_fractional_binders() -> None:
     P = 100
     net = Network(dt_ms=0.1)
