@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
 
 import numpy as np
@@ -46,6 +47,9 @@ def soak(mapper: str, steps: int, seed: int = 0) -> dict[str, float]:
             episodes += 1
         if t in marks:
             samples.append(rss_mib())
+            # A line per sample on stderr, so a run of hours shows where it is.
+            print(f"{mapper}: step {t}, RSS {samples[-1]:.1f} MiB, "
+                  f"{time.perf_counter() - start:.0f} s", file=sys.stderr, flush=True)
     elapsed = time.perf_counter() - start
     warm = samples[0]
     return {

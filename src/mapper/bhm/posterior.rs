@@ -63,6 +63,11 @@ use ndarray::{s, ArrayView2};
 use rayon::prelude::*;
 use std::ops::Range;
 
+/// Cell grids smaller than this predict on one thread: at the race car's
+/// 100 x 100 cells the pool's hand-offs cost more than the two passes save
+/// (BENCHMARKS.md, "On a faster host").
+const PREDICT_PARALLEL_MIN_CELLS: usize = 1 << 16;
+
 /// Below this many points `xi` is re-estimated on the calling thread.
 const PARALLEL_MIN_POINTS: usize = 4096;
 
@@ -646,7 +651,7 @@ impl DiagPosterior {
                 tv[iy] = v;
             }
         };
-        if nx * ny < 1 << 16 || !crate::parallel::global_pool_usable() {
+        if nx * ny < PREDICT_PARALLEL_MIN_CELLS || !crate::parallel::global_pool_usable() {
             for (i, (tm, tv)) in t_mu.chunks_mut(ny).zip(t_var.chunks_mut(ny)).enumerate() {
                 along_y(i, tm, tv);
             }
@@ -676,7 +681,7 @@ impl DiagPosterior {
                 }
             }
         };
-        if nx * ny < 1 << 16 || !crate::parallel::global_pool_usable() {
+        if nx * ny < PREDICT_PARALLEL_MIN_CELLS || !crate::parallel::global_pool_usable() {
             for (ix, (mo, vo)) in mu.chunks_mut(ny).zip(var.chunks_mut(ny)).enumerate() {
                 along_x(ix, mo, vo);
             }
