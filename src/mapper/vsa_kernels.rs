@@ -242,6 +242,12 @@ const TAIL_BLOCK: usize = 16;
 /// Per-slot f32 partial sums of one block and their term counts, and per
 /// origin the f32 sums `sum sin^2 theta_p`, `sum sin theta_p cos theta_p`
 /// over the points before its end points, and their count.
+///
+/// All zeros between blocks: a block ends by flushing every slot that
+/// holds terms (a slot's sums change only with its term count) and by
+/// clearing every origin's sums, so the buffers are reused from call to
+/// call (one set per thread, [`PARTIALS`]) without being zeroed again.
+#[derive(Default)]
 struct Partials {
     acc: Vec<f32>,
     terms: Vec<u32>,
@@ -249,7 +255,28 @@ struct Partials {
     doubled: Vec<u32>,
 }
 
+thread_local! {
+    /// Each thread's [`Partials`]: [`add_runs`] runs once per chunk of bins,
+    /// several times per scan, and would otherwise allocate four zeroed
+    /// buffers each time.
+    static PARTIALS: std::cell::RefCell<Partials> = std::cell::RefCell::default();
+}
+
 impl Partials {
+    /// Sizes the (all-zero) buffers for `slots` slots and `origins` origins.
+    fn size_for(&mut self, slots: usize, origins: usize) {
+        debug_assert!(self.is_clear(), "partial sums left between calls");
+        self.acc.resize(2 * BLOCK * slots, 0.0);
+        self.terms.resize(slots, 0);
+        self.squares.resize(2 * BLOCK * origins, 0.0);
+        self.doubled.resize(origins, 0);
+    }
+
+    fn is_clear(&self) -> bool {
+        self.acc.iter().chain(&self.squares).all(|&v| v == 0.0)
+            && self.terms.iter().chain(&self.doubled).all(|&n| n == 0)
+    }
+
     /// Adds slot `s`'s partial sums (block width `W`, `w` valid bins from
     /// bin `start`) to the memory and clears them.
     #[inline(always)]
@@ -500,12 +527,9 @@ fn runs_body<A: MulAdd>(
     let n = a.len();
     let b = &b[..n];
     let n_slots = out.len() / 2;
-    let mut partials = Partials {
-        acc: vec![0.0f32; 2 * BLOCK * n_slots],
-        terms: vec![0u32; n_slots],
-        squares: vec![0.0f32; 2 * BLOCK * origins.len()],
-        doubled: vec![0u32; origins.len()],
-    };
+    // Taken for the call (a panic inside leaves a fresh set behind).
+    let mut partials = PARTIALS.with(|p| std::mem::take(&mut *p.borrow_mut()));
+    partials.size_for(n_slots, origins.len());
     let mut start = 0;
     while start + BLOCK <= n {
         block_body::<A, BLOCK>(
@@ -535,6 +559,8 @@ fn runs_body<A: MulAdd>(
         );
         start += TAIL_BLOCK;
     }
+    debug_assert!(partials.is_clear(), "a block left partial sums behind");
+    PARTIALS.with(|p| *p.borrow_mut() = partials);
 }
 
 simd_dispatch! {

@@ -93,11 +93,11 @@
 use super::vsa_kernels::{self as kernels, Origin, Ray, Run, CHUNK, MAX_RUN};
 use super::vsa_nufft::{self as nufft, PointGroup, SlotGrids, SpreadScratch, SubGrid};
 use super::vsa_plan::{TileCache, VsaPlan};
-use super::vsa_query::{query_groups, GroupSpectrum, QueryScratch};
+use super::vsa_query::{query_groups, with_thread_scratch, GroupSpectrum};
 use super::{validate_batch, Heatmaps, Mapper, UpdateReport};
 use crate::error::{Error, Result};
 use crate::geometry::{GridSpec, Scan};
-use crate::parallel::map_items_with;
+use crate::parallel::{map_items, map_items_with};
 use crate::persist::{expect_eq, StateReader, StateWriter};
 use crate::vsa::{half_len, AxisPair};
 use ndarray::{Array2, ArrayView1, ArrayView2};
@@ -778,7 +778,8 @@ impl VsaOgm {
     /// terms, f64 beyond) over fixed batches of [`QUERY_BATCH`] groups. A
     /// group's result does not depend on its batch, so results are
     /// independent of the thread count; small jobs (MarsExplorer) run in
-    /// the calling thread ([`map_items_with`]).
+    /// the calling thread ([`map_items`]), each item with its thread's
+    /// scratch ([`with_thread_scratch`]).
     fn refresh(&mut self) {
         let stale = self.cache.stale_groups();
         if stale.is_empty() {
@@ -790,11 +791,8 @@ impl VsaOgm {
         let this = &*self;
         // ~32 multiply-adds per ns on one AVX-512 core.
         let work = QUERY_BATCH * this.plan.query.work_per_group() / 32;
-        let maps: Vec<Vec<f64>> = map_items_with(
-            stale.len().div_ceil(QUERY_BATCH),
-            work,
-            || QueryScratch::new(&this.plan.query),
-            |scratch, item| {
+        let maps: Vec<Vec<f64>> = map_items(stale.len().div_ceil(QUERY_BATCH), work, |item| {
+            with_thread_scratch(&this.plan.query, |scratch| {
                 let batch = &stale[item * QUERY_BATCH..((item + 1) * QUERY_BATCH).min(stale.len())];
                 let spectra: Vec<GroupSpectrum> = batch
                     .iter()
@@ -813,8 +811,8 @@ impl VsaOgm {
                     &mut out,
                 );
                 out
-            },
-        );
+            })
+        });
         let heat = maps.iter().flat_map(|m| m.chunks_exact(cells));
         for (&g, map) in stale.iter().zip(heat) {
             self.cache.store(g, map.iter().copied(), cells);

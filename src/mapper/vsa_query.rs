@@ -218,11 +218,15 @@ impl QueryScratch {
         }
     }
 
-    /// Sizes the buffers for `groups` groups and zeroes the accumulators.
+    /// Sizes the buffers for `groups` groups of `tables` (a scratch made for
+    /// other tables grows to these) and zeroes the accumulators.
     fn prepare(&mut self, tables: &QueryTables, groups: usize) {
         let pairs = groups * tables.rows * tables.cols;
         if self.g.0.len() * BLOCK < groups * tables.width {
             self.g = AlignedF32::zeros(groups * tables.width);
+        }
+        if self.lhs.0.len() * BLOCK < tables.rows * CHUNK_TERMS {
+            self.lhs = AlignedF32::zeros(tables.rows * CHUNK_TERMS);
         }
         self.acc32.clear();
         self.acc32.resize(pairs, Line([0.0; BLOCK]));
@@ -230,6 +234,28 @@ impl QueryScratch {
         self.acc64.resize(pairs, [0.0; BLOCK]);
         self.scales.clear();
     }
+}
+
+thread_local! {
+    /// Each thread's [`QueryScratch`], kept from query to query (a grid
+    /// refresh queries a few groups per step; a new scratch each time was
+    /// a zeroed allocation of the accumulators per step).
+    static THREAD_SCRATCH: std::cell::RefCell<Option<QueryScratch>> =
+        const { std::cell::RefCell::new(None) };
+}
+
+/// Runs `f` with this thread's [`QueryScratch`] (made for `tables` at its
+/// first use; [`query_groups`] grows it to the tables it is given).
+pub(crate) fn with_thread_scratch<R>(
+    tables: &QueryTables,
+    f: impl FnOnce(&mut QueryScratch) -> R,
+) -> R {
+    let mut scratch = THREAD_SCRATCH
+        .with(|c| c.borrow_mut().take())
+        .unwrap_or_else(|| QueryScratch::new(tables));
+    let out = f(&mut scratch);
+    THREAD_SCRATCH.with(|c| *c.borrow_mut() = Some(scratch));
+    out
 }
 
 /// One memory to query: its half spectrum `F = re + i im` (length `K`,
@@ -787,6 +813,37 @@ mod tests {
             .map(|(g, w)| (g - w).abs())
             .fold(0.0, f64::max);
         (worst, want.iter().map(|w| w.abs()).fold(0.0, f64::max))
+    }
+
+    #[test]
+    fn the_thread_scratch_serves_tables_of_any_size_in_turn() {
+        // Small, larger (more rows and a longer spectrum: the scratch made
+        // for the first must grow), small again: each query equals one with
+        // a scratch of its own, bit for bit.
+        let cases = [
+            case(33, 2, 3),
+            case(700, 13, 5),
+            case(33, 2, 3),
+            case(129, 4, 6),
+        ];
+        for c in &cases {
+            let spectra = [c.spectrum()];
+            let run = |scratch: &mut QueryScratch| {
+                let mut out = vec![0.0; c.want.len()];
+                query_groups(&c.tables, &c.weights, c.dim, &spectra, scratch, &mut out);
+                out
+            };
+            let fresh = run(&mut QueryScratch::new(&c.tables));
+            let reused = with_thread_scratch(&c.tables, run);
+            assert_eq!(
+                fresh.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                reused.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                "K = {}",
+                c.k
+            );
+            let (worst, scale) = worst_error(&reused, &c.want);
+            assert!(worst < 1e-5 * scale, "worst {worst} against {scale}");
+        }
     }
 
     #[test]
