@@ -238,8 +238,8 @@ impl QueryScratch {
 
 thread_local! {
     /// Each thread's [`QueryScratch`], kept from query to query (a grid
-    /// refresh queries a few groups per step; a new scratch each time was
-    /// a zeroed allocation of the accumulators per step).
+    /// refresh queries a few groups per step, and a scratch made for each
+    /// would allocate and zero its accumulators every step).
     static THREAD_SCRATCH: std::cell::RefCell<Option<QueryScratch>> =
         const { std::cell::RefCell::new(None) };
 }
