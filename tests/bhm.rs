@@ -377,6 +377,56 @@ fn diagonal_update_equals_dense_reference() {
     }
 }
 
+#[test]
+fn hinges_beyond_the_kernels_reach_leave_points_without_features() {
+    // gamma 6 reaches ~2.2 m; hinges 10 m apart leave most points with no
+    // hinge in reach on one axis or both (the chunks' boxes are built from
+    // the others). Few features per point: no conjugate gradients, so the
+    // mean is the row-sum solution h / D and the variances 1 / D.
+    let bounds = [0.0, 61.0, 0.0, 41.0];
+    let spec = GridSpec::new(bounds, 1.0).unwrap();
+    let gamma = 6.0;
+    let config = BhmConfig {
+        gamma_per_m2: gamma,
+        hinge_spacing_m: 10.0,
+        prior_variance: 10.0,
+        iterations: 1,
+        full_covariance: false,
+    };
+    let mut bhm = Bhm::new(spec, config).unwrap();
+    let (d, r) = (bhm.n_features(), bhm.cutoff_radius_m());
+    let l1 = jj_lambda(1.0);
+    let mut rng = Rng::new(29);
+    for _ in 0..2 {
+        let (m0, s0) = (bhm.mean(), bhm.variances());
+        // Far from the first hinges, so that the box of those that are
+        // reached does not start at hinge 0 (a point that reaches none has
+        // an empty span at 0).
+        let (pts, labels) = random_batch(&mut rng, [32.0, 61.0, 22.0, 41.0], 2000);
+        let phis = phis_of(&bhm, gamma, &pts, Some(r));
+        let none = phis.iter().filter(|phi| phi[1..].iter().all(|&v| v == 0.0));
+        assert!(none.count() > 1000, "most points reach no hinge");
+        bhm.update(pts.view(), labels.view()).unwrap();
+        let mut h: Vec<f64> = (0..d).map(|i| m0[i] / s0[i]).collect();
+        let mut diag: Vec<f64> = (0..d).map(|i| 1.0 / s0[i]).collect();
+        for (phi, &y) in phis.iter().zip(labels.iter()) {
+            let sum: f64 = phi.iter().sum();
+            for i in 0..d {
+                h[i] += (y as f64 - 0.5) * phi[i];
+                diag[i] += 2.0 * l1 * phi[i] * sum;
+            }
+        }
+        let var: Vec<f64> = diag.iter().map(|v| 1.0 / v).collect();
+        let mean: Vec<f64> = h.iter().zip(&diag).map(|(h, v)| h / v).collect();
+        assert!(max_rel_diff(&bhm.variances(), &var) < 1e-12);
+        assert!(
+            max_abs_diff(&bhm.mean(), &mean)
+                < 1e-12 * mean.iter().fold(1.0f64, |a, m| a.max(m.abs()))
+        );
+    }
+    assert!(bhm.grid().iter().all(|p| p.is_finite()));
+}
+
 fn tiny_full(iterations: usize) -> (GridSpec, BhmConfig) {
     let spec = GridSpec::new([0.0, 4.0, 0.0, 3.0], 0.5).unwrap();
     let config = BhmConfig {

@@ -171,6 +171,12 @@ fn add_point<const K: usize>(
 ) {
     let k = st.k;
     let (sx, sy) = (st.sx[p], st.sy[p]);
+    // A point with no hinge within reach on an axis (hinges farther apart
+    // than the kernel's support) has no features, and its span lies
+    // outside the box, which `support_box` builds from the others.
+    if sx.len == 0 || sy.len == 0 {
+        return;
+    }
     let wx = &st.wx[p * k..p * k + sx.len as usize];
     let first = (sx.start as usize - b.x0) * b.by + (sy.start as usize - b.y0);
     if fixed_width {
@@ -1037,7 +1043,7 @@ mod tests {
             .collect();
         let sums = |fixed_width: bool| {
             let mut parts = std::array::from_fn(|_| vec![0.0; b.bx * b.by + SMALL_SPAN]);
-            for p in (0..n).filter(|&p| st.sx[p].len > 0 && st.sy[p].len > 0) {
+            for p in 0..n {
                 add_point(&st, p, &b, &coef[p], &mut parts, fixed_width);
             }
             parts
