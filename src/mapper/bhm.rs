@@ -100,7 +100,7 @@ use crate::error::{require_positive, Error, Result};
 use crate::geometry::{GridSpec, Scan};
 use crate::persist::{expect_eq, StateReader, StateWriter};
 use nalgebra::{DMatrix, DVector};
-use ndarray::{Array1, Array2, ArrayView1, ArrayView2};
+use ndarray::{Array, Array1, Array2, ArrayView1, ArrayView2};
 
 /// The paper's race-car BHM length scale (m), see [`BhmConfig::race_car`].
 pub const RACE_CAR_LENGTH_SCALE_M: f64 = 6.0;
@@ -261,6 +261,20 @@ impl Clone for Scratch {
     fn clone(&self) -> Self {
         Scratch::default()
     }
+}
+
+/// `probit_probability(mu, var)` element by element, in one vectorised
+/// pass ([`probit_into`]); `mu` and `var` are new (contiguous) arrays of
+/// one shape.
+fn probabilities<D: ndarray::Dimension>(mu: &Array<f64, D>, var: &Array<f64, D>) -> Array<f64, D> {
+    let mut p = Array::zeros(mu.raw_dim());
+    let contiguous = "a new array is contiguous";
+    probit_into(
+        mu.as_slice().expect(contiguous),
+        var.as_slice().expect(contiguous),
+        p.as_slice_mut().expect(contiguous),
+    );
+    p
 }
 
 fn hinge_counts(spec: &GridSpec, spacing: f64) -> Result<(usize, usize)> {
@@ -455,13 +469,7 @@ impl Bhm {
     /// approximation); errors as [`Bhm::predict_logit`].
     pub fn predict_probability(&mut self, points: ArrayView2<f64>) -> Result<Array1<f64>> {
         let (mu, var) = self.predict_logit(points)?;
-        let mut p = Array1::zeros(mu.len());
-        probit_into(
-            mu.as_slice().expect("a new array is contiguous"),
-            var.as_slice().expect("a new array is contiguous"),
-            p.as_slice_mut().expect("a new array is contiguous"),
-        );
-        Ok(p)
+        Ok(probabilities(&mu, &var))
     }
 
     /// Logit mean and variance at every cell centre, each `(nx, ny)`.
@@ -645,13 +653,7 @@ impl Mapper for Bhm {
     /// exactly 0.5 before any data (prior mean 0).
     fn grid(&mut self) -> Array2<f64> {
         let (mu, var) = self.cell_logits();
-        let mut p = Array2::zeros(mu.raw_dim());
-        probit_into(
-            mu.as_slice().expect("a new array is contiguous"),
-            var.as_slice().expect("a new array is contiguous"),
-            p.as_slice_mut().expect("a new array is contiguous"),
-        );
-        p
+        probabilities(&mu, &var)
     }
 
     /// `occupied` = posterior mean of the logit `mu_a` at each cell centre
@@ -670,12 +672,7 @@ impl Mapper for Bhm {
 
     fn reset(&mut self) {
         match &mut self.posterior {
-            // In place: the same values as a new prior, in the buffers
-            // the updates reuse.
-            Posterior::Diag(p) => {
-                p.mean.fill(0.0);
-                p.var.fill(self.config.prior_variance);
-            }
+            Posterior::Diag(p) => p.reset_to_prior(self.config.prior_variance),
             Posterior::Full(_) => self.posterior = Self::prior(&self.config, &self.features),
         }
         self.dropped = 0;

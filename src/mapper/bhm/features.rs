@@ -164,14 +164,35 @@ fn exp_args(d0: f64, spacing: f64, k: &Kernel) -> [f64; 2] {
 /// realistic span.
 #[inline(always)]
 fn recur(w0: f64, r0: f64, k: &Kernel, len: usize, out: &mut [f64]) -> f64 {
-    let (mut w, mut r) = (w0, r0 * k.step);
+    let [sum] = recur_lanes([w0], [r0], k, [len as f64], out);
+    sum
+}
+
+/// [`recur`] for `L` points side by side, point `l` into
+/// `out[l w..(l + 1) w]` (`w = out.len() / L`) with `len[l]` summed: the
+/// same operations per point, interleaved so that a loop over the lanes
+/// vectorises.
+#[inline(always)]
+fn recur_lanes<const L: usize>(
+    w0: [f64; L],
+    r0: [f64; L],
+    k: &Kernel,
+    len: [f64; L],
+    out: &mut [f64],
+) -> [f64; L] {
+    let width = out.len() / L;
+    let (mut w, mut r) = (w0, r0.map(|r| r * k.step));
     let q = k.step * k.step;
-    let mut sum = 0.0;
-    for (j, o) in out.iter_mut().enumerate() {
-        *o = w;
-        sum += if j < len { w } else { 0.0 };
-        w *= r;
-        r *= q;
+    let mut sum = [0.0f64; L];
+    let mut jf = 0.0;
+    for j in 0..width {
+        for l in 0..L {
+            out[l * width + j] = w[l];
+            sum[l] += if jf < len[l] { w[l] } else { 0.0 };
+            w[l] *= r[l];
+            r[l] *= q;
+        }
+        jf += 1.0;
     }
     sum
 }
@@ -354,26 +375,13 @@ fn fill_chunk_body<A: MulAdd>(
         for x in &mut e1[..m] {
             *x = exp(*x);
         }
-        // recur's steps and sums, 4 points side by side.
-        let q = kernel.step * kernel.step;
+        // The recurrences, 4 points side by side.
         let w = &mut w[..m * k];
         let groups = m / LANES * LANES;
         for (g, out) in w[..groups * k].chunks_exact_mut(LANES * k).enumerate() {
             let g = g * LANES;
-            let mut wl: [f64; LANES] = std::array::from_fn(|l| e0[g + l]);
-            let mut rl: [f64; LANES] = std::array::from_fn(|l| e1[g + l] * kernel.step);
-            let ll: [f64; LANES] = std::array::from_fn(|l| len[g + l]);
-            let mut sl = [0.0f64; LANES];
-            let mut jf = 0.0;
-            for j in 0..k {
-                for l in 0..LANES {
-                    out[l * k + j] = wl[l];
-                    sl[l] += if jf < ll[l] { wl[l] } else { 0.0 };
-                    wl[l] *= rl[l];
-                    rl[l] *= q;
-                }
-                jf += 1.0;
-            }
+            let lane = |v: &[f64]| -> [f64; LANES] { std::array::from_fn(|l| v[g + l]) };
+            let sl = recur_lanes(lane(e0), lane(e1), kernel, lane(&len), out);
             sum[g..g + LANES].copy_from_slice(&sl);
         }
         for p in groups..m {

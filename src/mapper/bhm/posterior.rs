@@ -518,6 +518,13 @@ impl DiagPosterior {
         }
     }
 
+    /// Back to [`DiagPosterior::prior`] in place (the same values, in the
+    /// buffers the updates reuse).
+    pub fn reset_to_prior(&mut self, variance: f64) {
+        self.mean.fill(0.0);
+        self.var.fill(variance);
+    }
+
     /// The posterior after `iterations` variational iterations on one batch,
     /// with `self` as the prior, into `post` (overwritten), with the
     /// per-weight vectors in `buf`: an update that reuses both allocates,
@@ -576,8 +583,14 @@ impl DiagPosterior {
             if it > 0 {
                 let moments = per_point(n, |p| post.point_moments(fm, st, p));
                 lambda = lambdas(Some(&moments), n);
-                let [a_it] = scatter(fm, st, &chunks, d, |p| [lambda[p] * st.feature_sum(p)]);
-                *a = a_it;
+                scatter_into(
+                    fm,
+                    st,
+                    &chunks,
+                    d,
+                    |p| [lambda[p] * st.feature_sum(p)],
+                    std::array::from_mut(a),
+                );
             } else if solve {
                 lambda = vec![lambda_1; n];
             }
