@@ -1056,8 +1056,8 @@ mod tests {
             .collect();
         let sums = |fixed_width: bool| {
             let mut parts = std::array::from_fn(|_| vec![0.0; b.bx * b.by + SMALL_SPAN]);
-            for p in 0..n {
-                add_point(&st, p, &b, &coef[p], &mut parts, fixed_width);
+            for (p, c) in coef.iter().enumerate() {
+                add_point(&st, p, &b, c, &mut parts, fixed_width);
             }
             parts
         };
