@@ -117,6 +117,20 @@ fn cpu_has_avx2_fma() -> bool {
     false
 }
 
+/// Asks the CPU for the cache line holding `p` (a hint for reads whose
+/// address pattern the hardware prefetcher does not follow); a no-op off
+/// x86-64.
+#[inline(always)]
+pub(crate) fn prefetch_read<T>(p: *const T) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: a prefetch is a hint; it never faults, whatever the address.
+    unsafe {
+        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(p as *const i8)
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = p;
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -522,7 +522,9 @@ fn bad_parameters_give_typed_errors() {
     ));
     // Nothing stored was lost: the network still builds and runs.
     let mut net = b.build().unwrap();
-    assert_eq!(net.ring_slots(), 501);
+    // Feed-forward, so run in windows: rings of twice the delay + 1 slots.
+    assert_eq!(net.window_sub_steps(), 501);
+    assert_eq!(net.ring_slots(), 2 * 500 + 1);
     net.run(10);
     assert!(matches!(
         net.run_ms(-1.0),

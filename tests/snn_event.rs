@@ -30,10 +30,22 @@ fn random_network(seed: u64, mode: Mode) -> Built {
 
 /// [`random_network`] with the clock mode's delivery set.
 fn random_network_delivered(seed: u64, mode: Mode, delivery: Delivery) -> Built {
+    random_network_configured(seed, mode, |b| {
+        b.delivery(delivery);
+    })
+}
+
+/// [`random_network`] with further builder settings.
+fn random_network_configured(
+    seed: u64,
+    mode: Mode,
+    configure: impl FnOnce(&mut NetworkBuilder),
+) -> Built {
     let mut rng = Rng::new(seed);
     let period = P as f64 * DT;
     let mut b = NetworkBuilder::new(DT).unwrap();
-    b.seed(seed).mode(mode).delivery(delivery);
+    b.seed(seed).mode(mode);
+    configure(&mut b);
     let mut pops: Vec<(PopId, usize, &'static str)> = Vec::new();
     let mut inexact = Vec::new();
     let n_pops = 3 + rng.below(5) as usize;
@@ -319,11 +331,60 @@ fn delay_sorted_delivery_gives_the_rings_spikes_bit_for_bit() {
 }
 
 #[test]
+fn windowed_runs_give_the_step_by_step_spikes_bit_for_bit() {
+    let mut total_spikes = 0;
+    for seed in 0..300 {
+        // Without the delay-1 shortcut (it keeps a network step by step).
+        let mut plain = random_network_configured(seed, Mode::Clock, |b| {
+            b.windowed(false).direct_delivery(false);
+        });
+        let mut windowed = random_network_configured(seed, Mode::Clock, |b| {
+            b.direct_delivery(false);
+        });
+        assert_eq!(plain.net.window_steps(), 1);
+        // Every random network is feed-forward: sub-windows of d_max + 1
+        // steps, rings of 2 d_max + 1 slots, windows of whole sub-windows.
+        let (w, l) = (windowed.net.window_steps(), windowed.net.window_sub_steps());
+        assert!(l > 1 && w % l == 0 && w > l, "seed {seed}");
+        assert_eq!(windowed.net.ring_slots() as u64, 2 * l - 1, "seed {seed}");
+        // Runs ending inside a window, and persistent state across calls.
+        for steps in [97, 1, 5, 143] {
+            plain.net.run(steps);
+            windowed.net.run(steps);
+        }
+        for (k, (&a, &b)) in plain.recs.iter().zip(&windowed.recs).enumerate() {
+            let (a, b) = (plain.net.spikes(a), windowed.net.spikes(b));
+            assert_eq!(a.ids, b.ids, "seed {seed} population {k}: ids");
+            assert_eq!(a.steps, b.steps, "seed {seed} population {k}: steps");
+            let bits = |p: &[f64]| p.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(
+                bits(&a.payloads),
+                bits(&b.payloads),
+                "seed {seed} population {k}"
+            );
+            total_spikes += a.len();
+        }
+        let (sp, sw) = (plain.net.stats(), windowed.net.stats());
+        assert_eq!(
+            (sp.spikes(), sp.events(), sp.updates(), sp.active_steps),
+            (sw.spikes(), sw.events(), sw.updates(), sw.active_steps),
+            "seed {seed}"
+        );
+        let dropped = |s: &spikemap::snn::NetworkStats| {
+            s.populations.iter().map(|p| p.dropped).collect::<Vec<_>>()
+        };
+        assert_eq!(dropped(sp), dropped(sw), "seed {seed}");
+    }
+    assert!(total_spikes > 3000, "{total_spikes}");
+}
+
+#[test]
 fn auto_delivery_sorts_only_rings_beyond_the_caches() {
     use spikemap::snn::SORTED_MIN_RING_BYTES;
     let build = |n: usize, delivery: Delivery| {
         let mut b = NetworkBuilder::new(0.1).unwrap();
-        b.delivery(delivery);
+        // Step by step: a windowed run takes the ring.
+        b.delivery(delivery).windowed(false);
         let src = b.add_population("src", 4, SpikeInput).unwrap();
         let res = Resonator::new(ResonatorParams {
             freq_hz: 10.0,

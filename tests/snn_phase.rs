@@ -276,3 +276,77 @@ fn delayed_complex_projection_computes_a_complex_matrix_vector_product() {
         assert!((payload - y_quant[j].0.hypot(y_quant[j].1)).abs() < 1e-9);
     }
 }
+
+/// A dense delayed projection large enough for blocks split over two
+/// threads (two delayed inputs, per-synapse weights on one, jitter and
+/// drop-out on a source): the windowed run at one and two threads gives
+/// the step-by-step run's spikes and resonator states bit for bit.
+#[test]
+fn windowed_blocks_give_the_step_by_step_result_at_one_and_two_threads() {
+    use spikemap::rng::Rng;
+    use spikemap::snn::Noise;
+    let (n_src, n_res, p) = (256, 1500, 200u64);
+    let build = |windowed: bool, threads: usize| {
+        let mut rng = Rng::new(5);
+        let mut b = NetworkBuilder::new(DT).unwrap();
+        b.seed(3).windowed(windowed).threads(threads).unwrap();
+        let period = p as f64 * DT;
+        let phases = (0..n_src).map(|_| rng.uniform()).collect();
+        let a = b
+            .add_population("a", n_src, PeriodicSource::new(period, phases))
+            .unwrap();
+        let phases = (0..n_src).map(|_| rng.uniform()).collect();
+        let c = b
+            .add_population("c", n_src, PeriodicSource::new(period, phases))
+            .unwrap();
+        b.set_noise(
+            c,
+            Noise {
+                jitter_ms: 0.35,
+                drop_prob: 0.1,
+                payload_bits: 0,
+            },
+        )
+        .unwrap();
+        let res = Resonator::new(ResonatorParams {
+            freq_hz: 1000.0 / period,
+            tau_ms: 50.0,
+            v_th: 0.02,
+        });
+        let r = b.add_population("res", n_res, res).unwrap();
+        let delays = |rng: &mut Rng| {
+            let d = (0..n_src * n_res).map(|_| phase_to_delay(rng.uniform(), p) as u16);
+            Delays::PerSynapse(d.collect())
+        };
+        let d = delays(&mut rng);
+        b.connect(a, r, "re", Connectivity::Dense, Weights::Uniform(0.01), d)
+            .unwrap();
+        let w = (0..n_src * n_res).map(|_| rng.uniform() * 0.02 - 0.01).collect();
+        let d = delays(&mut rng);
+        b.connect(c, r, "im", Connectivity::Dense, Weights::PerSynapse(w), d)
+            .unwrap();
+        let rec = b.record_spikes(r).unwrap();
+        let mut net = b.build().unwrap();
+        for steps in [333, 1, 900] {
+            net.run(steps);
+        }
+        let state: Vec<u64> = ["re", "im"]
+            .iter()
+            .flat_map(|v| net.state(r, v).unwrap())
+            .map(f64::to_bits)
+            .collect();
+        let s = net.spikes(rec);
+        let spikes = (s.ids.clone(), s.steps.clone(), s.payloads.clone());
+        (net.window_steps(), spikes, state, net.stats().events())
+    };
+    let plain = build(false, 1);
+    assert_eq!(plain.0, 1);
+    assert!(plain.1 .0.len() > 1000, "{} spikes", plain.1 .0.len());
+    for threads in [1, 2] {
+        let windowed = build(true, threads);
+        assert!(windowed.0 > p, "windows of several cycles");
+        assert_eq!(windowed.1, plain.1, "spikes at {threads} threads");
+        assert_eq!(windowed.2, plain.2, "states at {threads} threads");
+        assert_eq!(windowed.3, plain.3, "events at {threads} threads");
+    }
+}

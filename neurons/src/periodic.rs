@@ -168,6 +168,34 @@ impl NeuronModel for PeriodicSource {
         }
     }
 
+    /// The same test as [`step`](NeuronModel::step), over the columns
+    /// directly: the step's position in the cycle is computed once, not per
+    /// neuron.
+    fn step_columns(
+        &self,
+        cols: &mut [&mut [f64]],
+        _inputs: &mut [&mut [f64]],
+        _uniforms: &[f64],
+        first: usize,
+        len: usize,
+        ctx: &StepCtx,
+        spikes: &mut Vec<(u32, f64)>,
+    ) {
+        let n = ctx.step;
+        if n < self.start_step || n >= self.stop_step {
+            return;
+        }
+        let now = (n % self.steps) as f64;
+        let [position, payload] = cols else {
+            unreachable!("PeriodicSource has two state columns")
+        };
+        for (j, (&x, &p)) in position[..len].iter().zip(&payload[..len]).enumerate() {
+            if x == now && p != 0.0 && x >= 0.0 {
+                spikes.push(((first + j) as u32, p));
+            }
+        }
+    }
+
     fn next_spike(&self, s: &PeriodicState, _index: usize, from: u64) -> Option<u64> {
         if s.payload == 0.0 || s.position < 0.0 || s.position >= self.steps as f64 {
             return None;
@@ -176,5 +204,48 @@ impl NeuronModel for PeriodicSource {
         let n = crate::phase::next_at_position(from, s.position as u64, self.steps);
         // A non-integer position never matches a step.
         (n < self.stop_step && s.position.fract() == 0.0).then_some(n)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_column_loop_fires_the_per_neuron_steps_spikes() {
+        // 8 steps a cycle, active in steps [3, 20).
+        let phases = vec![0.0, 0.25, 0.5, 0.875, 0.25, 0.5];
+        let mut model = PeriodicSource::new(0.8, phases)
+            .with_payloads(vec![1.0, 0.5, 0.0, 2.0, -1.5, 3.0])
+            .active_between(0.3, 2.0);
+        model.prepare(0.1).unwrap();
+        let mut cols: Vec<Vec<f64>> = vec![Vec::new(), Vec::new()];
+        for i in 0..6 {
+            let s = model.initial_state(i);
+            cols[0].push(s.position);
+            cols[1].push(s.payload);
+        }
+        // A negative, a non-integer and an out-of-cycle position.
+        cols[0].extend([-1.0, 2.5, 9.0]);
+        cols[1].extend([1.0, 1.0, 1.0]);
+        let (mut fired, mut total) = (0, 0);
+        for step in 0..24 {
+            let ctx = StepCtx { step, dt_ms: 0.1 };
+            let mut expected = Vec::new();
+            for (j, (&position, &payload)) in cols[0].iter().zip(&cols[1]).enumerate() {
+                let mut s = PeriodicState { position, payload };
+                if let Some(p) = model.step(&mut s, j, 0.0, &ctx) {
+                    expected.push((j as u32 + 10, p));
+                }
+            }
+            let mut got = Vec::new();
+            let mut refs: Vec<&mut [f64]> = cols.iter_mut().map(|c| c.as_mut_slice()).collect();
+            model.step_columns(&mut refs, &mut [], &[], 10, 9, &ctx, &mut got);
+            assert_eq!(got, expected, "step {step}");
+            fired += usize::from(!got.is_empty());
+            total += got.len();
+        }
+        // Steps 3..20 only, the silent and off-grid neurons never.
+        assert!(fired > 5 && total > 8, "{fired} {total}");
     }
 }

@@ -372,6 +372,7 @@ class Network:
         parallel_min_neurons: int | None = None,
         mode: str = "auto",
         delivery: str = "auto",
+        windowed: bool = True,
     ) -> Self: ...
     def add_lif(
         self,
@@ -462,6 +463,8 @@ class Network:
     def synapse_count(self) -> int: ...
     @property
     def ring_slots(self) -> int: ...
+    @property
+    def window_steps(self) -> int: ...
     @property
     def memory_bytes(self) -> int: ...
     @property

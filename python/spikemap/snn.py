@@ -34,6 +34,12 @@ In the clock mode ``delivery`` picks how delayed inputs reach a population:
 (each source's synapses sorted by delay, spikes filed by due step into
 buckets that are read once; for rings far larger than the caches) or
 ``"auto"`` (sorted for rings of at least 16 MiB); bitwise the same results.
+A feed-forward clock-mode network (no cycle, no delay-1 shortcut) runs in
+windows (``windowed=True``, the default): population after population over
+many steps, a target receiving a window's spikes block of neurons by block
+while its ring stays in cache (rings of twice the longest delay + 1 slots);
+bitwise the same results, several times faster for dense delayed
+projections. ``windowed=False`` runs every network step by step.
 ``stats()`` returns the
 engine's counters (spikes, dropped spikes, synaptic events and neuron
 updates per population).

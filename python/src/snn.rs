@@ -211,9 +211,13 @@ impl PyNetwork {
     /// delayed inputs to a population: `"ring"` (an accumulation ring of
     /// `delay + 1` slots), `"sorted"` (delay-sorted rows, for rings far
     /// larger than the caches) or `"auto"` (sorted for rings of at least 16
-    /// MiB): bitwise the same results.
+    /// MiB): bitwise the same results. `windowed` (default true) lets a
+    /// feed-forward clock-mode network run population after population
+    /// over windows of steps (`spikemap::snn::window`; rings of twice the
+    /// longest delay + 1): bitwise the same results, faster for dense
+    /// delayed projections; false runs every network step by step.
     #[new]
-    #[pyo3(signature = (dt_ms=0.1, seed=0, threads=1, max_delay_steps=None, parallel_min_neurons=None, mode="auto", delivery="auto"))]
+    #[pyo3(signature = (dt_ms=0.1, seed=0, threads=1, max_delay_steps=None, parallel_min_neurons=None, mode="auto", delivery="auto", windowed=true))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         dt_ms: f64,
@@ -223,11 +227,13 @@ impl PyNetwork {
         parallel_min_neurons: Option<usize>,
         mode: &str,
         delivery: &str,
+        windowed: bool,
     ) -> PyResult<Self> {
         let mut b = NetworkBuilder::new(dt_ms).map_err(to_py)?;
         b.seed(seed)
             .mode(Mode::from_name(mode).map_err(to_py)?)
-            .delivery(Delivery::from_name(delivery).map_err(to_py)?);
+            .delivery(Delivery::from_name(delivery).map_err(to_py)?)
+            .windowed(windowed);
         b.threads(threads).map_err(to_py)?;
         if let Some(steps) = max_delay_steps {
             b.max_delay_steps(steps).map_err(to_py)?;
@@ -945,6 +951,13 @@ impl PyNetwork {
     #[getter]
     fn ring_slots(&self) -> PyResult<usize> {
         Ok(self.built_ref()?.ring_slots())
+    }
+
+    /// Steps per window of a windowed run, 1 when the network runs step by
+    /// step (after build).
+    #[getter]
+    fn window_steps(&self) -> PyResult<u64> {
+        Ok(self.built_ref()?.window_steps())
     }
 
     /// Bytes held by states, rings and synapses (after build).

@@ -39,6 +39,16 @@
 //! A delay of 1 step is Brian2's `delay = 0 ms` (the spike acts on the
 //! next update); Brian2's delay `k dt` is `d = k + 1` here.
 //!
+//! **Windowed runs** ([`window`]): a feed-forward clock-mode network (no
+//! cycle among its projections, none on the delay-1 shortcut) is run
+//! population after population over windows of several sub-windows of
+//! `d_max + 1` steps, each population taking the window's spikes of its
+//! sources before it steps: the order above, and so every spike and state,
+//! is kept bit for bit (a target cell receives the same additions in the
+//! same order), while a target whose inputs are all dense projections
+//! steps block of neurons by block with the block's ring cells in cache.
+//! Rings then have `2 d_max + 1` slots.
+//!
 //! Event order within a slot (for per-event targets): by emission step,
 //! then projection creation order, then source neuron index, then synapse
 //! order within the source's row. It does not depend on the thread count.
@@ -105,6 +115,7 @@ mod population;
 mod projection;
 mod recorder;
 pub mod sorted;
+pub mod window;
 
 pub use network::{
     Mode, Network, NetworkBuilder, NetworkStats, PopId, PopulationInfo, PopulationStats, ProjId,
@@ -123,3 +134,4 @@ pub use spikemap_neurons::{
     PhaseMult, PhaseSum, PoissonSource, Quadrature, RateReadout, Relay, Resonator, ResonatorParams,
     SpikeInput, SpikeTimesSource,
 };
+pub use window::WINDOW_MAX_EXTRA_RING_BYTES;

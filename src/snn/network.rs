@@ -3,13 +3,15 @@
 use spikemap_neurons::{NeuronModel, StepCtx};
 
 use std::collections::BTreeMap;
+use std::ops::Range;
 
 use super::event::{EventPopDyn, Scheduler};
 use super::noise::{quantize_significant, Noise};
-use super::population::{PopMeta, Population, PopulationDyn};
+use super::population::{PopMeta, Population, PopulationDyn, MAX_BLOCK_CHANNELS};
 use super::projection::{Connectivity, Delays, Layout, Projection, Weights};
 use super::recorder::{SpikeRecord, SpikeRecorder, StateRecord, StateRecorder};
 use super::sorted::{Delivery, SortedQueue, SortedRows, SORTED_MIN_RING_BYTES};
+use super::window::{self, WindowPlan, WindowSpikes, WINDOW_MAX_EXTRA_RING_BYTES};
 use crate::error::{require_positive, require_probability, Error, Result};
 use crate::rng::Rng;
 
@@ -168,9 +170,9 @@ pub const MAX_DELAY_STEPS: u64 = u16::MAX as u64;
 /// thread (BENCHMARKS.md, CUBA).
 pub const DEFAULT_PARALLEL_MIN_NEURONS: usize = 8192;
 
-/// Below this many synapse visits in one step a dense emission stays on one
-/// thread (thread hand-off costs more than it saves).
-const PARALLEL_MIN_SYNAPSE_OPS: usize = 1 << 16;
+/// Below this many synapse visits in one emission a dense projection's
+/// delivery stays on one thread (thread hand-off costs more than it saves).
+pub(crate) const PARALLEL_MIN_SYNAPSE_OPS: usize = 1 << 16;
 
 /// Builds a [`Network`] explicitly: every population, projection and
 /// recorder is added by a call; nothing is collected implicitly.
@@ -198,6 +200,7 @@ pub struct NetworkBuilder {
     parallel_min_neurons: usize,
     direct_delivery: bool,
     delivery: Delivery,
+    windowed: bool,
     mode: Mode,
     pops: Vec<Box<dyn PopulationDyn>>,
     projections: Vec<Projection>,
@@ -227,6 +230,7 @@ impl NetworkBuilder {
             parallel_min_neurons: DEFAULT_PARALLEL_MIN_NEURONS,
             direct_delivery: true,
             delivery: Delivery::Auto,
+            windowed: true,
             mode: Mode::Auto,
             pops: Vec::new(),
             projections: Vec::new(),
@@ -292,9 +296,20 @@ impl NetworkBuilder {
         self
     }
 
+    /// Enables (default) or disables windowed runs of feed-forward networks
+    /// in the clock mode ([`crate::snn::window`]): populations one after
+    /// another over windows of `d_max + 1` steps, with rings of
+    /// `2 d_max + 1` slots. Results do not depend on it; disabled, every
+    /// network runs step by step (the plain path, for comparisons).
+    pub fn windowed(&mut self, on: bool) -> &mut Self {
+        self.windowed = on;
+        self
+    }
+
     /// Caps the delay ring: a projection with a longer delay (plus jitter)
     /// is refused. At most (and by default) [`MAX_DELAY_STEPS`]. The ring
-    /// actually allocated has `max delay used + 1` slots.
+    /// actually allocated has `max delay used + 1` slots, or twice the
+    /// longest delay + 1 in a windowed run ([`NetworkBuilder::windowed`]).
     pub fn max_delay_steps(&mut self, steps: u64) -> Result<&mut Self> {
         if steps == 0 || steps > MAX_DELAY_STEPS {
             return Err(Error::param(
@@ -540,7 +555,18 @@ impl NetworkBuilder {
             }
         };
         let longest = self.max_delay_in_use().unwrap_or(1).max(1);
-        let slots = longest as usize + 1;
+        let mut window = self.window_plan(mode, longest);
+        // A windowed target holds inputs due up to `L - 1 + longest` steps
+        // ahead (`L` steps a sub-window).
+        let slots = match &window {
+            Some(plan) => (plan.sub_steps + longest) as usize,
+            None => longest as usize + 1,
+        };
+        let delivery = if window.is_some() {
+            Delivery::Ring
+        } else {
+            self.delivery
+        };
         let pool = if self.threads > 1 && mode == Mode::Clock {
             Some(
                 rayon::ThreadPoolBuilder::new()
@@ -583,7 +609,7 @@ impl NetworkBuilder {
                 let wanted = !incoming.is_empty()
                     && !p.per_event()
                     && !p.channels().is_empty()
-                    && match self.delivery {
+                    && match delivery {
                         Delivery::Ring => false,
                         Delivery::Sorted => true,
                         Delivery::Auto => ring_bytes >= SORTED_MIN_RING_BYTES,
@@ -602,8 +628,28 @@ impl NetworkBuilder {
                         sorted_rows[q] = Some(t);
                     }
                 }
-                // A sorted target only ever fills the row that is due.
-                p.alloc_rings(if sorted { 1 } else { slots });
+                // A windowed target with only dense inputs and no state
+                // recorder steps block by block over its block-major ring.
+                let channels = p.channels().len();
+                let blocked = !p.per_event()
+                    && (1..=MAX_BLOCK_CHANNELS).contains(&channels)
+                    && !incoming.is_empty()
+                    && incoming
+                        .iter()
+                        .all(|&q| matches!(self.projections[q].layout, Layout::Dense))
+                    && self.state_recs.iter().all(|r| r.pop != k);
+                match &mut window {
+                    Some(plan) if blocked => {
+                        let block = window::block_neurons(slots, channels);
+                        plan.blocks[k] = block;
+                        for &q in &incoming {
+                            plan.tiles[q] = Some(self.projections[q].dense_tiles(block));
+                        }
+                        p.alloc_block_ring(slots, block);
+                    }
+                    // A sorted target only ever fills the row that is due.
+                    _ => p.alloc_rings(if sorted { 1 } else { slots }),
+                }
                 sorted_queues.push(sorted.then(|| SortedQueue::new(slots)));
                 clock.push(p);
             }
@@ -633,12 +679,49 @@ impl NetworkBuilder {
             state_recs: self.state_recs,
             spikes: vec![Vec::new(); n],
             jittered: Vec::new(),
+            window_spikes: vec![WindowSpikes::default(); if window.is_some() { n } else { 0 }],
+            window_items: Vec::new(),
+            window_out: Vec::new(),
+            window_flags: Vec::new(),
+            window,
             injected: vec![BTreeMap::new(); n],
             stats: NetworkStats {
                 populations: vec![PopulationStats::default(); n],
                 ..NetworkStats::default()
             },
         })
+    }
+}
+
+impl NetworkBuilder {
+    /// The schedule of a windowed run, when this network may have one: the
+    /// clock mode, windows enabled, no delay-sorted delivery asked for, no
+    /// projection on the delay-1 shortcut (it acts within the step), no
+    /// cycle, and at most [`WINDOW_MAX_EXTRA_RING_BYTES`] more ring memory.
+    fn window_plan(&self, mode: Mode, longest: u64) -> Option<WindowPlan> {
+        if mode != Mode::Clock || !self.windowed || self.delivery == Delivery::Sorted {
+            return None;
+        }
+        let direct = self.projections.iter().any(|p| {
+            let target = &self.pops[p.post];
+            self.direct_delivery
+                && self.noise[p.pre].jitter_ms == 0.0
+                && p.all_delays_one()
+                && !target.per_event()
+                && target.additive_column(p.channel).is_some()
+        });
+        // Accumulated targets hold `longest` more slots of channels x neurons.
+        let extra: usize = self
+            .pops
+            .iter()
+            .filter(|p| !p.per_event())
+            .map(|p| longest as usize * p.channels().len() * p.len() * 8)
+            .sum();
+        if direct || extra > WINDOW_MAX_EXTRA_RING_BYTES {
+            return None;
+        }
+        let neurons = self.pops.iter().map(|p| p.len()).sum();
+        WindowPlan::new(self.pops.len(), &self.projections, longest + 1, neurons)
     }
 }
 
@@ -727,6 +810,16 @@ pub struct Network {
     state_recs: Vec<StateRecorder>,
     spikes: Vec<Vec<(u32, f64)>>,
     jittered: Vec<(u32, f64, i32)>,
+    /// The schedule of windowed runs (clock mode, feed-forward networks).
+    window: Option<WindowPlan>,
+    /// Windowed runs: per population, its emitted spikes of the window.
+    window_spikes: Vec<WindowSpikes>,
+    /// Windowed runs: one target's inputs of the window, in emission order.
+    window_items: Vec<window::Item>,
+    /// Windowed runs: one block-major population's spikes, per step.
+    window_out: Vec<Vec<(u32, f64)>>,
+    /// Windowed runs: per step of the window, whether its slot has inputs.
+    window_flags: Vec<bool>,
     /// Host-injected spikes per population, by step.
     injected: Vec<BTreeMap<u64, Vec<(u32, f64)>>>,
     stats: NetworkStats,
@@ -748,9 +841,22 @@ impl Network {
         self.step
     }
 
-    /// Slots of the delay rings (longest delay + 1).
+    /// Slots of the delay rings: longest delay (plus jitter) + 1, or twice
+    /// the longest + 1 in a windowed run.
     pub fn ring_slots(&self) -> usize {
         self.slots
+    }
+
+    /// Steps per window of a windowed run ([`crate::snn::window`]); 1 when
+    /// the network runs step by step.
+    pub fn window_steps(&self) -> u64 {
+        self.window.as_ref().map_or(1, |w| w.steps)
+    }
+
+    /// Steps per sub-window of a windowed run (the longest delay plus
+    /// jitter, + 1); 1 when the network runs step by step.
+    pub fn window_sub_steps(&self) -> u64 {
+        self.window.as_ref().map_or(1, |w| w.sub_steps)
     }
 
     /// Size of the thread pool (the event mode runs on one thread).
@@ -833,6 +939,18 @@ impl Network {
                 .flatten()
                 .map(|q| q.memory_bytes())
                 .sum::<usize>()
+            + self
+                .window_spikes
+                .iter()
+                .map(|w| w.memory_bytes())
+                .sum::<usize>()
+            + self.window.as_ref().map_or(0, |w| {
+                w.tiles
+                    .iter()
+                    .flatten()
+                    .map(|t| t.memory_bytes())
+                    .sum::<usize>()
+            })
     }
 
     /// Number of populations.
@@ -1066,6 +1184,7 @@ impl Network {
         self.stats.steps += end - self.step;
         match self.mode {
             Mode::Event => self.run_event(end),
+            _ if self.window.is_some() => self.run_windowed(end),
             _ => {
                 while self.step < end {
                     self.step_clock();
@@ -1097,31 +1216,9 @@ impl Network {
 
     fn step_clock(&mut self) {
         let n = self.step;
-        let slot = (n % self.slots as u64) as usize;
-        let ctx = StepCtx {
-            step: n,
-            dt_ms: self.dt_ms,
-        };
         // 1-3. Deliver what is due now, update, threshold, reset.
-        for (k, (p, spikes)) in self
-            .clock
-            .iter_mut()
-            .zip(self.spikes.iter_mut())
-            .enumerate()
-        {
-            spikes.clear();
-            let chunks = match &self.pool {
-                Some(_) if p.len() >= self.parallel_min_neurons => 2 * self.threads,
-                _ => 1,
-            };
-            let mut slot = slot;
-            if let Some(queue) = &mut self.sorted_queues[k] {
-                let (row, dirty) = p.acc_ring();
-                dirty[0] |= queue.deliver(n, row);
-                slot = 0;
-            }
-            p.step(&ctx, slot, self.pool.as_ref(), chunks, spikes);
-            self.stats.populations[k].updates += p.len() as u64;
+        for k in 0..self.clock.len() {
+            self.update_population(k, n);
         }
         self.stats.active_steps += 1;
         self.after_update(n);
@@ -1166,8 +1263,7 @@ impl Network {
                             &self.jittered,
                             n,
                             ring,
-                            self.slots,
-                            channels,
+                            (self.slots, channels),
                             n_post,
                             pool,
                             self.threads,
@@ -1180,26 +1276,55 @@ impl Network {
         self.step += 1;
     }
 
+    /// Steps 1-3 of step `n` for clock-mode population `k`: delivery of
+    /// what is due, update, threshold, reset; its spikes go to
+    /// `self.spikes[k]`.
+    fn update_population(&mut self, k: usize, n: u64) {
+        let ctx = StepCtx {
+            step: n,
+            dt_ms: self.dt_ms,
+        };
+        let p = &mut self.clock[k];
+        let spikes = &mut self.spikes[k];
+        spikes.clear();
+        let chunks = match &self.pool {
+            Some(_) if p.len() >= self.parallel_min_neurons => 2 * self.threads,
+            _ => 1,
+        };
+        let mut slot = (n % self.slots as u64) as usize;
+        if let Some(queue) = &mut self.sorted_queues[k] {
+            let (row, dirty) = p.acc_ring();
+            dirty[0] |= queue.deliver(n, row);
+            slot = 0;
+        }
+        p.step(&ctx, slot, self.pool.as_ref(), chunks, spikes);
+        self.stats.populations[k].updates += p.len() as u64;
+    }
+
     /// Host spikes, spike counts and recorders after the update of step `n`.
     fn after_update(&mut self, n: u64) {
-        for (k, inj) in self.injected.iter_mut().enumerate() {
-            if inj.first_key_value().is_some_and(|(&s, _)| s == n) {
-                let (_, list) = inj.pop_first().expect("checked");
-                self.spikes[k].extend(list);
-            }
+        for k in 0..self.spikes.len() {
+            self.after_update_population(k, n);
         }
-        for (st, sp) in self.stats.populations.iter_mut().zip(&self.spikes) {
-            st.spikes += sp.len() as u64;
+    }
+
+    /// [`after_update`](Self::after_update) for population `k` alone.
+    fn after_update_population(&mut self, k: usize, n: u64) {
+        let inj = &mut self.injected[k];
+        if inj.first_key_value().is_some_and(|(&s, _)| s == n) {
+            let (_, list) = inj.pop_first().expect("checked");
+            self.spikes[k].extend(list);
         }
+        self.stats.populations[k].spikes += self.spikes[k].len() as u64;
         // 4. Record.
-        for r in &mut self.spike_recs {
+        for r in self.spike_recs.iter_mut().filter(|r| r.pop == k) {
             for &(i, payload) in &self.spikes[r.pop] {
                 r.record.ids.push(i);
                 r.record.steps.push(n);
                 r.record.payloads.push(payload);
             }
         }
-        for r in &mut self.state_recs {
+        for r in self.state_recs.iter_mut().filter(|r| r.pop == k) {
             if n % r.every == 0 {
                 r.record.steps.push(n);
                 match self.mode {
@@ -1219,6 +1344,156 @@ impl Network {
                             .extend(r.record.neurons.iter().map(|&i| col[i as usize]));
                     }
                 }
+            }
+        }
+    }
+
+    /// The windowed run's loop ([`crate::snn::window`]): per window,
+    /// population after population in topological order, each first
+    /// receiving its sources' spikes of the window, then stepping through
+    /// it.
+    fn run_windowed(&mut self, end: u64) {
+        let plan = self.window.take().expect("a windowed network");
+        while self.step < end {
+            let (t0, t1) = (self.step, end.min(self.step + plan.steps));
+            self.window_spikes.iter_mut().for_each(WindowSpikes::clear);
+            for &k in &plan.order {
+                let mut items = std::mem::take(&mut self.window_items);
+                let incoming = &plan.incoming[k];
+                window::merge(incoming, &self.projections, &self.window_spikes, &mut items);
+                self.count_window_inputs(k, &items);
+                if plan.blocks[k] > 0 {
+                    self.run_blocks(k, &items, &plan, t0..t1);
+                } else {
+                    let mut from = 0;
+                    for a in (t0..t1).step_by(plan.sub_steps as usize) {
+                        let b = t1.min(a + plan.sub_steps);
+                        let to = from + items[from..].partition_point(|it| it.0 < b);
+                        self.deliver_window(k, &items[from..to]);
+                        from = to;
+                        for n in a..b {
+                            self.update_population(k, n);
+                            self.after_update_population(k, n);
+                            if self.apply_noise(k) {
+                                self.window_spikes[k].push(n, &self.jittered);
+                            }
+                        }
+                    }
+                }
+                self.window_items = items;
+            }
+            self.stats.active_steps += t1 - t0;
+            self.step = t1;
+        }
+        self.window = Some(plan);
+    }
+
+    /// Counts the synaptic events of a window's inputs into population `k`.
+    fn count_window_inputs(&mut self, k: usize, items: &[window::Item]) {
+        for (_, q, range) in items {
+            let proj = &self.projections[*q];
+            let spikes = self.window_spikes[proj.pre].get(range.clone());
+            self.stats.populations[k].events += emitted_events(proj, spikes);
+        }
+    }
+
+    /// Population `k` (block-major ring, `block` neurons a block) through
+    /// the window `steps`: each block receives its inputs and steps through
+    /// the window, `sub_steps` steps at a time
+    /// ([`PopulationDyn::run_window_blocks`]); then the spikes of each step
+    /// are counted, recorded and passed through the noise, step by step.
+    fn run_blocks(
+        &mut self,
+        k: usize,
+        items: &[window::Item],
+        plan: &WindowPlan,
+        steps: Range<u64>,
+    ) {
+        let (block, sub_steps) = (plan.blocks[k], plan.sub_steps);
+        let target = &mut self.clock[k];
+        let visits: usize = items.iter().map(|it| it.2.len()).sum::<usize>() * target.len();
+        let (n, w) = (target.len(), (steps.end - steps.start) as usize);
+        // Which steps find inputs in their slot: the slot flags as the
+        // step-by-step run would set and clear them, the same for every
+        // block (a sub-window's inputs are all marked before its steps;
+        // none of them can land in a slot that one of those steps consumes
+        // before its own arrival, see `crate::snn::window`).
+        let mut accumulate = std::mem::take(&mut self.window_flags);
+        accumulate.clear();
+        {
+            let slots = self.slots as u64;
+            let dirty = target.acc_ring().1;
+            let mut from = 0;
+            for a in steps.clone().step_by(sub_steps as usize) {
+                let b = steps.end.min(a + sub_steps);
+                while from < items.len() && items[from].0 < b {
+                    let (step, q, range) = &items[from];
+                    let proj = &self.projections[*q];
+                    proj.mark_slots(
+                        self.window_spikes[proj.pre].get(range.clone()),
+                        *step,
+                        dirty,
+                    );
+                    from += 1;
+                }
+                for n in a..b {
+                    let slot = (n % slots) as usize;
+                    accumulate.push(dirty[slot]);
+                    dirty[slot] = false;
+                }
+            }
+        }
+        let geometry = (self.slots, target.channels().len());
+        let synapses = (&self.projections[..], &plan.tiles[..]);
+        let buffers = &self.window_spikes;
+        let emit = |(lo, hi): (usize, usize), cells: &mut [f64], sub: Range<u64>| {
+            let from = items.partition_point(|it| it.0 < sub.start);
+            let to = items.partition_point(|it| it.0 < sub.end);
+            let b = (lo / block, hi - lo);
+            window::emit_block(&items[from..to], synapses, buffers, b, cells, geometry);
+        };
+        let pool = match &self.pool {
+            Some(pool) if n >= 2 * block && visits + n * w >= PARALLEL_MIN_SYNAPSE_OPS => {
+                Some((pool, self.threads))
+            }
+            _ => None,
+        };
+        let mut per_step = std::mem::take(&mut self.window_out);
+        per_step.iter_mut().for_each(Vec::clear);
+        per_step.resize_with(w, Vec::new);
+        target.run_window_blocks(
+            (steps.clone(), sub_steps),
+            (self.dt_ms, &accumulate),
+            pool,
+            &emit,
+            &mut per_step[..w],
+        );
+        self.window_flags = accumulate;
+        self.stats.populations[k].updates += (n * w) as u64;
+        for (spikes, step) in per_step.iter_mut().zip(steps) {
+            std::mem::swap(&mut self.spikes[k], spikes);
+            self.after_update_population(k, step);
+            if self.apply_noise(k) {
+                self.window_spikes[k].push(step, &self.jittered);
+            }
+        }
+        self.window_out = per_step;
+    }
+
+    /// Adds a sub-window's inputs of population `k` into its ring, in
+    /// emission order (step 6 of those steps, for `k`).
+    fn deliver_window(&mut self, k: usize, items: &[window::Item]) {
+        let target = &mut self.clock[k];
+        let channels = target.channels().len();
+        for (step, q, range) in items {
+            let proj = &self.projections[*q];
+            let spikes = self.window_spikes[proj.pre].get(range.clone());
+            if target.per_event() {
+                proj.emit_events(spikes, *step, target.event_ring(), None, false, None);
+            } else {
+                let (ring, dirty) = target.acc_ring();
+                proj.mark_slots(spikes, *step, dirty);
+                proj.emit_accumulate(spikes, *step, ring, self.slots, channels);
             }
         }
     }
@@ -1397,8 +1672,7 @@ fn emit_dense_parallel(
     spikes: &[(u32, f64, i32)],
     step: u64,
     ring: &mut [f64],
-    slots: usize,
-    channels: usize,
+    (slots, channels): (usize, usize),
     n_post: usize,
     pool: &rayon::ThreadPool,
     threads: usize,

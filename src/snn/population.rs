@@ -40,6 +40,31 @@ pub(crate) trait PopulationDyn: PopMeta + Send + Sync {
     fn acc_ring(&mut self) -> (&mut [f64], &mut [bool]);
     /// The per-event ring: one list of events per slot.
     fn event_ring(&mut self) -> &mut [Vec<Event>];
+    /// Windowed runs ([`super::window`]): allocates the accumulation ring
+    /// block-major instead, `block` neurons a block, each block's cells
+    /// contiguous: block `b` holds `[(slot * C + c) * block + j - b block]`
+    /// for its neurons `j`. The population is then run only by
+    /// [`run_window_blocks`](PopulationDyn::run_window_blocks).
+    fn alloc_block_ring(&mut self, slots: usize, block: usize);
+    /// Windowed runs: steps 1-3 (delivery, update, threshold, reset) of
+    /// every step of `steps`, one block of neurons after another (the
+    /// blocks split over the pool), each block `sub_steps` steps at a time:
+    /// `emit((lo, hi), cells, sub)` adds the inputs emitted in steps `sub`
+    /// into the cells of neurons `lo..hi`, which then step through `sub`;
+    /// the block's cells stay in cache for the whole window. Step
+    /// `steps.start + s` takes its slot's inputs when `accumulate[s]` (the
+    /// slot flags of the step-by-step run; the caller keeps the flags).
+    /// Each neuron sees the same inputs and random numbers in the same
+    /// order as in [`step`](PopulationDyn::step); `per_step[s]` receives
+    /// the spikes of step `steps.start + s` in index order.
+    fn run_window_blocks(
+        &mut self,
+        steps: (std::ops::Range<u64>, u64),
+        time: (f64, &[bool]),
+        pool: Option<(&rayon::ThreadPool, usize)>,
+        emit: &BlockEmit<'_>,
+        per_step: &mut [Vec<(u32, f64)>],
+    );
     /// Delivers slot `slot`, then updates every neuron (threshold and reset
     /// included) for step `ctx.step`; pushes spikes in index order.
     fn step(
@@ -58,12 +83,39 @@ pub(crate) trait PopulationDyn: PopMeta + Send + Sync {
 /// One parallel chunk: its slices of every state column and input channel.
 type ChunkWork<'a> = (Vec<&'a mut [f64]>, Vec<&'a mut [f64]>);
 
+/// Adds the inputs emitted in a range of steps into one block's cells (see
+/// [`PopulationDyn::run_window_blocks`]).
+pub(crate) type BlockEmit<'a> =
+    dyn Fn((usize, usize), &mut [f64], std::ops::Range<u64>) + Sync + 'a;
+
+/// Most input channels a block-major ring serves (every model has at most
+/// two).
+pub(crate) const MAX_BLOCK_CHANNELS: usize = 4;
+
+/// One thread's share of a block-major window step: its neurons' slices of
+/// every state column, of the ring, of the random streams and draws.
+struct BlockPart<'a> {
+    cols: Vec<&'a mut [f64]>,
+    acc: &'a mut [f64],
+    rngs: &'a mut [Rng],
+    uniforms: &'a mut [f64],
+}
+
+/// `v` cut into `parts` pieces of `width` (empty pieces when `v` is).
+fn pieces<T>(v: &mut [T], width: usize, parts: usize) -> Vec<&mut [T]> {
+    let mut out: Vec<&mut [T]> = v.chunks_mut(width.max(1)).collect();
+    out.resize_with(parts, Default::default);
+    out
+}
+
 pub(crate) struct Population<M: NeuronModel> {
     name: String,
     model: M,
     n: usize,
     cols: Vec<Vec<f64>>,
     acc: Vec<f64>,
+    /// Neurons per block of a block-major ring (0: slot-major).
+    block: usize,
     dirty: Vec<bool>,
     events: Vec<Vec<Event>>,
     rngs: Vec<Rng>,
@@ -92,6 +144,7 @@ impl<M: NeuronModel> Population<M> {
             n,
             cols,
             acc: Vec::new(),
+            block: 0,
             dirty: Vec::new(),
             events: Vec::new(),
             rngs,
@@ -177,6 +230,137 @@ impl<M: NeuronModel> PopulationDyn for Population<M> {
 
     fn event_ring(&mut self) -> &mut [Vec<Event>] {
         &mut self.events
+    }
+
+    fn alloc_block_ring(&mut self, slots: usize, block: usize) {
+        let c = M::CHANNELS.len();
+        debug_assert!(!M::PER_EVENT && (1..=MAX_BLOCK_CHANNELS).contains(&c) && block > 0);
+        self.block = block;
+        self.acc = vec![0.0; self.n.div_ceil(block) * slots * c * block];
+        advise_huge_pages(&mut self.acc);
+        self.dirty = vec![false; slots];
+    }
+
+    fn run_window_blocks(
+        &mut self,
+        (steps, sub_steps): (std::ops::Range<u64>, u64),
+        (dt_ms, accumulate): (f64, &[bool]),
+        pool: Option<(&rayon::ThreadPool, usize)>,
+        emit: &BlockEmit<'_>,
+        per_step: &mut [Vec<(u32, f64)>],
+    ) {
+        let n = self.n;
+        let (c, block, slots) = (M::CHANNELS.len(), self.block, self.dirty.len());
+        debug_assert!(block > 0 && per_step.len() as u64 == steps.end - steps.start);
+        debug_assert_eq!(accumulate.len(), per_step.len());
+        if n == 0 {
+            return;
+        }
+        let region = slots * c * block;
+        let nblocks = n.div_ceil(block);
+        let threads = pool.map_or(1, |p| p.1);
+        // Whole blocks per thread.
+        let width = nblocks.div_ceil(threads.min(nblocks)) * block;
+        let parts = n.div_ceil(width);
+        let Population {
+            model,
+            cols,
+            acc,
+            rngs,
+            uniforms,
+            ..
+        } = self;
+        let mut col_parts: Vec<Vec<&mut [f64]>> = (0..parts).map(|_| Vec::new()).collect();
+        for col in cols.iter_mut() {
+            for (w, piece) in col_parts.iter_mut().zip(col.chunks_mut(width)) {
+                w.push(piece);
+            }
+        }
+        let mut work: Vec<BlockPart<'_>> = col_parts
+            .into_iter()
+            .zip(acc.chunks_mut(width / block * region))
+            .zip(pieces(rngs, width, parts))
+            .zip(pieces(uniforms, width, parts))
+            .map(|(((cols, acc), rngs), uniforms)| BlockPart {
+                cols,
+                acc,
+                rngs,
+                uniforms,
+            })
+            .collect();
+        let model = &*model;
+        let run = |t: usize, part: &mut BlockPart<'_>, out: &mut [Vec<(u32, f64)>]| {
+            let first = t * width;
+            for (b, cells) in part.acc.chunks_mut(region).enumerate() {
+                let lo = first + b * block;
+                let (hi, off) = ((lo + block).min(n), b * block);
+                let bw = hi - lo;
+                let mut block_cols: Vec<&mut [f64]> = part
+                    .cols
+                    .iter_mut()
+                    .map(|col| &mut col[off..off + bw])
+                    .collect();
+                for ((step, out), &accumulate) in steps.clone().zip(out.iter_mut()).zip(accumulate)
+                {
+                    if (step - steps.start) % sub_steps == 0 {
+                        emit((lo, hi), cells, step..steps.end.min(step + sub_steps));
+                    }
+                    let slot = (step % slots as u64) as usize;
+                    if M::USES_RANDOM {
+                        for (u, r) in part.uniforms[off..off + bw]
+                            .iter_mut()
+                            .zip(&mut part.rngs[off..off + bw])
+                        {
+                            *u = r.uniform();
+                        }
+                    }
+                    let row = &mut cells[slot * c * block..(slot + 1) * c * block];
+                    {
+                        let mut rows = row.chunks_mut(block);
+                        let mut inputs: [&mut [f64]; MAX_BLOCK_CHANNELS] =
+                            std::array::from_fn(|_| match rows.next() {
+                                Some(r) if accumulate => &mut r[..bw],
+                                _ => Default::default(),
+                            });
+                        let us = if M::USES_RANDOM {
+                            &part.uniforms[off..off + bw]
+                        } else {
+                            &[][..]
+                        };
+                        let ctx = StepCtx { step, dt_ms };
+                        let inputs = &mut inputs[..if accumulate { c } else { 0 }];
+                        model.step_columns(&mut block_cols, inputs, us, lo, bw, &ctx, out);
+                    }
+                    if accumulate && !M::CLEARS_INPUTS {
+                        row.fill(0.0);
+                    }
+                }
+            }
+        };
+        match pool {
+            Some((pool, _)) if parts > 1 => {
+                let mut outs: Vec<Vec<Vec<(u32, f64)>>> = (0..parts)
+                    .map(|_| vec![Vec::new(); per_step.len()])
+                    .collect();
+                pool.install(|| {
+                    work.par_iter_mut()
+                        .zip(outs.par_iter_mut())
+                        .enumerate()
+                        .for_each(|(t, (part, out))| run(t, part, out))
+                });
+                // Blocks in index order: step by step, part after part.
+                for out in outs {
+                    for (dst, src) in per_step.iter_mut().zip(out) {
+                        dst.extend(src);
+                    }
+                }
+            }
+            _ => {
+                for (t, part) in work.iter_mut().enumerate() {
+                    run(t, part, per_step);
+                }
+            }
+        }
     }
 
     fn step(

@@ -170,6 +170,83 @@ pub(crate) struct Projection {
     pub delays: StoredDelays,
 }
 
+/// A dense projection's synapses by blocks of targets: the synapse from
+/// source `i` to target `b block + jj` at `((b n_pre) + i) block + jj`, so a
+/// block's synapses lie together (a few hundred KiB that stay cached while
+/// the block is emitted into sub-window after sub-window). Built by
+/// [`Projection::dense_tiles`].
+#[derive(Debug, Clone)]
+pub(crate) struct DenseTiles {
+    block: usize,
+    n_pre: usize,
+    channel: usize,
+    delays: StoredDelays,
+    weights: StoredWeights,
+}
+
+impl DenseTiles {
+    /// Adds the spikes into the targets `b block..b block + width` of
+    /// block `b` of a block-major ring, laid out `cells[(slot * channels +
+    /// c) * block + jj]`. Per target the additions happen in spike order,
+    /// as in [`Projection::emit_accumulate`].
+    pub(crate) fn emit(
+        &self,
+        spikes: &[(u32, f64, i32)],
+        step: u64,
+        (b, width): (usize, usize),
+        cells: &mut [f64],
+        (slots, channels): (usize, usize),
+    ) {
+        let slot_of = slot_after(step, slots);
+        let (stride, offset) = (channels * self.block, self.channel * self.block);
+        for &(i, payload, shift) in spikes {
+            let base = (b * self.n_pre + i as usize) * self.block;
+            match (&self.weights, &self.delays) {
+                (StoredWeights::Uniform(w), StoredDelays::PerSynapse(dl)) => {
+                    let value = w * payload;
+                    for (jj, &d) in dl[base..base + width].iter().enumerate() {
+                        cells[slot_of(effective_delay(d, shift)) * stride + offset + jj] += value;
+                    }
+                }
+                _ => {
+                    for jj in 0..width {
+                        let k = base + jj;
+                        let slot = slot_of(effective_delay(self.delays.get(k), shift));
+                        cells[slot * stride + offset + jj] += self.weights.get(k) * payload;
+                    }
+                }
+            }
+        }
+    }
+
+    /// Prefetches the synapses from source `i` into block `b` (the next
+    /// spikes' synapses: they lie in no order the hardware prefetcher
+    /// follows).
+    #[inline(always)]
+    pub(crate) fn prefetch(&self, i: usize, b: usize) {
+        let k = (b * self.n_pre + i) * self.block;
+        if let StoredDelays::PerSynapse(d) = &self.delays {
+            crate::simd::prefetch_read(d.as_ptr().wrapping_add(k));
+        }
+        if let StoredWeights::PerSynapse(w) = &self.weights {
+            crate::simd::prefetch_read(w.as_ptr().wrapping_add(k));
+        }
+    }
+
+    /// Bytes held by the tiled synapse arrays.
+    pub(crate) fn memory_bytes(&self) -> usize {
+        let w = match &self.weights {
+            StoredWeights::PerSynapse(v) => v.len() * 8,
+            _ => 8,
+        };
+        let d = match &self.delays {
+            StoredDelays::PerSynapse(v) => v.len() * 2,
+            _ => 2,
+        };
+        w + d
+    }
+}
+
 /// One delivery of a spike through one synapse (for per-event targets).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Event {
@@ -489,10 +566,10 @@ impl Projection {
         if n == 0 {
             return;
         }
+        let slot_of = slot_after(step, slots);
         for &(i, payload, shift) in spikes {
             self.for_row(i as usize, |j, k| {
-                let d = effective_delay(self.delays.get(k), shift);
-                let slot = ((step + d) % slots as u64) as usize;
+                let slot = slot_of(effective_delay(self.delays.get(k), shift));
                 ring[(slot * channels + self.channel) * n + j] += self.weights.get(k) * payload;
             });
         }
@@ -514,27 +591,68 @@ impl Projection {
         channels: usize,
     ) {
         let width = rows[0].len();
-        let n = self.n_post;
+        let slot_of = slot_after(step, slots);
+        let c = self.channel;
         for &(i, payload, shift) in spikes {
-            let base = i as usize * n + lo;
+            let base = i as usize * self.n_post + lo;
             match (&self.weights, &self.delays) {
                 (StoredWeights::Uniform(w), StoredDelays::PerSynapse(dl)) => {
                     let value = w * payload;
-                    let dl = &dl[base..base + width];
-                    for (jj, &d) in dl.iter().enumerate() {
-                        let slot = ((step + effective_delay(d, shift)) % slots as u64) as usize;
-                        rows[slot * channels + self.channel][jj] += value;
+                    for (jj, &d) in dl[base..base + width].iter().enumerate() {
+                        rows[slot_of(effective_delay(d, shift)) * channels + c][jj] += value;
                     }
                 }
                 _ => {
                     for jj in 0..width {
                         let k = base + jj;
-                        let d = effective_delay(self.delays.get(k), shift);
-                        let slot = ((step + d) % slots as u64) as usize;
-                        rows[slot * channels + self.channel][jj] += self.weights.get(k) * payload;
+                        let slot = slot_of(effective_delay(self.delays.get(k), shift));
+                        rows[slot * channels + c][jj] += self.weights.get(k) * payload;
                     }
                 }
             }
+        }
+    }
+
+    /// The synapses of a dense projection cut into blocks of `block`
+    /// targets, each block's synapses contiguous (for a windowed run's
+    /// blocks, [`crate::snn::window`]).
+    pub(crate) fn dense_tiles(&self, block: usize) -> DenseTiles {
+        debug_assert!(matches!(self.layout, Layout::Dense) && block > 0);
+        let (n_pre, n_post) = (self.n_pre, self.n_post);
+        let blocks = n_post.div_ceil(block);
+        // Synapse k of tile index ((b * n_pre) + i) * block + jj.
+        let order = move |f: &mut dyn FnMut(Option<usize>)| {
+            for b in 0..blocks {
+                for i in 0..n_pre {
+                    for jj in 0..block {
+                        let j = b * block + jj;
+                        f((j < n_post).then_some(i * n_post + j));
+                    }
+                }
+            }
+        };
+        let delays = match &self.delays {
+            StoredDelays::Uniform(d) => StoredDelays::Uniform(*d),
+            StoredDelays::PerSynapse(v) => {
+                let mut out = Vec::with_capacity(blocks * n_pre * block);
+                order(&mut |k| out.push(k.map_or(1, |k| v[k])));
+                StoredDelays::PerSynapse(out)
+            }
+        };
+        let weights = match &self.weights {
+            StoredWeights::Uniform(w) => StoredWeights::Uniform(*w),
+            StoredWeights::PerSynapse(v) => {
+                let mut out = Vec::with_capacity(blocks * n_pre * block);
+                order(&mut |k| out.push(k.map_or(0.0, |k| v[k])));
+                StoredWeights::PerSynapse(out)
+            }
+        };
+        DenseTiles {
+            block,
+            n_pre,
+            channel: self.channel,
+            delays,
+            weights,
         }
     }
 
@@ -609,19 +727,7 @@ impl Projection {
         direct: bool,
         mut busy: Option<&mut [bool]>,
     ) {
-        let slots = ring.len();
-        // Delays plus jitter are below the ring's length (the builder
-        // sizes it so): one conditional subtraction instead of a division.
-        let base = (step % slots as u64) as usize;
-        let slot_of = |d: u64| {
-            debug_assert!((d as usize) < slots);
-            let slot = base + d as usize;
-            if slot >= slots {
-                slot - slots
-            } else {
-                slot
-            }
-        };
+        let slot_of = slot_after(step, ring.len());
         if let StoredDelays::Uniform(d) = self.delays {
             // One slot per spike: its list is found once, not per synapse.
             let channel = self.channel as u16;
@@ -674,6 +780,23 @@ impl Projection {
                 });
             });
         }
+    }
+}
+
+/// The ring slot of an input emitted at `step` with effective delay `d`,
+/// as `(step + d) mod slots`: delays plus jitter are below the ring's
+/// length (the builder sizes it so), so one conditional subtraction
+/// replaces a division per synapse.
+#[inline(always)]
+fn slot_after(step: u64, slots: usize) -> impl Fn(u64) -> usize {
+    let base = (step % slots as u64) as usize;
+    move |d| {
+        debug_assert!((d as usize) < slots);
+        let slot = base + d as usize;
+        // Branch-free (a `min` compiles to a conditional move): whether a
+        // delay wraps is random, and a mispredicted branch per synapse
+        // costs more than the addition it guards.
+        slot.min(slot.wrapping_sub(slots))
     }
 }
 

@@ -133,18 +133,7 @@ fn push_f64(bucket: &mut Vec<u32>, x: f64) {
 /// slot is more than the hardware prefetcher follows).
 #[inline(always)]
 fn prefetch_tail(bucket: &[u32]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        let ahead = bucket.as_ptr().wrapping_add(bucket.len() + 16);
-        // SAFETY: a prefetch is a hint; it never faults, whatever the address.
-        unsafe {
-            std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
-                ahead as *const i8,
-            )
-        };
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = bucket;
+    crate::simd::prefetch_read(bucket.as_ptr().wrapping_add(bucket.len() + 16));
 }
 
 #[inline(always)]
