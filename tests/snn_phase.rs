@@ -321,7 +321,9 @@ fn windowed_blocks_give_the_step_by_step_result_at_one_and_two_threads() {
         let d = delays(&mut rng);
         b.connect(a, r, "re", Connectivity::Dense, Weights::Uniform(0.01), d)
             .unwrap();
-        let w = (0..n_src * n_res).map(|_| rng.uniform() * 0.02 - 0.01).collect();
+        let w = (0..n_src * n_res)
+            .map(|_| rng.uniform() * 0.02 - 0.01)
+            .collect();
         let d = delays(&mut rng);
         b.connect(c, r, "im", Connectivity::Dense, Weights::PerSynapse(w), d)
             .unwrap();

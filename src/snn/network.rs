@@ -640,12 +640,20 @@ impl NetworkBuilder {
                     && self.state_recs.iter().all(|r| r.pop != k);
                 match &mut window {
                     Some(plan) if blocked => {
-                        let block = window::block_neurons(slots, channels);
-                        plan.blocks[k] = block;
+                        // Cells only for the channels a projection feeds.
+                        let mut fed = vec![false; channels];
                         for &q in &incoming {
-                            plan.tiles[q] = Some(self.projections[q].dense_tiles(block));
+                            fed[self.projections[q].channel] = true;
                         }
-                        p.alloc_block_ring(slots, block);
+                        let lane = |c: usize| fed[..c].iter().filter(|&&f| f).count();
+                        let lanes = lane(channels);
+                        let block = window::block_neurons(slots, lanes);
+                        plan.blocks[k] = (block, lanes);
+                        for &q in &incoming {
+                            let proj = &self.projections[q];
+                            plan.tiles[q] = Some(proj.dense_tiles(block, lane(proj.channel)));
+                        }
+                        p.alloc_block_ring(slots, block, &fed);
                     }
                     // A sorted target only ever fills the row that is due.
                     _ => p.alloc_rings(if sorted { 1 } else { slots }),
@@ -1362,7 +1370,7 @@ impl Network {
                 let incoming = &plan.incoming[k];
                 window::merge(incoming, &self.projections, &self.window_spikes, &mut items);
                 self.count_window_inputs(k, &items);
-                if plan.blocks[k] > 0 {
+                if plan.blocks[k].0 > 0 {
                     self.run_blocks(k, &items, &plan, t0..t1);
                 } else {
                     let mut from = 0;
@@ -1409,7 +1417,7 @@ impl Network {
         plan: &WindowPlan,
         steps: Range<u64>,
     ) {
-        let (block, sub_steps) = (plan.blocks[k], plan.sub_steps);
+        let ((block, lanes), sub_steps) = (plan.blocks[k], plan.sub_steps);
         let target = &mut self.clock[k];
         let visits: usize = items.iter().map(|it| it.2.len()).sum::<usize>() * target.len();
         let (n, w) = (target.len(), (steps.end - steps.start) as usize);
@@ -1443,7 +1451,7 @@ impl Network {
                 }
             }
         }
-        let geometry = (self.slots, target.channels().len());
+        let geometry = (self.slots, lanes);
         let synapses = (&self.projections[..], &plan.tiles[..]);
         let buffers = &self.window_spikes;
         let emit = |(lo, hi): (usize, usize), cells: &mut [f64], sub: Range<u64>| {

@@ -42,10 +42,12 @@ pub(crate) trait PopulationDyn: PopMeta + Send + Sync {
     fn event_ring(&mut self) -> &mut [Vec<Event>];
     /// Windowed runs ([`super::window`]): allocates the accumulation ring
     /// block-major instead, `block` neurons a block, each block's cells
-    /// contiguous: block `b` holds `[(slot * C + c) * block + j - b block]`
-    /// for its neurons `j`. The population is then run only by
+    /// contiguous, cells only for the channels some projection feeds (the
+    /// `fed` ones; their lanes `u` in channel order): block `b` holds
+    /// `[(slot * U + u) * block + j - b block]` for its neurons `j`. The
+    /// population is then run only by
     /// [`run_window_blocks`](PopulationDyn::run_window_blocks).
-    fn alloc_block_ring(&mut self, slots: usize, block: usize);
+    fn alloc_block_ring(&mut self, slots: usize, block: usize, fed: &[bool]);
     /// Windowed runs: steps 1-3 (delivery, update, threshold, reset) of
     /// every step of `steps`, one block of neurons after another (the
     /// blocks split over the pool), each block `sub_steps` steps at a time:
@@ -116,6 +118,8 @@ pub(crate) struct Population<M: NeuronModel> {
     acc: Vec<f64>,
     /// Neurons per block of a block-major ring (0: slot-major).
     block: usize,
+    /// Block-major ring: per channel, whether it has cells (a lane).
+    fed: Vec<bool>,
     dirty: Vec<bool>,
     events: Vec<Vec<Event>>,
     rngs: Vec<Rng>,
@@ -145,6 +149,7 @@ impl<M: NeuronModel> Population<M> {
             cols,
             acc: Vec::new(),
             block: 0,
+            fed: Vec::new(),
             dirty: Vec::new(),
             events: Vec::new(),
             rngs,
@@ -232,11 +237,14 @@ impl<M: NeuronModel> PopulationDyn for Population<M> {
         &mut self.events
     }
 
-    fn alloc_block_ring(&mut self, slots: usize, block: usize) {
+    fn alloc_block_ring(&mut self, slots: usize, block: usize, fed: &[bool]) {
         let c = M::CHANNELS.len();
         debug_assert!(!M::PER_EVENT && (1..=MAX_BLOCK_CHANNELS).contains(&c) && block > 0);
+        debug_assert_eq!(fed.len(), c);
+        let lanes = fed.iter().filter(|&&f| f).count();
         self.block = block;
-        self.acc = vec![0.0; self.n.div_ceil(block) * slots * c * block];
+        self.fed = fed.to_vec();
+        self.acc = vec![0.0; self.n.div_ceil(block) * slots * lanes * block];
         advise_huge_pages(&mut self.acc);
         self.dirty = vec![false; slots];
     }
@@ -251,12 +259,13 @@ impl<M: NeuronModel> PopulationDyn for Population<M> {
     ) {
         let n = self.n;
         let (c, block, slots) = (M::CHANNELS.len(), self.block, self.dirty.len());
+        let lanes = self.fed.iter().filter(|&&f| f).count();
         debug_assert!(block > 0 && per_step.len() as u64 == steps.end - steps.start);
         debug_assert_eq!(accumulate.len(), per_step.len());
         if n == 0 {
             return;
         }
-        let region = slots * c * block;
+        let region = slots * lanes * block;
         let nblocks = n.div_ceil(block);
         let threads = pool.map_or(1, |p| p.1);
         // Whole blocks per thread.
@@ -268,8 +277,10 @@ impl<M: NeuronModel> PopulationDyn for Population<M> {
             acc,
             rngs,
             uniforms,
+            fed,
             ..
         } = self;
+        let fed = &fed[..];
         let mut col_parts: Vec<Vec<&mut [f64]>> = (0..parts).map(|_| Vec::new()).collect();
         for col in cols.iter_mut() {
             for (w, piece) in col_parts.iter_mut().zip(col.chunks_mut(width)) {
@@ -291,6 +302,8 @@ impl<M: NeuronModel> PopulationDyn for Population<M> {
         let model = &*model;
         let run = |t: usize, part: &mut BlockPart<'_>, out: &mut [Vec<(u32, f64)>]| {
             let first = t * width;
+            // The inputs of channels no projection feeds: always zero.
+            let mut zeros = vec![0.0; (c - lanes) * block];
             for (b, cells) in part.acc.chunks_mut(region).enumerate() {
                 let lo = first + b * block;
                 let (hi, off) = ((lo + block).min(n), b * block);
@@ -314,13 +327,21 @@ impl<M: NeuronModel> PopulationDyn for Population<M> {
                             *u = r.uniform();
                         }
                     }
-                    let row = &mut cells[slot * c * block..(slot + 1) * c * block];
+                    let row = &mut cells[slot * lanes * block..(slot + 1) * lanes * block];
                     {
                         let mut rows = row.chunks_mut(block);
+                        let mut unfed = zeros.chunks_mut(block);
                         let mut inputs: [&mut [f64]; MAX_BLOCK_CHANNELS] =
-                            std::array::from_fn(|_| match rows.next() {
-                                Some(r) if accumulate => &mut r[..bw],
-                                _ => Default::default(),
+                            std::array::from_fn(|ci| {
+                                let next = match fed.get(ci) {
+                                    Some(true) => rows.next(),
+                                    Some(false) => unfed.next(),
+                                    None => None,
+                                };
+                                match next {
+                                    Some(r) if accumulate => &mut r[..bw],
+                                    _ => Default::default(),
+                                }
                             });
                         let us = if M::USES_RANDOM {
                             &part.uniforms[off..off + bw]

@@ -179,26 +179,28 @@ pub(crate) struct Projection {
 pub(crate) struct DenseTiles {
     block: usize,
     n_pre: usize,
-    channel: usize,
+    /// The target channel's lane in the block-major ring.
+    lane: usize,
     delays: StoredDelays,
     weights: StoredWeights,
 }
 
 impl DenseTiles {
     /// Adds the spikes into the targets `b block..b block + width` of
-    /// block `b` of a block-major ring, laid out `cells[(slot * channels +
-    /// c) * block + jj]`. Per target the additions happen in spike order,
-    /// as in [`Projection::emit_accumulate`].
+    /// block `b` of a block-major ring of `lanes` lanes, laid out
+    /// `cells[(slot * lanes + lane) * block + jj]`. Per target the
+    /// additions happen in spike order, as in
+    /// [`Projection::emit_accumulate`].
     pub(crate) fn emit(
         &self,
         spikes: &[(u32, f64, i32)],
         step: u64,
         (b, width): (usize, usize),
         cells: &mut [f64],
-        (slots, channels): (usize, usize),
+        (slots, lanes): (usize, usize),
     ) {
         let slot_of = slot_after(step, slots);
-        let (stride, offset) = (channels * self.block, self.channel * self.block);
+        let (stride, offset) = (lanes * self.block, self.lane * self.block);
         for &(i, payload, shift) in spikes {
             let base = (b * self.n_pre + i as usize) * self.block;
             match (&self.weights, &self.delays) {
@@ -615,8 +617,9 @@ impl Projection {
 
     /// The synapses of a dense projection cut into blocks of `block`
     /// targets, each block's synapses contiguous (for a windowed run's
-    /// blocks, [`crate::snn::window`]).
-    pub(crate) fn dense_tiles(&self, block: usize) -> DenseTiles {
+    /// blocks, [`crate::snn::window`]), adding into lane `lane` of the
+    /// target's block-major ring.
+    pub(crate) fn dense_tiles(&self, block: usize, lane: usize) -> DenseTiles {
         debug_assert!(matches!(self.layout, Layout::Dense) && block > 0);
         let (n_pre, n_post) = (self.n_pre, self.n_post);
         let blocks = n_post.div_ceil(block);
@@ -650,7 +653,7 @@ impl Projection {
         DenseTiles {
             block,
             n_pre,
-            channel: self.channel,
+            lane,
             delays,
             weights,
         }

@@ -66,9 +66,10 @@ pub(crate) struct WindowPlan {
     /// Per population: the projections into it in emission order (by
     /// source population, then creation order).
     pub incoming: Vec<Vec<usize>>,
-    /// Per population: neurons per block of its block-major ring, or 0 when
-    /// it steps through a window step by step (set by the builder).
-    pub blocks: Vec<usize>,
+    /// Per population: neurons per block of its block-major ring and the
+    /// ring's lanes (fed channels), or `(0, 0)` when it steps through a
+    /// window step by step (set by the builder).
+    pub blocks: Vec<(usize, usize)>,
     /// Per projection into a block-major ring: its synapses by blocks.
     pub tiles: Vec<Option<DenseTiles>>,
 }
@@ -116,7 +117,7 @@ impl WindowPlan {
             sub_steps,
             order,
             incoming,
-            blocks: vec![0; n_pops],
+            blocks: vec![(0, 0); n_pops],
             tiles: vec![None; projections.len()],
         })
     }
@@ -187,7 +188,7 @@ pub(crate) fn merge(
 }
 
 /// Neurons per block of a block-major ring with `slots` slots and
-/// `channels` channels: as many as keep a block's cells within
+/// `channels` fed channels: as many as keep a block's cells within
 /// [`BLOCK_RING_BYTES`], in whole cache lines.
 pub(crate) fn block_neurons(slots: usize, channels: usize) -> usize {
     const LINE_VALUES: usize = 64 / 8;
@@ -204,7 +205,7 @@ pub(crate) fn emit_block(
     buffers: &[WindowSpikes],
     (b, width): (usize, usize),
     cells: &mut [f64],
-    (slots, channels): (usize, usize),
+    (slots, lanes): (usize, usize),
 ) {
     let tile = |k: usize| {
         tiles[k]
@@ -218,6 +219,6 @@ pub(crate) fn emit_block(
             }
         }
         let spikes = buffers[projections[*k].pre].get(range.clone());
-        tile(*k).emit(spikes, *step, (b, width), cells, (slots, channels));
+        tile(*k).emit(spikes, *step, (b, width), cells, (slots, lanes));
     }
 }
