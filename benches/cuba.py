@@ -165,14 +165,16 @@ def brian_standalone(b2, seed: int, repeats: int, openmp_threads: int = 0) -> Di
 
 # -------------------------------------------------------------- phase work
 def phase_workload(threads: int, n: int = 4096, steps_per_cycle: int = 1000, cycles: int = 10,
-                   delivery: str = "auto") -> Dict[str, float]:
+                   delivery: str = "auto", windowed: bool = True) -> Dict[str, float]:
     """4096 periodic sources -> dense delayed projection (per-synapse delays
     in [1, P], i.e. complex weights of unit magnitude) -> 4096 resonators.
-    ``delivery``: the engine's ``"ring"`` or ``"sorted"`` path (``"auto"``
-    picks sorted for this 64 MiB ring)."""
+    ``windowed`` (the default) runs this feed-forward network in windows,
+    the resonators block by block; else step by step with ``delivery``: the
+    engine's ``"ring"`` or ``"sorted"`` path (``"auto"`` picks sorted for
+    this 64 MiB ring)."""
     rng = np.random.default_rng(0)
     t0 = time.perf_counter()
-    net = snn.Network(dt_ms=0.1, threads=threads, delivery=delivery)
+    net = snn.Network(dt_ms=0.1, threads=threads, delivery=delivery, windowed=windowed)
     src = net.add_periodic("axis", rng.random(n), period_ms=100.0)
     res = net.add_resonator("memory", n, freq_hz=10.0)
     delays = snn.phase_to_delay(rng.random((n, n)), steps_per_cycle)
@@ -182,14 +184,17 @@ def phase_workload(threads: int, n: int = 4096, steps_per_cycle: int = 1000, cyc
     net.build()
     build = time.perf_counter() - t0
     t1 = time.perf_counter()
+    c1 = time.process_time()
     net.run(steps_per_cycle * cycles)
     run = time.perf_counter() - t1
+    cpu = time.process_time() - c1
     ids, _, _ = net.spikes(rec)
     return dict(
         # The resonators' final state, to check that the paths agree bit for bit.
         state=np.concatenate([net.get_state(res, "re"), net.get_state(res, "im")]),
         build=build,
         run=run,
+        cpu=cpu,
         per_cycle=run / cycles,
         events=net.synaptic_events,
         eps=net.synaptic_events / run,
@@ -278,18 +283,23 @@ def main() -> None:
         print()
         print("# phase-coded workload: 4096 periodic sources -> dense delayed projection -> 4096 resonators,")
         print("# 1000 steps per cycle, 10 cycles (16.7 M synapses, u16 delays)")
-        print("| delivery | threads | build s | run s | s per cycle | synaptic events per wall s (M) | memory MiB |")
-        print("|---|---|---|---|---|---|---|")
+        print("| path | threads | build s | run s | CPU s | s per cycle | synaptic events per wall s (M) | memory MiB |")
+        print("|---|---|---|---|---|---|---|---|")
         states = {}
-        for delivery in ("ring", "sorted"):
+        paths = [
+            ("windowed", {}),
+            ("step by step, ring", dict(delivery="ring", windowed=False)),
+            ("step by step, sorted", dict(delivery="sorted", windowed=False)),
+        ]
+        for name, kw in paths:
             for threads in (1, 2):
-                r = phase_workload(threads, delivery=delivery)
-                states[(delivery, threads)] = r["state"]
+                r = phase_workload(threads, **kw)
+                states[(name, threads)] = r["state"]
                 print(
-                    f"| {delivery} | {threads} | {r['build']:.2f} | {r['run']:.2f} | {r['per_cycle']:.3f} | "
-                    f"{r['eps'] / 1e6:.0f} | {r['mem_mb']:.0f} |"
+                    f"| {name} | {threads} | {r['build']:.2f} | {r['run']:.2f} | {r['cpu']:.2f} | "
+                    f"{r['per_cycle']:.3f} | {r['eps'] / 1e6:.0f} | {r['mem_mb']:.0f} |"
                 )
-        ref = states[("ring", 1)]
+        ref = states[(paths[1][0], 1)]
         same = all(v.tobytes() == ref.tobytes() for v in states.values())
         print(f"resonator states bitwise equal on every path: {same}")
 

@@ -130,6 +130,34 @@ const THRESHOLD_BAND: f64 = 1e-9;
 const SQUARED_TEST_RANGE: (f64, f64) = (1e-100, 1e100);
 
 impl Resonator {
+    /// One step's rotation of one neuron (`z <- z e^{i omega dt}` with the
+    /// decay, unfused as in `step`); true when it crosses the positive real
+    /// axis upwards with the gate open (a spike if `|z| > v_th`).
+    #[inline(always)]
+    fn rotate_one(&self, re: &mut f64, im: &mut f64, gate: f64) -> bool {
+        let i = *im;
+        (*re, *im) = self.rotate_once(&ResonatorState {
+            re: *re,
+            im: i,
+            gate,
+        });
+        i < 0.0 && *im >= 0.0 && *re > 0.0 && gate > 0.0
+    }
+
+    /// [`rotate_one`](Self::rotate_one) over eight neurons.
+    #[inline(always)]
+    fn rotate_lanes(
+        &self,
+        re: &mut [f64; 8],
+        im: &mut [f64; 8],
+        gate: &[f64],
+        cross: &mut [bool; 8],
+    ) {
+        for l in 0..8 {
+            cross[l] = self.rotate_one(&mut re[l], &mut im[l], gate[l]);
+        }
+    }
+
     /// A model with these parameters (validated by [`NeuronModel::prepare`]).
     pub fn new(params: ResonatorParams) -> Self {
         Resonator {
@@ -303,12 +331,8 @@ impl NeuronModel for Resonator {
 
     #[inline]
     fn step(&self, s: &mut ResonatorState, _index: usize, _u: f64, _ctx: &StepCtx) -> Option<f64> {
-        let im_before = s.im;
-        let (re, im) = self.rotate_once(s);
-        s.re = re;
-        s.im = im;
-        if im_before < 0.0 && im >= 0.0 && re > 0.0 && s.gate > 0.0 {
-            let amp = re.hypot(im);
+        if self.rotate_one(&mut s.re, &mut s.im, s.gate) {
+            let amp = s.re.hypot(s.im);
             if amp > self.params.v_th {
                 return Some(amp);
             }
@@ -336,30 +360,42 @@ impl NeuronModel for Resonator {
         };
         let (re, im, gate) = (&mut re[..len], &mut im[..len], &gate[..len]);
         if let [in_re, in_im] = inputs {
+            // Selects, not branches, so that the loop vectorises.
             for ((r, i), (&x, &y)) in re
                 .iter_mut()
                 .zip(im.iter_mut())
                 .zip(in_re[..len].iter().zip(&in_im[..len]))
             {
-                if x != 0.0 {
-                    *r += x;
-                }
-                if y != 0.0 {
-                    *i += y;
-                }
+                *r = if x != 0.0 { *r + x } else { *r };
+                *i = if y != 0.0 { *i + y } else { *i };
             }
         }
-        let (c, s) = (self.rot_re, self.rot_im);
-        for j in 0..len {
-            let (r, i) = (re[j], im[j]);
-            let nr = r * c - i * s;
-            let ni = r * s + i * c;
-            re[j] = nr;
-            im[j] = ni;
-            if i < 0.0 && ni >= 0.0 && nr > 0.0 && gate[j] > 0.0 {
-                let amp = nr.hypot(ni);
+        // Eight neurons at a time: the rotation and the crossing test
+        // vectorise, the rare crossings are checked after.
+        const LANES: usize = 8;
+        let mut cross = [false; LANES];
+        for (k, ((re, im), gate)) in re
+            .chunks_mut(LANES)
+            .zip(im.chunks_mut(LANES))
+            .zip(gate.chunks(LANES))
+            .enumerate()
+        {
+            if re.len() == LANES {
+                self.rotate_lanes(
+                    re.try_into().unwrap(),
+                    im.try_into().unwrap(),
+                    gate,
+                    &mut cross,
+                );
+            } else {
+                for l in 0..re.len() {
+                    cross[l] = self.rotate_one(&mut re[l], &mut im[l], gate[l]);
+                }
+            }
+            for (l, _) in cross[..re.len()].iter().enumerate().filter(|c| *c.1) {
+                let amp = re[l].hypot(im[l]);
                 if amp > self.params.v_th {
-                    spikes.push(((first + j) as u32, amp));
+                    spikes.push(((first + k * LANES + l) as u32, amp));
                 }
             }
         }

@@ -204,6 +204,13 @@ impl DenseTiles {
         for &(i, payload, shift) in spikes {
             let base = (b * self.n_pre + i as usize) * self.block;
             match (&self.weights, &self.delays) {
+                // Without jitter every stored delay (>= 1) is the effective one.
+                (StoredWeights::Uniform(w), StoredDelays::PerSynapse(dl)) if shift == 0 => {
+                    let value = w * payload;
+                    for (jj, &d) in dl[base..base + width].iter().enumerate() {
+                        cells[slot_of(d as u64) * stride + offset + jj] += value;
+                    }
+                }
                 (StoredWeights::Uniform(w), StoredDelays::PerSynapse(dl)) => {
                     let value = w * payload;
                     for (jj, &d) in dl[base..base + width].iter().enumerate() {

@@ -236,10 +236,12 @@ def test_connect_blocks_is_block_diagonal() -> None:
     assert net.synapse_count == 4
 
 
-def phase_network(mode: str, noise: bool, delivery: str = "auto") -> tuple[Network, dict[str, int]]:
+def phase_network(
+    mode: str, noise: bool, delivery: str = "auto", windowed: bool = True
+) -> tuple[Network, dict[str, int]]:
     P = 64
     rng = np.random.default_rng(2)
-    net = Network(dt_ms=0.1, seed=9, mode=mode, delivery=delivery)
+    net = Network(dt_ms=0.1, seed=9, mode=mode, delivery=delivery, windowed=windowed)
     a = net.add_periodic("a", rng.random(6), period_ms=P * 0.1)
     b = net.add_periodic("b", rng.random(6), period_ms=P * 0.1)
     bind = net.add_phase_sum("bind", 6, period_ms=P * 0.1)
@@ -292,6 +294,21 @@ def test_delay_sorted_delivery_gives_the_rings_results_bit_for_bit(noise: bool) 
     assert fast.memory_bytes != ring.memory_bytes
     with pytest.raises(spikemap.InvalidParameterError, match="delivery"):
         Network(delivery="fast")
+
+
+@pytest.mark.parametrize("noise", [False, True])
+def test_windowed_runs_give_the_step_by_step_results_bit_for_bit(noise: bool) -> None:
+    plain, recs = phase_network("clock", noise, windowed=False)
+    windowed, _ = phase_network("clock", noise)
+    # Feed-forward: run in windows of whole sub-windows of d_max + 1 steps.
+    assert plain.window_steps == 1 and windowed.window_steps > 2 * 64
+    for name, rec in recs.items():
+        for x, y in zip(plain.spikes(rec), windowed.spikes(rec)):
+            assert x.tobytes() == y.tobytes(), name
+    for var in ("re", "im"):
+        assert plain.get_state(3, var).tobytes() == windowed.get_state(3, var).tobytes()
+    assert len(plain.spikes(recs["res"])[0]) > 0
+    assert plain.stats()["populations"] == windowed.stats()["populations"]
 
 
 def test_stats_count_spikes_events_and_drops() -> None:
