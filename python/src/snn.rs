@@ -978,8 +978,11 @@ impl PyNetwork {
 fn run_interruptibly(py: Python<'_>, net: &mut RsNetwork, steps: u64) -> PyResult<()> {
     let mut left = steps;
     let mut slice: u64 = 64;
+    // Whole windows of a windowed run: a window cut short leaves its
+    // blocks' caches cold for the next (the results are the same).
+    let window = net.window_steps();
     while left > 0 {
-        let n = slice.min(left);
+        let n = slice.div_ceil(window).saturating_mul(window).min(left);
         let t0 = std::time::Instant::now();
         py.detach(|| net.run(n));
         left -= n;
