@@ -728,8 +728,12 @@ impl NetworkBuilder {
         if direct || extra > WINDOW_MAX_EXTRA_RING_BYTES {
             return None;
         }
-        let neurons = self.pops.iter().map(|p| p.len()).sum();
-        WindowPlan::new(self.pops.len(), &self.projections, longest + 1, neurons)
+        // Only populations with outgoing projections keep a window's spikes.
+        let senders = (0..self.pops.len())
+            .filter(|&k| self.projections.iter().any(|p| p.pre == k))
+            .map(|k| self.pops[k].len())
+            .sum();
+        WindowPlan::new(self.pops.len(), &self.projections, longest + 1, senders)
     }
 }
 

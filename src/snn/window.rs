@@ -50,8 +50,9 @@ pub const WINDOW_MAX_EXTRA_RING_BYTES: usize = 256 << 20;
 /// Most sub-windows per window.
 const MAX_SUB_WINDOWS: u64 = 16;
 
-/// Bound on the spikes a window may hold (bytes, if every neuron spiked at
-/// every step): fewer sub-windows per window where it would be exceeded.
+/// Bound on the spikes a window may hold (bytes, if every neuron with an
+/// outgoing projection spiked at every step): fewer sub-windows per window
+/// where it would be exceeded.
 const WINDOW_MAX_SPIKE_BYTES: usize = 1 << 30;
 
 /// The schedule of a windowed run: read-only once built.
@@ -75,15 +76,16 @@ pub(crate) struct WindowPlan {
 }
 
 impl WindowPlan {
-    /// The plan for `n_pops` populations of `neurons` neurons in all,
-    /// joined by `projections`, with sub-windows of `sub_steps` steps; or
+    /// The plan for `n_pops` populations joined by `projections`, whose
+    /// sources have `senders` neurons in all, with sub-windows of
+    /// `sub_steps` steps; or
     /// `None` when a projection closes a cycle (a self-connection
     /// included).
     pub fn new(
         n_pops: usize,
         projections: &[Projection],
         sub_steps: u64,
-        neurons: usize,
+        senders: usize,
     ) -> Option<WindowPlan> {
         let mut incoming: Vec<Vec<usize>> = vec![Vec::new(); n_pops];
         let mut indegree = vec![0usize; n_pops];
@@ -110,7 +112,7 @@ impl WindowPlan {
                 }
             }
         }
-        let worst = (neurons.max(1) * sub_steps as usize * 16).max(1);
+        let worst = (senders.max(1) * sub_steps as usize * 16).max(1);
         let subs = ((WINDOW_MAX_SPIKE_BYTES / worst) as u64).clamp(1, MAX_SUB_WINDOWS);
         (order.len() == n_pops).then_some(WindowPlan {
             steps: subs * sub_steps,
