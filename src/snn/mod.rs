@@ -134,4 +134,4 @@ pub use spikemap_neurons::{
     PhaseMult, PhaseSum, PoissonSource, Quadrature, RateReadout, Relay, Resonator, ResonatorParams,
     SpikeInput, SpikeTimesSource,
 };
-pub use window::WINDOW_MAX_EXTRA_RING_BYTES;
+pub use window::WINDOW_MAX_EXTRA_BYTES;

@@ -11,7 +11,7 @@ use super::population::{PopMeta, Population, PopulationDyn, MAX_BLOCK_CHANNELS};
 use super::projection::{Connectivity, Delays, Layout, Projection, Weights};
 use super::recorder::{SpikeRecord, SpikeRecorder, StateRecord, StateRecorder};
 use super::sorted::{Delivery, SortedQueue, SortedRows, SORTED_MIN_RING_BYTES};
-use super::window::{self, WindowPlan, WindowSpikes, WINDOW_MAX_EXTRA_RING_BYTES};
+use super::window::{self, WindowPlan, WindowSpikes, WINDOW_MAX_EXTRA_BYTES};
 use crate::error::{require_positive, require_probability, Error, Result};
 use crate::rng::Rng;
 
@@ -555,7 +555,10 @@ impl NetworkBuilder {
             }
         };
         let longest = self.max_delay_in_use().unwrap_or(1).max(1);
-        let mut window = self.window_plan(mode, longest);
+        let (mut window, mut tile_budget) = match self.window_plan(mode, longest) {
+            Some((plan, budget)) => (Some(plan), budget),
+            None => (None, 0),
+        };
         // A windowed target holds inputs due up to `L - 1 + longest` steps
         // ahead (`L` steps a sub-window).
         let slots = match &window {
@@ -638,6 +641,12 @@ impl NetworkBuilder {
                         .iter()
                         .all(|&q| matches!(self.projections[q].layout, Layout::Dense))
                     && self.state_recs.iter().all(|r| r.pop != k);
+                // Its tiled synapses within what the budget has left.
+                let tiles: usize = incoming
+                    .iter()
+                    .map(|&q| self.projections[q].memory_bytes())
+                    .sum();
+                let blocked = blocked && tiles <= tile_budget;
                 match &mut window {
                     Some(plan) if blocked => {
                         // Cells only for the channels a projection feeds.
@@ -654,6 +663,7 @@ impl NetworkBuilder {
                             plan.tiles[q] = Some(proj.dense_tiles(block, lane(proj.channel)));
                         }
                         p.alloc_block_ring(slots, block, &fed);
+                        tile_budget -= tiles;
                     }
                     // A sorted target only ever fills the row that is due.
                     _ => p.alloc_rings(if sorted { 1 } else { slots }),
@@ -705,8 +715,9 @@ impl NetworkBuilder {
     /// The schedule of a windowed run, when this network may have one: the
     /// clock mode, windows enabled, no delay-sorted delivery asked for, no
     /// projection on the delay-1 shortcut (it acts within the step), no
-    /// cycle, and at most [`WINDOW_MAX_EXTRA_RING_BYTES`] more ring memory.
-    fn window_plan(&self, mode: Mode, longest: u64) -> Option<WindowPlan> {
+    /// cycle, and at most [`WINDOW_MAX_EXTRA_BYTES`] more ring memory; with
+    /// the bytes of that budget left for tiled synapses.
+    fn window_plan(&self, mode: Mode, longest: u64) -> Option<(WindowPlan, usize)> {
         if mode != Mode::Clock || !self.windowed || self.delivery == Delivery::Sorted {
             return None;
         }
@@ -725,7 +736,7 @@ impl NetworkBuilder {
             .filter(|p| !p.per_event())
             .map(|p| longest as usize * p.channels().len() * p.len() * 8)
             .sum();
-        if direct || extra > WINDOW_MAX_EXTRA_RING_BYTES {
+        if direct || extra > WINDOW_MAX_EXTRA_BYTES {
             return None;
         }
         // Only populations with outgoing projections keep a window's spikes.
@@ -734,6 +745,7 @@ impl NetworkBuilder {
             .map(|k| self.pops[k].len())
             .sum();
         WindowPlan::new(self.pops.len(), &self.projections, longest + 1, senders)
+            .map(|plan| (plan, WINDOW_MAX_EXTRA_BYTES - extra))
     }
 }
 

@@ -4,36 +4,45 @@
 //! In a network whose projections form no cycle, nothing a population does
 //! at step `n` can reach a population earlier in a topological order, and
 //! every delay is at least one step. So the clock mode may run population
-//! after population, each over a window of `W` steps, instead of every
-//! population at every step: a source runs its `W` steps, its (noisy)
-//! spikes of the window are kept, and its targets receive all of them
-//! before they run their own `W` steps. A target's ring then holds inputs
-//! due up to `W - 1 + d_max` steps ahead, so its ring has `W + d_max`
-//! slots; with `W = d_max + 1` the rings double.
+//! after population over a window of `W` steps instead of every population
+//! at every step: a source runs its window, its spikes of the window (after
+//! its noise) are kept, and each target takes them before it runs its own
+//! window. A window is `K` sub-windows of `L = d_max + 1` steps (`d_max`
+//! the longest delay plus jitter); a target takes one sub-window's inputs,
+//! then steps through that sub-window, so its ring holds inputs due up to
+//! `L - 1 + d_max` steps ahead: `L + d_max = 2 d_max + 1` slots. `K` (at
+//! most 16) is bounded by the spikes a window could hold.
 //!
-//! Why: a dense projection with spread delays writes each spike's row into
-//! random ring slots. Emitting a whole window's spikes at once lets the
-//! targets be taken in blocks whose ring rows fit in the cache (the block
-//! of every slot for a few targets), where emitting step by step touches
-//! every target's row for every spike.
+//! A target whose inputs are all dense projections and which has no state
+//! recorder steps block of neurons by block: its ring is block-major (one
+//! block's cells contiguous, only for the channels a projection feeds) and
+//! its projections' synapses are tiled by the same blocks
+//! ([`DenseTiles`]), so a block's cells and synapses, a few hundred KiB,
+//! stay in cache while it takes sub-window after sub-window and steps
+//! through it; the blocks split over the pool. Why: a dense projection
+//! with spread delays writes each spike's row into random ring slots; step
+//! by step that is a random access into the whole ring (tens of MiB) per
+//! synaptic event, blocked it is an access into the cached block.
 //!
 //! Exactness: every target cell receives the same additions in the same
 //! order as in the step-by-step run (by emission step, then source
 //! population, then projection creation order, then spike order; blocks
-//! only split the targets), each population's noise stream is drawn in the
-//! same order (its own spikes, step by step), recorders are per population,
-//! and host-injected spikes are emitted after the population's own spikes of
-//! their step, as in the step-by-step run. The results are bitwise those of
-//! the step-by-step run at any thread count (tested on random networks of
-//! every model). The delay-1 shortcut straight into a state variable
-//! (`crate::snn`, step 6) acts within the step and so keeps a network
-//! step by step, as do cycles and delay-sorted delivery.
+//! only split the targets), the slot flags that say which steps find
+//! inputs are replayed as the step-by-step run sets and clears them, each
+//! population's noise stream is drawn in the same order (its own spikes,
+//! step by step), recorders are per population, and host-injected spikes
+//! are emitted after the population's own spikes of their step. The
+//! results are bitwise those of the step-by-step run at any thread count
+//! (tested on random networks of every model and on a dense delayed
+//! workload at one and two threads). The delay-1 shortcut straight into a
+//! state variable (`crate::snn`, step 6) acts within the step and so keeps
+//! a network step by step, as do cycles and delay-sorted delivery.
 
 use super::projection::{DenseTiles, Projection};
 use std::ops::Range;
 
 /// Ring bytes of one block of targets of a block-major ring (every slot
-/// and channel): within the 512 KiB to 1 MiB per-core L2 of the machines
+/// and fed channel): within the 512 KiB to 1 MiB per-core L2 of the machines
 /// the engine is measured on, so a block's cells stay cached while a
 /// window's spikes are added into them and the block steps through the
 /// window.
@@ -43,9 +52,11 @@ const BLOCK_RING_BYTES: usize = 512 << 10;
 /// rows (a few spikes each; enough to cover a memory access).
 const PREFETCH_ITEMS: usize = 3;
 
-/// Extra ring memory (bytes, over the step-by-step rings) a network may
-/// spend on windowed runs; beyond it the network runs step by step.
-pub const WINDOW_MAX_EXTRA_RING_BYTES: usize = 256 << 20;
+/// Extra memory (bytes) a network may spend on windowed runs: the longer
+/// rings first (beyond it the network runs step by step), then the tiled
+/// copies of dense synapses (a target whose tiles would pass it steps
+/// through the window without blocks).
+pub const WINDOW_MAX_EXTRA_BYTES: usize = 512 << 20;
 
 /// Most sub-windows per window.
 const MAX_SUB_WINDOWS: u64 = 16;
