@@ -298,6 +298,25 @@ fn event_mode_gives_the_clock_modes_spikes_on_random_networks() {
     assert!(lif_spikes > 200, "{lif_spikes}");
 }
 
+/// Asserts that two runs of random network `seed` recorded the same
+/// spikes, payloads bit for bit; returns how many.
+fn assert_same_spikes(a: &Built, b: &Built, seed: u64) -> usize {
+    let mut total = 0;
+    for (k, (&ra, &rb)) in a.recs.iter().zip(&b.recs).enumerate() {
+        let (x, y) = (a.net.spikes(ra), b.net.spikes(rb));
+        assert_eq!(x.ids, y.ids, "seed {seed} population {k}: ids");
+        assert_eq!(x.steps, y.steps, "seed {seed} population {k}: steps");
+        let bits = |p: &[f64]| p.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(
+            bits(&x.payloads),
+            bits(&y.payloads),
+            "seed {seed} population {k}"
+        );
+        total += x.len();
+    }
+    total
+}
+
 #[test]
 fn delay_sorted_delivery_gives_the_rings_spikes_bit_for_bit() {
     let mut total_spikes = 0;
@@ -308,18 +327,7 @@ fn delay_sorted_delivery_gives_the_rings_spikes_bit_for_bit() {
             ring.net.run(steps);
             sorted.net.run(steps);
         }
-        for (k, (&a, &b)) in ring.recs.iter().zip(&sorted.recs).enumerate() {
-            let (a, b) = (ring.net.spikes(a), sorted.net.spikes(b));
-            assert_eq!(a.ids, b.ids, "seed {seed} population {k}: ids");
-            assert_eq!(a.steps, b.steps, "seed {seed} population {k}: steps");
-            let bits = |p: &[f64]| p.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-            assert_eq!(
-                bits(&a.payloads),
-                bits(&b.payloads),
-                "seed {seed} population {k}"
-            );
-            total_spikes += a.len();
-        }
+        total_spikes += assert_same_spikes(&ring, &sorted, seed);
         let (sr, ss) = (ring.net.stats(), sorted.net.stats());
         assert_eq!(
             (sr.spikes(), sr.events(), sr.updates()),
@@ -352,18 +360,7 @@ fn windowed_runs_give_the_step_by_step_spikes_bit_for_bit() {
             plain.net.run(steps);
             windowed.net.run(steps);
         }
-        for (k, (&a, &b)) in plain.recs.iter().zip(&windowed.recs).enumerate() {
-            let (a, b) = (plain.net.spikes(a), windowed.net.spikes(b));
-            assert_eq!(a.ids, b.ids, "seed {seed} population {k}: ids");
-            assert_eq!(a.steps, b.steps, "seed {seed} population {k}: steps");
-            let bits = |p: &[f64]| p.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-            assert_eq!(
-                bits(&a.payloads),
-                bits(&b.payloads),
-                "seed {seed} population {k}"
-            );
-            total_spikes += a.len();
-        }
+        total_spikes += assert_same_spikes(&plain, &windowed, seed);
         let (sp, sw) = (plain.net.stats(), windowed.net.stats());
         assert_eq!(
             (sp.spikes(), sp.events(), sp.updates(), sp.active_steps),

@@ -138,6 +138,13 @@ impl StoredWeights {
             StoredWeights::PerSynapse(v) => v[k],
         }
     }
+
+    fn bytes(&self) -> usize {
+        match self {
+            StoredWeights::Uniform(_) => 8,
+            StoredWeights::PerSynapse(v) => v.len() * 8,
+        }
+    }
 }
 
 impl StoredDelays {
@@ -146,6 +153,13 @@ impl StoredDelays {
         match self {
             StoredDelays::Uniform(d) => *d,
             StoredDelays::PerSynapse(v) => v[k],
+        }
+    }
+
+    fn bytes(&self) -> usize {
+        match self {
+            StoredDelays::Uniform(_) => 2,
+            StoredDelays::PerSynapse(v) => v.len() * 2,
         }
     }
 
@@ -244,15 +258,7 @@ impl DenseTiles {
 
     /// Bytes held by the tiled synapse arrays.
     pub(crate) fn memory_bytes(&self) -> usize {
-        let w = match &self.weights {
-            StoredWeights::PerSynapse(v) => v.len() * 8,
-            _ => 8,
-        };
-        let d = match &self.delays {
-            StoredDelays::PerSynapse(v) => v.len() * 2,
-            _ => 2,
-        };
-        w + d
+        self.weights.bytes() + self.delays.bytes()
     }
 }
 
@@ -470,15 +476,7 @@ impl Projection {
             Layout::Csr { row_ptr, cols } => row_ptr.len() * 8 + cols.len() * 4,
             _ => 0,
         };
-        let w = match &self.weights {
-            StoredWeights::PerSynapse(v) => v.len() * 8,
-            _ => 8,
-        };
-        let d = match &self.delays {
-            StoredDelays::PerSynapse(v) => v.len() * 2,
-            _ => 2,
-        };
-        layout + w + d
+        layout + self.weights.bytes() + self.delays.bytes()
     }
 
     /// Calls `f(target, synapse index)` for the synapses of source `i`, in
