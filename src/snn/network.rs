@@ -298,9 +298,10 @@ impl NetworkBuilder {
 
     /// Enables (default) or disables windowed runs of feed-forward networks
     /// in the clock mode ([`crate::snn::window`]): populations one after
-    /// another over windows of `d_max + 1` steps, with rings of
-    /// `2 d_max + 1` slots. Results do not depend on it; disabled, every
-    /// network runs step by step (the plain path, for comparisons).
+    /// another over windows of up to 16 sub-windows of `d_max + 1` steps,
+    /// with rings of `2 d_max + 1` slots. Results do not depend on it;
+    /// disabled, every network runs step by step (the plain path, for
+    /// comparisons).
     pub fn windowed(&mut self, on: bool) -> &mut Self {
         self.windowed = on;
         self
