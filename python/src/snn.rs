@@ -978,19 +978,28 @@ impl PyNetwork {
 fn run_interruptibly(py: Python<'_>, net: &mut RsNetwork, steps: u64) -> PyResult<()> {
     let mut left = steps;
     let mut slice: u64 = 64;
-    // Whole windows of a windowed run: a window cut short leaves its
-    // blocks' caches cold for the next (the results are the same).
-    let window = net.window_steps();
+    // Whole windows (else whole sub-windows) of a windowed run: a window
+    // cut after one or two sub-windows leaves its blocks' cells cold for
+    // the next (the results are the same either way).
+    let (window, sub) = (net.window_steps(), net.window_sub_steps());
     while left > 0 {
-        let n = slice.div_ceil(window).saturating_mul(window).min(left);
+        let whole = if slice >= window {
+            slice / window * window
+        } else if slice >= sub {
+            slice / sub * sub
+        } else {
+            slice
+        };
+        let n = whole.min(left);
         let t0 = std::time::Instant::now();
         py.detach(|| net.run(n));
         left -= n;
         py.check_signals()?;
         let took = t0.elapsed().as_secs_f64();
-        // Aim each slice at ~0.1 s (within a factor of 4 per adjustment).
+        // Aim each slice at ~0.25 s (within a factor of 4 per adjustment):
+        // long enough for several sub-windows, short enough for Ctrl-C.
         let scale = if took > 0.0 {
-            (0.1 / took).clamp(0.25, 4.0)
+            (0.25 / took).clamp(0.25, 4.0)
         } else {
             4.0
         };

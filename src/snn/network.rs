@@ -1471,10 +1471,13 @@ impl Network {
         let geometry = (self.slots, lanes);
         let synapses = (&self.projections[..], &plan.tiles[..]);
         let buffers = &self.window_spikes;
-        let emit = |(lo, hi): (usize, usize), cells: &mut [f64], sub: Range<u64>| {
+        let emit = |(lo, hi): (usize, usize), cells: &mut [f64], sub: Range<u64>, first: bool| {
             let from = items.partition_point(|it| it.0 < sub.start);
             let to = items.partition_point(|it| it.0 < sub.end);
             let b = (lo / block, hi - lo);
+            if first {
+                window::prefetch_block(&plan.incoming[k], synapses.1, b.0);
+            }
             window::emit_block(&items[from..to], synapses, buffers, b, cells, geometry);
         };
         let pool = match &self.pool {

@@ -51,8 +51,9 @@ pub(crate) trait PopulationDyn: PopMeta + Send + Sync {
     /// Windowed runs: steps 1-3 (delivery, update, threshold, reset) of
     /// every step of `steps`, one block of neurons after another (the
     /// blocks split over the pool), each block `sub_steps` steps at a time:
-    /// `emit((lo, hi), cells, sub)` adds the inputs emitted in steps `sub`
-    /// into the cells of neurons `lo..hi`, which then step through `sub`;
+    /// `emit((lo, hi), cells, sub, first)` adds the inputs emitted in steps
+    /// `sub` (the window's first sub-window when `first`) into the cells of
+    /// neurons `lo..hi`, which then step through `sub`;
     /// the block's cells stay in cache for the whole window. Step
     /// `steps.start + s` takes its slot's inputs when `accumulate[s]` (the
     /// slot flags of the step-by-step run; the caller keeps the flags).
@@ -88,7 +89,7 @@ type ChunkWork<'a> = (Vec<&'a mut [f64]>, Vec<&'a mut [f64]>);
 /// Adds the inputs emitted in a range of steps into one block's cells (see
 /// [`PopulationDyn::run_window_blocks`]).
 pub(crate) type BlockEmit<'a> =
-    dyn Fn((usize, usize), &mut [f64], std::ops::Range<u64>) + Sync + 'a;
+    dyn Fn((usize, usize), &mut [f64], std::ops::Range<u64>, bool) + Sync + 'a;
 
 /// Most input channels a block-major ring serves (every model has at most
 /// two).
@@ -305,6 +306,11 @@ impl<M: NeuronModel> PopulationDyn for Population<M> {
             // The inputs of channels no projection feeds: always zero.
             let mut zeros = vec![0.0; (c - lanes) * block];
             for (b, cells) in part.acc.chunks_mut(region).enumerate() {
+                // The block's cells, asked for in order before its first,
+                // random-order pass (they come from memory once a window).
+                for line in cells.chunks(8) {
+                    crate::simd::prefetch_read(line.as_ptr());
+                }
                 let lo = first + b * block;
                 let (hi, off) = ((lo + block).min(n), b * block);
                 let bw = hi - lo;
@@ -316,7 +322,12 @@ impl<M: NeuronModel> PopulationDyn for Population<M> {
                 for ((step, out), &accumulate) in steps.clone().zip(out.iter_mut()).zip(accumulate)
                 {
                     if (step - steps.start) % sub_steps == 0 {
-                        emit((lo, hi), cells, step..steps.end.min(step + sub_steps));
+                        emit(
+                            (lo, hi),
+                            cells,
+                            step..steps.end.min(step + sub_steps),
+                            step == steps.start,
+                        );
                     }
                     let slot = (step % slots as u64) as usize;
                     if M::USES_RANDOM {

@@ -256,6 +256,21 @@ impl DenseTiles {
         }
     }
 
+    /// Prefetches every synapse of block `b`, in order.
+    pub(crate) fn prefetch_tile(&self, b: usize) {
+        let range = b * self.n_pre * self.block..(b + 1) * self.n_pre * self.block;
+        if let StoredDelays::PerSynapse(d) = &self.delays {
+            for line in d[range.clone()].chunks(32) {
+                crate::simd::prefetch_read(line.as_ptr());
+            }
+        }
+        if let StoredWeights::PerSynapse(w) = &self.weights {
+            for line in w[range].chunks(8) {
+                crate::simd::prefetch_read(line.as_ptr());
+            }
+        }
+    }
+
     /// Bytes held by the tiled synapse arrays.
     pub(crate) fn memory_bytes(&self) -> usize {
         self.weights.bytes() + self.delays.bytes()

@@ -208,6 +208,15 @@ pub(crate) fn block_neurons(slots: usize, channels: usize) -> usize {
     (BLOCK_RING_BYTES / (slots * channels * 8)).max(LINE_VALUES) / LINE_VALUES * LINE_VALUES
 }
 
+/// Asks for the tiled synapses of block `b` of the projections
+/// `incoming`, in order, before the block's first, random-order pass over
+/// them in a window.
+pub(crate) fn prefetch_block(incoming: &[usize], tiles: &[Option<DenseTiles>], b: usize) {
+    for t in incoming.iter().filter_map(|&k| tiles[k].as_ref()) {
+        t.prefetch_tile(b);
+    }
+}
+
 /// The inputs emitted in a range of steps through dense projections (their
 /// synapses tiled by `tiles`) into block `b` of `width` targets of a
 /// block-major ring, in the order of `items`, each spike's synapses asked
