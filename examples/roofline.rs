@@ -39,8 +39,7 @@ unsafe fn sweep_avx2(cols: &mut [Vec<f64>; 4], a: f64, b: f64) {
 
 fn sweep_best(cols: &mut [Vec<f64>; 4], a: f64, b: f64) {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-    {
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
         // SAFETY: the CPU has AVX2 and FMA (checked above).
         return unsafe { sweep_avx2(cols, a, b) };
     }
