@@ -1390,18 +1390,11 @@ impl Network {
                 if plan.blocks[k].0 > 0 {
                     self.run_blocks(k, &items, &plan, t0..t1);
                 } else {
-                    let mut from = 0;
-                    for a in (t0..t1).step_by(plan.sub_steps as usize) {
-                        let b = t1.min(a + plan.sub_steps);
-                        let to = from + items[from..].partition_point(|it| it.0 < b);
-                        self.deliver_window(k, &items[from..to]);
-                        from = to;
-                        for n in a..b {
+                    for sub in window::sub_windows(t0..t1, plan.sub_steps) {
+                        self.deliver_window(k, window::emitted_in(&items, sub.clone()));
+                        for n in sub {
                             self.update_population(k, n);
-                            self.after_update_population(k, n);
-                            if self.apply_noise(k) {
-                                self.window_spikes[k].push(n, &self.jittered);
-                            }
+                            self.finish_window_step(k, n);
                         }
                     }
                 }
@@ -1411,6 +1404,16 @@ impl Network {
             self.step = t1;
         }
         self.window = Some(plan);
+    }
+
+    /// Steps 4-6 of step `n` for population `k` in a windowed run (its
+    /// spikes in `self.spikes[k]`): host spikes, counts and recorders, then
+    /// its noise, the emitted spikes kept for its targets.
+    fn finish_window_step(&mut self, k: usize, n: u64) {
+        self.after_update_population(k, n);
+        if self.apply_noise(k) {
+            self.window_spikes[k].push(n, &self.jittered);
+        }
     }
 
     /// Counts the synaptic events of a window's inputs into population `k`.
@@ -1448,20 +1451,16 @@ impl Network {
         {
             let slots = self.slots as u64;
             let dirty = target.acc_ring().1;
-            let mut from = 0;
-            for a in steps.clone().step_by(sub_steps as usize) {
-                let b = steps.end.min(a + sub_steps);
-                while from < items.len() && items[from].0 < b {
-                    let (step, q, range) = &items[from];
+            for sub in window::sub_windows(steps.clone(), sub_steps) {
+                for (step, q, range) in window::emitted_in(items, sub.clone()) {
                     let proj = &self.projections[*q];
                     proj.mark_slots(
                         self.window_spikes[proj.pre].get(range.clone()),
                         *step,
                         dirty,
                     );
-                    from += 1;
                 }
-                for n in a..b {
+                for n in sub {
                     let slot = (n % slots) as usize;
                     accumulate.push(dirty[slot]);
                     dirty[slot] = false;
@@ -1472,13 +1471,12 @@ impl Network {
         let synapses = (&self.projections[..], &plan.tiles[..]);
         let buffers = &self.window_spikes;
         let emit = |(lo, hi): (usize, usize), cells: &mut [f64], sub: Range<u64>, first: bool| {
-            let from = items.partition_point(|it| it.0 < sub.start);
-            let to = items.partition_point(|it| it.0 < sub.end);
             let b = (lo / block, hi - lo);
             if first {
                 window::prefetch_block(&plan.incoming[k], synapses.1, b.0);
             }
-            window::emit_block(&items[from..to], synapses, buffers, b, cells, geometry);
+            let items = window::emitted_in(items, sub);
+            window::emit_block(items, synapses, buffers, b, cells, geometry);
         };
         let pool = match &self.pool {
             Some(pool) if n >= 2 * block && visits + n * w >= PARALLEL_MIN_SYNAPSE_OPS => {
@@ -1500,10 +1498,7 @@ impl Network {
         self.stats.populations[k].updates += (n * w) as u64;
         for (spikes, step) in per_step.iter_mut().zip(steps) {
             std::mem::swap(&mut self.spikes[k], spikes);
-            self.after_update_population(k, step);
-            if self.apply_noise(k) {
-                self.window_spikes[k].push(step, &self.jittered);
-            }
+            self.finish_window_step(k, step);
         }
         self.window_out = per_step;
     }

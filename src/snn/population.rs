@@ -319,15 +319,12 @@ impl<M: NeuronModel> PopulationDyn for Population<M> {
                     .iter_mut()
                     .map(|col| &mut col[off..off + bw])
                     .collect();
+                let mut subs = super::window::sub_windows(steps.clone(), sub_steps);
                 for ((step, out), &accumulate) in steps.clone().zip(out.iter_mut()).zip(accumulate)
                 {
                     if (step - steps.start) % sub_steps == 0 {
-                        emit(
-                            (lo, hi),
-                            cells,
-                            step..steps.end.min(step + sub_steps),
-                            step == steps.start,
-                        );
+                        let sub = subs.next().expect("a sub-window starts here");
+                        emit((lo, hi), cells, sub, step == steps.start);
                     }
                     let slot = (step % slots as u64) as usize;
                     if M::USES_RANDOM {

@@ -215,27 +215,26 @@ impl DenseTiles {
     ) {
         let slot_of = slot_after(step, slots);
         let (stride, offset) = (lanes * self.block, self.lane * self.block);
+        let cell = |jj: usize, d: u64| slot_of(d) * stride + offset + jj;
         for &(i, payload, shift) in spikes {
             let base = (b * self.n_pre + i as usize) * self.block;
             match (&self.weights, &self.delays) {
-                // Without jitter every stored delay (>= 1) is the effective one.
-                (StoredWeights::Uniform(w), StoredDelays::PerSynapse(dl)) if shift == 0 => {
-                    let value = w * payload;
-                    for (jj, &d) in dl[base..base + width].iter().enumerate() {
-                        cells[slot_of(d as u64) * stride + offset + jj] += value;
-                    }
-                }
                 (StoredWeights::Uniform(w), StoredDelays::PerSynapse(dl)) => {
-                    let value = w * payload;
-                    for (jj, &d) in dl[base..base + width].iter().enumerate() {
-                        cells[slot_of(effective_delay(d, shift)) * stride + offset + jj] += value;
+                    let (row, value) = (&dl[base..base + width], w * payload);
+                    if shift == 0 {
+                        // Without jitter every stored delay (>= 1) is the effective one.
+                        add_row(cells, row, value, |jj, d| cell(jj, d as u64));
+                    } else {
+                        add_row(cells, row, value, |jj, d| {
+                            cell(jj, effective_delay(d, shift))
+                        });
                     }
                 }
                 _ => {
                     for jj in 0..width {
                         let k = base + jj;
-                        let slot = slot_of(effective_delay(self.delays.get(k), shift));
-                        cells[slot * stride + offset + jj] += self.weights.get(k) * payload;
+                        let at = cell(jj, effective_delay(self.delays.get(k), shift));
+                        cells[at] += self.weights.get(k) * payload;
                     }
                 }
             }
@@ -803,6 +802,15 @@ impl Projection {
                 });
             });
         }
+    }
+}
+
+/// Adds `value` into `cells[at(jj, d)]` for each synapse `jj` of a row of
+/// stored delays `d` (one loop, compiled once per `at`).
+#[inline(always)]
+fn add_row(cells: &mut [f64], row: &[u16], value: f64, at: impl Fn(usize, u16) -> usize) {
+    for (jj, &d) in row.iter().enumerate() {
+        cells[at(jj, d)] += value;
     }
 }
 

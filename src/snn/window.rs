@@ -170,6 +170,21 @@ impl WindowSpikes {
 /// its source's WindowSpikes)`.
 pub(crate) type Item = (u64, usize, Range<usize>);
 
+/// The items of `items` (in step order) emitted in `steps`.
+pub(crate) fn emitted_in(items: &[Item], steps: Range<u64>) -> &[Item] {
+    let from = items.partition_point(|it| it.0 < steps.start);
+    let to = items.partition_point(|it| it.0 < steps.end);
+    &items[from..to]
+}
+
+/// The sub-windows of `steps`: `sub_steps` steps each, the last cut at the end.
+pub(crate) fn sub_windows(steps: Range<u64>, sub_steps: u64) -> impl Iterator<Item = Range<u64>> {
+    let end = steps.end;
+    steps
+        .step_by(sub_steps as usize)
+        .map(move |a| a..end.min(a + sub_steps))
+}
+
 /// The inputs of one target over a window in emission order: by step, then
 /// `incoming` order.
 pub(crate) fn merge(
