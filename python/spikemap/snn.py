@@ -33,7 +33,8 @@ In the clock mode ``delivery`` picks how delayed inputs reach a population:
 ``"ring"`` (an accumulation ring of ``max delay + 1`` slots), ``"sorted"``
 (each source's synapses sorted by delay, spikes filed by due step into
 buckets that are read once; for rings far larger than the caches) or
-``"auto"`` (sorted for rings of at least 16 MiB); bitwise the same results.
+``"auto"`` (sorted for rings of at least 16 MiB where the network runs step
+by step); bitwise the same results.
 A feed-forward clock-mode network (no cycle, no delay-1 shortcut) runs in
 windows (``windowed=True``, the default): population after population over
 many steps, a target receiving a window's spikes block of neurons by block

@@ -211,7 +211,7 @@ impl PyNetwork {
     /// delayed inputs to a population: `"ring"` (an accumulation ring of
     /// `delay + 1` slots), `"sorted"` (delay-sorted rows, for rings far
     /// larger than the caches) or `"auto"` (sorted for rings of at least 16
-    /// MiB): bitwise the same results. `windowed` (default true) lets a
+    /// MiB, in networks that run step by step): bitwise the same results. `windowed` (default true) lets a
     /// feed-forward clock-mode network run population after population
     /// over windows of steps (`spikemap::snn::window`; rings of twice the
     /// longest delay + 1): bitwise the same results, faster for dense

@@ -287,10 +287,12 @@ impl NetworkBuilder {
         self
     }
 
-    /// How the clock mode delivers delayed inputs (default
-    /// [`Delivery::Auto`]: delay-sorted where a population's ring outgrows
-    /// the caches; see [`crate::snn::sorted`]). Results do not depend on
-    /// it.
+    /// How the clock mode delivers delayed inputs when it runs step by
+    /// step (default [`Delivery::Auto`]: delay-sorted where a population's
+    /// ring outgrows the caches; see [`crate::snn::sorted`]). A windowed
+    /// run ([`NetworkBuilder::windowed`]) takes its own rings under `Auto`
+    /// and `Ring`; `Sorted` keeps the network step by step. Results do
+    /// not depend on it.
     pub fn delivery(&mut self, delivery: Delivery) -> &mut Self {
         self.delivery = delivery;
         self

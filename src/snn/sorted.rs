@@ -37,7 +37,7 @@ pub const SORTED_MIN_RING_BYTES: usize = 16 << 20;
 pub enum Delivery {
     /// Delay-sorted delivery where a target's ring (`slots x channels x
     /// neurons x 8` bytes) is at least [`SORTED_MIN_RING_BYTES`], the ring
-    /// elsewhere.
+    /// elsewhere; a windowed run ([`super::window`]) takes its own rings.
     #[default]
     Auto,
     /// Every input through the accumulation ring (the plain path).

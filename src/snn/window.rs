@@ -17,7 +17,7 @@
 //! recorder steps block of neurons by block: its ring is block-major (one
 //! block's cells contiguous, only for the channels a projection feeds) and
 //! its projections' synapses are tiled by the same blocks
-//! ([`DenseTiles`]), so a block's cells and synapses, a few hundred KiB,
+//! (`DenseTiles`), so a block's cells and synapses, a few hundred KiB,
 //! stay in cache while it takes sub-window after sub-window and steps
 //! through it; the blocks split over the pool. Why: a dense projection
 //! with spread delays writes each spike's row into random ring slots; step
