@@ -641,33 +641,34 @@ impl Projection {
     pub(crate) fn dense_tiles(&self, block: usize, lane: usize) -> DenseTiles {
         debug_assert!(matches!(self.layout, Layout::Dense) && block > 0);
         let (n_pre, n_post) = (self.n_pre, self.n_post);
-        let blocks = n_post.div_ceil(block);
-        // Synapse k of tile index ((b * n_pre) + i) * block + jj.
-        let order = move |f: &mut dyn FnMut(Option<usize>)| {
+        // Synapse `i n_post + j` at ((b n_pre) + i) block + jj, `j = b block + jj`;
+        // targets past the last one pad the last block.
+        fn tiled<T: Copy>(
+            v: &[T],
+            pad: T,
+            (n_pre, n_post, block): (usize, usize, usize),
+        ) -> Vec<T> {
+            let blocks = n_post.div_ceil(block);
+            let mut out = Vec::with_capacity(blocks * n_pre * block);
             for b in 0..blocks {
                 for i in 0..n_pre {
-                    for jj in 0..block {
-                        let j = b * block + jj;
-                        f((j < n_post).then_some(i * n_post + j));
-                    }
+                    let row = &v[i * n_post..(i + 1) * n_post];
+                    let lo = b * block;
+                    let hi = (lo + block).min(n_post);
+                    out.extend_from_slice(&row[lo..hi]);
+                    out.resize(out.len() + lo + block - hi, pad);
                 }
             }
-        };
+            out
+        }
+        let shape = (n_pre, n_post, block);
         let delays = match &self.delays {
             StoredDelays::Uniform(d) => StoredDelays::Uniform(*d),
-            StoredDelays::PerSynapse(v) => {
-                let mut out = Vec::with_capacity(blocks * n_pre * block);
-                order(&mut |k| out.push(k.map_or(1, |k| v[k])));
-                StoredDelays::PerSynapse(out)
-            }
+            StoredDelays::PerSynapse(v) => StoredDelays::PerSynapse(tiled(v, 1, shape)),
         };
         let weights = match &self.weights {
             StoredWeights::Uniform(w) => StoredWeights::Uniform(*w),
-            StoredWeights::PerSynapse(v) => {
-                let mut out = Vec::with_capacity(blocks * n_pre * block);
-                order(&mut |k| out.push(k.map_or(0.0, |k| v[k])));
-                StoredWeights::PerSynapse(out)
-            }
+            StoredWeights::PerSynapse(v) => StoredWeights::PerSynapse(tiled(v, 0.0, shape)),
         };
         DenseTiles {
             block,
