@@ -228,7 +228,7 @@ def cuba_network(
     refractory 5 ms, tau_e 5 ms, tau_i 10 ms), the first ``n_exc``
     excitatory, connection probability ``p`` (self-connections allowed),
     zero synaptic delay (1 step here), initial V uniform in [V_r, V_th].
-    ``threads`` and ``parallel_min_neurons`` set the pool and the size from
+    ``threads`` and ``parallel_min_neurons`` set the thread team and the size from
     which a population is updated in parallel (``None``:
     :data:`DEFAULT_PARALLEL_MIN_NEURONS`; results do not depend on
     either); ``mode`` the integration mode (``"auto"`` runs LIF on the

@@ -14,7 +14,7 @@
 //!    slot, added before the update. The slot is then cleared.
 //! 2. **Update** every neuron over `(t_n, t_{n+1}]` with the model's exact
 //!    step (populations in creation order; within one, neurons in parallel
-//!    chunks when a pool is set).
+//!    chunks on the thread team, [`NetworkBuilder::threads`]).
 //! 3. **Threshold** and 4. **reset** (inside the model's step); a spike is
 //!    labelled step `n` (spike times are quantised to dt).
 //! 5. **Record**: spike recorders append the step's spikes (by population,
@@ -115,6 +115,7 @@ mod population;
 mod projection;
 mod recorder;
 pub mod sorted;
+mod team;
 pub mod window;
 
 pub use network::{

@@ -11,6 +11,7 @@ use super::population::{PopMeta, Population, PopulationDyn, MAX_BLOCK_CHANNELS};
 use super::projection::{Connectivity, Delays, Layout, Projection, Weights};
 use super::recorder::{SpikeRecord, SpikeRecorder, StateRecord, StateRecorder};
 use super::sorted::{Delivery, SortedQueue, SortedRows, SORTED_MIN_RING_BYTES};
+use super::team::Team;
 use super::window::{self, WindowPlan, WindowSpikes, WINDOW_MAX_EXTRA_BYTES};
 use crate::error::{require_positive, require_probability, Error, Result};
 use crate::rng::Rng;
@@ -156,7 +157,7 @@ impl NetworkStats {
 pub const MIN_DT_MS: f64 = 1e-6;
 /// Largest time step (ms).
 pub const MAX_DT_MS: f64 = 1e3;
-/// Largest rayon pool a network may ask for.
+/// Largest thread team a network may ask for.
 pub const MAX_THREADS: usize = 1024;
 /// Largest population (neurons), checked before anything is allocated.
 pub const MAX_POPULATION: usize = 1 << 27;
@@ -165,9 +166,10 @@ pub const MAX_RUN_STEPS: u64 = 1 << 40;
 /// Longest delay (steps) a network may hold, and the default cap of
 /// [`NetworkBuilder::max_delay_steps`] (delays are stored as `u16`).
 pub const MAX_DELAY_STEPS: u64 = u16::MAX as u64;
-/// Default of [`NetworkBuilder::parallel_min_neurons`]: below it a rayon
-/// hand-off per step costs more than updating the population on one
-/// thread (BENCHMARKS.md, CUBA).
+/// Default of [`NetworkBuilder::parallel_min_neurons`]: below it handing
+/// half a population's update to the second thread each step costs more
+/// than it saves (BENCHMARKS.md, "Thread team": 4,000 LIF neurons gain
+/// nothing, 8,000 gain 1.2-1.4x).
 pub const DEFAULT_PARALLEL_MIN_NEURONS: usize = 8192;
 
 /// Below this many synapse visits in one emission a dense projection's
@@ -251,8 +253,8 @@ impl NetworkBuilder {
         self
     }
 
-    /// Size of the rayon pool (>= 1; default 1). Results do not depend on
-    /// it. A network copied into a forked child builds its own pool at its
+    /// Threads of the network's team (>= 1; default 1). Results do not
+    /// depend on it. A network copied into a forked child starts its own team at its
     /// first run (the parent's threads are not in the child).
     pub fn threads(&mut self, threads: usize) -> Result<&mut Self> {
         if threads == 0 || threads > MAX_THREADS {
@@ -527,7 +529,7 @@ impl NetworkBuilder {
         set_column(self.pops[pop.0].as_mut(), var, values)
     }
 
-    /// Allocates the delay rings, the thread pool and, in the event mode,
+    /// Allocates the delay rings, the thread team and, in the event mode,
     /// the scheduler (every neuron's first spike is predicted here).
     ///
     /// # Errors
@@ -573,13 +575,8 @@ impl NetworkBuilder {
         } else {
             self.delivery
         };
-        let pool = if self.threads > 1 && mode == Mode::Clock {
-            Some(
-                rayon::ThreadPoolBuilder::new()
-                    .num_threads(self.threads)
-                    .build()
-                    .map_err(|e| Error::param("threads", e))?,
-            )
+        let team = if self.threads > 1 && mode == Mode::Clock {
+            Some(Team::new(self.threads)?)
         } else {
             None
         };
@@ -682,8 +679,8 @@ impl NetworkBuilder {
             threads: self.threads,
             parallel_min_neurons: self.parallel_min_neurons,
             direct_delivery: self.direct_delivery,
-            pool,
-            pool_pid: std::process::id(),
+            team,
+            team_pid: std::process::id(),
             mode,
             clock,
             event,
@@ -811,9 +808,9 @@ pub struct Network {
     threads: usize,
     parallel_min_neurons: usize,
     direct_delivery: bool,
-    pool: Option<rayon::ThreadPool>,
-    /// The process that built `pool` (see [`Network::own_pool`]).
-    pool_pid: u32,
+    team: Option<Team>,
+    /// The process that started `team` (see [`Network::own_team`]).
+    team_pid: u32,
     mode: Mode,
     /// Populations of the clock mode (empty in the event mode).
     clock: Vec<Box<dyn PopulationDyn>>,
@@ -886,7 +883,7 @@ impl Network {
         self.window.as_ref().map_or(1, |w| w.sub_steps)
     }
 
-    /// Size of the thread pool (the event mode runs on one thread).
+    /// Threads of the team (the event mode runs on one thread).
     pub fn threads(&self) -> usize {
         self.threads
     }
@@ -1206,7 +1203,7 @@ impl Network {
 
     /// Runs `steps` steps.
     pub fn run(&mut self, steps: u64) {
-        self.own_pool();
+        self.own_team();
         let end = self.step.saturating_add(steps);
         self.stats.steps += end - self.step;
         match self.mode {
@@ -1220,24 +1217,21 @@ impl Network {
         }
     }
 
-    /// Gives a network copied into a forked child a pool of its own: the
-    /// child has none of its parent's pool threads, and a job queued for
-    /// them would wait for ever. The parent's pool is left untouched (not
-    /// dropped: its threads' locks may have been held at the fork), and a
-    /// pool that can not be built leaves the child on one thread (the
-    /// results do not depend on it).
-    fn own_pool(&mut self) {
-        if self.pool.is_none() {
+    /// Gives a network copied into a forked child a team of its own: the
+    /// child has none of its parent's helper threads, and a section handed
+    /// to them would wait for ever. The parent's team is left untouched
+    /// (not dropped: joining threads that do not exist here would hang),
+    /// and a team that can not be started leaves the child on one thread
+    /// (the results do not depend on it).
+    fn own_team(&mut self) {
+        if self.team.is_none() {
             return;
         }
         let pid = std::process::id();
-        if self.pool_pid != pid {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(self.threads)
-                .build()
-                .ok();
-            std::mem::forget(std::mem::replace(&mut self.pool, pool));
-            self.pool_pid = pid;
+        if self.team_pid != pid {
+            let team = Team::new(self.threads).ok();
+            std::mem::forget(std::mem::replace(&mut self.team, team));
+            self.team_pid = pid;
         }
     }
 
@@ -1267,7 +1261,23 @@ impl Network {
                 // add into the state now, as delivery at step n + 1 would.
                 if self.direct_delivery && noise.jitter_ms == 0.0 && proj.all_delays_one() {
                     if let Some(col) = target.additive_column(proj.channel) {
-                        proj.emit_direct(&self.jittered, target.column_mut(col));
+                        let n_post = target.len();
+                        let column = target.column_mut(col);
+                        match self
+                            .team
+                            .as_ref()
+                            .filter(|_| n_post >= self.parallel_min_neurons)
+                        {
+                            // Each thread adds into the piece it updates.
+                            Some(team) => {
+                                let width = n_post.div_ceil(team.threads());
+                                let mut parts: Vec<&mut [f64]> = column.chunks_mut(width).collect();
+                                team.for_each_mut(&mut parts, |t, part| {
+                                    proj.emit_direct_range(&self.jittered, part, t * width);
+                                });
+                            }
+                            None => proj.emit_direct(&self.jittered, column),
+                        }
                         continue;
                     }
                 }
@@ -1280,8 +1290,8 @@ impl Network {
                 let n_post = target.len();
                 let (ring, dirty) = target.acc_ring();
                 proj.mark_slots(&self.jittered, n, dirty);
-                match (&self.pool, &proj.layout) {
-                    (Some(pool), Layout::Dense)
+                match (&self.team, &proj.layout) {
+                    (Some(team), Layout::Dense)
                         if self.jittered.len() * n_post >= PARALLEL_MIN_SYNAPSE_OPS
                             && n_post >= 2 * self.threads =>
                     {
@@ -1292,8 +1302,7 @@ impl Network {
                             ring,
                             (self.slots, channels),
                             n_post,
-                            pool,
-                            self.threads,
+                            team,
                         );
                     }
                     _ => proj.emit_accumulate(&self.jittered, n, ring, self.slots, channels),
@@ -1314,17 +1323,17 @@ impl Network {
         let p = &mut self.clock[k];
         let spikes = &mut self.spikes[k];
         spikes.clear();
-        let chunks = match &self.pool {
-            Some(_) if p.len() >= self.parallel_min_neurons => 2 * self.threads,
-            _ => 1,
-        };
+        let team = self
+            .team
+            .as_ref()
+            .filter(|_| p.len() >= self.parallel_min_neurons);
         let mut slot = (n % self.slots as u64) as usize;
         if let Some(queue) = &mut self.sorted_queues[k] {
             let (row, dirty) = p.acc_ring();
             dirty[0] |= queue.deliver(n, row);
             slot = 0;
         }
-        p.step(&ctx, slot, self.pool.as_ref(), chunks, spikes);
+        p.step(&ctx, slot, team, spikes);
         self.stats.populations[k].updates += p.len() as u64;
     }
 
@@ -1480,19 +1489,17 @@ impl Network {
             let items = window::emitted_in(items, sub);
             window::emit_block(items, synapses, buffers, b, cells, geometry);
         };
-        let pool = match &self.pool {
-            Some(pool) if n >= 2 * block && visits + n * w >= PARALLEL_MIN_SYNAPSE_OPS => {
-                Some((pool, self.threads))
-            }
-            _ => None,
-        };
+        let team = self
+            .team
+            .as_ref()
+            .filter(|_| n >= 2 * block && visits + n * w >= PARALLEL_MIN_SYNAPSE_OPS);
         let mut per_step = std::mem::take(&mut self.window_out);
         per_step.iter_mut().for_each(Vec::clear);
         per_step.resize_with(w, Vec::new);
         target.run_window_blocks(
             (steps.clone(), sub_steps),
             (self.dt_ms, &accumulate),
-            pool,
+            team,
             &emit,
             &mut per_step[..w],
         );
@@ -1688,10 +1695,9 @@ fn emitted_events(proj: &Projection, spikes: &[(u32, f64, i32)]) -> u64 {
         .sum()
 }
 
-/// Splits the targets of a dense projection over the pool: thread `t` owns
+/// Splits the targets of a dense projection over the team: thread `t` owns
 /// targets `[t w, (t + 1) w)` in every ring row, so no two threads touch
 /// the same value and each value receives its additions in spike order.
-#[allow(clippy::too_many_arguments)]
 fn emit_dense_parallel(
     proj: &Projection,
     spikes: &[(u32, f64, i32)],
@@ -1699,11 +1705,9 @@ fn emit_dense_parallel(
     ring: &mut [f64],
     (slots, channels): (usize, usize),
     n_post: usize,
-    pool: &rayon::ThreadPool,
-    threads: usize,
+    team: &Team,
 ) {
-    use rayon::prelude::*;
-    let parts = threads;
+    let parts = team.threads();
     let width = n_post.div_ceil(parts);
     let mut per_part: Vec<Vec<&mut [f64]>> = (0..parts)
         .map(|_| Vec::with_capacity(slots * channels))
@@ -1713,11 +1717,9 @@ fn emit_dense_parallel(
             per_part[t].push(piece);
         }
     }
-    pool.install(|| {
-        per_part.par_iter_mut().enumerate().for_each(|(t, rows)| {
-            if !rows.is_empty() {
-                proj.emit_dense_range(spikes, step, rows, t * width, slots, channels);
-            }
-        });
+    team.for_each_mut(&mut per_part, |t, rows| {
+        if !rows.is_empty() {
+            proj.emit_dense_range(spikes, step, rows, t * width, slots, channels);
+        }
     });
 }

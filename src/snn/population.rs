@@ -1,10 +1,10 @@
 //! Populations: neurons of one model, state as structure-of-arrays.
 
-use rayon::prelude::*;
 use spikemap_neurons::{NeuronModel, StepCtx};
 
 use super::event::{EventPopDyn, EventPopulation};
 use super::projection::Event;
+use super::team::Team;
 use crate::rng::Rng;
 
 /// What the engine knows of a population in either integration mode.
@@ -50,7 +50,7 @@ pub(crate) trait PopulationDyn: PopMeta + Send + Sync {
     fn alloc_block_ring(&mut self, slots: usize, block: usize, fed: &[bool]);
     /// Windowed runs: steps 1-3 (delivery, update, threshold, reset) of
     /// every step of `steps`, one block of neurons after another (the
-    /// blocks split over the pool), each block `sub_steps` steps at a time:
+    /// blocks split over the thread team), each block `sub_steps` steps at a time:
     /// `emit((lo, hi), cells, sub, first)` adds the inputs emitted in steps
     /// `sub` (the window's first sub-window when `first`) into the cells of
     /// neurons `lo..hi`, which then step through `sub`;
@@ -64,18 +64,18 @@ pub(crate) trait PopulationDyn: PopMeta + Send + Sync {
         &mut self,
         steps: (std::ops::Range<u64>, u64),
         time: (f64, &[bool]),
-        pool: Option<(&rayon::ThreadPool, usize)>,
+        team: Option<&Team>,
         emit: &BlockEmit<'_>,
         per_step: &mut [Vec<(u32, f64)>],
     );
     /// Delivers slot `slot`, then updates every neuron (threshold and reset
-    /// included) for step `ctx.step`; pushes spikes in index order.
+    /// included) for step `ctx.step`, split in one contiguous chunk per
+    /// thread of `team` when given; pushes spikes in index order.
     fn step(
         &mut self,
         ctx: &StepCtx,
         slot: usize,
-        pool: Option<&rayon::ThreadPool>,
-        chunks: usize,
+        team: Option<&Team>,
         spikes: &mut Vec<(u32, f64)>,
     );
     fn column(&self, var: usize) -> &[f64];
@@ -254,7 +254,7 @@ impl<M: NeuronModel> PopulationDyn for Population<M> {
         &mut self,
         (steps, sub_steps): (std::ops::Range<u64>, u64),
         (dt_ms, accumulate): (f64, &[bool]),
-        pool: Option<(&rayon::ThreadPool, usize)>,
+        team: Option<&Team>,
         emit: &BlockEmit<'_>,
         per_step: &mut [Vec<(u32, f64)>],
     ) {
@@ -268,7 +268,7 @@ impl<M: NeuronModel> PopulationDyn for Population<M> {
         }
         let region = slots * lanes * block;
         let nblocks = n.div_ceil(block);
-        let threads = pool.map_or(1, |p| p.1);
+        let threads = team.map_or(1, Team::threads);
         // Whole blocks per thread.
         let width = nblocks.div_ceil(threads.min(nblocks)) * block;
         let parts = n.div_ceil(width);
@@ -366,17 +366,14 @@ impl<M: NeuronModel> PopulationDyn for Population<M> {
                 }
             }
         };
-        match pool {
-            Some((pool, _)) if parts > 1 => {
-                let mut outs: Vec<Vec<Vec<(u32, f64)>>> = (0..parts)
-                    .map(|_| vec![Vec::new(); per_step.len()])
+        match team {
+            Some(team) if parts > 1 => {
+                let mut outs: Vec<_> = work
+                    .iter_mut()
+                    .map(|part| (part, vec![Vec::<(u32, f64)>::new(); per_step.len()]))
                     .collect();
-                pool.install(|| {
-                    work.par_iter_mut()
-                        .zip(outs.par_iter_mut())
-                        .enumerate()
-                        .for_each(|(t, (part, out))| run(t, part, out))
-                });
+                team.for_each_mut(&mut outs, |t, (part, out)| run(t, part, out));
+                let outs = outs.into_iter().map(|(_, out)| out);
                 // Blocks in index order: step by step, part after part.
                 for out in outs {
                     for (dst, src) in per_step.iter_mut().zip(out) {
@@ -396,8 +393,7 @@ impl<M: NeuronModel> PopulationDyn for Population<M> {
         &mut self,
         ctx: &StepCtx,
         slot: usize,
-        pool: Option<&rayon::ThreadPool>,
-        chunks: usize,
+        team: Option<&Team>,
         spikes: &mut Vec<(u32, f64)>,
     ) {
         let n = self.n;
@@ -444,9 +440,9 @@ impl<M: NeuronModel> PopulationDyn for Population<M> {
         } else {
             Vec::new()
         };
-        match pool {
-            Some(pool) if chunks > 1 => {
-                let size = n.div_ceil(chunks);
+        match team {
+            Some(team) if team.threads() > 1 => {
+                let size = n.div_ceil(team.threads());
                 let nchunks = n.div_ceil(size);
                 let mut work: Vec<ChunkWork<'_>> =
                     (0..nchunks).map(|_| (Vec::new(), Vec::new())).collect();
@@ -463,21 +459,17 @@ impl<M: NeuronModel> PopulationDyn for Population<M> {
                 chunk_spikes.resize_with(nchunks, Vec::new);
                 let model = &*model;
                 let uniforms = &uniforms[..];
-                pool.install(|| {
-                    work.par_iter_mut()
-                        .zip(chunk_spikes.par_iter_mut())
-                        .enumerate()
-                        .for_each(|(ci, ((chunk_cols, chunk_inputs), out))| {
-                            out.clear();
-                            let first = ci * size;
-                            let len = size.min(n - first);
-                            let us = if M::USES_RANDOM {
-                                &uniforms[first..first + len]
-                            } else {
-                                &[][..]
-                            };
-                            model.step_columns(chunk_cols, chunk_inputs, us, first, len, ctx, out);
-                        });
+                let mut parts: Vec<_> = work.iter_mut().zip(chunk_spikes.iter_mut()).collect();
+                team.for_each_mut(&mut parts, |ci, ((chunk_cols, chunk_inputs), out)| {
+                    out.clear();
+                    let first = ci * size;
+                    let len = size.min(n - first);
+                    let us = if M::USES_RANDOM {
+                        &uniforms[first..first + len]
+                    } else {
+                        &[][..]
+                    };
+                    model.step_columns(chunk_cols, chunk_inputs, us, first, len, ctx, out);
                 });
                 for out in chunk_spikes.iter() {
                     spikes.extend_from_slice(out);

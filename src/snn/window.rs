@@ -19,7 +19,7 @@
 //! its projections' synapses are tiled by the same blocks
 //! (`DenseTiles`), so a block's cells and synapses, a few hundred KiB,
 //! stay in cache while it takes sub-window after sub-window and steps
-//! through it; the blocks split over the pool. Why: a dense projection
+//! through it; the blocks split over the thread team. Why: a dense projection
 //! with spread delays writes each spike's row into random ring slots; step
 //! by step that is a random access into the whole ring (tens of MiB) per
 //! synaptic event, blocked it is an access into the cached block.

@@ -350,8 +350,8 @@ print("exit", codes[0])
 
 
 @pytest.mark.skipif(not hasattr(os, "fork"), reason="needs fork")
-def test_a_forked_child_runs_a_network_with_a_thread_pool() -> None:
-    # 20,000 neurons take the two-thread pool's parallel step; the child
+def test_a_forked_child_runs_a_network_with_a_thread_team() -> None:
+    # 20,000 neurons take the two-thread team's parallel step; the child
     # runs on, bit for bit as the parent does.
     out = run_isolated(
         WAIT_FOR_CHILD
