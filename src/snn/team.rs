@@ -30,16 +30,29 @@ const YIELD_ROUNDS: u32 = 64;
 
 type Job = &'static (dyn Fn(usize) + Sync);
 
+/// A value on cache lines of its own (two 64-byte lines: the adjacent-line
+/// prefetcher pairs them), so that the caller's writes and the helpers'
+/// writes do not invalidate each other's lines.
+#[repr(align(128))]
+struct Line<T>(T);
+
+impl<T> std::ops::Deref for Line<T> {
+    type Target = T;
+    fn deref(&self) -> &T {
+        &self.0
+    }
+}
+
 struct Shared {
     /// Sections started; a helper runs its part once per increment.
-    epoch: AtomicU64,
+    epoch: Line<AtomicU64>,
     /// The current section's work; written by the caller before it bumps
     /// `epoch`, read by helpers after they see the bump.
     job: UnsafeCell<Option<Job>>,
     /// Parts of the current section (helpers with a higher index idle).
     parts: AtomicUsize,
     /// Helpers not yet done with the current section.
-    pending: AtomicUsize,
+    pending: Line<AtomicUsize>,
     stop: AtomicBool,
     /// Per helper: it is parked or about to park (the caller unparks it).
     sleeping: Vec<AtomicBool>,
@@ -64,10 +77,10 @@ impl Team {
     pub(crate) fn new(threads: usize) -> Result<Self> {
         let n = threads.saturating_sub(1);
         let shared = Arc::new(Shared {
-            epoch: AtomicU64::new(0),
+            epoch: Line(AtomicU64::new(0)),
             job: UnsafeCell::new(None),
             parts: AtomicUsize::new(0),
-            pending: AtomicUsize::new(0),
+            pending: Line(AtomicUsize::new(0)),
             stop: AtomicBool::new(false),
             sleeping: (0..n).map(|_| AtomicBool::new(false)).collect(),
             panicked: AtomicBool::new(false),
