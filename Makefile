@@ -31,6 +31,7 @@ bench: $(EXT_STAMP)
 	cargo bench --bench bhm
 	$(PY) benches/compare.py
 	OPENBLAS_NUM_THREADS=1 $(PY) benches/cuba.py
+	cargo run --release --example snn_threads
 	cargo bench --bench mars_env
 	$(PY) benches/mars_env.py
 	cargo bench --bench racecar

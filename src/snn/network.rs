@@ -1261,23 +1261,7 @@ impl Network {
                 // add into the state now, as delivery at step n + 1 would.
                 if self.direct_delivery && noise.jitter_ms == 0.0 && proj.all_delays_one() {
                     if let Some(col) = target.additive_column(proj.channel) {
-                        let n_post = target.len();
-                        let column = target.column_mut(col);
-                        match self
-                            .team
-                            .as_ref()
-                            .filter(|_| n_post >= self.parallel_min_neurons)
-                        {
-                            // Each thread adds into the piece it updates.
-                            Some(team) => {
-                                let width = n_post.div_ceil(team.threads());
-                                let mut parts: Vec<&mut [f64]> = column.chunks_mut(width).collect();
-                                team.for_each_mut(&mut parts, |t, part| {
-                                    proj.emit_direct_range(&self.jittered, part, t * width);
-                                });
-                            }
-                            None => proj.emit_direct(&self.jittered, column),
-                        }
+                        proj.emit_direct(&self.jittered, target.column_mut(col));
                         continue;
                     }
                 }

@@ -709,25 +709,6 @@ impl Projection {
         }
     }
 
-    /// [`emit_direct`](Self::emit_direct) restricted to the targets
-    /// `first..first + part.len()` (`part` is that piece of the column):
-    /// every target gets the same additions in the same order, so pieces
-    /// added on different threads give the serial column bit for bit.
-    pub(crate) fn emit_direct_range(
-        &self,
-        spikes: &[(u32, f64, i32)],
-        part: &mut [f64],
-        first: usize,
-    ) {
-        for &(i, payload, _) in spikes {
-            self.for_row(i as usize, |j, k| {
-                if let Some(v) = j.checked_sub(first).and_then(|off| part.get_mut(off)) {
-                    *v += self.weights.get(k) * payload;
-                }
-            });
-        }
-    }
-
     /// The synapses of source `i` as a contiguous target range and its
     /// weights, for dense and block layouts with per-synapse weights.
     #[inline]
