@@ -427,15 +427,25 @@ def test_a_killed_sweep_goes_on_from_the_checkpoint_and_then_drops_it(tmp_path) 
     # on a loaded machine (with 6 rollouts it sometimes did not).
     data["experiment"][0]["steps"] = 1024
     proto = write_protocol(tmp_path / "p.toml", data)
-    out, whole = tmp_path / "runs", tmp_path / "whole"
-    proc = subprocess.Popen([sys.executable, "-m", "spikemap", "sweep", str(proto), "--out",
-                             str(out), "--jobs", "1", "--no-progress", "--checkpoint-every", "0"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     run = load_protocol(proto).runs()[0].path
-    wait_for(out / ".checkpoints" / run / CHECKPOINT_FILE, proc)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    assert not (out / run / "result.json").exists()
+    whole = tmp_path / "whole"
+    # A kill that lands after training ended (the test's process woke late
+    # on a loaded machine) leaves a kept trained run instead of a training
+    # checkpoint; such an attempt tests nothing here, so it is repeated.
+    for attempt in range(3):
+        out = tmp_path / f"runs{attempt}"
+        proc = subprocess.Popen([sys.executable, "-m", "spikemap", "sweep", str(proto), "--out",
+                                 str(out), "--jobs", "1", "--no-progress", "--checkpoint-every",
+                                 "0"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        wait_for(out / ".checkpoints" / run / CHECKPOINT_FILE, proc)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        assert not (out / run / "result.json").exists()
+        progress = checkpoint_progress(out / ".checkpoints" / run)
+        if progress is not None and progress["timesteps"] < progress["total_timesteps"]:
+            break
+    else:
+        pytest.fail("three kills in a row landed after training had ended")
     log: list[str] = []
     counts = sweep(load_protocol(proto), out, LocalExecutor(jobs=1), progress=False,
                    log=log.append, checkpoint_every_s=0.0)
