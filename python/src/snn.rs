@@ -27,7 +27,7 @@ enum Inner {
 /// A spiking network: populations, projections and recorders, then `run`.
 ///
 /// Add every population, projection and recorder first; the first `run`
-/// builds the network (delay rings, thread pool), after which only state can
+/// builds the network (delay rings, thread team), after which only state can
 /// be read and set. Times are steps of `dt_ms`; see `spikemap.snn` for the
 /// order of operations within a step.
 ///
@@ -197,8 +197,9 @@ impl PyNetwork {
     /// Creates an empty network stepped at `dt_ms`.
     ///
     /// `seed` seeds every random stream (Poisson sources, noise); `threads`
-    /// is the size of the rayon pool (results do not depend on it; a
-    /// network copied into a forked child builds its own at its first run);
+    /// is the size of the network's thread team (results do not depend on
+    /// it; a network copied into a forked child starts its own at its first
+    /// run);
     /// `max_delay_steps` caps the delay ring (`None`: the most,
     /// `MAX_DELAY_STEPS`); populations smaller than `parallel_min_neurons`
     /// (`None`: `DEFAULT_PARALLEL_MIN_NEURONS`) are updated on one thread.
