@@ -22,9 +22,10 @@ use std::thread::JoinHandle;
 use crate::error::{Error, Result};
 
 /// Spin-loop rounds a helper waits for the next section before it starts
-/// yielding (a few tens of microseconds: longer than any gap between two
-/// sections of one run).
-const SPIN_ROUNDS: u32 = 1 << 14;
+/// yielding: ~65 us on the Zen 5 host of BENCHMARKS.md (a `spin_loop`
+/// hint there takes ~32 ns), longer than the gaps between the sections
+/// of a step-by-step run.
+const SPIN_ROUNDS: u32 = 1 << 11;
 /// Yields after the spinning before a helper parks.
 const YIELD_ROUNDS: u32 = 64;
 
