@@ -47,6 +47,9 @@ impl<T> std::ops::Deref for Line<T> {
 struct Shared {
     /// Sections started; a helper runs its part once per increment.
     epoch: Line<AtomicU64>,
+    /// A section is under way (a second caller, from another thread or
+    /// from inside a part, is refused: it would overwrite `job`).
+    busy: AtomicBool,
     /// The current section's work; written by the caller before it bumps
     /// `epoch`, read by helpers after they see the bump.
     job: UnsafeCell<Option<Job>>,
@@ -61,9 +64,10 @@ struct Shared {
     panicked: AtomicBool,
 }
 
-// SAFETY: `job` is written only by the caller between sections (no helper
-// reads it then: `pending` is 0 and `epoch` unchanged) and read by helpers
-// only during a section, after the `epoch` release/acquire pair.
+// SAFETY: `job` is written only by the one caller that holds `busy`,
+// between sections (no helper reads it then: `pending` is 0 and `epoch`
+// unchanged), and read by helpers only during a section, after the
+// `epoch` release/acquire pair.
 unsafe impl Sync for Shared {}
 
 /// `threads - 1` helper threads and the caller: [`Team::run`] splits a
@@ -79,6 +83,7 @@ impl Team {
         let n = threads.saturating_sub(1);
         let shared = Arc::new(Shared {
             epoch: Line(AtomicU64::new(0)),
+            busy: AtomicBool::new(false),
             job: UnsafeCell::new(None),
             parts: AtomicUsize::new(0),
             pending: Line(AtomicUsize::new(0)),
@@ -118,6 +123,10 @@ impl Team {
             return;
         }
         let s = &*self.shared;
+        assert!(
+            !s.busy.swap(true, Ordering::Acquire),
+            "a team runs one section at a time"
+        );
         let job: &(dyn Fn(usize) + Sync) = &f;
         // SAFETY: the reference outlives every use: helpers call it only
         // before they decrement `pending`, and `Wait` (also on unwind)
@@ -148,6 +157,7 @@ impl Team {
                 }
                 // SAFETY: every helper is done with this section.
                 unsafe { *self.0.job.get() = None };
+                self.0.busy.store(false, Ordering::Release);
             }
         }
         let wait = Wait(s);
@@ -238,6 +248,15 @@ fn helper(s: &Shared, h: usize) {
 mod tests {
     use super::*;
 
+    /// Runs a section of `parts` parts that each count themselves.
+    fn parts_run(team: &Team, parts: usize) -> usize {
+        let hits = AtomicUsize::new(0);
+        team.run(parts, |_| {
+            hits.fetch_add(1, Ordering::Relaxed);
+        });
+        hits.into_inner()
+    }
+
     #[test]
     fn every_part_runs_once_on_its_own_thread() {
         let team = Team::new(3).unwrap();
@@ -257,15 +276,11 @@ mod tests {
     #[test]
     fn helpers_wake_from_their_nap() {
         let team = Team::new(2).unwrap();
-        let hits = AtomicUsize::new(0);
         for _ in 0..3 {
             // Long enough for the helper to spin out, yield and park.
             std::thread::sleep(std::time::Duration::from_millis(50));
-            team.run(2, |_| {
-                hits.fetch_add(1, Ordering::Relaxed);
-            });
+            assert_eq!(parts_run(&team, 2), 2);
         }
-        assert_eq!(hits.load(Ordering::Relaxed), 6);
     }
 
     #[test]
@@ -284,11 +299,28 @@ mod tests {
         assert!(r.is_err());
         assert_eq!(done.load(Ordering::Relaxed), 1);
         // The team still works afterwards.
-        let hits = AtomicUsize::new(0);
-        team.run(2, |_| {
-            hits.fetch_add(1, Ordering::Relaxed);
+        assert_eq!(parts_run(&team, 2), 2);
+    }
+
+    #[test]
+    fn a_second_section_while_one_runs_is_refused() {
+        let team = Team::new(2).unwrap();
+        let refused = AtomicUsize::new(0);
+        let inner = &team;
+        std::thread::scope(|scope| {
+            // The team is Sync, so another thread may hold it: its section
+            // while the first runs must panic, not race on the job.
+            team.run(2, |i| {
+                if i == 0 {
+                    let h = scope.spawn(|| catch_unwind(AssertUnwindSafe(|| inner.run(2, |_| {}))));
+                    if h.join().unwrap().is_err() {
+                        refused.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+            });
         });
-        assert_eq!(hits.load(Ordering::Relaxed), 2);
+        assert_eq!(refused.load(Ordering::Relaxed), 1);
+        assert_eq!(parts_run(&team, 2), 2);
     }
 
     #[test]
