@@ -167,9 +167,10 @@ pub const MAX_RUN_STEPS: u64 = 1 << 40;
 /// [`NetworkBuilder::max_delay_steps`] (delays are stored as `u16`).
 pub const MAX_DELAY_STEPS: u64 = u16::MAX as u64;
 /// Default of [`NetworkBuilder::parallel_min_neurons`]: below it handing
-/// half a population's update to the second thread each step costs more
-/// than it saves (BENCHMARKS.md, "Thread team": 4,000 LIF neurons gain
-/// nothing, 8,000 gain 1.2-1.4x).
+/// half a population's update to the second thread each step costs about
+/// what it saves (BENCHMARKS.md, "Thread team": 4,000 LIF neurons forced
+/// onto two threads 0.78-0.96x of one in fast minutes, 16,000 up to
+/// 1.3-1.5x).
 pub const DEFAULT_PARALLEL_MIN_NEURONS: usize = 8192;
 
 /// Below this many synapse visits in one emission a dense projection's
@@ -254,8 +255,8 @@ impl NetworkBuilder {
     }
 
     /// Threads of the network's team (>= 1; default 1). Results do not
-    /// depend on it. A network copied into a forked child starts its own team at its
-    /// first run (the parent's threads are not in the child).
+    /// depend on it. A network copied into a forked child starts its own
+    /// team at its first run (the parent's threads are not in the child).
     pub fn threads(&mut self, threads: usize) -> Result<&mut Self> {
         if threads == 0 || threads > MAX_THREADS {
             return Err(Error::param(
