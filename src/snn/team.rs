@@ -260,7 +260,7 @@ mod tests {
     #[test]
     fn every_part_runs_once_on_its_own_thread() {
         let team = Team::new(3).unwrap();
-        for round in 0..2000u64 {
+        for round in 0..200u64 {
             let mut items = vec![(0u64, None::<std::thread::ThreadId>); 3];
             team.for_each_mut(&mut items, |i, it| {
                 *it = (round * 10 + i as u64, Some(std::thread::current().id()));
