@@ -382,7 +382,7 @@ def test_bad_checkpoint_intervals_are_refused_before_anything_is_written(tmp_pat
 def wait_for(path: Path, proc: subprocess.Popen, timeout_s: float = 300) -> None:
     deadline = time.monotonic() + timeout_s
     while not path.exists() and time.monotonic() < deadline and proc.poll() is None:
-        time.sleep(0.05)
+        time.sleep(0.01)
     assert path.exists(), "no checkpoint appeared"
 
 
@@ -430,8 +430,9 @@ def test_a_killed_sweep_goes_on_from_the_checkpoint_and_then_drops_it(tmp_path) 
     run = load_protocol(proto).runs()[0].path
     whole = tmp_path / "whole"
     # A kill that lands after training ended (the test's process woke late
-    # on a loaded machine) leaves a kept trained run instead of a training
-    # checkpoint; such an attempt tests nothing here, so it is repeated.
+    # on a loaded machine) leaves a kept trained run beside or instead of a
+    # training checkpoint, and the sweep rightly goes on from the trained
+    # run; such an attempt tests nothing here, so it is repeated.
     for attempt in range(3):
         out = tmp_path / f"runs{attempt}"
         proc = subprocess.Popen([sys.executable, "-m", "spikemap", "sweep", str(proto), "--out",
@@ -441,8 +442,10 @@ def test_a_killed_sweep_goes_on_from_the_checkpoint_and_then_drops_it(tmp_path) 
         proc.send_signal(signal.SIGKILL)
         proc.wait()
         assert not (out / run / "result.json").exists()
-        progress = checkpoint_progress(out / ".checkpoints" / run)
-        if progress is not None and progress["timesteps"] < progress["total_timesteps"]:
+        kept = out / ".checkpoints" / run
+        progress = checkpoint_progress(kept)
+        if ((kept / CHECKPOINT_FILE).exists() and not (kept / TRAINED_DIR).exists()
+                and progress is not None and progress["timesteps"] < progress["total_timesteps"]):
             break
     else:
         pytest.fail("three kills in a row landed after training had ended")
