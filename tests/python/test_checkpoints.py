@@ -415,7 +415,7 @@ def test_cli_train_killed_goes_on_from_its_checkpoint(tmp_path) -> None:
 
 @pytest.mark.slow
 def test_a_killed_sweep_goes_on_from_the_checkpoint_and_then_drops_it(tmp_path) -> None:
-    from test_experiments import tiny, write_protocol
+    from test_experiments import alive, descendants, tiny, write_protocol
 
     from spikemap.experiments.executors import LocalExecutor
     from spikemap.experiments.protocol import load_protocol
@@ -429,18 +429,26 @@ def test_a_killed_sweep_goes_on_from_the_checkpoint_and_then_drops_it(tmp_path) 
     proto = write_protocol(tmp_path / "p.toml", data)
     run = load_protocol(proto).runs()[0].path
     whole = tmp_path / "whole"
-    # A kill that lands after training ended (the test's process woke late
-    # on a loaded machine) leaves a kept trained run beside or instead of a
-    # training checkpoint, and the sweep rightly goes on from the trained
-    # run; such an attempt tests nothing here, so it is repeated.
+    # A kill that lands after training ended (the test woke late on a
+    # loaded machine, or the worker finished before its watchdog ended it)
+    # leaves a kept trained run beside or instead of a training checkpoint,
+    # and the sweep rightly goes on from the trained run; such an attempt
+    # tests nothing here, so it is repeated.
     for attempt in range(3):
         out = tmp_path / f"runs{attempt}"
         proc = subprocess.Popen([sys.executable, "-m", "spikemap", "sweep", str(proto), "--out",
                                  str(out), "--jobs", "1", "--no-progress", "--checkpoint-every",
                                  "0"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         wait_for(out / ".checkpoints" / run / CHECKPOINT_FILE, proc)
+        helpers = descendants(proc.pid)  # the fork server and the training worker
         proc.send_signal(signal.SIGKILL)
         proc.wait()
+        # The worker trains on until its watchdog sees the sweep gone: what
+        # it leaves is only known once it has ended.
+        deadline = time.monotonic() + 10
+        while alive(helpers) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert not alive(helpers)
         assert not (out / run / "result.json").exists()
         kept = out / ".checkpoints" / run
         progress = checkpoint_progress(kept)

@@ -39,11 +39,13 @@ def _init_worker(sweep_pid: int) -> None:
     for k, v in RUN_THREAD_ENV.items():
         os.environ.setdefault(k, v)
     # A worker's parent is the fork server, which outlives a killed sweep:
-    # a watchdog thread ends the worker once the sweep process is gone.
+    # a watchdog thread ends the worker once the sweep process is gone,
+    # within a tenth of a second, so that an orphan's checkpoint writes do
+    # not run into a sweep restarted at once on the same folder.
     threading.Thread(target=_watch, args=(sweep_pid,), daemon=True).start()
 
 
-def _watch(sweep_pid: int, period_s: float = 1.0) -> None:
+def _watch(sweep_pid: int, period_s: float = 0.1) -> None:
     while True:
         try:
             os.kill(sweep_pid, 0)
