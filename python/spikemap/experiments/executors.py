@@ -8,9 +8,10 @@ completion order; the sweep writes it into the store on the calling machine.
   process per run (``max_tasks_per_child=1``: no state carries over; forked
   from a server that has the libraries imported), as
   many at once as there are cores unless ``jobs`` says otherwise. A worker
-  ends itself within a second of the sweep process's death (a watchdog
-  thread), so a killed sweep leaves no orphans computing behind it; only the
-  sweep process writes the sweep folder in any case.
+  ends itself within a tenth of a second of the sweep process's death (a
+  watchdog thread), so a killed sweep leaves no orphans computing behind
+  it, nor writing into its run's checkpoint folder (the one part of the
+  sweep folder a worker writes) while a restarted sweep reads it.
 * :class:`RayExecutor`: each run a Ray task of one CPU, retried by Ray when
   its worker or node dies (``max_retries``); ``address="auto"`` joins the
   running cluster, an address such as ``"ray://head:10001"`` a remote one,
