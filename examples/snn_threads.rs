@@ -11,6 +11,7 @@
 //! is updated on one thread) except in the rows marked "forced", which
 //! split every population to show what the split costs there.
 
+use spikemap::rng::Rng;
 use spikemap::snn::{
     Connectivity, CubaLif, Delays, LifParams, Network, NetworkBuilder, PopId, Weights,
     DEFAULT_PARALLEL_MIN_NEURONS,
@@ -19,18 +20,16 @@ use spikemap::snn::{
 const ROUNDS: usize = 5;
 const FAN_OUT: usize = 80;
 
-/// A fixed fan-out random graph from `first..last` onto `0..n` (an LCG:
-/// the same graph at every thread count, cheap to draw at any size).
+/// A fixed fan-out random graph from `first..last` onto `0..n`, one
+/// seeded stream per source (the same graph at every thread count; cheap to
+/// draw at any size, unlike `Connectivity::bernoulli`'s pass over every pair).
 fn fan_out(first: u32, last: u32, n: u32, seed: u64) -> Connectivity {
-    let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
     let (mut pre, mut post) = (Vec::new(), Vec::new());
     for i in first..last {
+        let mut rng = Rng::stream(seed, i as u64);
         for _ in 0..FAN_OUT {
-            s = s
-                .wrapping_mul(6_364_136_223_846_793_005)
-                .wrapping_add(1_442_695_040_888_963_407);
             pre.push(i);
-            post.push(((s >> 33) % n as u64) as u32);
+            post.push(rng.below(n as u64) as u32);
         }
     }
     Connectivity::Pairs { pre, post }
