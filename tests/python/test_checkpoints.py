@@ -415,7 +415,7 @@ def test_cli_train_killed_goes_on_from_its_checkpoint(tmp_path) -> None:
 
 @pytest.mark.slow
 def test_a_killed_sweep_goes_on_from_the_checkpoint_and_then_drops_it(tmp_path) -> None:
-    from test_experiments import alive, descendants, tiny, write_protocol
+    from test_experiments import descendants, ended, tiny, write_protocol
 
     from spikemap.experiments.executors import LocalExecutor
     from spikemap.experiments.protocol import load_protocol
@@ -445,10 +445,7 @@ def test_a_killed_sweep_goes_on_from_the_checkpoint_and_then_drops_it(tmp_path) 
         proc.wait()
         # The worker trains on until its watchdog sees the sweep gone: what
         # it leaves is only known once it has ended.
-        deadline = time.monotonic() + 10
-        while alive(helpers) and time.monotonic() < deadline:
-            time.sleep(0.02)
-        assert not alive(helpers)
+        assert ended(helpers)
         assert not (out / run / "result.json").exists()
         kept = out / ".checkpoints" / run
         progress = checkpoint_progress(kept)

@@ -192,6 +192,15 @@ def alive(pids: list[int]) -> bool:
     return False
 
 
+def ended(pids: list[int], timeout_s: float = 10.0) -> bool:
+    """Waits up to ``timeout_s`` for every one of ``pids`` to end; whether
+    they did."""
+    deadline = time.monotonic() + timeout_s
+    while alive(pids) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    return not alive(pids)
+
+
 @pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads processes from /proc")
 def test_a_sweep_killed_half_way_resumes_without_losing_or_redoing_runs(tmp_path) -> None:
@@ -208,10 +217,7 @@ def test_a_sweep_killed_half_way_resumes_without_losing_or_redoing_runs(tmp_path
     proc.wait()
     before = finished_attempts(out)
     # They end with the sweep instead of computing on as orphans.
-    deadline = time.monotonic() + 10
-    while alive(helpers) and time.monotonic() < deadline:
-        time.sleep(0.2)
-    assert helpers and not alive(helpers)
+    assert helpers and ended(helpers)
     assert 1 <= len(before) < 3, "the sweep should be killed half-way"
     counts = sweep(load_protocol(proto), out, LocalExecutor(jobs=2), progress=False,
                    log=lambda _: None)
