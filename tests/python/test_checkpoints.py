@@ -341,6 +341,75 @@ def test_scratch_folders_of_dead_processes_are_removed(tmp_path) -> None:
     assert not dead.exists() and alive.exists() and other_host.exists()
 
 
+HOLD_LOCK = """
+import pathlib, sys, time
+from spikemap.experiments.runner import run_lock
+folder = pathlib.Path(sys.argv[1])
+with run_lock(folder):
+    print("held", flush=True)
+    time.sleep(float(sys.argv[2]))
+    (folder / "released").write_text("")
+"""
+
+
+def _holder(folder: Path, hold_s: float) -> subprocess.Popen:
+    """A process that holds ``folder``'s run lock for ``hold_s`` seconds
+    (as a run of a killed sweep does until its watchdog ends it)."""
+    proc = subprocess.Popen([sys.executable, "-c", HOLD_LOCK, str(folder), str(hold_s)],
+                            stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None and proc.stdout.readline().strip() == "held"
+    return proc
+
+
+def test_a_run_waits_for_the_process_holding_its_checkpoint_folder(tmp_path) -> None:
+    from spikemap.experiments.runner import run_lock
+
+    folder = tmp_path / "exp" / "run"
+    holder = _holder(folder, 0.5)
+    with run_lock(folder):
+        # Taken only once the holder let go (it writes the file first).
+        assert (folder / "released").exists()
+    holder.wait()
+    # A holder killed outright lets go too (the kernel drops its lock).
+    holder = _holder(folder, 600)
+    holder.send_signal(signal.SIGKILL)
+    holder.wait()
+    with run_lock(folder):
+        assert holder.returncode == -signal.SIGKILL
+    # No folder, no lock: nothing is made.
+    with run_lock(None):
+        pass
+
+
+def test_a_run_holds_its_checkpoint_folder_while_it_runs(tmp_path, monkeypatch) -> None:
+    import fcntl
+
+    from test_experiments import tiny, write_protocol
+
+    from spikemap.experiments import runner
+    from spikemap.experiments.protocol import load_protocol
+
+    spec = load_protocol(write_protocol(tmp_path / "p.toml", tiny())).runs()[0]
+    lock = tmp_path / "ckpt" / spec.path / runner.RUN_LOCK
+    seen = []
+
+    def fake_run(spec, out, checkpoints, every):
+        with open(lock, "a+b") as f:
+            try:
+                fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+                seen.append("free")
+            except BlockingIOError:
+                seen.append("held")
+        return {"train": None, "evaluations": []}
+
+    monkeypatch.setattr(runner, "_run", fake_run)
+    out = runner.execute(spec.to_dict(), str(tmp_path / "ckpt"), 0.0)
+    assert out["status"] == "finished" and seen == ["held"]
+    # Without a checkpoint root there is no folder to hold.
+    out = runner.execute(spec.to_dict(), None, None)
+    assert out["status"] == "finished" and seen == ["held", "free"]
+
+
 def test_progress_counts_the_steps_ppo_will_train(tmp_path) -> None:
     # 80 steps in rollouts of 32: PPO trains 96, and the progress says so.
     ckpt = tmp_path / "ckpt"

@@ -10,8 +10,9 @@ completion order; the sweep writes it into the store on the calling machine.
   many at once as there are cores unless ``jobs`` says otherwise. A worker
   ends itself within a tenth of a second of the sweep process's death (a
   watchdog thread), so a killed sweep leaves no orphans computing behind
-  it, nor writing into its run's checkpoint folder (the one part of the
-  sweep folder a worker writes) while a restarted sweep reads it.
+  it; a run of a restarted sweep waits for the same run of the killed one
+  to be gone before it reads its checkpoint folder (the one part of the
+  sweep folder a worker writes; see :func:`spikemap.experiments.runner.run_lock`).
 * :class:`RayExecutor`: each run a Ray task of one CPU, retried by Ray when
   its worker or node dies (``max_retries``); ``address="auto"`` joins the
   running cluster, an address such as ``"ray://head:10001"`` a remote one,
@@ -41,8 +42,9 @@ def _init_worker(sweep_pid: int) -> None:
         os.environ.setdefault(k, v)
     # A worker's parent is the fork server, which outlives a killed sweep:
     # a watchdog thread ends the worker once the sweep process is gone,
-    # within a tenth of a second, so that an orphan's checkpoint writes do
-    # not run into a sweep restarted at once on the same folder.
+    # within a tenth of a second, so that no orphan computes on, and the
+    # same run of a sweep restarted at once, which waits for the orphan's
+    # lock on the run's checkpoint folder, does not wait long.
     threading.Thread(target=_watch, args=(sweep_pid,), daemon=True).start()
 
 

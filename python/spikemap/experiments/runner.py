@@ -25,6 +25,14 @@ says how many were done before: ``evaluations_resumed``). A checkpoint of
 another configuration (the code's defaults changed) is discarded, and the
 result says so (``discarded_checkpoint``).
 
+A run holds an exclusive lock on its checkpoint folder (``flock`` on
+``<folder>/.lock``, POSIX) from before it reads the folder until it ends,
+so a run of a sweep restarted at once on the same folder waits for the
+same run of the killed sweep to be gone (its watchdog ends it within a
+tenth of a second) before it reads a checkpoint that run might still be
+writing. The kernel drops the lock when the holder dies, however it dies.
+Where the file system refuses locks, the run goes on without one.
+
 The scratch folder is named ``spikemap-run-<host>-<pid>-*`` in the system's
 temporary folder; a process killed outright can not remove its own, so
 each run first removes those of this host's processes that are gone.
@@ -32,6 +40,7 @@ each run first removes those of this host's processes that are gone.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -42,10 +51,13 @@ import traceback
 import uuid
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, Iterator, Optional
 
 from spikemap.experiments.protocol import RunSpec
 from spikemap.experiments.store import ERROR, RESULT
+
+#: The lock file a run holds in its checkpoint folder.
+RUN_LOCK = ".lock"
 
 #: Prefix of a run's scratch folder (then ``<host>-<pid>-``).
 SCRATCH_PREFIX = "spikemap-run-"
@@ -78,7 +90,8 @@ def execute(spec_dict: dict[str, Any], checkpoint_root: Optional[str] = None,
         try:
             checkpoints = (None if checkpoint_root is None
                            else Path(checkpoint_root) / spec.path)
-            result = _run(spec, scratch, checkpoints, checkpoint_every_s)
+            with run_lock(checkpoints):
+                result = _run(spec, scratch, checkpoints, checkpoint_every_s)
         except Exception as exc:  # recorded, so the sweep goes on
             error = {**meta, "status": "failed", "error": f"{type(exc).__name__}: {exc}",
                      "traceback": traceback.format_exc(),
@@ -95,6 +108,32 @@ def execute(spec_dict: dict[str, Any], checkpoint_root: Optional[str] = None,
                 "summary": _summary(result)}
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def run_lock(folder: Optional[Path]) -> Iterator[None]:
+    """Holds the exclusive lock of the checkpoint folder ``folder`` (made if
+    absent), waiting while another process holds it; nothing when
+    ``folder`` is None, off POSIX or where the file system refuses locks.
+
+    >>> import tempfile, pathlib
+    >>> folder = pathlib.Path(tempfile.mkdtemp()) / "exp" / "run"
+    >>> with run_lock(folder):
+    ...     (folder / RUN_LOCK).exists()
+    True
+    """
+    if folder is None or os.name != "posix":
+        yield
+        return
+    import fcntl
+
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / RUN_LOCK, "a+b") as f:
+        try:
+            fcntl.flock(f.fileno(), fcntl.LOCK_EX)
+        except OSError:  # a file system without locks
+            pass
+        yield
 
 
 def _scratch_prefix() -> str:
