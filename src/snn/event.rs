@@ -28,14 +28,9 @@ use spikemap_neurons::{NeuronModel, StepCtx};
 
 use super::population::PopMeta;
 use super::projection::{Event, Projection};
-use crate::simd::prefetch_read;
 
 /// "No spike scheduled".
 const NONE: u64 = u64::MAX;
-/// How many inputs (or due neurons) ahead a delivery asks for a neuron's
-/// cell: the cells of a large population are touched in scattered order,
-/// and each first touch would otherwise wait for memory.
-const PREFETCH_AHEAD: usize = 8;
 /// Drained input lists kept per population for reuse (bounds the pool's
 /// memory to `SPARE_LISTS x SPARE_MAX_EVENTS x 16` bytes, 2 MiB).
 const SPARE_LISTS: usize = 4;
@@ -327,10 +322,7 @@ impl<M: NeuronModel> EventPopDyn for EventPopulation<M> {
     }
 
     fn push_due(&mut self, due: &[(u32, u32)], step: u64) {
-        for (m, &(_, idx)) in due.iter().enumerate() {
-            if let Some(&(_, ahead)) = due.get(m + PREFETCH_AHEAD) {
-                prefetch_read(self.cells.as_ptr().wrapping_add(ahead as usize));
-            }
+        for &(_, idx) in due {
             let j = idx as usize;
             if self.cells[j].sched == step {
                 self.touch(j, step);
@@ -356,10 +348,7 @@ impl<M: NeuronModel> EventPopDyn for EventPopulation<M> {
         if has_events || !self.summed.is_empty() {
             let events = std::mem::take(&mut self.slots[slot]);
             if M::PER_EVENT {
-                for (m, ev) in events.iter().enumerate() {
-                    if let Some(ahead) = events.get(m + PREFETCH_AHEAD) {
-                        prefetch_read(self.cells.as_ptr().wrapping_add(ahead.target as usize));
-                    }
+                for ev in &events {
                     let j = ev.target as usize;
                     self.touch(j, n);
                     self.model.receive(
@@ -385,10 +374,7 @@ impl<M: NeuronModel> EventPopDyn for EventPopulation<M> {
                         &ctx,
                     );
                 }
-                for (m, ev) in events.iter().enumerate().filter(|(_, e)| !e.direct) {
-                    if let Some(ahead) = events.get(m + PREFETCH_AHEAD) {
-                        prefetch_read(self.cells.as_ptr().wrapping_add(ahead.target as usize));
-                    }
+                for ev in events.iter().filter(|e| !e.direct) {
                     let j = ev.target as usize;
                     self.touch_summed(j, n);
                     self.acc[j * c + ev.channel as usize] += ev.value;
