@@ -361,7 +361,7 @@ def _holder(folder: Path, hold_s: float) -> subprocess.Popen:
     return proc
 
 
-def test_a_run_waits_for_the_process_holding_its_checkpoint_folder(tmp_path) -> None:
+def test_a_run_waits_for_the_process_holding_its_checkpoint_folder(tmp_path, capsys) -> None:
     from spikemap.experiments.runner import run_lock
 
     folder = tmp_path / "exp" / "run"
@@ -370,6 +370,11 @@ def test_a_run_waits_for_the_process_holding_its_checkpoint_folder(tmp_path) -> 
         # Taken only once the holder let go (it writes the file first).
         assert (folder / "released").exists()
     holder.wait()
+    # The wait is said, once; a free folder is taken without a word.
+    assert capsys.readouterr().err.count(f"{folder} is held by another process") == 1
+    with run_lock(folder):
+        pass
+    assert capsys.readouterr().err == ""
     # A holder killed outright lets go too (the kernel drops its lock).
     holder = _holder(folder, 600)
     holder.send_signal(signal.SIGKILL)

@@ -45,6 +45,7 @@ import json
 import os
 import shutil
 import socket
+import sys
 import tempfile
 import time
 import traceback
@@ -130,6 +131,10 @@ def run_lock(folder: Optional[Path]) -> Iterator[None]:
     folder.mkdir(parents=True, exist_ok=True)
     with open(folder / RUN_LOCK, "a+b") as f:
         try:
+            fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            print(f"spikemap: {folder} is held by another process (a run of a killed "
+                  "or concurrent sweep); waiting for it", file=sys.stderr, flush=True)
             fcntl.flock(f.fileno(), fcntl.LOCK_EX)
         except OSError:  # a file system without locks
             pass
