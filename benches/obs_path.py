@@ -16,6 +16,11 @@ The pieces' mapper is reset where the env resets, as the wrapper's is
 (random MarsExplorer moves end an episode every few steps, so most of its
 updates are to fresh maps). A step that ends an episode includes the reset
 (and, wrapped, the mapper's reset and first update of the new episode).
+MarsExplorer runs twice: with random moves, and with a random walk over
+the valid moves (``valid_actions``), whose episodes run on as a trained
+agent's do: the agent leaves the start corner, its rays grow longer and
+its scans touch more tiles, so each step costs the mapper more (the
+trajectories PPO sees).
 
 Each row gives the median wall time and the median CPU time of this process
 (``time.process_time``) per step: on a machine that other jobs load, the CPU
@@ -67,20 +72,30 @@ def step(env: Any, action: Any) -> bool:
     return False
 
 
-def profile(label: str, make_env: Callable[[], Any], action: Callable[[int], Any],
+def valid_move(i: int, env: Any) -> int:
+    """A random valid MarsExplorer move (drawn from a stream seeded by the
+    step index, so that every replay of the trajectory makes the same)."""
+    valid = env.unwrapped.valid_actions()
+    return int(valid[np.random.default_rng([7, i]).integers(len(valid))]) if valid else 0
+
+
+def profile(label: str, make_env: Callable[[], Any], action: Callable[[int, Any], Any],
             mapper: str, kwargs: dict[str, Any], steps: int) -> None:
-    # One trajectory: the same actions for the bare and the wrapped env.
+    # One trajectory: the same actions for the bare and the wrapped env
+    # (``action(i, env)``: step i's action, which may look at the env).
     bare = make_env()
     bare.reset(seed=0)
     t_env = []
     for i in range(steps):
-        _, dt = timed(lambda: step(bare, action(i)))
+        a = action(i, bare)  # not timed
+        _, dt = timed(lambda: step(bare, a))
         t_env.append(dt)
     wrapped = OccupancyGridObservation(make_env(), mapper, **kwargs)
     wrapped.reset(seed=0)
     t_wrap = []
     for i in range(steps):
-        _, dt = timed(lambda: step(wrapped, action(i)))
+        a = action(i, wrapped)  # not timed
+        _, dt = timed(lambda: step(wrapped, a))
         t_wrap.append(dt)
     # The pieces, on a fresh mapper over the same trajectory.
     env = make_env()
@@ -90,7 +105,7 @@ def profile(label: str, make_env: Callable[[], Any], action: Callable[[int], Any
     m.reset()
     t_scan, t_upd, t_grid = [], [], []
     for i in range(steps):
-        if step(env, action(i)):
+        if step(env, action(i, env)):
             m.reset()  # as the wrapper does, so that the pieces map the same scans
         scan, dt = timed(base.lidar_scan)
         t_scan.append(dt)
@@ -127,16 +142,18 @@ def main() -> int:
     print("| env | mapper | piece | median wall ms | median CPU ms |")
     print("|---|---|---|---|---|")
     moves = np.random.default_rng(0).integers(0, 4, size=args.steps)
-    profile("MarsExplorer level 1", lambda: MarsExplorerEnv(level=1), lambda i: int(moves[i]),
+    profile("MarsExplorer level 1", lambda: MarsExplorerEnv(level=1),
+            lambda i, env: int(moves[i]), args.mapper, {}, args.steps)
+    profile("MarsExplorer level 1, valid walk", lambda: MarsExplorerEnv(level=1), valid_move,
             args.mapper, {}, args.steps)
     drive = np.array([0.05, 0.3], np.float32)
     race_kwargs = dict(RACECAR_MAPPER_SETTINGS.get(args.mapper, {}))
-    profile("race car (procedural)", lambda: RaceCarEnv(), lambda i: drive, args.mapper,
+    profile("race car (procedural)", lambda: RaceCarEnv(), lambda i, env: drive, args.mapper,
             race_kwargs, args.steps)
     if args.track is not None:
         profile(f"race car ({args.track})",
                 lambda: RaceCarEnv(args.track, tracks_dir=args.tracks_dir),
-                lambda i: drive, args.mapper, race_kwargs, args.steps)
+                lambda i, env: drive, args.mapper, race_kwargs, args.steps)
     return 0
 
 
