@@ -34,6 +34,7 @@ bench: $(EXT_STAMP)
 	cargo run --release --example snn_threads
 	cargo bench --bench mars_env
 	$(PY) benches/mars_env.py
+	RAYON_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(PY) benches/obs_path.py
 	cargo bench --bench racecar
 	$(PY) benches/racecar_env.py
 
