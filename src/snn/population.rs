@@ -319,49 +319,47 @@ impl<M: NeuronModel> PopulationDyn for Population<M> {
                     .iter_mut()
                     .map(|col| &mut col[off..off + bw])
                     .collect();
-                let mut subs = super::window::sub_windows(steps.clone(), sub_steps);
-                for ((step, out), &accumulate) in steps.clone().zip(out.iter_mut()).zip(accumulate)
-                {
-                    if (step - steps.start) % sub_steps == 0 {
-                        let sub = subs.next().expect("a sub-window starts here");
-                        emit((lo, hi), cells, sub, step == steps.start);
-                    }
-                    let slot = (step % slots as u64) as usize;
-                    if M::USES_RANDOM {
-                        for (u, r) in part.uniforms[off..off + bw]
-                            .iter_mut()
-                            .zip(&mut part.rngs[off..off + bw])
-                        {
-                            *u = r.uniform();
+                let mut per_step = out.iter_mut().zip(accumulate);
+                for sub in super::window::sub_windows(steps.clone(), sub_steps) {
+                    emit((lo, hi), cells, sub.clone(), sub.start == steps.start);
+                    for (step, (out, &accumulate)) in sub.zip(&mut per_step) {
+                        let slot = (step % slots as u64) as usize;
+                        if M::USES_RANDOM {
+                            for (u, r) in part.uniforms[off..off + bw]
+                                .iter_mut()
+                                .zip(&mut part.rngs[off..off + bw])
+                            {
+                                *u = r.uniform();
+                            }
                         }
-                    }
-                    let row = &mut cells[slot * lanes * block..(slot + 1) * lanes * block];
-                    {
-                        let mut rows = row.chunks_mut(block);
-                        let mut unfed = zeros.chunks_mut(block);
-                        let mut inputs: [&mut [f64]; MAX_BLOCK_CHANNELS] =
-                            std::array::from_fn(|ci| {
-                                let next = match fed.get(ci) {
-                                    Some(true) => rows.next(),
-                                    Some(false) => unfed.next(),
-                                    None => None,
-                                };
-                                match next {
-                                    Some(r) if accumulate => &mut r[..bw],
-                                    _ => Default::default(),
-                                }
-                            });
-                        let us = if M::USES_RANDOM {
-                            &part.uniforms[off..off + bw]
-                        } else {
-                            &[][..]
-                        };
-                        let ctx = StepCtx { step, dt_ms };
-                        let inputs = &mut inputs[..if accumulate { c } else { 0 }];
-                        model.step_columns(&mut block_cols, inputs, us, lo, bw, &ctx, out);
-                    }
-                    if accumulate && !M::CLEARS_INPUTS {
-                        row.fill(0.0);
+                        let row = &mut cells[slot * lanes * block..(slot + 1) * lanes * block];
+                        {
+                            let mut rows = row.chunks_mut(block);
+                            let mut unfed = zeros.chunks_mut(block);
+                            let mut inputs: [&mut [f64]; MAX_BLOCK_CHANNELS] =
+                                std::array::from_fn(|ci| {
+                                    let next = match fed.get(ci) {
+                                        Some(true) => rows.next(),
+                                        Some(false) => unfed.next(),
+                                        None => None,
+                                    };
+                                    match next {
+                                        Some(r) if accumulate => &mut r[..bw],
+                                        _ => Default::default(),
+                                    }
+                                });
+                            let us = if M::USES_RANDOM {
+                                &part.uniforms[off..off + bw]
+                            } else {
+                                &[][..]
+                            };
+                            let ctx = StepCtx { step, dt_ms };
+                            let inputs = &mut inputs[..if accumulate { c } else { 0 }];
+                            model.step_columns(&mut block_cols, inputs, us, lo, bw, &ctx, out);
+                        }
+                        if accumulate && !M::CLEARS_INPUTS {
+                            row.fill(0.0);
+                        }
                     }
                 }
             }
