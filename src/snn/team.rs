@@ -248,10 +248,12 @@ fn helper(s: &Shared, h: usize) {
 mod tests {
     use super::*;
 
-    /// Runs a section of `parts` parts that each count themselves.
+    /// Runs a section of `parts` parts that each count themselves (and
+    /// check that their index is one of the section's).
     fn parts_run(team: &Team, parts: usize) -> usize {
         let hits = AtomicUsize::new(0);
-        team.run(parts, |_| {
+        team.run(parts, |i| {
+            assert!(i < parts);
             hits.fetch_add(1, Ordering::Relaxed);
         });
         hits.into_inner()
@@ -326,12 +328,7 @@ mod tests {
     #[test]
     fn fewer_parts_than_threads_leave_the_rest_idle() {
         let team = Team::new(4).unwrap();
-        let hits = AtomicUsize::new(0);
-        team.run(2, |i| {
-            assert!(i < 2);
-            hits.fetch_add(1, Ordering::Relaxed);
-        });
+        assert_eq!(parts_run(&team, 2), 2);
         team.run(0, |_| unreachable!());
-        assert_eq!(hits.load(Ordering::Relaxed), 2);
     }
 }
