@@ -199,8 +199,7 @@ impl PyNetwork {
     /// `seed` seeds every random stream (Poisson sources, noise); `threads`
     /// is the size of the network's thread team (results do not depend on
     /// it; a network copied into a forked child starts its own at its first
-    /// run);
-    /// `max_delay_steps` caps the delay ring (`None`: the most,
+    /// run); `max_delay_steps` caps the delay ring (`None`: the most,
     /// `MAX_DELAY_STEPS`); populations smaller than `parallel_min_neurons`
     /// (`None`: `DEFAULT_PARALLEL_MIN_NEURONS`) are updated on one thread.
     /// `mode` is
@@ -212,11 +211,12 @@ impl PyNetwork {
     /// delayed inputs to a population: `"ring"` (an accumulation ring of
     /// `delay + 1` slots), `"sorted"` (delay-sorted rows, for rings far
     /// larger than the caches) or `"auto"` (sorted for rings of at least 16
-    /// MiB, in networks that run step by step): bitwise the same results. `windowed` (default true) lets a
-    /// feed-forward clock-mode network run population after population
-    /// over windows of steps (`spikemap::snn::window`; rings of twice the
-    /// longest delay + 1): bitwise the same results, faster for dense
-    /// delayed projections; false runs every network step by step.
+    /// MiB, in networks that run step by step): bitwise the same results.
+    /// `windowed` (default true) lets a feed-forward clock-mode network run
+    /// population after population over windows of steps
+    /// (`spikemap::snn::window`; rings of twice the longest delay + 1):
+    /// bitwise the same results, faster for dense delayed projections;
+    /// false runs every network step by step.
     #[new]
     #[pyo3(signature = (dt_ms=0.1, seed=0, threads=1, max_delay_steps=None, parallel_min_neurons=None, mode="auto", delivery="auto", windowed=true))]
     #[allow(clippy::too_many_arguments)]
