@@ -70,7 +70,8 @@ fn network(n: usize, threads: usize, parallel_min: usize) -> Network {
     b.build().expect("build")
 }
 
-/// Microseconds per step (fastest run) and a digest of the final state.
+/// Microseconds per step of one run, its spike count and a digest of the
+/// final state.
 fn time(n: usize, threads: usize, parallel_min: usize, steps: u64) -> (f64, u64, u64) {
     let mut net = network(n, threads, parallel_min);
     let start = std::time::Instant::now();
