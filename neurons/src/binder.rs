@@ -71,13 +71,11 @@ impl FractionalBinder {
 pub fn fractional_target(alpha: f64, position: u64, steps_per_cycle: u64) -> u64 {
     let signed = signed_position(position, steps_per_cycle) as f64;
     let (r, p) = (round_half_away(alpha * signed), steps_per_cycle as i64);
-    // `rem_euclid` without a division for exponents below 2 in magnitude.
-    let t = if (0..p).contains(&r) {
-        r
-    } else if (-p..0).contains(&r) {
-        r + p
-    } else if (p..2 * p).contains(&r) {
-        r - p
+    // `rem_euclid` without a division for exponents below 2 in magnitude,
+    // and without branches there (the sign of `r` is a coin toss per
+    // neuron, which a branch would mispredict half the time).
+    let t = if (-p..2 * p).contains(&r) {
+        r + p * (r < 0) as i64 - p * (r >= p) as i64
     } else {
         r.rem_euclid(p)
     };
@@ -141,8 +139,8 @@ impl NeuronModel for FractionalBinder {
             s.axis = x as f64;
         } else if s.axis >= 0.0 {
             let t = fractional_target(value, s.axis as u64, p);
-            // t, x < P: (t - x) mod P by one conditional subtraction.
-            let wait = if t >= x { t - x } else { t + p - x };
+            // t, x < P: (t - x) mod P by one conditional addition.
+            let wait = t + p * (t < x) as u64 - x;
             s.fire_at = (ctx.step + wait) as f64;
         }
     }
@@ -220,5 +218,9 @@ mod tests {
             .collect();
         assert_eq!(fired, vec![27]);
         assert_eq!(m.next_spike(&s, 0, 28), None);
+        // A target behind the arrival's position waits into the next
+        // cycle: alpha 3 at step 88 (position 8): target 7, fires at 97.
+        m.receive(&mut s, 0, 1, 3.0, &ctx(88));
+        assert_eq!(m.next_spike(&s, 0, 88), Some(97));
     }
 }

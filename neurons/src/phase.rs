@@ -31,11 +31,8 @@ pub fn signed_position(position: u64, steps_per_cycle: u64) -> i64 {
         position % steps_per_cycle
     } as i64;
     let p = steps_per_cycle as i64;
-    if 2 * x < p {
-        x
-    } else {
-        x - p
-    }
+    // Branch-free: the sign of a random phase is a coin toss.
+    x - p * (2 * x >= p) as i64
 }
 
 /// Cycle position `n mod P` of step `n` (a mask when `P` is a power of two).
