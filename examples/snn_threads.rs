@@ -21,8 +21,9 @@ const ROUNDS: usize = 5;
 const FAN_OUT: usize = 80;
 
 /// A fixed fan-out random graph from `first..last` onto `0..n`, one
-/// seeded stream per source (the same graph at every thread count; cheap to
-/// draw at any size, unlike `Connectivity::bernoulli`'s pass over every pair).
+/// seeded stream per source (the same graph at every thread count): every
+/// neuron has exactly 80 targets, so the sizes compare at a fixed load per
+/// neuron (`Connectivity::bernoulli` draws a binomial out-degree).
 fn fan_out(first: u32, last: u32, n: u32, seed: u64) -> Connectivity {
     let (mut pre, mut post) = (Vec::new(), Vec::new());
     for i in first..last {

@@ -329,6 +329,25 @@ fn bad_parameters_give_typed_errors() {
         b.add_population("x", 3, bad),
         Err(Error::InvalidParameter { name: "tau_ms", .. })
     ));
+    // Names: none, or one already taken.
+    let lif = || CubaLif::new(LifParams::cuba());
+    let mut nb = NetworkBuilder::new(0.1).unwrap();
+    assert!(matches!(
+        nb.add_population("", 3, lif()),
+        Err(Error::InvalidParameter { name: "name", .. })
+    ));
+    let first = nb.add_population("x", 3, lif()).unwrap();
+    match nb.add_population("x", 2, lif()) {
+        Err(e @ Error::InvalidParameter { name: "name", .. }) => {
+            assert!(
+                e.to_string()
+                    .contains(&format!("population {} is already named `x`", first.0)),
+                "{e}"
+            )
+        }
+        other => panic!("a second `x`: {other:?}"),
+    }
+    assert!(nb.add_population("y", 2, lif()).is_ok());
     // A cycle that is not a whole number of steps.
     assert!(matches!(
         b.add_population("x", 1, PhaseSum::new(0.25)),
@@ -633,4 +652,84 @@ fn direct_delivery_matches_the_ring_path() {
     for (x, y) in a_v.iter().zip(&b_v) {
         assert!((x - y).abs() < 1e-9, "{x} vs {y}");
     }
+}
+
+/// The `(pre, post)` lists of a random projection.
+fn random_pairs(pre: std::ops::Range<u32>, n_post: u32, p: f64, seed: u64) -> (Vec<u32>, Vec<u32>) {
+    match Connectivity::bernoulli(pre, n_post, p, seed).expect("valid p") {
+        Connectivity::Pairs { pre, post } => (pre, post),
+        other => panic!("random connectivity is a pair list, got {other:?}"),
+    }
+}
+
+#[test]
+fn random_connectivity_takes_each_pair_with_probability_p() {
+    // Every target of every row equally likely, rows binomial.
+    let (rows, n_post, p) = (20_000u32, 50u32, 0.1);
+    let (pre, post) = random_pairs(0..rows, n_post, p, 11);
+    let mut per_target = vec![0u32; n_post as usize];
+    let mut degree = vec![0u32; rows as usize];
+    for (k, (&i, &j)) in pre.iter().zip(&post).enumerate() {
+        per_target[j as usize] += 1;
+        degree[i as usize] += 1;
+        // Rows in order, targets increasing within a row (no pair twice).
+        if k > 0 && pre[k - 1] == i {
+            assert!(post[k - 1] < j, "row {i}: targets out of order");
+        } else if k > 0 {
+            assert!(pre[k - 1] < i, "rows out of order");
+        }
+    }
+    let sd = (p * (1.0 - p) / rows as f64).sqrt();
+    for (j, &c) in per_target.iter().enumerate() {
+        let f = c as f64 / rows as f64;
+        assert!(
+            (f - p).abs() < 5.0 * sd,
+            "target {j}: frequency {f}, expected {p}"
+        );
+    }
+    let mean = degree.iter().map(|&d| d as f64).sum::<f64>() / rows as f64;
+    let var = degree
+        .iter()
+        .map(|&d| (d as f64 - mean).powi(2))
+        .sum::<f64>()
+        / rows as f64;
+    let (m0, v0) = (n_post as f64 * p, n_post as f64 * p * (1.0 - p));
+    assert!(
+        (mean - m0).abs() < 5.0 * (v0 / rows as f64).sqrt(),
+        "mean degree {mean}, expected {m0}"
+    );
+    assert!(
+        (var / v0 - 1.0).abs() < 0.1,
+        "degree variance {var}, expected {v0}"
+    );
+}
+
+#[test]
+fn random_connectivity_edge_probabilities_and_ranges() {
+    assert_eq!(random_pairs(0..30, 40, 0.0, 1), (vec![], vec![]));
+    let (pre, post) = random_pairs(3..6, 4, 1.0, 1);
+    assert_eq!(pre, vec![3, 3, 3, 3, 4, 4, 4, 4, 5, 5, 5, 5]);
+    assert_eq!(post, vec![0, 1, 2, 3, 0, 1, 2, 3, 0, 1, 2, 3]);
+    // A row is the same whatever range it is drawn in (a stream per row).
+    let whole = random_pairs(0..40, 300, 0.05, 9);
+    let part = random_pairs(10..20, 300, 0.05, 9);
+    let rows: Vec<(u32, u32)> = whole
+        .0
+        .iter()
+        .zip(&whole.1)
+        .filter(|(&i, _)| (10..20).contains(&i))
+        .map(|(&i, &j)| (i, j))
+        .collect();
+    let drawn: Vec<(u32, u32)> = part.0.iter().zip(&part.1).map(|(&i, &j)| (i, j)).collect();
+    assert_eq!(rows, drawn);
+    assert!(!drawn.is_empty());
+    // Another seed, another graph.
+    assert_ne!(random_pairs(0..40, 300, 0.05, 10), whole);
+    // Far more synapses than any machine holds: refused before any draw.
+    let err = Connectivity::bernoulli(0..u32::MAX, u32::MAX, 0.5, 1).unwrap_err();
+    assert!(
+        matches!(err, spikemap::Error::InvalidParameter { name: "p", .. }),
+        "{err}"
+    );
+    assert!(err.to_string().contains("expected synapses"), "{err}");
 }

@@ -357,6 +357,7 @@ class RaceCarSim:
 _Floats = Union[float, npt.ArrayLike, Sequence[float]]
 
 MAX_DELAY_STEPS: int
+MAX_RANDOM_SYNAPSES: int
 DEFAULT_PARALLEL_MIN_NEURONS: int
 
 @final

@@ -90,11 +90,12 @@ from typing import Any, Optional, Tuple
 import numpy as np
 
 from spikemap import _core
-from spikemap._core import DEFAULT_PARALLEL_MIN_NEURONS, MAX_DELAY_STEPS, Network
+from spikemap._core import DEFAULT_PARALLEL_MIN_NEURONS, MAX_DELAY_STEPS, MAX_RANDOM_SYNAPSES, Network
 
 __all__ = [
     "Network",
     "MAX_DELAY_STEPS",
+    "MAX_RANDOM_SYNAPSES",
     "DEFAULT_PARALLEL_MIN_NEURONS",
     "phase_to_position",
     "phase_to_delay",

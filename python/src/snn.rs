@@ -554,7 +554,9 @@ impl PyNetwork {
     }
 
     /// Random projection: every pair (i, j), i in [pre_start, pre_stop),
-    /// is a synapse with probability `p` (seeded by `seed`).
+    /// is a synapse with probability `p` (seeded by `seed`), drawn in time
+    /// proportional to the synapses (see `Connectivity::bernoulli`); at
+    /// most `MAX_RANDOM_SYNAPSES` expected.
     #[pyo3(signature = (pre, post, channel, p, seed, weights, delays, pre_start=0, pre_stop=None))]
     #[allow(clippy::too_many_arguments)]
     fn connect_random(
@@ -1024,6 +1026,7 @@ fn b_len(b: &NetworkBuilder, pop: usize) -> PyResult<usize> {
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyNetwork>()?;
     m.add("MAX_DELAY_STEPS", spikemap::snn::MAX_DELAY_STEPS)?;
+    m.add("MAX_RANDOM_SYNAPSES", spikemap::snn::MAX_RANDOM_SYNAPSES)?;
     m.add(
         "DEFAULT_PARALLEL_MIN_NEURONS",
         spikemap::snn::DEFAULT_PARALLEL_MIN_NEURONS,

@@ -124,7 +124,7 @@ pub use network::{
     MAX_DT_MS, MAX_POPULATION, MAX_RUN_STEPS, MAX_THREADS, MIN_DT_MS,
 };
 pub use noise::{quantize_significant, Noise};
-pub use projection::{Connectivity, Delays, Weights};
+pub use projection::{Connectivity, Delays, Weights, MAX_RANDOM_SYNAPSES};
 pub use recorder::{SpikeRecord, StateRecord};
 pub use sorted::{Delivery, SORTED_MIN_RING_BYTES};
 pub use spikemap_neurons::phase::{

@@ -344,12 +344,28 @@ impl NetworkBuilder {
 
     /// Adds `n` neurons of `model` (validated and prepared for `dt_ms`).
     /// Models with per-neuron parameters (sources) must describe `n` neurons.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] for an empty `name` or one another
+    /// population has (names identify populations in stats, recordings
+    /// and NIR graphs), for more than [`MAX_POPULATION`] neurons or for
+    /// invalid model parameters; [`Error::Shape`] when the model's
+    /// parameters describe another number of neurons.
     pub fn add_population<M: NeuronModel>(
         &mut self,
         name: &str,
         n: usize,
         mut model: M,
     ) -> Result<PopId> {
+        if name.is_empty() {
+            return Err(Error::param("name", "a population needs a name"));
+        }
+        if let Some(k) = self.pops.iter().position(|p| p.name() == name) {
+            return Err(Error::param(
+                "name",
+                format!("population {k} is already named `{name}`"),
+            ));
+        }
         if n > MAX_POPULATION {
             return Err(Error::param(
                 "n",

@@ -17,6 +17,10 @@ use super::sorted::{SortedRows, SortedWeights};
 use crate::error::{Error, Result};
 use crate::rng::Rng;
 
+/// Most synapses [`Connectivity::bernoulli`] may be asked to draw (in
+/// expectation): 2^32, 32 GiB of `(pre, post)` lists.
+pub const MAX_RANDOM_SYNAPSES: u64 = 1 << 32;
+
 /// Which source connects to which target.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Connectivity {
@@ -49,8 +53,23 @@ pub enum Connectivity {
 
 impl Connectivity {
     /// Random connectivity: each (pre, post) pair of `pre_range x
-    /// 0..n_post` is a synapse with probability `p`, drawn from `seed`
-    /// (self-connections included, as in Brian2's `connect(p=...)`).
+    /// 0..n_post` is a synapse with probability `p`, independently, drawn
+    /// from `seed` (self-connections included, as in Brian2's
+    /// `connect(p=...)`).
+    ///
+    /// Each source row has a stream of its own (`Rng::stream(seed, pre)`),
+    /// so a row does not depend on the range it is drawn in. Within a row
+    /// the gaps between synapses are drawn, not the pairs: the number of
+    /// targets skipped before the next synapse is geometric,
+    /// `P(gap = g) = (1 - p)^g p`, drawn as `floor(ln u / ln(1 - p))` from
+    /// `u` uniform in `(0, 1]`, so the cost grows with the synapses, not
+    /// with `sources x targets` (a million neurons at 100 synapses each
+    /// draw 10^8 gaps instead of 10^12 pairs).
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] for `p` outside `[0, 1]`, for more than
+    /// [`MAX_RANDOM_SYNAPSES`] expected synapses, or when the expected
+    /// synapse lists can not be allocated; nothing is drawn then.
     pub fn bernoulli(
         pre_range: std::ops::Range<u32>,
         n_post: u32,
@@ -58,15 +77,51 @@ impl Connectivity {
         seed: u64,
     ) -> Result<Connectivity> {
         crate::error::require_probability("p", p)?;
-        let mut pre = Vec::new();
-        let mut post = Vec::new();
+        let pairs = pre_range.len() as f64 * n_post as f64;
+        let expected = p * pairs;
+        if expected > MAX_RANDOM_SYNAPSES as f64 {
+            return Err(Error::param(
+                "p",
+                format!(
+                    "p x sources x targets = {expected:.3e} expected synapses; at most \
+                     {MAX_RANDOM_SYNAPSES} per projection"
+                ),
+            ));
+        }
+        // Room for the count's upper tail (6 standard deviations), reserved
+        // up front so that a list too large for the machine is refused here
+        // instead of aborting the process when a push can not grow it.
+        let room = (expected + 6.0 * expected.sqrt() + 64.0).min(pairs) as usize;
+        let (mut pre, mut post) = (Vec::new(), Vec::new());
+        if pre.try_reserve_exact(room).is_err() || post.try_reserve_exact(room).is_err() {
+            return Err(Error::param(
+                "p",
+                format!(
+                    "{expected:.3e} expected synapses need {:.1} GiB for their lists, which \
+                     could not be allocated",
+                    room as f64 * 8.0 / (1u64 << 30) as f64
+                ),
+            ));
+        }
+        if p == 0.0 {
+            return Ok(Connectivity::Pairs { pre, post });
+        }
+        // ln(1 - p): -inf for p = 1, where every gap is 0.
+        let ln_q = (-p).ln_1p();
         for i in pre_range {
             let mut rng = Rng::stream(seed, i as u64);
-            for j in 0..n_post {
-                if rng.bernoulli(p) {
-                    pre.push(i);
-                    post.push(j);
+            let mut j = 0u64;
+            loop {
+                let u = 1.0 - rng.uniform();
+                let gap = (u.ln() / ln_q).floor();
+                // Compared as f64: a gap past the row may exceed u64.
+                if gap >= (n_post as u64 - j) as f64 {
+                    break;
                 }
+                j += gap as u64;
+                pre.push(i);
+                post.push(j as u32);
+                j += 1;
             }
         }
         Ok(Connectivity::Pairs { pre, post })
