@@ -103,6 +103,20 @@ def _full(n: int, value: float) -> np.ndarray:
     return np.full(n, float(value))
 
 
+class _Nodes(dict):
+    """The export's node table, refusing a name that is taken: a population
+    named like a node the export adds (``proj0``, ``output``, ``cuba.exc``)
+    would otherwise replace that node and leave a wrong graph."""
+
+    def __setitem__(self, name: str, node: Any) -> None:
+        if name in self:
+            raise NirConversionError(
+                f"node name `{name}` is used twice: a population is named like a node the export adds "
+                "(`proj<k>`, `<population>.<channel>`, `<population>.output`, `output`); rename the population"
+            )
+        super().__setitem__(name, node)
+
+
 # ------------------------------------------------------------------ export
 def to_nir(net: Network, time_unit_ms: float = 1000.0, outputs: Optional[Sequence[str]] = None) -> "nir.NIRGraph":
     """The network as a ``nir.NIRGraph`` (builds it if needed: projections
@@ -115,7 +129,8 @@ def to_nir(net: Network, time_unit_ms: float = 1000.0, outputs: Optional[Sequenc
     Raises:
         NirConversionError: a population of a model NIR has no primitive
             for, or with transmission noise; a projection with more than
-            ``MAX_DELAY_GROUPS`` distinct delays.
+            ``MAX_DELAY_GROUPS`` distinct delays; a population named like a
+            node the export adds (``proj0``, ``cuba.exc``, ``output``).
     """
     if not time_unit_ms > 0:
         raise NirConversionError(f"time_unit_ms must be > 0, got {time_unit_ms}")
@@ -139,7 +154,7 @@ def to_nir(net: Network, time_unit_ms: float = 1000.0, outputs: Optional[Sequenc
     for pr in projs:
         used[pr["post"]].add(pr["channel"])
 
-    nodes: Dict[str, Any] = {}
+    nodes: Dict[str, Any] = _Nodes()
     edges: List[Tuple[str, str]] = []
     target: Dict[Tuple[int, str], str] = {}  # (pop, channel) -> node name
     for k, (info, p) in enumerate(zip(pops, params)):
@@ -214,7 +229,7 @@ def to_nir(net: Network, time_unit_ms: float = 1000.0, outputs: Optional[Sequenc
     # NIR's type inference starts from Input nodes; a network without
     # sources (CUBA: recurrent, driven by its initial state) has none.
     has_input = any(isinstance(v, nir.Input) for v in nodes.values())
-    return nir.NIRGraph(nodes=nodes, edges=edges, metadata={}, type_check=has_input)
+    return nir.NIRGraph(nodes=dict(nodes), edges=edges, metadata={}, type_check=has_input)
 
 
 # ------------------------------------------------------------------ import

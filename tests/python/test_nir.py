@@ -188,6 +188,18 @@ def test_models_without_a_nir_primitive_are_refused_by_population_and_model(add,
     assert f"`{name}` ({model})" in str(err.value)
 
 
+@pytest.mark.parametrize("name", ["proj0", "output"])
+def test_a_population_named_like_an_export_node_is_refused(name):
+    # Without the check the population's node and the projection's (or
+    # the output's) would share a key and one would silently replace the other.
+    net = Network(dt_ms=DT_MS)
+    src = net.add_spike_input(name, 3)
+    lif = net.add_lif("lif", 2)
+    net.connect_dense(src, lif, "exc", 1.0, 1)
+    with pytest.raises(NirConversionError, match=f"`{name}` is used twice"):
+        to_nir(net)
+
+
 def test_noisy_populations_are_refused():
     net, src, _ = feedforward(1)
     net.set_noise(src, jitter_ms=0.2)

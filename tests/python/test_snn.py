@@ -126,6 +126,13 @@ def test_bad_input_raises_typed_errors() -> None:
         net.record_state(lif, "v", [5])
     with pytest.raises(spikemap.ShapeError):
         net.set_state(lif, "v", [1.0])
+    with pytest.raises(spikemap.InvalidParameterError, match="already named `l`"):
+        net.add_lif("l", 2)
+    with pytest.raises(spikemap.InvalidParameterError, match="name"):
+        net.add_relay("", 2)
+    with pytest.raises(spikemap.InvalidParameterError, match="expected synapses"):
+        big = net.add_lif("big", 100_000)
+        net.connect_random(big, big, "exc", 0.5, 1, 1.0, 1)
     # The failed calls stored nothing; the network builds and runs.
     capped = Network(dt_ms=0.1, max_delay_steps=100)
     s2 = capped.add_periodic("s", [0.1], period_ms=100.0)
@@ -136,6 +143,7 @@ def test_bad_input_raises_typed_errors() -> None:
     rec = net.record_spikes(lif)
     net.run(100)
     assert net.current_step == 100
+    assert [net.population_info(k)["name"] for k in range(net.population_count)] == ["s", "l", "big"]
     with pytest.raises(spikemap.InvalidParameterError):
         net.add_lif("late", 1)
     with pytest.raises(spikemap.IndexOutOfRangeError):
