@@ -41,6 +41,9 @@ fn unsigned(name: &str, v: &Bound<'_, PyAny>) -> PyResult<u64> {
     })
 }
 
+/// Steps of [`PyRaceCar::run`] between signal checks (about 0.1 s).
+const RUN_SLICE_STEPS: u64 = 1024;
+
 /// Race-car simulator (see the Rust docs of `spikemap::envs::racecar`).
 ///
 /// `map_yaml=None` generates the procedural track `procedural_seed`. A
@@ -192,14 +195,30 @@ impl PyRaceCar {
 
     /// Steps `n` times with constant commands, resetting (grid start) when an
     /// episode ends; returns the number of episodes ended. For benchmarks.
-    fn run(&mut self, n: u64, steering: f64, motor: f64) -> PyResult<u64> {
+    /// Runs in slices of [`RUN_SLICE_STEPS`] steps without the GIL and
+    /// checks for signals (KeyboardInterrupt) between them, so a long run
+    /// can be stopped; the steps before the interrupt stay done.
+    fn run(&mut self, py: Python<'_>, n: u64, steering: f64, motor: f64) -> PyResult<u64> {
         let mut ended = 0;
-        for _ in 0..n {
-            let o = self.inner.step(steering, motor).map_err(to_py)?;
-            if o.terminated || o.truncated {
-                ended += 1;
-                self.inner.reset(None, StartMode::Grid).map_err(to_py)?;
-            }
+        let mut left = n;
+        while left > 0 {
+            let slice = left.min(RUN_SLICE_STEPS);
+            let sim = &mut self.inner;
+            ended += py
+                .detach(|| -> spikemap::Result<u64> {
+                    let mut ended = 0;
+                    for _ in 0..slice {
+                        let o = sim.step(steering, motor)?;
+                        if o.terminated || o.truncated {
+                            ended += 1;
+                            sim.reset(None, StartMode::Grid)?;
+                        }
+                    }
+                    Ok(ended)
+                })
+                .map_err(to_py)?;
+            left -= slice;
+            py.check_signals()?;
         }
         Ok(ended)
     }
