@@ -2,7 +2,9 @@
 
 /// Area under the ROC curve of `scores` against binary `labels` (true =
 /// positive), by the Mann-Whitney statistic with ties counted one half.
-/// Returns `None` unless both classes are present.
+/// Returns `None` unless both classes are present. Scores are ranked by
+/// `f64::total_cmp`, which puts NaN above every number: callers check
+/// for NaN (the Python binding refuses it).
 pub fn roc_auc(scores: &[f64], labels: &[bool]) -> Option<f64> {
     assert_eq!(scores.len(), labels.len(), "roc_auc: lengths differ");
     let n_pos = labels.iter().filter(|&&l| l).count();

@@ -82,6 +82,19 @@ pub fn vector(obj: &Bound<'_, PyAny>, what: &str, n: Option<usize>) -> PyResult<
     Ok(arr.as_array().iter().copied().collect())
 }
 
+/// [`vector`] whose values must all be finite (`NonFiniteError` with
+/// their count otherwise).
+pub fn finite_vector(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<f64>> {
+    let v = vector(obj, what, None)?;
+    let bad = v.iter().filter(|x| !x.is_finite()).count();
+    if bad > 0 {
+        return Err(crate::errors::non_finite_error(format!(
+            "{bad} non-finite value(s) (NaN or inf) in `{what}`"
+        )));
+    }
+    Ok(v)
+}
+
 /// Labels: a 1-D array of 0 (free) and 1 (occupied), as bools, ints or
 /// floats. Anything else raises `InvalidLabelError` with the core's message
 /// (`spikemap::Error::InvalidLabel`); this is the one check of float labels

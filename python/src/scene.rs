@@ -157,11 +157,12 @@ pub fn workload<'py>(py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyDict>
 }
 
 /// ROC AUC of `scores` against 0/1 `labels` (Mann-Whitney, ties count one
-/// half); `None` when only one class is present.
+/// half); `None` when only one class is present. NaN or infinite scores
+/// raise `NonFiniteError` (a NaN has no rank).
 #[guarded]
 #[pyfunction]
 pub fn roc_auc(scores: &Bound<'_, PyAny>, labels: &Bound<'_, PyAny>) -> PyResult<Option<f64>> {
-    let s = convert::vector(scores, "scores", None)?;
+    let s = convert::finite_vector(scores, "scores")?;
     let l = convert::labels(labels)?;
     if s.len() != l.len() {
         return Err(crate::errors::shape_error(format!(
@@ -175,7 +176,8 @@ pub fn roc_auc(scores: &Bound<'_, PyAny>, labels: &Bound<'_, PyAny>) -> PyResult
 }
 
 /// Pearson correlation of two equally long vectors (`spikemap::metrics::
-/// pearson`); `None` when either is constant.
+/// pearson`); `None` when either is constant; NaN or infinite values
+/// raise `NonFiniteError`.
 ///
 /// Example:
 ///     >>> from spikemap import pearson
@@ -184,8 +186,8 @@ pub fn roc_auc(scores: &Bound<'_, PyAny>, labels: &Bound<'_, PyAny>) -> PyResult
 #[guarded]
 #[pyfunction]
 pub fn pearson(a: &Bound<'_, PyAny>, b: &Bound<'_, PyAny>) -> PyResult<Option<f64>> {
-    let a = convert::vector(a, "a", None)?;
-    let b = convert::vector(b, "b", None)?;
+    let a = convert::finite_vector(a, "a")?;
+    let b = convert::finite_vector(b, "b")?;
     if a.len() != b.len() {
         return Err(crate::errors::shape_error(format!(
             "a has {} values but b has {}",

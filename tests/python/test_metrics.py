@@ -48,3 +48,12 @@ def test_pearson_of_a_constant_is_none_and_lengths_must_match():
     assert spikemap.pearson([1.0, 1.0, 1.0], [1.0, 2.0, 3.0]) is None
     with pytest.raises(spikemap.ShapeError):
         spikemap.pearson([1.0, 2.0], [1.0, 2.0, 3.0])
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf")])
+def test_non_finite_scores_and_values_are_refused(bad):
+    # A NaN has no rank: the AUC would depend on where the sort puts it.
+    with pytest.raises(spikemap.NonFiniteError, match="scores"):
+        spikemap.roc_auc([bad, 0.5, 0.2], [0, 1, 1])
+    with pytest.raises(spikemap.NonFiniteError, match="`b`"):
+        spikemap.pearson([1.0, 2.0, 3.0], [1.0, bad, 2.0])
