@@ -358,6 +358,7 @@ _Floats = Union[float, npt.ArrayLike, Sequence[float]]
 
 MAX_DELAY_STEPS: int
 MAX_RANDOM_SYNAPSES: int
+MAX_GRID_CELLS: int
 DEFAULT_PARALLEL_MIN_NEURONS: int
 
 @final

@@ -231,6 +231,17 @@ class TrainConfig:
                 f"ppo_kwargs may not set {sorted(reserved & set(self.ppo_kwargs))}: "
                 "TrainConfig has its own fields for them"
             )
+        # SB3's PPO asserts these when it normalises advantages (its
+        # default): refused here as a typed error before anything is made.
+        if self.ppo_kwargs.get("normalize_advantage", True):
+            if self.batch_size < 2:
+                raise InvalidParameterError(
+                    f"batch_size must be >= 2 (advantages are normalised per batch), got {self.batch_size}"
+                )
+            if self.rollout_steps() * self.n_envs < 2:
+                raise InvalidParameterError(
+                    f"n_steps x n_envs must be >= 2, got {self.rollout_steps()} x {self.n_envs}"
+                )
         if self.cnn_padding not in (0, 1):
             raise InvalidParameterError(f"cnn_padding must be 0 or 1, got {self.cnn_padding}")
 

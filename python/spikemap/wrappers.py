@@ -49,7 +49,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from spikemap._core import paper_mapper_settings
+from spikemap._core import MAX_GRID_CELLS, paper_mapper_settings
 from spikemap.envs.base import LidarEnv
 from spikemap.mappers import MAPPERS
 
@@ -164,6 +164,12 @@ class OccupancyGridObservation(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 from spikemap import InvalidParameterError
 
                 raise InvalidParameterError(f"obs_shape must be (nx >= 1, ny >= 1), got {obs_shape}")
+            if int(obs_shape[0]) * int(obs_shape[1]) > MAX_GRID_CELLS:
+                from spikemap import InvalidParameterError
+
+                raise InvalidParameterError(
+                    f"obs_shape {tuple(obs_shape)} has more than MAX_GRID_CELLS = {MAX_GRID_CELLS} cells"
+                )
             grid_shape = (int(obs_shape[0]), int(obs_shape[1]))
         self._grid_shape = grid_shape
         inner = env.observation_space

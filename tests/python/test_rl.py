@@ -78,9 +78,14 @@ def test_policy_has_four_hidden_relu_layers_of_64_per_head(tmp_path):
 
 
 def test_bad_configs_are_rejected():
-    for bad in [dict(mapper="octomap"), dict(gamma=1.5), dict(steps=0), dict(env="atari")]:
+    for bad in [dict(mapper="octomap"), dict(gamma=1.5), dict(steps=0), dict(env="atari"),
+                dict(batch_size=1), dict(n_steps=1, n_envs=1)]:
         with pytest.raises(spikemap.InvalidParameterError):
             TrainConfig(**bad).validate()
+    # What SB3 accepts stays accepted: one step per env over two envs, and
+    # batches of one without advantage normalisation.
+    TrainConfig(n_steps=1, n_envs=2).validate()
+    TrainConfig(batch_size=1, ppo_kwargs={"normalize_advantage": False}).validate()
 
 
 def available(mapper):

@@ -163,6 +163,11 @@ def test_envs_without_the_lidar_interface_or_bad_mappers_are_rejected():
         OccupancyGridObservation(env, object())
     with pytest.raises(spikemap.InvalidParameterError, match="cannot be applied"):
         resolve_mapper(CountingMapper(env.world_bounds), env.world_bounds, 1.0, dim=16)
+    # An observation larger than any grid: refused before numpy allocates it.
+    with pytest.raises(spikemap.InvalidParameterError, match="MAX_GRID_CELLS"):
+        OccupancyGridObservation(env, CountingMapper(env.world_bounds), obs_shape=(10**6, 10**6))
+    with pytest.raises(spikemap.InvalidParameterError, match="obs_shape"):
+        OccupancyGridObservation(env, CountingMapper(env.world_bounds), obs_shape=(0, 3))
 
 
 
