@@ -96,10 +96,20 @@ def test_missing_tracks_skip_their_experiments_cleanly(tmp_path) -> None:
     {"experiment": [{"n_envs": 4, "eval": {"seed": 2}}]},
     {"experiment": [{"name": "a"}, {"name": "a"}]},
     {"experiment": [{"env": "mars", "tracks": ["austria"]}]},
+    {"experiment": [{"seeds": [0, 0]}]},
 ])
 def test_invalid_protocols_are_rejected_before_anything_runs(bad) -> None:
     with pytest.raises(spikemap.InvalidParameterError):
         parse_protocol(bad)
+
+
+def test_a_protocol_whose_runs_share_a_folder_makes_no_sweep_folder(tmp_path) -> None:
+    path = write_protocol(tmp_path / "p.toml", tiny(seeds=(0, 0)))
+    out = tmp_path / "sweep"
+    r = subprocess.run([sys.executable, "-m", "spikemap", "sweep", str(path), "--out", str(out),
+                        "--jobs", "1", "--no-progress"], capture_output=True, text=True, timeout=120)
+    assert r.returncode != 0 and "share folders" in r.stderr, r.stderr
+    assert not out.exists()
 
 
 # -- the sweep folder ----------------------------------------------------------------

@@ -236,11 +236,23 @@ class Experiment:
 
 @dataclasses.dataclass(frozen=True)
 class Protocol:
-    """A parsed protocol file."""
+    """A parsed protocol file.
+
+    Raises:
+        spikemap.InvalidParameterError: when two runs would share a folder.
+    """
 
     name: str
     experiments: tuple[Experiment, ...]
     tracks_dir: Optional[str] = None
+
+    def __post_init__(self) -> None:
+        # Checked here, before any sweep folder is made: two runs in one
+        # folder would overwrite each other's results.
+        paths = [r.path for r in self.runs()]
+        if len(set(paths)) != len(paths):
+            dup = sorted({p for p in paths if paths.count(p) > 1})
+            raise InvalidParameterError(f"runs share folders {dup}: make the experiment grids distinct")
 
     def runs(self) -> list[RunSpec]:
         """Every run of every experiment whose tracks can be found."""

@@ -47,18 +47,13 @@ def plan(protocol: Protocol, out: Union[str, Path]) -> list[tuple[RunSpec, str]]
     ``"failed"`` or ``"pending"``).
 
     Raises:
-        spikemap.InvalidParameterError: when two runs share a folder, or a
-            finished run was made with other settings than the protocol's
-            (a failed one is rerun with the protocol's settings).
+        spikemap.InvalidParameterError: when a finished run was made with
+            other settings than the protocol's (a failed one is rerun with
+            the protocol's settings).
     """
     store = RunStore(out)
-    runs = protocol.runs()
-    paths = [r.path for r in runs]
-    if len(set(paths)) != len(paths):
-        dup = sorted({p for p in paths if paths.count(p) > 1})
-        raise InvalidParameterError(f"runs share folders {dup}: make the experiment grids distinct")
     states = []
-    for r in runs:
+    for r in protocol.runs():
         state = store.state(r.path)
         if state == "finished":
             recorded = store.read(r.path).get("spec")
