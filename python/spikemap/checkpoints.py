@@ -99,6 +99,11 @@ class CheckpointError(InvalidInputError):
     another layout version, or an unreadable file)."""
 
 
+class CheckpointLockedError(CheckpointError):
+    """Another live process holds the checkpoint folder (a second
+    ``spikemap train`` on it, or a sweep's run)."""
+
+
 @dataclasses.dataclass
 class Checkpoint:
     """A loaded checkpoint (see the module docs)."""

@@ -23,6 +23,7 @@ import json
 import re
 import sys
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable, Optional, Sequence
 
 from spikemap.checkpoints import CHECKPOINT_EVERY_S
@@ -85,13 +86,18 @@ def _run_train(args: argparse.Namespace) -> int:
         tracks_dir=args.tracks_dir,
         ogm_shape=_shape(args.ogm_shape),
     )
-    summary = train(config, checkpoint_dir=args.checkpoint_dir,
-                    checkpoint_every_s=args.checkpoint_every)
-    if args.checkpoint_dir is not None:
-        from spikemap.checkpoints import discard_checkpoint
+    from spikemap.experiments.runner import run_lock
 
-        # The run folder is written: rerunning the command trains anew.
-        discard_checkpoint(args.checkpoint_dir)
+    # A second command on the same checkpoint folder is refused, not
+    # interleaved with this one's checkpoints.
+    ckpt = Path(args.checkpoint_dir) if args.checkpoint_dir is not None else None
+    with run_lock(ckpt, wait=False):
+        summary = train(config, checkpoint_dir=ckpt, checkpoint_every_s=args.checkpoint_every)
+        if ckpt is not None:
+            from spikemap.checkpoints import discard_checkpoint
+
+            # The run folder is written: rerunning the command trains anew.
+            discard_checkpoint(ckpt)
     latency = summary["ogm_mean_latency_s"]
     print(
         f"trained {summary['timesteps']} steps in {summary['train_seconds']:.1f} s "
@@ -150,7 +156,8 @@ def _train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--checkpoint-dir", default=None,
                    help="save training checkpoints here and go on from one found here "
-                        "(the same command continues a killed run; removed once the run is written)")
+                        "(the same command continues a killed run; removed once the run is written; "
+                        "refused while another process trains into it)")
     p.add_argument("--checkpoint-every", type=float, default=CHECKPOINT_EVERY_S,
                    metavar="SECONDS", help="seconds between checkpoints")
 

@@ -386,6 +386,22 @@ def test_a_run_waits_for_the_process_holding_its_checkpoint_folder(tmp_path, cap
         pass
 
 
+def test_cli_train_refuses_a_checkpoint_folder_another_process_holds(tmp_path) -> None:
+    folder = tmp_path / "ckpt"
+    holder = _holder(folder, 600)
+    try:
+        r = subprocess.run([sys.executable, "-m", "spikemap", "train", *TRAIN_ARGS,
+                            "--checkpoint-dir", str(folder), "--out", str(tmp_path / "run")],
+                           capture_output=True, text=True, timeout=300)
+    finally:
+        holder.kill()
+        holder.wait()
+    assert r.returncode != 0 and "held by another process" in r.stderr, r.stderr
+    # Refused before training: no run folder, no checkpoint.
+    assert not (tmp_path / "run").exists()
+    assert not (folder / CHECKPOINT_FILE).exists()
+
+
 def test_a_run_holds_its_checkpoint_folder_while_it_runs(tmp_path, monkeypatch) -> None:
     import fcntl
 

@@ -112,10 +112,13 @@ def execute(spec_dict: dict[str, Any], checkpoint_root: Optional[str] = None,
 
 
 @contextlib.contextmanager
-def run_lock(folder: Optional[Path]) -> Iterator[None]:
+def run_lock(folder: Optional[Path], wait: bool = True) -> Iterator[None]:
     """Holds the exclusive lock of the checkpoint folder ``folder`` (made if
-    absent), waiting while another process holds it; nothing when
-    ``folder`` is None, off POSIX or where the file system refuses locks.
+    absent), waiting while another process holds it (``wait=False``:
+    raising :class:`~spikemap.checkpoints.CheckpointLockedError` instead);
+    nothing when ``folder`` is None, off POSIX or where the file system
+    refuses locks. The lock is per open file: a process that holds it and
+    asks again waits for itself, so only the outermost caller takes it.
 
     >>> import tempfile, pathlib
     >>> folder = pathlib.Path(tempfile.mkdtemp()) / "exp" / "run"
@@ -133,6 +136,13 @@ def run_lock(folder: Optional[Path]) -> Iterator[None]:
         try:
             fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
+            if not wait:
+                from spikemap.checkpoints import CheckpointLockedError
+
+                raise CheckpointLockedError(
+                    f"{folder} is held by another process (another `spikemap train` or a "
+                    "sweep's run writing its checkpoints)"
+                ) from None
             print(f"spikemap: {folder} is held by another process (a run of a killed "
                   "or concurrent sweep); waiting for it", file=sys.stderr, flush=True)
             fcntl.flock(f.fileno(), fcntl.LOCK_EX)
