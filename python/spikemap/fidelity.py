@@ -171,7 +171,14 @@ FULL_PRECISION_BITS = 53
 
 
 def standard_scans(n_rays: int = 90, interpolation: int = 8, poses: Optional[int] = None):
-    """Scans of the standard drive (world 40 m x 40 m at 1 m) as ``(scene, [(points, labels)])``."""
+    """Scans of the standard drive (world 40 m x 40 m at 1 m) as ``(scene, [(points, labels)])``;
+    ``poses``: only the drive's first poses (``>= 1``; ``None``: all).
+
+    Raises:
+        spikemap.InvalidParameterError: for ``poses < 1``.
+    """
+    if poses is not None and poses < 1:
+        raise spikemap.InvalidParameterError(f"poses must be >= 1 (or None for the whole drive), got {poses}")
     scene = spikemap.Scene.standard()
     drive = spikemap.Scene.standard_drive()
     if poses is not None:

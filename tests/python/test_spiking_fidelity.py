@@ -78,6 +78,14 @@ def test_main_parses_arguments():
         fidelity.main(["--knobs", "no_such_knob"])
     with pytest.raises(fidelity.spikemap.InvalidParameterError):
         fidelity.sweep(axes={"jitter": [0]}, out_dir=None, progress=False)
+    # No poses (a division by zero) or a negative count (a slice from the
+    # end): refused before any setting runs, as an argparse error.
+    for poses in ("0", "-3"):
+        with pytest.raises(SystemExit) as exit_:
+            fidelity.main(["--poses", poses, "--knobs", "dim", "--no-progress"])
+        assert exit_.value.code == 2
+    with pytest.raises(fidelity.spikemap.InvalidParameterError, match="poses"):
+        fidelity.standard_scans(poses=0)
 
 
 def test_delay_limits_cost_events_not_fidelity(tmp_path):
