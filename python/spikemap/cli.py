@@ -86,8 +86,12 @@ def _run_train(args: argparse.Namespace) -> int:
         tracks_dir=args.tracks_dir,
         ogm_shape=_shape(args.ogm_shape),
     )
+    from spikemap.checkpoints import check_checkpoint_every
     from spikemap.experiments.runner import run_lock
 
+    # Bad settings are refused before the lock makes the checkpoint folder.
+    config.validate()
+    check_checkpoint_every(args.checkpoint_every)
     # A second command on the same checkpoint folder is refused, not
     # interleaved with this one's checkpoints.
     ckpt = Path(args.checkpoint_dir) if args.checkpoint_dir is not None else None

@@ -156,6 +156,8 @@ class TrainConfig:
     mapper: str = "vsa"
     gamma: float = 0.99
     lr: float = 3e-4
+    # PPO steps (per stage); SB3 ends a run at the end of a rollout, so it
+    # trains a whole number of rollouts (n_steps x n_envs) of at least this.
     steps: int = 100_000
     seed: int = 0
     out: str = "runs/default"

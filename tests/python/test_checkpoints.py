@@ -464,6 +464,13 @@ def test_bad_checkpoint_intervals_are_refused_before_anything_is_written(tmp_pat
     with pytest.raises(spikemap.InvalidParameterError, match="checkpoint_every_s"):
         train(config, checkpoint_dir=tmp_path / "ckpt", checkpoint_every_s=every)
     assert not (tmp_path / "run").exists() and not (tmp_path / "ckpt").exists()
+    # The command too (it locks the checkpoint folder, after the checks).
+    from spikemap.cli import main
+
+    assert main(["train", "--mapper", "none", "--steps", "64", "--n-steps", "32", "--no-progress",
+                 "--out", str(tmp_path / "run"), "--checkpoint-dir", str(tmp_path / "ckpt"),
+                 "--checkpoint-every", str(every)]) == 2
+    assert not (tmp_path / "run").exists() and not (tmp_path / "ckpt").exists()
 
 
 # -- killed processes --------------------------------------------------------------------------
