@@ -173,13 +173,35 @@ def spike_counts(ids: np.ndarray, steps: np.ndarray, n: int, from_step: int, to_
 
     >>> spike_counts(np.array([0, 2, 2]), np.array([1, 5, 9]), 3, 0, 10).tolist()
     [1, 0, 2]
+
+    Raises:
+        spikemap.ShapeError: when ``ids`` and ``steps`` differ in length.
+        spikemap.IndexOutOfRangeError: for an id outside ``0..n`` (its
+            spikes would otherwise be dropped without a word).
     """
+    ids, steps = np.asarray(ids), np.asarray(steps)
+    if ids.shape != steps.shape or ids.ndim != 1:
+        raise _core.ShapeError(f"ids {ids.shape} and steps {steps.shape} must be equally long 1-D arrays")
+    if len(ids) and (ids.min() < 0 or ids.max() >= n):
+        raise _core.IndexOutOfRangeError(f"neuron ids must lie in 0..{n}, got {ids.min()}..{ids.max()}")
     sel = (steps >= from_step) & (steps < to_step)
-    return np.bincount(ids[sel].astype(np.int64), minlength=n)[:n]
+    return np.bincount(ids[sel].astype(np.int64), minlength=n)
 
 
 def mean_rate_hz(ids: np.ndarray, n: int, duration_ms: float) -> float:
-    """Mean firing rate (Hz) of ``n`` neurons over ``duration_ms``."""
+    """Mean firing rate (Hz) of ``n`` neurons over ``duration_ms``.
+
+    >>> mean_rate_hz(np.array([0, 1, 1]), 2, 100.0)
+    15.0
+
+    Raises:
+        spikemap.InvalidParameterError: for ``n < 1`` or a duration that is
+            not finite and > 0.
+    """
+    if n < 1:
+        raise _core.InvalidParameterError(f"n must be >= 1, got {n}")
+    if not (np.isfinite(duration_ms) and duration_ms > 0):
+        raise _core.InvalidParameterError(f"duration_ms must be finite and > 0, got {duration_ms}")
     return float(len(ids)) / n / (duration_ms * 1e-3)
 
 
@@ -189,7 +211,13 @@ def isi_cv(ids: np.ndarray, steps: np.ndarray, min_spikes: int = 3) -> float:
 
     >>> isi_cv(np.array([0, 0, 0, 0]), np.array([0, 10, 20, 30]))
     0.0
+
+    Raises:
+        spikemap.ShapeError: when ``ids`` and ``steps`` differ in length.
     """
+    ids, steps = np.asarray(ids), np.asarray(steps)
+    if ids.shape != steps.shape or ids.ndim != 1:
+        raise _core.ShapeError(f"ids {ids.shape} and steps {steps.shape} must be equally long 1-D arrays")
     order = np.lexsort((steps, ids))
     ids, steps = ids[order], steps[order].astype(np.float64)
     cvs = []

@@ -150,6 +150,23 @@ def test_bad_input_raises_typed_errors() -> None:
         net.spikes(rec + 10)
 
 
+def test_spike_array_helpers_refuse_what_they_would_get_wrong() -> None:
+    ids, steps = np.array([0, 2, 2]), np.array([1, 5, 9])
+    assert snn.spike_counts(ids, steps, 3, 0, 10).tolist() == [1, 0, 2]
+    # A neuron outside 0..n would have its spikes dropped from the counts.
+    with pytest.raises(spikemap.IndexOutOfRangeError):
+        snn.spike_counts(ids, steps, 2, 0, 10)
+    with pytest.raises(spikemap.IndexOutOfRangeError):
+        snn.spike_counts(np.array([-1]), np.array([0]), 2, 0, 10)
+    for f in (lambda: snn.spike_counts(ids, steps[:2], 3, 0, 10), lambda: snn.isi_cv(ids, steps[:2])):
+        with pytest.raises(spikemap.ShapeError):
+            f()
+    assert snn.mean_rate_hz(ids, 3, 1000.0) == 1.0
+    for n, ms in [(0, 10.0), (3, 0.0), (3, float("nan"))]:
+        with pytest.raises(spikemap.InvalidParameterError):
+            snn.mean_rate_hz(ids, n, ms)
+
+
 def test_network_defaults_are_the_engines() -> None:
     """`None` takes the engine's default: the delay cap is the most the
     engine holds, so the longest delay builds and one step more is refused,
