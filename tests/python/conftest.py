@@ -7,7 +7,11 @@ TESTING.md).
 """
 
 import os
+import signal
+import time
+from typing import Callable
 
+import pytest
 from hypothesis import HealthCheck, settings
 
 _COMMON = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
@@ -30,3 +34,32 @@ def pytest_configure(config):
     # Brian2 2.9 still calls pyparsing's camelCase API; not ours to fix.
     config.addinivalue_line("filterwarnings", "ignore:.*deprecated, use.*:Warning")
     config.addinivalue_line("filterwarnings", "ignore:.*deprecated - use.*:Warning")
+
+
+@pytest.fixture
+def interrupted() -> Callable[[Callable[[], object]], tuple[float, float]]:
+    """``interrupted(fn)`` calls ``fn`` with a KeyboardInterrupt raised by a
+    SIGALRM 0.3 s in (as Ctrl-C would) and asserts that ``fn`` ends with it;
+    returns the seconds from the interrupt to the return and of the call."""
+
+    def run(fn: Callable[[], object]) -> tuple[float, float]:
+        fired: list[float] = []
+
+        def interrupt(*_: object) -> None:
+            fired.append(time.perf_counter())
+            raise KeyboardInterrupt
+
+        old = signal.signal(signal.SIGALRM, interrupt)
+        signal.setitimer(signal.ITIMER_REAL, 0.3)
+        start = time.perf_counter()
+        try:
+            with pytest.raises(KeyboardInterrupt):
+                fn()
+            stopped = time.perf_counter()
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, old)
+        assert fired, "the interrupt never ran"
+        return stopped - fired[0], stopped - start
+
+    return run

@@ -329,33 +329,15 @@ def test_a_track_beyond_the_pose_limit_is_refused(tmp_path):
         RaceCarEnv(str(tmp_path / "far.yaml"), start_pose=(2 * POSE_LIMIT_M, 0.0, 0.0))
 
 
-def test_a_long_simulator_run_stops_on_ctrl_c_within_a_second() -> None:
-    import signal
-    import time
-
+def test_a_long_simulator_run_stops_on_ctrl_c_within_a_second(interrupted) -> None:
     from spikemap._core import RaceCarSim
 
     sim = RaceCarSim(None, procedural_seed=0)
-    fired = []
-
-    def interrupt(*_: object) -> None:
-        fired.append(time.perf_counter())
-        raise KeyboardInterrupt
-
-    old = signal.signal(signal.SIGALRM, interrupt)
-    signal.setitimer(signal.ITIMER_REAL, 0.3)
-    start = time.perf_counter()
-    try:
-        with pytest.raises(KeyboardInterrupt):
-            sim.run(10**6, 0.0, 1.0)  # a minute or more of steps
-        stopped = time.perf_counter()
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old)
-    # Stopped by the interrupt, not by the end of the run (a handler can
-    # only run once the call returns, so without the checks `fired` would
-    # still be set, but late).
-    assert fired and stopped - fired[0] < 1.0 and stopped - start < 2.0
+    # A minute or more of steps, stopped by the interrupt, not by the end
+    # of the run (a handler can only run once the call returns, so without
+    # the checks the interrupt would still come, but late).
+    after_interrupt_s, call_s = interrupted(lambda: sim.run(10**6, 0.0, 1.0))
+    assert after_interrupt_s < 1.0 and call_s < 2.0
     # The simulator is usable afterwards, and a short run counts its episodes.
     sim.reset(0)
     assert sim.run(20, 0.0, 1.0) == 0

@@ -3,9 +3,6 @@ allocated, wrong shapes refused, long runs interruptible."""
 
 from __future__ import annotations
 
-import signal
-import time
-
 import numpy as np
 import pytest
 
@@ -54,23 +51,9 @@ def test_spike_counts_cover_the_whole_population() -> None:
     assert counts.tolist() == [1, 0, 0, 0]
 
 
-def test_a_long_run_stops_on_ctrl_c_within_a_second() -> None:
+def test_a_long_run_stops_on_ctrl_c_within_a_second(interrupted) -> None:
     net = Network(mode="clock")
     net.add_poisson("p", 20_000, rate_hz=10.0)
-    fired = []
-
-    def interrupt(*_: object) -> None:
-        fired.append(time.perf_counter())
-        raise KeyboardInterrupt
-
-    old = signal.signal(signal.SIGALRM, interrupt)
-    signal.setitimer(signal.ITIMER_REAL, 0.3)
-    try:
-        with pytest.raises(KeyboardInterrupt):
-            net.run(2**40)
-        stopped = time.perf_counter()
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old)
-    assert fired and stopped - fired[0] < 1.0
+    after_interrupt_s, _ = interrupted(lambda: net.run(2**40))
+    assert after_interrupt_s < 1.0
     assert 0 < net.current_step < 2**40
