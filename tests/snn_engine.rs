@@ -731,5 +731,5 @@ fn random_connectivity_edge_probabilities_and_ranges() {
         matches!(err, spikemap::Error::InvalidParameter { name: "p", .. }),
         "{err}"
     );
-    assert!(err.to_string().contains("expected synapses"), "{err}");
+    assert!(err.to_string().contains("at most 4294967296"), "{err}");
 }

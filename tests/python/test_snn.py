@@ -130,7 +130,7 @@ def test_bad_input_raises_typed_errors() -> None:
         net.add_lif("l", 2)
     with pytest.raises(spikemap.InvalidParameterError, match="name"):
         net.add_relay("", 2)
-    with pytest.raises(spikemap.InvalidParameterError, match="expected synapses"):
+    with pytest.raises(spikemap.InvalidParameterError, match="expected synapses; at most"):
         big = net.add_lif("big", 100_000)
         net.connect_random(big, big, "exc", 0.5, 1, 1.0, 1)
     # The failed calls stored nothing; the network builds and runs.
