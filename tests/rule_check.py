@@ -633,6 +633,13 @@ RULES: list[Rule] = [
         ("py tests/python/test_racecar.py::test_a_long_simulator_run_stops_on_ctrl_c_within_a_second",),
     ),
     Rule(
+        "bindings.scene_cast_finite",
+        "python/src/scene.rs",
+        "        if bad > 0 {\n            return Err(to_py(spikemap::Error::NonFinite {",
+        "        if false {\n            return Err(to_py(spikemap::Error::NonFinite {",
+        ("py tests/python/test_geometry.py::test_scene_cast_refuses_what_has_no_range",),
+    ),
+    Rule(
         "bindings.metrics_finite",
         "python/src/scene.rs",
         'let s = convert::finite_vector(scores, "scores")?;',

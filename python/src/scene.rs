@@ -118,9 +118,19 @@ impl PyScene {
         Ok(self.inner.ground_truth(&spec).into_pyarray(py))
     }
 
-    /// Exact range from `(x, y)` along world angle `angle` (rad).
-    fn cast(&self, x: f64, y: f64, angle: f64, max_range: f64) -> f64 {
-        self.inner.cast(x, y, angle, max_range)
+    /// Exact range from `(x, y)` along world angle `angle` (rad), capped
+    /// at `max_range` (finite, > 0). Non-finite coordinates or angles
+    /// raise `NonFiniteError` (a NaN ray meets no obstacle).
+    fn cast(&self, x: f64, y: f64, angle: f64, max_range: f64) -> PyResult<f64> {
+        let bad = [x, y, angle].iter().filter(|v| !v.is_finite()).count();
+        if bad > 0 {
+            return Err(to_py(spikemap::Error::NonFinite {
+                name: "x, y, angle",
+                count: bad,
+            }));
+        }
+        spikemap::error::require_positive("max_range", max_range).map_err(to_py)?;
+        Ok(self.inner.cast(x, y, angle, max_range))
     }
 }
 

@@ -75,3 +75,17 @@ def test_scene_ground_truth_and_scan_agree() -> None:
     for x, y in hits:
         ix, iy = int(x), int(y)
         assert gt[max(ix - 1, 0) : ix + 2, max(iy - 1, 0) : iy + 2].any()
+
+
+def test_scene_cast_refuses_what_has_no_range() -> None:
+    scene = spikemap.Scene.standard()
+    r = scene.cast(4.0, 4.0, 0.0, 30.0)
+    assert 0.0 < r < 30.0
+    # A NaN ray meets no obstacle (its range read 0.0); a range cap <= 0
+    # came back as the "range".
+    for args in [(float("nan"), 4.0, 0.0), (4.0, 4.0, float("inf"))]:
+        with pytest.raises(spikemap.NonFiniteError):
+            scene.cast(*args, 30.0)
+    for cap in (0.0, -1.0, float("nan")):
+        with pytest.raises(spikemap.InvalidParameterError, match="max_range"):
+            scene.cast(4.0, 4.0, 0.0, cap)
