@@ -661,6 +661,13 @@ RULES: list[Rule] = [
         ("py tests/python/test_wrappers.py::test_envs_without_the_lidar_interface_or_bad_mappers_are_rejected",),
     ),
     Rule(
+        "experiments.damaged_run_files_named",
+        "python/spikemap/experiments/store.py",
+        "    except (json.JSONDecodeError, UnicodeDecodeError) as exc:\n",
+        "    except ZeroDivisionError as exc:\n",
+        ("py tests/python/test_experiments.py::test_a_damaged_result_file_is_named_and_nothing_is_rewritten",),
+    ),
+    Rule(
         "protocol.distinct_run_folders",
         "python/spikemap/experiments/protocol.py",
         "        if len(set(paths)) != len(paths):\n",

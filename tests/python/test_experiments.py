@@ -17,7 +17,7 @@ import spikemap
 from spikemap.experiments.executors import LocalExecutor
 from spikemap.experiments.protocol import load_protocol, parse_protocol
 from spikemap.experiments.stats import compare, mean_ci
-from spikemap.experiments.store import RunStore, SweepLockedError
+from spikemap.experiments.store import RunFileError, RunStore, SweepLockedError
 from spikemap.experiments.sweep import plan, sweep
 
 REPO = Path(__file__).resolve().parents[2]
@@ -314,6 +314,26 @@ def test_a_running_run_reports_each_new_checkpoint_s_progress(tmp_path, monkeypa
     sweep(parse_protocol(tiny()), tmp_path / "plain", LocalExecutor(jobs=1), progress=False,
           log=log.append, checkpoint_every_s=None)
     assert not [line for line in log if line.startswith(f"{run}: ")]
+
+
+def test_a_damaged_result_file_is_named_and_nothing_is_rewritten(tmp_path) -> None:
+    from spikemap.experiments.report import report
+
+    protocol = parse_protocol(tiny())
+    out = tmp_path / "runs"
+    sweep(protocol, out, LocalExecutor(jobs=1), progress=False, log=lambda _: None,
+          checkpoint_every_s=None)
+    (result,) = out.glob("*/*/result.json")
+    result.write_text("{ not json")
+    before = {p: p.read_bytes() for p in result.parent.rglob("*") if p.is_file()}
+    # A traceback from the JSON parser before; now the file and the way out.
+    for call in (lambda: sweep(protocol, out, LocalExecutor(jobs=1), progress=False,
+                               log=lambda _: None, checkpoint_every_s=None),
+                 lambda: report(out, tmp_path / "report")):
+        with pytest.raises(RunFileError, match=f"{result} is not valid JSON.*remove its run folder"):
+            call()
+    assert isinstance(RunFileError("x"), ValueError)
+    assert {p: p.read_bytes() for p in result.parent.rglob("*") if p.is_file()} == before
 
 
 @pytest.mark.slow

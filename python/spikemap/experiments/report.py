@@ -44,7 +44,6 @@ Example:
 
 from __future__ import annotations
 
-import json
 import math
 import re
 from pathlib import Path
@@ -60,7 +59,7 @@ from spikemap.experiments.figures import (
 )
 from spikemap.experiments.protocol import RunSpec
 from spikemap.experiments.stats import compare, mean_ci
-from spikemap.experiments.store import RESULT
+from spikemap.experiments.store import RESULT, read_json
 
 #: The comparisons the report tests: (A, B) reads "A against B".
 CLAIMS = (("vsa", "bhm"), ("spiking", "vsa"), ("vsa→spiking", "vsa"), ("vsa", "none"),
@@ -84,7 +83,7 @@ def load_runs(root: Union[str, Path]) -> tuple[Any, Any]:
 
     rows, evals = [], []
     for result_file in sorted(Path(root).glob(f"*/*/{RESULT}")):
-        r = json.loads(result_file.read_text())
+        r = read_json(result_file)
         spec, train = r["spec"], r.get("train") or {}
         row = {
             "path": r["path"], "folder": str(result_file.parent), "experiment": spec["experiment"],
@@ -145,7 +144,7 @@ def _run_evaluations(folder: Path, recorded: list[dict[str, Any]]) -> list[dict[
     ``spikemap evaluate --run`` wrote into its folder (``eval-*.json`` not
     named by ``result.json``), in file-name order."""
     seen = {e.get("file") for e in recorded}
-    later = [json.loads(p.read_text()) for p in sorted(folder.glob("eval-*.json"))
+    later = [read_json(p) for p in sorted(folder.glob("eval-*.json"))
              if p.name not in seen]
     return list(recorded) + later
 
@@ -155,7 +154,7 @@ def learning_curve(folder: Union[str, Path], points: int = CURVE_POINTS) -> Opti
     stages in order; empty bins carry the previous value), or None without
     episodes. Returns ``(bin ends, values)``."""
     folder = Path(folder)
-    config = json.loads((folder / "config.json").read_text())
+    config = read_json(folder / "config.json")
     files = config.get("monitor_files") or ["monitor.csv"]
     rewards, lengths = [], []
     for name in files:
@@ -240,7 +239,7 @@ def report(root: Union[str, Path], out: Union[str, Path]) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     runs.to_csv(out / "runs.csv", index=False)
     evals.to_csv(out / "evaluations.csv", index=False)
-    sweep = json.loads((root / "sweep.json").read_text()) if (root / "sweep.json").exists() else {}
+    sweep = read_json(root / "sweep.json") if (root / "sweep.json").exists() else {}
     failed = sorted(str(p.parent.relative_to(root)) for p in root.glob("*/*/error.json")
                     if not (p.parent / RESULT).exists())
     md = [f"# Sweep report: {sweep.get('protocol', root.name)}", "",

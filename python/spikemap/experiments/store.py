@@ -48,6 +48,29 @@ class SweepLockedError(InvalidInputError):
     """Another sweep is writing the same folder."""
 
 
+class RunFileError(InvalidInputError):
+    """A JSON file of a sweep folder that does not parse: spikemap writes
+    each whole (:func:`write_atomic`), so it was damaged or edited outside."""
+
+
+def read_json(path: Union[str, Path]) -> Any:
+    """The JSON value in ``path`` (a run's ``result.json``, an evaluation,
+    ``sweep.json``).
+
+    Raises:
+        RunFileError: when the file does not parse, naming it and what to
+            do (the run's other files are left as they are).
+    """
+    path = Path(path)
+    try:
+        return json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise RunFileError(
+            f"{path} is not valid JSON ({exc}); spikemap writes it whole, so it was damaged "
+            "or edited outside spikemap: restore it, or remove its run folder to run that run again"
+        ) from None
+
+
 def write_atomic(path: Union[str, Path], data: Union[str, bytes]) -> None:
     """Writes ``path`` through a temporary file and a rename: readers see
     the old file or the whole new one, never part of it."""
@@ -112,7 +135,7 @@ class RunStore:
         """The run's ``result.json`` or ``error.json``."""
         p = self.path(run)
         name = RESULT if (p / RESULT).is_file() else ERROR
-        return json.loads((p / name).read_text())
+        return read_json(p / name)
 
     def save(self, run: str, files: dict[str, bytes]) -> None:
         """Writes the run's folder from ``{relative path: content}`` at once
