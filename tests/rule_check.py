@@ -662,7 +662,7 @@ RULES: list[Rule] = [
     ),
     Rule(
         "experiments.damaged_run_files_named",
-        "python/spikemap/experiments/store.py",
+        "python/spikemap/runfiles.py",
         "    except (json.JSONDecodeError, UnicodeDecodeError) as exc:\n",
         "    except ZeroDivisionError as exc:\n",
         ("py tests/python/test_experiments.py::test_a_damaged_result_file_is_named_and_nothing_is_rewritten",),

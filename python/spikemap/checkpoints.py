@@ -18,7 +18,7 @@ everything the rest of the run depends on:
 * the training stage (multi-map runs), the stage's timestep target and the
   wall and CPU seconds spent so far.
 
-It is one file written atomically (:func:`spikemap.experiments.store.write_atomic`),
+It is one file written atomically (:func:`spikemap.runfiles.write_atomic`),
 so a kill while it is written leaves the previous checkpoint; a small
 ``progress.json`` beside it says how far the run is
 (:func:`checkpoint_progress`). Resuming needs
@@ -178,7 +178,7 @@ def save_checkpoint(
     import torch
     from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
 
-    from spikemap.experiments.store import write_atomic
+    from spikemap.runfiles import write_atomic
 
     vec_env = model.get_env()
     assert vec_env is not None
@@ -299,7 +299,7 @@ def save_trained(folder: Union[str, Path], run: Union[str, Path], config: Any,
     Files are copied when new or changed, each atomically; the record goes
     last and lists the files it covers, so a kill at any moment leaves the
     previous record whole (files it does not list are ignored)."""
-    from spikemap.experiments.store import write_atomic
+    from spikemap.runfiles import write_atomic
 
     config = _config_dict(config)
     folder, run = Path(folder), Path(run)

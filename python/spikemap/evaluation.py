@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import json
 import time
+import zipfile
 from pathlib import Path
 from typing import Any, Callable, Optional, Union
 
@@ -205,6 +206,8 @@ def evaluate(
             unknown ``mapper``, or a mapper or track whose observation
             space differs from the policy's.
         FileNotFoundError: when ``run`` has no trained model.
+        spikemap.runfiles.RunFileError: when its ``config.json`` or
+            ``model.zip`` can not be read back.
     """
     from stable_baselines3 import PPO
 
@@ -219,7 +222,13 @@ def evaluate(
     import torch
 
     torch.set_num_threads(config.torch_threads)
-    model = PPO.load(model_path, device="cpu")
+    try:
+        model = PPO.load(model_path, device="cpu")
+    except (ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        from spikemap.runfiles import RunFileError
+
+        raise RunFileError(f"{model_path} is not a model stable-baselines3 can load ({exc}): "
+                           "retrain the run or restore the file") from None
 
     def policy(obs: Any) -> Any:
         return model.predict(obs, deterministic=deterministic)[0]
@@ -349,7 +358,7 @@ def _write(
         npz = path.with_name(path.name.replace("eval-", "traj-", 1)).with_suffix(".npz")
         save_trajectory(trajectory, npz, title=f"{result['target']} ({trajectory['mapper']})")
         result["trajectory"] = npz.name
-    from spikemap.experiments.store import write_atomic
+    from spikemap.runfiles import write_atomic
 
     write_atomic(path, json.dumps(result, indent=2))
     return result

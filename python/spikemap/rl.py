@@ -537,7 +537,9 @@ def train(
         # one go or resumed from a checkpoint that did not keep them).
         "resumed_versions": context["earlier_versions"],
     }
-    (out / "config.json").write_text(json.dumps(summary, indent=2))
+    from spikemap.runfiles import write_atomic
+
+    write_atomic(out / "config.json", json.dumps(summary, indent=2))
     return summary
 
 
@@ -598,14 +600,23 @@ def load_run_config(run: Union[str, Path]) -> TrainConfig:
 
     Raises:
         FileNotFoundError: when ``run`` has no ``config.json``.
+        spikemap.runfiles.RunFileError: when it does not parse or holds no
+            training settings this version knows.
     """
+    from spikemap.runfiles import RunFileError, read_json
+
     path = Path(run) / "config.json"
     if not path.is_file():
         raise FileNotFoundError(f"{run} is not a run folder (no config.json from `spikemap train`)")
-    summary = json.loads(path.read_text())
-    config = summary["config"]
+    summary = read_json(path)
+    config = summary.get("config") if isinstance(summary, dict) else None
+    if not isinstance(config, dict):
+        raise RunFileError(f"{path} holds no `config` table of training settings: not a `spikemap train` run")
     if config.get("ogm_shape") is not None:
         config["ogm_shape"] = tuple(config["ogm_shape"])
+    unknown = sorted(set(config) - {f.name for f in dataclasses.fields(TrainConfig)})
+    if unknown:
+        raise RunFileError(f"{path}: unknown training settings {unknown} (a run of another spikemap version?)")
     return TrainConfig(**config)
 
 

@@ -224,3 +224,29 @@ def test_a_policy_is_not_evaluated_on_a_track_whose_grid_it_can_not_read(tmp_pat
     with pytest.raises(spikemap.InvalidParameterError, match="on berlin observes"):
         evaluate(out, 1, track="berlin", stall_timeout_s=1.0)
     assert not list(out.glob("eval-*.json"))
+
+
+def test_a_damaged_run_folder_is_named_not_a_traceback(tmp_path) -> None:
+    import shutil
+
+    from spikemap.runfiles import RunFileError
+
+    run = tmp_path / "run"
+    train(TrainConfig(mapper="none", steps=64, n_steps=32, n_epochs=1, out=str(run), progress_bar=False))
+    assert len(evaluate(run, episodes=1, log=None)["rewards"]) == 1
+    cases = {
+        "config.json": ("garbage", "is not valid JSON"),
+        "config.json ": ('{"env": "mars"}', "holds no `config` table"),
+        "model.zip": ("garbage", "is not a model stable-baselines3 can load"),
+    }
+    for name, (text, message) in cases.items():
+        bad = tmp_path / f"bad-{len(message)}"
+        shutil.copytree(run, bad)
+        (bad / name.strip()).write_text(text)
+        with pytest.raises(RunFileError, match=message):
+            evaluate(bad, episodes=1, log=None)
+    config = json.loads((run / "config.json").read_text())
+    config["config"]["future_knob"] = 1
+    (run / "config.json").write_text(json.dumps(config))
+    with pytest.raises(RunFileError, match="future_knob"):
+        evaluate(run, episodes=1, log=None)

@@ -17,8 +17,9 @@ import spikemap
 from spikemap.experiments.executors import LocalExecutor
 from spikemap.experiments.protocol import load_protocol, parse_protocol
 from spikemap.experiments.stats import compare, mean_ci
-from spikemap.experiments.store import RunFileError, RunStore, SweepLockedError
+from spikemap.experiments.store import RunStore, SweepLockedError
 from spikemap.experiments.sweep import plan, sweep
+from spikemap.runfiles import RunFileError
 
 REPO = Path(__file__).resolve().parents[2]
 PROTOCOLS = REPO / "protocols"

@@ -59,7 +59,8 @@ from spikemap.experiments.figures import (
 )
 from spikemap.experiments.protocol import RunSpec
 from spikemap.experiments.stats import compare, mean_ci
-from spikemap.experiments.store import RESULT, read_json
+from spikemap.experiments.store import RESULT
+from spikemap.runfiles import read_json
 
 #: The comparisons the report tests: (A, B) reads "A against B".
 CLAIMS = (("vsa", "bhm"), ("spiking", "vsa"), ("vsa→spiking", "vsa"), ("vsa", "none"),

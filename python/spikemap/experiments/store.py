@@ -31,7 +31,6 @@ Example:
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import uuid
@@ -39,6 +38,7 @@ from pathlib import Path
 from typing import Any, Optional, Union
 
 from spikemap import InvalidInputError, InvalidParameterError
+from spikemap.runfiles import read_json
 
 RESULT = "result.json"
 ERROR = "error.json"
@@ -46,38 +46,6 @@ ERROR = "error.json"
 
 class SweepLockedError(InvalidInputError):
     """Another sweep is writing the same folder."""
-
-
-class RunFileError(InvalidInputError):
-    """A JSON file of a sweep folder that does not parse: spikemap writes
-    each whole (:func:`write_atomic`), so it was damaged or edited outside."""
-
-
-def read_json(path: Union[str, Path]) -> Any:
-    """The JSON value in ``path`` (a run's ``result.json``, an evaluation,
-    ``sweep.json``).
-
-    Raises:
-        RunFileError: when the file does not parse, naming it and what to
-            do (the run's other files are left as they are).
-    """
-    path = Path(path)
-    try:
-        return json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise RunFileError(
-            f"{path} is not valid JSON ({exc}); spikemap writes it whole, so it was damaged "
-            "or edited outside spikemap: restore it, or remove its run folder to run that run again"
-        ) from None
-
-
-def write_atomic(path: Union[str, Path], data: Union[str, bytes]) -> None:
-    """Writes ``path`` through a temporary file and a rename: readers see
-    the old file or the whole new one, never part of it."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
-    tmp.write_bytes(data.encode() if isinstance(data, str) else data)
-    os.replace(tmp, path)
 
 
 class RunStore:

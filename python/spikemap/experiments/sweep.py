@@ -35,7 +35,8 @@ from typing import Any, Callable, Optional, Union
 from spikemap import InvalidParameterError
 from spikemap.checkpoints import CHECKPOINT_EVERY_S, check_checkpoint_every, checkpoint_progress
 from spikemap.experiments.protocol import Protocol, RunSpec
-from spikemap.experiments.store import RunStore, write_atomic
+from spikemap.experiments.store import RunStore
+from spikemap.runfiles import write_atomic
 
 
 #: Seconds between two looks at the running runs' checkpoint progress.

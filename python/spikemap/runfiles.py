@@ -1,0 +1,62 @@
+"""Reading back the JSON files spikemap writes into run and sweep folders
+(``config.json``, ``result.json``, ``eval-*.json``, ``sweep.json``).
+
+spikemap writes each of them whole (:func:`write_atomic`: a temporary
+file and a rename), so one that does not parse was damaged or edited outside
+spikemap; :func:`read_json` says which file and what to do instead of
+showing the parser's traceback.
+
+>>> import json, pathlib, tempfile
+>>> p = pathlib.Path(tempfile.mkdtemp()) / "result.json"
+>>> _ = p.write_text(json.dumps({"status": "finished"}))
+>>> read_json(p)["status"]
+'finished'
+>>> _ = p.write_text("{ not json")
+>>> try:
+...     read_json(p)
+... except RunFileError as exc:
+...     print("not valid JSON" in str(exc))
+True
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import uuid
+from pathlib import Path
+from typing import Any, Union
+
+from spikemap import InvalidInputError
+
+
+def write_atomic(path: Union[str, Path], data: Union[str, bytes]) -> None:
+    """Writes ``path`` through a temporary file and a rename: readers see
+    the old file or the whole new one, never part of it."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+    tmp.write_bytes(data.encode() if isinstance(data, str) else data)
+    os.replace(tmp, path)
+
+
+class RunFileError(InvalidInputError):
+    """A file of a run or sweep folder that spikemap can not read back
+    (damaged, edited, or from something other than spikemap)."""
+
+
+def read_json(path: Union[str, Path]) -> Any:
+    """The JSON value in ``path``.
+
+    Raises:
+        RunFileError: when the file does not parse, naming it and what to
+            do (the folder's other files are left as they are).
+        FileNotFoundError: when it does not exist.
+    """
+    path = Path(path)
+    try:
+        return json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise RunFileError(
+            f"{path} is not valid JSON ({exc}); spikemap writes it whole, so it was damaged "
+            "or edited outside spikemap: restore it, or remove its run folder to run that run again"
+        ) from None
