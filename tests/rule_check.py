@@ -668,6 +668,13 @@ RULES: list[Rule] = [
         ("py tests/python/test_experiments.py::test_a_damaged_result_file_is_named_and_nothing_is_rewritten",),
     ),
     Rule(
+        "evaluation.damaged_model_named",
+        "python/spikemap/evaluation.py",
+        "    except (ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:\n",
+        "    except ZeroDivisionError as exc:\n",
+        ("py tests/python/test_evaluation.py::test_a_damaged_run_folder_is_named_not_a_traceback",),
+    ),
+    Rule(
         "protocol.distinct_run_folders",
         "python/spikemap/experiments/protocol.py",
         "        if len(set(paths)) != len(paths):\n",
