@@ -87,6 +87,16 @@ pub fn require_non_negative(name: &'static str, value: f64) -> Result<()> {
     }
 }
 
+/// Checks that every value is finite ([`Error::NonFinite`] with the count
+/// of those that are not).
+pub fn require_finite(name: &'static str, values: &[f64]) -> Result<()> {
+    let count = values.iter().filter(|v| !v.is_finite()).count();
+    if count > 0 {
+        return Err(Error::NonFinite { name, count });
+    }
+    Ok(())
+}
+
 /// Checks that a probability lies in [0, 1].
 pub fn require_probability(name: &'static str, value: f64) -> Result<()> {
     if (0.0..=1.0).contains(&value) {

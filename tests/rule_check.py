@@ -635,8 +635,8 @@ RULES: list[Rule] = [
     Rule(
         "bindings.scene_cast_finite",
         "python/src/scene.rs",
-        "        if bad > 0 {\n            return Err(to_py(spikemap::Error::NonFinite {",
-        "        if false {\n            return Err(to_py(spikemap::Error::NonFinite {",
+        '        spikemap::error::require_finite("x, y, angle", &[x, y, angle]).map_err(to_py)?;\n',
+        "",
         ("py tests/python/test_geometry.py::test_scene_cast_refuses_what_has_no_range",),
     ),
     Rule(

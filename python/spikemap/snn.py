@@ -167,6 +167,14 @@ def first_spike_phases(
     return out
 
 
+def _spike_arrays(ids: Any, steps: Any) -> Tuple[np.ndarray, np.ndarray]:
+    """``ids`` and ``steps`` as arrays, refused unless equally long and 1-D."""
+    ids, steps = np.asarray(ids), np.asarray(steps)
+    if ids.shape != steps.shape or ids.ndim != 1:
+        raise _core.ShapeError(f"ids {ids.shape} and steps {steps.shape} must be equally long 1-D arrays")
+    return ids, steps
+
+
 def spike_counts(ids: np.ndarray, steps: np.ndarray, n: int, from_step: int, to_step: int) -> np.ndarray:
     """Spikes of each of ``n`` neurons in steps ``[from_step, to_step)``:
     the rate-coded readout.
@@ -179,9 +187,7 @@ def spike_counts(ids: np.ndarray, steps: np.ndarray, n: int, from_step: int, to_
         spikemap.IndexOutOfRangeError: for an id outside ``0..n`` (its
             spikes would otherwise be dropped without a word).
     """
-    ids, steps = np.asarray(ids), np.asarray(steps)
-    if ids.shape != steps.shape or ids.ndim != 1:
-        raise _core.ShapeError(f"ids {ids.shape} and steps {steps.shape} must be equally long 1-D arrays")
+    ids, steps = _spike_arrays(ids, steps)
     if len(ids) and (ids.min() < 0 or ids.max() >= n):
         raise _core.IndexOutOfRangeError(f"neuron ids must lie in 0..{n}, got {ids.min()}..{ids.max()}")
     sel = (steps >= from_step) & (steps < to_step)
@@ -215,9 +221,7 @@ def isi_cv(ids: np.ndarray, steps: np.ndarray, min_spikes: int = 3) -> float:
     Raises:
         spikemap.ShapeError: when ``ids`` and ``steps`` differ in length.
     """
-    ids, steps = np.asarray(ids), np.asarray(steps)
-    if ids.shape != steps.shape or ids.ndim != 1:
-        raise _core.ShapeError(f"ids {ids.shape} and steps {steps.shape} must be equally long 1-D arrays")
+    ids, steps = _spike_arrays(ids, steps)
     order = np.lexsort((steps, ids))
     ids, steps = ids[order], steps[order].astype(np.float64)
     cvs = []

@@ -83,15 +83,10 @@ pub fn vector(obj: &Bound<'_, PyAny>, what: &str, n: Option<usize>) -> PyResult<
 }
 
 /// [`vector`] whose values must all be finite (`NonFiniteError` with
-/// their count otherwise).
-pub fn finite_vector(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<f64>> {
+/// their count otherwise, `spikemap::error::require_finite`).
+pub fn finite_vector(obj: &Bound<'_, PyAny>, what: &'static str) -> PyResult<Vec<f64>> {
     let v = vector(obj, what, None)?;
-    let bad = v.iter().filter(|x| !x.is_finite()).count();
-    if bad > 0 {
-        return Err(crate::errors::non_finite_error(format!(
-            "{bad} non-finite value(s) (NaN or inf) in `{what}`"
-        )));
-    }
+    spikemap::error::require_finite(what, &v).map_err(crate::errors::to_py)?;
     Ok(v)
 }
 

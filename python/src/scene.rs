@@ -122,13 +122,7 @@ impl PyScene {
     /// at `max_range` (finite, > 0). Non-finite coordinates or angles
     /// raise `NonFiniteError` (a NaN ray meets no obstacle).
     fn cast(&self, x: f64, y: f64, angle: f64, max_range: f64) -> PyResult<f64> {
-        let bad = [x, y, angle].iter().filter(|v| !v.is_finite()).count();
-        if bad > 0 {
-            return Err(to_py(spikemap::Error::NonFinite {
-                name: "x, y, angle",
-                count: bad,
-            }));
-        }
+        spikemap::error::require_finite("x, y, angle", &[x, y, angle]).map_err(to_py)?;
         spikemap::error::require_positive("max_range", max_range).map_err(to_py)?;
         Ok(self.inner.cast(x, y, angle, max_range))
     }

@@ -20,7 +20,7 @@
 //! Point order: rows `0..n` are the `n` end points in ray order; row
 //! `n + i*M + (j-1)` is interpolation `j` of ray `i`.
 
-use crate::error::{require_positive, Error, Result};
+use crate::error::{require_finite, require_positive, Error, Result};
 use nalgebra::{Isometry2, Point2, Vector2};
 use ndarray::{Array1, Array2};
 
@@ -165,22 +165,9 @@ pub fn scan_to_points(
         )));
     }
     require_positive("max_range", max_range_m)?;
-    for (name, values) in [("ranges", ranges), ("angles", angles_rad)] {
-        let count = values.iter().filter(|v| !v.is_finite()).count();
-        if count > 0 {
-            return Err(Error::NonFinite { name, count });
-        }
-    }
-    let pose_bad = [pose.x_m, pose.y_m, pose.yaw_rad]
-        .iter()
-        .filter(|v| !v.is_finite())
-        .count();
-    if pose_bad > 0 {
-        return Err(Error::NonFinite {
-            name: "pose",
-            count: pose_bad,
-        });
-    }
+    require_finite("ranges", ranges)?;
+    require_finite("angles", angles_rad)?;
+    require_finite("pose", &[pose.x_m, pose.y_m, pose.yaw_rad])?;
     if let Some(i) = ranges.iter().position(|&r| r < 0.0) {
         return Err(Error::param(
             "ranges",
