@@ -62,6 +62,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Optional, Union
 
 from spikemap import InvalidInputError
+from spikemap.runfiles import write_atomic
 
 if TYPE_CHECKING:  # torch and stable-baselines3 load only when a run needs them
     from stable_baselines3 import PPO
@@ -177,8 +178,6 @@ def save_checkpoint(
     import numpy as np
     import torch
     from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
-
-    from spikemap.runfiles import write_atomic
 
     vec_env = model.get_env()
     assert vec_env is not None
@@ -299,8 +298,6 @@ def save_trained(folder: Union[str, Path], run: Union[str, Path], config: Any,
     Files are copied when new or changed, each atomically; the record goes
     last and lists the files it covers, so a kill at any moment leaves the
     previous record whole (files it does not list are ignored)."""
-    from spikemap.runfiles import write_atomic
-
     config = _config_dict(config)
     folder, run = Path(folder), Path(run)
     kept = folder / TRAINED_DIR

@@ -44,6 +44,7 @@ from typing import Any, Callable, Optional, Union
 import numpy as np
 
 from spikemap.rl import TrainConfig, episode_ending, load_run_config, make_env, mapper_wrapper
+from spikemap.runfiles import RunFileError, write_atomic
 
 #: Simulated seconds without progress that end a race-car evaluation episode.
 STALL_TIMEOUT_S = 10.0
@@ -225,8 +226,6 @@ def evaluate(
     try:
         model = PPO.load(model_path, device="cpu")
     except (ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
-        from spikemap.runfiles import RunFileError
-
         raise RunFileError(f"{model_path} is not a model stable-baselines3 can load ({exc}): "
                            "retrain the run or restore the file") from None
 
@@ -358,7 +357,5 @@ def _write(
         npz = path.with_name(path.name.replace("eval-", "traj-", 1)).with_suffix(".npz")
         save_trajectory(trajectory, npz, title=f"{result['target']} ({trajectory['mapper']})")
         result["trajectory"] = npz.name
-    from spikemap.runfiles import write_atomic
-
     write_atomic(path, json.dumps(result, indent=2))
     return result

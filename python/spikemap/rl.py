@@ -59,6 +59,7 @@ from spikemap.checkpoints import (
 )
 from spikemap.envs.mars import MarsExplorerEnv
 from spikemap.envs.racecar import RACECAR_MAPPER_SETTINGS, RaceCarEnv, racecar_policy_kwargs
+from spikemap.runfiles import RunFileError, read_json, write_atomic
 from spikemap.wrappers import MAPPER_NAMES, OccupancyGridObservation
 
 #: Environments `train` can build, by name.
@@ -537,8 +538,6 @@ def train(
         # one go or resumed from a checkpoint that did not keep them).
         "resumed_versions": context["earlier_versions"],
     }
-    from spikemap.runfiles import write_atomic
-
     write_atomic(out / "config.json", json.dumps(summary, indent=2))
     return summary
 
@@ -603,8 +602,6 @@ def load_run_config(run: Union[str, Path]) -> TrainConfig:
         spikemap.runfiles.RunFileError: when it does not parse or holds no
             training settings this version knows.
     """
-    from spikemap.runfiles import RunFileError, read_json
-
     path = Path(run) / "config.json"
     if not path.is_file():
         raise FileNotFoundError(f"{run} is not a run folder (no config.json from `spikemap train`)")
