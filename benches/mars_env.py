@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import sys
 import tempfile
 import time
@@ -73,12 +74,61 @@ def ppo_run(mapper: str, steps: int, out: str) -> dict:
     return train(TrainConfig(mapper=mapper, steps=steps, out=out, progress_bar=False, level=1))
 
 
+def ppo_table(steps: int, repeats: int) -> None:
+    """PPO with plain observations against the exact mapper, in pairs.
+
+    A first run of each (not counted) warms torch and the caches. The pairs
+    then alternate their order (none, vsa; vsa, none; ...) so that a drift
+    of the machine's speed over the runs hits both sides alike. Printed:
+    each run, the ratio of the summed times, the median of the pairs'
+    ratios, and the mapper's own share of each vsa run's wall time (the
+    wrapper's summed update + grid latency over the run's wall time), with
+    the ratio it implies, ``1 / (1 - share)``. PPO's own work per step
+    does not depend on what the observation holds, so the share is the
+    overhead measured inside one run, not across two runs minutes apart;
+    it leaves out the wrapper's Python around the mapper (about 0.02 ms a
+    step), so it is a lower bound.
+    """
+    print()
+    print("| PPO, level 1 | pair | steps | wall s | CPU s | steps/s (wall) | mean OGM ms | mapper share of wall |")
+    print("|---|---|---|---|---|---|---|---|")
+    totals = {"none": [0.0, 0.0], "vsa": [0.0, 0.0]}
+    pair_ratios: list[float] = []
+    shares: list[float] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for mapper in ("none", "vsa"):
+            ppo_run(mapper, steps, os.path.join(tmp, f"warm-{mapper}"))
+        for rep in range(repeats):
+            order = ("none", "vsa") if rep % 2 == 0 else ("vsa", "none")
+            cpu = {}
+            for mapper in order:
+                s = ppo_run(mapper, steps, os.path.join(tmp, f"{mapper}{rep}"))
+                totals[mapper][0] += s["train_seconds"]
+                totals[mapper][1] += s["train_cpu_seconds"]
+                cpu[mapper] = s["train_cpu_seconds"]
+                lat = s["ogm_mean_latency_s"]
+                share = lat * s["ogm_updates"] / s["train_seconds"] if lat else None
+                if share is not None:
+                    shares.append(share)
+                print(f"| --mapper {mapper} | {rep} | {s['timesteps']} | "
+                      f"{s['train_seconds']:.1f} | {s['train_cpu_seconds']:.1f} | "
+                      f"{s['timesteps'] / s['train_seconds']:.0f} | "
+                      + (f"{lat * 1e3:.3f} | {share:.3f}" if share is not None else "- | -") + " |")
+            pair_ratios.append(cpu["vsa"] / cpu["none"])
+    share = statistics.median(shares)
+    print(f"\nratio vsa / none over {repeats} pairs: wall {totals['vsa'][0] / totals['none'][0]:.3f}, "
+          f"CPU {totals['vsa'][1] / totals['none'][1]:.3f}; median pair (CPU) "
+          f"{statistics.median(pair_ratios):.3f} ({min(pair_ratios):.3f}-{max(pair_ratios):.3f})")
+    print(f"mapper share of the vsa runs' wall time: median {share:.4f} "
+          f"({min(shares):.4f}-{max(shares):.4f}), implying {1 / (1 - share):.3f}x")
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=5000, help="env steps per wrapped row")
     p.add_argument("--raw-steps", type=int, default=100_000, help="env steps per raw row")
     p.add_argument("--ppo-steps", type=int, default=0, help="PPO steps per run (0: skip)")
-    p.add_argument("--ppo-repeats", type=int, default=1, help="alternating PPO run pairs")
+    p.add_argument("--ppo-repeats", type=int, default=2, help="PPO run pairs (orders alternate)")
     p.add_argument("--mappers", default="vsa,bhm", help="comma-separated mapper names")
     args = p.parse_args()
 
@@ -102,25 +152,7 @@ def main() -> int:
             rate, lat = valid_random_walk(env, args.steps)
             print(f"| env + {name} (paper settings) | {level} | {rate:,.0f} | {lat * 1e3:.3f} |")
     if args.ppo_steps:
-        # Runs alternate (none, vsa, none, vsa, ...) so that changing load on
-        # a shared machine hits both alike; CPU seconds are this process's.
-        print()
-        print("| PPO, level 1 | run | steps | wall s | CPU s | steps/s (wall) | mean OGM ms |")
-        print("|---|---|---|---|---|---|---|")
-        totals = {"none": [0.0, 0.0], "vsa": [0.0, 0.0]}
-        with tempfile.TemporaryDirectory() as tmp:
-            for rep in range(args.ppo_repeats):
-                for mapper in ("none", "vsa"):
-                    s = ppo_run(mapper, args.ppo_steps, os.path.join(tmp, f"{mapper}{rep}"))
-                    totals[mapper][0] += s["train_seconds"]
-                    totals[mapper][1] += s["train_cpu_seconds"]
-                    lat = s["ogm_mean_latency_s"]
-                    print(f"| --mapper {mapper} | {rep} | {s['timesteps']} | "
-                          f"{s['train_seconds']:.1f} | {s['train_cpu_seconds']:.1f} | "
-                          f"{s['timesteps'] / s['train_seconds']:.0f} | "
-                          + (f"{lat * 1e3:.3f}" if lat else "-") + " |")
-        print(f"\nratio vsa / none: wall {totals['vsa'][0] / totals['none'][0]:.2f}, "
-              f"CPU {totals['vsa'][1] / totals['none'][1]:.2f}")
+        ppo_table(args.ppo_steps, args.ppo_repeats)
     return 0
 
 
