@@ -75,6 +75,14 @@ SOURCES = ("SpikeInput", "SpikeTimesSource", "PeriodicSource", "PoissonSource")
 #: Most distinct delays of one projection (one Linear + Delay pair each).
 MAX_DELAY_GROUPS = 64
 
+#: Most nodes on one path between two neurons (Delay, Linear, ...): a
+#: bound far above what a projection needs, below Python's recursion limit.
+MAX_PATH_NODES = 256
+
+#: Paths walked per edge and node of a graph before :func:`from_nir`
+#: refuses it (a graph spikemap writes walks each edge once).
+PATHS_PER_EDGE = 64
+
 #: Synaptic time constant, in steps of dt, that stands for NIR's
 #: instantaneous input into a plain ``LIF`` (the weight is scaled so that the
 #: step-end voltage is exact; see ``docs/NIR.md``).
@@ -233,13 +241,29 @@ def to_nir(net: Network, time_unit_ms: float = 1000.0, outputs: Optional[Sequenc
 
 
 # ------------------------------------------------------------------ import
-def _uniform(node_name: str, field_name: str, values: Any) -> float:
-    a = np.ravel(np.asarray(values, dtype=np.float64))
-    if a.size == 0 or not np.all(a == a[0]):
+def _floats(node_name: str, field_name: str, values: Any) -> np.ndarray:
+    """A node's field as finite float64 values (flattened)."""
+    try:
+        a = np.ravel(np.asarray(values, dtype=np.float64))
+    except (TypeError, ValueError) as exc:
+        raise NirConversionError(f"node `{node_name}`: `{field_name}` is not numeric ({exc})") from None
+    bad = int(np.count_nonzero(~np.isfinite(a)))
+    if bad:
+        raise NirConversionError(f"node `{node_name}`: `{field_name}` has {bad} non-finite value(s) (NaN or inf)")
+    return a
+
+
+def _uniform(node_name: str, field_name: str, values: Any, positive: bool = False) -> float:
+    a = _floats(node_name, field_name, values)
+    if a.size == 0:
+        raise NirConversionError(f"node `{node_name}`: `{field_name}` is empty (a node without neurons)")
+    if not np.all(a == a[0]):
         raise NirConversionError(
             f"node `{node_name}`: `{field_name}` varies across neurons; a spikemap population shares "
             "its parameters (split the node into one per value)"
         )
+    if positive and not a[0] > 0:
+        raise NirConversionError(f"node `{node_name}`: `{field_name}` must be > 0, got {a[0]}")
     return float(a[0])
 
 
@@ -255,7 +279,7 @@ def _size(node: Any) -> int:
 
 def _steps(name: str, delay: Any, scale: float, dt_ms: float, n: int) -> np.ndarray:
     """Delays (time units) as whole steps of dt, one per element."""
-    x = np.broadcast_to(np.ravel(np.asarray(delay, dtype=np.float64)) * scale / dt_ms, (n,))
+    x = np.broadcast_to(_floats(name, "delay", delay) * scale / dt_ms, (n,))
     steps = np.rint(x)
     if np.any(np.abs(x - steps) > 1e-6 * np.maximum(1.0, steps)) or np.any(steps < 0):
         raise NirConversionError(f"Delay node `{name}`: delays are not whole non-negative numbers of steps of dt")
@@ -284,7 +308,13 @@ def from_nir(
         NirConversionError: a node spikemap has no model for (nested
             graphs, convolutions, LI readouts, ...), an ``Affine`` with a
             nonzero bias, parameters that vary across one node's neurons,
-            delays that are not whole steps.
+            that are not finite numbers, or time constants that are not
+            > 0, a node without neurons, delays that are not whole steps,
+            a loop of non-neuron nodes (``Delay``, ``Linear``) or more than
+            :data:`MAX_PATH_NODES` of them between two neurons, and
+            non-neuron nodes that fork and merge into more than
+            :data:`PATHS_PER_EDGE` times the graph's size of paths (each
+            path is a projection).
     """
     if not time_unit_ms > 0:
         raise NirConversionError(f"time_unit_ms must be > 0, got {time_unit_ms}")
@@ -322,14 +352,14 @@ def from_nir(
         elif isinstance(node, (nir.CubaLIF, nir.LIF)):
             n = _size(node)
             lif = isinstance(node, nir.LIF)
-            tau_m = _uniform(name, "tau" if lif else "tau_mem", node.tau if lif else node.tau_mem) * T
+            tau_m = _uniform(name, "tau" if lif else "tau_mem", node.tau if lif else node.tau_mem, positive=True) * T
             v_leak = _uniform(name, "v_leak", node.v_leak)
-            r = np.broadcast_to(np.ravel(np.asarray(node.r, dtype=np.float64)), (n,))
+            r = np.broadcast_to(_floats(name, "r", node.r), (n,))
             taus: List[float] = []
             gains: List[np.ndarray] = []
             if not lif:
-                tau_raw = _uniform(name, "tau_syn", node.tau_syn)
-                w_in = np.broadcast_to(np.ravel(np.asarray(node.w_in, dtype=np.float64)), (n,))
+                tau_raw = _uniform(name, "tau_syn", node.tau_syn, positive=True)
+                w_in = np.broadcast_to(_floats(name, "w_in", node.w_in), (n,))
                 taus, gains = [tau_raw * T], [r * w_in / tau_raw]
                 chans = [name]
             else:
@@ -344,8 +374,8 @@ def from_nir(
                     raise NirConversionError(f"node `{name}` (LIF) has {len(chans)} synaptic currents; spikemap's has two")
                 for syn in chans:
                     li = nodes[syn]
-                    tau_raw = _uniform(syn, "tau", li.tau)
-                    r_li = np.broadcast_to(np.ravel(np.asarray(li.r, dtype=np.float64)), (n,))
+                    tau_raw = _uniform(syn, "tau", li.tau, positive=True)
+                    r_li = np.broadcast_to(_floats(syn, "r", li.r), (n,))
                     taus.append(tau_raw * T)
                     gains.append(r * r_li / tau_raw)
                 if not chans:
@@ -355,7 +385,7 @@ def from_nir(
                     taus = [eps]
                     gains = [r * T / tau_m * (tau_m - eps) / eps]
                     chans = [name]
-            t_ref = float(node.metadata.get("t_ref_ms", 0.0)) if node.metadata else 0.0
+            t_ref = _uniform(name, 'metadata["t_ref_ms"]', node.metadata.get("t_ref_ms", 0.0)) if node.metadata else 0.0
             tau_e = taus[0] if taus else tau_m
             tau_i = taus[1] if len(taus) > 1 else tau_e
             pid = net.add_lif(
@@ -393,14 +423,35 @@ def from_nir(
         steps = 1 + d_pre[i] + d_post[j]
         net.connect_sparse(out.populations[src], pid, channel, i, j, weights, steps)
 
-    def walk(src: str, at: str, w: Optional[np.ndarray], d_pre: np.ndarray, d_post: np.ndarray, path: str) -> None:
+    # Every path from a neuron to a neuron is a projection, so a graph whose
+    # non-neuron nodes fork and merge again has exponentially many; a walk
+    # of `PATHS_PER_EDGE` times the graph's size refuses that in time.
+    walked = [0]
+    max_walked = PATHS_PER_EDGE * (len(graph.edges) + len(nodes))
+
+    def walk(src: str, at: str, w: Optional[np.ndarray], d_pre: np.ndarray, d_post: np.ndarray,
+             path: Tuple[str, ...]) -> None:
         node = nodes[at]
-        path = f"{path} -> {at}"
+        walked[0] += 1
+        if walked[0] > max_walked:
+            raise NirConversionError(
+                f"the graph's Delay/Linear nodes branch and merge into more than {max_walked} paths "
+                f"between neurons (at node `{at}`); each path would be one projection"
+            )
+        if at in path[1:]:
+            # Only neurons may close a loop; a cycle of Delay or Linear
+            # nodes would carry spikes around forever without one.
+            raise NirConversionError(f"path {' -> '.join(path)} -> {at} returns to `{at}` without passing a neuron")
+        if len(path) > MAX_PATH_NODES:
+            raise NirConversionError(
+                f"path {path[0]} -> ... -> {at} passes more than {MAX_PATH_NODES} nodes between two neurons"
+            )
+        path = (*path, at)
         if at in entry:
             if w is None:  # an identity connection
                 n = len(d_pre)
                 if n != len(entry[at][2]):
-                    raise NirConversionError(f"path {path}: {n} sources into {len(entry[at][2])} neurons")
+                    raise NirConversionError(f"path {' -> '.join(path)}: {n} sources into {len(entry[at][2])} neurons")
                 w = np.eye(n)
                 d_post = np.zeros(n, dtype=np.int64)
             connect(src, w, d_pre, d_post, at)
@@ -415,7 +466,7 @@ def from_nir(
                 walk(src, nxt, w, d_pre, d_post, path)
         elif isinstance(node, (nir.Linear, nir.Affine)):
             if w is not None:
-                raise NirConversionError(f"path {path}: two linear maps in series are not one projection")
+                raise NirConversionError(f"path {' -> '.join(path)}: two linear maps in series are not one projection")
             if isinstance(node, nir.Affine) and np.any(np.asarray(node.bias) != 0):
                 raise NirConversionError(
                     f"node `{at}` (Affine) has a nonzero bias: a constant input current, which spikemap's LIF lacks"
@@ -426,12 +477,12 @@ def from_nir(
             for nxt in succ[at]:
                 walk(src, nxt, wm, d_pre, np.zeros(wm.shape[0], dtype=np.int64), path)
         else:
-            raise NirConversionError(f"path {path}: node `{at}` ({type(node).__name__}) cannot carry spikes here")
+            raise NirConversionError(f"path {' -> '.join(path)}: node `{at}` ({type(node).__name__}) cannot carry spikes here")
 
     for src in spiking:
         n = _size(nodes[src])
         for nxt in succ[src]:
-            walk(src, nxt, None, np.zeros(n, dtype=np.int64), np.zeros(0, dtype=np.int64), src)
+            walk(src, nxt, None, np.zeros(n, dtype=np.int64), np.zeros(0, dtype=np.int64), (src,))
     for name, node in nodes.items():
         if isinstance(node, nir.Output):
             feeding = [p for p in pred[name] if p in spiking]

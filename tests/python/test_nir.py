@@ -230,3 +230,70 @@ def test_graphs_spikemap_cannot_run_are_refused_by_node():
     late = other_tool_graph(0.004, 1.0, delay_s=0.00015)  # 1.5 steps
     with pytest.raises(NirConversionError, match="`delay`: delays are not whole"):
         from_nir(late, dt_ms=DT_MS)
+
+
+def _lif(n: int, **fields):
+    kw = dict(tau=np.full(n, 0.02), r=np.ones(n), v_leak=np.zeros(n), v_threshold=np.ones(n),
+              v_reset=np.zeros(n))
+    kw.update(fields)
+    return nir.LIF(**kw)
+
+
+@pytest.mark.parametrize(
+    "field, value, message",
+    [
+        ("tau", np.full(3, np.nan), "`tau` has 3 non-finite"),
+        ("tau", np.zeros(3), "`tau` must be > 0"),
+        ("r", np.full(3, np.inf), "`r` has 3 non-finite"),
+        ("v_threshold", np.array([1.0, np.nan, 1.0]), "`v_threshold` has 1 non-finite"),
+        ("metadata", {"t_ref_ms": "soon"}, "`metadata\\[\"t_ref_ms\"\\]` is not numeric"),
+        ("metadata", {"t_ref_ms": float("nan")}, "`metadata\\[\"t_ref_ms\"\\]` has 1 non-finite"),
+    ],
+)
+def test_non_finite_zero_or_non_numeric_neuron_fields_are_refused_by_node_and_field(field, value, message):
+    graph = nir.NIRGraph(nodes={"in": nir.Input(np.array([3])), "l": _lif(3, **{field: value})},
+                         edges=[("in", "l")])
+    with pytest.raises(NirConversionError, match=f"node `l`: {message}"):
+        from_nir(graph, dt_ms=DT_MS)
+
+
+def test_a_neuron_node_without_neurons_is_refused():
+    graph = nir.NIRGraph(nodes={"in": nir.Input(np.array([0])), "l": _lif(0)}, edges=[("in", "l")])
+    with pytest.raises(NirConversionError, match="`tau` is empty"):
+        from_nir(graph, dt_ms=DT_MS)
+
+
+def test_non_finite_delays_are_refused_by_node():
+    graph = nir.NIRGraph(
+        nodes={"in": nir.Input(np.array([3])), "d": nir.Delay(np.full(3, np.nan)), "l": _lif(3)},
+        edges=[("in", "d"), ("d", "l")],
+    )
+    with pytest.raises(NirConversionError, match="node `d`: `delay` has 3 non-finite"):
+        from_nir(graph, dt_ms=DT_MS)
+
+
+def test_a_cycle_of_delay_nodes_is_refused_not_followed_forever():
+    graph = nir.NIRGraph(
+        nodes={"in": nir.Input(np.array([3])), "d1": nir.Delay(np.full(3, 1e-3)),
+               "d2": nir.Delay(np.full(3, 1e-3)), "l": _lif(3)},
+        edges=[("in", "d1"), ("d1", "d2"), ("d2", "d1"), ("d2", "l")],
+    )
+    with pytest.raises(NirConversionError, match="in -> d1 -> d2 -> d1 returns to `d1` without passing a neuron"):
+        from_nir(graph, dt_ms=DT_MS)
+
+
+def test_delay_nodes_that_fork_and_merge_are_refused_before_their_paths_explode():
+    # 2^(layers + 1) paths from `in` to `l`, one projection each: walked in
+    # full, 30 layers would take days.
+    layers = 30
+    nodes, edges, prev = {"in": nir.Input(np.array([2]))}, [], ["in"]
+    for i in range(layers):
+        layer = [f"a{i}", f"b{i}"]
+        for name in layer:
+            nodes[name] = nir.Delay(np.zeros(2))
+            edges += [(p, name) for p in prev]
+        prev = layer
+    nodes["l"] = _lif(2)
+    edges += [(p, "l") for p in prev]
+    with pytest.raises(NirConversionError, match="branch and merge into more than"):
+        from_nir(nir.NIRGraph(nodes=nodes, edges=edges), dt_ms=DT_MS)
