@@ -618,6 +618,14 @@ RULES: list[Rule] = [
         ("py tests/python/test_nir.py::test_a_population_named_like_an_export_node_is_refused",),
     ),
     Rule(
+        "protocol.typed_values",
+        "python/spikemap/experiments/protocol.py",
+        "    if isinstance(value, bool) or not isinstance(value, int):\n",
+        "    if False:\n",
+        ("py tests/python/test_experiments.py::test_protocol_values_of_the_wrong_type_are_refused_not_coerced",),
+        also=(("python/spikemap/experiments/protocol.py", "    if not isinstance(value, bool):\n", "    if False:\n"),),
+    ),
+    Rule(
         "nir.fields_finite",
         "python/spikemap/nir.py",
         "    if bad:\n        raise NirConversionError(f\"node `{node_name}`: `{field_name}` has {bad}",

@@ -3,6 +3,7 @@ sweeps (killed with SIGKILL half-way), failures, Ray, and sweep -> report."""
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -102,6 +103,34 @@ def test_missing_tracks_skip_their_experiments_cleanly(tmp_path) -> None:
 def test_invalid_protocols_are_rejected_before_anything_runs(bad) -> None:
     with pytest.raises(spikemap.InvalidParameterError):
         parse_protocol(bad)
+
+
+@pytest.mark.parametrize("table, message", [
+    ({"steps": 1000.5}, "steps must be an integer, got 1000.5"),
+    ({"steps": True}, "steps must be an integer, got True"),
+    ({"steps": "100k"}, "steps must be an integer"),
+    ({"steps": [1000]}, "steps must be an integer"),
+    ({"levels": [[1]]}, "levels must be an integer"),
+    ({"seeds": [0.5]}, "seeds must be an integer"),
+    ({"gammas": [[0.99]]}, "gammas must be a finite number"),
+    ({"lrs": [float("nan")]}, "lrs must be a finite number"),
+    ({"mappers": [1]}, "mappers must be a string"),
+    ({"name": 7}, "name must be a string"),
+    ({"eval": {"layouts": float("inf")}}, "eval.layouts must be an integer"),
+    ({"eval": {"seed": None}}, "eval.seed must be an integer"),
+    ({"eval": {"random_baseline": "false"}}, "eval.random_baseline must be true or false"),
+    ({"eval": {"render": 0}}, "eval.render must be true or false"),
+])
+def test_protocol_values_of_the_wrong_type_are_refused_not_coerced(table, message) -> None:
+    # Coerced, 1000.5 steps would train 1000 and "false" would be true.
+    with pytest.raises(spikemap.InvalidParameterError, match=re.escape(message)):
+        parse_protocol({"experiment": [table]})
+
+
+@pytest.mark.parametrize("entry", [1, "mars", [{"env": "mars"}]])
+def test_an_experiment_entry_that_is_not_a_table_is_refused(entry) -> None:
+    with pytest.raises(spikemap.InvalidParameterError, match="must be a table"):
+        parse_protocol({"experiment": [entry]})
 
 
 def test_a_protocol_whose_runs_share_a_folder_makes_no_sweep_folder(tmp_path) -> None:
