@@ -626,6 +626,13 @@ RULES: list[Rule] = [
         also=(("python/spikemap/experiments/protocol.py", "    if not isinstance(value, bool):\n", "    if False:\n"),),
     ),
     Rule(
+        "rl.config_typed_values",
+        "python/spikemap/rl.py",
+        "        self._check_types()\n",
+        "",
+        ("py tests/python/test_rl.py::test_config_values_of_the_wrong_type_are_refused_not_converted",),
+    ),
+    Rule(
         "nir.fields_finite",
         "python/spikemap/nir.py",
         "    if bad:\n        raise NirConversionError(f\"node `{node_name}`: `{field_name}` has {bad}",

@@ -51,6 +51,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, VecNormalize
 from torch import nn
 
+from spikemap._typed import flag, integer, number, text
 from spikemap.checkpoints import (
     CHECKPOINT_EVERY_S,
     check_checkpoint_every,
@@ -202,9 +203,12 @@ class TrainConfig:
     normalize_reward: bool = False
 
     def validate(self) -> None:
-        """Raises :class:`spikemap.InvalidParameterError` for bad values."""
+        """Raises :class:`spikemap.InvalidParameterError` for bad values,
+        also for values of the wrong type (``steps=1.5``, ``seed=None``),
+        which are refused rather than converted."""
         from spikemap import InvalidParameterError
 
+        self._check_types()
         if self.env not in ENVS:
             raise InvalidParameterError(f"env must be one of {ENVS}, got {self.env!r}")
         if self.mapper not in MAPPERS:
@@ -247,6 +251,35 @@ class TrainConfig:
                 )
         if self.cnn_padding not in (0, 1):
             raise InvalidParameterError(f"cnn_padding must be 0 or 1, got {self.cnn_padding}")
+
+    def _check_types(self) -> None:
+        from spikemap import InvalidParameterError
+
+        for name in ("steps", "seed", "n_envs", "batch_size", "n_epochs", "torch_threads",
+                     "mapper_threads", "cnn_padding"):
+            integer(getattr(self, name), name)
+        for name in ("level", "size", "n_steps"):
+            if getattr(self, name) is not None:
+                integer(getattr(self, name), name)
+        for name in ("gamma", "lr"):
+            number(getattr(self, name), name)
+        for name in ("progress_bar", "normalize_reward"):
+            flag(getattr(self, name), name)
+        for name in ("env", "mapper"):
+            text(getattr(self, name), name)
+        for name in ("track", "tracks_dir"):
+            if getattr(self, name) is not None:
+                text(getattr(self, name), name)
+        if not isinstance(self.out, (str, os.PathLike)):
+            raise InvalidParameterError(f"out must be a path, got {self.out!r}")
+        for name in ("mapper_kwargs", "ppo_kwargs", "env_kwargs"):
+            if not isinstance(getattr(self, name), dict):
+                raise InvalidParameterError(f"{name} must be a dict, got {getattr(self, name)!r}")
+        if self.ogm_shape is not None:
+            if not isinstance(self.ogm_shape, (tuple, list)) or len(self.ogm_shape) != 2:
+                raise InvalidParameterError(f"ogm_shape must be (nx, ny), got {self.ogm_shape!r}")
+            for v in self.ogm_shape:
+                integer(v, "ogm_shape")
 
     def rollout_steps(self) -> int:
         """PPO's ``n_steps`` (per env): as set, else ``ROLLOUT_BATCH // n_envs``."""

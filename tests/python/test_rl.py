@@ -88,6 +88,29 @@ def test_bad_configs_are_rejected():
     TrainConfig(batch_size=1, ppo_kwargs={"normalize_advantage": False}).validate()
 
 
+@pytest.mark.parametrize("field, value, message", [
+    ("steps", 1000.5, "steps must be an integer, got 1000.5"),
+    ("seed", float("nan"), "seed must be an integer"),
+    ("seed", None, "seed must be an integer, got None"),
+    ("n_envs", True, "n_envs must be an integer, got True"),
+    ("level", 1.5, "level must be an integer"),
+    ("gamma", "0.99", "gamma must be a finite number"),
+    ("lr", float("inf"), "lr must be a finite number"),
+    ("normalize_reward", "false", "normalize_reward must be true or false"),
+    ("mapper_kwargs", [("dim", 64)], "mapper_kwargs must be a dict"),
+    ("ogm_shape", (20,), "ogm_shape must be (nx, ny)"),
+    ("ogm_shape", (20, 2.5), "ogm_shape must be an integer"),
+    ("out", 7, "out must be a path"),
+])
+def test_config_values_of_the_wrong_type_are_refused_not_converted(field, value, message):
+    # Converted, 1000.5 steps would train 1000, "false" would be true and a
+    # NaN seed a TypeError deep inside numpy.
+    with pytest.raises(spikemap.InvalidParameterError, match=re.escape(message)):
+        TrainConfig(**{field: value}).validate()
+    # numpy's scalars are what arrays hand out: they stay accepted.
+    TrainConfig(steps=np.int64(512), gamma=np.float32(0.99), normalize_reward=np.bool_(False)).validate()
+
+
 def available(mapper):
     return mapper == "none" or mapper in spikemap.MAPPERS
 

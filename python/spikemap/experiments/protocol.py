@@ -52,9 +52,10 @@ import itertools
 import os
 import sys
 from pathlib import Path
-from typing import Any, Optional, Union
+from typing import Any, Callable, Optional, Union
 
 from spikemap import InvalidParameterError
+from spikemap._typed import flag, integer, number, text
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -313,7 +314,7 @@ def parse_protocol(data: dict[str, Any], tracks_dir: Optional[str] = None) -> Pr
         if not isinstance(t, dict):
             raise InvalidParameterError(f"experiment {i} must be a table, got {t!r}")
     if "name" in data:
-        _str(data["name"], "the protocol", "name")
+        text(data["name"], "the protocol's name")
     experiments = tuple(_experiment(t, i) for i, t in enumerate(tables))
     names = [e.name for e in experiments]
     if len(set(names)) != len(names):
@@ -328,7 +329,11 @@ def _experiment(t: dict[str, Any], index: int) -> Experiment:
 
     where = f"experiment {t.get('name', index)!r}"
     if "name" in t:
-        _str(t["name"], where, "name")
+        text(t["name"], f"{where}: name")
+
+    def each(read: Callable[[Any, str], Any], key: str, default: list[Any]) -> tuple[Any, ...]:
+        return tuple(read(v, f"{where}: {key}") for v in _list(t.get(key, default), where, key))
+
     unknown = set(t) - _EXPERIMENT_KEYS
     if unknown:
         raise InvalidParameterError(f"{where}: unknown keys {sorted(unknown)}")
@@ -338,7 +343,7 @@ def _experiment(t: dict[str, Any], index: int) -> Experiment:
     if env == "mars":
         if "tracks" in t:
             raise InvalidParameterError(f"{where}: MarsExplorer takes levels, not tracks")
-        targets: tuple[Any, ...] = tuple(_int(v, where, "levels") for v in _list(t.get("levels", [1]), where, "levels"))
+        targets: tuple[Any, ...] = each(integer, "levels", [1])
         for level in targets:
             if level not in (1, 5, 10):
                 raise InvalidParameterError(f"{where}: levels are 1, 5 or 10, got {level}")
@@ -346,10 +351,10 @@ def _experiment(t: dict[str, Any], index: int) -> Experiment:
         if "levels" in t:
             raise InvalidParameterError(f"{where}: the race car takes tracks, not levels")
         targets = tuple(
-            ",".join(_str(x, where, "tracks") for x in v) if isinstance(v, list) else _str(v, where, "tracks")
+            ",".join(text(x, f"{where}: tracks") for x in v) if isinstance(v, list) else text(v, f"{where}: tracks")
             for v in _list(t.get("tracks", ["procedural"]), where, "tracks")
         )
-    mappers = tuple(_str(m, where, "mappers") for m in _list(t.get("mappers", list(DEFAULT_MAPPERS)), where, "mappers"))
+    mappers = each(text, "mappers", list(DEFAULT_MAPPERS))
     for m in mappers:
         if m not in MAPPERS:
             raise InvalidParameterError(f"{where}: mapper must be one of {MAPPERS}, got {m!r}")
@@ -364,31 +369,31 @@ def _experiment(t: dict[str, Any], index: int) -> Experiment:
         raise InvalidParameterError(f"{where}: give one of eval.episodes/layouts/starts")
     from spikemap.evaluation import DEFAULT_EPISODES, EVAL_SEED
 
-    episodes = _int(ev[given[0]], where, f"eval.{given[0]}") if given else DEFAULT_EPISODES[env]
+    episodes = integer(ev[given[0]], f"{where}: eval.{given[0]}") if given else DEFAULT_EPISODES[env]
     eval_tracks: Any = ev.get("tracks", ())
     if env != "racecar" and eval_tracks:
         raise InvalidParameterError(f"{where}: eval.tracks applies to the race car only")
     if eval_tracks != "all" and eval_tracks != ():
-        eval_tracks = tuple(_str(v, where, "eval.tracks") for v in _list(eval_tracks, where, "eval.tracks"))
+        eval_tracks = tuple(text(v, f"{where}: eval.tracks") for v in _list(eval_tracks, where, "eval.tracks"))
     exp = Experiment(
         name=str(t.get("name", f"{env}{index}")),
         env=env,
         targets=targets,
         mappers=mappers,
-        gammas=tuple(_float(v, where, "gammas") for v in _list(t.get("gammas", list(PAPER_GAMMAS)), where, "gammas")),
-        lrs=tuple(_float(v, where, "lrs") for v in _list(t.get("lrs", list(PAPER_LRS)), where, "lrs")),
-        seeds=tuple(_int(v, where, "seeds") for v in _list(t.get("seeds", [0]), where, "seeds")),
-        steps=_int(t.get("steps", 100_000), where, "steps"),
-        n_envs=_int(t.get("n_envs", 1), where, "n_envs"),
-        n_steps=None if t.get("n_steps") is None else _int(t["n_steps"], where, "n_steps"),
-        n_epochs=_int(t.get("n_epochs", 10), where, "n_epochs"),
-        batch_size=_int(t.get("batch_size", 64), where, "batch_size"),
+        gammas=each(number, "gammas", list(PAPER_GAMMAS)),
+        lrs=each(number, "lrs", list(PAPER_LRS)),
+        seeds=each(integer, "seeds", [0]),
+        steps=integer(t.get("steps", 100_000), f"{where}: steps"),
+        n_envs=integer(t.get("n_envs", 1), f"{where}: n_envs"),
+        n_steps=None if t.get("n_steps") is None else integer(t["n_steps"], f"{where}: n_steps"),
+        n_epochs=integer(t.get("n_epochs", 10), f"{where}: n_epochs"),
+        batch_size=integer(t.get("batch_size", 64), f"{where}: batch_size"),
         eval_episodes=episodes,
-        eval_seed=_int(ev.get("seed", EVAL_SEED), where, "eval.seed"),
+        eval_seed=integer(ev.get("seed", EVAL_SEED), f"{where}: eval.seed"),
         eval_tracks=eval_tracks,
-        random_baseline=_bool(ev.get("random_baseline", True), where, "eval.random_baseline"),
-        render=_bool(ev.get("render", True), where, "eval.render"),
-        stochastic=_bool(ev.get("stochastic", False), where, "eval.stochastic"),
+        random_baseline=flag(ev.get("random_baseline", True), f"{where}: eval.random_baseline"),
+        render=flag(ev.get("render", True), f"{where}: eval.render"),
+        stochastic=flag(ev.get("stochastic", False), f"{where}: eval.stochastic"),
     )
     if "/" in exp.name or not exp.name:
         raise InvalidParameterError(f"{where}: the name must be a non-empty folder name")
@@ -404,33 +409,6 @@ def _experiment(t: dict[str, Any], index: int) -> Experiment:
                     f"{where}: eval seeds {exp.eval_seed}.. overlap the training seed {cfg.seed}"
                 )
     return exp
-
-
-# Typed readers: TOML values keep their types, and a protocol value of the
-# wrong type is refused rather than coerced (``int(1.5)`` would drop half a
-# step, ``bool("false")`` is true).
-def _int(value: Any, where: str, key: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise InvalidParameterError(f"{where}: {key} must be an integer, got {value!r}")
-    return value
-
-
-def _float(value: Any, where: str, key: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or value != value or abs(value) == float("inf"):
-        raise InvalidParameterError(f"{where}: {key} must be a finite number, got {value!r}")
-    return float(value)
-
-
-def _bool(value: Any, where: str, key: str) -> bool:
-    if not isinstance(value, bool):
-        raise InvalidParameterError(f"{where}: {key} must be true or false, got {value!r}")
-    return value
-
-
-def _str(value: Any, where: str, key: str) -> str:
-    if not isinstance(value, str):
-        raise InvalidParameterError(f"{where}: {key} must be a string, got {value!r}")
-    return value
 
 
 def _list(value: Any, where: str, key: str) -> list[Any]:
