@@ -619,11 +619,11 @@ RULES: list[Rule] = [
     ),
     Rule(
         "protocol.typed_values",
-        "python/spikemap/experiments/protocol.py",
-        "    if isinstance(value, bool) or not isinstance(value, int):\n",
+        "python/spikemap/_typed.py",
+        "    if isinstance(value, bool) or not isinstance(value, numbers.Integral):\n",
         "    if False:\n",
         ("py tests/python/test_experiments.py::test_protocol_values_of_the_wrong_type_are_refused_not_coerced",),
-        also=(("python/spikemap/experiments/protocol.py", "    if not isinstance(value, bool):\n", "    if False:\n"),),
+        also=(("python/spikemap/_typed.py", "    if not isinstance(value, (bool, np.bool_)):\n", "    if False:\n"),),
     ),
     Rule(
         "rl.config_typed_values",
