@@ -43,6 +43,7 @@ from typing import Any, Callable, Optional, Union
 
 import numpy as np
 
+from spikemap._typed import integer
 from spikemap.rl import TrainConfig, episode_ending, load_run_config, make_env, mapper_wrapper
 from spikemap.runfiles import RunFileError, write_atomic
 
@@ -106,7 +107,7 @@ def run_episodes(
     differs is refused with ``InvalidParameterError`` before any episode."""
     from spikemap import InvalidParameterError
 
-    _check_args(config, episodes, track, stall_timeout_s)
+    _check_args(config, episodes, seed, track, stall_timeout_s)
     racecar = config.env == "racecar"
     env_kwargs: dict[str, Any] = {"stall_timeout_s": stall_timeout_s} if racecar else {}
     # A random policy reads no observation: skip the mapper's work.
@@ -215,7 +216,7 @@ def evaluate(
     trained = load_run_config(run)
     config = _observed_through(trained, mapper)
     episodes = DEFAULT_EPISODES[config.env] if episodes is None else episodes
-    _check_args(config, episodes, track, stall_timeout_s)
+    _check_args(config, episodes, seed, track, stall_timeout_s)
     _check_seeds(config, seed, episodes)
     model_path = Path(run) / "model.zip"
     if not model_path.exists():
@@ -278,12 +279,14 @@ def _observed_through(config: TrainConfig, mapper: Optional[str]) -> TrainConfig
 
 
 def _check_args(
-    config: TrainConfig, episodes: int, track: Optional[str], stall_timeout_s: Optional[float]
+    config: TrainConfig, episodes: int, seed: int, track: Optional[str], stall_timeout_s: Optional[float]
 ) -> None:
     from spikemap import InvalidParameterError
 
-    if episodes < 1:
+    if integer(episodes, "episodes") < 1:
         raise InvalidParameterError(f"episodes must be >= 1, got {episodes}")
+    if integer(seed, "seed") < 0:
+        raise InvalidParameterError(f"seed must be >= 0, got {seed}")
     if config.env != "racecar":
         if track is not None:
             raise InvalidParameterError("track applies to race-car runs only")
@@ -297,7 +300,8 @@ def _check_seeds(config: TrainConfig, seed: int, episodes: int) -> None:
     from spikemap import InvalidParameterError
 
     train_seeds = config.training_seeds()
-    overlap = sorted(set(range(seed, seed + episodes)) & set(train_seeds))
+    # The overlap of two ranges, without listing them (episodes may be huge).
+    overlap = list(range(max(seed, train_seeds.start), min(seed + episodes, train_seeds.stop)))
     if overlap:
         raise InvalidParameterError(
             f"seed={seed}: evaluation seeds {seed}..{seed + episodes - 1} include the "

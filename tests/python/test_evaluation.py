@@ -3,6 +3,7 @@ baseline, vectorised training, trajectories."""
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -77,6 +78,17 @@ def test_random_baseline_is_reproducible_and_names_its_unit(tmp_path) -> None:
     assert json.loads((tmp_path / a["file"]).read_text())["rewards"] == a["rewards"]
 
 
+def test_the_random_baseline_refuses_episodes_and_seeds_it_can_not_use(tmp_path) -> None:
+    cfg = TrainConfig(mapper="none")
+    for kwargs, message in [(dict(episodes=2.5), "episodes must be an integer, got 2.5"),
+                            (dict(episodes=True), "episodes must be an integer, got True"),
+                            (dict(episodes=2, seed=None), "seed must be an integer, got None"),
+                            (dict(episodes=2, seed=-1), "seed must be >= 0, got -1")]:
+        with pytest.raises(spikemap.InvalidParameterError, match=re.escape(message)):
+            evaluate_random(cfg, tmp_path, **kwargs)
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_unique_path_never_reuses_a_name(tmp_path) -> None:
     names = []
     for _ in range(3):
@@ -128,6 +140,14 @@ def test_vectorised_training_and_rendered_evaluation(tmp_path) -> None:
     assert summary["ogm_updates"] >= 512 and summary["ogm_latency_sd_s"] >= 0
     with pytest.raises(spikemap.InvalidParameterError, match="training seeds"):
         evaluate(out, 2, seed=2)  # seeds 2, 3 are env 2 and 3's training seeds
+    # The overlap is found without listing 10^15 seeds (that set would not fit).
+    with pytest.raises(spikemap.InvalidParameterError, match="include the training seeds \\[1, 2, 3\\]"):
+        evaluate(out, 10**15, seed=1)
+    for kwargs, message in [(dict(episodes=2.5), "episodes must be an integer"),
+                            (dict(episodes=2, seed=1000.0), "seed must be an integer"),
+                            (dict(episodes=2, seed=-4), "seed must be >= 0")]:
+        with pytest.raises(spikemap.InvalidParameterError, match=message):
+            evaluate(out, **kwargs)
     result = evaluate(out, 2, seed=1000, render=True)
     traj = np.load(out / result["trajectory"])
     assert traj["truth"].shape == (20, 20) and traj["grid"].shape == (20, 20)
