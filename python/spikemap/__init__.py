@@ -33,6 +33,7 @@ from spikemap._core import (
     roc_auc,
     workload,
 )
+from spikemap._typed import WrongTypeError
 from spikemap import envs, geometry
 from spikemap.mappers import MAPPERS, make_mapper
 
@@ -57,5 +58,6 @@ __all__ = [
     "InvalidLabelError",
     "IndexOutOfRangeError",
     "StateFileError",
+    "WrongTypeError",
     "InternalError",
 ]

@@ -1,6 +1,6 @@
-"""Typed readers of settings that come from files or keyword arguments: a
-value of the wrong type is refused with
-:class:`~spikemap.InvalidParameterError` instead of converted, because the
+"""Typed readers of settings that come from files or keyword arguments
+(protocols, training settings, evaluations): a value of the wrong type is
+refused with :class:`WrongTypeError` instead of converted, because the
 conversions Python offers lose data without a word (``int(1000.5)`` drops
 half a step, ``bool("false")`` is true, ``int(True)`` is 1).
 
@@ -11,7 +11,7 @@ Example:
     >>> integer(2.5, "steps")
     Traceback (most recent call last):
     ...
-    spikemap.InvalidParameterError: steps must be an integer, got 2.5
+    spikemap._typed.WrongTypeError: steps must be an integer, got 2.5
 """
 
 from __future__ import annotations
@@ -25,29 +25,35 @@ import numpy as np
 from spikemap._core import InvalidParameterError
 
 
+class WrongTypeError(InvalidParameterError, TypeError):
+    """A setting of the wrong type: an :class:`~spikemap.InvalidParameterError`
+    (so a ``ValueError``, like every bad input) that is also a ``TypeError``,
+    Python's convention for a value of the wrong type."""
+
+
 def integer(value: Any, what: str) -> int:
     """``value`` as an int if it is an integer (numpy's too), not a bool."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise InvalidParameterError(f"{what} must be an integer, got {value!r}")
+        raise WrongTypeError(f"{what} must be an integer, got {value!r}")
     return int(value)
 
 
 def number(value: Any, what: str) -> float:
     """``value`` as a float if it is a finite real number, not a bool."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
-        raise InvalidParameterError(f"{what} must be a finite number, got {value!r}")
+        raise WrongTypeError(f"{what} must be a finite number, got {value!r}")
     return float(value)
 
 
 def flag(value: Any, what: str) -> bool:
     """``value`` if it is a bool (numpy's too)."""
     if not isinstance(value, (bool, np.bool_)):
-        raise InvalidParameterError(f"{what} must be true or false, got {value!r}")
+        raise WrongTypeError(f"{what} must be true or false, got {value!r}")
     return bool(value)
 
 
 def text(value: Any, what: str) -> str:
     """``value`` if it is a str."""
     if not isinstance(value, str):
-        raise InvalidParameterError(f"{what} must be a string, got {value!r}")
+        raise WrongTypeError(f"{what} must be a string, got {value!r}")
     return value

@@ -51,7 +51,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, VecNormalize
 from torch import nn
 
-from spikemap._typed import flag, integer, number, text
+from spikemap._typed import WrongTypeError, flag, integer, number, text
 from spikemap.checkpoints import (
     CHECKPOINT_EVERY_S,
     check_checkpoint_every,
@@ -253,8 +253,6 @@ class TrainConfig:
             raise InvalidParameterError(f"cnn_padding must be 0 or 1, got {self.cnn_padding}")
 
     def _check_types(self) -> None:
-        from spikemap import InvalidParameterError
-
         for name in ("steps", "seed", "n_envs", "batch_size", "n_epochs", "torch_threads",
                      "mapper_threads", "cnn_padding"):
             integer(getattr(self, name), name)
@@ -271,13 +269,13 @@ class TrainConfig:
             if getattr(self, name) is not None:
                 text(getattr(self, name), name)
         if not isinstance(self.out, (str, os.PathLike)):
-            raise InvalidParameterError(f"out must be a path, got {self.out!r}")
+            raise WrongTypeError(f"out must be a path, got {self.out!r}")
         for name in ("mapper_kwargs", "ppo_kwargs", "env_kwargs"):
             if not isinstance(getattr(self, name), dict):
-                raise InvalidParameterError(f"{name} must be a dict, got {getattr(self, name)!r}")
+                raise WrongTypeError(f"{name} must be a dict, got {getattr(self, name)!r}")
         if self.ogm_shape is not None:
             if not isinstance(self.ogm_shape, (tuple, list)) or len(self.ogm_shape) != 2:
-                raise InvalidParameterError(f"ogm_shape must be (nx, ny), got {self.ogm_shape!r}")
+                raise WrongTypeError(f"ogm_shape must be (nx, ny), got {self.ogm_shape!r}")
             for v in self.ogm_shape:
                 integer(v, "ogm_shape")
 

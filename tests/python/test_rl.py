@@ -105,8 +105,10 @@ def test_bad_configs_are_rejected():
 def test_config_values_of_the_wrong_type_are_refused_not_converted(field, value, message):
     # Converted, 1000.5 steps would train 1000, "false" would be true and a
     # NaN seed a TypeError deep inside numpy.
-    with pytest.raises(spikemap.InvalidParameterError, match=re.escape(message)):
+    with pytest.raises(spikemap.WrongTypeError, match=re.escape(message)) as err:
         TrainConfig(**{field: value}).validate()
+    # Caught as bad input and as Python's wrong-type error alike.
+    assert isinstance(err.value, spikemap.InvalidParameterError) and isinstance(err.value, TypeError)
     # numpy's scalars are what arrays hand out: they stay accepted.
     TrainConfig(steps=np.int64(512), gamma=np.float32(0.99), normalize_reward=np.bool_(False)).validate()
 
