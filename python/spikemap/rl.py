@@ -630,8 +630,9 @@ def load_run_config(run: Union[str, Path]) -> TrainConfig:
 
     Raises:
         FileNotFoundError: when ``run`` has no ``config.json``.
-        spikemap.runfiles.RunFileError: when it does not parse or holds no
-            training settings this version knows.
+        spikemap.runfiles.RunFileError: when it does not parse, holds no
+            training settings this version knows or a setting of the wrong
+            type.
     """
     path = Path(run) / "config.json"
     if not path.is_file():
@@ -645,7 +646,12 @@ def load_run_config(run: Union[str, Path]) -> TrainConfig:
     unknown = sorted(set(config) - {f.name for f in dataclasses.fields(TrainConfig)})
     if unknown:
         raise RunFileError(f"{path}: unknown training settings {unknown} (a run of another spikemap version?)")
-    return TrainConfig(**config)
+    loaded = TrainConfig(**config)
+    try:
+        loaded._check_types()
+    except WrongTypeError as exc:
+        raise RunFileError(f"{path}: {exc} (the file was edited or damaged)") from None
+    return loaded
 
 
 def racecar_grid_shape(tracks: list[str], tracks_dir: Optional[str] = None,

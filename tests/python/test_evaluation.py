@@ -266,6 +266,13 @@ def test_a_damaged_run_folder_is_named_not_a_traceback(tmp_path) -> None:
         with pytest.raises(RunFileError, match=message):
             evaluate(bad, episodes=1, log=None)
     config = json.loads((run / "config.json").read_text())
+    edited = json.loads(json.dumps(config))
+    edited["config"]["steps"] = "64"
+    (tmp_path / "bad-type").mkdir()
+    shutil.copy(run / "model.zip", tmp_path / "bad-type")
+    (tmp_path / "bad-type" / "config.json").write_text(json.dumps(edited))
+    with pytest.raises(RunFileError, match="config.json: steps must be an integer, got '64'"):
+        evaluate(tmp_path / "bad-type", episodes=1, log=None)
     config["config"]["future_knob"] = 1
     (run / "config.json").write_text(json.dumps(config))
     with pytest.raises(RunFileError, match="future_knob"):
