@@ -364,6 +364,13 @@ def test_a_damaged_result_file_is_named_and_nothing_is_rewritten(tmp_path) -> No
             call()
     assert isinstance(RunFileError("x"), ValueError)
     assert {p: p.read_bytes() for p in result.parent.rglob("*") if p.is_file()} == before
+    # JSON that parses but is not a finished run's (edited, another version).
+    for text, missing in [("{}", "KeyError: 'spec'"), ("[1, 2]", "TypeError"),
+                          ('{"spec": {"experiment": "x"}}', "KeyError: 'path'")]:
+        result.write_text(text)
+        with pytest.raises(RunFileError, match=f"{re.escape(str(result))} .*lacks what a finished run holds "
+                                               f"\\({missing}"):
+            report(out, tmp_path / "report")
 
 
 @pytest.mark.slow

@@ -60,7 +60,7 @@ from spikemap.experiments.figures import (
 from spikemap.experiments.protocol import RunSpec
 from spikemap.experiments.stats import compare, mean_ci
 from spikemap.experiments.store import RESULT
-from spikemap.runfiles import read_json
+from spikemap.runfiles import RunFileError, read_json
 
 #: The comparisons the report tests: (A, B) reads "A against B".
 CLAIMS = (("vsa", "bhm"), ("spiking", "vsa"), ("vsa→spiking", "vsa"), ("vsa", "none"),
@@ -84,39 +84,58 @@ def load_runs(root: Union[str, Path]) -> tuple[Any, Any]:
 
     rows, evals = [], []
     for result_file in sorted(Path(root).glob(f"*/*/{RESULT}")):
-        r = read_json(result_file)
-        spec, train = r["spec"], r.get("train") or {}
-        row = {
-            "path": r["path"], "folder": str(result_file.parent), "experiment": spec["experiment"],
-            "env": spec["env"], "kind": spec["kind"],
-            "target": RunSpec.from_dict(spec).target,
-            "mapper": "random" if spec["kind"] == "random" else spec["mapper"],
-            "gamma": spec["gamma"], "lr": spec["lr"], "seed": spec["seed"], "steps": spec["steps"],
-            "n_envs": spec["n_envs"],
-            "train_reward": train.get("mean_episode_reward"),
-            "episodes": train.get("episodes"),
-            "ogm_latency_s": train.get("ogm_mean_latency_s"),
-            "ogm_latency_sd_s": train.get("ogm_latency_sd_s"),
-            "ogm_updates": train.get("ogm_updates"),
-            "ogm_memory_bytes": train.get("ogm_memory_bytes"),
-            "train_seconds": train.get("train_seconds"),
-            "steps_per_second": train.get("steps_per_second"),
-            "wall_seconds": r.get("wall_seconds"),
-        }
+        try:
+            row, run_evals = _result_rows(result_file)
+        except RunFileError:
+            raise
+        except (KeyError, IndexError, TypeError, ValueError, AttributeError) as exc:
+            # Parses, but is not what a finished run writes (edited, or from
+            # another version): named, not a traceback from inside pandas.
+            raise RunFileError(
+                f"{result_file} (or an eval-*.json beside it) lacks what a finished run holds "
+                f"({type(exc).__name__}: {exc}): rerun the run or move its folder away"
+            ) from None
         rows.append(row)
-        for e in _run_evaluations(result_file.parent, r["evaluations"]):
-            evals.append({
-                **{k: row[k] for k in ("path", "folder", "experiment", "env", "kind", "target",
-                                       "gamma", "lr", "seed")},
-                "mapper": eval_mapper_label(row["mapper"], e.get("mapper")),
-                "eval_target": e["target"], "unit": e["unit"], "policy": policy_of(e),
-                "episodes": len(e["rewards"]),
-                "eval_seed": (e.get("seeds") or [None])[0],
-                "mean_reward": e["mean_reward"], "std_reward": e["std_reward"],
-                "score": float(np.mean(e.get("coverage", e.get("laps", [math.nan])))),
-                "trajectory": e.get("trajectory"), "file": e.get("file"),
-            })
+        evals += run_evals
     return pd.DataFrame(rows), pd.DataFrame(evals)
+
+
+def _result_rows(result_file: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """The ``runs`` row of one ``result.json`` and the ``evals`` rows of
+    its evaluations."""
+    evals: list[dict[str, Any]] = []
+    r = read_json(result_file)
+    spec, train = r["spec"], r.get("train") or {}
+    row = {
+        "path": r["path"], "folder": str(result_file.parent), "experiment": spec["experiment"],
+        "env": spec["env"], "kind": spec["kind"],
+        "target": RunSpec.from_dict(spec).target,
+        "mapper": "random" if spec["kind"] == "random" else spec["mapper"],
+        "gamma": spec["gamma"], "lr": spec["lr"], "seed": spec["seed"], "steps": spec["steps"],
+        "n_envs": spec["n_envs"],
+        "train_reward": train.get("mean_episode_reward"),
+        "episodes": train.get("episodes"),
+        "ogm_latency_s": train.get("ogm_mean_latency_s"),
+        "ogm_latency_sd_s": train.get("ogm_latency_sd_s"),
+        "ogm_updates": train.get("ogm_updates"),
+        "ogm_memory_bytes": train.get("ogm_memory_bytes"),
+        "train_seconds": train.get("train_seconds"),
+        "steps_per_second": train.get("steps_per_second"),
+        "wall_seconds": r.get("wall_seconds"),
+    }
+    for e in _run_evaluations(result_file.parent, r["evaluations"]):
+        evals.append({
+            **{k: row[k] for k in ("path", "folder", "experiment", "env", "kind", "target",
+                                   "gamma", "lr", "seed")},
+            "mapper": eval_mapper_label(row["mapper"], e.get("mapper")),
+            "eval_target": e["target"], "unit": e["unit"], "policy": policy_of(e),
+            "episodes": len(e["rewards"]),
+            "eval_seed": (e.get("seeds") or [None])[0],
+            "mean_reward": float(e["mean_reward"]), "std_reward": float(e["std_reward"]),
+            "score": float(np.mean(e.get("coverage", e.get("laps", [math.nan])))),
+            "trajectory": e.get("trajectory"), "file": e.get("file"),
+        })
+    return row, evals
 
 
 def eval_mapper_label(trained: str, observed: Optional[str]) -> str:
