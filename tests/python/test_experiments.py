@@ -371,6 +371,9 @@ def test_a_damaged_result_file_is_named_and_nothing_is_rewritten(tmp_path) -> No
         with pytest.raises(RunFileError, match=f"{re.escape(str(result))} .*lacks what a finished run holds "
                                                f"\\({missing}"):
             report(out, tmp_path / "report")
+        with pytest.raises(RunFileError, match=f"{re.escape(str(result))}.* removing its run folder"):
+            sweep(protocol, out, LocalExecutor(jobs=1), progress=False, log=lambda _: None,
+                  checkpoint_every_s=None)
 
 
 @pytest.mark.slow

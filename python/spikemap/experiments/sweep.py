@@ -35,8 +35,8 @@ from typing import Any, Callable, Optional, Union
 from spikemap import InvalidParameterError
 from spikemap.checkpoints import CHECKPOINT_EVERY_S, check_checkpoint_every, checkpoint_progress
 from spikemap.experiments.protocol import Protocol, RunSpec
-from spikemap.experiments.store import RunStore
-from spikemap.runfiles import write_atomic
+from spikemap.experiments.store import RESULT, RunStore
+from spikemap.runfiles import RunFileError, write_atomic
 
 
 #: Seconds between two looks at the running runs' checkpoint progress.
@@ -57,8 +57,21 @@ def plan(protocol: Protocol, out: Union[str, Path]) -> list[tuple[RunSpec, str]]
     for r in protocol.runs():
         state = store.state(r.path)
         if state == "finished":
-            recorded = store.read(r.path).get("spec")
-            if recorded is not None and RunSpec.from_dict(recorded) != r:
+            result = store.read(r.path)
+            recorded = result.get("spec") if isinstance(result, dict) else None
+            if not isinstance(recorded, dict):
+                raise RunFileError(
+                    f"{store.path(r.path) / RESULT} holds no `spec` table of a finished run "
+                    "(edited, or from another version): rerun the run by removing its run folder"
+                )
+            try:
+                same = RunSpec.from_dict(recorded) == r
+            except (KeyError, TypeError, ValueError) as exc:
+                raise RunFileError(
+                    f"{store.path(r.path) / RESULT}: its `spec` is not a run's ({type(exc).__name__}: {exc}): "
+                    "rerun the run by removing its run folder"
+                ) from None
+            if not same:
                 raise InvalidParameterError(
                     f"{store.path(r.path)} was made with other settings than the protocol's "
                     "(a changed protocol needs a new sweep folder)"
