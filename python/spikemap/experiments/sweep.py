@@ -51,6 +51,8 @@ def plan(protocol: Protocol, out: Union[str, Path]) -> list[tuple[RunSpec, str]]
         spikemap.InvalidParameterError: when a finished run was made with
             other settings than the protocol's (a failed one is rerun with
             the protocol's settings).
+        spikemap.runfiles.RunFileError: when a finished run's
+            ``result.json`` does not parse or holds no run spec.
     """
     store = RunStore(out)
     states = []
