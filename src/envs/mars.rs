@@ -369,6 +369,31 @@ impl MarsConfig {
                 ),
             ));
         }
+        if self.block_max > self.size {
+            return Err(Error::param(
+                "block_size",
+                format!(
+                    "blocks are at most the map side {}, got up to {}",
+                    self.size, self.block_max
+                ),
+            ));
+        }
+        // Each reset paints up to `n_blocks block_max^2` cells: bounded so a
+        // reset can not run for hours (or allocate an anchor list of GiB).
+        let painted = (self.n_blocks as u128) * (self.block_max as u128).pow(2);
+        if self.n_blocks > self.size * self.size || painted > MAX_BLOCK_CELLS as u128 {
+            return Err(Error::param(
+                "n_blocks",
+                format!(
+                    "at most size^2 = {} blocks and n_blocks * block_max^2 <= {MAX_BLOCK_CELLS} \
+                     painted cells per reset, got {} blocks of up to {} x {}",
+                    self.size * self.size,
+                    self.n_blocks,
+                    self.block_max,
+                    self.block_max
+                ),
+            ));
+        }
         if self.n_rays == 0 || self.n_rays > 4096 {
             return Err(Error::param(
                 "n_rays",
@@ -403,6 +428,11 @@ impl MarsConfig {
         self.reward.validate()
     }
 }
+
+/// Most obstacle cells one reset may paint (`n_blocks block_max^2`): about
+/// a quarter of a second of painting, far above any MarsExplorer layout
+/// (the 21 x 21 original paints 48).
+pub const MAX_BLOCK_CELLS: u64 = 1 << 28;
 
 /// `n` evenly spaced values from `lo` to `hi` (inclusive), truncated to
 /// integers (numpy's `linspace(lo, hi, n, dtype=int)`).
@@ -943,7 +973,41 @@ mod tests {
         for cfg in bad {
             assert!(MarsExplorer::new(cfg.clone()).is_err(), "{cfg:?} accepted");
         }
-        assert!(MarsExplorer::new(ok).is_ok());
+        assert!(MarsExplorer::new(ok.clone()).is_ok());
+        // Layouts whose reset would paint for hours (or list GiB of anchors)
+        // are refused, naming the field; the largest allowed ones are not.
+        let big = MarsConfig::for_size(4096);
+        let too_many = [
+            (&ok, 400 + 1, 1),
+            (&ok, 1_000_000_000, 2),
+            // Fewer than size^2 blocks, but 2^22 + 1 blocks of 8 x 8.
+            (&big, (MAX_BLOCK_CELLS / 64) as usize + 1, 8),
+        ];
+        for (base, n_blocks, side) in too_many {
+            let cfg = MarsConfig {
+                n_blocks,
+                block_min: 1,
+                block_max: side,
+                ..base.clone()
+            };
+            let err = MarsExplorer::new(cfg).unwrap_err();
+            assert!(err.to_string().contains("n_blocks"), "{err}");
+        }
+        let wide = MarsConfig {
+            block_max: 21,
+            ..ok.clone()
+        };
+        assert!(MarsExplorer::new(wide)
+            .unwrap_err()
+            .to_string()
+            .contains("block_size"));
+        let full = MarsConfig {
+            n_blocks: 400,
+            block_min: 20,
+            block_max: 20,
+            ..ok.clone()
+        };
+        assert!(MarsExplorer::new(full).is_ok());
     }
 
     #[test]

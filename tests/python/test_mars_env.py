@@ -1,5 +1,6 @@
 """The MarsExplorer gymnasium env: spaces, seeding, LiDAR, rewards, rendering."""
 
+import re
 import warnings
 
 import gymnasium as gym
@@ -64,6 +65,34 @@ def test_bad_arguments_raise_typed_errors():
         env.reset(options={"layout": np.zeros((5, 5))})
     with pytest.raises(spikemap.InvalidParameterError):
         env.reset(options={"layout": layout_with(20, [(0, 0)])})
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(level=1.5), "level must be an integer, got 1.5"),
+    (dict(size=20.0), "size must be an integer, got 20.0"),
+    (dict(size=20, n_rays=32.7), "n_rays must be an integer"),
+    (dict(size=20, lidar_range=float("inf")), "lidar_range must be a finite number"),
+    (dict(size=20, start=(0.5, 0)), "start must be an integer"),
+    (dict(size=20, start=0), "start must be two integers"),
+    (dict(size=20, block_size=(2,)), "block_size must be two integers"),
+    (dict(size=20, cell_pixels=None), "cell_pixels must be an integer"),
+])
+def test_arguments_of_the_wrong_type_are_refused_never_truncated(kwargs, message):
+    # int(1.5) would make level 1 and int(32.7) 32 rays without a word.
+    with pytest.raises(spikemap.WrongTypeError, match=re.escape(message)):
+        MarsExplorerEnv(**kwargs)
+    # numpy's integers and 1-d arrays stay accepted.
+    assert MarsExplorerEnv(size=np.int64(20), start=np.array([0, 0])).size == 20
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    (dict(size=20, n_blocks=10**9), "n_blocks"),        # a reset listed 16 GB of anchors
+    (dict(size=4096, n_blocks=2**22 + 1, block_size=(8, 8)), "n_blocks"),  # 2.7e8 cells painted
+    (dict(size=20, block_size=(1, 21)), "block_size"),  # blocks wider than the map
+])
+def test_layouts_a_reset_could_not_paint_in_time_are_refused(kwargs, field):
+    with pytest.raises(spikemap.InvalidParameterError, match=f"`{field}`"):
+        MarsExplorerEnv(**kwargs)
 
 
 def test_seeded_resets_reproduce_layouts_and_unseeded_ones_vary():

@@ -44,6 +44,7 @@ import numpy as np
 from gymnasium import spaces
 
 from spikemap._core import MarsExplorerCore, mars_defaults
+from spikemap._typed import WrongTypeError, integer, number
 from spikemap.envs.base import LidarScan
 
 #: The Rust defaults (``spikemap::envs::MarsConfig`` of level 1) that the
@@ -60,6 +61,15 @@ _AGENT = (40, 110, 220)
 
 # (dx, dy) of actions 0..3.
 _MOVES = ((1, 0), (-1, 0), (0, 1), (0, -1))
+
+
+def _pair(value: Any, what: str) -> tuple[int, int]:
+    """Two integers (a grid shape, block sizes, a start cell)."""
+    if isinstance(value, np.ndarray) and value.ndim == 1:
+        value = tuple(value)
+    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or len(value) != 2:
+        raise WrongTypeError(f"{what} must be two integers, got {value!r}")
+    return integer(value[0], what), integer(value[1], what)
 
 
 def _action_index(action: Any) -> int:
@@ -178,21 +188,21 @@ class MarsExplorerEnv(gym.Env):
             raise InvalidParameterError(
                 f"render_mode must be None or 'rgb_array', got {render_mode!r}"
             )
-        if int(cell_pixels) < 1:
+        if integer(cell_pixels, "cell_pixels") < 1:
             raise InvalidParameterError(f"cell_pixels must be >= 1, got {cell_pixels}")
         self.level = level if level is not None or size is not None else 1
         self._core_args: dict[str, Any] = dict(
-            size=None if size is None else int(size),
-            level=None if level is None else int(level),
+            size=None if size is None else integer(size, "size"),
+            level=None if level is None else integer(level, "level"),
             layout=layout,
-            grid=None if grid is None else (int(grid[0]), int(grid[1])),
-            noise=None if noise is None else int(noise),
+            grid=None if grid is None else _pair(grid, "grid"),
+            noise=None if noise is None else integer(noise, "noise"),
             n_blocks=n_blocks,
-            block_size=None if block_size is None else (int(block_size[0]), int(block_size[1])),
-            margin=int(margin),
-            n_rays=int(n_rays),
-            lidar_range=float(lidar_range),
-            start=(int(start[0]), int(start[1])),
+            block_size=None if block_size is None else _pair(block_size, "block_size"),
+            margin=integer(margin, "margin"),
+            n_rays=integer(n_rays, "n_rays"),
+            lidar_range=number(lidar_range, "lidar_range"),
+            start=_pair(start, "start"),
             max_steps=max_steps,
             reward=reward,
         )
