@@ -633,6 +633,22 @@ RULES: list[Rule] = [
         ("py tests/python/test_rl.py::test_config_values_of_the_wrong_type_are_refused_not_converted",),
     ),
     Rule(
+        "mars.block_work_bounded",
+        "src/envs/mars.rs",
+        "        if self.n_blocks > self.size * self.size || painted > MAX_BLOCK_CELLS as u128 {\n",
+        "        if false && painted > 0 {\n",
+        ("cargo -p spikemap --lib envs::mars::tests::invalid_configs_are_rejected",
+         "py tests/python/test_mars_env.py::test_layouts_a_reset_could_not_paint_in_time_are_refused"),
+        timeout_s=120,
+    ),
+    Rule(
+        "mars.typed_arguments",
+        "python/spikemap/envs/mars.py",
+        '            level=None if level is None else integer(level, "level"),\n',
+        "            level=None if level is None else int(level),\n",
+        ("py tests/python/test_mars_env.py::test_arguments_of_the_wrong_type_are_refused_never_truncated",),
+    ),
+    Rule(
         "nir.fields_finite",
         "python/spikemap/nir.py",
         "    if bad:\n        raise NirConversionError(f\"node `{node_name}`: `{field_name}` has {bad}",
