@@ -649,6 +649,13 @@ RULES: list[Rule] = [
         ("py tests/python/test_mars_env.py::test_arguments_of_the_wrong_type_are_refused_never_truncated",),
     ),
     Rule(
+        "snn.ring_bytes_capped",
+        "src/snn/network.rs",
+        "    if *total > MAX_RING_BYTES {\n",
+        "    if false {\n",
+        ("py tests/python/test_snn_limits.py::test_delay_rings_beyond_the_cap_are_refused_not_an_abort",),
+    ),
+    Rule(
         "nir.fields_finite",
         "python/spikemap/nir.py",
         "    if bad:\n        raise NirConversionError(f\"node `{node_name}`: `{field_name}` has {bad}",

@@ -2,8 +2,9 @@
 //! connectivity kinds and event order.
 
 use spikemap::snn::{
-    Connectivity, CubaLif, Delays, LifParams, Network, NetworkBuilder, Noise, PeriodicSource,
-    PhaseSum, PoissonSource, Resonator, ResonatorParams, SpikeTimesSource, Weights,
+    Connectivity, CubaLif, Delays, Delivery, LifParams, Mode, Network, NetworkBuilder, Noise,
+    PeriodicSource, PhaseSum, PoissonSource, Resonator, ResonatorParams, SpikeTimesSource, Weights,
+    MAX_RING_BYTES,
 };
 use spikemap::Error;
 
@@ -732,4 +733,65 @@ fn random_connectivity_edge_probabilities_and_ranges() {
         "{err}"
     );
     assert!(err.to_string().contains("at most 4294967296"), "{err}");
+}
+
+/// A LIF source of `n` neurons (no inputs) into `n` LIF neurons through one
+/// projection of `delay` steps, in the clock mode with `delivery`.
+fn long_delay_network(
+    n: usize,
+    delay: u16,
+    mode: Mode,
+    delivery: Delivery,
+) -> spikemap::Result<Network> {
+    let mut b = NetworkBuilder::new(0.1)?;
+    b.mode(mode).delivery(delivery);
+    let drive = LifParams {
+        v_rest_mv: -40.0, // above threshold: fires on its own
+        ..LifParams::cuba()
+    };
+    let src = b.add_population("src", n, CubaLif::new(drive))?;
+    let dst = b.add_population("dst", n, CubaLif::new(LifParams::cuba()))?;
+    b.connect(
+        src,
+        dst,
+        "exc",
+        Connectivity::OneToOne,
+        Weights::Uniform(20.0),
+        Delays::Uniform(delay.into()),
+    )?;
+    b.record_spikes(dst)?;
+    b.build()
+}
+
+#[test]
+fn a_population_without_inputs_keeps_no_delay_ring_and_rings_beyond_the_cap_are_refused() {
+    // The source's ring (65,535 slots x 2 channels x 100,000 neurons, 97 GB)
+    // was allocated although nothing ever fills it, and the failed
+    // allocation aborted the process.
+    let net = long_delay_network(100_000, u16::MAX, Mode::Clock, Delivery::Auto).unwrap();
+    assert!(net.memory_bytes() < 1 << 30, "{} bytes", net.memory_bytes());
+    // With its one slot an input-less population steps as before: the
+    // clock run (the target on a ring of 31 slots) fires the event mode's
+    // spikes, which keep no rings.
+    let spikes = |mode| {
+        let mut net = long_delay_network(4, 30, mode, Delivery::Ring).unwrap();
+        net.run(2_000);
+        let s = net.spikes(spikemap::snn::SpikeRecId(0));
+        (s.ids.clone(), s.steps.clone())
+    };
+    let clock = spikes(Mode::Clock);
+    assert!(clock.0.len() > 10, "{} spikes", clock.0.len());
+    assert_eq!(clock, spikes(Mode::Event));
+    // A ring the cap refuses is an error before anything is allocated.
+    let Err(err) = long_delay_network(100_000, u16::MAX, Mode::Clock, Delivery::Ring) else {
+        panic!("a ring of 97 GB was accepted");
+    };
+    assert!(
+        matches!(err, Error::InvalidParameter { name: "delays", .. }),
+        "{err}"
+    );
+    assert!(
+        err.to_string().contains(&MAX_RING_BYTES.to_string()),
+        "{err}"
+    );
 }

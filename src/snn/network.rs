@@ -166,6 +166,9 @@ pub const MAX_RUN_STEPS: u64 = 1 << 40;
 /// Longest delay (steps) a network may hold, and the default cap of
 /// [`NetworkBuilder::max_delay_steps`] (delays are stored as `u16`).
 pub const MAX_DELAY_STEPS: u64 = u16::MAX as u64;
+/// Most bytes the clock mode's delay rings of one network may take
+/// (refused at build, before they are allocated).
+pub const MAX_RING_BYTES: usize = 8 << 30;
 /// Default of [`NetworkBuilder::parallel_min_neurons`]: below it handing
 /// half a population's update to the second thread each step costs about
 /// what it saves (BENCHMARKS.md, "Thread team": 4,000 LIF neurons forced
@@ -608,6 +611,7 @@ impl NetworkBuilder {
         let mut clock = Vec::new();
         let mut event = Vec::new();
         let mut sorted_queues: Vec<Option<SortedQueue>> = Vec::new();
+        let mut inputless: Vec<bool> = Vec::new();
         // Per projection: delay-sorted rows where its target uses them.
         let mut sorted_rows: Vec<Option<SortedRows>> = vec![None; self.projections.len()];
         let mut sched = Scheduler::new(2 * slots);
@@ -621,11 +625,16 @@ impl NetworkBuilder {
         } else {
             // A population takes delay-sorted delivery for all of its
             // inputs or for none.
+            let mut ring_total = 0usize;
             for (k, mut p) in self.pops.into_iter().enumerate() {
-                let ring_bytes = slots * p.channels().len() * p.len() * 8;
+                let ring_bytes = slots
+                    .saturating_mul(p.channels().len())
+                    .saturating_mul(p.len())
+                    .saturating_mul(8);
                 let incoming: Vec<usize> = (0..self.projections.len())
                     .filter(|&q| self.projections[q].post == k)
                     .collect();
+                inputless.push(incoming.is_empty());
                 let wanted = !incoming.is_empty()
                     && !p.per_event()
                     && !p.channels().is_empty()
@@ -679,11 +688,27 @@ impl NetworkBuilder {
                             let proj = &self.projections[q];
                             plan.tiles[q] = Some(proj.dense_tiles(block, lane(proj.channel)));
                         }
+                        let cells = p.len().div_ceil(block) * slots * lanes * block;
+                        reserve_ring(&mut ring_total, cells.saturating_mul(8), p.name())?;
                         p.alloc_block_ring(slots, block, &fed);
                         tile_budget -= tiles;
                     }
-                    // A sorted target only ever fills the row that is due.
-                    _ => p.alloc_rings(if sorted { 1 } else { slots }),
+                    // A sorted target only ever fills the row that is due;
+                    // nothing ever fills the ring of a population without
+                    // inputs.
+                    _ => {
+                        let rows = if sorted || incoming.is_empty() {
+                            1
+                        } else {
+                            slots
+                        };
+                        let bytes = rows
+                            .saturating_mul(p.channels().len())
+                            .saturating_mul(p.len())
+                            .saturating_mul(8);
+                        reserve_ring(&mut ring_total, bytes, p.name())?;
+                        p.alloc_rings(rows);
+                    }
                 }
                 sorted_queues.push(sorted.then(|| SortedQueue::new(slots)));
                 clock.push(p);
@@ -707,6 +732,7 @@ impl NetworkBuilder {
             projections: self.projections,
             sorted_rows,
             sorted_queues,
+            inputless,
             outgoing,
             noise: self.noise,
             noise_rngs,
@@ -726,6 +752,24 @@ impl NetworkBuilder {
             },
         })
     }
+}
+
+/// Adds `bytes` of delay ring for population `name` to `total`, refusing a
+/// total above [`MAX_RING_BYTES`] before it is allocated (an allocation
+/// that fails would abort the process).
+fn reserve_ring(total: &mut usize, bytes: usize, name: &str) -> Result<()> {
+    *total = total.saturating_add(bytes);
+    if *total > MAX_RING_BYTES {
+        return Err(Error::param(
+            "delays",
+            format!(
+                "the delay rings need more than {MAX_RING_BYTES} bytes (reached at population \
+                 `{name}`: slots of the longest delay x channels x neurons x 8 bytes); shorten \
+                 the delays or ask for delay-sorted delivery, which keeps one slot"
+            ),
+        ));
+    }
+    Ok(())
 }
 
 impl NetworkBuilder {
@@ -844,6 +888,9 @@ pub struct Network {
     /// Per population (clock mode): its pending spikes when it uses
     /// delay-sorted delivery (its ring is then one row).
     sorted_queues: Vec<Option<SortedQueue>>,
+    /// Per clock population: no projection targets it, so its ring has
+    /// one (always empty) slot.
+    inputless: Vec<bool>,
     outgoing: Vec<Vec<usize>>,
     noise: Vec<Noise>,
     noise_rngs: Vec<Rng>,
@@ -1332,6 +1379,8 @@ impl Network {
         if let Some(queue) = &mut self.sorted_queues[k] {
             let (row, dirty) = p.acc_ring();
             dirty[0] |= queue.deliver(n, row);
+            slot = 0;
+        } else if self.inputless[k] {
             slot = 0;
         }
         p.step(&ctx, slot, team, spikes);

@@ -25,6 +25,23 @@ def test_population_size_is_capped_before_allocation() -> None:
         net.add_lif("a", 10**9)
 
 
+def test_delay_rings_beyond_the_cap_are_refused_not_an_abort() -> None:
+    # 65,535 slots x 2 channels x 100,000 neurons (97 GB): the allocation
+    # failed inside Rust and aborted Python.
+    def network(delivery: str) -> Network:
+        net = Network(dt_ms=0.1, delivery=delivery)
+        src, dst = net.add_lif("src", 100_000), net.add_lif("dst", 100_000)
+        net.connect_random(src, dst, "exc", 1e-4, 1, 1.0, 65_535)
+        return net
+
+    with pytest.raises(spikemap.InvalidParameterError, match="delay rings need more than"):
+        network("ring").build()
+    # Delay-sorted delivery keeps one slot, and the input-less source none.
+    net = network("auto")
+    net.build()
+    assert net.memory_bytes < 1 << 30
+
+
 def test_run_length_is_capped() -> None:
     net = Network(dt_ms=1e-6)
     net.add_lif("a", 1)
