@@ -656,6 +656,14 @@ RULES: list[Rule] = [
         ("py tests/python/test_snn_limits.py::test_delay_rings_beyond_the_cap_are_refused_not_an_abort",),
     ),
     Rule(
+        "snn.recorded_spikes_capped",
+        "src/snn/network.rs",
+        "            if held + spikes.len() > self.max_recorded_spikes {\n",
+        "            if false {\n",
+        ("cargo -p spikemap --test snn_engine full_spike_recorders_count_what_they_drop",
+         "py tests/python/test_snn_limits.py::test_a_run_that_fills_the_spike_recorders_stops_and_says_so"),
+    ),
+    Rule(
         "nir.fields_finite",
         "python/spikemap/nir.py",
         "    if bad:\n        raise NirConversionError(f\"node `{node_name}`: `{field_name}` has {bad}",

@@ -795,3 +795,31 @@ fn a_population_without_inputs_keeps_no_delay_ring_and_rings_beyond_the_cap_are_
         "{err}"
     );
 }
+
+#[test]
+fn full_spike_recorders_count_what_they_drop_and_clearing_makes_room() {
+    let mut b = NetworkBuilder::new(0.1).unwrap();
+    b.seed(3).max_recorded_spikes(500);
+    let p = b
+        .add_population("p", 100, PoissonSource::new(500.0))
+        .unwrap();
+    let q = b
+        .add_population("q", 100, PoissonSource::new(500.0))
+        .unwrap();
+    let (rp, rq) = (b.record_spikes(p).unwrap(), b.record_spikes(q).unwrap());
+    let mut net = b.build().unwrap();
+    net.run(200); // about 2 x 1,000 spikes
+    let (sp, sq) = (net.spikes(rp), net.spikes(rq));
+    assert!(sp.len() + sq.len() <= 500);
+    assert!(sp.len() + sq.len() > 400, "{} + {}", sp.len(), sq.len());
+    // Every spike is either held or counted as dropped, none lost unseen.
+    let fired = net.stats().spikes();
+    assert_eq!((sp.len() + sq.len()) as u64 + net.dropped_spikes(), fired);
+    assert!(net.dropped_spikes() > 1000);
+    // A step's spikes are held whole or not at all, in step order.
+    assert!(sp.steps.windows(2).all(|w| w[0] <= w[1]));
+    net.clear_records();
+    assert_eq!(net.dropped_spikes(), 0);
+    net.run(10);
+    assert!(!net.spikes(rp).is_empty() && net.dropped_spikes() == 0);
+}

@@ -358,6 +358,8 @@ _Floats = Union[float, npt.ArrayLike, Sequence[float]]
 
 MAX_DELAY_STEPS: int
 MAX_RANDOM_SYNAPSES: int
+MAX_RECORDED_SPIKES: int
+MAX_RING_BYTES: int
 MAX_GRID_CELLS: int
 DEFAULT_PARALLEL_MIN_NEURONS: int
 
@@ -375,6 +377,7 @@ class Network:
         mode: str = "auto",
         delivery: str = "auto",
         windowed: bool = True,
+        max_recorded_spikes: int | None = None,
     ) -> Self: ...
     def add_lif(
         self,

@@ -90,12 +90,21 @@ from typing import Any, Optional, Tuple
 import numpy as np
 
 from spikemap import _core
-from spikemap._core import DEFAULT_PARALLEL_MIN_NEURONS, MAX_DELAY_STEPS, MAX_RANDOM_SYNAPSES, Network
+from spikemap._core import (
+    DEFAULT_PARALLEL_MIN_NEURONS,
+    MAX_DELAY_STEPS,
+    MAX_RANDOM_SYNAPSES,
+    MAX_RECORDED_SPIKES,
+    MAX_RING_BYTES,
+    Network,
+)
 
 __all__ = [
     "Network",
     "MAX_DELAY_STEPS",
     "MAX_RANDOM_SYNAPSES",
+    "MAX_RECORDED_SPIKES",
+    "MAX_RING_BYTES",
     "DEFAULT_PARALLEL_MIN_NEURONS",
     "phase_to_position",
     "phase_to_delay",

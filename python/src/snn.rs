@@ -216,9 +216,13 @@ impl PyNetwork {
     /// population after population over windows of steps
     /// (`spikemap::snn::window`; rings of twice the longest delay + 1):
     /// bitwise the same results, faster for dense delayed projections;
-    /// false runs every network step by step.
+    /// false runs every network step by step. `max_recorded_spikes`
+    /// (default `MAX_RECORDED_SPIKES`, 2^28) caps the spikes the spike
+    /// recorders hold together: a `run` that reaches it stops recording
+    /// and raises `InvalidParameterError` at the end of its current slice
+    /// (the spikes recorded so far are kept; `clear_records` makes room).
     #[new]
-    #[pyo3(signature = (dt_ms=0.1, seed=0, threads=1, max_delay_steps=None, parallel_min_neurons=None, mode="auto", delivery="auto", windowed=true))]
+    #[pyo3(signature = (dt_ms=0.1, seed=0, threads=1, max_delay_steps=None, parallel_min_neurons=None, mode="auto", delivery="auto", windowed=true, max_recorded_spikes=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         dt_ms: f64,
@@ -229,6 +233,7 @@ impl PyNetwork {
         mode: &str,
         delivery: &str,
         windowed: bool,
+        max_recorded_spikes: Option<usize>,
     ) -> PyResult<Self> {
         let mut b = NetworkBuilder::new(dt_ms).map_err(to_py)?;
         b.seed(seed)
@@ -241,6 +246,9 @@ impl PyNetwork {
         }
         if let Some(n) = parallel_min_neurons {
             b.parallel_min_neurons(n);
+        }
+        if let Some(n) = max_recorded_spikes {
+            b.max_recorded_spikes(n);
         }
         Ok(PyNetwork {
             inner: Inner::Building(Box::new(b)),
@@ -985,6 +993,7 @@ fn run_interruptibly(py: Python<'_>, net: &mut RsNetwork, steps: u64) -> PyResul
     // cut after one or two sub-windows leaves its blocks' cells cold for
     // the next (the results are the same either way).
     let (window, sub) = (net.window_steps(), net.window_sub_steps());
+    let dropped_before = net.dropped_spikes();
     while left > 0 {
         let whole = if slice >= window {
             slice / window * window
@@ -998,6 +1007,17 @@ fn run_interruptibly(py: Python<'_>, net: &mut RsNetwork, steps: u64) -> PyResul
         py.detach(|| net.run(n));
         left -= n;
         py.check_signals()?;
+        let dropped = net.dropped_spikes() - dropped_before;
+        if dropped > 0 {
+            // Not silently: the run stops here, its records kept.
+            return Err(invalid_parameter(format!(
+                "the spike recorders are full (max_recorded_spikes): {dropped} spikes were not \
+                 recorded; the run stopped at step {} with {} steps left (read the records, then \
+                 clear_records() to go on)",
+                net.current_step(),
+                left
+            )));
+        }
         let took = t0.elapsed().as_secs_f64();
         // Aim each slice at ~0.25 s (within a factor of 4 per adjustment):
         // long enough for several sub-windows, short enough for Ctrl-C.
@@ -1027,6 +1047,8 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyNetwork>()?;
     m.add("MAX_DELAY_STEPS", spikemap::snn::MAX_DELAY_STEPS)?;
     m.add("MAX_RANDOM_SYNAPSES", spikemap::snn::MAX_RANDOM_SYNAPSES)?;
+    m.add("MAX_RECORDED_SPIKES", spikemap::snn::MAX_RECORDED_SPIKES)?;
+    m.add("MAX_RING_BYTES", spikemap::snn::MAX_RING_BYTES)?;
     m.add(
         "DEFAULT_PARALLEL_MIN_NEURONS",
         spikemap::snn::DEFAULT_PARALLEL_MIN_NEURONS,

@@ -169,6 +169,9 @@ pub const MAX_DELAY_STEPS: u64 = u16::MAX as u64;
 /// Most bytes the clock mode's delay rings of one network may take
 /// (refused at build, before they are allocated).
 pub const MAX_RING_BYTES: usize = 8 << 30;
+/// Default of [`NetworkBuilder::max_recorded_spikes`]: 2^28 spikes (about
+/// 5 GiB of ids, steps and payloads).
+pub const MAX_RECORDED_SPIKES: usize = 1 << 28;
 /// Default of [`NetworkBuilder::parallel_min_neurons`]: below it handing
 /// half a population's update to the second thread each step costs about
 /// what it saves (BENCHMARKS.md, "Thread team": 4,000 LIF neurons forced
@@ -207,6 +210,7 @@ pub struct NetworkBuilder {
     direct_delivery: bool,
     delivery: Delivery,
     windowed: bool,
+    max_recorded_spikes: usize,
     mode: Mode,
     pops: Vec<Box<dyn PopulationDyn>>,
     projections: Vec<Projection>,
@@ -237,6 +241,7 @@ impl NetworkBuilder {
             direct_delivery: true,
             delivery: Delivery::Auto,
             windowed: true,
+            max_recorded_spikes: MAX_RECORDED_SPIKES,
             mode: Mode::Auto,
             pops: Vec::new(),
             projections: Vec::new(),
@@ -312,6 +317,16 @@ impl NetworkBuilder {
     /// comparisons).
     pub fn windowed(&mut self, on: bool) -> &mut Self {
         self.windowed = on;
+        self
+    }
+
+    /// Caps the spikes the network's spike recorders hold together
+    /// (default [`MAX_RECORDED_SPIKES`]): a step whose spikes would pass
+    /// it records none of them and counts them in
+    /// [`SpikeRecord::dropped`] instead (see [`Network::dropped_spikes`]),
+    /// so a long recording can not exhaust the memory.
+    pub fn max_recorded_spikes(&mut self, spikes: usize) -> &mut Self {
+        self.max_recorded_spikes = spikes;
         self
     }
 
@@ -737,6 +752,7 @@ impl NetworkBuilder {
             noise: self.noise,
             noise_rngs,
             spike_recs: self.spike_recs,
+            max_recorded_spikes: self.max_recorded_spikes,
             state_recs: self.state_recs,
             spikes: vec![Vec::new(); n],
             jittered: Vec::new(),
@@ -895,6 +911,7 @@ pub struct Network {
     noise: Vec<Noise>,
     noise_rngs: Vec<Rng>,
     spike_recs: Vec<SpikeRecorder>,
+    max_recorded_spikes: usize,
     state_recs: Vec<StateRecorder>,
     spikes: Vec<Vec<(u32, f64)>>,
     jittered: Vec<(u32, f64, i32)>,
@@ -1231,10 +1248,15 @@ impl Network {
             .spike_recs
             .get_mut(rec.0)
             .ok_or_else(|| Error::IndexOutOfRange(format!("spike recorder {}", rec.0)))?;
-        r.record.ids.clear();
-        r.record.steps.clear();
-        r.record.payloads.clear();
+        r.record = SpikeRecord::default();
         Ok(())
+    }
+
+    /// Spikes the spike recorders did not keep because they held
+    /// [`NetworkBuilder::max_recorded_spikes`] spikes (0 normally): the
+    /// sum of the records' [`SpikeRecord::dropped`].
+    pub fn dropped_spikes(&self) -> u64 {
+        self.spike_recs.iter().map(|r| r.record.dropped).sum()
     }
 
     /// Runs for `duration_ms`, rounded to the nearest whole step.
@@ -1402,9 +1424,16 @@ impl Network {
             self.spikes[k].extend(list);
         }
         self.stats.populations[k].spikes += self.spikes[k].len() as u64;
-        // 4. Record.
+        // 4. Record, within the cap on the spikes held.
+        let mut held: usize = self.spike_recs.iter().map(|r| r.record.len()).sum();
         for r in self.spike_recs.iter_mut().filter(|r| r.pop == k) {
-            for &(i, payload) in &self.spikes[r.pop] {
+            let spikes = &self.spikes[r.pop];
+            if held + spikes.len() > self.max_recorded_spikes {
+                r.record.dropped += spikes.len() as u64;
+                continue;
+            }
+            held += spikes.len();
+            for &(i, payload) in spikes {
                 r.record.ids.push(i);
                 r.record.steps.push(n);
                 r.record.payloads.push(payload);

@@ -10,6 +10,9 @@ pub struct SpikeRecord {
     pub steps: Vec<u64>,
     /// Payload of each spike (1 for binary spikes).
     pub payloads: Vec<f64>,
+    /// Spikes not recorded because the network's recorders were full
+    /// ([`NetworkBuilder::max_recorded_spikes`](super::NetworkBuilder::max_recorded_spikes)).
+    pub dropped: u64,
 }
 
 impl SpikeRecord {

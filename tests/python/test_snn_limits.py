@@ -42,6 +42,22 @@ def test_delay_rings_beyond_the_cap_are_refused_not_an_abort() -> None:
     assert net.memory_bytes < 1 << 30
 
 
+def test_a_run_that_fills_the_spike_recorders_stops_and_says_so() -> None:
+    # Recording 10^9 spikes grew the recorder until an allocation failed
+    # (an abort) or the OOM killer came; the cap stops it with an error.
+    net = Network(dt_ms=0.1, seed=1, max_recorded_spikes=1_000)
+    src = net.add_poisson("src", 100, 1000.0)  # ~10 spikes a step
+    rec = net.record_spikes(src)
+    with pytest.raises(spikemap.InvalidParameterError, match="spike recorders are full") as err:
+        net.run(100_000)
+    ids, steps, _ = net.spikes(rec)
+    assert 900 < len(ids) <= 1_000  # what was recorded is kept
+    assert net.current_step < 100_000 and f"stopped at step {net.current_step}" in str(err.value)
+    net.clear_records()
+    net.run(10)
+    assert len(net.spikes(rec)[0]) > 0
+
+
 def test_run_length_is_capped() -> None:
     net = Network(dt_ms=1e-6)
     net.add_lif("a", 1)
