@@ -133,6 +133,11 @@ impl MapperNetwork {
         let enc = groups * slots;
         let mut b = NetworkBuilder::new(c.dt_ms)?;
         b.seed(c.vsa.seed ^ 0x5B1C_E0F5).mode(Mode::Event);
+        // The maps are computed from the memory and readout recorders, so
+        // none of their spikes may be dropped: no cap. The mapper empties
+        // every recorder each update and readout, so they hold one
+        // update's spikes at most.
+        b.max_recorded_spikes(usize::MAX);
         let wq = |w: f64| quantize_significant(w, c.weight_bits);
         let phases = |v: &[f64]| v.iter().map(|ph| ph / (2.0 * PI)).collect::<Vec<f64>>();
         let axis_x = b.add_population(
