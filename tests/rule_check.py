@@ -664,6 +664,13 @@ RULES: list[Rule] = [
          "py tests/python/test_snn_limits.py::test_a_run_that_fills_the_spike_recorders_stops_and_says_so"),
     ),
     Rule(
+        "bindings.state_values_capped",
+        "python/src/snn.rs",
+        "    if values > spikemap::snn::MAX_RECORDED_STATE_VALUES {\n",
+        "    if values > u128::MAX {\n",
+        ("py tests/python/test_snn_limits.py::test_a_run_whose_state_samples_would_not_fit_is_refused_before_it_starts",),
+    ),
+    Rule(
         "nir.fields_finite",
         "python/spikemap/nir.py",
         "    if bad:\n        raise NirConversionError(f\"node `{node_name}`: `{field_name}` has {bad}",

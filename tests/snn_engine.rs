@@ -823,3 +823,22 @@ fn full_spike_recorders_count_what_they_drop_and_clearing_makes_room() {
     net.run(10);
     assert!(!net.spikes(rp).is_empty() && net.dropped_spikes() == 0);
 }
+
+#[test]
+fn the_state_values_a_run_will_record_are_known_before_it() {
+    let mut b = NetworkBuilder::new(0.1).unwrap();
+    let p = b
+        .add_population("p", 10, PoissonSource::new(100.0))
+        .unwrap();
+    b.record_state(p, "rate_hz", &[0, 3, 7, 9, 2], 3).unwrap();
+    b.record_state(p, "rate_hz", &[1], 1).unwrap();
+    let mut net = b.build().unwrap();
+    for steps in [10, 7, 1, 0, 3, 29] {
+        let predicted = net.state_values_after(steps);
+        net.run(steps);
+        let held: usize = (0..2)
+            .map(|r| net.state_trace(spikemap::snn::StateRecId(r)).values.len())
+            .sum();
+        assert_eq!(held as u128, predicted, "after {steps} more steps");
+    }
+}

@@ -95,6 +95,7 @@ from spikemap._core import (
     MAX_DELAY_STEPS,
     MAX_RANDOM_SYNAPSES,
     MAX_RECORDED_SPIKES,
+    MAX_RECORDED_STATE_VALUES,
     MAX_RING_BYTES,
     Network,
 )
@@ -104,6 +105,7 @@ __all__ = [
     "MAX_DELAY_STEPS",
     "MAX_RANDOM_SYNAPSES",
     "MAX_RECORDED_SPIKES",
+    "MAX_RECORDED_STATE_VALUES",
     "MAX_RING_BYTES",
     "DEFAULT_PARALLEL_MIN_NEURONS",
     "phase_to_position",

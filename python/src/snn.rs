@@ -987,6 +987,15 @@ impl PyNetwork {
 /// Runs `steps` steps in slices sized to take about 0.1 s each, checking
 /// for signals (KeyboardInterrupt) between slices.
 fn run_interruptibly(py: Python<'_>, net: &mut RsNetwork, steps: u64) -> PyResult<()> {
+    let values = net.state_values_after(steps);
+    if values > spikemap::snn::MAX_RECORDED_STATE_VALUES {
+        return Err(invalid_parameter(format!(
+            "{steps} steps would leave {values} values in the state recorders, more than \
+             MAX_RECORDED_STATE_VALUES = {}: run shorter stretches and clear_records() between \
+             them, or sample fewer neurons or less often",
+            spikemap::snn::MAX_RECORDED_STATE_VALUES
+        )));
+    }
     let mut left = steps;
     let mut slice: u64 = 64;
     // Whole windows (else whole sub-windows) of a windowed run: a window
@@ -1048,6 +1057,10 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("MAX_DELAY_STEPS", spikemap::snn::MAX_DELAY_STEPS)?;
     m.add("MAX_RANDOM_SYNAPSES", spikemap::snn::MAX_RANDOM_SYNAPSES)?;
     m.add("MAX_RECORDED_SPIKES", spikemap::snn::MAX_RECORDED_SPIKES)?;
+    m.add(
+        "MAX_RECORDED_STATE_VALUES",
+        spikemap::snn::MAX_RECORDED_STATE_VALUES as u64,
+    )?;
     m.add("MAX_RING_BYTES", spikemap::snn::MAX_RING_BYTES)?;
     m.add(
         "DEFAULT_PARALLEL_MIN_NEURONS",

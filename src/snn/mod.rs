@@ -121,8 +121,8 @@ pub mod window;
 pub use network::{
     Mode, Network, NetworkBuilder, NetworkStats, PopId, PopulationInfo, PopulationStats, ProjId,
     ProjectionInfo, SpikeRecId, StateRecId, DEFAULT_PARALLEL_MIN_NEURONS, MAX_DELAY_STEPS,
-    MAX_DT_MS, MAX_POPULATION, MAX_RECORDED_SPIKES, MAX_RING_BYTES, MAX_RUN_STEPS, MAX_THREADS,
-    MIN_DT_MS,
+    MAX_DT_MS, MAX_POPULATION, MAX_RECORDED_SPIKES, MAX_RECORDED_STATE_VALUES, MAX_RING_BYTES,
+    MAX_RUN_STEPS, MAX_THREADS, MIN_DT_MS,
 };
 pub use noise::{quantize_significant, Noise};
 pub use projection::{Connectivity, Delays, Weights, MAX_RANDOM_SYNAPSES};

@@ -172,6 +172,9 @@ pub const MAX_RING_BYTES: usize = 8 << 30;
 /// Default of [`NetworkBuilder::max_recorded_spikes`]: 2^28 spikes (about
 /// 5 GiB of ids, steps and payloads).
 pub const MAX_RECORDED_SPIKES: usize = 1 << 28;
+/// Most values the state recorders of one network may hold after a run
+/// from Python (2^28 f64, 2 GiB): a longer run is refused before it starts.
+pub const MAX_RECORDED_STATE_VALUES: u128 = 1 << 28;
 /// Default of [`NetworkBuilder::parallel_min_neurons`]: below it handing
 /// half a population's update to the second thread each step costs about
 /// what it saves (BENCHMARKS.md, "Thread team": 4,000 LIF neurons forced
@@ -1250,6 +1253,24 @@ impl Network {
             .ok_or_else(|| Error::IndexOutOfRange(format!("spike recorder {}", rec.0)))?;
         r.record = SpikeRecord::default();
         Ok(())
+    }
+
+    /// The values the state recorders will hold after `steps` more steps
+    /// (one per sampled neuron every `every_steps` steps): known before a
+    /// run, so a caller can refuse one that would not fit (the Python
+    /// binding refuses more than [`MAX_RECORDED_STATE_VALUES`]).
+    pub fn state_values_after(&self, steps: u64) -> u128 {
+        let next = self.step;
+        self.state_recs
+            .iter()
+            .map(|r| {
+                // Samples at the steps `m` in `[next, next + steps)` with
+                // `m % every == 0`.
+                let (e, end) = (r.every as u128, next as u128 + steps as u128);
+                let samples = end.div_ceil(e) - (next as u128).div_ceil(e);
+                r.record.values.len() as u128 + samples * r.record.neurons.len() as u128
+            })
+            .sum()
     }
 
     /// Spikes the spike recorders did not keep because they held

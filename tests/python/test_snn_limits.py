@@ -58,6 +58,19 @@ def test_a_run_that_fills_the_spike_recorders_stops_and_says_so() -> None:
     assert len(net.spikes(rec)[0]) > 0
 
 
+def test_a_run_whose_state_samples_would_not_fit_is_refused_before_it_starts() -> None:
+    net = Network(dt_ms=0.1)
+    lif = net.add_lif("lif", 1_000)
+    net.record_state(lif, "v", np.arange(1_000), 1)
+    # 10^9 samples (8 GB) grew the recorder until memory ran out.
+    with pytest.raises(spikemap.InvalidParameterError, match="MAX_RECORDED_STATE_VALUES"):
+        net.run(1_000_000)
+    assert net.current_step == 0  # refused before a step ran
+    net.run(100)
+    steps, values = net.state_trace(0)
+    assert values.shape == (100, 1_000)
+
+
 def test_run_length_is_capped() -> None:
     net = Network(dt_ms=1e-6)
     net.add_lif("a", 1)
