@@ -429,9 +429,10 @@ impl MarsConfig {
     }
 }
 
-/// Most obstacle cells one reset may paint (`n_blocks block_max^2`): about
-/// a quarter of a second of painting, far above any MarsExplorer layout
-/// (the 21 x 21 original paints 48).
+/// Most obstacle cells one reset may paint (`n_blocks block_max^2`): far
+/// above any MarsExplorer layout (the 21 x 21 original paints 48); at the
+/// bound (2^22 blocks of 8 x 8 on 4096 x 4096) a reset from Python takes
+/// ~1.4 s on the development VM.
 pub const MAX_BLOCK_CELLS: u64 = 1 << 28;
 
 /// `n` evenly spaced values from `lo` to `hi` (inclusive), truncated to
