@@ -666,7 +666,7 @@ RULES: list[Rule] = [
     Rule(
         "bindings.state_values_capped",
         "python/src/snn.rs",
-        "    if values > spikemap::snn::MAX_RECORDED_STATE_VALUES {\n",
+        "    if values > spikemap::snn::MAX_RECORDED_STATE_VALUES as u128 {\n",
         "    if values > u128::MAX {\n",
         ("py tests/python/test_snn_limits.py::test_a_run_whose_state_samples_would_not_fit_is_refused_before_it_starts",),
     ),

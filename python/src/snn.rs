@@ -988,7 +988,7 @@ impl PyNetwork {
 /// for signals (KeyboardInterrupt) between slices.
 fn run_interruptibly(py: Python<'_>, net: &mut RsNetwork, steps: u64) -> PyResult<()> {
     let values = net.state_values_after(steps);
-    if values > spikemap::snn::MAX_RECORDED_STATE_VALUES {
+    if values > spikemap::snn::MAX_RECORDED_STATE_VALUES as u128 {
         return Err(invalid_parameter(format!(
             "{steps} steps would leave {values} values in the state recorders, more than \
              MAX_RECORDED_STATE_VALUES = {}: run shorter stretches and clear_records() between \
@@ -1059,7 +1059,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("MAX_RECORDED_SPIKES", spikemap::snn::MAX_RECORDED_SPIKES)?;
     m.add(
         "MAX_RECORDED_STATE_VALUES",
-        spikemap::snn::MAX_RECORDED_STATE_VALUES as u64,
+        spikemap::snn::MAX_RECORDED_STATE_VALUES,
     )?;
     m.add("MAX_RING_BYTES", spikemap::snn::MAX_RING_BYTES)?;
     m.add(

@@ -174,7 +174,7 @@ pub const MAX_RING_BYTES: usize = 8 << 30;
 pub const MAX_RECORDED_SPIKES: usize = 1 << 28;
 /// Most values the state recorders of one network may hold after a run
 /// from Python (2^28 f64, 2 GiB): a longer run is refused before it starts.
-pub const MAX_RECORDED_STATE_VALUES: u128 = 1 << 28;
+pub const MAX_RECORDED_STATE_VALUES: u64 = 1 << 28;
 /// Default of [`NetworkBuilder::parallel_min_neurons`]: below it handing
 /// half a population's update to the second thread each step costs about
 /// what it saves (BENCHMARKS.md, "Thread team": 4,000 LIF neurons forced
