@@ -323,6 +323,13 @@ def sweep(
     unknown = sorted(set(axes) - set(BASE))
     if unknown:
         raise spikemap.InvalidParameterError(f"unknown fidelity knob(s) {unknown}; known: {list(BASE)}")
+    # A swept knob takes the axis' values at every setting, so a base value
+    # given for it would be ignored without a word.
+    both = sorted(set(axes) & set(base_overrides))
+    if both:
+        raise spikemap.InvalidParameterError(
+            f"knob(s) {both} are swept and also given a base value; drop one of the two"
+        )
     scene, scans = standard_scans(n_rays, interpolation, poses)
     bounds = tuple(scene.world_bounds)
     truth = scene.ground_truth(1.0)

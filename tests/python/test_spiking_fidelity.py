@@ -86,6 +86,13 @@ def test_main_parses_arguments():
         assert exit_.value.code == 2
     with pytest.raises(fidelity.spikemap.InvalidParameterError, match="poses"):
         fidelity.standard_scans(poses=0)
+    # A base value for a swept knob was ignored without a word (`--dim 0
+    # --knobs dim` ran the dim sweep as if no --dim were given).
+    with pytest.raises(fidelity.spikemap.InvalidParameterError, match=r"\['dim'\] are swept and also given"):
+        fidelity.sweep(axes={"dim": [256]}, dim=0, out_dir=None, progress=False)
+    with pytest.raises(SystemExit) as exit_:
+        fidelity.main(["--dim", "0", "--knobs", "dim", "--no-progress"])
+    assert exit_.value.code == 2
 
 
 def test_delay_limits_cost_events_not_fidelity(tmp_path):
