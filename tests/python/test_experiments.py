@@ -18,7 +18,7 @@ import spikemap
 from spikemap.experiments.executors import LocalExecutor
 from spikemap.experiments.protocol import load_protocol, parse_protocol
 from spikemap.experiments.stats import compare, mean_ci
-from spikemap.experiments.store import RunStore, SweepLockedError
+from spikemap.experiments.store import RunStore, SweepLockedError, finished_runs
 from spikemap.experiments.sweep import plan, sweep
 from spikemap.runfiles import RunFileError
 
@@ -199,9 +199,20 @@ def test_paired_statistics_see_a_shift_that_the_spread_between_runs_hides() -> N
 # -- sweeps ---------------------------------------------------------------------------------
 
 
+def test_finished_runs_are_the_run_folders_not_the_stores_staging(tmp_path) -> None:
+    # A run being stored waits in .partial/ until it is renamed into place
+    # (and a kill leaves it there): `spikemap report` counted it as a second
+    # run, or failed when the rename came between its listing and its read.
+    for folder in ("mars/run-a", ".partial/mars__run-b-1234abcd", ".checkpoints/mars/run-c"):
+        (tmp_path / folder).mkdir(parents=True)
+        (tmp_path / folder / "result.json").write_text("{}")
+    assert finished_runs(tmp_path) == [tmp_path / "mars" / "run-a"]
+    assert RunStore(tmp_path).finished() == [tmp_path / "mars" / "run-a"]
+
+
 def finished_attempts(out: Path) -> dict:
-    return {str(p.parent.relative_to(out)): json.loads(p.read_text())["attempt"]
-            for p in out.glob("*/*/result.json")}
+    return {str(p.relative_to(out)): json.loads((p / "result.json").read_text())["attempt"]
+            for p in finished_runs(out)}
 
 
 def descendants(pid: int) -> list[int]:

@@ -59,7 +59,7 @@ from spikemap.experiments.figures import (
 )
 from spikemap.experiments.protocol import RunSpec
 from spikemap.experiments.stats import compare, mean_ci
-from spikemap.experiments.store import RESULT
+from spikemap.experiments.store import RESULT, finished_runs
 from spikemap.runfiles import RunFileError, read_json
 
 #: The comparisons the report tests: (A, B) reads "A against B".
@@ -83,7 +83,7 @@ def load_runs(root: Union[str, Path]) -> tuple[Any, Any]:
     import pandas as pd
 
     rows, evals = [], []
-    for result_file in sorted(Path(root).glob(f"*/*/{RESULT}")):
+    for result_file in (folder / RESULT for folder in finished_runs(root)):
         try:
             row, run_evals = _result_rows(result_file)
         except RunFileError:

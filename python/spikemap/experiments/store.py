@@ -133,5 +133,14 @@ class RunStore:
         shutil.rmtree(self.checkpoints_root() / run, ignore_errors=True)
 
     def finished(self) -> list[Path]:
-        """Folders of the finished runs, sorted."""
-        return sorted(p.parent for p in self.root.glob(f"*/*/{RESULT}"))
+        """Folders of the finished runs, sorted (:func:`finished_runs`)."""
+        return finished_runs(self.root)
+
+
+def finished_runs(root: Union[str, Path]) -> list[Path]:
+    """The finished run folders under a sweep folder ``root``, sorted:
+    ``experiment/run`` folders with a ``result.json``, never the store's
+    own hidden folders (a run being stored waits in ``.partial/`` until it
+    is renamed into place, and a kill can leave it there)."""
+    return sorted(p.parent for p in Path(root).glob(f"*/*/{RESULT}")
+                  if not p.parent.parent.name.startswith("."))
