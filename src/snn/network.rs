@@ -645,10 +645,13 @@ impl NetworkBuilder {
             // inputs or for none.
             let mut ring_total = 0usize;
             for (k, mut p) in self.pops.into_iter().enumerate() {
-                let ring_bytes = slots
-                    .saturating_mul(p.channels().len())
-                    .saturating_mul(p.len())
-                    .saturating_mul(8);
+                let (channels, neurons) = (p.channels().len(), p.len());
+                let ring_bytes_of = |rows: usize| {
+                    rows.saturating_mul(channels)
+                        .saturating_mul(neurons)
+                        .saturating_mul(8)
+                };
+                let ring_bytes = ring_bytes_of(slots);
                 let incoming: Vec<usize> = (0..self.projections.len())
                     .filter(|&q| self.projections[q].post == k)
                     .collect();
@@ -677,7 +680,6 @@ impl NetworkBuilder {
                 }
                 // A windowed target with only dense inputs and no state
                 // recorder steps block by block over its block-major ring.
-                let channels = p.channels().len();
                 let blocked = !p.per_event()
                     && (1..=MAX_BLOCK_CHANNELS).contains(&channels)
                     && !incoming.is_empty()
@@ -720,11 +722,7 @@ impl NetworkBuilder {
                         } else {
                             slots
                         };
-                        let bytes = rows
-                            .saturating_mul(p.channels().len())
-                            .saturating_mul(p.len())
-                            .saturating_mul(8);
-                        reserve_ring(&mut ring_total, bytes, p.name())?;
+                        reserve_ring(&mut ring_total, ring_bytes_of(rows), p.name())?;
                         p.alloc_rings(rows);
                     }
                 }
@@ -1445,8 +1443,14 @@ impl Network {
             self.spikes[k].extend(list);
         }
         self.stats.populations[k].spikes += self.spikes[k].len() as u64;
-        // 4. Record, within the cap on the spikes held.
-        let mut held: usize = self.spike_recs.iter().map(|r| r.record.len()).sum();
+        // 4. Record, within the cap on the spikes held (counted only for a
+        // population that has a recorder: this runs every step).
+        let recorded = self.spike_recs.iter().any(|r| r.pop == k);
+        let mut held: usize = if recorded {
+            self.spike_recs.iter().map(|r| r.record.len()).sum()
+        } else {
+            0
+        };
         for r in self.spike_recs.iter_mut().filter(|r| r.pop == k) {
             let spikes = &self.spikes[r.pop];
             if held + spikes.len() > self.max_recorded_spikes {
