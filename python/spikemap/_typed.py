@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import numbers
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -57,3 +58,16 @@ def text(value: Any, what: str) -> str:
     if not isinstance(value, str):
         raise WrongTypeError(f"{what} must be a string, got {value!r}")
     return value
+
+
+def pair(value: Any, what: str) -> tuple[int, int]:
+    """``value`` as two ints if it is a sequence (or 1-d array) of two
+    integers: a shape, block sizes, a cell."""
+    if isinstance(value, np.ndarray) and value.ndim == 1:
+        value = tuple(value)
+    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or len(value) != 2:
+        raise WrongTypeError(f"{what} must be two integers, got {value!r}")
+    try:
+        return integer(value[0], what), integer(value[1], what)
+    except WrongTypeError:
+        raise WrongTypeError(f"{what} must be two integers, got {value!r}") from None

@@ -51,7 +51,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, VecNormalize
 from torch import nn
 
-from spikemap._typed import WrongTypeError, flag, integer, number, text
+from spikemap._typed import WrongTypeError, flag, integer, number, pair, text
 from spikemap.checkpoints import (
     CHECKPOINT_EVERY_S,
     check_checkpoint_every,
@@ -274,10 +274,7 @@ class TrainConfig:
             if not isinstance(getattr(self, name), dict):
                 raise WrongTypeError(f"{name} must be a dict, got {getattr(self, name)!r}")
         if self.ogm_shape is not None:
-            if not isinstance(self.ogm_shape, (tuple, list)) or len(self.ogm_shape) != 2:
-                raise WrongTypeError(f"ogm_shape must be (nx, ny), got {self.ogm_shape!r}")
-            for v in self.ogm_shape:
-                integer(v, "ogm_shape")
+            pair(self.ogm_shape, "ogm_shape")
 
     def rollout_steps(self) -> int:
         """PPO's ``n_steps`` (per env): as set, else ``ROLLOUT_BATCH // n_envs``."""

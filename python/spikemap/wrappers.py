@@ -50,6 +50,7 @@ import numpy as np
 from gymnasium import spaces
 
 from spikemap._core import MAX_GRID_CELLS, paper_mapper_settings
+from spikemap._typed import pair
 from spikemap.envs.base import LidarEnv
 from spikemap.mappers import MAPPERS
 
@@ -160,17 +161,16 @@ class OccupancyGridObservation(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise TypeError(f"mapper grid must be 2-D, got shape {grid_shape}")
         self._mapper_shape = grid_shape
         if obs_shape is not None:
-            if len(obs_shape) != 2 or min(int(v) for v in obs_shape) < 1:
-                from spikemap import InvalidParameterError
+            from spikemap import InvalidParameterError
 
+            nx, ny = pair(obs_shape, "obs_shape")
+            if min(nx, ny) < 1:
                 raise InvalidParameterError(f"obs_shape must be (nx >= 1, ny >= 1), got {obs_shape}")
-            if int(obs_shape[0]) * int(obs_shape[1]) > MAX_GRID_CELLS:
-                from spikemap import InvalidParameterError
-
+            if nx * ny > MAX_GRID_CELLS:
                 raise InvalidParameterError(
-                    f"obs_shape {tuple(obs_shape)} has more than MAX_GRID_CELLS = {MAX_GRID_CELLS} cells"
+                    f"obs_shape {(nx, ny)} has more than MAX_GRID_CELLS = {MAX_GRID_CELLS} cells"
                 )
-            grid_shape = (int(obs_shape[0]), int(obs_shape[1]))
+            grid_shape = (nx, ny)
         self._grid_shape = grid_shape
         inner = env.observation_space
         if isinstance(inner, spaces.Box):

@@ -72,7 +72,7 @@ def test_bad_arguments_raise_typed_errors():
     (dict(size=20.0), "size must be an integer, got 20.0"),
     (dict(size=20, n_rays=32.7), "n_rays must be an integer"),
     (dict(size=20, lidar_range=float("inf")), "lidar_range must be a finite number"),
-    (dict(size=20, start=(0.5, 0)), "start must be an integer"),
+    (dict(size=20, start=(0.5, 0)), "start must be two integers, got (0.5, 0)"),
     (dict(size=20, start=0), "start must be two integers"),
     (dict(size=20, block_size=(2,)), "block_size must be two integers"),
     (dict(size=20, cell_pixels=None), "cell_pixels must be an integer"),

@@ -98,8 +98,8 @@ def test_bad_configs_are_rejected():
     ("lr", float("inf"), "lr must be a finite number"),
     ("normalize_reward", "false", "normalize_reward must be true or false"),
     ("mapper_kwargs", [("dim", 64)], "mapper_kwargs must be a dict"),
-    ("ogm_shape", (20,), "ogm_shape must be (nx, ny)"),
-    ("ogm_shape", (20, 2.5), "ogm_shape must be an integer"),
+    ("ogm_shape", (20,), "ogm_shape must be two integers"),
+    ("ogm_shape", (20, 2.5), "ogm_shape must be two integers, got (20, 2.5)"),
     ("out", 7, "out must be a path"),
 ])
 def test_config_values_of_the_wrong_type_are_refused_not_converted(field, value, message):

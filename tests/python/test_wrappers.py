@@ -168,6 +168,9 @@ def test_envs_without_the_lidar_interface_or_bad_mappers_are_rejected():
         OccupancyGridObservation(env, CountingMapper(env.world_bounds), obs_shape=(10**6, 10**6))
     with pytest.raises(spikemap.InvalidParameterError, match="obs_shape"):
         OccupancyGridObservation(env, CountingMapper(env.world_bounds), obs_shape=(0, 3))
+    # A fractional shape was truncated (20.5 read as 20) without a word.
+    with pytest.raises(spikemap.WrongTypeError, match="obs_shape must be two integers"):
+        OccupancyGridObservation(env, CountingMapper(env.world_bounds), obs_shape=(20.5, 20))
 
 
 

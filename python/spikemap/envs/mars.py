@@ -44,7 +44,7 @@ import numpy as np
 from gymnasium import spaces
 
 from spikemap._core import MarsExplorerCore, mars_defaults
-from spikemap._typed import WrongTypeError, integer, number
+from spikemap._typed import integer, number, pair
 from spikemap.envs.base import LidarScan
 
 #: The Rust defaults (``spikemap::envs::MarsConfig`` of level 1) that the
@@ -61,15 +61,6 @@ _AGENT = (40, 110, 220)
 
 # (dx, dy) of actions 0..3.
 _MOVES = ((1, 0), (-1, 0), (0, 1), (0, -1))
-
-
-def _pair(value: Any, what: str) -> tuple[int, int]:
-    """Two integers (a grid shape, block sizes, a start cell)."""
-    if isinstance(value, np.ndarray) and value.ndim == 1:
-        value = tuple(value)
-    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or len(value) != 2:
-        raise WrongTypeError(f"{what} must be two integers, got {value!r}")
-    return integer(value[0], what), integer(value[1], what)
 
 
 def _action_index(action: Any) -> int:
@@ -195,14 +186,14 @@ class MarsExplorerEnv(gym.Env):
             size=None if size is None else integer(size, "size"),
             level=None if level is None else integer(level, "level"),
             layout=layout,
-            grid=None if grid is None else _pair(grid, "grid"),
+            grid=None if grid is None else pair(grid, "grid"),
             noise=None if noise is None else integer(noise, "noise"),
             n_blocks=n_blocks,
-            block_size=None if block_size is None else _pair(block_size, "block_size"),
+            block_size=None if block_size is None else pair(block_size, "block_size"),
             margin=integer(margin, "margin"),
             n_rays=integer(n_rays, "n_rays"),
             lidar_range=number(lidar_range, "lidar_range"),
-            start=_pair(start, "start"),
+            start=pair(start, "start"),
             max_steps=max_steps,
             reward=reward,
         )
