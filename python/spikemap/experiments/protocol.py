@@ -33,8 +33,8 @@ the tracks folder).
 
 Values keep their TOML types: counts and seeds are integers, gammas and
 learning rates numbers, flags ``true`` / ``false``, names strings; a value
-of another type is refused (:class:`~spikemap.InvalidParameterError`), not
-converted.
+of another type is refused (:class:`~spikemap.WrongTypeError`, an
+:class:`~spikemap.InvalidParameterError`), not converted.
 
 Example:
     >>> from spikemap.experiments.protocol import parse_protocol
