@@ -733,7 +733,7 @@ RULES: list[Rule] = [
     Rule(
         "wrappers.obs_shape_cap",
         "python/spikemap/wrappers.py",
-        "if int(obs_shape[0]) * int(obs_shape[1]) > MAX_GRID_CELLS:",
+        "if nx * ny > MAX_GRID_CELLS:",
         "if False:",
         ("py tests/python/test_wrappers.py::test_envs_without_the_lidar_interface_or_bad_mappers_are_rejected",),
     ),
