@@ -76,7 +76,7 @@ fn network(n: usize, threads: usize, parallel_min: usize) -> Network {
 fn time(n: usize, threads: usize, parallel_min: usize, steps: u64) -> (f64, u64, u64) {
     let mut net = network(n, threads, parallel_min);
     let start = std::time::Instant::now();
-    net.run(steps);
+    net.run(steps).unwrap();
     let us = start.elapsed().as_secs_f64() / steps as f64 * 1e6;
     let digest = ["v", "i_e", "i_i"]
         .iter()

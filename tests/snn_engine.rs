@@ -96,8 +96,8 @@ fn bitwise_identical_at_one_and_two_threads() {
     ] {
         let (mut a, ra) = small_cuba(1, noise);
         let (mut b, rb) = small_cuba(2, noise);
-        a.run(3000);
-        b.run(3000);
+        a.run(3000).unwrap();
+        b.run(3000).unwrap();
         assert!(a.spikes(ra[0]).len() > 100, "the network is active");
         for (x, y) in ra.iter().zip(&rb) {
             assert_eq!(a.spikes(*x), b.spikes(*y));
@@ -132,8 +132,8 @@ fn noise_changes_only_what_targets_receive() {
             ..Noise::default()
         },
     );
-    clean.run(2000);
-    noisy.run(2000);
+    clean.run(2000).unwrap();
+    noisy.run(2000).unwrap();
     // Same Poisson drive (its own stream), different network activity.
     assert_eq!(clean.spikes(rc[1]), noisy.spikes(rn[1]));
     assert_ne!(clean.spikes(rc[0]), noisy.spikes(rn[0]));
@@ -182,7 +182,7 @@ fn jitter_is_uniform_in_range_and_dropout_has_the_given_rate() {
     let ids: Vec<u32> = (0..n as u32).collect();
     let ie = b.record_state(lif, "i_e", &ids, 1).unwrap();
     let mut net = b.build().unwrap();
-    net.run(20);
+    net.run(20).unwrap();
     let tr = net.state_trace(ie);
     let mut hist = [0usize; 9];
     let mut dropped = 0;
@@ -227,7 +227,7 @@ fn sparse_dense_and_one_to_one_deliver_the_same() {
         b.connect(src, res, "re", conn, w, d).unwrap();
         let r = b.record_state(res, "re", &[0, 1, 2], 1).unwrap();
         let mut net = b.build().unwrap();
-        net.run(100);
+        net.run(100).unwrap();
         net.state_trace(r).values.clone()
     };
     let eye: Vec<f64> = (0..9)
@@ -289,7 +289,7 @@ fn per_event_delivery_keeps_order_within_a_step() {
     .unwrap();
     let rec = b.record_spikes(op).unwrap();
     let mut net = b.build().unwrap();
-    net.run(4000);
+    net.run(4000).unwrap();
     let s = net.spikes(rec);
     assert_eq!(s.steps, vec![1400, 2400, 3400]);
     assert!(
@@ -545,7 +545,7 @@ fn bad_parameters_give_typed_errors() {
     // Feed-forward, so run in windows: rings of twice the delay + 1 slots.
     assert_eq!(net.window_sub_steps(), 501);
     assert_eq!(net.ring_slots(), 2 * 500 + 1);
-    net.run(10);
+    net.run(10).unwrap();
     assert!(matches!(
         net.run_ms(-1.0),
         Err(Error::InvalidParameter { .. })
@@ -563,7 +563,7 @@ fn poisson_sources_fire_at_their_rate_and_rates_are_settable() {
     b.set_state(p, "rate_hz", &rates).unwrap();
     let rec = b.record_spikes(p).unwrap();
     let mut net = b.build().unwrap();
-    net.run(10_000); // 1 s
+    net.run(10_000).unwrap(); // 1 s
     let counts = net.spikes(rec).counts(n, 0, 10_000);
     let fast = counts[..n / 2].iter().sum::<u32>() as f64 / (n / 2) as f64;
     let slow = counts[n / 2..].iter().sum::<u32>() as f64 / (n / 2) as f64;
@@ -637,7 +637,7 @@ fn direct_delivery_matches_the_ring_path() {
         b.set_state(lif, "v", &v0).unwrap();
         let r = [b.record_spikes(lif).unwrap(), b.record_spikes(res).unwrap()];
         let mut net = b.build().unwrap();
-        net.run(2000);
+        net.run(2000).unwrap();
         let v = net.state(spikemap::snn::PopId(0), "v").unwrap().to_vec();
         (net.spikes(r[0]).clone(), net.spikes(r[1]).clone(), v)
     };
@@ -775,7 +775,7 @@ fn a_population_without_inputs_keeps_no_delay_ring_and_rings_beyond_the_cap_are_
     // spikes, which keep no rings.
     let spikes = |mode| {
         let mut net = long_delay_network(4, 30, mode, Delivery::Ring).unwrap();
-        net.run(2_000);
+        net.run(2_000).unwrap();
         let s = net.spikes(spikemap::snn::SpikeRecId(0));
         (s.ids.clone(), s.steps.clone())
     };
@@ -808,7 +808,23 @@ fn full_spike_recorders_count_what_they_drop_and_clearing_makes_room() {
         .unwrap();
     let (rp, rq) = (b.record_spikes(p).unwrap(), b.record_spikes(q).unwrap());
     let mut net = b.build().unwrap();
-    net.run(200); // about 2 x 1,000 spikes
+    // About 2 x 1,000 spikes: the run goes to its end and says so.
+    let err = net.run(200).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            Error::InvalidParameter {
+                name: "max_recorded_spikes",
+                ..
+            }
+        ),
+        "{err}"
+    );
+    assert!(
+        err.to_string().contains(&net.dropped_spikes().to_string()),
+        "{err}"
+    );
+    assert_eq!(net.current_step(), 200);
     let (sp, sq) = (net.spikes(rp), net.spikes(rq));
     assert!(sp.len() + sq.len() <= 500);
     assert!(sp.len() + sq.len() > 400, "{} + {}", sp.len(), sq.len());
@@ -820,7 +836,7 @@ fn full_spike_recorders_count_what_they_drop_and_clearing_makes_room() {
     assert!(sp.steps.windows(2).all(|w| w[0] <= w[1]));
     net.clear_records();
     assert_eq!(net.dropped_spikes(), 0);
-    net.run(10);
+    net.run(10).unwrap();
     assert!(!net.spikes(rp).is_empty() && net.dropped_spikes() == 0);
 }
 
@@ -835,7 +851,7 @@ fn the_state_values_a_run_will_record_are_known_before_it() {
     let mut net = b.build().unwrap();
     for steps in [10, 7, 1, 0, 3, 29] {
         let predicted = net.state_values_after(steps);
-        net.run(steps);
+        net.run(steps).unwrap();
         let held: usize = (0..2)
             .map(|r| net.state_trace(spikemap::snn::StateRecId(r)).values.len())
             .sum();

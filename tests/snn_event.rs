@@ -266,8 +266,8 @@ fn event_mode_gives_the_clock_modes_spikes_on_random_networks() {
         assert_eq!(event.net.mode(), Mode::Event);
         // Two runs: persistent state across calls.
         for steps in [97, 143] {
-            clock.net.run(steps);
-            event.net.run(steps);
+            clock.net.run(steps).unwrap();
+            event.net.run(steps).unwrap();
         }
         for (k, (&rc, &re)) in clock.recs.iter().zip(&event.recs).enumerate() {
             let (a, b) = (clock.net.spikes(rc), event.net.spikes(re));
@@ -324,8 +324,8 @@ fn delay_sorted_delivery_gives_the_rings_spikes_bit_for_bit() {
         let mut ring = random_network_delivered(seed, Mode::Clock, Delivery::Ring);
         let mut sorted = random_network_delivered(seed, Mode::Clock, Delivery::Sorted);
         for steps in [97, 143] {
-            ring.net.run(steps);
-            sorted.net.run(steps);
+            ring.net.run(steps).unwrap();
+            sorted.net.run(steps).unwrap();
         }
         total_spikes += assert_same_spikes(&ring, &sorted, seed);
         let (sr, ss) = (ring.net.stats(), sorted.net.stats());
@@ -357,8 +357,8 @@ fn windowed_runs_give_the_step_by_step_spikes_bit_for_bit() {
         assert_eq!(windowed.net.ring_slots() as u64, 2 * l - 1, "seed {seed}");
         // Runs ending inside a window, and persistent state across calls.
         for steps in [97, 1, 5, 143] {
-            plain.net.run(steps);
-            windowed.net.run(steps);
+            plain.net.run(steps).unwrap();
+            windowed.net.run(steps).unwrap();
         }
         total_spikes += assert_same_spikes(&plain, &windowed, seed);
         let (sp, sw) = (plain.net.stats(), windowed.net.stats());
@@ -469,8 +469,8 @@ fn lif_runs_event_driven_with_the_clock_modes_spikes() {
     let (mut clock, rc) = lif_network(Mode::Clock);
     let (mut event, re) = lif_network(Mode::Event);
     for steps in [7_000, 33_000] {
-        clock.run(steps);
-        event.run(steps);
+        clock.run(steps).unwrap();
+        event.run(steps).unwrap();
     }
     let mut per_pop = Vec::new();
     for (&a, &b) in rc.iter().zip(&re) {
@@ -556,8 +556,8 @@ fn event_mode_skips_work_and_counts_it() {
     };
     let (mut clock, rc) = build(Mode::Clock);
     let (mut event, re) = build(Mode::Event);
-    clock.run(100 * P);
-    event.run(100 * P);
+    clock.run(100 * P).unwrap();
+    event.run(100 * P).unwrap();
     assert_eq!(clock.spikes(rc).steps, event.spikes(re).steps);
     // Each resonator fires once a cycle from its kick on.
     let fired = event.spikes(re).len() as u64;
@@ -631,7 +631,7 @@ fn state_reads_and_writes_agree_between_modes() {
         let mut net = b.build().unwrap();
         net.set_state(r, "re", &[1.0, 0.0, -2.0]).unwrap();
         net.set_state_range(r, "im", 1, &[1.0, 0.5]).unwrap();
-        net.run(37);
+        net.run(37).unwrap();
         let re = net.state(r, "re").unwrap();
         let im = net.state(r, "im").unwrap();
         // Exact solution: z(t) = z0 e^{(-1/tau + i omega) t}.
@@ -673,11 +673,11 @@ fn a_spike_of_a_source_without_synapses_wakes_no_step() {
         .unwrap();
         let mut net = b.build().unwrap();
         net.inject(input, &[(1, 3, 1.0)]).unwrap();
-        net.run(40);
+        net.run(40).unwrap();
         // The injection's step only; source 0's spike would add step 8.
         assert_eq!(net.stats().active_steps, 1);
         net.inject(input, &[(0, 50, 1.0)]).unwrap();
-        net.run(40);
+        net.run(40).unwrap();
         assert_eq!(net.stats().active_steps, 3);
     }
 }

@@ -19,7 +19,7 @@ fn constant_drive_matches_closed_form_trajectory_and_isi() {
     let rec = b.record_spikes(lif).unwrap();
     let v = b.record_state(lif, "v", &[0], 1).unwrap();
     let mut net = b.build().unwrap();
-    net.run(3000);
+    net.run(3000).unwrap();
     let spikes = net.spikes(rec);
     assert!(spikes.len() >= 4, "{} spikes", spikes.len());
 
@@ -82,7 +82,7 @@ fn input_spike_with_delay_d_arrives_at_step_n_plus_d() {
         .unwrap();
         let ie = b.record_state(lif, "i_e", &[0], 1).unwrap();
         let mut net = b.build().unwrap();
-        net.run(60);
+        net.run(60).unwrap();
         let tr = net.state_trace(ie);
         let first = tr.values.iter().position(|&x| x != 0.0).unwrap() as u64;
         // Delivered at the start of step 10 + d, then decayed by that step.
@@ -115,7 +115,7 @@ fn inhibitory_channel_lowers_the_membrane() {
     .unwrap();
     let v = b.record_state(lif, "v", &[0], 1).unwrap();
     let mut net = b.build().unwrap();
-    net.run(200);
+    net.run(200).unwrap();
     let tr = net.state_trace(v);
     // Closed form of the alpha-like response: v - E_l = w tau_i/(tau_i - tau_m) (e^{-t/tau_i} - e^{-t/tau_m}).
     for (s, &val) in tr.steps.iter().zip(&tr.values) {

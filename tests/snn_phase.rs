@@ -56,7 +56,7 @@ fn resonator_fires_at_the_phase_of_the_complex_sum_with_payload_its_modulus() {
     let rec = b.record_spikes(res).unwrap();
     let mut net = b.build().unwrap();
     assert!(net.ring_slots() as u64 > P, "the ring holds a full cycle");
-    net.run(6 * P);
+    net.run(6 * P).unwrap();
 
     let (sr, si) = phasor_sum(&phases);
     let psi = cycle_phase(sr, si);
@@ -113,7 +113,7 @@ fn run_binary_op<M: spikemap::snn::NeuronModel>(
     .unwrap();
     let rec = b.record_spikes(out).unwrap();
     let mut net = b.build().unwrap();
-    net.run(cycles * P);
+    net.run(cycles * P).unwrap();
     net.spikes(rec).steps.clone()
 }
 
@@ -188,7 +188,7 @@ fn phase_mult_scales_the_signed_phase() {
     .unwrap();
     let rec = b.record_spikes(op).unwrap();
     let mut net = b.build().unwrap();
-    net.run(8 * P);
+    net.run(8 * P).unwrap();
     let spikes = &net.spikes(rec).steps;
     // signed(0.9) = -0.1; x 2.5 = -0.25 = 0.75 (not 0.9 x 2.5 = 0.25).
     assert_settles_at(spikes, 0.75, 3, 8);
@@ -230,7 +230,7 @@ fn delayed_complex_projection_computes_a_complex_matrix_vector_product() {
     let im = b.record_state(res, "im", &ids, P).unwrap();
     let rec = b.record_spikes(res).unwrap();
     let mut net = b.build().unwrap();
-    net.run(4 * P);
+    net.run(4 * P).unwrap();
 
     // Arithmetic: y_j = sum_k W_jk x_k, W_jk = |W| e^{i 2 pi phi_jk}.
     let mut y_exact = vec![(0.0, 0.0); m];
@@ -330,7 +330,7 @@ fn windowed_blocks_give_the_step_by_step_result_at_one_and_two_threads() {
         let rec = b.record_spikes(r).unwrap();
         let mut net = b.build().unwrap();
         for steps in [333, 1, 900] {
-            net.run(steps);
+            net.run(steps).unwrap();
         }
         let state: Vec<u64> = ["re", "im"]
             .iter()

@@ -1013,11 +1013,11 @@ fn run_interruptibly(py: Python<'_>, net: &mut RsNetwork, steps: u64) -> PyResul
         };
         let n = whole.min(left);
         let t0 = std::time::Instant::now();
-        py.detach(|| net.run(n));
+        let ran = py.detach(|| net.run(n));
         left -= n;
         py.check_signals()?;
-        let dropped = net.dropped_spikes() - dropped_before;
-        if dropped > 0 {
+        if ran.is_err() {
+            let dropped = net.dropped_spikes() - dropped_before;
             // Not silently: the run stops here, its records kept.
             return Err(invalid_parameter(format!(
                 "the spike recorders are full (max_recorded_spikes): {dropped} spikes were not \

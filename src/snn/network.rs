@@ -201,7 +201,7 @@ pub(crate) const PARALLEL_MIN_SYNAPSE_OPS: usize = 1 << 16;
 /// b.connect(src, lif, "exc", Connectivity::Dense, Weights::Uniform(5.0), Delays::Uniform(1)).unwrap();
 /// let rec = b.record_spikes(lif).unwrap();
 /// let mut net = b.build().unwrap();
-/// net.run(1000);
+/// net.run(1000).unwrap();
 /// assert!(!net.spikes(rec).is_empty());
 /// ```
 pub struct NetworkBuilder {
@@ -1282,11 +1282,11 @@ impl Network {
     ///
     /// # Errors
     /// [`Error::InvalidParameter`] for a negative or non-finite duration or
-    /// one of more than [`MAX_RUN_STEPS`] steps.
+    /// one of more than [`MAX_RUN_STEPS`] steps (nothing is run), and as
+    /// [`run`](Network::run) when the spike recorders fill up.
     pub fn run_ms(&mut self, duration_ms: f64) -> Result<()> {
         let steps = self.steps_for_ms(duration_ms)?;
-        self.run(steps);
-        Ok(())
+        self.run(steps)
     }
 
     /// The whole number of steps in `duration_ms` (checked as by
@@ -1307,8 +1307,17 @@ impl Network {
     }
 
     /// Runs `steps` steps.
-    pub fn run(&mut self, steps: u64) {
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] (`max_recorded_spikes`) when the spike
+    /// recorders filled up during the run, so that no spike is lost without
+    /// a word: the run still goes to its end (the network is `steps` steps
+    /// on), the spikes past the cap are not recorded and are counted in
+    /// [`dropped_spikes`](Network::dropped_spikes); read the records, then
+    /// [`clear_records`](Network::clear_records) to record again.
+    pub fn run(&mut self, steps: u64) -> Result<()> {
         self.own_team();
+        let dropped_before = self.dropped_spikes();
         let end = self.step.saturating_add(steps);
         self.stats.steps += end - self.step;
         match self.mode {
@@ -1319,6 +1328,17 @@ impl Network {
                     self.step_clock();
                 }
             }
+        }
+        match self.dropped_spikes() - dropped_before {
+            0 => Ok(()),
+            dropped => Err(Error::param(
+                "max_recorded_spikes",
+                format!(
+                    "the spike recorders are full ({} spikes held): {dropped} spikes of this run \
+                     were not recorded; read the records, then clear_records() to record again",
+                    self.max_recorded_spikes
+                ),
+            )),
         }
     }
 

@@ -319,7 +319,7 @@ impl MapperNetwork {
         };
         let mut net = b.build()?;
         // Cycle 0: the axis spikes reach the binders (delay P) by step 2P.
-        net.run(2 * p);
+        net.run(2 * p)?;
         Ok(MapperNetwork {
             net,
             pops,
@@ -339,11 +339,12 @@ impl MapperNetwork {
     }
 
     /// Steps to the next cycle boundary.
-    fn align(&mut self) {
+    fn align(&mut self) -> Result<()> {
         let r = self.net.current_step() % self.p;
         if r != 0 {
-            self.net.run(self.p - r);
+            self.net.run(self.p - r)?;
         }
+        Ok(())
     }
 
     /// Presents the points `(group, x_l / l, y_l / l)` (in order) and runs
@@ -351,7 +352,7 @@ impl MapperNetwork {
     /// encoder takes `points_per_cycle` points a cycle; groups run in
     /// parallel. Returns the biological time (steps).
     pub fn present(&mut self, points: &[(usize, f64, f64)]) -> Result<u64> {
-        self.align();
+        self.align()?;
         let t0 = self.net.current_step();
         let per_cycle = self.slots / 2;
         let mut seen = vec![0usize; self.groups];
@@ -372,8 +373,8 @@ impl MapperNetwork {
         // Input at t_c; binders fire by t_c + 2P - 1; binding inputs by
         // + 3P - 1, binding by + 4P - 2, memory kicks by + 5P - 2 + jitter.
         let end = t0 + (last_cycle + 5) * self.p + self.jitter;
-        self.net.run(end - t0);
-        self.align();
+        self.net.run(end - t0)?;
+        self.align()?;
         Ok(self.net.current_step() - t0)
     }
 
@@ -385,7 +386,7 @@ impl MapperNetwork {
     /// over `W P` steps after the sums have arrived. Returns the counts and
     /// the biological time (steps).
     pub fn read(&mut self, groups: &[usize]) -> Result<(ReadoutResult, u64)> {
-        self.align();
+        self.align()?;
         let (k, c, p, w) = (self.k, self.cells, self.p, self.w);
         let r0 = self.net.current_step();
         // The last relayed memory spike (step < r0 + W P + jitter) reaches
@@ -417,7 +418,7 @@ impl MapperNetwork {
                     .set_state_range(pops.readout, var, g * c, &vec![value; c])?;
             }
         }
-        self.net.run(p);
+        self.net.run(p)?;
         // ||M||^2 = sum_k w_k m_k^2 / D from the first cycle's payloads.
         let mut norm2 = vec![0.0; self.groups];
         {
@@ -437,14 +438,14 @@ impl MapperNetwork {
             self.net
                 .set_state_range(pops.readout, "gain", g * c, &vec![gain; c])?;
         }
-        self.net.run((w - 1) * p);
+        self.net.run((w - 1) * p)?;
         for &g in groups {
             self.net
                 .set_state_range(pops.memory, "gate", g * k, &zeros_k)?;
         }
         let end = s0 + w * p;
         let now = self.net.current_step();
-        self.net.run(end - now);
+        self.net.run(end - now)?;
         let mut counts: Vec<Vec<i64>> = vec![Vec::new(); self.groups];
         for &g in groups {
             counts[g] = vec![0; c];
@@ -460,7 +461,7 @@ impl MapperNetwork {
             .iter()
             .map(|&g| (g, std::mem::take(&mut counts[g])))
             .collect();
-        self.align();
+        self.align()?;
         let elapsed = self.net.current_step() - r0;
         Ok((ReadoutResult { counts: out }, elapsed))
     }
@@ -476,7 +477,7 @@ impl MapperNetwork {
 
     /// Overwrites the memory states (for loading a saved map).
     pub fn set_memory_state(&mut self, re: &[f64], im: &[f64]) -> Result<()> {
-        self.align();
+        self.align()?;
         self.net.set_state(self.pops.memory, "re", re)?;
         self.net.set_state(self.pops.memory, "im", im)
     }
