@@ -858,3 +858,86 @@ fn the_state_values_a_run_will_record_are_known_before_it() {
         assert_eq!(held as u128, predicted, "after {steps} more steps");
     }
 }
+
+#[test]
+fn a_huge_jitter_or_payload_width_is_refused_not_wrapped_round() {
+    use spikemap::snn::{Relay, SpikeInput, MAX_SIGNIFICANT_BITS};
+    let build = || {
+        let mut b = NetworkBuilder::new(0.1).unwrap();
+        let s = b.add_population("s", 1, SpikeInput).unwrap();
+        let r = b.add_population("r", 1, Relay::default()).unwrap();
+        (b, s, r)
+    };
+    let jitter = Noise {
+        jitter_ms: 1e300,
+        ..Noise::default()
+    };
+    // After the projection: 5 + u64::MAX steps must not read as 4.
+    let (mut b, s, r) = build();
+    b.connect(
+        s,
+        r,
+        "in",
+        Connectivity::OneToOne,
+        Weights::Uniform(1.0),
+        Delays::Uniform(5),
+    )
+    .unwrap();
+    let err = b.set_noise(s, jitter).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            Error::InvalidParameter {
+                name: "jitter_ms",
+                ..
+            }
+        ),
+        "{err}"
+    );
+    // A jitter within the ring, then a projection whose delay it pushes
+    // past the ring.
+    let (mut b, s, r) = build();
+    let within = Noise {
+        jitter_ms: 6000.0,
+        ..Noise::default()
+    };
+    b.set_noise(s, within).unwrap();
+    let err = b
+        .connect(
+            s,
+            r,
+            "in",
+            Connectivity::OneToOne,
+            Weights::Uniform(1.0),
+            Delays::Uniform(5_600),
+        )
+        .unwrap_err();
+    assert!(
+        matches!(err, Error::InvalidParameter { name: "delays", .. }),
+        "{err}"
+    );
+    // Payload widths an f64 can not carry.
+    let (mut b, s, _) = build();
+    for bits in [MAX_SIGNIFICANT_BITS + 1, 60, u8::MAX] {
+        let noise = Noise {
+            payload_bits: bits,
+            ..Noise::default()
+        };
+        let err = b.set_noise(s, noise).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                Error::InvalidParameter {
+                    name: "payload_bits",
+                    ..
+                }
+            ),
+            "{err}"
+        );
+    }
+    let widest = Noise {
+        payload_bits: MAX_SIGNIFICANT_BITS,
+        ..Noise::default()
+    };
+    b.set_noise(s, widest).unwrap();
+}

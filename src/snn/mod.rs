@@ -124,7 +124,7 @@ pub use network::{
     MAX_DT_MS, MAX_POPULATION, MAX_RECORDED_SPIKES, MAX_RECORDED_STATE_VALUES, MAX_RING_BYTES,
     MAX_RUN_STEPS, MAX_THREADS, MIN_DT_MS,
 };
-pub use noise::{quantize_significant, Noise};
+pub use noise::{quantize_significant, Noise, MAX_SIGNIFICANT_BITS};
 pub use projection::{Connectivity, Delays, Weights, MAX_RANDOM_SYNAPSES};
 pub use recorder::{SpikeRecord, StateRecord};
 pub use sorted::{Delivery, SORTED_MIN_RING_BYTES};

@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use std::ops::Range;
 
 use super::event::{EventPopDyn, Scheduler};
-use super::noise::{quantize_significant, Noise};
+use super::noise::{quantize_significant, Noise, MAX_SIGNIFICANT_BITS};
 use super::population::{PopMeta, Population, PopulationDyn, MAX_BLOCK_CHANNELS};
 use super::projection::{Connectivity, Delays, Layout, Projection, Weights};
 use super::recorder::{SpikeRecord, SpikeRecorder, StateRecord, StateRecorder};
@@ -359,7 +359,10 @@ impl NetworkBuilder {
     fn max_delay_in_use(&self) -> Option<u64> {
         self.projections
             .iter()
-            .map(|p| p.delays.max() as u64 + self.noise[p.pre].max_shift_steps(self.dt_ms))
+            .map(|p| {
+                (p.delays.max() as u64)
+                    .saturating_add(self.noise[p.pre].max_shift_steps(self.dt_ms))
+            })
             .max()
     }
 
@@ -477,7 +480,9 @@ impl NetworkBuilder {
             weights,
             delays,
         )?;
-        let longest = proj.delays.max() as u64 + self.noise[pre.0].max_shift_steps(self.dt_ms);
+        // Saturating: a huge jitter must not wrap round to a short delay.
+        let longest = (proj.delays.max() as u64)
+            .saturating_add(self.noise[pre.0].max_shift_steps(self.dt_ms));
         if longest > self.max_delay_steps {
             return Err(Error::param(
                 "delays",
@@ -496,6 +501,15 @@ impl NetworkBuilder {
         self.check_pop(pop)?;
         require_probability("drop_prob", noise.drop_prob)?;
         crate::error::require_non_negative("jitter_ms", noise.jitter_ms)?;
+        if noise.payload_bits > MAX_SIGNIFICANT_BITS {
+            return Err(Error::param(
+                "payload_bits",
+                format!(
+                    "must lie in 0..={MAX_SIGNIFICANT_BITS} (0: full precision), got {}",
+                    noise.payload_bits
+                ),
+            ));
+        }
         let longest = self
             .projections
             .iter()
@@ -503,7 +517,7 @@ impl NetworkBuilder {
             .map(|p| p.delays.max() as u64)
             .max()
             .unwrap_or(0)
-            + noise.max_shift_steps(self.dt_ms);
+            .saturating_add(noise.max_shift_steps(self.dt_ms));
         if longest > self.max_delay_steps {
             return Err(Error::param(
                 "jitter_ms",

@@ -25,8 +25,12 @@ pub struct Noise {
     pub payload_bits: u8,
 }
 
+/// Most significant bits a payload or weight can be rounded to: an f64
+/// carries 52 (a wider setting would change nothing without a word).
+pub const MAX_SIGNIFICANT_BITS: u8 = 52;
+
 impl Noise {
-    /// Largest jitter in whole steps of `dt_ms`.
+    /// Largest jitter in whole steps of `dt_ms` (saturating at `u64::MAX`).
     pub fn max_shift_steps(&self, dt_ms: f64) -> u64 {
         (self.jitter_ms / dt_ms).round() as u64
     }
@@ -40,7 +44,7 @@ impl Noise {
 /// `x` rounded to `bits` significant bits (half away from zero); `bits = 0`
 /// or a non-finite `x` leaves it as it is.
 pub fn quantize_significant(x: f64, bits: u8) -> f64 {
-    if bits == 0 || bits >= 53 || x == 0.0 || !x.is_finite() {
+    if bits == 0 || bits > MAX_SIGNIFICANT_BITS || x == 0.0 || !x.is_finite() {
         return x;
     }
     let e = x.abs().log2().floor() as i32 + 1;

@@ -2,6 +2,7 @@
 
 use crate::error::{require_non_negative, require_positive, require_probability, Error, Result};
 use crate::mapper::vsa_ogm::VsaOgmConfig;
+use crate::snn::MAX_SIGNIFICANT_BITS;
 
 /// Largest steps per cycle: delays are `u16` steps and a readout needs one
 /// cycle of delay range.
@@ -173,10 +174,10 @@ impl SpikingVsaOgmConfig {
             ("payload_bits", self.payload_bits),
             ("weight_bits", self.weight_bits),
         ] {
-            if bits > 52 {
+            if bits > MAX_SIGNIFICANT_BITS {
                 return Err(Error::param(
                     name,
-                    format!("must lie in 0..=52, got {bits}"),
+                    format!("must lie in 0..={MAX_SIGNIFICANT_BITS}, got {bits}"),
                 ));
             }
         }
