@@ -298,6 +298,26 @@ fn dense_scans_equal_f64_sums() {
 }
 
 #[test]
+fn a_dense_scan_wholly_outside_the_world_is_dropped_and_counted() {
+    // The race-car scan (dense: the non-uniform FFT's size) over a world
+    // that holds none of its points.
+    let (_, race) = workloads::race_car();
+    let far = GridSpec::new([-200.0, -180.0, -200.0, -180.0], 1.0).unwrap();
+    let cfg = VsaOgmConfig {
+        dim: 512,
+        ..VsaOgmConfig::race_car()
+    };
+    let mut m = VsaOgm::new(far, cfg).unwrap();
+    let fresh = m.grid();
+    let report = m.update_scan(&race).unwrap();
+    let (points, _) = race.points();
+    assert_eq!(report.accepted, 0);
+    assert_eq!(report.dropped_outside, points.nrows());
+    assert_eq!(m.dropped_points(), points.nrows() as u64);
+    assert_eq!(m.grid(), fresh);
+}
+
+#[test]
 fn random_dense_scans_equal_f64_sums() {
     // Dense scans (1080 rays, M = 20, as the race car) from random poses in
     // worlds of random size and tiling, with rays that leave the world and

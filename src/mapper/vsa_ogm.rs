@@ -635,7 +635,9 @@ impl VsaOgm {
                 add(x, y, label, &mut report);
             }
         }
-        if report.accepted < NUFFT_MIN_POINTS_PER_SLOT * slots.groups.len() {
+        // None inside the world: nothing to spread (the ray path counts the drops).
+        if report.accepted == 0 || report.accepted < NUFFT_MIN_POINTS_PER_SLOT * slots.groups.len()
+        {
             return None;
         }
         let plan = Arc::clone(&self.plan);
