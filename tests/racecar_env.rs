@@ -556,3 +556,51 @@ fn an_unreachable_episode_state_is_refused_and_changes_nothing() {
         assert_eq!(car.episode(), before);
     }
 }
+
+#[test]
+fn a_map_much_finer_than_the_car_is_refused_when_the_car_is_made() {
+    // The ring's mask at other cell sizes (start pose scaled with it).
+    let scaled = |res: f64| {
+        let base = ring();
+        let (w, h) = (base.width(), base.height());
+        let mask: Vec<bool> = base.wall_cells().iter().map(|&c| c == 0).collect();
+        let s = res / 0.1;
+        Track::from_mask(
+            "ring",
+            &mask,
+            w,
+            h,
+            res,
+            [0.0, 0.0],
+            Pose::new(2.0 * s, 0.45 * s, 0.0),
+        )
+        .unwrap()
+    };
+    let car = |res: f64| {
+        RaceCar::new(
+            scaled(res),
+            VehicleParams::default(),
+            exact_lidar(),
+            RaceCarConfig::default(),
+            7,
+        )
+    };
+    // (0.46 / (r / 2) + 1) (0.29 / (r / 2) + 1) footprint samples a step.
+    assert!(car(0.001).is_ok());
+    let (nx, ny) = Vehicle::new(VehicleParams::default())
+        .unwrap()
+        .footprint_intervals(0.0005 / 2.0);
+    assert!((nx + 1) * (ny + 1) > MAX_FOOTPRINT_SAMPLES);
+    match car(0.0005) {
+        Err(spikemap::Error::InvalidParameter {
+            name: "resolution",
+            reason,
+        }) => {
+            assert!(
+                reason.contains(&MAX_FOOTPRINT_SAMPLES.to_string()),
+                "{reason}"
+            )
+        }
+        other => panic!("expected a resolution error, got {:?}", other.map(|_| ())),
+    }
+}

@@ -64,6 +64,11 @@ use crate::error::{require_non_negative, require_positive, Error, Result};
 use crate::geometry::Pose;
 use crate::rng::Rng;
 
+/// Most points the collision check may sample over the car's footprint
+/// (at half a map cell): a map much finer than the car is refused when the
+/// car is made rather than exhausting memory at its first step.
+pub const MAX_FOOTPRINT_SAMPLES: usize = 1 << 20;
+
 /// Episode and sensor settings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RaceCarConfig {
@@ -237,6 +242,20 @@ impl RaceCar {
         config.validate()?;
         let vehicle = Vehicle::new(vehicle)?;
         let lidar = Lidar::new(lidar)?;
+        // The collision check samples the footprint at half a cell.
+        let (nx, ny) = vehicle.footprint_intervals(track.resolution_m() / 2.0);
+        let samples = (nx as u128 + 1) * (ny as u128 + 1);
+        if samples > MAX_FOOTPRINT_SAMPLES as u128 {
+            return Err(Error::param(
+                "resolution",
+                format!(
+                    "a map of {} m per cell is too fine for the car: its collision check would \
+                     sample {samples} points of the footprint every step (at most \
+                     {MAX_FOOTPRINT_SAMPLES}); coarsen the map",
+                    track.resolution_m()
+                ),
+            ));
+        }
         let mut car = RaceCar {
             track,
             vehicle,

@@ -81,7 +81,11 @@ pub fn render(car: &RaceCar, max_side_px: usize, beam_stride: usize) -> RgbImage
     }
     // Car footprint.
     let mut pts = Vec::new();
-    let spacing = 0.5 / px_per_m;
+    // Half a pixel, but no finer than the image's side allows for a car
+    // larger than the image (it is clipped): at most (2 side)^2 points.
+    let fp = car.vehicle().params().footprint_m;
+    let extent = (fp[1] - fp[0]).max(fp[3] - fp[2]);
+    let spacing = (0.5 / px_per_m).max(extent / (2.0 * max_side_px.max(16) as f64));
     car.vehicle()
         .footprint_points(car.state(), spacing, &mut pts);
     let yaw = car.state().yaw_rad;

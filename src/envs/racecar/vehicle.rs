@@ -369,13 +369,21 @@ impl Vehicle {
         state.y_m += v_new * dt_s * heading.sin();
     }
 
+    /// Intervals `(nx, ny)` of the footprint's sample lattice at
+    /// `spacing_m` ([`footprint_points`](Vehicle::footprint_points) gives
+    /// `(nx + 1) (ny + 1)` points; saturating for a tiny spacing).
+    pub fn footprint_intervals(&self, spacing_m: f64) -> (usize, usize) {
+        let [x0, x1, y0, y1] = self.params.footprint_m;
+        let n = |extent: f64| (extent / spacing_m).ceil().max(1.0) as usize;
+        (n(x1 - x0), n(y1 - y0))
+    }
+
     /// World coordinates of points covering the footprint of a car at
     /// `state`, spaced at most `spacing_m` apart (boundary and interior).
     pub fn footprint_points(&self, state: &VehicleState, spacing_m: f64, out: &mut Vec<[f64; 2]>) {
         out.clear();
         let [x0, x1, y0, y1] = self.params.footprint_m;
-        let nx = ((x1 - x0) / spacing_m).ceil().max(1.0) as usize;
-        let ny = ((y1 - y0) / spacing_m).ceil().max(1.0) as usize;
+        let (nx, ny) = self.footprint_intervals(spacing_m);
         let (c, s) = (state.yaw_rad.cos(), state.yaw_rad.sin());
         for i in 0..=nx {
             let bx = x0 + (x1 - x0) * i as f64 / nx as f64;
