@@ -32,7 +32,9 @@ pub const MAX_PAYLOAD_BYTES: u64 = 1 << 34;
 /// grows as far as the file really reaches.
 const READ_PIECE_BYTES: u64 = 1 << 20;
 
-fn fnv1a64(bytes: &[u8]) -> u64 {
+/// FNV-1a over `bytes`: the state files' checksum, and a fingerprint of
+/// loaded data (a track) that must be the same when it is loaded again.
+pub(crate) fn fnv1a64(bytes: &[u8]) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     for &b in bytes {
         h ^= b as u64;
@@ -51,10 +53,17 @@ fn fnv1a64(bytes: &[u8]) -> u64 {
 /// (named `what`) if it is not a regular file.
 pub fn open_regular_file(path: &Path, what: &'static str) -> Result<File> {
     let not_regular = || Error::param(what, format!("{} is not a regular file", path.display()));
-    if !std::fs::metadata(path)?.is_file() {
+    // The path in the message: the OS's own names no file.
+    let named = |e: std::io::Error| {
+        Error::Io(std::io::Error::new(
+            e.kind(),
+            format!("{}: {e}", path.display()),
+        ))
+    };
+    if !std::fs::metadata(path).map_err(named)?.is_file() {
         return Err(not_regular());
     }
-    let file = File::open(path)?;
+    let file = File::open(path).map_err(named)?;
     // The path may have been swapped between the two calls.
     if !file.metadata()?.is_file() {
         return Err(not_regular());

@@ -551,6 +551,31 @@ fn an_unreachable_episode_state_is_refused_and_changes_nothing() {
     let mut e = before.clone();
     e.ranges_m[0] = 1e9;
     bad.push(e);
+    // Beyond what the dynamics reach (a huge speed made the reward infinite).
+    for (field, value) in [(3, 1e300), (4, 1.0), (5, 1e300), (6, -2.0)] {
+        let mut e = before.clone();
+        let v = &mut e.vehicle;
+        *[
+            &mut v.speed_mps,
+            &mut v.steering_rad,
+            &mut v.yaw_rate_radps,
+            &mut v.slip_rad,
+        ][field - 3] = value;
+        bad.push(e);
+    }
+    // Every state of a hard drive (full throttle, full lock, into the walls)
+    // is one an episode reaches.
+    let stay = RaceCarConfig {
+        terminate_on_collision: false,
+        ..RaceCarConfig::default()
+    };
+    let mut wild = car_on(ring(), exact_lidar(), stay.clone());
+    let mut other = car_on(ring(), exact_lidar(), stay);
+    for k in 0..400 {
+        let steer = if (k / 50) % 2 == 0 { 1.0 } else { -1.0 };
+        wild.step(steer, 1.0).unwrap();
+        other.restore_episode(&wild.episode()).unwrap();
+    }
     for e in bad {
         assert!(car.restore_episode(&e).is_err());
         assert_eq!(car.episode(), before);

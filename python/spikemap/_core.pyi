@@ -346,6 +346,8 @@ class RaceCarSim:
     @property
     def track_name(self) -> str: ...
     @property
+    def track_fingerprint(self) -> int: ...
+    @property
     def max_range_m(self) -> float: ...
     @property
     def n_beams(self) -> int: ...
@@ -362,6 +364,7 @@ MAX_RECORDED_SPIKES: int
 MAX_RECORDED_STATE_VALUES: int
 MAX_RING_BYTES: int
 MAX_GRID_CELLS: int
+MAX_INTERPOLATION: int
 DEFAULT_PARALLEL_MIN_NEURONS: int
 
 @final

@@ -15,7 +15,10 @@
 //! I/O failures become the built-in `OSError`.
 
 use pyo3::create_exception;
-use pyo3::exceptions::{PyException, PyOSError, PyRuntimeError, PyValueError};
+use pyo3::exceptions::{
+    PyException, PyFileNotFoundError, PyIsADirectoryError, PyOSError, PyPermissionError,
+    PyRuntimeError, PyValueError,
+};
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
@@ -130,7 +133,18 @@ pub fn to_py(err: spikemap::Error) -> PyErr {
             E::InvalidLabel { .. } => "InvalidLabelError",
             E::IndexOutOfRange(_) => "IndexOutOfRangeError",
             E::StateFormat(_) => "StateFileError",
-            E::Io(e) => return PyOSError::new_err(e.to_string()),
+            // Python's subclass of OSError for the kind, so that
+            // `except FileNotFoundError` catches a missing map.
+            E::Io(e) => {
+                use std::io::ErrorKind as K;
+                let text = e.to_string();
+                return match e.kind() {
+                    K::NotFound => PyFileNotFoundError::new_err(text),
+                    K::PermissionDenied => PyPermissionError::new_err(text),
+                    K::IsADirectory => PyIsADirectoryError::new_err(text),
+                    _ => PyOSError::new_err(text),
+                };
+            }
             _ => return SpikemapError::new_err(msg),
         };
         raise(py, name, msg)

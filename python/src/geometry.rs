@@ -97,5 +97,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(full_circle_angles, m)?)?;
     m.add_function(wrap_pyfunction!(fov_angles, m)?)?;
     m.add("MAX_GRID_CELLS", spikemap::geometry::MAX_CELLS)?;
+    m.add("MAX_INTERPOLATION", spikemap::geometry::MAX_INTERPOLATION)?;
     Ok(())
 }

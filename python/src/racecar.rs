@@ -402,6 +402,12 @@ impl PyRaceCar {
     fn track_name(&self) -> String {
         self.inner.track().name().to_string()
     }
+    /// Fingerprint of the loaded track (raster, cell size, origin, start,
+    /// walls): the same file loaded again gives the same number.
+    #[getter]
+    fn track_fingerprint(&self) -> u64 {
+        self.inner.track().fingerprint()
+    }
     /// LiDAR range (m).
     #[getter]
     fn max_range_m(&self) -> f64 {

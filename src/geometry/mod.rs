@@ -12,5 +12,5 @@ mod scan;
 pub use grid::{GridSpec, MAX_CELLS};
 pub use scan::{
     check_ray_count, fov_angles, full_circle_angles, scan_to_points, AngleConvention, Pose, Scan,
-    MAX_RAYS,
+    MAX_INTERPOLATION, MAX_RAYS,
 };

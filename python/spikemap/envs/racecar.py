@@ -65,11 +65,13 @@ import numpy as np
 from gymnasium import spaces
 
 from spikemap._core import (
+    MAX_INTERPOLATION,
     InvalidParameterError,
     RaceCarSim,
     paper_mapper_settings,
     racecar_defaults,
 )
+from spikemap._typed import flag, integer, number
 from spikemap.envs.base import LidarScan
 
 #: The simulator's Rust defaults (``RaceCarConfig``, ``LidarParams``) that
@@ -176,35 +178,48 @@ class RaceCarEnv(gym.Env):
             raise InvalidParameterError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         if reset_mode not in ("grid", "random"):
             raise InvalidParameterError(f"reset_mode must be 'grid' or 'random', got {reset_mode!r}")
-        if not (map_resolution > 0 and math.isfinite(map_resolution)):
+        # Typed readers: int(2.5), bool("false") and float(True) would
+        # change a setting without a word.
+        map_resolution = number(map_resolution, "map_resolution")
+        if not map_resolution > 0:
             raise InvalidParameterError(f"map_resolution must be > 0, got {map_resolution}")
-        if int(lidar_interpolation) < 0:
-            raise InvalidParameterError(f"lidar_interpolation must be >= 0, got {lidar_interpolation}")
-        if stall_timeout_s is not None and not (stall_timeout_s > 0 and math.isfinite(stall_timeout_s)):
-            raise InvalidParameterError(f"stall_timeout_s must be > 0 or None, got {stall_timeout_s}")
-        self.stall_timeout_s = None if stall_timeout_s is None else float(stall_timeout_s)
+        lidar_interpolation = integer(lidar_interpolation, "lidar_interpolation")
+        if not 0 <= lidar_interpolation <= MAX_INTERPOLATION:
+            raise InvalidParameterError(
+                f"lidar_interpolation must lie in 0..={MAX_INTERPOLATION} free points per ray, "
+                f"got {lidar_interpolation}")
+        if stall_timeout_s is not None:
+            stall_timeout_s = number(stall_timeout_s, "stall_timeout_s")
+            if not stall_timeout_s > 0:
+                raise InvalidParameterError(f"stall_timeout_s must be > 0 or None, got {stall_timeout_s}")
+        self.stall_timeout_s: Optional[float] = stall_timeout_s
         self._best_progress_m = 0.0
         self._best_progress_time_s = 0.0
         common = dict(
-            lidar_noise=float(lidar_noise),
-            lidar_every_n_steps=int(lidar_every_n_steps),
-            lidar_parallel=bool(lidar_parallel),
-            pose_noise_std=float(pose_noise_std),
-            velocity_noise_std=float(velocity_noise_std),
-            time_limit_s=float(time_limit_s),
-            laps=float(laps),
-            terminate_on_collision=bool(terminate_on_collision),
+            lidar_noise=number(lidar_noise, "lidar_noise"),
+            lidar_every_n_steps=integer(lidar_every_n_steps, "lidar_every_n_steps"),
+            lidar_parallel=flag(lidar_parallel, "lidar_parallel"),
+            pose_noise_std=number(pose_noise_std, "pose_noise_std"),
+            velocity_noise_std=number(velocity_noise_std, "velocity_noise_std"),
+            time_limit_s=number(time_limit_s, "time_limit_s"),
+            laps=number(laps, "laps"),
+            terminate_on_collision=flag(terminate_on_collision, "terminate_on_collision"),
         )
         if track is None or track == "procedural":
             if start_pose is not None:
                 raise InvalidParameterError("start_pose applies to map tracks, not the procedural one")
             self._sim_args: tuple[Optional[str], dict[str, Any]] = (
-                None, dict(procedural_seed=int(track_seed), **common))
+                None, dict(procedural_seed=integer(track_seed, "track_seed"), **common))
         else:
-            path = find_track(track, tracks_dir)
+            if track_seed != 0:
+                raise InvalidParameterError("track_seed applies to the procedural track, not map tracks")
+            # Resolved: a pickled env rebuilds its simulator from this path
+            # whatever the working directory is then.
+            path = find_track(track, tracks_dir).resolve()
             if start_pose is None:
                 start_pose = (0.0, 0.0, KNOWN_START_YAW.get(path.stem, 0.0))
-            self._sim_args = (str(path), dict(start_pose=tuple(map(float, start_pose)), **common))
+            pose = tuple(number(v, "start_pose") for v in start_pose)
+            self._sim_args = (str(path), dict(start_pose=pose, **common))
         self._sim = RaceCarSim(self._sim_args[0], **self._sim_args[1])
         self.track_name: str = self._sim.track_name
         self.render_mode = render_mode
@@ -225,7 +240,7 @@ class RaceCarEnv(gym.Env):
                 f"track {self.track_name!r} reaches {max(map(abs, self.world_bounds)):.0f} m "
                 f"from the world origin; poses are observed within +-{POSE_LIMIT_M:.0f} m")
         self.map_resolution: float = r
-        self.lidar_interpolation: int = int(lidar_interpolation)
+        self.lidar_interpolation: int = lidar_interpolation
         self._angles = self._sim.angles()
         self._max_range = float(self._sim.max_range_m)
         n = self._sim.n_beams
@@ -258,14 +273,21 @@ class RaceCarEnv(gym.Env):
         (training checkpoints rely on it)."""
         state = {k: v for k, v in self.__dict__.items() if k != "_sim"}
         state["_episode"] = self._sim.episode_state()
+        state["_track_fingerprint"] = self._sim.track_fingerprint
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         state = dict(state)
         episode = state.pop("_episode")
+        fingerprint = state.pop("_track_fingerprint", None)
+        sim = RaceCarSim(state["_sim_args"][0], **state["_sim_args"][1])
+        if fingerprint is not None and sim.track_fingerprint != fingerprint:
+            raise InvalidParameterError(
+                f"the track {state['_sim_args'][0]} is not the one this env was pickled on (the "
+                "file changed since): the episode can not go on over another track")
+        sim.restore_episode(*episode)
         self.__dict__.update(state)
-        self._sim = RaceCarSim(self._sim_args[0], **self._sim_args[1])
-        self._sim.restore_episode(*episode)
+        self._sim = sim
 
     # -- gymnasium API -------------------------------------------------------
 
@@ -273,10 +295,12 @@ class RaceCarEnv(gym.Env):
         self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Starts an episode; ``options={"mode": "grid" | "random"}``."""
-        super().reset(seed=seed)
+        if options is not None and not isinstance(options, dict):
+            raise InvalidParameterError(f"options must be a dict or None, got {options!r}")
         mode = (options or {}).get("mode", self.reset_mode)
         if mode not in ("grid", "random"):
             raise InvalidParameterError(f"options['mode'] must be 'grid' or 'random', got {mode!r}")
+        super().reset(seed=seed)  # after the checks: a refused reset changes nothing
         self._sim.reset(
             seed=int(self.np_random.integers(0, 2**63 - 1)), random_start=(mode == "random")
         )

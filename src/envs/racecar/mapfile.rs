@@ -195,12 +195,18 @@ fn pose3(value: &Value, key: &'static str) -> Result<[f64; 3]> {
     }
 }
 
-/// `negate` as map_server reads it: an integer (0 or not), or a YAML boolean.
+/// `negate` as map_server reads it: an integer (0 or not), or a YAML
+/// boolean; anything else (`0.5`, `nan`) is refused, as map_server does.
 fn flag(text: &str, key: &'static str) -> Result<bool> {
     match text.trim() {
         "true" | "True" | "TRUE" => Ok(true),
         "false" | "False" | "FALSE" => Ok(false),
-        other => Ok(number(other, key)? != 0.0),
+        other => other.parse::<i64>().map(|n| n != 0).map_err(|_| {
+            Error::param(
+                key,
+                format!("must be an integer (0 or 1) or true / false, got {other:?}"),
+            )
+        }),
     }
 }
 
@@ -393,7 +399,13 @@ pub fn decode_pgm(bytes: &[u8]) -> Result<GreyImage> {
             "{w} x {h} pixels need {needed} bytes, the file holds {available}"
         )));
     }
-    let scale = |v: usize| ((v.min(maxval) * 255 + maxval / 2) / maxval) as u8;
+    // A pixel above maxval is a broken file, not a white pixel.
+    let scale = |v: usize| {
+        if v > maxval {
+            return Err(bad(&format!("a pixel of {v} is above maxval {maxval}")));
+        }
+        Ok(((v * 255 + maxval / 2) / maxval) as u8)
+    };
     let mut pixels = Vec::with_capacity(n);
     match magic.as_str() {
         "P5" => {
@@ -407,12 +419,12 @@ pub fn decode_pgm(bytes: &[u8]) -> Result<GreyImage> {
                 } else {
                     px[0] as usize
                 };
-                pixels.push(scale(v));
+                pixels.push(scale(v)?);
             }
         }
         _ => {
             for _ in 0..n {
-                pixels.push(scale(num(&mut pos)?));
+                pixels.push(scale(num(&mut pos)?)?);
             }
         }
     }
@@ -627,6 +639,36 @@ mod tests {
         assert_eq!(a.pixels, vec![0, 128, 255, 10, 20, 30]);
         assert_eq!(a.pixels, b.pixels);
         assert!(decode_pgm(b"P5 3 2 255\n\x00").is_err());
+        // A pixel above maxval is refused, not clamped to white.
+        let e = decode_pgm(b"P2\n3 1\n100\n0 50 101\n").unwrap_err();
+        assert!(e.to_string().contains("above maxval"), "{e}");
+        let e = decode_pgm(b"P5 2 1 100\n\x00\xc8").unwrap_err();
+        assert!(e.to_string().contains("above maxval"), "{e}");
+        assert!(decode_pgm(b"P2\n3 1\n100\n0 50 100\n").is_ok());
+    }
+
+    #[test]
+    fn negate_is_an_integer_or_a_boolean() {
+        let with = |v: &str| {
+            MapYaml::parse(&format!(
+                "image: m.png\nresolution: 1\norigin: [0, 0, 0]\nnegate: {v}\n"
+            ))
+        };
+        for (v, negate) in [
+            ("0", false),
+            ("1", true),
+            ("true", true),
+            ("false", false),
+            ("2", true),
+        ] {
+            assert_eq!(with(v).unwrap().negate, negate, "{v}");
+        }
+        for v in ["0.5", "nan", "1e-300", "yes please"] {
+            match with(v) {
+                Err(Error::InvalidParameter { name: "negate", .. }) => {}
+                other => panic!("negate: {v} gave {other:?}"),
+            }
+        }
     }
 
     #[test]

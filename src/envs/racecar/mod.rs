@@ -545,6 +545,36 @@ impl RaceCar {
                 format!("must be >= 0, got {}", v.speed_mps),
             ));
         }
+        // What the dynamics allow (with room for rounding and for one
+        // step's overshoot of the top speed): a larger value is no
+        // episode's, and a huge one would make the rewards infinite.
+        let p = self.vehicle.params();
+        let speed_limit = 2.0 * self.vehicle.top_speed_mps();
+        let max_curvature = p.max_steering_rad.tan() / (p.l_front_m + p.l_rear_m);
+        let bounds = [
+            ("speed_mps", v.speed_mps, speed_limit),
+            (
+                "steering_rad",
+                v.steering_rad.abs(),
+                p.max_steering_rad * (1.0 + 1e-9),
+            ),
+            (
+                "yaw_rate_radps",
+                v.yaw_rate_radps.abs(),
+                speed_limit * max_curvature,
+            ),
+            (
+                "slip_rad",
+                v.slip_rad.abs(),
+                (p.l_rear_m * max_curvature).atan() * (1.0 + 1e-9),
+            ),
+        ];
+        if let Some((name, value, limit)) = bounds.into_iter().find(|&(_, x, limit)| x > limit) {
+            return Err(Error::param(
+                name,
+                format!("{value} (in magnitude) is beyond what this car reaches ({limit})"),
+            ));
+        }
         let pi = std::f64::consts::PI;
         if !(-pi..=pi).contains(&v.yaw_rad) {
             return Err(Error::param(

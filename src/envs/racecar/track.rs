@@ -176,6 +176,29 @@ impl Track {
         Ok(track)
     }
 
+    /// A fingerprint of what a lap is driven on: raster size, cell size,
+    /// origin, start pose and walls (FNV-1a). A track loaded again from an
+    /// edited file has another one (a pickled env checks it).
+    pub fn fingerprint(&self) -> u64 {
+        let mut bytes = Vec::with_capacity(64 + self.wall.len());
+        for v in [self.width as u64, self.height as u64] {
+            bytes.extend_from_slice(&v.to_le_bytes());
+        }
+        let s = self.start;
+        for v in [
+            self.resolution_m,
+            self.origin_m[0],
+            self.origin_m[1],
+            s.x_m,
+            s.y_m,
+            s.yaw_rad,
+        ] {
+            bytes.extend_from_slice(&v.to_bits().to_le_bytes());
+        }
+        bytes.extend_from_slice(&self.wall);
+        crate::persist::fnv1a64(&bytes)
+    }
+
     /// Track name (file stem or `procedural-<seed>`).
     pub fn name(&self) -> &str {
         &self.name

@@ -339,6 +339,12 @@ impl Vehicle {
         &self.params
     }
 
+    /// Terminal speed at full throttle (m/s): a step may pass it by at most
+    /// one step's acceleration.
+    pub fn top_speed_mps(&self) -> f64 {
+        self.powertrain.top_speed
+    }
+
     /// Advances `state` by `dt_s` under normalised `steering` and `motor`
     /// commands (both clipped to [-1, 1]).
     pub fn step(&self, state: &mut VehicleState, steering: f64, motor: f64, dt_s: f64) {
