@@ -865,7 +865,7 @@ fn a_huge_jitter_or_payload_width_is_refused_not_wrapped_round() {
     let build = || {
         let mut b = NetworkBuilder::new(0.1).unwrap();
         let s = b.add_population("s", 1, SpikeInput).unwrap();
-        let r = b.add_population("r", 1, Relay::default()).unwrap();
+        let r = b.add_population("r", 1, Relay).unwrap();
         (b, s, r)
     };
     let jitter = Noise {
