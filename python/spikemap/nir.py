@@ -132,7 +132,9 @@ def to_nir(net: Network, time_unit_ms: float = 1000.0, outputs: Optional[Sequenc
 
     Times are written in units of ``time_unit_ms`` (1000: seconds).
     ``outputs`` names the populations that get an ``Output`` node (default:
-    every LIF population that projects to no other population).
+    every LIF population that projects to no other population, or every
+    LIF population when each projects to another, as in a recurrent E-I
+    network).
 
     Raises:
         NirConversionError: a population of a model NIR has no primitive
@@ -222,11 +224,9 @@ def to_nir(net: Network, time_unit_ms: float = 1000.0, outputs: Optional[Sequenc
             edges.append((last, target[(pr["post"], pr["channel"])]))
 
     if outputs is None:
-        outputs = [
-            info["name"]
-            for k, info in enumerate(pops)
-            if info["model"] == "CubaLif" and all(pr["post"] == k for pr in projs if pr["pre"] == k)
-        ]
+        lifs = [k for k, info in enumerate(pops) if info["model"] == "CubaLif"]
+        ends = [k for k in lifs if all(pr["post"] == k for pr in projs if pr["pre"] == k)]
+        outputs = [pops[k]["name"] for k in (ends or lifs)]
     names = {info["name"]: info for info in pops}
     for name in outputs:
         if name not in names:
@@ -235,9 +235,16 @@ def to_nir(net: Network, time_unit_ms: float = 1000.0, outputs: Optional[Sequenc
         nodes[out] = nir.Output(output_type={"output": np.array([names[name]["len"]])})
         edges.append((name, out))
     # NIR's type inference starts from Input nodes; a network without
-    # sources (CUBA: recurrent, driven by its initial state) has none.
+    # sources (CUBA: recurrent, driven by its initial state) has none, and
+    # it gives up on some loops through inputs too: the graph is the same
+    # without it (every node carries its types).
     has_input = any(isinstance(v, nir.Input) for v in nodes.values())
-    return nir.NIRGraph(nodes=dict(nodes), edges=edges, metadata={}, type_check=has_input)
+    if has_input:
+        try:
+            return nir.NIRGraph(nodes=dict(nodes), edges=edges, metadata={}, type_check=True)
+        except ValueError:
+            pass
+    return nir.NIRGraph(nodes=dict(nodes), edges=edges, metadata={}, type_check=False)
 
 
 # ------------------------------------------------------------------ import
@@ -279,7 +286,10 @@ def _size(node: Any) -> int:
 
 def _steps(name: str, delay: Any, scale: float, dt_ms: float, n: int) -> np.ndarray:
     """Delays (time units) as whole steps of dt, one per element."""
-    x = np.broadcast_to(_floats(name, "delay", delay) * scale / dt_ms, (n,))
+    x = _floats(name, "delay", delay) * scale / dt_ms
+    if x.size not in (1, n):
+        raise NirConversionError(f"Delay node `{name}`: {x.size} delays for {n} elements")
+    x = np.broadcast_to(x, (n,))
     steps = np.rint(x)
     if np.any(np.abs(x - steps) > 1e-6 * np.maximum(1.0, steps)) or np.any(steps < 0):
         raise NirConversionError(f"Delay node `{name}`: delays are not whole non-negative numbers of steps of dt")
@@ -448,12 +458,16 @@ def from_nir(
             )
         path = (*path, at)
         if at in entry:
+            targets = len(entry[at][2])
             if w is None:  # an identity connection
                 n = len(d_pre)
-                if n != len(entry[at][2]):
-                    raise NirConversionError(f"path {' -> '.join(path)}: {n} sources into {len(entry[at][2])} neurons")
+                if n != targets:
+                    raise NirConversionError(f"path {' -> '.join(path)}: {n} sources into {targets} neurons")
                 w = np.eye(n)
                 d_post = np.zeros(n, dtype=np.int64)
+            elif w.shape[0] != targets:
+                raise NirConversionError(
+                    f"path {' -> '.join(path)}: a weight of {w.shape[0]} rows into {targets} neurons")
             connect(src, w, d_pre, d_post, at)
         elif isinstance(node, nir.Output):
             return

@@ -297,3 +297,62 @@ def test_delay_nodes_that_fork_and_merge_are_refused_before_their_paths_explode(
     edges += [(p, "l") for p in prev]
     with pytest.raises(NirConversionError, match="branch and merge into more than"):
         from_nir(nir.NIRGraph(nodes=nodes, edges=edges), dt_ms=DT_MS)
+
+
+def _cuba_lif(n: int):
+    return nir.CubaLIF(tau_syn=np.full(n, 0.005), tau_mem=np.full(n, 0.02), r=np.ones(n),
+                       w_in=np.full(n, 0.005), v_leak=np.full(n, -49.0), v_threshold=np.full(n, -50.0),
+                       v_reset=np.full(n, -60.0))
+
+
+@pytest.mark.parametrize("rows", [2, 5])
+def test_a_linear_whose_rows_are_not_its_targets_neurons_is_refused(rows):
+    graph = nir.NIRGraph(
+        nodes={"in": nir.Input(input_type={"input": np.array([2])}), "lin": nir.Linear(weight=np.ones((rows, 2))),
+               "l": _cuba_lif(3)},
+        edges=[("in", "lin"), ("lin", "l")], metadata={}, type_check=False)
+    with pytest.raises(NirConversionError, match=f"a weight of {rows} rows into 3 neurons"):
+        from_nir(graph, dt_ms=DT_MS)
+
+
+def test_a_delay_node_of_another_length_is_refused_by_node():
+    graph = nir.NIRGraph(
+        nodes={"in": nir.Input(input_type={"input": np.array([2])}), "d": nir.Delay(np.full(3, 5e-4)),
+               "l": _lif(2)},
+        edges=[("in", "d"), ("d", "l")], type_check=False)
+    with pytest.raises(NirConversionError, match="`d`: 3 delays for 2 elements"):
+        from_nir(graph, dt_ms=DT_MS)
+
+
+@pytest.mark.parametrize("self_loop", [False, True])
+def test_recurrent_networks_with_an_input_export_and_fire_the_same_spikes(tmp_path, self_loop):
+    # An input into an E <-> E pair (no population projects to nowhere, so
+    # both are outputs), or into a LIF exciting itself: NIR's type
+    # inference gives up on these loops; the export does not.
+    net = Network(dt_ms=DT_MS)
+    src = net.add_spike_input("src", 1)
+    rest = dict(v_rest_mv=-65.0, v_init_mv=-65.0, t_ref_ms=0.0)  # NIR starts at rest
+    a = net.add_lif("a", 1, **rest)
+    net.connect_one_to_one(src, a, "exc", 60.0, 1)
+    if self_loop:
+        net.connect_one_to_one(a, a, "exc", 30.0, 2)
+        recs = {"output": net.record_spikes(a)}
+    else:
+        b = net.add_lif("b", 1, **rest)
+        net.connect_one_to_one(a, b, "exc", 60.0, 1)
+        net.connect_one_to_one(b, a, "exc", 60.0, 3)
+        recs = {"a.output": net.record_spikes(a), "b.output": net.record_spikes(b)}
+    graph = through_file(to_nir(net), tmp_path, type_check=False)
+    assert sorted(n for n, v in graph.nodes.items() if isinstance(v, nir.Output)) == sorted(recs)
+    back = from_nir(graph, dt_ms=DT_MS)
+    times = np.arange(0, 300, 40)
+    for n, s in ((net, src), (back.net, back.inputs["src"])):
+        n.inject(s, np.zeros(len(times), dtype=np.int64), times)
+        n.run(400)
+    fired = 0
+    for name, rec in recs.items():
+        a_ids, a_steps, _ = net.spikes(rec)
+        b_ids, b_steps, _ = back.net.spikes(back.outputs[name])
+        np.testing.assert_array_equal(a_steps, b_steps)
+        fired += len(a_steps)
+    assert fired > len(times)
