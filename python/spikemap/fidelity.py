@@ -79,6 +79,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import inspect
 import math
 import time
 from pathlib import Path
@@ -298,6 +299,12 @@ def _settings(axes: dict[str, Sequence[Any]], base: dict[str, Any]) -> list[tupl
     return out
 
 
+def _knobs(mapper: type) -> set[str]:
+    """Keyword settings of a mapper's constructor (its signature, read
+    from the bindings), less the world it maps."""
+    return set(inspect.signature(mapper).parameters) - {"world_bounds", "resolution"}
+
+
 def sweep(
     axes: Optional[dict[str, Sequence[Any]]] = None,
     base: Optional[dict[str, Any]] = None,
@@ -330,13 +337,22 @@ def sweep(
         raise spikemap.InvalidParameterError(
             f"knob(s) {both} are swept and also given a base value; drop one of the two"
         )
+    # Checked before the drive: a misspelt setting failed only after the
+    # BHM pass.
+    spiking_knobs, exact_knobs = _knobs(spikemap.SpikingVsaOgm), _knobs(spikemap.VsaOgm)
+    foreign = sorted(set(b) - spiking_knobs)
+    if foreign:
+        raise spikemap.InvalidParameterError(
+            f"unknown setting(s) {foreign}; SpikingVsaOgm takes {sorted(spiking_knobs)}")
     scene, scans = standard_scans(n_rays, interpolation, poses)
     bounds = tuple(scene.world_bounds)
     truth = scene.ground_truth(1.0)
     seen = _observed(scans, truth.shape)
 
     def auc(grid) -> float:
-        return float(spikemap.roc_auc(grid[seen], truth[seen]))
+        # NaN where the drive observes one class only (no ROC curve).
+        value = spikemap.roc_auc(grid[seen], truth[seen])
+        return math.nan if value is None else float(value)
 
     _, bhm = _run(spikemap.Bhm(bounds, 1.0), scans)
     auc_bhm = auc(bhm.grid())
@@ -351,12 +367,12 @@ def sweep(
     for knob, s in settings:
         if bar is not None:
             bar.set_postfix_str(f"{knob}={s[knob]}")
-        key = (s["dim"], s["length_scale"], s["tiles"])
+        # The reference shares every setting the exact mapper has (a seed or
+        # a decoder given to the spiking one only would compare unlike maps).
+        shared = {k: v for k, v in s.items() if k in exact_knobs}
+        key = repr(sorted(shared.items()))
         if key not in exact_cache:
-            ms, ex = _run(
-                spikemap.VsaOgm(bounds, 1.0, dim=s["dim"], length_scale=s["length_scale"], tiles=s["tiles"]),
-                scans,
-            )
+            ms, ex = _run(spikemap.VsaOgm(bounds, 1.0, **shared), scans)
             g = np.asarray(ex.grid())
             exact_cache[key] = (ms, ex.heatmaps(), auc(g), g)
         ms_exact, h_exact, auc_exact, g_exact = exact_cache[key]

@@ -108,3 +108,33 @@ def test_delay_limits_cost_events_not_fidelity(tmp_path):
     summary = (tmp_path / "summary.md").read_text()
     assert "| max_delay_steps | 32 |" in summary and "| max_delay_steps | none |" in summary
     assert (tmp_path / "fidelity_max_delay_steps.png").stat().st_size > 5000
+
+
+def test_settings_both_mappers_have_reach_the_exact_reference_too(monkeypatch):
+    # A seed or decoder radius given to the sweep went to the spiking mapper
+    # only, so its rows compared it with another map.
+    built = []
+    real_run = fidelity._run
+
+    def run(mapper, scans):
+        built.append(mapper)
+        return real_run(mapper, scans)
+
+    monkeypatch.setattr(fidelity, "_run", run)
+    (row,) = fidelity.sweep(axes={"steps_per_cycle": [64]}, dim=128, n_rays=16, poses=1, out_dir=None,
+                            progress=False, seed=5, entropy_radius=(2, 2))
+    (exact,) = [m for m in built if isinstance(m, fidelity.spikemap.VsaOgm)]
+    assert (exact.seed, exact.entropy_radius) == (5, (2, 2))
+    assert row["pearson_occ"] > 0.99  # like with like
+    # A misspelt setting is refused before the drive runs.
+    built.clear()
+    with pytest.raises(fidelity.spikemap.InvalidParameterError, match=r"unknown setting\(s\) \['dimm'\]"):
+        fidelity.sweep(axes={"steps_per_cycle": [64]}, dimm=3, out_dir=None, progress=False)
+    assert built == []
+
+
+def test_a_drive_that_observes_one_class_only_gives_nan_auc_not_a_crash():
+    (row,) = fidelity.sweep(axes={"steps_per_cycle": [16]}, dim=64, n_rays=1, poses=1, out_dir=None,
+                            progress=False)
+    assert all(math.isnan(row[k]) for k in ("auc_exact", "auc_spiking", "auc_bhm"))
+    assert row["spikes_per_update"] > 0
