@@ -23,19 +23,34 @@ pub type Floats<'py> = PyArrayLikeDyn<'py, f64, AllowTypeChange>;
 /// `InvalidInputError`; what numpy cannot convert (ragged lists, text)
 /// raises `ShapeError`.
 pub fn floats<'py>(obj: &Bound<'py, PyAny>, what: &str) -> PyResult<Floats<'py>> {
-    if let Ok(arr) = obj.cast::<PyUntypedArray>() {
-        let dtype = arr.dtype();
-        let kind = dtype.kind();
-        if !b"biuf".contains(&kind) && !arr.is_empty() {
-            return Err(invalid_input(format!(
-                "`{what}` must hold real numbers, got dtype {}",
-                dtype.str()?
-            )));
-        }
-    } else if obj.is_none() || obj.is_instance_of::<PyString>() || obj.is_instance_of::<PyBytes>() {
+    if obj.is_none() || obj.is_instance_of::<PyString>() || obj.is_instance_of::<PyBytes>() {
         return Err(invalid_input(format!(
             "`{what}` must be an array of real numbers, got {}",
             obj.get_type().name()?
+        )));
+    }
+    // A list is read by numpy first, as it reads it without a dtype, so
+    // that its items are checked like an array's: the float64 cast would
+    // turn the strings of `["2.5"]` into numbers without a word.
+    let array;
+    let obj = if obj.cast::<PyUntypedArray>().is_ok() {
+        obj
+    } else {
+        array = obj
+            .py()
+            .import("numpy")?
+            .getattr("asarray")?
+            .call1((obj,))
+            .map_err(|e| shape_error(format!("`{what}` is not a numeric array: {e}")))?;
+        &array
+    };
+    let arr = obj.cast::<PyUntypedArray>()?;
+    let dtype = arr.dtype();
+    let kind = dtype.kind();
+    if !b"biuf".contains(&kind) && !arr.is_empty() {
+        return Err(invalid_input(format!(
+            "`{what}` must hold real numbers, got dtype {}",
+            dtype.str()?
         )));
     }
     obj.extract::<Floats<'py>>()

@@ -807,9 +807,9 @@ impl PyNetwork {
             .try_spikes(SpikeRecId(rec))
             .map_err(to_py)?;
         Ok((
-            r.ids.clone().into_pyarray(py),
-            r.steps.clone().into_pyarray(py),
-            r.payloads.clone().into_pyarray(py),
+            copied(&r.ids)?.into_pyarray(py),
+            copied(&r.steps)?.into_pyarray(py),
+            copied(&r.payloads)?.into_pyarray(py),
         ))
     }
 
@@ -826,9 +826,9 @@ impl PyNetwork {
             .map_err(to_py)?;
         let t = r.steps.len();
         let k = r.neurons.len();
-        let values = ndarray::Array2::from_shape_vec((t, k), r.values.clone())
+        let values = ndarray::Array2::from_shape_vec((t, k), copied(&r.values)?)
             .map_err(|e| shape_error(e.to_string()))?;
-        Ok((r.steps.clone().into_pyarray(py), values.into_pyarray(py)))
+        Ok((copied(&r.steps)?.into_pyarray(py), values.into_pyarray(py)))
     }
 
     /// Spike count of every neuron of recorder `rec`'s population in steps
@@ -982,6 +982,22 @@ impl PyNetwork {
     fn built_flag(&self) -> bool {
         matches!(self.inner, Inner::Built(_))
     }
+}
+
+/// A copy of a record for Python, allocated fallibly: records may hold
+/// gigabytes, and a failed allocation must be Python's `MemoryError`, not
+/// an abort of the process.
+fn copied<T: Clone>(values: &[T]) -> PyResult<Vec<T>> {
+    let mut out = Vec::new();
+    out.try_reserve_exact(values.len()).map_err(|_| {
+        pyo3::exceptions::PyMemoryError::new_err(format!(
+            "no memory for a copy of {} recorded values ({} bytes)",
+            values.len(),
+            std::mem::size_of_val(values)
+        ))
+    })?;
+    out.extend_from_slice(values);
+    Ok(out)
 }
 
 /// Runs `steps` steps in slices sized to take about 0.1 s each, checking

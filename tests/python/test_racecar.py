@@ -342,3 +342,81 @@ def test_a_long_simulator_run_stops_on_ctrl_c_within_a_second(interrupted) -> No
     sim.reset(0)
     assert sim.run(20, 0.0, 1.0) == 0
     assert sim.info()["speed_mps"] > 0
+
+
+def _ring_map(folder: Path, resolution: float, name: str = "ring") -> Path:
+    """A 200 x 200 px ring track (free annulus of radii 50..80 px) as a
+    map_server PNG + YAML, its centre at the world origin."""
+    from PIL import Image
+
+    n = 200
+    y, x = np.mgrid[0:n, 0:n]
+    d = np.hypot(x - 99.5, y - 99.5)
+    img = np.zeros((n, n), np.uint8)
+    img[(d > 50) & (d < 80)] = 255
+    Image.fromarray(img).save(folder / f"{name}.png")
+    yaml = folder / f"{name}.yaml"
+    yaml.write_text(f"image: {name}.png\nresolution: {resolution}\n"
+                    f"origin: [{-100 * resolution}, {-100 * resolution}, 0.0]\n")
+    return yaml
+
+
+def test_wrongly_typed_settings_are_refused_not_converted() -> None:
+    # bool("false") is true, int(2.5) is 2: each changed a setting silently.
+    for kwargs in ({"terminate_on_collision": "false"}, {"lidar_parallel": "false"},
+                   {"track_seed": 2.5}, {"lidar_every_n_steps": 2.5}, {"lidar_interpolation": 2.5},
+                   {"laps": True}, {"time_limit_s": "60"}, {"map_resolution": True},
+                   {"stall_timeout_s": True}, {"track_seed": "3"}):
+        with pytest.raises(spikemap.WrongTypeError):
+            RaceCarEnv(**kwargs)
+    for bad in (-1, spikemap._core.MAX_INTERPOLATION + 1, 10**9):
+        with pytest.raises(spikemap.InvalidParameterError, match="lidar_interpolation must lie in"):
+            RaceCarEnv(lidar_interpolation=bad)
+    assert RaceCarEnv(lidar_interpolation=np.int64(3), laps=np.float32(2.0)).lidar_interpolation == 3
+
+
+def test_a_refused_reset_changes_nothing() -> None:
+    env = RaceCarEnv()
+    env.reset(seed=1)
+    before = env.np_random.bit_generator.state
+    for options in ({"mode": "bogus"}, "random"):
+        with pytest.raises(spikemap.InvalidParameterError):
+            env.reset(seed=999, options=options)
+        assert env.np_random.bit_generator.state == before
+
+
+def test_a_pickled_env_finds_its_track_from_another_folder_and_refuses_an_edited_one(tmp_path, monkeypatch):
+    import pickle
+
+    (tmp_path / "maps").mkdir()
+    _ring_map(tmp_path / "maps", 0.05)
+    monkeypatch.chdir(tmp_path)
+    env = RaceCarEnv("maps/ring.yaml", start_pose=(0.0, -3.25, 0.0))
+    env.reset(seed=0)
+    for _ in range(20):
+        env.step([0.0, 1.0])
+    blob = pickle.dumps(env)
+    monkeypatch.chdir("/")
+    copy = pickle.loads(blob)
+    for _ in range(10):
+        a, b = env.step([0.1, 0.5]), copy.step([0.1, 0.5])
+        np.testing.assert_array_equal(a[0]["lidar"], b[0]["lidar"])
+        assert a[1:4] == b[1:4]
+    # The same file with another start: not the track the episode ran on.
+    yaml = tmp_path / "maps" / "ring.yaml"
+    yaml.write_text(yaml.read_text() + "free_thresh: 0.3\noccupied_thresh: 0.9\n")
+    pickle.loads(blob)  # thresholds that change no cell: the same track
+    _ring_map(tmp_path / "maps", 0.051)
+    with pytest.raises(spikemap.InvalidParameterError, match="not the one this env was pickled on"):
+        pickle.loads(blob)
+    yaml.unlink()
+    with pytest.raises(FileNotFoundError, match="ring.yaml"):
+        pickle.loads(blob)
+
+
+def test_a_map_much_finer_than_the_car_is_refused_not_an_abort(tmp_path) -> None:
+    # At 2e-5 m cells the collision check sampled 54 M footprint points a
+    # step, and the allocation aborted the process.
+    yaml = _ring_map(tmp_path, 2e-5)
+    with pytest.raises(spikemap.InvalidParameterError, match="too fine for the car"):
+        RaceCarEnv(str(yaml), start_pose=(0.0, -65 * 2e-5, 0.0))

@@ -3,6 +3,9 @@ allocated, wrong shapes refused, long runs interruptible."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -103,3 +106,32 @@ def test_a_long_run_stops_on_ctrl_c_within_a_second(interrupted) -> None:
     after_interrupt_s, _ = interrupted(lambda: net.run(2**40))
     assert after_interrupt_s < 1.0
     assert 0 < net.current_step < 2**40
+
+
+_COPY_UNDER_A_MEMORY_LIMIT = """
+import resource, sys
+from spikemap.snn import Network
+net = Network()
+lif = net.add_lif("l", 1000)
+rec = net.record_state(lif, "v", list(range(1000)))
+net.run(1 << 16)  # 65.5 M samples: 524 MB held
+with open("/proc/self/status") as f:
+    size = next(int(l.split()[1]) * 1024 for l in f if l.startswith("VmSize"))
+# Room for 200 MB more, not for a second copy of the samples.
+resource.setrlimit(resource.RLIMIT_AS, (size + (200 << 20), resource.RLIM_INFINITY))
+try:
+    net.state_trace(rec)
+except MemoryError as e:
+    print("MemoryError:", e)
+    sys.exit(0)
+sys.exit(3)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc and RLIMIT_AS")
+def test_reading_a_record_without_the_memory_for_its_copy_is_a_memory_error_not_an_abort() -> None:
+    # The copy for Python was an infallible clone: the process aborted.
+    done = subprocess.run([sys.executable, "-c", _COPY_UNDER_A_MEMORY_LIMIT], capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0, (done.returncode, done.stdout, done.stderr[-2000:])
+    assert "no memory for a copy of 65536000 recorded values" in done.stdout
