@@ -178,21 +178,15 @@ impl SpikingVsaOgm {
         // The exact mapper's plan validates the shared parameters.
         let plan = VsaPlan::new(spec, config.vsa)?;
         let layout = &plan.layout;
-        let k = half_len(config.vsa.dim);
-        let groups = 2 * layout.n_tiles();
-        let cells = layout.q_x() * layout.q_y();
-        let neurons = groups
-            .checked_mul(2 * config.points_per_cycle * (3 * k + 2) + k + cells)
-            .filter(|&n| n <= MAX_NEURONS)
-            .ok_or_else(|| {
-                Error::param(
-                    "dim",
-                    format!(
-                        "the network would exceed {MAX_NEURONS} neurons (dim, tiles and points_per_cycle set its size)"
-                    ),
-                )
-            })?;
-        debug_assert!(neurons > 0);
+        if !network::neuron_count(&config, layout).is_some_and(|n| n <= MAX_NEURONS as u128) {
+            return Err(Error::param(
+                "dim",
+                format!(
+                    "the network would exceed {MAX_NEURONS} neurons (dim, tiles, points_per_cycle \
+                     and, through its relays, max_delay_steps set its size)"
+                ),
+            ));
+        }
         let net = MapperNetwork::build(&config, layout, &plan.axes, spec.resolution_m())?;
         Ok(SpikingVsaOgm {
             cache: TileCache::new(&plan),

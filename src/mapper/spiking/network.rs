@@ -13,7 +13,7 @@ use crate::snn::{
     PopId, Quadrature, RateReadout, Relay, Resonator, ResonatorParams, SpikeInput, SpikeRecId,
     Weights,
 };
-use crate::vsa::{half_weight, AxisPair};
+use crate::vsa::{half_len, half_weight, AxisPair};
 
 /// The memory resonators fire when their amplitude exceeds this.
 pub(crate) const MEMORY_THRESHOLD: f64 = 1e-9;
@@ -56,6 +56,29 @@ fn relay_chain(
         src = relay;
     }
     Ok((src, Delays::Uniform(p - (hops - 1) * max_delay)))
+}
+
+/// Neurons of the network [`MapperNetwork::build`] makes for `config` on
+/// `layout` (`None` past `u128`): with `K` bins, `G` memories, `E` encoder
+/// slots (`G` times two points per cycle), `C` cells per tile and `H`
+/// delay hops,
+/// `2K + 2E + 3EK` (axes, points, binders, binding) `+ 3GK` (memories,
+/// demodulator pairs) `+ GC` (readouts) `+ (H - 1)(2K + 2E + 3EK)`
+/// (the relays of the capped one-cycle delays). Counted here, before the
+/// build, so that a network too large to allocate is refused first.
+pub fn neuron_count(config: &SpikingVsaOgmConfig, layout: &TileLayout) -> Option<u128> {
+    let k = half_len(config.vsa.dim) as u128;
+    let groups = 2 * layout.n_tiles() as u128;
+    let enc = groups.checked_mul(2 * config.points_per_cycle as u128)?;
+    let cells = (layout.q_x() * layout.q_y()) as u128;
+    let relayed = (2 * k)
+        .checked_add(2 * enc)?
+        .checked_add(enc.checked_mul(3 * k)?)?;
+    let relays = (config.delay_hops() as u128 - 1).checked_mul(relayed)?;
+    relayed
+        .checked_add(3 * groups * k)?
+        .checked_add(groups * cells)?
+        .checked_add(relays)
 }
 
 /// Population handles of the mapper's network.
@@ -506,5 +529,61 @@ impl MapperNetwork {
     /// Engine counters since the last reset.
     pub fn stats(&self) -> &NetworkStats {
         self.net.stats()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::GridSpec;
+    use crate::mapper::spiking::{SpikingVsaOgm, MAX_NEURONS};
+    use crate::mapper::vsa_ogm::VsaOgmConfig;
+    use crate::snn::PopId;
+
+    #[test]
+    fn the_neuron_count_is_the_built_networks() {
+        // The count that bounds the network before it is built undercounted
+        // the demodulators and every relay (8x at a short delay limit).
+        let spec = GridSpec::new([0.0, 16.0, 0.0, 16.0], 1.0).unwrap();
+        for (dim, tiles, points, p, max_delay) in [
+            (32, 2, 1, 32, 0),
+            (32, 2, 1, 32, 4),
+            (64, 1, 3, 16, 5),
+            (16, 4, 2, 64, 64),
+        ] {
+            let config = SpikingVsaOgmConfig {
+                steps_per_cycle: p,
+                points_per_cycle: points,
+                max_delay_steps: max_delay,
+                ..SpikingVsaOgmConfig::from_exact(VsaOgmConfig {
+                    dim,
+                    tiles,
+                    length_scale_m: 2.0,
+                    ..VsaOgmConfig::default()
+                })
+            };
+            let m = SpikingVsaOgm::new(spec, config).unwrap();
+            let net = m.network();
+            let built: usize = (0..net.population_count())
+                .map(|i| net.population(PopId(i)).unwrap().len)
+                .sum();
+            assert_eq!(Some(built as u128), neuron_count(&config, m.layout()));
+        }
+        // The helper's case: 19 M by the old formula, 154 M built (an
+        // aborted allocation); refused now before anything is made.
+        let big = SpikingVsaOgmConfig {
+            steps_per_cycle: 64,
+            points_per_cycle: 64,
+            max_delay_steps: 8,
+            ..SpikingVsaOgmConfig::from_exact(VsaOgmConfig {
+                dim: 50_000,
+                tiles: 1,
+                length_scale_m: 2.0,
+                ..VsaOgmConfig::default()
+            })
+        };
+        let spec = GridSpec::new([0.0, 4.0, 0.0, 4.0], 1.0).unwrap();
+        let err = SpikingVsaOgm::new(spec, big).unwrap_err();
+        assert!(err.to_string().contains(&MAX_NEURONS.to_string()), "{err}");
     }
 }
