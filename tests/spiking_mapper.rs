@@ -189,6 +189,52 @@ fn noise_is_seeded_costs_fidelity_and_averages_over_readout_cycles() {
     assert!(r8 > r1, "W = 8: {r8}, W = 1: {r1}");
 }
 
+#[test]
+fn a_saved_noisy_map_goes_on_drawing_the_same_noise() {
+    // A loaded mapper, or one whose recording was switched on, rebuilt its
+    // network with fresh noise streams: the next update differed.
+    let spec = GridSpec::new([0.0, 16.0, 0.0, 16.0], 1.0).unwrap();
+    let (pts, labels) = random_points(60, 4, 16.0);
+    let (first, then) = (30, 60);
+    let noisy = SpikingVsaOgmConfig {
+        jitter_ms: 0.3,
+        drop_prob: 0.2,
+        readout_cycles: 2,
+        ..SpikingVsaOgmConfig::from_exact(vsa(64, 1))
+    };
+    let mut a = SpikingVsaOgm::new(spec, noisy).unwrap();
+    a.update(
+        pts.slice(ndarray::s![..first, ..]),
+        labels.slice(ndarray::s![..first]),
+    )
+    .unwrap();
+    let _ = a.grid();
+    let mut bytes = Vec::new();
+    a.save(&mut bytes).unwrap();
+    let mut b = SpikingVsaOgm::load(&mut bytes.as_slice()).unwrap();
+    let mut c = SpikingVsaOgm::load(&mut bytes.as_slice()).unwrap();
+    c.set_record_spikes(true).unwrap();
+    for m in [&mut a, &mut b, &mut c] {
+        m.update(
+            pts.slice(ndarray::s![first..then, ..]),
+            labels.slice(ndarray::s![first..then]),
+        )
+        .unwrap();
+    }
+    let grid = a.grid();
+    assert_eq!(grid, b.grid());
+    assert_eq!(grid, c.grid());
+    // The recording setting comes back too.
+    let mut bytes = Vec::new();
+    c.save(&mut bytes).unwrap();
+    assert!(
+        SpikingVsaOgm::load(&mut bytes.as_slice())
+            .unwrap()
+            .config()
+            .record_spikes
+    );
+}
+
 /// Payload and weight bits change nothing at 0 and cost fidelity when few.
 #[test]
 fn hardware_precision_knobs() {
@@ -404,19 +450,21 @@ fn save_load_round_trip_and_reset() {
     assert!(m.grid().iter().all(|&v| v == 0.5));
 }
 
-/// A version-2 file (before `max_delay_steps`) still loads, with no delay
-/// limit; other versions are refused by name.
+/// Version-2 (before `max_delay_steps`) and version-3 files (before the
+/// noise streams) still load; other versions are refused by name.
 #[test]
 fn version_two_state_files_still_load() {
     use spikemap::persist::{StateReader, StateWriter};
     let mut m = SpikingVsaOgm::new(small_spec(), small_config(32, 16)).unwrap();
     let (pts, labels) = random_points(6, 2, 9.0);
     m.update(pts.view(), labels.view()).unwrap();
-    let mut v3 = Vec::new();
-    m.save(&mut v3).unwrap();
-    // Re-encode the same fields in the version-2 layout (12 integers).
+    let mut v4 = Vec::new();
+    m.save(&mut v4).unwrap();
+    // Re-encode the same fields in the version-2 layout (12 integers) or the
+    // version-3 one (13), both without version 4's recording flag and
+    // noise streams.
     let write_as = |version: u32, n_ints: usize| {
-        let mut rd = StateReader::open(&mut v3.as_slice(), "SpikingVsaOgm", 3).unwrap();
+        let mut rd = StateReader::open(&mut v4.as_slice(), "SpikingVsaOgm", 4).unwrap();
         let mut st = StateWriter::new();
         st.f64s(&rd.f64s().unwrap()).f64(rd.f64().unwrap());
         let ints: Vec<u64> = (0..13).map(|_| rd.u64().unwrap()).collect();
@@ -434,10 +482,12 @@ fn version_two_state_files_still_load() {
     let mut back = SpikingVsaOgm::load(&mut write_as(2, 12).as_slice()).unwrap();
     assert_eq!(back.heatmaps(), m.heatmaps());
     assert_eq!(back.config().max_delay_steps, 0);
+    let mut back = SpikingVsaOgm::load(&mut write_as(3, 13).as_slice()).unwrap();
+    assert_eq!(back.heatmaps(), m.heatmaps());
     let Err(err) = SpikingVsaOgm::load(&mut write_as(1, 12).as_slice()) else {
         panic!("version 1 is refused")
     };
-    assert!(err.to_string().contains("versions 2 to 3"), "{err}");
+    assert!(err.to_string().contains("versions 2 to 4"), "{err}");
 }
 
 fn auc_on_observed(scores: &Array2<f64>, truth: &Array2<u8>, seen: &Array2<bool>) -> f64 {

@@ -1246,6 +1246,36 @@ impl Network {
             .ok_or_else(|| Error::IndexOutOfRange(format!("spike recorder {}", rec.0)))
     }
 
+    /// States of the populations' transmission-noise streams (one per
+    /// population, in order): with the neurons' state, what a saved network
+    /// needs to go on drawing the same drop-outs and jitters.
+    pub fn noise_rng_states(&self) -> Vec<[u64; 4]> {
+        self.noise_rngs.iter().map(Rng::state).collect()
+    }
+
+    /// Restores states from [`noise_rng_states`](Network::noise_rng_states).
+    ///
+    /// # Errors
+    /// [`Error::Shape`] for another number of states than populations,
+    /// [`Error::InvalidParameter`] for the all-zero state (no stream's);
+    /// nothing is changed then.
+    pub fn set_noise_rng_states(&mut self, states: &[[u64; 4]]) -> Result<()> {
+        if states.len() != self.noise_rngs.len() {
+            return Err(Error::Shape(format!(
+                "{} noise stream states for {} populations",
+                states.len(),
+                self.noise_rngs.len()
+            )));
+        }
+        let rngs = states
+            .iter()
+            .map(|&s| Rng::from_state(s))
+            .collect::<Option<Vec<_>>>()
+            .ok_or_else(|| Error::param("noise_rng_states", "the all-zero state is no stream's"))?;
+        self.noise_rngs = rngs;
+        Ok(())
+    }
+
     /// Empties every recorder (the network state is kept).
     pub fn clear_records(&mut self) {
         for r in &mut self.spike_recs {

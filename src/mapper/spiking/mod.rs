@@ -105,9 +105,11 @@ use ndarray::{Array2, ArrayView1, ArrayView2};
 use std::sync::Arc;
 
 const STATE_KIND: &str = "SpikingVsaOgm";
-/// Version 3 adds `max_delay_steps`; version 2 files (without it) still
-/// load, with no delay limit.
-const STATE_VERSION: u32 = 3;
+/// Version 3 adds `max_delay_steps`, version 4 `record_spikes` and the
+/// noise streams' states (so that a noisy map goes on drawing the same
+/// noise); older files still load, with no delay limit, no recording and
+/// fresh streams.
+const STATE_VERSION: u32 = 4;
 /// Refuse networks with more neurons than this (about 40 bytes each).
 pub const MAX_NEURONS: usize = 1 << 27;
 
@@ -247,6 +249,9 @@ impl SpikingVsaOgm {
             self.plan.spec.resolution_m(),
         )?;
         net.set_memory_state(&re, &im)?;
+        // The same populations (recorders add none): the noise goes on.
+        net.net
+            .set_noise_rng_states(&self.net.net.noise_rng_states())?;
         self.net = net;
         self.config = config;
         self.spikes.clear();
@@ -351,7 +356,15 @@ impl SpikingVsaOgm {
         let floats = rd.f64s()?;
         let filled = rd.bytes()?;
         let memory = rd.f64s()?;
+        let (record_spikes, streams) = if version >= 4 {
+            (rd.u64()?, Some(rd.bytes()?))
+        } else {
+            (0, None)
+        };
         rd.finish()?;
+        if record_spikes > 1 {
+            return Err(Error::StateFormat("record_spikes is not 0 or 1".into()));
+        }
         expect_eq("number of world bounds", bounds.len(), 4)?;
         expect_eq("real parameters", floats.len(), 4)?;
         let bad = |e: Error| Error::StateFormat(format!("stored parameters are invalid: {e}"));
@@ -380,7 +393,7 @@ impl SpikingVsaOgm {
             dt_ms: floats[1],
             drop_prob: floats[2],
             jitter_ms: floats[3],
-            record_spikes: false,
+            record_spikes: record_spikes == 1,
         };
         // Sizes against what the file holds before the network is built.
         let groups = config
@@ -401,6 +414,22 @@ impl SpikingVsaOgm {
         }
         let (re, im) = memory.split_at(memory.len() / 2);
         m.net.set_memory_state(re, im).map_err(bad)?;
+        if let Some(bytes) = streams {
+            if bytes.len() % 32 != 0 {
+                return Err(Error::StateFormat(
+                    "noise stream states are cut short".into(),
+                ));
+            }
+            let states: Vec<[u64; 4]> = bytes
+                .chunks_exact(32)
+                .map(|c| {
+                    std::array::from_fn(|i| {
+                        u64::from_le_bytes(c[8 * i..8 * i + 8].try_into().expect("8 bytes"))
+                    })
+                })
+                .collect();
+            m.net.net.set_noise_rng_states(&states).map_err(bad)?;
+        }
         m.cache.dropped = ints[10];
         m.points_seen = ints[11];
         for (g, &f) in filled.iter().enumerate() {
@@ -519,6 +548,15 @@ impl Mapper for SpikingVsaOgm {
         let (mut re, im) = self.net.memory_state()?;
         re.extend(im);
         st.bytes(&filled).f64s(&re);
+        let streams: Vec<u8> = self
+            .net
+            .net
+            .noise_rng_states()
+            .iter()
+            .flatten()
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
+        st.u64(c.record_spikes as u64).bytes(&streams);
         st.finish(STATE_KIND, STATE_VERSION, w)
     }
 }
