@@ -180,7 +180,7 @@ impl SpikingVsaOgm {
         // The exact mapper's plan validates the shared parameters.
         let plan = VsaPlan::new(spec, config.vsa)?;
         let layout = &plan.layout;
-        if !network::neuron_count(&config, layout).is_some_and(|n| n <= MAX_NEURONS as u128) {
+        if network::neuron_count(&config, layout).is_none_or(|n| n > MAX_NEURONS as u128) {
             return Err(Error::param(
                 "dim",
                 format!(
