@@ -269,8 +269,10 @@ class RaceCarEnv(gym.Env):
         """Pickles mid-episode: the simulator's episode state
         (``RaceCarSim.episode_state``) with the env's other attributes (its
         ``np_random`` included); unpickling rebuilds the simulator from the
-        same track file and settings and continues the episode exactly
-        (training checkpoints rely on it)."""
+        same track file (by its absolute path) and settings and continues
+        the episode exactly (training checkpoints rely on it), or raises
+        ``InvalidParameterError`` if the file now describes another track
+        (its ``track_fingerprint`` differs)."""
         state = {k: v for k, v in self.__dict__.items() if k != "_sim"}
         state["_episode"] = self._sim.episode_state()
         state["_track_fingerprint"] = self._sim.track_fingerprint
