@@ -34,27 +34,65 @@ pub fn roc_auc(scores: &[f64], labels: &[bool]) -> Option<f64> {
     Some(u / (n_pos as f64 * n_neg as f64))
 }
 
-/// Pearson correlation coefficient; `None` if either input is constant.
+/// Pearson correlation coefficient
+/// `r = sum (a - ma)(b - mb) / (sqrt(sum (a - ma)^2) sqrt(sum (b - mb)^2))`,
+/// in `[-1, 1]`; `None` if either input is constant (all values equal, or
+/// empty). Each input is scaled by its largest magnitude first and its mean
+/// corrected by a second pass, so that values near `f64`'s range limits
+/// neither overflow nor underflow and a constant input is not read as one
+/// with a rounding residue.
 pub fn pearson(a: &[f64], b: &[f64]) -> Option<f64> {
     assert_eq!(a.len(), b.len(), "pearson: lengths differ");
-    let n = a.len() as f64;
-    let (ma, mb) = (a.iter().sum::<f64>() / n, b.iter().sum::<f64>() / n);
+    let constant = |v: &[f64]| v.iter().all(|&x| x == v[0]);
+    if a.is_empty() || constant(a) || constant(b) {
+        return None;
+    }
+    let centred = |v: &[f64]| -> Vec<f64> {
+        let scale = v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        let n = v.len() as f64;
+        let mean = v.iter().map(|x| x / scale).sum::<f64>() / n;
+        let mean = mean + v.iter().map(|x| x / scale - mean).sum::<f64>() / n;
+        v.iter().map(|x| x / scale - mean).collect()
+    };
+    let (da, db) = (centred(a), centred(b));
     let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
-    for (x, y) in a.iter().zip(b) {
-        sab += (x - ma) * (y - mb);
-        saa += (x - ma) * (x - ma);
-        sbb += (y - mb) * (y - mb);
+    for (x, y) in da.iter().zip(&db) {
+        sab += x * y;
+        saa += x * x;
+        sbb += y * y;
     }
     if saa == 0.0 || sbb == 0.0 {
-        None
-    } else {
-        Some(sab / (saa * sbb).sqrt())
+        return None;
     }
+    Some((sab / (saa.sqrt() * sbb.sqrt())).clamp(-1.0, 1.0))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn pearson_is_in_range_and_none_only_for_constant_input() {
+        // A constant input read as 0 (a rounding residue of its mean), tiny
+        // and huge values as inf / NaN / None, exact lines as above 1.
+        assert_eq!(pearson(&[0.1, 0.1, 0.1], &[1.0, 2.0, 3.0]), None);
+        assert_eq!(pearson(&[], &[]), None);
+        let line = |s: f64| [s, 2.0 * s, 3.0 * s];
+        for s in [1e-200, 1e-160, 1.0, 1e160, 1e300] {
+            let r = pearson(&line(s), &[1.0, 2.0, 3.0]).unwrap();
+            assert!((r - 1.0).abs() < 1e-15, "scale {s}: {r}");
+        }
+        let r = pearson(&[1e160, -1e160], &[1e160, -1e160]).unwrap();
+        assert!((r - 1.0).abs() < 1e-15, "{r}");
+        for n in 2..200 {
+            let a: Vec<f64> = (0..n).map(|i| i as f64 * 0.1 + 0.3).collect();
+            let b: Vec<f64> = (0..n).map(|i| i as f64 * 0.7 + 0.1).collect();
+            let r = pearson(&a, &b).unwrap();
+            assert!(r <= 1.0 && r > 1.0 - 1e-14, "n {n}: {r}");
+            let minus: Vec<f64> = b.iter().map(|x| -x).collect();
+            assert!(pearson(&a, &minus).unwrap() >= -1.0);
+        }
+    }
 
     #[test]
     fn auc_of_perfect_random_and_tied_rankings() {

@@ -130,8 +130,9 @@ def write_figure(path: Path, truth, seen, grids, poses, scans) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     """Command-line entry point."""
+    from spikemap.fidelity import output_dir  # the argparse type of every --out
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--out", type=Path, default=Path("out/demo"))
+    parser.add_argument("--out", type=output_dir, default=Path("out/demo"))
     args = parser.parse_args(argv)
     run(args.out)
     print(f"wrote {args.out}/grids.png, results.md, results.csv")

@@ -120,9 +120,10 @@ def phase_raster(out_dir: Path) -> Dict[str, object]:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
+    from spikemap.fidelity import output_dir  # the argparse type of every --out
     ap = argparse.ArgumentParser(prog="python -m spikemap.examples", description="Run spikemap's examples.")
     ap.add_argument("names", nargs="*", help="examples to run (default: all)")
-    ap.add_argument("--out", type=Path, default=Path("out/examples"), help="output folder")
+    ap.add_argument("--out", type=output_dir, default=Path("out/examples"), help="output folder")
     ap.add_argument("--list", action="store_true", help="list the examples and exit")
     args = ap.parse_args(argv)
     if args.list:

@@ -30,6 +30,7 @@ Example:
 
 from __future__ import annotations
 
+from spikemap._core import cell_of as _cell_of
 from spikemap._core import fov_angles, full_circle_angles, scan_to_points
 
 __all__ = ["scan_to_points", "full_circle_angles", "fov_angles", "cell_of"]
@@ -38,15 +39,19 @@ __all__ = ["scan_to_points", "full_circle_angles", "fov_angles", "cell_of"]
 def cell_of(
     x: float, y: float, world_bounds: tuple[float, float, float, float], resolution: float
 ) -> tuple[int, int] | None:
-    """The cell ``(ix, iy)`` holding ``(x, y)``, or ``None`` outside the world.
+    """The cell ``(ix, iy)`` holding ``(x, y)``, or ``None`` outside the world:
+    the cell the mappers put the point in (``floor((x - x_min) / resolution)``,
+    the last cell for a point in the world's last partial cell).
+
+    Raises:
+        InvalidParameterError: bounds or resolution no mapper takes.
 
     Example:
         >>> cell_of(2.5, 0.2, (0.0, 10.0, 0.0, 5.0), 1.0)
         (2, 0)
+        >>> cell_of(1.0, 1.0, (0.0, 2.0, 0.0, 2.0), 0.1)
+        (10, 10)
         >>> cell_of(10.0, 0.2, (0.0, 10.0, 0.0, 5.0), 1.0) is None
         True
     """
-    x_min, x_max, y_min, y_max = world_bounds
-    if not (x_min <= x < x_max and y_min <= y < y_max):
-        return None
-    return int((x - x_min) // resolution), int((y - y_min) // resolution)
+    return _cell_of(x, y, world_bounds, resolution)

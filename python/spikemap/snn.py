@@ -90,6 +90,7 @@ from typing import Any, Optional, Tuple
 import numpy as np
 
 from spikemap import _core
+from spikemap._typed import integer, number
 from spikemap._core import (
     DEFAULT_PARALLEL_MIN_NEURONS,
     MAX_DELAY_STEPS,
@@ -183,6 +184,10 @@ def _spike_arrays(ids: Any, steps: Any) -> Tuple[np.ndarray, np.ndarray]:
     ids, steps = np.asarray(ids), np.asarray(steps)
     if ids.shape != steps.shape or ids.ndim != 1:
         raise _core.ShapeError(f"ids {ids.shape} and steps {steps.shape} must be equally long 1-D arrays")
+    # Neuron ids and steps are counts: a cast would make 1.5 neuron 1.
+    for name, a in (("ids", ids), ("steps", steps)):
+        if len(a) and a.dtype.kind not in "iu":
+            raise _core.InvalidInputError(f"{name} must hold integers, got dtype {a.dtype}")
     return ids, steps
 
 
@@ -199,6 +204,8 @@ def spike_counts(ids: np.ndarray, steps: np.ndarray, n: int, from_step: int, to_
             spikes would otherwise be dropped without a word).
     """
     ids, steps = _spike_arrays(ids, steps)
+    if integer(n, "n") < 0:
+        raise _core.InvalidParameterError(f"n must be >= 0, got {n}")
     if len(ids) and (ids.min() < 0 or ids.max() >= n):
         raise _core.IndexOutOfRangeError(f"neuron ids must lie in 0..{n}, got {ids.min()}..{ids.max()}")
     sel = (steps >= from_step) & (steps < to_step)
@@ -215,9 +222,9 @@ def mean_rate_hz(ids: np.ndarray, n: int, duration_ms: float) -> float:
         spikemap.InvalidParameterError: for ``n < 1`` or a duration that is
             not finite and > 0.
     """
-    if n < 1:
+    if integer(n, "n") < 1:
         raise _core.InvalidParameterError(f"n must be >= 1, got {n}")
-    if not (np.isfinite(duration_ms) and duration_ms > 0):
+    if not number(duration_ms, "duration_ms") > 0:
         raise _core.InvalidParameterError(f"duration_ms must be finite and > 0, got {duration_ms}")
     return float(len(ids)) / n / (duration_ms * 1e-3)
 
@@ -231,8 +238,12 @@ def isi_cv(ids: np.ndarray, steps: np.ndarray, min_spikes: int = 3) -> float:
 
     Raises:
         spikemap.ShapeError: when ``ids`` and ``steps`` differ in length.
+        spikemap.InvalidParameterError: for ``min_spikes < 2`` (one spike
+            has no interval).
     """
     ids, steps = _spike_arrays(ids, steps)
+    if integer(min_spikes, "min_spikes") < 2:
+        raise _core.InvalidParameterError(f"min_spikes must be >= 2 (one spike has no interval), got {min_spikes}")
     order = np.lexsort((steps, ids))
     ids, steps = ids[order], steps[order].astype(np.float64)
     cvs = []

@@ -50,7 +50,7 @@ import numpy as np
 from gymnasium import spaces
 
 from spikemap._core import MAX_GRID_CELLS, paper_mapper_settings
-from spikemap._typed import pair
+from spikemap._typed import flag, pair
 from spikemap.envs.base import LidarEnv
 from spikemap.mappers import MAPPERS
 
@@ -139,7 +139,7 @@ class OccupancyGridObservation(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self, mapper=mapper, obs_shape=obs_shape, record_latency=record_latency, **mapper_kwargs
         )
         gym.Wrapper.__init__(self, env)
-        self.record_latency = bool(record_latency)
+        self.record_latency = flag(record_latency, "record_latency")
         base = env.unwrapped
         if not isinstance(base, LidarEnv):
             raise TypeError(

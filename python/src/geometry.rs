@@ -80,7 +80,28 @@ pub fn fov_angles<'py>(
     clockwise: bool,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
     geometry::check_ray_count("n_rays", n_rays).map_err(to_py)?;
+    for (name, value) in [("start", start), ("span", span)] {
+        if !value.is_finite() {
+            return Err(to_py(spikemap::Error::NonFinite { name, count: 1 }));
+        }
+    }
     Ok(geometry::fov_angles(n_rays, start, span, clockwise).into_pyarray(py))
+}
+
+/// The cell `(ix, iy)` holding `(x, y)` in the grid of `world_bounds` and
+/// `resolution`, or `None` outside the world: the mappers' own rule
+/// (`GridSpec::cell_of`), with the grid's checks.
+#[guarded]
+#[pyfunction]
+pub fn cell_of(
+    x: f64,
+    y: f64,
+    world_bounds: &Bound<'_, PyAny>,
+    resolution: f64,
+) -> PyResult<Option<(usize, usize)>> {
+    let spec =
+        geometry::GridSpec::new(convert::bounds(world_bounds)?, resolution).map_err(to_py)?;
+    Ok(spec.cell_of(x, y))
 }
 
 /// Panics with `message`: lets the tests check that a Rust panic reaches
@@ -96,6 +117,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(scan_to_points, m)?)?;
     m.add_function(wrap_pyfunction!(full_circle_angles, m)?)?;
     m.add_function(wrap_pyfunction!(fov_angles, m)?)?;
+    m.add_function(wrap_pyfunction!(cell_of, m)?)?;
     m.add("MAX_GRID_CELLS", spikemap::geometry::MAX_CELLS)?;
     m.add("MAX_INTERPOLATION", spikemap::geometry::MAX_INTERPOLATION)?;
     Ok(())

@@ -208,6 +208,15 @@ pub fn scan_to_points(
         ends[[i, 1]] = w.y;
         end_labels[i] = hit as u8;
     }
+    // Finite inputs near f64's limit (a 1e308 m range from x = 1e308) can
+    // still overflow: an infinite end is refused here, where its cause is.
+    let overflowed = ends.iter().filter(|v| !v.is_finite()).count();
+    if overflowed > 0 {
+        return Err(Error::NonFinite {
+            name: "ray ends (pose + range overflows f64)",
+            count: overflowed,
+        });
+    }
     Ok(Scan {
         origin: [pose.x_m, pose.y_m],
         ends,

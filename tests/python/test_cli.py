@@ -138,3 +138,16 @@ def test_evaluate_sweep_and_report_errors_name_the_flags_and_write_nothing(tmp_p
     assert [p.name for p in run.iterdir()] == ["config.json"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file", "run"]
     assert a_file.read_text() == "x"
+
+
+@pytest.mark.parametrize("module", ["spikemap.demo", "spikemap.examples"])
+def test_an_out_path_that_is_a_file_is_an_argparse_error_before_any_work(module, tmp_path):
+    import importlib
+
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    for out in (afile, afile / "sub"):
+        with pytest.raises(SystemExit) as exit_:
+            importlib.import_module(module).main(["--out", str(out)])
+        assert exit_.value.code == 2
+    assert afile.read_text() == "x"

@@ -89,3 +89,29 @@ def test_scene_cast_refuses_what_has_no_range() -> None:
     for cap in (0.0, -1.0, float("nan")):
         with pytest.raises(spikemap.InvalidParameterError, match="max_range"):
             scene.cast(4.0, 4.0, 0.0, cap)
+
+
+def test_cell_of_is_the_mappers_cell():
+    # Python's float // put 1.0 in cell 9 of 0.1 m cells, and a point in the
+    # world's last partial cell outside the grid.
+    assert cell_of(1.0, 1.0, (0.0, 2.0, 0.0, 2.0), 0.1) == (10, 10)
+    m = spikemap.VsaOgm((0.0, 2.0, 0.0, 2.0), 0.1, dim=256, length_scale=0.3, tiles=1)
+    m.update(np.array([[1.0, 1.0]]), np.array([1]))
+    peak = np.unravel_index(np.argmax(m.heatmaps()[0]), m.shape)
+    assert tuple(int(i) for i in peak) == (10, 10)
+    world = (0.0, 1.0000000001, 0.0, 1.0)
+    nx, ny = spikemap.VsaOgm(world, 0.1, dim=64, tiles=1).shape
+    ix, iy = cell_of(1.00000000005, 0.5, world, 0.1)
+    assert ix < nx and iy < ny
+    for resolution in (0.0, -1.0, float("nan")):
+        with pytest.raises(spikemap.InvalidParameterError):
+            cell_of(0.5, 0.5, (0.0, 1.0, 0.0, 1.0), resolution)
+
+
+def test_non_finite_fields_of_view_and_overflowing_rays_are_refused():
+    for start, span in ((float("nan"), 1.0), (0.0, float("inf"))):
+        with pytest.raises(spikemap.NonFiniteError):
+            fov_angles(3, start, span)
+    # Finite inputs whose ray end overflows f64.
+    with pytest.raises(spikemap.NonFiniteError, match="overflows"):
+        scan_to_points([1e308], [0.0], 1.7e308, pose=(1e308, 0.0, 0.0))

@@ -280,3 +280,13 @@ def test_reaching_95_percent_adds_the_bonus_and_coverage_counts_seen_obstacles()
     assert goal_step is not None, "the sweep covers the map"
     assert obs[0][obstacle] == np.float32(1.0)
     assert env.obstacles()[obstacle] == 1
+
+
+def test_counts_are_integers_not_bools_or_floats():
+    for kwargs in ({"size": 20, "n_blocks": True}, {"level": 1, "max_steps": True}):
+        with pytest.raises(spikemap.WrongTypeError):
+            MarsExplorerEnv(**kwargs)
+    for level in (True, 5.0):
+        with pytest.raises(spikemap.WrongTypeError, match="level"):
+            gym.make("spikemap/MarsExplorer-v0" if level is True else "spikemap/MarsExplorer-Level5-v0",
+                     level=level)

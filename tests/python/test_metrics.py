@@ -57,3 +57,15 @@ def test_non_finite_scores_and_values_are_refused(bad):
         spikemap.roc_auc([bad, 0.5, 0.2], [0, 1, 1])
     with pytest.raises(spikemap.NonFiniteError, match="`b`"):
         spikemap.pearson([1.0, 2.0, 3.0], [1.0, bad, 2.0])
+
+
+def test_pearson_is_none_only_for_constant_input_and_stays_in_range():
+    # A constant input read as r = 0, tiny or huge values as inf / NaN /
+    # None, exact lines as 1.0000000000000004.
+    assert spikemap.pearson([0.1, 0.1, 0.1], [1, 2, 3]) is None
+    for scale in (1e-200, 1e-160, 1.0, 1e160):
+        r = spikemap.pearson(np.array([1, 2, 3]) * scale, [1, 2, 3])
+        assert abs(r - 1.0) < 1e-15, (scale, r)
+    assert abs(spikemap.pearson([1e160, -1e160], [1e160, -1e160]) - 1.0) < 1e-15
+    worst = max(spikemap.pearson(np.arange(n) * 0.1 + 0.3, np.arange(n) * 0.7 + 0.1) for n in range(2, 200))
+    assert 1.0 - 1e-14 < worst <= 1.0

@@ -415,3 +415,18 @@ def test_spiking_mapper_delay_limit_is_a_checked_knob() -> None:
     for bad in (8, -1):  # 32 hops; negative
         with pytest.raises(spikemap.InvalidParameterError, match="max_delay_steps"):
             spikemap.SpikingVsaOgm((0, 16, 0, 16), dim=256, max_delay_steps=bad)
+
+
+def test_spike_statistics_refuse_what_they_would_miscount():
+    # 1.5 became neuron 1 and 0.2 neuron 0; n = 2.5 scaled a rate; one
+    # spike (no interval) made the CV NaN.
+    with pytest.raises(spikemap.InvalidInputError, match="ids must hold integers"):
+        snn.spike_counts(np.array([1.5, 0.2]), np.array([0, 0]), 3, 0, 10)
+    with pytest.raises(spikemap.InvalidParameterError, match="n must be >= 0"):
+        snn.spike_counts(np.array([], dtype=int), np.array([], dtype=int), -1, 0, 10)
+    for n in (2.5, True):
+        with pytest.raises(spikemap.WrongTypeError):
+            snn.mean_rate_hz(np.array([0, 1]), n, 100.0)
+    with pytest.raises(spikemap.InvalidParameterError, match="min_spikes must be >= 2"):
+        snn.isi_cv(np.array([0, 0, 0, 1]), np.array([0, 10, 25, 5]), min_spikes=1)
+    assert snn.isi_cv(np.array([0, 0, 0, 1]), np.array([0, 10, 25, 5]), min_spikes=2) == pytest.approx(0.2)

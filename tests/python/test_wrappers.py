@@ -216,3 +216,10 @@ def test_bhm_length_scale_overrides_the_default_gamma():
     env = OccupancyGridObservation(MarsExplorerEnv(level=1), "bhm", length_scale=2.0)
     assert env.mapper.gamma == pytest.approx(1.0 / 8.0)
     assert OccupancyGridObservation(MarsExplorerEnv(level=1), "bhm").mapper.gamma == 6.0
+
+
+def test_record_latency_is_a_flag_not_a_truthy_value():
+    # bool("false") is True: latency was recorded (and broke check_env's
+    # determinism comparison).
+    with pytest.raises(spikemap.WrongTypeError, match="record_latency"):
+        OccupancyGridObservation(MarsExplorerEnv(level=1), "bhm", record_latency="false")

@@ -65,7 +65,10 @@ def _mars_entry(level: int) -> Callable[..., gymnasium.Env]:
     def make(**kwargs: Any) -> gymnasium.Env:
         from spikemap.envs.mars import MarsExplorerEnv
 
-        other = kwargs.pop("level", level)
+        from spikemap._typed import integer
+
+        # Typed first: level=True or 5.0 would pass `!=` as 1 or 5.
+        other = integer(kwargs.pop("level", level), "level")
         if other != level:
             hint = (
                 f"use {MARS_LEVEL_IDS[other]!r}" if other in MARS_LEVEL_IDS

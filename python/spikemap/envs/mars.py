@@ -188,13 +188,13 @@ class MarsExplorerEnv(gym.Env):
             layout=layout,
             grid=None if grid is None else pair(grid, "grid"),
             noise=None if noise is None else integer(noise, "noise"),
-            n_blocks=n_blocks,
+            n_blocks=None if n_blocks is None else integer(n_blocks, "n_blocks"),
             block_size=None if block_size is None else pair(block_size, "block_size"),
             margin=integer(margin, "margin"),
             n_rays=integer(n_rays, "n_rays"),
             lidar_range=number(lidar_range, "lidar_range"),
             start=pair(start, "start"),
-            max_steps=max_steps,
+            max_steps=None if max_steps is None else integer(max_steps, "max_steps"),
             reward=reward,
         )
         self._core = MarsExplorerCore(**self._core_args)
