@@ -559,7 +559,7 @@ RULES: list[Rule] = [
     Rule(
         "wrappers.latency_info_opt_in",
         "python/spikemap/wrappers.py",
-        "self.record_latency = bool(record_latency)",
+        'self.record_latency = flag(record_latency, "record_latency")',
         "self.record_latency = True",
         ("py tests/python/test_wrappers.py::test_wrapped_env_passes_the_gymnasium_checker",),
     ),
