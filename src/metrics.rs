@@ -37,18 +37,21 @@ pub fn roc_auc(scores: &[f64], labels: &[bool]) -> Option<f64> {
 /// Pearson correlation coefficient
 /// `r = sum (a - ma)(b - mb) / (sqrt(sum (a - ma)^2) sqrt(sum (b - mb)^2))`,
 /// in `[-1, 1]`; `None` if either input is constant (all values equal, or
-/// empty). Each input is scaled by its largest magnitude first and its mean
-/// corrected by a second pass, so that values near `f64`'s range limits
-/// neither overflow nor underflow and a constant input is not read as one
-/// with a rounding residue.
+/// empty). Each input is scaled by its largest magnitude first (a constant
+/// one becomes exactly +-1, its deviations exactly 0) and its mean corrected
+/// by a second pass, so that values near `f64`'s range limits neither
+/// overflow nor underflow and a constant input is not read as one with a
+/// rounding residue.
 pub fn pearson(a: &[f64], b: &[f64]) -> Option<f64> {
     assert_eq!(a.len(), b.len(), "pearson: lengths differ");
-    let constant = |v: &[f64]| v.iter().all(|&x| x == v[0]);
-    if a.is_empty() || constant(a) || constant(b) {
+    if a.is_empty() {
         return None;
     }
     let centred = |v: &[f64]| -> Vec<f64> {
         let scale = v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        if scale == 0.0 {
+            return vec![0.0; v.len()]; // all zeros: constant
+        }
         let n = v.len() as f64;
         let mean = v.iter().map(|x| x / scale).sum::<f64>() / n;
         let mean = mean + v.iter().map(|x| x / scale - mean).sum::<f64>() / n;
@@ -76,6 +79,8 @@ mod tests {
         // A constant input read as 0 (a rounding residue of its mean), tiny
         // and huge values as inf / NaN / None, exact lines as above 1.
         assert_eq!(pearson(&[0.1, 0.1, 0.1], &[1.0, 2.0, 3.0]), None);
+        assert_eq!(pearson(&[1.0, 2.0, 3.0], &[0.0, 0.0, 0.0]), None);
+        assert_eq!(pearson(&[-7e300; 4], &[1.0, 2.0, 3.0, 4.0]), None);
         assert_eq!(pearson(&[], &[]), None);
         let line = |s: f64| [s, 2.0 * s, 3.0 * s];
         for s in [1e-200, 1e-160, 1.0, 1e160, 1e300] {

@@ -915,11 +915,12 @@ RULES: list[Rule] = [
         ("py tests/python/test_spiking_fidelity.py::test_a_drive_that_observes_one_class_only_gives_nan_auc_not_a_crash",),
     ),
     Rule(
-        "metrics.pearson_constant",
+        "metrics.pearson_scaled",
         "src/metrics.rs",
-        "    if a.is_empty() || constant(a) || constant(b) {",
-        "    if a.is_empty() {",
-        ("cargo -p spikemap --lib pearson_is_in_range", "py tests/python/test_metrics.py::test_pearson_is_none_only_for_constant_input_and_stays_in_range"),
+        "        let scale = v.iter().fold(0.0f64, |m, x| m.max(x.abs()));",
+        "        let scale = 1.0f64;",
+        ("cargo -p spikemap --lib pearson_is_in_range",
+         "py tests/python/test_metrics.py::test_pearson_is_none_only_for_constant_input_and_stays_in_range"),
     ),
     Rule(
         "metrics.pearson_range",
