@@ -378,9 +378,15 @@ def _fidelity_args(p: argparse.ArgumentParser) -> None:
     pass
 
 
+#: Exit status of a command stopped by Ctrl-C (SIGINT): 128 + the signal's
+#: number, as shells report it.
+INTERRUPTED = 130
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Runs the command line; returns the exit status. Invalid input ends
-    with a one-line message and status 2."""
+    with a one-line message and status 2; Ctrl-C with one line and status
+    :data:`INTERRUPTED`."""
     from spikemap import InvalidInputError
     from spikemap._extras import MissingExtraError
 
@@ -397,6 +403,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         message = with_flags(str(exc), args._flags)
         print(f"spikemap {args.command}: error: {message}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        # Ctrl-C is a request, not a failure: no traceback; what was
+        # finished is already stored by the command itself.
+        print(f"spikemap {args.command}: interrupted", file=sys.stderr)
+        return INTERRUPTED
 
 
 if __name__ == "__main__":

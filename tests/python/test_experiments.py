@@ -285,6 +285,47 @@ def test_a_sweep_killed_half_way_resumes_without_losing_or_redoing_runs(tmp_path
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads processes from /proc")
+@pytest.mark.parametrize("group", [True, False], ids=["ctrl-c", "sigint-to-sweep"])
+def test_ctrl_c_stops_a_sweep_s_queued_runs_and_keeps_the_finished(tmp_path, group) -> None:
+    proto = write_protocol(tmp_path / "p.toml", tiny(lrs=(3e-4,), seeds=(0, 1, 2, 3, 4, 5)))
+    out = tmp_path / "runs"
+    # A session of its own: Ctrl-C signals the terminal's whole process group.
+    # Output goes to a file: a pipe would be held open by the workers.
+    err_file = tmp_path / "stderr"
+    with open(err_file, "w") as err_out:
+        proc = subprocess.Popen([sys.executable, "-m", "spikemap", "sweep", str(proto), "--out",
+                                 str(out), "--jobs", "1", "--no-progress"],
+                                stdout=subprocess.DEVNULL, stderr=err_out, start_new_session=True)
+    deadline = time.monotonic() + 300
+    while not finished_attempts(out) and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    helpers = descendants(proc.pid)
+    if group:
+        os.killpg(proc.pid, signal.SIGINT)
+    else:
+        proc.send_signal(signal.SIGINT)
+    stopped = time.monotonic()
+    try:
+        proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert time.monotonic() - stopped < 20, "the queued runs should not run"
+    err = err_file.read_text()
+    assert proc.returncode == 130
+    assert "Traceback" not in err and "interrupted" in err
+    kept = finished_attempts(out)
+    assert 1 <= len(kept) < 6
+    # The running worker ended with the sweep; nothing is left computing.
+    assert helpers and ended(helpers)
+    # The next sweep keeps what finished and runs only the rest.
+    states = [s for _, s in plan(load_protocol(proto), out)]
+    assert states.count("finished") == len(kept) and "failed" not in states
+
+
+@pytest.mark.slow
 def test_a_failing_run_is_recorded_and_does_not_stop_the_sweep(tmp_path) -> None:
     tracks = tmp_path / "tracks"
     tracks.mkdir()

@@ -89,9 +89,11 @@ class LocalExecutor:
                                     "spikemap.experiments.runner"])
         for k, v in RUN_THREAD_ENV.items():
             os.environ.setdefault(k, v)
-        with ProcessPoolExecutor(max_workers=min(self.jobs, len(specs)), mp_context=ctx,
-                                 initializer=_init_worker, initargs=(os.getpid(),),
-                                 max_tasks_per_child=1) as pool:
+        pool = ProcessPoolExecutor(max_workers=min(self.jobs, len(specs)), mp_context=ctx,
+                                   initializer=_init_worker, initargs=(os.getpid(),),
+                                   max_tasks_per_child=1)
+        completed = False
+        try:
             futures: dict[Future, dict[str, Any]] = {
                 pool.submit(execute, s, checkpoint_root, checkpoint_every_s): s for s in specs}
             pending = set(futures)
@@ -101,6 +103,36 @@ class LocalExecutor:
                     yield None
                 for f in done:
                     yield _outcome(f, futures[f])
+            completed = True
+        finally:
+            if completed:
+                pool.shutdown(wait=True)
+            else:
+                _abandon(pool)
+
+
+def _abandon(pool: ProcessPoolExecutor) -> None:
+    """Stops ``pool`` at once: running runs are ended and queued ones
+    dropped (they run, the interrupted ones from their checkpoints, in the
+    next sweep). Used when the sweep stops early (Ctrl-C, an error, the
+    caller leaving the loop): a plain shutdown would wait for every queued
+    run to train first."""
+    # The pool has no public way to end running workers (before Python
+    # 3.14). Ending them breaks the pool, so its manager thread fails every
+    # queued run and returns (futures cancelled here would make it raise
+    # instead); it may start a worker for a queued run meanwhile, so workers
+    # are ended until it has returned.
+    manager: Optional[threading.Thread] = getattr(pool, "_executor_manager_thread", None)
+    # The pool's own dict (it adds the workers it starts), even while empty.
+    processes: dict[int, Any] = getattr(pool, "_processes", None)
+    if processes is None:
+        processes = {}
+    while manager is not None and manager.is_alive():
+        for p in list(processes.values()):
+            if p.is_alive():
+                p.terminate()
+        manager.join(timeout=0.1)
+    pool.shutdown(wait=True)
 
 
 def _outcome(f: Future, spec: dict[str, Any]) -> dict[str, Any]:
@@ -162,12 +194,21 @@ class RayExecutor:
         root = checkpoint_root if self.checkpoints else None
         refs = {self._task.remote(s, root, checkpoint_every_s): s for s in specs}
         pending = list(refs)
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1, timeout=poll_s)
-            if not done:
-                yield None
-            for ref in done:
-                try:
-                    yield ray.get(ref)
-                except Exception as exc:  # retries exhausted
-                    yield _crashed(refs[ref], exc)
+        completed = False
+        try:
+            while pending:
+                done, pending = ray.wait(pending, num_returns=1, timeout=poll_s)
+                if not done:
+                    yield None
+                for ref in done:
+                    try:
+                        yield ray.get(ref)
+                    except Exception as exc:  # retries exhausted
+                        yield _crashed(refs[ref], exc)
+            completed = True
+        finally:
+            if not completed:
+                # The sweep stopped early (Ctrl-C, an error): the cluster
+                # would otherwise train every queued run for nobody.
+                for ref in pending:
+                    ray.cancel(ref, force=True)

@@ -159,25 +159,39 @@ def _run_all(store: RunStore, executor: Any, todo: list[RunSpec], counts: dict[s
         # The checkpointed steps each run was last reported at.
         seen = {p: _checkpointed_steps(store, p) for p in unfinished}
         k = 0
-        for outcome in outcomes:
-            if outcome is None:
-                for line in _new_progress(store, sorted(unfinished), seen):
-                    bar.write(line) if progress else log(line)
-                continue
-            k += 1
-            unfinished.discard(outcome["path"])
-            store.save(outcome["path"], outcome["files"])
-            ok = outcome["status"] == "finished"
-            if ok:
-                store.drop_checkpoint(outcome["path"])
-            counts["ran"] += 1
-            counts["failed"] += not ok
-            line = (f"[{k}/{len(todo)}] {'done' if ok else 'FAILED'} {outcome['path']}: "
-                    f"{outcome['summary']}")
-            bar.write(line) if progress else log(line)
-            bar.update(1)
+        try:
+            for outcome in outcomes:
+                if outcome is None:
+                    for line in _new_progress(store, sorted(unfinished), seen):
+                        bar.write(line) if progress else log(line)
+                    continue
+                k += 1
+                unfinished.discard(outcome["path"])
+                store.save(outcome["path"], outcome["files"])
+                ok = outcome["status"] == "finished"
+                if ok:
+                    store.drop_checkpoint(outcome["path"])
+                counts["ran"] += 1
+                counts["failed"] += not ok
+                line = (f"[{k}/{len(todo)}] {'done' if ok else 'FAILED'} {outcome['path']}: "
+                        f"{outcome['summary']}")
+                bar.write(line) if progress else log(line)
+                bar.update(1)
+        except KeyboardInterrupt:
+            # Closing the executor's generator cancels the queued runs and
+            # ends the running ones (they go on from their checkpoints).
+            outcomes.close()
+            bar.write(_interrupted(counts, len(todo))) if progress else log(
+                _interrupted(counts, len(todo)))
+            raise
     log(f"{counts['ran']} runs in {time.perf_counter() - start:.0f} s, {counts['failed']} failed"
         + (" (see error.json; rerun with --retry-failed)" if counts["failed"] else ""))
+
+
+def _interrupted(counts: dict[str, Any], n_todo: int) -> str:
+    """The line a stopped sweep ends with: what it kept and what is left."""
+    return (f"interrupted: {counts['ran']} of {n_todo} runs stored ({counts['failed']} failed); "
+            "the others were stopped and run (from their checkpoints) when the sweep is rerun")
 
 
 def _checkpointed_steps(store: RunStore, path: str) -> Optional[tuple[int, int]]:
