@@ -63,7 +63,7 @@ def _run_train(args: argparse.Namespace) -> int:
     from spikemap._extras import require
 
     require("rl", "spikemap train")
-    from spikemap.rl import TrainConfig, train
+    from spikemap.rl import TrainConfig, check_outputs, train
 
     config = TrainConfig(
         env=args.env,
@@ -92,9 +92,10 @@ def _run_train(args: argparse.Namespace) -> int:
     # Bad settings are refused before the lock makes the checkpoint folder.
     config.validate()
     check_checkpoint_every(args.checkpoint_every)
+    ckpt = Path(args.checkpoint_dir) if args.checkpoint_dir is not None else None
+    check_outputs(config, ckpt)
     # A second command on the same checkpoint folder is refused, not
     # interleaved with this one's checkpoints.
-    ckpt = Path(args.checkpoint_dir) if args.checkpoint_dir is not None else None
     with run_lock(ckpt, wait=False):
         summary = train(config, checkpoint_dir=ckpt, checkpoint_every_s=args.checkpoint_every)
         if ckpt is not None:
@@ -147,7 +148,8 @@ def _train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=int, default=100_000, help="training steps (per track)")
     p.add_argument("--seed", type=int, default=0, help="PPO and env seed")
     p.add_argument("--out", default="runs/default",
-                   help="run folder (created once the arguments are valid)")
+                   help="run folder (created once the arguments are valid; one that holds a "
+                        "finished run is refused)")
     p.add_argument("--n-envs", type=int, default=1,
                    help="envs stepped together, each with its own mapper")
     p.add_argument("--n-steps", type=int, default=None,

@@ -60,7 +60,7 @@ from spikemap.checkpoints import (
 )
 from spikemap.envs.mars import MarsExplorerEnv
 from spikemap.envs.racecar import RACECAR_MAPPER_SETTINGS, RaceCarEnv, racecar_policy_kwargs
-from spikemap.runfiles import RunFileError, read_json, write_atomic
+from spikemap.runfiles import RunFileError, check_folder, read_json, write_atomic
 from spikemap.wrappers import MAPPER_NAMES, OccupancyGridObservation
 
 #: Environments `train` can build, by name.
@@ -293,6 +293,24 @@ class TrainConfig:
         return range(self.seed, self.seed + self.n_envs)
 
 
+def check_outputs(config: TrainConfig, checkpoint_dir: Optional[Union[str, Path]] = None) -> None:
+    """Raises :class:`spikemap.InvalidParameterError` unless :func:`train`
+    can write ``config.out`` and ``checkpoint_dir``: a path that is (or is
+    inside) a file, or a run folder that already holds a finished run
+    (its ``config.json``), which training would overwrite. A folder with
+    no ``config.json`` (new, empty, or a killed run's) is fine: a killed
+    run resumed from its checkpoints writes it only at the end."""
+    from spikemap import InvalidParameterError
+
+    check_folder(config.out, "out")
+    if checkpoint_dir is not None:
+        check_folder(checkpoint_dir, "checkpoint_dir")
+    if (Path(config.out) / "config.json").exists():
+        raise InvalidParameterError(
+            f"out={config.out} holds a finished run (config.json): training would overwrite it; "
+            "choose another folder, or remove it to train it again")
+
+
 def make_env(config: TrainConfig, track: Optional[str] = None, **env_kwargs: Any) -> gym.Env:
     """The env of a run: MarsExplorer at the configured level/size (or the
     race car), wrapped with the mapper unless ``mapper == "none"``.
@@ -447,10 +465,14 @@ def train(
     env of every training stage (track files, mapper settings) can be built.
 
     Raises:
+        spikemap.InvalidParameterError: for an invalid configuration, and
+            for an output folder :func:`check_outputs` refuses (one that
+            holds a finished run, or a file).
         spikemap.checkpoints.CheckpointError: when ``checkpoint_dir`` holds
             a checkpoint of another configuration.
     """
     config.validate()
+    check_outputs(config, checkpoint_dir)
     check_checkpoint_every(checkpoint_every_s)
     _set_threads(config)
     stages = config.tracks()

@@ -27,7 +27,34 @@ import uuid
 from pathlib import Path
 from typing import Any, Union
 
-from spikemap import InvalidInputError
+from spikemap import InvalidInputError, InvalidParameterError
+
+
+def check_folder(path: Union[str, Path], what: str) -> None:
+    """Raises :class:`spikemap.InvalidParameterError` when the folder
+    ``path`` could not be made or used because it, or the nearest of its
+    parents that exists, is not a folder (a file); ``what`` names the
+    setting (``out``, ``checkpoint_dir``). Checked before anything is
+    written, so such a path fails with a message instead of an ``OSError``
+    half-way.
+
+    >>> import pathlib, tempfile
+    >>> f = pathlib.Path(tempfile.mkdtemp()) / "afile"
+    >>> _ = f.write_text("")
+    >>> try:
+    ...     check_folder(f / "sub", "out")
+    ... except InvalidParameterError as exc:
+    ...     print("is not a folder" in str(exc))
+    True
+    """
+    path = Path(path)
+    for p in (path, *path.parents):
+        if p.exists() or p.is_symlink():
+            if not p.is_dir():
+                raise InvalidParameterError(
+                    f"{what}={path} exists and is not a folder" if p == path
+                    else f"{what}={path} can not be made: {p} exists and is not a folder")
+            return
 
 
 def write_atomic(path: Union[str, Path], data: Union[str, bytes]) -> None:

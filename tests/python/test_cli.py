@@ -128,12 +128,20 @@ def test_evaluate_sweep_and_report_errors_name_the_flags_and_write_nothing(tmp_p
         (["report", str(tmp_path / "missing"), "--out", str(tmp_path / "report")],
          "does not exist"),
         (["report", str(run), "--out", str(a_file)], f"--out {a_file} exists and is not a folder"),
+        (["sweep", protocol, "--out", str(a_file / "sub")], f"{a_file} exists and is not a folder"),
+        (["report", str(run), "--out", str(a_file / "sub")], f"{a_file} exists and is not a folder"),
+        (["train", "--mapper", "none", "--out", str(a_file)],
+         f"--out {a_file} exists and is not a folder"),
+        (["train", "--mapper", "none", "--out", str(tmp_path / "new"), "--checkpoint-dir",
+          str(a_file)], f"--checkpoint-dir {a_file} exists and is not a folder"),
+        # A finished run is never trained over.
+        (["train", "--mapper", "none", "--out", str(run)], f"--out {run} holds a finished run"),
     ]
     for argv, text in cases:
         assert main(argv) == 2, argv
         err = capsys.readouterr().err
         assert text in err, (argv, err)
-        for keyword in ("episodes", "stall_timeout_s", "seed=", "out=", "jobs="):
+        for keyword in ("episodes", "stall_timeout_s", "seed=", "out=", "jobs=", "checkpoint_dir"):
             assert keyword not in err, (argv, err)
     assert [p.name for p in run.iterdir()] == ["config.json"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file", "run"]

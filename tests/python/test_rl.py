@@ -228,3 +228,17 @@ def test_episode_endings_name_the_rule_that_ended_the_episode():
     assert episode_ending(terminated, info) == "off_map"
     assert episode_ending(True, {"collision": False, "out_of_bounds": False}) == "goal"
     assert episode_ending(False, {"collision": False, "out_of_bounds": False}) == "truncated"
+
+
+def test_training_into_a_finished_run_is_refused_and_leaves_it_whole(tmp_path):
+    out = tmp_path / "run"
+    config = TrainConfig(mapper="none", steps=64, n_steps=32, n_epochs=1, out=str(out),
+                         progress_bar=False)
+    train(config)
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    with pytest.raises(spikemap.InvalidParameterError, match="holds a finished run"):
+        train(TrainConfig(**{**config.__dict__, "seed": 5}))
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
+    # A folder without a finished run (new, or a killed run's) is trained into.
+    (tmp_path / "empty").mkdir()
+    assert train(TrainConfig(**{**config.__dict__, "out": str(tmp_path / "empty")}))["timesteps"] == 64

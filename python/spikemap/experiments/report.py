@@ -60,7 +60,7 @@ from spikemap.experiments.figures import (
 from spikemap.experiments.protocol import RunSpec
 from spikemap.experiments.stats import compare, mean_ci
 from spikemap.experiments.store import RESULT, finished_runs
-from spikemap.runfiles import RunFileError, read_json
+from spikemap.runfiles import RunFileError, check_folder, read_json
 
 #: The comparisons the report tests: (A, B) reads "A against B".
 CLAIMS = (("vsa", "bhm"), ("spiking", "vsa"), ("vsa→spiking", "vsa"), ("vsa", "none"),
@@ -243,16 +243,13 @@ def report(root: Union[str, Path], out: Union[str, Path]) -> Path:
     Raises:
         FileNotFoundError: when ``root`` is not a folder or holds no
             finished run.
-        spikemap.InvalidParameterError: when ``out`` is a file.
+        spikemap.InvalidParameterError: when ``out`` is a file or inside one.
     """
-    from spikemap import InvalidParameterError
-
     plt_close = _closer()
     root, out = Path(root), Path(out)
     if not root.is_dir():
         raise FileNotFoundError(f"sweep folder {root} does not exist or is not a folder")
-    if out.exists() and not out.is_dir():
-        raise InvalidParameterError(f"out={out} exists and is not a folder")
+    check_folder(out, "out")
     runs, evals = load_runs(root)
     if runs.empty:
         raise FileNotFoundError(f"no finished runs under {root} (run `spikemap sweep` first)")

@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import Any, Optional, Union
 
 from spikemap import InvalidInputError, InvalidParameterError
-from spikemap.runfiles import read_json
+from spikemap.runfiles import check_folder, read_json
 
 RESULT = "result.json"
 ERROR = "error.json"
@@ -53,8 +53,7 @@ class RunStore:
 
     def __init__(self, root: Union[str, Path]) -> None:
         self.root = Path(root)
-        if self.root.exists() and not self.root.is_dir():
-            raise InvalidParameterError(f"out={self.root} exists and is not a folder")
+        check_folder(self.root, "out")
         self.root.mkdir(parents=True, exist_ok=True)
         self._lock_fd: Optional[int] = None
 
