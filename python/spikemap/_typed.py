@@ -60,6 +60,23 @@ def text(value: Any, what: str) -> str:
     return value
 
 
+#: The largest seed: numpy's legacy seeding (which stable-baselines3 uses)
+#: takes 32-bit seeds only.
+MAX_SEED = 2**32 - 1
+
+
+def seed(value: Any, what: str) -> int:
+    """``value`` as an int if it is an integer seed in ``[0, MAX_SEED]``
+    (:class:`WrongTypeError` for another type, else
+    :class:`~spikemap.InvalidParameterError` out of range)."""
+    value = integer(value, what)
+    if value < 0:
+        raise InvalidParameterError(f"{what} must be >= 0, got {value}")
+    if value > MAX_SEED:
+        raise InvalidParameterError(f"{what} must be <= {MAX_SEED} (2^32 - 1), got {value}")
+    return value
+
+
 def pair(value: Any, what: str) -> tuple[int, int]:
     """``value`` as two ints if it is a sequence (or 1-d array) of two
     integers: a shape, block sizes, a cell."""

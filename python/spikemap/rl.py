@@ -51,7 +51,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, VecNormalize
 from torch import nn
 
-from spikemap._typed import WrongTypeError, flag, integer, number, pair, text
+from spikemap._typed import WrongTypeError, flag, integer, number, pair, seed, text
 from spikemap.checkpoints import (
     CHECKPOINT_EVERY_S,
     check_checkpoint_every,
@@ -71,12 +71,18 @@ MAPPERS = ("none", *MAPPER_NAMES)
 #: ``n_steps`` for one env): ``n_steps x n_envs`` keeps it when ``n_steps``
 #: is not set.
 ROLLOUT_BATCH = 2048
+#: The smallest height and width :class:`PaperCnn` takes (its two strided
+#: convolutions leave no feature for less).
+CNN_MIN_SIDE = 6
+#: The most torch or mapper threads a run may ask for (far above any
+#: machine's cores; more aborts inside the OpenMP runtime).
+MAX_THREADS = 1024
 
 
 class PaperCnn(BaseFeaturesExtractor):
     """The paper's feature extractor for ``(C, H, W)`` float observations.
 
-    ``H, W >= 6`` (the two strided convolutions need it); 20 x 20 gives
+    ``H, W >= CNN_MIN_SIDE`` (6: the two strided convolutions need it); 20 x 20 gives
     9 x 9 then 4 x 4 feature maps, 40 x 40 gives 19 x 19 then 9 x 9.
 
     Without padding (the paper states none, and PyTorch pads nothing by
@@ -102,8 +108,8 @@ class PaperCnn(BaseFeaturesExtractor):
                 f"PaperCnn needs a (C, H, W) Box observation space, got {observation_space}"
             )
         c, h, w = observation_space.shape
-        if min(h, w) < 6:
-            raise ValueError(f"PaperCnn needs H, W >= 6, got {h} x {w}")
+        if min(h, w) < CNN_MIN_SIDE:
+            raise ValueError(f"PaperCnn needs H, W >= {CNN_MIN_SIDE}, got {h} x {w}")
         super().__init__(observation_space, features_dim)
         self.cnn = nn.Sequential(
             nn.Conv2d(c, 8, kernel_size=3, stride=2, padding=padding),
@@ -205,7 +211,10 @@ class TrainConfig:
     def validate(self) -> None:
         """Raises :class:`spikemap.InvalidParameterError` for bad values,
         also for values of the wrong type (``steps=1.5``, ``seed=None``),
-        which are refused rather than converted."""
+        which are refused rather than converted. Values of the right kind
+        but another Python type (numpy integers and floats) are stored as
+        plain ``int`` / ``float``, so that everything downstream (JSON,
+        stable-baselines3) takes them."""
         from spikemap import InvalidParameterError
 
         self._check_types()
@@ -229,8 +238,25 @@ class TrainConfig:
                      "mapper_threads"):
             if getattr(self, name) < 1:
                 raise InvalidParameterError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.seed < 0:
-            raise InvalidParameterError(f"seed must be >= 0, got {self.seed}")
+        for name in ("torch_threads", "mapper_threads"):
+            if getattr(self, name) > MAX_THREADS:
+                raise InvalidParameterError(
+                    f"{name} must be <= {MAX_THREADS}, got {getattr(self, name)}")
+        seed(self.seed, "seed")
+        # PPO seeds env i with seed + i: the last one must be a seed too.
+        seed(self.seed + self.n_envs - 1, "seed + n_envs - 1")
+        if self.env == "mars":
+            # The policy's CNN sees the mapper's grid (ogm_shape when set) or
+            # the env's own size x size observation; the paper's levels are
+            # large enough.
+            shape = self.ogm_shape if self.mapper != "none" and self.ogm_shape else None
+            if shape is None and self.size is not None:
+                shape = (self.size, self.size)
+            if shape is not None and min(shape) < CNN_MIN_SIDE:
+                what = "ogm_shape" if self.mapper != "none" and self.ogm_shape else "size"
+                raise InvalidParameterError(
+                    f"{what} must be at least {CNN_MIN_SIDE} cells per side for the policy's "
+                    f"CNN, got {shape[0]} x {shape[1]}")
         reserved = {"policy", "env", "learning_rate", "gamma", "n_steps", "batch_size",
                     "n_epochs", "seed", "policy_kwargs", "tensorboard_log", "device", "verbose"}
         if reserved & set(self.ppo_kwargs):
@@ -253,16 +279,19 @@ class TrainConfig:
             raise InvalidParameterError(f"cnn_padding must be 0 or 1, got {self.cnn_padding}")
 
     def _check_types(self) -> None:
-        for name in ("steps", "seed", "n_envs", "batch_size", "n_epochs", "torch_threads",
+        """Checks each field's type and stores it as its plain Python
+        value (the readers' result)."""
+        for name in ("steps", "n_envs", "batch_size", "n_epochs", "torch_threads",
                      "mapper_threads", "cnn_padding"):
-            integer(getattr(self, name), name)
+            setattr(self, name, integer(getattr(self, name), name))
+        self.seed = integer(self.seed, "seed")
         for name in ("level", "size", "n_steps"):
             if getattr(self, name) is not None:
-                integer(getattr(self, name), name)
+                setattr(self, name, integer(getattr(self, name), name))
         for name in ("gamma", "lr"):
-            number(getattr(self, name), name)
+            setattr(self, name, number(getattr(self, name), name))
         for name in ("progress_bar", "normalize_reward"):
-            flag(getattr(self, name), name)
+            setattr(self, name, flag(getattr(self, name), name))
         for name in ("env", "mapper"):
             text(getattr(self, name), name)
         for name in ("track", "tracks_dir"):
@@ -274,7 +303,7 @@ class TrainConfig:
             if not isinstance(getattr(self, name), dict):
                 raise WrongTypeError(f"{name} must be a dict, got {getattr(self, name)!r}")
         if self.ogm_shape is not None:
-            pair(self.ogm_shape, "ogm_shape")
+            self.ogm_shape = pair(self.ogm_shape, "ogm_shape")
 
     def rollout_steps(self) -> int:
         """PPO's ``n_steps`` (per env): as set, else ``ROLLOUT_BATCH // n_envs``."""
@@ -650,8 +679,8 @@ def load_run_config(run: Union[str, Path]) -> TrainConfig:
     Raises:
         FileNotFoundError: when ``run`` has no ``config.json``.
         spikemap.runfiles.RunFileError: when it does not parse, holds no
-            training settings this version knows or a setting of the wrong
-            type.
+            training settings this version knows, or a setting of the wrong
+            type or an invalid value.
     """
     path = Path(run) / "config.json"
     if not path.is_file():
@@ -660,15 +689,19 @@ def load_run_config(run: Union[str, Path]) -> TrainConfig:
     config = summary.get("config") if isinstance(summary, dict) else None
     if not isinstance(config, dict):
         raise RunFileError(f"{path} holds no `config` table of training settings: not a `spikemap train` run")
-    if config.get("ogm_shape") is not None:
+    if isinstance(config.get("ogm_shape"), list):
         config["ogm_shape"] = tuple(config["ogm_shape"])
     unknown = sorted(set(config) - {f.name for f in dataclasses.fields(TrainConfig)})
     if unknown:
         raise RunFileError(f"{path}: unknown training settings {unknown} (a run of another spikemap version?)")
     loaded = TrainConfig(**config)
+    from spikemap import InvalidParameterError
+
     try:
-        loaded._check_types()
-    except WrongTypeError as exc:
+        # Every setting, not only its type: an edited `env` or `mapper`
+        # would otherwise fail deep inside an evaluation.
+        loaded.validate()
+    except InvalidParameterError as exc:
         raise RunFileError(f"{path}: {exc} (the file was edited or damaged)") from None
     return loaded
 

@@ -82,6 +82,20 @@ def test_bad_configs_are_rejected():
                 dict(batch_size=1), dict(n_steps=1, n_envs=1)]:
         with pytest.raises(spikemap.InvalidParameterError):
             TrainConfig(**bad).validate()
+    # Values that would pass here and fail after the run folder is made:
+    # numpy's 32-bit seeds, the CNN's smallest input, OpenMP's thread limit.
+    from spikemap.rl import CNN_MIN_SIDE, MAX_THREADS
+
+    for bad, message in [(dict(seed=2**32), "seed must be <= 4294967295"),
+                         (dict(seed=2**32 - 1, n_envs=2), "seed + n_envs - 1 must be <="),
+                         (dict(size=CNN_MIN_SIDE - 1, mapper="none"), "size must be at least 6"),
+                         (dict(size=CNN_MIN_SIDE - 2, mapper="vsa"), "size must be at least 6"),
+                         (dict(ogm_shape=(3, 3), mapper="vsa"), "ogm_shape must be at least 6"),
+                         (dict(torch_threads=MAX_THREADS + 1), f"torch_threads must be <= {MAX_THREADS}"),
+                         (dict(mapper_threads=10**8), f"mapper_threads must be <= {MAX_THREADS}")]:
+        with pytest.raises(spikemap.InvalidParameterError, match=re.escape(message)):
+            TrainConfig(**bad).validate()
+    TrainConfig(size=CNN_MIN_SIDE, mapper="none", seed=2**32 - 1).validate()
     # What SB3 accepts stays accepted: one step per env over two envs, and
     # batches of one without advantage normalisation.
     TrainConfig(n_steps=1, n_envs=2).validate()
@@ -109,8 +123,24 @@ def test_config_values_of_the_wrong_type_are_refused_not_converted(field, value,
         TrainConfig(**{field: value}).validate()
     # Caught as bad input and as Python's wrong-type error alike.
     assert isinstance(err.value, spikemap.InvalidParameterError) and isinstance(err.value, TypeError)
-    # numpy's scalars are what arrays hand out: they stay accepted.
-    TrainConfig(steps=np.int64(512), gamma=np.float32(0.99), normalize_reward=np.bool_(False)).validate()
+    # numpy's scalars are what arrays hand out: they stay accepted, stored
+    # as Python's own (JSON and stable-baselines3 take no numpy scalars).
+    config = TrainConfig(steps=np.int64(512), gamma=np.float32(0.99), lr=np.float32(3e-4),
+                         seed=np.int64(1), normalize_reward=np.bool_(False),
+                         ogm_shape=np.array([20, 20]))
+    config.validate()
+    assert [type(v) for v in (config.steps, config.gamma, config.lr, config.seed,
+                              config.normalize_reward)] == [int, float, float, int, bool]
+    assert config.ogm_shape == (20, 20) and type(config.ogm_shape[0]) is int
+
+
+def test_numpy_settings_train_and_write_the_run(tmp_path):
+    out = tmp_path / "run"
+    summary = train(TrainConfig(mapper="none", steps=np.int64(64), n_steps=np.int64(32),
+                                n_epochs=np.int64(1), lr=np.float32(3e-4), seed=np.int64(2),
+                                out=str(out), progress_bar=False))
+    assert summary["timesteps"] == 64
+    assert json.loads((out / "config.json").read_text())["config"]["seed"] == 2
 
 
 def available(mapper):
