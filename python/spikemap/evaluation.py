@@ -36,6 +36,8 @@ Example:
 from __future__ import annotations
 
 import json
+import os
+import pickle
 import time
 import zipfile
 from pathlib import Path
@@ -44,6 +46,7 @@ from typing import Any, Callable, Optional, Union
 import numpy as np
 
 from spikemap._typed import integer
+from spikemap._typed import seed as seed_value
 from spikemap.rl import TrainConfig, episode_ending, load_run_config, make_env, mapper_wrapper
 from spikemap.runfiles import RunFileError, write_atomic
 
@@ -54,6 +57,9 @@ EVAL_SEED = 1000
 #: The paper's evaluation sizes: 25 layouts per MarsExplorer level, 5 starts
 #: per race track.
 DEFAULT_EPISODES = {"mars": 25, "racecar": 5}
+#: The most episodes one evaluation runs (its per-episode lists are held in
+#: memory and written into one JSON file).
+MAX_EPISODES = 1_000_000
 
 Policy = Callable[[Any], Any]
 
@@ -79,12 +85,18 @@ def target_name(config: TrainConfig, track: Optional[str] = None) -> str:
 
 def unique_path(folder: Union[str, Path], stem: str, suffix: str) -> Path:
     """``folder/stem.suffix``, or the first free ``stem-2.suffix``,
-    ``stem-3.suffix``... when it exists."""
+    ``stem-3.suffix``... when it exists, created empty: the name is
+    reserved atomically (``O_CREAT | O_EXCL``), so two processes evaluating
+    the same run at once never pick the same file. The caller replaces it
+    with its content (or removes it)."""
     folder = Path(folder)
     path, k = folder / f"{stem}{suffix}", 2
-    while path.exists():
-        path, k = folder / f"{stem}-{k}{suffix}", k + 1
-    return path
+    while True:
+        try:
+            os.close(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644))
+            return path
+        except FileExistsError:
+            path, k = folder / f"{stem}-{k}{suffix}", k + 1
 
 
 def run_episodes(
@@ -107,7 +119,7 @@ def run_episodes(
     differs is refused with ``InvalidParameterError`` before any episode."""
     from spikemap import InvalidParameterError
 
-    _check_args(config, episodes, seed, track, stall_timeout_s)
+    episodes, seed = _check_args(config, episodes, seed, track, stall_timeout_s)
     racecar = config.env == "racecar"
     env_kwargs: dict[str, Any] = {"stall_timeout_s": stall_timeout_s} if racecar else {}
     # A random policy reads no observation: skip the mapper's work.
@@ -216,7 +228,7 @@ def evaluate(
     trained = load_run_config(run)
     config = _observed_through(trained, mapper)
     episodes = DEFAULT_EPISODES[config.env] if episodes is None else episodes
-    _check_args(config, episodes, seed, track, stall_timeout_s)
+    episodes, seed = _check_args(config, episodes, seed, track, stall_timeout_s)
     _check_seeds(config, seed, episodes)
     model_path = Path(run) / "model.zip"
     if not model_path.exists():
@@ -226,7 +238,9 @@ def evaluate(
     torch.set_num_threads(config.torch_threads)
     try:
         model = PPO.load(model_path, device="cpu")
-    except (ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+    except (ValueError, KeyError, EOFError, zipfile.BadZipFile, pickle.UnpicklingError,
+            RuntimeError) as exc:
+        # RuntimeError: torch's own report of a damaged tensor archive.
         raise RunFileError(f"{model_path} is not a model stable-baselines3 can load ({exc}): "
                            "retrain the run or restore the file") from None
 
@@ -278,15 +292,34 @@ def _observed_through(config: TrainConfig, mapper: Optional[str]) -> TrainConfig
     return dataclasses.replace(config, mapper=mapper, mapper_kwargs={})
 
 
-def _check_args(
-    config: TrainConfig, episodes: int, seed: int, track: Optional[str], stall_timeout_s: Optional[float]
-) -> None:
+def check_episodes(episodes: Any, what: str = "episodes") -> int:
+    """``episodes`` as an int if it is a count of evaluation episodes in
+    ``[1, MAX_EPISODES]``, else :class:`spikemap.InvalidParameterError`."""
     from spikemap import InvalidParameterError
 
-    if integer(episodes, "episodes") < 1:
-        raise InvalidParameterError(f"episodes must be >= 1, got {episodes}")
-    if integer(seed, "seed") < 0:
-        raise InvalidParameterError(f"seed must be >= 0, got {seed}")
+    episodes = integer(episodes, what)
+    if not 1 <= episodes <= MAX_EPISODES:
+        raise InvalidParameterError(f"{what} must be >= 1 and <= {MAX_EPISODES}, got {episodes}")
+    return episodes
+
+
+def check_seed(seed: Any, episodes: int, what: str = "seed") -> int:
+    """``seed`` as an int if ``seed .. seed + episodes - 1`` are all valid
+    reset seeds (:func:`spikemap._typed.seed`), else
+    :class:`spikemap.InvalidParameterError`."""
+    seed = seed_value(seed, what)
+    seed_value(seed + episodes - 1, f"{what} + episodes - 1")
+    return seed
+
+
+def _check_args(
+    config: TrainConfig, episodes: Any, seed: Any, track: Optional[str], stall_timeout_s: Optional[float]
+) -> tuple[int, int]:
+    """``(episodes, seed)`` as plain ints once every argument is checked."""
+    from spikemap import InvalidParameterError
+
+    episodes = check_episodes(episodes)
+    seed = check_seed(seed, episodes)
     if config.env != "racecar":
         if track is not None:
             raise InvalidParameterError("track applies to race-car runs only")
@@ -294,6 +327,7 @@ def _check_args(
             raise InvalidParameterError("stall_timeout_s applies to race-car runs only")
     elif stall_timeout_s is not None and not stall_timeout_s > 0:
         raise InvalidParameterError(f"stall_timeout_s must be > 0 or None, got {stall_timeout_s}")
+    return episodes, seed
 
 
 def _check_seeds(config: TrainConfig, seed: int, episodes: int) -> None:
@@ -354,12 +388,16 @@ def _write(
 ) -> dict[str, Any]:
     stem = f"eval-{result['target']}-{tag}-s{seed}x{episodes}"
     path = unique_path(folder, stem, ".json")
-    result["file"] = path.name
-    if trajectory is not None:
-        from spikemap.experiments.figures import save_trajectory
+    try:
+        result["file"] = path.name
+        if trajectory is not None:
+            from spikemap.experiments.figures import save_trajectory
 
-        npz = path.with_name(path.name.replace("eval-", "traj-", 1)).with_suffix(".npz")
-        save_trajectory(trajectory, npz, title=f"{result['target']} ({trajectory['mapper']})")
-        result["trajectory"] = npz.name
-    write_atomic(path, json.dumps(result, indent=2))
+            npz = path.with_name(path.name.replace("eval-", "traj-", 1)).with_suffix(".npz")
+            save_trajectory(trajectory, npz, title=f"{result['target']} ({trajectory['mapper']})")
+            result["trajectory"] = npz.name
+        write_atomic(path, json.dumps(result, indent=2))
+    except BaseException:
+        path.unlink(missing_ok=True)  # the reservation, never written
+        raise
     return result

@@ -98,6 +98,29 @@ def test_unique_path_never_reuses_a_name(tmp_path) -> None:
     assert names == ["eval-x.json", "eval-x-2.json", "eval-x-3.json"]
 
 
+def test_two_writers_never_pick_the_same_evaluation_file(tmp_path) -> None:
+    # Each name is reserved when it is picked, not when it is written: two
+    # evaluations of one run that end together get two files.
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(8) as pool:
+        paths = list(pool.map(lambda _: unique_path(tmp_path, "eval-y", ".json"), range(32)))
+    assert len(set(paths)) == 32 and all(p.exists() for p in paths)
+
+
+def test_evaluation_sizes_and_seeds_are_capped_before_any_episode(tmp_path) -> None:
+    from spikemap.evaluation import MAX_EPISODES
+
+    cfg = TrainConfig(mapper="none")
+    for kwargs, message in [(dict(episodes=10**12), f"<= {MAX_EPISODES}"),
+                            (dict(episodes=2**64), f"<= {MAX_EPISODES}"),
+                            (dict(episodes=1, seed=2**32), "seed must be <= 4294967295"),
+                            (dict(episodes=2, seed=2**32 - 1), "seed + episodes - 1 must be <=")]:
+        with pytest.raises(spikemap.InvalidParameterError, match=re.escape(message)):
+            evaluate_random(cfg, tmp_path, **kwargs)
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_available_tracks_lists_map_files(tmp_path) -> None:
     for name in ("b.yaml", "a.yaml", "c.png"):
         (tmp_path / name).write_text("")
@@ -265,6 +288,30 @@ def test_a_damaged_run_folder_is_named_not_a_traceback(tmp_path) -> None:
         (bad / name.strip()).write_text(text)
         with pytest.raises(RunFileError, match=message):
             evaluate(bad, episodes=1, log=None)
+    # A whole zip with a damaged member: the policy's weights are garbage.
+    import zipfile
+
+    damaged = tmp_path / "bad-member"
+    shutil.copytree(run, damaged)
+    with zipfile.ZipFile(run / "model.zip") as src, \
+            zipfile.ZipFile(damaged / "model.zip", "w") as dst:
+        for item in src.namelist():
+            dst.writestr(item, b"garbage" if item == "policy.pth" else src.read(item))
+    with pytest.raises(RunFileError, match="is not a model stable-baselines3 can load"):
+        evaluate(damaged, episodes=1, log=None)
+    # Edited settings of the right type but no valid value name the file.
+    for key, value, message in [("env", "moon", "env must be one of"),
+                                ("ogm_shape", 5, "ogm_shape must be two integers")]:
+        edited = json.loads((run / "config.json").read_text())
+        edited["config"][key] = value
+        bad = tmp_path / f"bad-{key}"
+        shutil.copytree(run, bad)
+        (bad / "config.json").write_text(json.dumps(edited))
+        with pytest.raises(RunFileError, match=f"config.json: {message}"):
+            evaluate(bad, episodes=1, log=None)
+    # numpy integers are counts like any other: stored as plain ints.
+    result = evaluate(run, episodes=np.int64(1), seed=np.int64(1000), log=None)
+    assert json.loads((run / result["file"]).read_text())["seeds"] == [1000]
     config = json.loads((run / "config.json").read_text())
     edited = json.loads(json.dumps(config))
     edited["config"]["steps"] = "64"
