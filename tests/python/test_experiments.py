@@ -127,6 +127,34 @@ def test_protocol_values_of_the_wrong_type_are_refused_not_coerced(table, messag
         parse_protocol({"experiment": [table]})
 
 
+@pytest.mark.parametrize("name", [".partial", ".checkpoints", ".", "..", ".lock", ".hidden",
+                                  "sweep.json", "a/b", "", "x" * 256])
+def test_experiment_names_that_are_not_a_sweep_s_own_folder_are_refused(name) -> None:
+    # `.partial` and `.checkpoints` are the store's (a run there is deleted
+    # or hidden from the report), `..` writes outside the sweep folder.
+    with pytest.raises(spikemap.InvalidParameterError, match="must be a folder name"):
+        parse_protocol(tiny(name="p") | {"experiment": [{**tiny()["experiment"][0], "name": name}]})
+
+
+def test_a_long_experiment_name_is_stored_like_any_other(tmp_path) -> None:
+    # The run folder is at most NAME_MAX bytes; the staging folder must not
+    # add to it.
+    p = parse_protocol({"experiment": [{**tiny()["experiment"][0], "name": "x" * 250}]})
+    store = RunStore(tmp_path)
+    store.save(p.runs()[0].path, {"result.json": b"{}"})
+    assert store.state(p.runs()[0].path) == "finished"
+
+
+@pytest.mark.parametrize("ev, message", [
+    ({"seed": -1}, "eval.seed must be >= 0, got -1"),
+    ({"seed": 2**32}, "eval.seed must be <= 4294967295"),
+    ({"layouts": 10**12}, "eval.layouts must be >= 1 and <= 1000000"),
+])
+def test_evaluation_seeds_and_sizes_are_checked_when_the_protocol_is_read(ev, message) -> None:
+    with pytest.raises(spikemap.InvalidParameterError, match=re.escape(message)):
+        parse_protocol(tiny(**ev))
+
+
 @pytest.mark.parametrize("entry", [1, "mars", [{"env": "mars"}]])
 def test_an_experiment_entry_that_is_not_a_table_is_refused(entry) -> None:
     with pytest.raises(spikemap.InvalidParameterError, match="must be a table"):

@@ -31,6 +31,13 @@ tracks in turn (multi-map training). ``eval.tracks`` lists where the runs
 are evaluated (default: their training tracks; ``"all"`` adds every track of
 the tracks folder).
 
+An experiment's name is its folder in the sweep folder: a name starting
+with ``.`` (the store's ``.partial`` and ``.checkpoints``, ``..``), holding
+``/``, equal to ``sweep.json`` or longer than 255 bytes is refused
+(:func:`~spikemap.experiments.store.check_folder_name`), as are eval seeds
+outside ``[0, 2^32)`` and more eval episodes than
+:data:`spikemap.evaluation.MAX_EPISODES`.
+
 Values keep their TOML types: counts and seeds are integers, gammas and
 learning rates numbers, flags ``true`` / ``false``, names strings; a value
 of another type is refused (:class:`~spikemap.WrongTypeError`, an
@@ -56,6 +63,7 @@ from typing import Any, Callable, Optional, Union
 
 from spikemap import InvalidParameterError
 from spikemap._typed import flag, integer, number, text
+from spikemap.experiments.store import check_folder_name
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -367,9 +375,10 @@ def _experiment(t: dict[str, Any], index: int) -> Experiment:
     given = [k for k in ("episodes", "layouts", "starts") if k in ev]
     if len(given) > 1:
         raise InvalidParameterError(f"{where}: give one of eval.episodes/layouts/starts")
-    from spikemap.evaluation import DEFAULT_EPISODES, EVAL_SEED
+    from spikemap.evaluation import DEFAULT_EPISODES, EVAL_SEED, check_episodes, check_seed
 
-    episodes = integer(ev[given[0]], f"{where}: eval.{given[0]}") if given else DEFAULT_EPISODES[env]
+    episodes = (check_episodes(ev[given[0]], f"{where}: eval.{given[0]}") if given
+                else DEFAULT_EPISODES[env])
     eval_tracks: Any = ev.get("tracks", ())
     if env != "racecar" and eval_tracks:
         raise InvalidParameterError(f"{where}: eval.tracks applies to the race car only")
@@ -389,18 +398,16 @@ def _experiment(t: dict[str, Any], index: int) -> Experiment:
         n_epochs=integer(t.get("n_epochs", 10), f"{where}: n_epochs"),
         batch_size=integer(t.get("batch_size", 64), f"{where}: batch_size"),
         eval_episodes=episodes,
-        eval_seed=integer(ev.get("seed", EVAL_SEED), f"{where}: eval.seed"),
+        eval_seed=check_seed(ev.get("seed", EVAL_SEED), episodes, f"{where}: eval.seed"),
         eval_tracks=eval_tracks,
         random_baseline=flag(ev.get("random_baseline", True), f"{where}: eval.random_baseline"),
         render=flag(ev.get("render", True), f"{where}: eval.render"),
         stochastic=flag(ev.get("stochastic", False), f"{where}: eval.stochastic"),
     )
-    if "/" in exp.name or not exp.name:
-        raise InvalidParameterError(f"{where}: the name must be a non-empty folder name")
-    if exp.eval_episodes < 1:
-        raise InvalidParameterError(f"{where}: eval episodes must be >= 1")
+    check_folder_name(exp.name, f"{where}: the name")
     # Every run's settings are checked now, not when its turn comes.
     for run in exp.runs(None):
+        check_folder_name(run.name, f"{where}: the run folder name")
         if run.kind == "train":
             cfg = run.train_config("-")
             cfg.validate()

@@ -42,6 +42,23 @@ from spikemap.runfiles import check_folder, read_json
 
 RESULT = "result.json"
 ERROR = "error.json"
+#: The protocol's run list in the sweep folder.
+SWEEP_FILE = "sweep.json"
+#: The longest file or folder name in bytes (NAME_MAX of Linux and macOS).
+NAME_MAX = 255
+
+
+def check_folder_name(name: str, what: str) -> None:
+    """Raises :class:`spikemap.InvalidParameterError` unless ``name`` can be
+    a folder of the sweep folder: non-empty, no ``/`` or NUL, not starting
+    with ``.`` (``.``, ``..`` and the store's own ``.partial``,
+    ``.checkpoints``, ``.lock``), not :data:`SWEEP_FILE`, at most
+    :data:`NAME_MAX` bytes."""
+    if (not name or "/" in name or "\0" in name or name.startswith(".") or name == SWEEP_FILE
+            or len(name.encode("utf-8", "surrogateescape")) > NAME_MAX):
+        raise InvalidParameterError(
+            f"{what} {name!r} must be a folder name: non-empty, without '/', not starting with "
+            f"'.', not {SWEEP_FILE!r}, at most {NAME_MAX} bytes")
 
 
 class SweepLockedError(InvalidInputError):
@@ -107,7 +124,9 @@ class RunStore:
     def save(self, run: str, files: dict[str, bytes]) -> None:
         """Writes the run's folder from ``{relative path: content}`` at once
         (replacing a failed attempt's folder)."""
-        partial = self.root / ".partial" / f"{run.replace('/', '__')}-{uuid.uuid4().hex[:8]}"
+        # A short name of its own: the run's path may be as long as a folder
+        # name allows, and more than that with anything added.
+        partial = self.root / ".partial" / uuid.uuid4().hex
         for rel, data in files.items():
             target = partial / rel
             if Path(rel).is_absolute() or ".." in Path(rel).parts:

@@ -35,7 +35,7 @@ from typing import Any, Callable, Optional, Union
 from spikemap import InvalidParameterError
 from spikemap.checkpoints import CHECKPOINT_EVERY_S, check_checkpoint_every, checkpoint_progress
 from spikemap.experiments.protocol import Protocol, RunSpec
-from spikemap.experiments.store import RESULT, RunStore
+from spikemap.experiments.store import RESULT, SWEEP_FILE, RunStore
 from spikemap.runfiles import RunFileError, write_atomic
 
 
@@ -113,7 +113,7 @@ def sweep(
         for name, missing in protocol.skipped().items():
             log(f"skipping experiment {name!r}: tracks not found: {', '.join(missing)} "
                 f"(tracks folder: {protocol.tracks_dir or 'none; pass --tracks-dir'})")
-        write_atomic(store.root / "sweep.json", json.dumps({
+        write_atomic(store.root / SWEEP_FILE, json.dumps({
             "protocol": protocol.name,
             "tracks_dir": protocol.tracks_dir,
             "runs": [r.path for r, _ in states],
