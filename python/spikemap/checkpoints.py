@@ -266,19 +266,49 @@ def checkpoint_progress(folder: Union[str, Path]) -> Optional[dict[str, Any]]:
         progress = json.loads((Path(folder) / PROGRESS_FILE).read_text())
     except (OSError, ValueError):
         return None
-    return progress if isinstance(progress, dict) else None
+    if not isinstance(progress, dict):
+        return None
+    # A training checkpoint's progress or a trained run's (save_trained);
+    # anything else (edited, damaged) counts as unreadable.
+    needed = (("timesteps", "wall_seconds", "evaluations_done", "evaluations_total")
+              if "evaluations_done" in progress else ("timesteps", "total_timesteps", "wall_seconds"))
+    if not all(isinstance(progress.get(k), (int, float)) and not isinstance(progress.get(k), bool)
+               for k in needed):
+        return None
+    return progress
 
 
 def discard_checkpoint(folder: Union[str, Path]) -> None:
     """Removes the checkpoint in ``folder`` and the trained run kept beside
-    it (and the folder when it is left empty); nothing happens when there
-    is none."""
-    import shutil
+    it (and the folders left empty); nothing happens when there is none.
 
+    Only what spikemap wrote goes: the checkpoint and progress files, the
+    trained-run record and the files it lists. A folder given as
+    ``--checkpoint-dir`` may hold other files, even a ``trained/`` of
+    someone else's; they are left as they are."""
     folder = Path(folder)
     (folder / CHECKPOINT_FILE).unlink(missing_ok=True)
     (folder / PROGRESS_FILE).unlink(missing_ok=True)
-    shutil.rmtree(folder / TRAINED_DIR, ignore_errors=True)
+    kept = folder / TRAINED_DIR
+    try:
+        record = json.loads((kept / TRAINED_FILE).read_text())
+        files = record["files"] if isinstance(record, dict) else []
+    except (OSError, ValueError, KeyError):
+        files = []  # no record of spikemap's: nothing in it is ours
+    if isinstance(files, list):
+        for name in files:
+            if isinstance(name, str) and ".." not in Path(name).parts and not Path(name).is_absolute():
+                (kept / name).unlink(missing_ok=True)
+    (kept / TRAINED_FILE).unlink(missing_ok=True)
+    # Folders left empty, deepest first (a non-empty one holds other files).
+    if kept.is_dir():
+        for d in sorted((p for p in kept.rglob("*") if p.is_dir()), key=lambda p: -len(p.parts)):
+            _remove_if_empty(d)
+    _remove_if_empty(kept)
+    _remove_if_empty(folder)
+
+
+def _remove_if_empty(folder: Path) -> None:
     try:
         folder.rmdir()
     except OSError:

@@ -162,7 +162,8 @@ def _train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--checkpoint-dir", default=None,
                    help="save training checkpoints here and go on from one found here "
-                        "(the same command continues a killed run; removed once the run is written; "
+                        "(the same command continues a killed run; its checkpoint files are removed once "
+                        "the run is written, other files are left; "
                         "refused while another process trains into it)")
     p.add_argument("--checkpoint-every", type=float, default=CHECKPOINT_EVERY_S,
                    metavar="SECONDS", help="seconds between checkpoints")

@@ -567,3 +567,50 @@ def test_a_killed_sweep_goes_on_from_the_checkpoint_and_then_drops_it(tmp_path) 
     config = TrainConfig()
     assert episodes(out / run, config) == episodes(whole / run, config)
     assert resumed["evaluations"][0]["rewards"] == once["evaluations"][0]["rewards"]
+
+
+def test_a_checkpoint_folder_s_other_files_survive_the_run(tmp_path) -> None:
+    # `--checkpoint-dir DIR` may be a folder of the user's: only spikemap's
+    # own files go once the run is written, even a `trained/` of theirs stays.
+    from spikemap import cli
+
+    ckpt = tmp_path / "ckpt"
+    (ckpt / "trained").mkdir(parents=True)
+    (ckpt / "trained" / "mine.txt").write_text("keep")
+    (ckpt / "notes.txt").write_text("keep too")
+    rc = cli.main(["train", "--mapper", "none", "--steps", "64", "--n-steps", "32",
+                   "--n-epochs", "1", "--out", str(tmp_path / "run"), "--no-progress",
+                   "--checkpoint-dir", str(ckpt), "--checkpoint-every", "0"])
+    assert rc == 0 and (tmp_path / "run" / "config.json").exists()
+    assert (ckpt / "trained" / "mine.txt").read_text() == "keep"
+    assert (ckpt / "notes.txt").read_text() == "keep too"
+
+
+def test_discarding_a_kept_trained_run_removes_only_its_listed_files(tmp_path) -> None:
+    from spikemap.checkpoints import TRAINED_DIR, TRAINED_FILE, discard_checkpoint
+
+    kept = tmp_path / TRAINED_DIR
+    (kept / "sub").mkdir(parents=True)
+    (kept / "model.zip").write_bytes(b"m")
+    (kept / "sub" / "a.csv").write_text("a")
+    (kept / "foreign.txt").write_text("f")
+    (kept / TRAINED_FILE).write_text(json.dumps({"files": ["model.zip", "sub/a.csv"]}))
+    discard_checkpoint(tmp_path)
+    assert sorted(p.name for p in kept.rglob("*")) == ["foreign.txt"]
+    (kept / "foreign.txt").unlink()
+    (kept / TRAINED_FILE).write_text(json.dumps({"files": []}))
+    discard_checkpoint(tmp_path)
+    assert not tmp_path.exists()
+
+
+@pytest.mark.parametrize("content", ["{}", '{"timesteps": 5}', '{"timesteps": "5", "total_timesteps": 9, '
+                                     '"wall_seconds": 1}', '{"evaluations_done": 1, "timesteps": 3}',
+                                     "[]", "garbage"])
+def test_a_malformed_progress_file_reads_as_no_progress(tmp_path, content) -> None:
+    from spikemap.checkpoints import PROGRESS_FILE, checkpoint_progress
+
+    (tmp_path / PROGRESS_FILE).write_text(content)
+    assert checkpoint_progress(tmp_path) is None
+    (tmp_path / PROGRESS_FILE).write_text(
+        '{"timesteps": 5, "total_timesteps": 9, "wall_seconds": 1.5, "stage": 0}')
+    assert checkpoint_progress(tmp_path)["timesteps"] == 5
