@@ -710,3 +710,33 @@ def test_transfer_retrains_a_run_that_reproduces_and_evaluates_it_through_spikin
     # Resumable: a second call finds the evaluation and does nothing.
     assert transfer.main([str(folder), "--mapper", "spiking"]) == 0
     assert "already evaluated through spiking" in capsys.readouterr().out
+
+
+def test_report_names_a_damaged_run_file_and_claims_nothing(tmp_path) -> None:
+    from spikemap.experiments.report import report
+
+    specs = [s for s in parse_protocol(tiny(lrs=(3e-4, 1e-4))).runs() if s.kind == "train"]
+    runs, out = tmp_path / "runs", tmp_path / "report"
+    folders = [fake_finished_run(runs, s, [1.0, 2.0, 3.0]) for s in specs]
+    monitor = folders[0] / "monitor.csv"
+    config = folders[0] / "config.json"
+    for damage, named in [
+        (lambda: monitor.write_text('#{"t_start": 0}\nr,l,t\n1.0,5,0.1\nno comma here\n'), monitor),
+        (lambda: monitor.write_text('#{"t_start": 0}\nr,l,t\nabc,5,0.1\n'), monitor),
+        (lambda: (monitor.write_text('#{"t_start": 0}\nr,l,t\n1.0,5,0.1\n'),
+                  config.write_text('{"config": {}}')), config),
+        (lambda: (runs / "sweep.json").write_text('{"runs": 5}'), runs / "sweep.json"),
+    ]:
+        damage()
+        with pytest.raises(RunFileError, match=re.escape(str(named))):
+            report(runs, out)
+        assert not (out / "report.md").exists() and not (out / "runs.csv").exists()
+        monitor.unlink(missing_ok=True)
+        config.write_text(json.dumps({"timesteps": 128}))
+        (runs / "sweep.json").unlink(missing_ok=True)
+    # An evaluation whose rewards are all NaN has no best trajectory to show.
+    result = json.loads((folders[1] / "result.json").read_text())
+    result["evaluations"][0].update(mean_reward=float("nan"), rewards=[float("nan")] * 3,
+                                    trajectory="traj-missing.npz")
+    (folders[1] / "result.json").write_text(json.dumps(result))
+    assert report(runs, out).exists()

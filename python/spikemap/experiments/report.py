@@ -59,8 +59,8 @@ from spikemap.experiments.figures import (
 )
 from spikemap.experiments.protocol import RunSpec
 from spikemap.experiments.stats import compare, mean_ci
-from spikemap.experiments.store import RESULT, finished_runs
-from spikemap.runfiles import RunFileError, check_folder, read_json
+from spikemap.experiments.store import RESULT, SWEEP_FILE, finished_runs
+from spikemap.runfiles import RunFileError, check_folder, read_json, write_atomic
 
 #: The comparisons the report tests: (A, B) reads "A against B".
 CLAIMS = (("vsa", "bhm"), ("spiking", "vsa"), ("vsa→spiking", "vsa"), ("vsa", "none"),
@@ -174,22 +174,34 @@ def learning_curve(folder: Union[str, Path], points: int = CURVE_POINTS) -> Opti
     stages in order; empty bins carry the previous value), or None without
     episodes. Returns ``(bin ends, values)``."""
     folder = Path(folder)
-    config = read_json(folder / "config.json")
-    files = config.get("monitor_files") or ["monitor.csv"]
+    path = folder / "config.json"
+    config = read_json(path)
+    timesteps = config.get("timesteps") if isinstance(config, dict) else None
+    files = config.get("monitor_files") if isinstance(config, dict) else None
+    files = files or ["monitor.csv"]
+    if (isinstance(timesteps, bool) or not isinstance(timesteps, int)
+            or not isinstance(files, list) or not all(isinstance(f, str) for f in files)):
+        raise RunFileError(f"{path} holds no training summary (`timesteps`, `monitor_files`): "
+                           "edited or damaged; restore it or remove the run folder")
     rewards, lengths = [], []
     for name in files:
         p = folder / name
         if not p.exists():
             continue
-        for line in p.read_text().splitlines()[2:]:
+        for k, line in enumerate(p.read_text().splitlines()[2:], start=3):
             if line:
-                r, n = line.split(",")[:2]
-                rewards.append(float(r))
-                lengths.append(int(n))
+                try:
+                    r, n = line.split(",")[:2]
+                    rewards.append(float(r))
+                    lengths.append(int(n))
+                except ValueError:
+                    raise RunFileError(
+                        f"{p}, line {k}: {line[:80]!r} is not a monitor row (reward,length,time): "
+                        "edited or damaged; restore it or remove the run folder") from None
     if not rewards:
         return None
     ends = np.cumsum(lengths)
-    edges = np.linspace(0, max(int(config["timesteps"]), int(ends[-1])), points + 1)
+    edges = np.linspace(0, max(timesteps, int(ends[-1])), points + 1)
     which = np.clip(np.searchsorted(edges, ends, side="left") - 1, 0, points - 1)
     values = np.full(points, np.nan)
     for b in range(points):
@@ -244,6 +256,10 @@ def report(root: Union[str, Path], out: Union[str, Path]) -> Path:
         FileNotFoundError: when ``root`` is not a folder or holds no
             finished run.
         spikemap.InvalidParameterError: when ``out`` is a file or inside one.
+        spikemap.runfiles.RunFileError: when a run's or the sweep's file
+            (``config.json``, ``monitor.csv``, ``sweep.json``...) is damaged,
+            naming it; ``report.md`` and the CSVs are then not written (the
+            figures made before it may be).
     """
     plt_close = _closer()
     root, out = Path(root), Path(out)
@@ -253,10 +269,12 @@ def report(root: Union[str, Path], out: Union[str, Path]) -> Path:
     runs, evals = load_runs(root)
     if runs.empty:
         raise FileNotFoundError(f"no finished runs under {root} (run `spikemap sweep` first)")
+    sweep_file = root / SWEEP_FILE
+    sweep = read_json(sweep_file) if sweep_file.exists() else {}
+    if not isinstance(sweep, dict) or not isinstance(sweep.get("runs", []), list):
+        raise RunFileError(f"{sweep_file} is not a sweep's run list (a table with a `runs` "
+                           "list): edited or damaged; rerun `spikemap sweep` to rewrite it")
     out.mkdir(parents=True, exist_ok=True)
-    runs.to_csv(out / "runs.csv", index=False)
-    evals.to_csv(out / "evaluations.csv", index=False)
-    sweep = read_json(root / "sweep.json") if (root / "sweep.json").exists() else {}
     failed = sorted(str(p.parent.relative_to(root)) for p in root.glob("*/*/error.json")
                     if not (p.parent / RESULT).exists())
     md = [f"# Sweep report: {sweep.get('protocol', root.name)}", "",
@@ -274,8 +292,12 @@ def report(root: Union[str, Path], out: Union[str, Path]) -> Path:
         md += _experiment_section(str(experiment), rx, ex, out, random)
         plt_close()
     md += _cross_experiment_claims(evals)
+    # Written once every section is made: a damaged run file stops the
+    # report before its tables or report.md claim a whole sweep.
+    runs.to_csv(out / "runs.csv", index=False)
+    evals.to_csv(out / "evaluations.csv", index=False)
     md_path = out / "report.md"
-    md_path.write_text("\n".join(md) + "\n")
+    write_atomic(md_path, "\n".join(md) + "\n")
     return md_path
 
 
@@ -404,7 +426,8 @@ def _experiment_section(name: str, runs: Any, evals: Any, out: Path,
     # -- trajectories: the best run of each mapper on the first target --
     shown = []
     for m in mappers:
-        sel = trained_evals[(trained_evals["mapper"] == m) & trained_evals["trajectory"].notna()]
+        sel = trained_evals[(trained_evals["mapper"] == m) & trained_evals["trajectory"].notna()
+                            & trained_evals["mean_reward"].notna()]
         if sel.empty:
             continue
         best = sel.loc[sel["mean_reward"].idxmax()]
