@@ -163,9 +163,11 @@ def test_vectorised_training_and_rendered_evaluation(tmp_path) -> None:
     assert summary["ogm_updates"] >= 512 and summary["ogm_latency_sd_s"] >= 0
     with pytest.raises(spikemap.InvalidParameterError, match="training seeds"):
         evaluate(out, 2, seed=2)  # seeds 2, 3 are env 2 and 3's training seeds
-    # The overlap is found without listing 10^15 seeds (that set would not fit).
+    # The overlap is found without listing the evaluation's seeds.
+    from spikemap.evaluation import MAX_EPISODES
+
     with pytest.raises(spikemap.InvalidParameterError, match="include the training seeds \\[1, 2, 3\\]"):
-        evaluate(out, 10**15, seed=1)
+        evaluate(out, MAX_EPISODES, seed=1)
     for kwargs, message in [(dict(episodes=2.5), "episodes must be an integer"),
                             (dict(episodes=2, seed=1000.0), "seed must be an integer"),
                             (dict(episodes=2, seed=-4), "seed must be >= 0")]:
