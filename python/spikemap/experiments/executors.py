@@ -124,11 +124,9 @@ def _abandon(pool: ProcessPoolExecutor) -> None:
     # are ended until it has returned.
     manager: Optional[threading.Thread] = getattr(pool, "_executor_manager_thread", None)
     # The pool's own dict (it adds the workers it starts), even while empty.
-    processes: dict[int, Any] = getattr(pool, "_processes", None)
-    if processes is None:
-        processes = {}
+    processes: Optional[dict[int, Any]] = getattr(pool, "_processes", None)
     while manager is not None and manager.is_alive():
-        for p in list(processes.values()):
+        for p in list((processes or {}).values()):
             if p.is_alive():
                 p.terminate()
         manager.join(timeout=0.1)
