@@ -117,8 +117,12 @@ def _abandon(pool: ProcessPoolExecutor) -> None:
     next sweep). Used when the sweep stops early (Ctrl-C, an error, the
     caller leaving the loop): a plain shutdown would wait for every queued
     run to train first."""
-    # The pool has no public way to end running workers (before Python
-    # 3.14). Ending them breaks the pool, so its manager thread fails every
+    terminate = getattr(pool, "terminate_workers", None)  # Python >= 3.14
+    if terminate is not None:
+        terminate()
+        return
+    # The pool has no public way to end running workers before Python
+    # 3.14. Ending them breaks the pool, so its manager thread fails every
     # queued run and returns (futures cancelled here would make it raise
     # instead); it may start a worker for a queued run meanwhile, so workers
     # are ended until it has returned.
