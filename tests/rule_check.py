@@ -747,8 +747,8 @@ RULES: list[Rule] = [
     Rule(
         "evaluation.damaged_model_named",
         "python/spikemap/evaluation.py",
-        "    except (ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:\n",
-        "    except ZeroDivisionError as exc:\n",
+        "    except (ValueError, KeyError, EOFError, zipfile.BadZipFile, pickle.UnpicklingError,\n",
+        "    except (ZeroDivisionError,\n",
         ("py tests/python/test_evaluation.py::test_a_damaged_run_folder_is_named_not_a_traceback",),
     ),
     Rule(
@@ -991,6 +991,56 @@ RULES: list[Rule] = [
         '    parser.add_argument("--out", type=output_dir, default=Path("out/demo"))',
         '    parser.add_argument("--out", type=Path, default=Path("out/demo"))',
         ("py tests/python/test_cli.py::test_an_out_path_that_is_a_file_is_an_argparse_error_before_any_work",),
+    ),
+    Rule(
+        "rl.finished_run_kept",
+        "python/spikemap/rl.py",
+        '    if (Path(config.out) / "config.json").exists():',
+        '    if (Path(config.out) / "config.json").is_fifo():',
+        ("py tests/python/test_rl.py::test_training_into_a_finished_run_is_refused_and_leaves_it_whole",),
+    ),
+    Rule(
+        "rl.numpy_values_stored",
+        "python/spikemap/rl.py",
+        "            setattr(self, name, number(getattr(self, name), name))",
+        "            number(getattr(self, name), name)",
+        ("py tests/python/test_rl.py::test_numpy_settings_train_and_write_the_run",),
+    ),
+    Rule(
+        "store.folder_names",
+        "python/spikemap/experiments/store.py",
+        'or name.startswith(".") or name == SWEEP_FILE',
+        "or name == SWEEP_FILE",
+        ("py tests/python/test_experiments.py::test_experiment_names_that_are_not_a_sweep_s_own_folder_are_refused",),
+    ),
+    Rule(
+        "checkpoints.discard_own_files",
+        "python/spikemap/checkpoints.py",
+        "    kept = folder / TRAINED_DIR\n    try:",
+        "    import shutil\n    shutil.rmtree(folder / TRAINED_DIR, ignore_errors=True)\n    kept = folder / TRAINED_DIR\n    try:",
+        ("py tests/python/test_checkpoints.py::test_a_checkpoint_folder_s_other_files_survive_the_run",),
+    ),
+    Rule(
+        "checkpoints.progress_shape",
+        "python/spikemap/checkpoints.py",
+        '    needed = (("timesteps"',
+        '    needed = () and (("timesteps"',
+        ("py tests/python/test_checkpoints.py::test_a_malformed_progress_file_reads_as_no_progress",),
+    ),
+    Rule(
+        "evaluation.episodes_cap",
+        "python/spikemap/evaluation.py",
+        "    if not 1 <= episodes <= MAX_EPISODES:",
+        "    if not 1 <= episodes:",
+        ("py tests/python/test_evaluation.py::test_evaluation_sizes_and_seeds_are_capped_before_any_episode",),
+    ),
+    Rule(
+        "sweep.ctrl_c_abandons_the_queue",
+        "python/spikemap/experiments/executors.py",
+        "                _abandon(pool)",
+        "                pool.shutdown(wait=True)",
+        ("py tests/python/test_experiments.py::test_ctrl_c_stops_a_sweep_s_queued_runs_and_keeps_the_finished",),
+        timeout_s=240,
     ),
 ]
 
