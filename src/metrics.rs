@@ -76,8 +76,9 @@ mod tests {
 
     #[test]
     fn pearson_is_in_range_and_none_only_for_constant_input() {
-        // A constant input read as 0 (a rounding residue of its mean), tiny
-        // and huge values as inf / NaN / None, exact lines as above 1.
+        // Naive sums read a constant input as 0 (a rounding residue of its
+        // mean), tiny and huge values as inf / NaN / None, exact lines as
+        // above 1.
         assert_eq!(pearson(&[0.1, 0.1, 0.1], &[1.0, 2.0, 3.0]), None);
         assert_eq!(pearson(&[1.0, 2.0, 3.0], &[0.0, 0.0, 0.0]), None);
         assert_eq!(pearson(&[-7e300; 4], &[1.0, 2.0, 3.0, 4.0]), None);

@@ -551,7 +551,7 @@ fn an_unreachable_episode_state_is_refused_and_changes_nothing() {
     let mut e = before.clone();
     e.ranges_m[0] = 1e9;
     bad.push(e);
-    // Beyond what the dynamics reach (a huge speed made the reward infinite).
+    // Beyond what the dynamics reach (a huge speed makes the reward infinite).
     for (field, value) in [(3, 1e300), (4, 1.0), (5, 1e300), (6, -2.0)] {
         let mut e = before.clone();
         let v = &mut e.vehicle;

@@ -191,8 +191,8 @@ fn noise_is_seeded_costs_fidelity_and_averages_over_readout_cycles() {
 
 #[test]
 fn a_saved_noisy_map_goes_on_drawing_the_same_noise() {
-    // A loaded mapper, or one whose recording was switched on, rebuilt its
-    // network with fresh noise streams: the next update differed.
+    // A loaded mapper, or one whose recording is switched on, rebuilds its
+    // network: with fresh noise streams its next update would differ.
     let spec = GridSpec::new([0.0, 16.0, 0.0, 16.0], 1.0).unwrap();
     let (pts, labels) = random_points(60, 4, 16.0);
     let (first, then) = (30, 60);

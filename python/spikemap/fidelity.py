@@ -337,8 +337,8 @@ def sweep(
         raise spikemap.InvalidParameterError(
             f"knob(s) {both} are swept and also given a base value; drop one of the two"
         )
-    # Checked before the drive: a misspelt setting failed only after the
-    # BHM pass.
+    # Checked before the drive: a misspelt setting would otherwise fail
+    # only after the BHM pass.
     spiking_knobs, exact_knobs = _knobs(spikemap.SpikingVsaOgm), _knobs(spikemap.VsaOgm)
     foreign = sorted(set(b) - spiking_knobs)
     if foreign:

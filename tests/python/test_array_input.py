@@ -54,7 +54,7 @@ def test_lists_ints_float32_fortran_and_views_read_as_float64(name):
         (None, "must be an array of real numbers, got NoneType"),
         ("123", "must be an array of real numbers, got str"),
         ([[1.0, 2.0], [3.0]], "is not a numeric array"),
-        # Lists are checked like arrays: the float64 cast read these as numbers.
+        # Lists are checked like arrays: the float64 cast reads these as numbers.
         (["1", "2", "3", "4", "5", "6"], "must hold real numbers, got dtype <U1"),
         ([b"1", b"2", b"3", b"4", b"5", b"6"], "must hold real numbers, got dtype |S1"),
         ([1.0, 2.0, 3.0, 4.0, 5.0, "6"], "must hold real numbers, got dtype <U32"),

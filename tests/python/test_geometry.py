@@ -92,8 +92,8 @@ def test_scene_cast_refuses_what_has_no_range() -> None:
 
 
 def test_cell_of_is_the_mappers_cell():
-    # Python's float // put 1.0 in cell 9 of 0.1 m cells, and a point in the
-    # world's last partial cell outside the grid.
+    # Python's float // would put 1.0 in cell 9 of 0.1 m cells, and a point
+    # in the world's last partial cell outside the grid.
     assert cell_of(1.0, 1.0, (0.0, 2.0, 0.0, 2.0), 0.1) == (10, 10)
     m = spikemap.VsaOgm((0.0, 2.0, 0.0, 2.0), 0.1, dim=256, length_scale=0.3, tiles=1)
     m.update(np.array([[1.0, 1.0]]), np.array([1]))

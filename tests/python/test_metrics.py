@@ -60,8 +60,8 @@ def test_non_finite_scores_and_values_are_refused(bad):
 
 
 def test_pearson_is_none_only_for_constant_input_and_stays_in_range():
-    # A constant input read as r = 0, tiny or huge values as inf / NaN /
-    # None, exact lines as 1.0000000000000004.
+    # Naive sums read a constant input as r = 0, tiny or huge values as
+    # inf / NaN / None, exact lines as 1.0000000000000004.
     assert spikemap.pearson([0.1, 0.1, 0.1], [1, 2, 3]) is None
     for scale in (1e-200, 1e-160, 1.0, 1e160):
         r = spikemap.pearson(np.array([1, 2, 3]) * scale, [1, 2, 3])

@@ -362,7 +362,7 @@ def _ring_map(folder: Path, resolution: float, name: str = "ring") -> Path:
 
 
 def test_wrongly_typed_settings_are_refused_not_converted() -> None:
-    # bool("false") is true, int(2.5) is 2: each changed a setting silently.
+    # bool("false") is true, int(2.5) is 2: each would change a setting silently.
     for kwargs in ({"terminate_on_collision": "false"}, {"lidar_parallel": "false"},
                    {"track_seed": 2.5}, {"lidar_every_n_steps": 2.5}, {"lidar_interpolation": 2.5},
                    {"laps": True}, {"time_limit_s": "60"}, {"map_resolution": True},
@@ -415,8 +415,8 @@ def test_a_pickled_env_finds_its_track_from_another_folder_and_refuses_an_edited
 
 
 def test_a_map_much_finer_than_the_car_is_refused_not_an_abort(tmp_path) -> None:
-    # At 2e-5 m cells the collision check sampled 54 M footprint points a
-    # step, and the allocation aborted the process.
+    # At 2e-5 m cells the collision check would sample 54 M footprint
+    # points a step, and the allocation would abort the process.
     yaml = _ring_map(tmp_path, 2e-5)
     with pytest.raises(spikemap.InvalidParameterError, match="too fine for the car"):
         RaceCarEnv(str(yaml), start_pose=(0.0, -65 * 2e-5, 0.0))

@@ -418,8 +418,8 @@ def test_spiking_mapper_delay_limit_is_a_checked_knob() -> None:
 
 
 def test_spike_statistics_refuse_what_they_would_miscount():
-    # 1.5 became neuron 1 and 0.2 neuron 0; n = 2.5 scaled a rate; one
-    # spike (no interval) made the CV NaN.
+    # A cast would make 1.5 neuron 1 and 0.2 neuron 0, n = 2.5 would scale
+    # a rate, one spike (no interval) would make the CV NaN.
     with pytest.raises(spikemap.InvalidInputError, match="ids must hold integers"):
         snn.spike_counts(np.array([1.5, 0.2]), np.array([0, 0]), 3, 0, 10)
     with pytest.raises(spikemap.InvalidParameterError, match="n must be >= 0"):

@@ -130,7 +130,7 @@ sys.exit(3)
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc and RLIMIT_AS")
 def test_reading_a_record_without_the_memory_for_its_copy_is_a_memory_error_not_an_abort() -> None:
-    # The copy for Python was an infallible clone: the process aborted.
+    # An infallible copy for Python would abort the process.
     done = subprocess.run([sys.executable, "-c", _COPY_UNDER_A_MEMORY_LIMIT], capture_output=True,
                           text=True, timeout=120)
     assert done.returncode == 0, (done.returncode, done.stdout, done.stderr[-2000:])

@@ -111,8 +111,8 @@ def test_delay_limits_cost_events_not_fidelity(tmp_path):
 
 
 def test_settings_both_mappers_have_reach_the_exact_reference_too(monkeypatch):
-    # A seed or decoder radius given to the sweep went to the spiking mapper
-    # only, so its rows compared it with another map.
+    # A seed or decoder radius given to the sweep reaches the exact
+    # reference too: else the rows compare the spiking map with another.
     built = []
     real_run = fidelity._run
 

@@ -219,7 +219,7 @@ def test_bhm_length_scale_overrides_the_default_gamma():
 
 
 def test_record_latency_is_a_flag_not_a_truthy_value():
-    # bool("false") is True: latency was recorded (and broke check_env's
-    # determinism comparison).
+    # bool("false") is True: latency would be recorded (which breaks
+    # check_env's determinism comparison).
     with pytest.raises(spikemap.WrongTypeError, match="record_latency"):
         OccupancyGridObservation(MarsExplorerEnv(level=1), "bhm", record_latency="false")

@@ -542,8 +542,8 @@ mod tests {
 
     #[test]
     fn the_neuron_count_is_the_built_networks() {
-        // The count that bounds the network before it is built undercounted
-        // the demodulators and every relay (8x at a short delay limit).
+        // The count that bounds the network before it is built includes the
+        // demodulators and every relay (8x the rest at a short delay limit).
         let spec = GridSpec::new([0.0, 16.0, 0.0, 16.0], 1.0).unwrap();
         for (dim, tiles, points, p, max_delay) in [
             (32, 2, 1, 32, 0),
@@ -569,8 +569,8 @@ mod tests {
                 .sum();
             assert_eq!(Some(built as u128), neuron_count(&config, m.layout()));
         }
-        // The helper's case: 19 M by the old formula, 154 M built (an
-        // aborted allocation); refused now before anything is made.
+        // 154 M neurons with the relays of an 8-step delay limit (19 M
+        // without demodulators and relays): refused before anything is made.
         let big = SpikingVsaOgmConfig {
             steps_per_cycle: 64,
             points_per_cycle: 64,
