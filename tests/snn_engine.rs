@@ -941,3 +941,47 @@ fn a_huge_jitter_or_payload_width_is_refused_not_wrapped_round() {
     };
     b.set_noise(s, widest).unwrap();
 }
+
+#[test]
+fn a_huge_dense_projection_is_refused_where_it_would_be_listed_or_sorted() {
+    use spikemap::snn::{ProjId, SpikeInput, MAX_LISTED_SYNAPSES};
+    // 3.6e9 synapses stored as one weight: the default delivery builds;
+    // listing them (65 GB) or sorting them by delay (14 GB) aborted.
+    let build = |delivery: Delivery| {
+        let mut b = NetworkBuilder::new(0.1).unwrap();
+        b.delivery(delivery);
+        let a = b.add_population("a", 60_000, SpikeInput).unwrap();
+        let c = b
+            .add_population("c", 60_000, CubaLif::new(LifParams::cuba()))
+            .unwrap();
+        b.connect(
+            a,
+            c,
+            "exc",
+            Connectivity::Dense,
+            Weights::Uniform(1.0),
+            Delays::Uniform(2),
+        )
+        .unwrap();
+        b.build()
+    };
+    let Err(err) = build(Delivery::Sorted) else {
+        panic!("sorted delivery of 3.6e9 synapses built")
+    };
+    assert!(
+        matches!(
+            err,
+            Error::InvalidParameter {
+                name: "delivery",
+                ..
+            }
+        ),
+        "{err}"
+    );
+    let net = build(Delivery::Auto).unwrap();
+    let err = net.projection(ProjId(0)).unwrap_err();
+    assert!(
+        err.to_string().contains(&MAX_LISTED_SYNAPSES.to_string()),
+        "{err}"
+    );
+}

@@ -681,3 +681,38 @@ fn a_spike_of_a_source_without_synapses_wakes_no_step() {
         assert_eq!(net.stats().active_steps, 3);
     }
 }
+
+#[test]
+fn an_idle_event_mode_run_jumps_to_its_next_event() {
+    // A spike at step 3, then nothing for 2^40 steps but one host spike
+    // near the end: walked step by step this ran for half an hour.
+    let mut b = NetworkBuilder::new(0.1).unwrap();
+    b.mode(Mode::Event);
+    let src = b
+        .add_population("src", 1, SpikeTimesSource::from_steps(vec![vec![3]]))
+        .unwrap();
+    let input = b.add_population("in", 1, SpikeInput).unwrap();
+    let relay = b.add_population("relay", 1, Relay).unwrap();
+    for pre in [src, input] {
+        b.connect(
+            pre,
+            relay,
+            "in",
+            Connectivity::OneToOne,
+            Weights::Uniform(1.0),
+            Delays::Uniform(7),
+        )
+        .unwrap();
+    }
+    let rec = b.record_spikes(relay).unwrap();
+    let mut net = b.build().unwrap();
+    let late = (1u64 << 40) - 100;
+    net.inject(input, &[(0, late, 1.0)]).unwrap();
+    let t0 = std::time::Instant::now();
+    net.run(1 << 40).unwrap();
+    assert!(t0.elapsed().as_secs_f64() < 5.0, "{:?}", t0.elapsed());
+    assert_eq!(net.current_step(), 1 << 40);
+    assert_eq!(net.spikes(rec).steps, vec![10, late + 7]);
+    net.run(u64::MAX).unwrap(); // to the end of time, at once
+    assert_eq!(net.current_step(), u64::MAX);
+}

@@ -26,6 +26,9 @@
 
 use crate::{whole_steps, NeuronModel, ParamError, StepCtx};
 
+/// Most steps per period a demodulator takes (its table: 128 MiB of f64).
+pub const MAX_TABLE_STEPS: u64 = 1 << 24;
+
 /// Which component a [`Demodulator`] integrates.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Quadrature {
@@ -89,6 +92,16 @@ impl NeuronModel for Demodulator {
 
     fn prepare(&mut self, dt_ms: f64) -> Result<(), ParamError> {
         let p = whole_steps("period_ms", self.period_ms, dt_ms)?;
+        // The table holds one value per step of the period.
+        if p > MAX_TABLE_STEPS {
+            return Err(ParamError::new(
+                "period_ms",
+                format!(
+                    "{p} steps of dt = {dt_ms} ms per period: the demodulator's table holds at \
+                     most {MAX_TABLE_STEPS}"
+                ),
+            ));
+        }
         if !self.offset_steps.is_finite() {
             return Err(ParamError::new("offset_steps", "must be finite"));
         }
@@ -154,6 +167,15 @@ mod tests {
 
     fn ctx(step: u64) -> StepCtx {
         StepCtx { step, dt_ms: 1.0 }
+    }
+
+    #[test]
+    fn a_period_longer_than_the_table_is_refused_before_it_is_built() {
+        // 4e6 ms at 1 us: 4e9 steps, a 32 GB table that aborted.
+        let mut d = Demodulator::new(4.0e6, 0.0, Quadrature::InPhase);
+        assert_eq!(d.prepare(1e-3).unwrap_err().name, "period_ms");
+        let mut d = Demodulator::new(MAX_TABLE_STEPS as f64, 0.0, Quadrature::InPhase);
+        assert!(d.prepare(1.0).is_ok());
     }
 
     #[test]

@@ -57,7 +57,7 @@ pub mod spike_input;
 pub mod spike_times;
 
 pub use binder::{fractional_target, round_half_away, FractionalBinder, FractionalBinderState};
-pub use demodulator::{Demodulator, DemodulatorState, Quadrature};
+pub use demodulator::{Demodulator, DemodulatorState, Quadrature, MAX_TABLE_STEPS};
 pub use lif::{CubaLif, LifParams, LifState};
 pub use periodic::{PeriodicSource, PeriodicState};
 pub use phase_diff::{PhaseDiff, PhaseDiffState};

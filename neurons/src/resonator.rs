@@ -270,6 +270,16 @@ impl NeuronModel for Resonator {
             (-dt_ms / p.tau_ms).exp()
         };
         let angle = 2.0 * std::f64::consts::PI * p.freq_hz * dt_ms * 1e-3;
+        // A finite but huge frequency overflows the angle: NaN states.
+        if !angle.is_finite() {
+            return Err(ParamError::new(
+                "freq_hz",
+                format!(
+                    "{} Hz turns by more than f64 holds in one step of {dt_ms} ms",
+                    p.freq_hz
+                ),
+            ));
+        }
         self.rot_re = rho * angle.cos();
         self.rot_im = rho * angle.sin();
         self.angle = angle;
@@ -464,6 +474,19 @@ impl NeuronModel for Resonator {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_frequency_whose_step_angle_overflows_is_refused() {
+        // 1e308 Hz: a finite frequency, an infinite angle, NaN states.
+        let params = |freq_hz| ResonatorParams {
+            freq_hz,
+            tau_ms: 10.0,
+            v_th: 0.5,
+        };
+        let err = Resonator::new(params(1e308)).prepare(0.1).unwrap_err();
+        assert_eq!(err.name, "freq_hz");
+        assert!(Resonator::new(params(1e300)).prepare(0.1).is_ok());
+    }
 
     #[test]
     fn the_squared_threshold_test_is_the_hypot_test() {

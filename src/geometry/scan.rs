@@ -101,8 +101,68 @@ impl Scan {
         self.ends.nrows()
     }
 
+    /// Checks a scan built by hand as [`scan_to_points`] checks its inputs:
+    /// `ends` of shape `(n, 2)` with `n` labels of 0 or 1, finite ends and
+    /// origin, at most [`MAX_INTERPOLATION`] points per ray and
+    /// [`MAX_SCAN_POINTS`] in all. Every mapper's `update_scan` calls it
+    /// before it reads the scan.
+    ///
+    /// # Errors
+    /// [`Error::Shape`], [`Error::NonFinite`], [`Error::InvalidLabel`] or
+    /// [`Error::InvalidParameter`] (`interpolation`) for the first broken
+    /// rule.
+    pub fn validate(&self) -> Result<()> {
+        let n = self.n_rays();
+        if self.ends.ncols() != 2 || self.end_labels.len() != n {
+            return Err(Error::Shape(format!(
+                "scan ends have shape ({}, {}) for {} labels",
+                n,
+                self.ends.ncols(),
+                self.end_labels.len()
+            )));
+        }
+        let bad = self
+            .ends
+            .iter()
+            .chain(self.origin.iter())
+            .filter(|v| !v.is_finite())
+            .count();
+        if bad > 0 {
+            return Err(Error::NonFinite {
+                name: "scan",
+                count: bad,
+            });
+        }
+        if let Some((index, &value)) = self.end_labels.iter().enumerate().find(|(_, &l)| l > 1) {
+            return Err(Error::InvalidLabel {
+                index,
+                value: value as f64,
+            });
+        }
+        let total = self
+            .interpolation
+            .checked_add(1)
+            .and_then(|p| p.checked_mul(n));
+        if self.interpolation > MAX_INTERPOLATION || total.is_none_or(|t| t > MAX_SCAN_POINTS) {
+            return Err(Error::param(
+                "interpolation",
+                format!(
+                    "{} points per ray over {n} rays: at most {MAX_INTERPOLATION} per ray and \
+                     {MAX_SCAN_POINTS} in all",
+                    self.interpolation
+                ),
+            ));
+        }
+        Ok(())
+    }
+
     /// The flat point cloud `(points (N, 2), labels (N,))`, `N = (M+1) n`,
     /// in the order documented in the module docs.
+    ///
+    /// # Panics
+    /// For a scan [`validate`](Scan::validate) refuses (a hand-built one
+    /// whose labels or ends do not match); scans from [`scan_to_points`]
+    /// are valid.
     pub fn points(&self) -> (Array2<f64>, Array1<u8>) {
         let (mut pts, mut labels) = Default::default();
         self.points_into(&mut pts, &mut labels);
@@ -112,6 +172,9 @@ impl Scan {
     /// [`Scan::points`] into `pts` and `labels`, whose buffers are reused
     /// when they already have the scan's shape (a mapper updated every
     /// step then allocates nothing for them).
+    ///
+    /// # Panics
+    /// As [`Scan::points`].
     pub fn points_into(&self, pts: &mut Array2<f64>, labels: &mut Array1<u8>) {
         let n = self.n_rays();
         let m = self.interpolation;

@@ -640,6 +640,7 @@ impl Mapper for Bhm {
     /// [`Mapper::update`] with the scan's point cloud, built in reused
     /// buffers.
     fn update_scan(&mut self, scan: &Scan) -> Result<UpdateReport> {
+        scan.validate()?;
         let mut points = std::mem::take(&mut self.scratch.points);
         let mut labels = std::mem::take(&mut self.scratch.labels);
         scan.points_into(&mut points, &mut labels);

@@ -64,6 +64,7 @@ pub trait Mapper: Send {
     /// Adds a scan, keeping its ray structure. The default flattens it with
     /// [`Scan::points`]; mappers may override with an exact shortcut.
     fn update_scan(&mut self, scan: &Scan) -> Result<UpdateReport> {
+        scan.validate()?;
         let (points, labels) = scan.points();
         self.update(points.view(), labels.view())
     }

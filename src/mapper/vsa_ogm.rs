@@ -964,36 +964,7 @@ impl Mapper for VsaOgm {
     /// `scan.points()` up to the f32 rounding of the terms (~1e-6 of the
     /// point count per bin).
     fn update_scan(&mut self, scan: &Scan) -> Result<UpdateReport> {
-        let n = scan.n_rays();
-        if scan.ends.ncols() != 2 || scan.end_labels.len() != n {
-            return Err(Error::Shape(format!(
-                "scan ends have shape ({}, {}) for {} labels",
-                n,
-                scan.ends.ncols(),
-                scan.end_labels.len()
-            )));
-        }
-        let bad = scan
-            .ends
-            .iter()
-            .chain(scan.origin.iter())
-            .filter(|v| !v.is_finite())
-            .count();
-        if bad > 0 {
-            return Err(Error::NonFinite {
-                name: "scan",
-                count: bad,
-            });
-        }
-        if let Some((index, &value)) = scan.end_labels.iter().enumerate().find(|(_, &l)| l > 1) {
-            return Err(Error::InvalidLabel {
-                index,
-                value: value as f64,
-            });
-        }
-        if scan.interpolation >= u32::MAX as usize - 1 {
-            return Err(Error::param("interpolation", "too many points per ray"));
-        }
+        scan.validate()?;
         match self.update_rays(scan) {
             Some(report) => Ok(report),
             None => {

@@ -59,7 +59,7 @@ impl Scheduler {
     }
 
     fn horizon(&self) -> u64 {
-        self.now + self.mask + 1
+        self.now.saturating_add(self.mask + 1)
     }
 
     /// Schedules neuron `idx` of population `pop` to fire at `step` (>= now).
@@ -89,6 +89,11 @@ impl Scheduler {
     #[inline]
     pub(crate) fn has(&self, step: u64) -> bool {
         !self.buckets[(step & self.mask) as usize].is_empty()
+    }
+
+    /// True when no bucket of the wheel holds an entry.
+    pub(crate) fn wheel_is_empty(&self) -> bool {
+        self.buckets.iter().all(Vec::is_empty)
     }
 
     /// The earliest step held by the heap.

@@ -125,7 +125,7 @@ pub use network::{
     MAX_RUN_STEPS, MAX_THREADS, MIN_DT_MS,
 };
 pub use noise::{quantize_significant, Noise, MAX_SIGNIFICANT_BITS};
-pub use projection::{Connectivity, Delays, Weights, MAX_RANDOM_SYNAPSES};
+pub use projection::{Connectivity, Delays, Weights, MAX_LISTED_SYNAPSES, MAX_RANDOM_SYNAPSES};
 pub use recorder::{SpikeRecord, StateRecord};
 pub use sorted::{Delivery, SORTED_MIN_RING_BYTES};
 pub use spikemap_neurons::phase::{

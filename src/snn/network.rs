@@ -166,8 +166,9 @@ pub const MAX_RUN_STEPS: u64 = 1 << 40;
 /// Longest delay (steps) a network may hold, and the default cap of
 /// [`NetworkBuilder::max_delay_steps`] (delays are stored as `u16`).
 pub const MAX_DELAY_STEPS: u64 = u16::MAX as u64;
-/// Most bytes the clock mode's delay rings of one network may take
-/// (refused at build, before they are allocated).
+/// Most bytes the clock mode's delay rings of one network may take, and
+/// the delay-sorted rows of one population's inputs (refused at build,
+/// before they are allocated).
 pub const MAX_RING_BYTES: usize = 8 << 30;
 /// Default of [`NetworkBuilder::max_recorded_spikes`]: 2^28 spikes (about
 /// 5 GiB of ids, steps and payloads).
@@ -670,14 +671,31 @@ impl NetworkBuilder {
                     .filter(|&q| self.projections[q].post == k)
                     .collect();
                 inputless.push(incoming.is_empty());
+                // The sorted rows take a few bytes per synapse: within the
+                // rings' cap, or (auto) the ring, or (asked for) an error.
+                let sorted_bytes = incoming
+                    .iter()
+                    .map(|&q| self.projections[q].sorted_row_bytes())
+                    .fold(0usize, usize::saturating_add);
+                let sorted_fits = sorted_bytes <= MAX_RING_BYTES;
                 let wanted = !incoming.is_empty()
                     && !p.per_event()
                     && !p.channels().is_empty()
                     && match delivery {
                         Delivery::Ring => false,
                         Delivery::Sorted => true,
-                        Delivery::Auto => ring_bytes >= SORTED_MIN_RING_BYTES,
+                        Delivery::Auto => ring_bytes >= SORTED_MIN_RING_BYTES && sorted_fits,
                     };
+                if wanted && !sorted_fits {
+                    return Err(Error::param(
+                        "delivery",
+                        format!(
+                            "the delay-sorted rows of population `{}`'s inputs would take \
+                             {sorted_bytes} bytes, more than MAX_RING_BYTES = {MAX_RING_BYTES}",
+                            p.name()
+                        ),
+                    ));
+                }
                 let tables: Option<Vec<SortedRows>> = if wanted {
                     incoming
                         .iter()
@@ -1016,6 +1034,12 @@ impl Network {
 
     /// Projection `proj` with every synapse, in delivery order within each
     /// source (for export; the engine does not use it).
+    ///
+    /// # Errors
+    /// [`Error::IndexOutOfRange`] for an unknown projection;
+    /// [`Error::InvalidParameter`] above [`MAX_LISTED_SYNAPSES`](super::MAX_LISTED_SYNAPSES) synapses
+    /// (18 bytes each in the lists; a dense projection stores none) or
+    /// when the lists do not fit in memory.
     pub fn projection(&self, proj: ProjId) -> Result<ProjectionInfo> {
         let p = self.projections.get(proj.0).ok_or_else(|| {
             Error::IndexOutOfRange(format!(
@@ -1025,7 +1049,7 @@ impl Network {
             ))
         })?;
         let channel = self.meta(PopId(p.post))?.channels()[p.channel];
-        let (pre_idx, post_idx, weights, delay_steps) = p.synapses();
+        let (pre_idx, post_idx, weights, delay_steps) = p.synapses()?;
         Ok(ProjectionInfo {
             pre: PopId(p.pre),
             post: PopId(p.post),
@@ -1747,29 +1771,9 @@ impl Network {
         let mut m = self.step;
         while m < end {
             self.sched.set_now(m);
-            let mut limit = end.min(m + self.sched_span());
-            let mut exact = None;
-            for inj in &self.injected {
-                if let Some((&s, _)) = inj.first_key_value() {
-                    if s < limit {
-                        limit = s;
-                        exact = Some(s);
-                    }
-                }
-            }
-            for r in &self.state_recs {
-                let s = m.div_ceil(r.every) * r.every;
-                if s < limit {
-                    limit = s;
-                    exact = Some(s);
-                }
-            }
-            if let Some(s) = self.sched.overflow_min() {
-                if s < limit {
-                    limit = s;
-                    exact = Some(s);
-                }
-            }
+            let horizon = end.min(m.saturating_add(self.sched_span()));
+            let exact = self.next_exact_step(m).filter(|&s| s < horizon);
+            let limit = exact.unwrap_or(horizon);
             let r = self.slots as u64;
             for s in m..limit {
                 if self.slot_busy[(s % r) as usize] || self.sched.has(s) {
@@ -1779,9 +1783,33 @@ impl Network {
             if exact.is_some() {
                 return exact;
             }
+            // A whole window without events: with none in flight either,
+            // nothing happens before the next host spike, sample or far
+            // prediction, so the run jumps there (an idle run of 10^12
+            // steps is not walked step by step).
+            if !self.slot_busy.iter().any(|&b| b) && self.sched.wheel_is_empty() {
+                return self.next_exact_step(limit).filter(|&s| s < end);
+            }
             m = limit;
         }
         None
+    }
+
+    /// The first step at or after `m` with host spikes, a state sample or a
+    /// prediction beyond the wheel's horizon (`None`: none of these).
+    fn next_exact_step(&self, m: u64) -> Option<u64> {
+        let injected = self
+            .injected
+            .iter()
+            .filter_map(|inj| inj.first_key_value().map(|(&s, _)| s));
+        let sampled = self
+            .state_recs
+            .iter()
+            .filter_map(|r| m.div_ceil(r.every).checked_mul(r.every));
+        injected
+            .chain(sampled)
+            .chain(self.sched.overflow_min())
+            .min()
     }
 
     /// How far ahead one scan may look: the wheel's horizon and one ring turn.

@@ -47,14 +47,63 @@ pub fn quantize_significant(x: f64, bits: u8) -> f64 {
     if bits == 0 || bits > MAX_SIGNIFICANT_BITS || x == 0.0 || !x.is_finite() {
         return x;
     }
-    let e = x.abs().log2().floor() as i32 + 1;
-    let scale = 2f64.powi(bits as i32 - e);
-    (x * scale).round() / scale
+    let e = binary_exponent(x);
+    // The scale 2^(bits - e) in two exact halves: one power of two
+    // overflows for |x| below ~2^(bits - 1024) (tiny and subnormal x).
+    let k = bits as i32 - e;
+    let (s1, s2) = (2f64.powi(k / 2), 2f64.powi(k - k / 2));
+    let rounded = (x * s1 * s2).round() / s1 / s2;
+    if rounded.is_finite() {
+        rounded
+    } else {
+        // Rounding up past f64::MAX: the largest value of `bits` bits below.
+        (x * s1 * s2).trunc() / s1 / s2
+    }
+}
+
+/// `e` with `x = m 2^e`, `0.5 <= |m| < 1`, for finite nonzero `x`, read
+/// from the bits (`log2` rounds up just below a power of two, the largest
+/// f64 included).
+fn binary_exponent(x: f64) -> i32 {
+    let bits = x.abs().to_bits();
+    match (bits >> 52) as i32 {
+        // Subnormal: the mantissa's leading one sets it.
+        0 => 64 - (bits & ((1 << 52) - 1)).leading_zeros() as i32 - 1074,
+        biased => biased - 1022,
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn payload_rounding_is_finite_at_the_ends_of_the_f64_range() {
+        // 2^(bits - e) overflowed for tiny x: NaN; f64::MAX rounded to inf.
+        for x in [1e-300, 5e-324, 2.3e-308, -1e-310] {
+            let q = quantize_significant(x, 52);
+            assert!(
+                q.is_finite() && (q - x).abs() <= x.abs() * 1e-15,
+                "{x}: {q}"
+            );
+        }
+        assert_eq!(quantize_significant(5e-324, 3), 5e-324);
+        // x = m 2^e with 0.5 <= |m| < 1.
+        for (x, e) in [
+            (1.0, 1),
+            (0.7, 0),
+            (0.5, 0),
+            (-3.3, 2),
+            (f64::MAX, 1024),
+            (f64::MIN_POSITIVE, -1021),
+            (f64::MIN_POSITIVE / 2.0, -1022),
+            (5e-324, -1073),
+        ] {
+            assert_eq!(binary_exponent(x), e, "{x}");
+        }
+        assert_eq!(quantize_significant(f64::MAX, 1), 2f64.powi(1023));
+        assert_eq!(quantize_significant(-f64::MAX, 1), -(2f64.powi(1023)));
+    }
 
     #[test]
     fn payload_rounding_keeps_the_significant_bits() {

@@ -17,6 +17,10 @@ use super::sorted::{SortedRows, SortedWeights};
 use crate::error::{Error, Result};
 use crate::rng::Rng;
 
+/// Most synapses one projection's listing (`Network::projection`) holds:
+/// 2^28, about 4.8 GB of lists.
+pub const MAX_LISTED_SYNAPSES: usize = 1 << 28;
+
 /// Most synapses [`Connectivity::bernoulli`] may be asked to draw (in
 /// expectation): 2^32, 32 GiB of `(pre, post)` lists.
 pub const MAX_RANDOM_SYNAPSES: u64 = 1 << 32;
@@ -496,14 +500,33 @@ impl Projection {
     /// Every synapse as `(pre, post, weight, delay_steps)` lists: dense and
     /// block layouts row-major by source, one-to-one by index, sparse ones
     /// in their stored (CSR) order, which is the delivery order.
-    pub(crate) fn synapses(&self) -> (Vec<u32>, Vec<u32>, Vec<f64>, Vec<u16>) {
+    /// Every synapse as `(pre, post, weight, delay)` lists: a dense
+    /// projection stores none of them, and listing 3.6e9 synapses would
+    /// take 65 GB, so at most [`MAX_LISTED_SYNAPSES`] are listed (and the
+    /// lists allocated fallibly).
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] (`projection`) above the cap or when the
+    /// lists can not be allocated.
+    pub(crate) fn synapses(&self) -> Result<(Vec<u32>, Vec<u32>, Vec<f64>, Vec<u16>)> {
         let n = self.synapse_count();
-        let (mut pre, mut post, mut w, mut d) = (
-            Vec::with_capacity(n),
-            Vec::with_capacity(n),
-            Vec::with_capacity(n),
-            Vec::with_capacity(n),
-        );
+        if n > MAX_LISTED_SYNAPSES {
+            return Err(Error::param(
+                "projection",
+                format!("{n} synapses: at most {MAX_LISTED_SYNAPSES} are listed (18 bytes each)"),
+            ));
+        }
+        let (mut pre, mut post, mut w, mut d) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let no_memory = |_| {
+            Error::param(
+                "projection",
+                format!("no memory to list its {n} synapses (18 bytes each)"),
+            )
+        };
+        pre.try_reserve_exact(n).map_err(no_memory)?;
+        post.try_reserve_exact(n).map_err(no_memory)?;
+        w.try_reserve_exact(n).map_err(no_memory)?;
+        d.try_reserve_exact(n).map_err(no_memory)?;
         let mut push = |i: usize, j: usize, k: usize| {
             pre.push(i as u32);
             post.push(j as u32);
@@ -536,7 +559,7 @@ impl Projection {
                 }
             }
         }
-        (pre, post, w, d)
+        Ok((pre, post, w, d))
     }
 
     /// Bytes held by the synapse arrays.
@@ -579,6 +602,16 @@ impl Projection {
     /// The synapses sorted by delay within each source's row (stable), for
     /// delay-sorted delivery ([`super::sorted`]); `None` when a source
     /// reaches one target through two synapses (their order would change).
+    /// Bytes [`sorted_rows`](Projection::sorted_rows) allocates: a cell
+    /// (4 B) and a delay (2 B) per synapse, a weight (8 B) per synapse when
+    /// they differ, a row start (8 B) per source.
+    pub(crate) fn sorted_row_bytes(&self) -> usize {
+        let per_synapse = 6 + 8 * matches!(self.weights, StoredWeights::PerSynapse(_)) as usize;
+        self.synapse_count()
+            .saturating_mul(per_synapse)
+            .saturating_add(8 * (self.n_pre + 1))
+    }
+
     pub(crate) fn sorted_rows(&self) -> Option<SortedRows> {
         let mut row_start = Vec::with_capacity(self.n_pre + 1);
         let total = self.synapse_count();
