@@ -17,6 +17,9 @@ use super::sorted::{SortedRows, SortedWeights};
 use crate::error::{Error, Result};
 use crate::rng::Rng;
 
+/// A projection's synapses as `(pre, post, weight, delay)` lists.
+pub(crate) type SynapseLists = (Vec<u32>, Vec<u32>, Vec<f64>, Vec<u16>);
+
 /// Most synapses one projection's listing (`Network::projection`) holds:
 /// 2^28, about 4.8 GB of lists.
 pub const MAX_LISTED_SYNAPSES: usize = 1 << 28;
@@ -508,7 +511,7 @@ impl Projection {
     /// # Errors
     /// [`Error::InvalidParameter`] (`projection`) above the cap or when the
     /// lists can not be allocated.
-    pub(crate) fn synapses(&self) -> Result<(Vec<u32>, Vec<u32>, Vec<f64>, Vec<u16>)> {
+    pub(crate) fn synapses(&self) -> Result<SynapseLists> {
         let n = self.synapse_count();
         if n > MAX_LISTED_SYNAPSES {
             return Err(Error::param(
