@@ -5,6 +5,9 @@
 /// Returns `None` unless both classes are present. Scores are ranked by
 /// `f64::total_cmp`, which puts NaN above every number: callers check
 /// for NaN (the Python binding refuses it).
+///
+/// # Panics
+/// When `scores` and `labels` differ in length.
 pub fn roc_auc(scores: &[f64], labels: &[bool]) -> Option<f64> {
     assert_eq!(scores.len(), labels.len(), "roc_auc: lengths differ");
     let n_pos = labels.iter().filter(|&&l| l).count();
@@ -42,6 +45,9 @@ pub fn roc_auc(scores: &[f64], labels: &[bool]) -> Option<f64> {
 /// by a second pass, so that values near `f64`'s range limits neither
 /// overflow nor underflow and a constant input is not read as one with a
 /// rounding residue.
+///
+/// # Panics
+/// When `a` and `b` differ in length.
 pub fn pearson(a: &[f64], b: &[f64]) -> Option<f64> {
     assert_eq!(a.len(), b.len(), "pearson: lengths differ");
     if a.is_empty() {

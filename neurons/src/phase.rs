@@ -9,6 +9,9 @@
 //! `[0, P)` has the signed value `x` if `2x < P`, else `x - P`, i.e. the
 //! phase's principal representative in `[-1/2, 1/2)` cycles. Phase 0.9 is
 //! therefore -0.1 and 0.5 is -0.5.
+//!
+//! Every function here panics for `steps_per_cycle = 0` (a cycle of no
+//! steps); the models that use them check their periods at `prepare`.
 
 /// Cycle position (in steps, `[0, P)`) of phase `phase` (cycles, any real).
 pub fn phase_to_position(phase: f64, steps_per_cycle: u64) -> u64 {

@@ -46,6 +46,9 @@ impl SpikeTimesSource {
     }
 
     /// The spike steps of neuron `i` (after `prepare`).
+    ///
+    /// # Panics
+    /// For `i` beyond the source's neurons.
     pub fn steps_of(&self, i: usize) -> &[u64] {
         &self.steps[i]
     }

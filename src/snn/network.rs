@@ -1226,6 +1226,9 @@ impl Network {
     }
 
     /// What spike recorder `rec` holds.
+    ///
+    /// # Panics
+    /// For a recorder of another network (`try_spikes` returns an error).
     pub fn spikes(&self, rec: SpikeRecId) -> &SpikeRecord {
         &self.spike_recs[rec.0].record
     }
@@ -1239,6 +1242,10 @@ impl Network {
     }
 
     /// What state recorder `rec` holds.
+    ///
+    /// # Panics
+    /// For a recorder of another network (`try_state_trace` returns an
+    /// error).
     pub fn state_trace(&self, rec: StateRecId) -> &StateRecord {
         &self.state_recs[rec.0].record
     }
