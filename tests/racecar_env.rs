@@ -563,6 +563,23 @@ fn an_unreachable_episode_state_is_refused_and_changes_nothing() {
         ][field - 3] = value;
         bad.push(e);
     }
+    // A clock that wraps at the next step, a car or progress farther than
+    // it can have gone, a progress off the track's field.
+    let mut e = before.clone();
+    e.steps = u64::MAX;
+    bad.push(e);
+    let mut e = before.clone();
+    e.vehicle.x_m = 1e300;
+    bad.push(e);
+    let mut e = before.clone();
+    e.vehicle.y_m = -1e6;
+    bad.push(e);
+    let mut e = before.clone();
+    e.net_progress_m = 1e300;
+    bad.push(e);
+    let mut e = before.clone();
+    e.last_progress_m = 1e6;
+    bad.push(e);
     // Every state of a hard drive (full throttle, full lock, into the walls)
     // is one an episode reaches.
     let stay = RaceCarConfig {

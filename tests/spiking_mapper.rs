@@ -450,6 +450,33 @@ fn save_load_round_trip_and_reset() {
     assert!(m.grid().iter().all(|&v| v == 0.5));
 }
 
+#[test]
+fn a_loaded_memory_counts_whatever_its_filled_flag_says() {
+    // A file with a memory but every flag 0 loaded as an empty map (and
+    // saved so again), as the exact mapper's load does not.
+    use spikemap::persist::{StateReader, StateWriter};
+    let mut m = SpikingVsaOgm::new(small_spec(), small_config(32, 16)).unwrap();
+    let (pts, labels) = random_points(6, 2, 9.0);
+    m.update(pts.view(), labels.view()).unwrap();
+    let mut bytes = Vec::new();
+    m.save(&mut bytes).unwrap();
+    let mut rd = StateReader::open(&mut bytes.as_slice(), "SpikingVsaOgm", 4).unwrap();
+    let mut w = StateWriter::new();
+    w.f64s(&rd.f64s().unwrap()).f64(rd.f64().unwrap());
+    for _ in 0..13 {
+        w.u64(rd.u64().unwrap());
+    }
+    w.f64s(&rd.f64s().unwrap());
+    let flags = rd.bytes().unwrap();
+    assert!(flags.contains(&1));
+    w.bytes(&vec![0; flags.len()]).f64s(&rd.f64s().unwrap());
+    w.u64(rd.u64().unwrap()).bytes(&rd.bytes().unwrap());
+    let mut unflagged = Vec::new();
+    w.finish("SpikingVsaOgm", 4, &mut unflagged).unwrap();
+    let mut back = SpikingVsaOgm::load(&mut unflagged.as_slice()).unwrap();
+    assert_eq!(back.heatmaps(), m.heatmaps());
+}
+
 /// Version-2 (before `max_delay_steps`) and version-3 files (before the
 /// noise streams) still load; other versions are refused by name.
 #[test]

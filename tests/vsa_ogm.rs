@@ -510,6 +510,53 @@ fn save_load_round_trip_and_corrupt_files() {
 }
 
 #[test]
+fn a_loaded_memory_beyond_any_runs_magnitude_is_refused() {
+    // 3e38 per value (finite in f32) loaded, and every heatmap was NaN.
+    use spikemap::persist::{StateReader, StateWriter};
+    let spec = GridSpec::new([0.0, 8.0, 0.0, 8.0], 1.0).unwrap();
+    let cfg = VsaOgmConfig {
+        dim: 64,
+        tiles: 2,
+        ..VsaOgmConfig::default()
+    };
+    let mut m = VsaOgm::new(spec, cfg).unwrap();
+    let (pts, labels) = random_points(&spec, 20, 3);
+    m.update(pts.view(), labels.view()).unwrap();
+    let bytes = saved(&m);
+    let with_memory = |value: Option<f64>| {
+        let mut rd = StateReader::open(&mut bytes.as_slice(), "VsaOgm", 1).unwrap();
+        let mut w = StateWriter::new();
+        w.f64s(&rd.f64s().unwrap())
+            .f64(rd.f64().unwrap())
+            .u64(rd.u64().unwrap());
+        w.f64(rd.f64().unwrap());
+        for _ in 0..5 {
+            w.u64(rd.u64().unwrap());
+        }
+        w.bytes(&rd.bytes().unwrap());
+        let memory: Vec<f64> = rd
+            .f64s()
+            .unwrap()
+            .iter()
+            .map(|&v| value.unwrap_or(v))
+            .collect();
+        w.f64s(&memory);
+        let mut out = Vec::new();
+        w.finish("VsaOgm", 1, &mut out).unwrap();
+        VsaOgm::load(&mut out.as_slice())
+    };
+    assert_eq!(with_memory(None).unwrap().heatmaps(), m.heatmaps());
+    for v in [3e38, -3.4e38, 1e16] {
+        assert!(
+            matches!(with_memory(Some(v)), Err(Error::StateFormat(_))),
+            "{v}"
+        );
+    }
+    let big = with_memory(Some(1e14)).unwrap().heatmaps();
+    assert!(big.occupied.iter().all(|h| h.is_finite()));
+}
+
+#[test]
 fn bad_input_is_rejected_and_leaves_the_mapper_unchanged() {
     let spec = GridSpec::new([0.0, 10.0, 0.0, 10.0], 1.0).unwrap();
     let cfg = VsaOgmConfig {

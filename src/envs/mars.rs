@@ -877,9 +877,29 @@ impl MarsExplorer {
                 format!("{steps} is above max_steps = {}", self.config.max_steps),
             ));
         }
+        // What a step would have ended: the step limit, the coverage
+        // threshold (a reset's own scan may reach it: at step 0 it stands);
+        // and nothing ends before the first step.
+        let explored_count = explored.iter().filter(|&&e| e != UNKNOWN).count();
+        let coverage = explored_count as f64 / (size * size) as f64;
+        let unreachable = if done {
+            (steps == 0).then_some("an episode ends at a step, not at reset")
+        } else if steps == self.config.max_steps {
+            Some("an episode at max_steps has ended (truncated)")
+        } else if steps > 0 && coverage >= self.config.reward.coverage_threshold {
+            Some("an episode past its coverage threshold has ended (terminated)")
+        } else {
+            None
+        };
+        if let Some(why) = unreachable {
+            return Err(Error::param(
+                "done",
+                format!("done = {done} at step {steps} and coverage {coverage:.3}: {why}"),
+            ));
+        }
         self.obstacles.copy_from_slice(obstacles);
         self.explored.copy_from_slice(explored);
-        self.explored_count = explored.iter().filter(|&&e| e != UNKNOWN).count();
+        self.explored_count = explored_count;
         self.agent = agent;
         self.steps = steps;
         self.done = done;
@@ -1304,6 +1324,34 @@ mod tests {
                 (env.explored_map().to_vec(), env.agent_cell(), env.steps()),
                 before
             );
+        }
+        // Ends no step would have left open, and one before any step.
+        let max = env.config.max_steps;
+        let all_seen = vec![FREE; 400];
+        let ends: [(&[f32], usize, bool); 3] = [
+            (&explored, max, false),
+            (&explored, 0, true),
+            (&all_seen, 5, false),
+        ];
+        for (explored, steps, done) in ends {
+            let err = env
+                .restore_episode(&free, explored, before.1, steps, done)
+                .unwrap_err();
+            assert!(err.to_string().contains("done"), "{err}");
+            assert_eq!(
+                (env.explored_map().to_vec(), env.agent_cell(), env.steps()),
+                before
+            );
+        }
+        // Reachable ends: at the limit, past the threshold (done), and a
+        // reset whose own scan already covers the threshold (step 0).
+        for (explored, steps, done) in [
+            (&explored, max, true),
+            (&all_seen, 5, true),
+            (&all_seen, 0, false),
+        ] {
+            env.restore_episode(&free, explored, before.1, steps, done)
+                .unwrap();
         }
     }
 }

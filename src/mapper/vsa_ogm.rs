@@ -92,7 +92,7 @@
 
 use super::vsa_kernels::{self as kernels, Origin, Ray, Run, CHUNK, MAX_RUN};
 use super::vsa_nufft::{self as nufft, PointGroup, SlotGrids, SpreadScratch, SubGrid};
-use super::vsa_plan::{TileCache, VsaPlan};
+use super::vsa_plan::{TileCache, VsaPlan, MAX_ABS_MEMORY};
 use super::vsa_query::{query_groups, with_thread_scratch, GroupSpectrum};
 use super::{validate_batch, Heatmaps, Mapper, UpdateReport};
 use crate::error::{Error, Result};
@@ -838,8 +838,17 @@ impl VsaOgm {
         let seed = rd.u64()?;
         let dropped = rd.u64()?;
         let filled = rd.bytes()?;
-        let memory: Vec<f32> = rd.f64s()?.into_iter().map(|v| v as f32).collect();
+        let memory = rd.f64s()?;
         rd.finish()?;
+        if memory
+            .iter()
+            .any(|v| !v.is_finite() || v.abs() > MAX_ABS_MEMORY)
+        {
+            return Err(Error::StateFormat(format!(
+                "memory holds values that are not finite or beyond {MAX_ABS_MEMORY:e} in magnitude"
+            )));
+        }
+        let memory: Vec<f32> = memory.into_iter().map(|v| v as f32).collect();
         expect_eq("number of world bounds", bounds.len(), 4)?;
         let bad = |e: Error| Error::StateFormat(format!("stored parameters are invalid: {e}"));
         let spec =
@@ -878,14 +887,10 @@ impl VsaOgm {
         }
         m.memory = memory;
         let k2 = 2 * m.half();
-        for (g, &f) in filled.iter().enumerate() {
-            // Updates skip copying the memory of unfilled groups, which
-            // must therefore be zero: a group with a non-zero memory counts
-            // as filled whatever its flag.
-            let used = f == 1 || m.memory[k2 * g..k2 * (g + 1)].iter().any(|&v| v != 0.0);
-            m.cache.filled[g] = used;
-            m.cache.stale[g] = used;
-        }
+        let memory = &m.memory;
+        m.cache.restore_filled(&filled, |g| {
+            memory[k2 * g..k2 * (g + 1)].iter().any(|&v| v != 0.0)
+        });
         m.cache.dropped = dropped;
         Ok(m)
     }

@@ -266,7 +266,23 @@ pub(crate) struct TileCache {
     pub dropped: u64,
 }
 
+/// Largest magnitude a loaded memory value may have: memories are sums of
+/// weighted unit phasors, so no run comes near it, and a larger value
+/// (3e38) overflows the f32 readout into NaN heatmaps.
+pub(crate) const MAX_ABS_MEMORY: f64 = 1e15;
+
 impl TileCache {
+    /// Marks the groups of a loaded map as used: flagged in the file, or
+    /// holding a non-zero memory whatever the flag (updates skip the
+    /// memories of unused groups, which must therefore be zero).
+    pub fn restore_filled(&mut self, filled: &[u8], nonzero: impl Fn(usize) -> bool) {
+        for (g, &f) in filled.iter().enumerate() {
+            let used = f == 1 || nonzero(g);
+            self.filled[g] = used;
+            self.stale[g] = used;
+        }
+    }
+
     pub fn new(plan: &VsaPlan) -> Self {
         let groups = plan.groups();
         TileCache {

@@ -64,6 +64,10 @@ use crate::error::{require_non_negative, require_positive, Error, Result};
 use crate::geometry::Pose;
 use crate::rng::Rng;
 
+/// Most steps a restored episode may have run: its time `steps dt` is
+/// exact in f64 below it (2^53), and no episode comes near.
+pub const MAX_RESTORED_STEPS: u64 = 1 << 53;
+
 /// Most points the collision check may sample over the car's footprint
 /// (at half a map cell): a map much finer than the car is refused when the
 /// car is made rather than exhausting memory at its first step.
@@ -385,7 +389,7 @@ impl RaceCar {
         let before = self.state;
         self.vehicle
             .step(&mut self.state, steering, motor, self.config.dt_s);
-        self.steps += 1;
+        self.steps = self.steps.saturating_add(1);
         let collision = self.footprint_hits_wall();
         if collision && !self.config.terminate_on_collision {
             // Stop at the wall: back to the last free pose, speed lost.
@@ -569,7 +573,38 @@ impl RaceCar {
                 (p.l_rear_m * max_curvature).atan() * (1.0 + 1e-9),
             ),
         ];
-        if let Some((name, value, limit)) = bounds.into_iter().find(|&(_, x, limit)| x > limit) {
+        // How far the car can have gone in `steps` steps (the progress
+        // field moves by up to two cells more per step than the car).
+        let t = &self.track;
+        let steps = e.steps.min(MAX_RESTORED_STEPS) as f64;
+        let travel = steps * (speed_limit * self.config.dt_s + 2.0 * t.resolution_m());
+        let [x0, y0] = t.origin_m();
+        let reach = travel + self.vehicle.footprint_radius_m();
+        let off_raster = |x: f64, lo: f64, cells: usize| {
+            (lo - x)
+                .max(x - (lo + cells as f64 * t.resolution_m()))
+                .max(0.0)
+        };
+        let place = [
+            ("steps", e.steps as f64, MAX_RESTORED_STEPS as f64),
+            ("x_m", off_raster(v.x_m, x0, t.width()), reach),
+            ("y_m", off_raster(v.y_m, y0, t.height()), reach),
+            (
+                "net_progress_m",
+                e.net_progress_m.abs(),
+                travel + t.lap_length_m(),
+            ),
+            (
+                "last_progress_m",
+                (e.last_progress_m - t.lap_length_m() / 2.0).abs(),
+                t.lap_length_m() / 2.0,
+            ),
+        ];
+        if let Some((name, value, limit)) = bounds
+            .into_iter()
+            .chain(place)
+            .find(|&(_, x, limit)| x > limit)
+        {
             return Err(Error::param(
                 name,
                 format!("{value} (in magnitude) is beyond what this car reaches ({limit})"),

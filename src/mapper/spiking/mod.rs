@@ -94,7 +94,7 @@ pub use network::MapperPopulations;
 use network::MapperNetwork;
 
 use super::vsa_ogm::TileLayout;
-use super::vsa_plan::{TileCache, VsaPlan};
+use super::vsa_plan::{TileCache, VsaPlan, MAX_ABS_MEMORY};
 use super::{validate_batch, Heatmaps, Mapper, UpdateReport};
 use crate::error::{Error, Result};
 use crate::geometry::GridSpec;
@@ -409,7 +409,11 @@ impl SpikingVsaOgm {
             groups.saturating_mul(k).saturating_mul(2),
         )?;
         let mut m = SpikingVsaOgm::new(spec, config).map_err(bad)?;
-        if memory.iter().any(|v| !v.is_finite()) || filled.iter().any(|&f| f > 1) {
+        if memory
+            .iter()
+            .any(|v| !v.is_finite() || v.abs() > MAX_ABS_MEMORY)
+            || filled.iter().any(|&f| f > 1)
+        {
             return Err(Error::StateFormat("memory holds invalid values".into()));
         }
         let (re, im) = memory.split_at(memory.len() / 2);
@@ -432,10 +436,11 @@ impl SpikingVsaOgm {
         }
         m.cache.dropped = ints[10];
         m.points_seen = ints[11];
-        for (g, &f) in filled.iter().enumerate() {
-            m.cache.filled[g] = f == 1;
-            m.cache.stale[g] = f == 1;
-        }
+        // Memory g: re at [g K, (g + 1) K) of the first half, im of the second.
+        let (re, im) = memory.split_at(memory.len() / 2);
+        m.cache.restore_filled(&filled, |g| {
+            (k * g..k * (g + 1)).any(|i| re[i] != 0.0 || im[i] != 0.0)
+        });
         Ok(m)
     }
 }
