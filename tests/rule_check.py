@@ -1102,6 +1102,34 @@ RULES: list[Rule] = [
         ("cargo -p spikemap --test snn_event an_idle_event_mode_run",),
         timeout_s=150,
     ),
+    Rule(
+        "vsa.loaded_memory_magnitude",
+        "src/mapper/vsa_ogm.rs",
+        "            .any(|v| !v.is_finite() || v.abs() > MAX_ABS_MEMORY)",
+        "            .any(|v| !v.is_finite())",
+        ("cargo -p spikemap --test vsa_ogm a_loaded_memory_beyond",),
+    ),
+    Rule(
+        "vsa.loaded_memory_counts_as_filled",
+        "src/mapper/vsa_plan.rs",
+        "            let used = f == 1 || nonzero(g);",
+        "            let used = f == 1;",
+        ("cargo -p spikemap --test spiking_mapper a_loaded_memory_counts",),
+    ),
+    Rule(
+        "mars.restored_ends_reachable",
+        "src/envs/mars.rs",
+        "        let unreachable = if done {",
+        "        let unreachable: Option<&str> = if true { None } else if done {",
+        ("cargo -p spikemap --lib a_state_no_episode_can_reach",),
+    ),
+    Rule(
+        "racecar.restored_travel",
+        "src/envs/racecar/mod.rs",
+        "            .chain(place)\n",
+        "            .chain(place.into_iter().filter(|_| false))\n",
+        ("cargo -p spikemap --test racecar_env an_unreachable",),
+    ),
 ]
 
 
