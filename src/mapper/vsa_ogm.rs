@@ -845,7 +845,7 @@ impl VsaOgm {
             .any(|v| !v.is_finite() || v.abs() > MAX_ABS_MEMORY)
         {
             return Err(Error::StateFormat(format!(
-                "memory holds values that are not finite or beyond {MAX_ABS_MEMORY:e} in magnitude"
+                "memory holds invalid values (not finite, or beyond {MAX_ABS_MEMORY:e} in magnitude)"
             )));
         }
         let memory: Vec<f32> = memory.into_iter().map(|v| v as f32).collect();
