@@ -120,6 +120,14 @@ impl StateWriter {
         }
         self
     }
+    /// Appends a length-prefixed `u64` slice.
+    pub fn u64s(&mut self, v: &[u64]) -> &mut Self {
+        self.u64(v.len() as u64);
+        for x in v {
+            self.buf.extend_from_slice(&x.to_le_bytes());
+        }
+        self
+    }
     /// Appends a length-prefixed `f32` slice.
     pub fn f32s(&mut self, v: &[f32]) -> &mut Self {
         self.u64(v.len() as u64);
@@ -304,6 +312,15 @@ impl StateReader {
             .take(n * 8)?
             .chunks_exact(8)
             .map(|c| f64::from_le_bytes(arr(c)))
+            .collect())
+    }
+    /// Next `u64` slice.
+    pub fn u64s(&mut self) -> Result<Vec<u64>> {
+        let n = self.len_prefix(8)?;
+        Ok(self
+            .take(n * 8)?
+            .chunks_exact(8)
+            .map(|c| u64::from_le_bytes(arr(c)))
             .collect())
     }
     /// Next `f32` slice.

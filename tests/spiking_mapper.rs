@@ -470,7 +470,7 @@ fn a_loaded_memory_counts_whatever_its_filled_flag_says() {
     let flags = rd.bytes().unwrap();
     assert!(flags.contains(&1));
     w.bytes(&vec![0; flags.len()]).f64s(&rd.f64s().unwrap());
-    w.u64(rd.u64().unwrap()).bytes(&rd.bytes().unwrap());
+    w.u64(rd.u64().unwrap()).u64s(&rd.u64s().unwrap());
     let mut unflagged = Vec::new();
     w.finish("SpikingVsaOgm", 4, &mut unflagged).unwrap();
     let mut back = SpikingVsaOgm::load(&mut unflagged.as_slice()).unwrap();

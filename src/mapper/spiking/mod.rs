@@ -357,7 +357,7 @@ impl SpikingVsaOgm {
         let filled = rd.bytes()?;
         let memory = rd.f64s()?;
         let (record_spikes, streams) = if version >= 4 {
-            (rd.u64()?, Some(rd.bytes()?))
+            (rd.u64()?, Some(rd.u64s()?))
         } else {
             (0, None)
         };
@@ -418,26 +418,21 @@ impl SpikingVsaOgm {
         }
         let (re, im) = memory.split_at(memory.len() / 2);
         m.net.set_memory_state(re, im).map_err(bad)?;
-        if let Some(bytes) = streams {
-            if bytes.len() % 32 != 0 {
+        if let Some(words) = streams {
+            if words.len() % 4 != 0 {
                 return Err(Error::StateFormat(
                     "noise stream states are cut short".into(),
                 ));
             }
-            let states: Vec<[u64; 4]> = bytes
-                .chunks_exact(32)
-                .map(|c| {
-                    std::array::from_fn(|i| {
-                        u64::from_le_bytes(c[8 * i..8 * i + 8].try_into().expect("8 bytes"))
-                    })
-                })
+            let states: Vec<[u64; 4]> = words
+                .chunks_exact(4)
+                .map(|c| [c[0], c[1], c[2], c[3]])
                 .collect();
             m.net.net.set_noise_rng_states(&states).map_err(bad)?;
         }
         m.cache.dropped = ints[10];
         m.points_seen = ints[11];
         // Memory g: re at [g K, (g + 1) K) of the first half, im of the second.
-        let (re, im) = memory.split_at(memory.len() / 2);
         m.cache.restore_filled(&filled, |g| {
             (k * g..k * (g + 1)).any(|i| re[i] != 0.0 || im[i] != 0.0)
         });
@@ -553,15 +548,8 @@ impl Mapper for SpikingVsaOgm {
         let (mut re, im) = self.net.memory_state()?;
         re.extend(im);
         st.bytes(&filled).f64s(&re);
-        let streams: Vec<u8> = self
-            .net
-            .net
-            .noise_rng_states()
-            .iter()
-            .flatten()
-            .flat_map(|v| v.to_le_bytes())
-            .collect();
-        st.u64(c.record_spikes as u64).bytes(&streams);
+        let streams: Vec<u64> = self.net.net.noise_rng_states().concat();
+        st.u64(c.record_spikes as u64).u64s(&streams);
         st.finish(STATE_KIND, STATE_VERSION, w)
     }
 }
