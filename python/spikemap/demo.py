@@ -130,7 +130,7 @@ def write_figure(path: Path, truth, seen, grids, poses, scans) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     """Command-line entry point."""
-    from spikemap.fidelity import output_dir  # the argparse type of every --out
+    from spikemap.runfiles import output_dir
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--out", type=output_dir, default=Path("out/demo"))
     args = parser.parse_args(argv)

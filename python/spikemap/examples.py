@@ -120,7 +120,7 @@ def phase_raster(out_dir: Path) -> Dict[str, object]:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    from spikemap.fidelity import output_dir  # the argparse type of every --out
+    from spikemap.runfiles import output_dir
     ap = argparse.ArgumentParser(prog="python -m spikemap.examples", description="Run spikemap's examples.")
     ap.add_argument("names", nargs="*", help="examples to run (default: all)")
     ap.add_argument("--out", type=output_dir, default=Path("out/examples"), help="output folder")

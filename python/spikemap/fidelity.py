@@ -88,6 +88,7 @@ from typing import Any, Iterable, Optional, Sequence
 import numpy as np
 
 import spikemap
+from spikemap.runfiles import output_dir
 
 BASE: dict[str, Any] = {
     "dim": 4096,
@@ -526,30 +527,6 @@ def plot(rows: list[dict[str, Any]], out: Path) -> list[Path]:
         plt.close(fig)
         paths.append(p)
     return paths
-
-
-def output_dir(value: str) -> Path:
-    """An ``argparse`` type: a folder that exists or can be created (no part
-    of the path may be an existing non-folder).
-
-    Example:
-        >>> import tempfile, pathlib
-        >>> with tempfile.NamedTemporaryFile() as f:
-        ...     try:
-        ...         output_dir(f.name)
-        ...     except argparse.ArgumentTypeError as e:
-        ...         print("refused")
-        refused
-        >>> output_dir("out/fidelity") == pathlib.Path("out/fidelity")
-        True
-    """
-    path = Path(value)
-    for part in (path, *path.parents):
-        if part.exists():
-            if not part.is_dir():
-                raise argparse.ArgumentTypeError(f"{part} exists and is not a folder")
-            break
-    return path
 
 
 def main(argv: Optional[Iterable[str]] = None) -> int:

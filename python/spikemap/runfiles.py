@@ -57,6 +57,29 @@ def check_folder(path: Union[str, Path], what: str) -> None:
             return
 
 
+def output_dir(value: str) -> Path:
+    """An ``argparse`` type for every ``--out``: :func:`check_folder`'s
+    rule, refused as an argparse error (status 2, before any work).
+
+    >>> import argparse, pathlib, tempfile
+    >>> with tempfile.NamedTemporaryFile() as f:
+    ...     try:
+    ...         output_dir(f.name)
+    ...     except argparse.ArgumentTypeError:
+    ...         print("refused")
+    refused
+    >>> output_dir("out/fidelity") == pathlib.Path("out/fidelity")
+    True
+    """
+    import argparse
+
+    try:
+        check_folder(value, "--out")
+    except InvalidParameterError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return Path(value)
+
+
 def write_atomic(path: Union[str, Path], data: Union[str, bytes]) -> None:
     """Writes ``path`` through a temporary file and a rename: readers see
     the old file or the whole new one, never part of it."""
